@@ -1,0 +1,50 @@
+"""`pygrind` command line.  Each area registers its own sub-commands.
+
+Command modules (each defines ``register(subparsers)`` and sets ``func`` on its parser):
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMAND_MODULES = [
+    "pygrind.engine.commands",      # run, config
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pygrind", description="Ball-mill grinding research toolkit "
+                                "(DEM collision energies, breakage rates, size-grade liberation).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as e:
+        print(f"pygrind: configuration error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pygrind: interrupted; everything written so far is kept", file=sys.stderr)
+        return 130
+    except UserError as e:
+        print(f"pygrind: error: {e}", file=sys.stderr)
+        return 1
+
+
+class UserError(RuntimeError):
+    """An error whose message is meant for the user (no traceback)."""
+
+
+if __name__ == "__main__":
+    sys.exit(main())

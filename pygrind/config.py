@@ -1,0 +1,369 @@
+"""Operating condition of one ball-mill DEM run: typed, validated, TOML round-trip.
+
+Every default is the thesis base case (Lee 2022, Tables 3.1 and 3.2, §3.1):
+200 mm x 160 mm mill, 8 trapezoid lifters 12 mm high, 70 % of critical speed,
+25.4 mm balls at J = 0.2, rock at U = 0.5 fed as one sqrt(2) class whose top
+size is 6.675 mm.
+
+Interface units follow the thesis (mm, MPa, g/cm3, s); everything is converted
+to SI by the derived-quantity functions in :mod:`pygrind.derived`.
+
+Usage::
+
+    cfg = MillConfig()                         # thesis base case
+    cfg = load_config("cond.toml", overrides=["mill.speed_fraction=0.5"])
+    print(dump_toml(cfg))
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration field is unknown, of the wrong type or out of range."""
+
+
+# --------------------------------------------------------------------------
+# Sections.  Each field has metadata: doc (with unit) and an allowed range
+# "lo", "hi" with "lo_open"/"hi_open" flags.  Validation reads them.
+# --------------------------------------------------------------------------
+
+def _f(default, doc, lo=None, hi=None, lo_open=False, hi_open=False, choices=None):
+    return field(default=default, metadata=dict(doc=doc, lo=lo, hi=hi, lo_open=lo_open,
+                                                hi_open=hi_open, choices=choices))
+
+
+@dataclass
+class Mill:
+    diameter_mm: float = _f(200.0, "inner mill diameter D (mm), Table 3.1", 20.0, 10000.0)
+    length_mm: float = _f(160.0, "inner mill length L (mm), Table 3.1", 5.0, 10000.0)
+    speed_fraction: float = _f(0.70, "rotational speed as a fraction of critical, phi_r (-), Eq. 3.2",
+                               0.0, 1.0, True, True)
+    n_lifters: int = _f(8, "number of equally spaced trapezoid lifters (-), §3.1", 0, 64)
+    lifter_height_mm: float = _f(12.0, "lifter height (mm); 8, 12 and 16 mm in §3.4.6", 0.0, None)
+    lifter_half_angle_deg: float = _f(1.8, "half-angle spanned by the lifter base at the shell (deg), Fig. 3.1",
+                                      0.0, 20.0, True)
+    lifter_top_ratio: float = _f(0.8, "lifter top width / base width (-), Fig. 3.1", 0.0, 1.0, True)
+    mesh_max_edge_mm: float = _f(8.0, "longest triangle edge of the drum mesh (mm); keeps LIGGGHTS' "
+                                 "angle check happy", 1.0, 100.0)
+
+
+@dataclass
+class Balls:
+    diameter_mm: float = _f(25.4, "ball diameter d (mm), Table 3.1", 1.0, None)
+    filling_J: float = _f(0.20, "formal ball filling J (-): ball bed volume / mill volume, Table 3.1",
+                          0.0, 1.0, True, True)
+    density_g_cm3: float = _f(7.8, "steel density (g/cm3), Table 3.2", 0.5, 25.0)
+    youngs_modulus_MPa: float = _f(2000.0, "steel Young's modulus (MPa), Table 3.2 (about 1/100 of real)",
+                                   5.0, 1e6)
+    poisson: float = _f(0.2, "steel Poisson's ratio (-), Table 3.2", 0.0, 0.5, False, True)
+
+
+@dataclass
+class Rock:
+    top_size_mm: float = _f(6.675, "top size of the single sqrt(2) feed class (mm); 3.34-9.44 in §3.1",
+                            0.1, None)
+    n_sizes: int = _f(5, "sizes the feed class is split into, at ratios 2^(-0.1 k) (-), §3.1", 1, 10)
+    filling_U: float = _f(0.50, "formal powder filling U (-): powder bed volume / ball-bed voids, Table 3.1",
+                          0.0, 2.0, True, False)
+    density_g_cm3: float = _f(3.5, "rock density (g/cm3), Table 3.2", 0.5, 25.0)
+    youngs_modulus_MPa: float = _f(500.0, "rock Young's modulus (MPa), Table 3.2 (about 1/100 of real)",
+                                   5.0, 1e6)
+    poisson: float = _f(0.2, "rock Poisson's ratio (-), Table 3.2", 0.0, 0.5, False, True)
+
+
+@dataclass
+class Contact:
+    restitution_rock_rock: float = _f(0.3, "coefficient of restitution rock-rock (-), Table 3.2", 0.0, 1.0, True, True)
+    restitution_rock_steel: float = _f(0.5, "coefficient of restitution rock-steel, also rock-wall (-), Table 3.2",
+                                       0.0, 1.0, True, True)
+    restitution_steel_steel: float = _f(0.8, "coefficient of restitution steel-steel, also ball-wall (-), "
+                                        "Table 3.2", 0.0, 1.0, True, True)
+    friction: float = _f(0.5, "Coulomb friction coefficient mu_f (-), Table 3.2", 0.0, 10.0)
+    rolling_friction: float = _f(0.02, "rolling friction coefficient mu_r (-), Eq. 2.49, Table 3.2", 0.0, 1.0)
+    kt_over_kn: float = _f(2.0 / 7.0, "tangential / normal spring stiffness (-); 2/7 makes the tangential "
+                           "and normal oscillation periods of a sphere equal, so Eq. 3.3's time step "
+                           "covers both", 0.0, 1.0, True)
+    ct_over_cn: float = _f(1.0, "tangential / normal damping coefficient (-); 1 as in the thesis "
+                           "(Tsuji et al. 1992, §2.2)", 0.0, 1.0)
+
+
+@dataclass
+class Packing:
+    ball_bed_porosity: float = _f(0.4, "porosity of the ball bed used in the definition of J and U (-), "
+                                  "Austin et al. 1984", 0.0, 1.0, True, True)
+    powder_bed_porosity: float = _f(0.4, "porosity of the powder bed used in the definition of U (-)",
+                                    0.0, 1.0, True, True)
+
+
+@dataclass
+class Simulation:
+    dt_fraction: float = _f(1.0 / 30.0, "time step / shortest contact duration (-), Eq. 3.3 and §3.2",
+                            0.0, 0.2, True)
+    settle_time_s: float = _f(0.6, "free fall and settling before the drum turns (s), §3.3 stage 1", 0.05, 60.0)
+    stabilization_time_s: float = _f(5.0, "rotation time before energies count (s), §3.3 (thesis: 5 s)",
+                                     0.0, 600.0)
+    record_time_s: float = _f(5.0, "rotation time during which collision energies are recorded (s)",
+                              0.0, 3600.0, True)
+    snapshot_interval_s: float = _f(0.5, "interval between particle snapshots (s)", 0.001, 100.0)
+    thermo_interval_s: float = _f(0.02, "interval between thermo lines (progress, speeds, torque) (s)",
+                                  1e-4, 10.0)
+    seed: int = _f(4242, "seed of particle insertion (-), a prime above 10000 is derived from it", 1, 2**31 - 1)
+
+
+@dataclass
+class Energy:
+    mode: str = _f("default", "collision energy extraction: 'default' (sampled, reconstructed), "
+                   "'reference' (every step, slow) or 'off'", choices=("default", "reference", "off"))
+    samples_per_contact: float = _f(6.0, "dump samples per shortest contact duration in default mode (-)",
+                                    1.0, 60.0)
+    wall_share_rock: float = _f(1.0, "fraction of rock-wall dissipation given to the rock (-): the liner "
+                                "does not break, so all of it", 0.0, 1.0)
+    ball_share_rock: float = _f(0.9, "fraction of ball-rock dissipation given to the rock (-), §3.3 "
+                                "(Cleary et al. 2018)", 0.0, 1.0)
+
+
+@dataclass
+class Run:
+    n_procs: int = _f(2, "MPI ranks (-)", 1, 4096)
+    launcher: str = _f("mpirun --allow-run-as-root -np {n}", "launcher prefix; {n} is replaced by n_procs "
+                       "(e.g. 'srun -n {n}', 'mpirun -np {n} --hostfile hosts')")
+    liggghts: str = _f("liggghts", "LIGGGHTS executable")
+    progress: bool = _f(True, "show a progress bar on stderr")
+
+
+@dataclass
+class MillConfig:
+    """One operating condition: mill, media, rock, contact law, packing, run control."""
+    name: str = _f("base", "name of the condition (letters, digits, '-', '_', '.')")
+    mill: Mill = field(default_factory=Mill)
+    balls: Balls = field(default_factory=Balls)
+    rock: Rock = field(default_factory=Rock)
+    contact: Contact = field(default_factory=Contact)
+    packing: Packing = field(default_factory=Packing)
+    sim: Simulation = field(default_factory=Simulation)
+    energy: Energy = field(default_factory=Energy)
+    run: Run = field(default_factory=Run)
+
+    def validate(self) -> "MillConfig":
+        validate(self)
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **sections) -> "MillConfig":
+        """Copy with sections or fields changed: cfg.replace(mill={'speed_fraction': 0.5})."""
+        d = self.to_dict()
+        for k, v in sections.items():
+            if isinstance(v, dict):
+                d[k].update(v)
+            else:
+                d[k] = v
+        return from_dict(d)
+
+
+SECTIONS = {f.name: f.type for f in fields(MillConfig) if f.name != "name"}
+_SECTION_CLASSES = {"mill": Mill, "balls": Balls, "rock": Rock, "contact": Contact, "packing": Packing,
+                    "sim": Simulation, "energy": Energy, "run": Run}
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+# Only these characters may reach a LIGGGHTS deck from a user string (paths, names, executables).
+_SAFE_TOKEN_RE = re.compile(r"^[A-Za-z0-9_./{}\-=:+,@%]+$")
+
+
+def _check_range(where: str, value, meta) -> None:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is None and hi is None:
+        return
+    bad = (lo is not None and (value <= lo if meta["lo_open"] else value < lo)) or \
+          (hi is not None and (value >= hi if meta["hi_open"] else value > hi))
+    if bad or (isinstance(value, float) and not math.isfinite(value)):
+        lb = "(" if meta["lo_open"] else "["
+        rb = ")" if meta["hi_open"] else "]"
+        rng = f"{lb}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{rb}"
+        raise ConfigError(f"{where} = {value!r} is out of range; allowed {rng}")
+
+
+def validate(cfg: MillConfig) -> None:
+    """Check every field's range and the cross-field rules; raise ConfigError naming the field."""
+    if not _NAME_RE.match(cfg.name):
+        raise ConfigError(f"name = {cfg.name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
+    for sname, cls in _SECTION_CLASSES.items():
+        sec = getattr(cfg, sname)
+        for f in fields(cls):
+            v = getattr(sec, f.name)
+            _check_range(f"{sname}.{f.name}", v, f.metadata)
+            ch = f.metadata.get("choices")
+            if ch and v not in ch:
+                raise ConfigError(f"{sname}.{f.name} = {v!r}; allowed: {', '.join(ch)}")
+    m, b, r = cfg.mill, cfg.balls, cfg.rock
+    R = m.diameter_mm / 2
+    if m.lifter_height_mm >= R:
+        raise ConfigError(f"mill.lifter_height_mm = {m.lifter_height_mm} must be below the mill radius "
+                          f"{R} mm; allowed [0, {R})")
+    if b.diameter_mm >= min(m.diameter_mm - 2 * m.lifter_height_mm, m.length_mm):
+        raise ConfigError(f"balls.diameter_mm = {b.diameter_mm} does not fit the mill; allowed "
+                          f"(1, {min(m.diameter_mm - 2 * m.lifter_height_mm, m.length_mm)})")
+    if r.top_size_mm >= b.diameter_mm:
+        raise ConfigError(f"rock.top_size_mm = {r.top_size_mm} must be smaller than the balls "
+                          f"(balls.diameter_mm = {b.diameter_mm}); allowed [0.1, {b.diameter_mm})")
+    if m.n_lifters * 2 * m.lifter_half_angle_deg >= 360:
+        raise ConfigError(f"mill.n_lifters = {m.n_lifters} lifters of base "
+                          f"2 x {m.lifter_half_angle_deg} deg overlap; allowed n_lifters < "
+                          f"{int(180 / m.lifter_half_angle_deg)}")
+    if "{n}" not in cfg.run.launcher and cfg.run.launcher.strip():
+        raise ConfigError(f"run.launcher = {cfg.run.launcher!r} must contain '{{n}}' for the rank count")
+    for key in ("launcher", "liggghts"):
+        for tok in getattr(cfg.run, key).split():
+            if not _SAFE_TOKEN_RE.match(tok):
+                raise ConfigError(f"run.{key} = {getattr(cfg.run, key)!r}: token {tok!r} has characters "
+                                  f"outside [A-Za-z0-9_./{{}}-=:+,@%]")
+    if not cfg.run.liggghts.strip():
+        raise ConfigError("run.liggghts is empty; allowed: an executable name or path")
+
+
+def _coerce(where: str, value, typ):
+    typ = {"float": float, "int": int, "str": str, "bool": bool}.get(typ, typ) if isinstance(typ, str) else typ
+    if typ is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ConfigError(f"{where} = {value!r}: expected true or false")
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise ConfigError(f"{where} = {value!r}: expected a number")
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError(f"{where} = {value!r}: expected a number") from None
+    if typ is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+        try:
+            fv = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where} = {value!r}: expected an integer") from None
+        if fv != int(fv):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+        return int(fv)
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: expected a string")
+        if any(c in value for c in "\n\r\0&;$`|<>\\\"'#"):
+            raise ConfigError(f"{where} = {value!r}: newlines, quotes, '#', '&', ';', '$', '`', '|', "
+                              f"'<', '>' and '\\' are not allowed")
+        return value
+    raise ConfigError(f"{where}: unsupported type {typ}")
+
+
+def from_dict(d: dict[str, Any]) -> MillConfig:
+    """Build and validate a MillConfig from nested dicts; unknown keys are errors."""
+    if not isinstance(d, dict):
+        raise ConfigError("configuration must be a table")
+    kwargs: dict[str, Any] = {}
+    for key, val in d.items():
+        if key == "name":
+            kwargs["name"] = _coerce("name", val, str)
+            continue
+        if key not in _SECTION_CLASSES:
+            raise ConfigError(f"unknown section [{key}]; allowed: name, {', '.join(_SECTION_CLASSES)}")
+        cls = _SECTION_CLASSES[key]
+        if not isinstance(val, dict):
+            raise ConfigError(f"[{key}] must be a table")
+        known = {f.name: f for f in fields(cls)}
+        sec = {}
+        for k, v in val.items():
+            if k not in known:
+                raise ConfigError(f"unknown key {key}.{k}; allowed: {', '.join(known)}")
+            sec[k] = _coerce(f"{key}.{k}", v, known[k].type)
+        kwargs[key] = cls(**sec)
+    cfg = MillConfig(**kwargs)
+    validate(cfg)
+    return cfg
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """'mill.speed_fraction=0.5' -> ('mill', 'speed_fraction', '0.5')."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    key, value = text.split("=", 1)
+    parts = key.strip().split(".")
+    if key.strip() == "name":
+        return "", "name", value.strip()
+    if len(parts) != 2:
+        raise ConfigError(f"--set {text!r}: expected section.key=value, e.g. mill.speed_fraction=0.5")
+    return parts[0], parts[1], value.strip()
+
+
+def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
+    d = copy.deepcopy(d)
+    for ov in overrides or []:
+        sec, key, value = parse_override(ov)
+        if sec == "":
+            d["name"] = value
+            continue
+        if sec not in _SECTION_CLASSES:
+            raise ConfigError(f"--set {ov!r}: unknown section {sec!r}; allowed: {', '.join(_SECTION_CLASSES)}")
+        known = {f.name for f in fields(_SECTION_CLASSES[sec])}
+        if key not in known:
+            raise ConfigError(f"--set {ov!r}: unknown key {sec}.{key}; allowed: {', '.join(sorted(known))}")
+        d.setdefault(sec, {})[key] = value
+    return d
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:
+    """Defaults, then the TOML file (if any), then `--set` overrides."""
+    d: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            d = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"configuration file {p} does not exist") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{p}: invalid TOML: {e}") from None
+    return from_dict(apply_overrides(d, overrides))
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v + '"'
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def dump_toml(cfg: MillConfig | None = None, comments: bool = True) -> str:
+    """A complete TOML text of cfg (defaults if None), each key commented with its meaning and range."""
+    cfg = cfg or MillConfig()
+    out = ["# pygrind operating condition (defaults: Lee 2022 thesis base case, Tables 3.1-3.2)",
+           f"name = {_toml_value(cfg.name)}", ""]
+    for sname, cls in _SECTION_CLASSES.items():
+        out.append(f"[{sname}]")
+        sec = getattr(cfg, sname)
+        for f in fields(cls):
+            if comments:
+                md = f.metadata
+                rng = ""
+                if md.get("lo") is not None or md.get("hi") is not None:
+                    lb = "(" if md["lo_open"] else "["
+                    rb = ")" if md["hi_open"] else "]"
+                    rng = f"  range {lb}{md['lo'] if md['lo'] is not None else '-inf'}, " \
+                          f"{md['hi'] if md['hi'] is not None else 'inf'}{rb}"
+                if md.get("choices"):
+                    rng = "  one of " + ", ".join(md["choices"])
+                out.append(f"# {md['doc']}{rng}")
+            out.append(f"{f.name} = {_toml_value(getattr(sec, f.name))}")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,187 @@
+"""`energy.h5`: per-particle collision-energy histories of one run (either engine).
+
+Layout (h5py; every dataset 1-D, one row per particle or per event)::
+
+    /particles/  id (int64), type (int32), kind (int8: 0 rock, 1 ball),
+                 size_class (int32: 0 = top size, -1 for balls), diameter_m, mass_kg
+    /events/     time-ordered by t_start_s; one row per (contact episode, receiving rock):
+                 particle_id (int64)      receiving rock
+                 partner_id (int64)       other particle, -1 for the drum wall
+                 partner_kind (int8)      0 rock, 1 ball, 2 wall
+                 t_start_s, t_end_s       contact start and end (simulation time)
+                 e_normal_J               normal damping work of the whole contact, Eq. (3.4)
+                 e_tangential_J           tangential dissipation (viscous + friction while sliding)
+                 share                    fraction of the contact's dissipation given to this rock
+                 energy_J                 share * (e_normal_J + e_tangential_J)
+                 energy_J_per_kg          energy_J / mass of the receiving rock
+                 v_impact_m_s             normal approach speed at contact start
+                 delta_max_m              peak normal overlap
+                 stabilized (bool)        t_start_s >= stabilization time (events before are kept)
+    attrs:       engine, mode, config_toml, units (JSON), t_stabilization_s, t_record_start_s,
+                 t_record_end_s, dt_s, sample_every_steps, n_frames, complete (bool),
+                 truncated_frames, notes
+
+Allocation (§3.3): rock-rock 50/50 (two rows), ball-rock `energy.ball_share_rock` (0.9) to the rock,
+rock-wall `energy.wall_share_rock` (1.0: the liner is not a breakable particle).
+
+Writes go to ``energy.h5.part`` and are renamed to ``energy.h5`` on close, so a reader never sees a
+half-written file; an interrupted run closes the partial file with ``complete = False``.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+import pandas as pd
+
+PARTICLE_COLUMNS: dict[str, str] = {
+    "id": "int64", "type": "int32", "kind": "int8", "size_class": "int32",
+    "diameter_m": "float64", "mass_kg": "float64",
+}
+EVENT_COLUMNS: dict[str, str] = {
+    "particle_id": "int64", "partner_id": "int64", "partner_kind": "int8",
+    "t_start_s": "float64", "t_end_s": "float64",
+    "e_normal_J": "float64", "e_tangential_J": "float64", "share": "float64",
+    "energy_J": "float64", "energy_J_per_kg": "float64",
+    "v_impact_m_s": "float64", "delta_max_m": "float64", "stabilized": "bool",
+}
+UNITS: dict[str, str] = {
+    "diameter_m": "m", "mass_kg": "kg", "t_start_s": "s", "t_end_s": "s", "e_normal_J": "J",
+    "e_tangential_J": "J", "energy_J": "J", "energy_J_per_kg": "J/kg", "v_impact_m_s": "m/s",
+    "delta_max_m": "m", "share": "-", "t_stabilization_s": "s", "dt_s": "s",
+}
+KIND_ROCK, KIND_BALL, KIND_WALL = 0, 1, 2
+ENERGY_FILE = "energy.h5"
+
+
+class EnergyDataError(RuntimeError):
+    """A run folder has no (complete) energy data."""
+
+
+class EnergyWriter:
+    """Streaming writer: append event batches, then close(complete=True) to publish energy.h5."""
+
+    def __init__(self, path: str | Path, particles: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
+                 chunk: int = 65536):
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.part.unlink(missing_ok=True)
+        self.f = h5py.File(self.part, "w")
+        g = self.f.create_group("particles")
+        n = None
+        for col, dt in PARTICLE_COLUMNS.items():
+            a = np.asarray(particles[col]).astype(dt)
+            n = len(a) if n is None else n
+            if len(a) != n:
+                raise ValueError(f"particles column {col} has {len(a)} rows, expected {n}")
+            g.create_dataset(col, data=a)
+        ev = self.f.create_group("events")
+        for col, dt in EVENT_COLUMNS.items():
+            ev.create_dataset(col, shape=(0,), maxshape=(None,), dtype=dt, chunks=(chunk,),
+                              compression="gzip", compression_opts=1, shuffle=True)
+        for k, v in attrs.items():
+            self.f.attrs[k] = v
+        self.f.attrs["units"] = json.dumps(UNITS)
+        self.f.attrs["complete"] = False
+        self.n_events = 0
+        self._closed = False
+
+    def append(self, events: Mapping[str, np.ndarray]) -> None:
+        """Append a batch (each column an array of equal length); batches must be time-ordered."""
+        n = len(events["particle_id"])
+        if n == 0:
+            return
+        ev = self.f["events"]
+        for col, dt in EVENT_COLUMNS.items():
+            a = np.asarray(events[col]).astype(dt)
+            if len(a) != n:
+                raise ValueError(f"event column {col} has {len(a)} rows, expected {n}")
+            ds = ev[col]
+            ds.resize((self.n_events + n,))
+            ds[self.n_events:] = a
+        self.n_events += n
+        self.f.flush()
+
+    def set_attrs(self, **attrs) -> None:
+        for k, v in attrs.items():
+            self.f.attrs[k] = v
+
+    def close(self, complete: bool = True, **attrs) -> Path:
+        """Write final attributes, close, and atomically rename .part -> energy.h5."""
+        if self._closed:
+            return self.path
+        self.set_attrs(complete=bool(complete), n_events=self.n_events, **attrs)
+        self.f.close()
+        os.replace(self.part, self.path)
+        self._closed = True
+        return self.path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(complete=exc_type is None)
+        return False
+
+
+@dataclass
+class EnergyData:
+    """What `load_energy` returns: particles and events as DataFrames, attrs as a dict."""
+    particles: pd.DataFrame
+    events: pd.DataFrame
+    attrs: dict[str, Any]
+    path: Path
+
+    @property
+    def record_duration_s(self) -> float:
+        return float(self.attrs["t_record_end_s"] - self.attrs["t_record_start_s"])
+
+    def recorded(self) -> pd.DataFrame:
+        """Events after stabilization only (the ones that count, §3.3)."""
+        return self.events[self.events["stabilized"].to_numpy()]
+
+    def rocks(self) -> pd.DataFrame:
+        return self.particles[self.particles["kind"] == KIND_ROCK]
+
+
+def sort_events(events: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Stable sort of an event batch by start time."""
+    order = np.argsort(events["t_start_s"], kind="stable")
+    return {k: np.asarray(v)[order] for k, v in events.items()}
+
+
+def write_energy(path: str | Path, particles: Mapping[str, np.ndarray], events: Mapping[str, np.ndarray],
+                 attrs: Mapping[str, Any]) -> Path:
+    """One-shot write (small runs, tests)."""
+    with EnergyWriter(path, particles, attrs) as w:
+        w.append(sort_events(dict(events)))
+    return Path(path)
+
+
+def energy_path(run_dir_or_file: str | Path) -> Path:
+    p = Path(run_dir_or_file)
+    return p / ENERGY_FILE if p.is_dir() else p
+
+
+def load_energy(run_dir_or_file: str | Path, require_complete: bool = False) -> EnergyData:
+    """Load energy.h5 of a run folder (or the file itself) as pandas DataFrames.
+
+    Raises EnergyDataError naming the path if the file is missing (e.g. the run was made with
+    `energy.mode = "off"`) or, with require_complete, if the run was interrupted.
+    """
+    p = energy_path(run_dir_or_file)
+    if not p.exists():
+        raise EnergyDataError(f"{p} does not exist: no collision-energy data in this run folder "
+                              f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
+    with h5py.File(p, "r") as f:
+        parts = pd.DataFrame({c: f["particles"][c][...] for c in PARTICLE_COLUMNS})
+        events = pd.DataFrame({c: f["events"][c][...] for c in EVENT_COLUMNS})
+        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+    if require_complete and not attrs.get("complete", False):
+        raise EnergyDataError(f"{p} is from an interrupted run (complete = False)")
+    return EnergyData(parts, events, attrs, p)
