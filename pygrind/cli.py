@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError
+    from .errors import UserError
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -40,10 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         print(f"pygrind: error: {e}", file=sys.stderr)
         return 1
-
-
-class UserError(RuntimeError):
-    """An error whose message is meant for the user (no traceback)."""
 
 
 if __name__ == "__main__":
