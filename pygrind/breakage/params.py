@@ -1,0 +1,106 @@
+"""Material-dependent breakage parameters (the DEM gives the machine-dependent energy histories).
+
+Interface units follow the thesis: sizes in mm, mass-specific energies in J/kg, the size-energy
+product xE0 in J*mm/kg.  A :class:`Material` is cheap to copy, so one set of DEM energy data can
+be analysed for any number of materials (§3.4.3: machine- and material-dependent factors apart).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import UserError
+
+STRENGTH_MODELS = ("constant", "size", "power")
+
+
+class BreakageParameterError(UserError, ValueError):
+    """An impossible breakage parameter; the message names it, its value and the allowed range."""
+
+
+def _require(name: str, value, ok: bool, allowed: str) -> None:
+    if not ok or (isinstance(value, float) and math.isnan(value)):
+        raise BreakageParameterError(f"{name} = {value!r} is impossible; allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Material:
+    """Breakage-probability, weakening and progeny parameters of one material.
+
+    xE0_Jmm_per_kg  size * threshold energy, constant over sizes (Eq. 2.32): E_0 = xE0 / x
+    strength        'constant': E_b = Eb_J_per_kg; 'size': Eq. (3.8) E_inf (1 + (x0f/x)^chi);
+                    'power': Eq. (3.7) p_E x^-q_E (x in mm)
+    gamma_D         Tavares-King damage accumulation constant of Eq. (3.10); None = no weakening
+    M               maximum t10 of Eq. (3.13), in (0, 1]; 0.5 is a generic value (not in the thesis)
+    p_fracture      breakage probability at which the fracture energy E_f of Eq. (3.10) is taken
+                    (99 %, §3.3.1): E_f = E_b ln(1 / (1 - p_fracture))
+    e_min_J_per_kg  events below this mass-specific energy are ignored (0.1 J/kg, §3.4.4): they
+                    matter only when E_0 is (or is weakened to) nearly zero
+    """
+    xE0_Jmm_per_kg: float = 2.0
+    strength: str = "constant"
+    Eb_J_per_kg: float = 8.1
+    Einf_J_per_kg: float = 2.0
+    x0f_mm: float = 50.0
+    chi: float = 0.6
+    pE: float = 8.1
+    qE: float = 0.0
+    gamma_D: float | None = None
+    M: float = 0.5
+    p_fracture: float = 0.99
+    e_min_J_per_kg: float = 0.1
+
+    def __post_init__(self):
+        validate_material(self)
+
+    def replace(self, **kw) -> "Material":
+        return dataclasses.replace(self, **kw)
+
+    @property
+    def weakening(self) -> bool:
+        return self.gamma_D is not None
+
+    def E0(self, x_mm) -> np.ndarray:
+        """Threshold energy E_0 = xE0 / x (J/kg), §3.4.1 / Eq. (2.32)."""
+        from .probability import threshold_energy
+        return threshold_energy(self.xE0_Jmm_per_kg, x_mm)
+
+    def Eb(self, x_mm) -> np.ndarray:
+        """Strength E_b (J/kg) at size x (mm) by the chosen model."""
+        from .probability import strength_power, strength_tavares
+        x = np.asarray(x_mm, float)
+        if self.strength == "constant":
+            return np.full(x.shape, self.Eb_J_per_kg)
+        if self.strength == "size":
+            return strength_tavares(x, self.Einf_J_per_kg, self.x0f_mm, self.chi)
+        return strength_power(x, self.pE, self.qE)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def validate_material(m: Material) -> None:
+    _require("xE0_Jmm_per_kg", m.xE0_Jmm_per_kg, m.xE0_Jmm_per_kg >= 0 and math.isfinite(m.xE0_Jmm_per_kg),
+             "[0, inf) J*mm/kg")
+    _require("strength", m.strength, m.strength in STRENGTH_MODELS, "one of " + ", ".join(STRENGTH_MODELS))
+    if m.strength == "constant":
+        _require("Eb_J_per_kg", m.Eb_J_per_kg, m.Eb_J_per_kg > 0 and math.isfinite(m.Eb_J_per_kg),
+                 "(0, inf) J/kg")
+    elif m.strength == "size":
+        _require("Einf_J_per_kg", m.Einf_J_per_kg, m.Einf_J_per_kg > 0 and math.isfinite(m.Einf_J_per_kg),
+                 "(0, inf) J/kg")
+        _require("x0f_mm", m.x0f_mm, m.x0f_mm >= 0 and math.isfinite(m.x0f_mm), "[0, inf) mm")
+        _require("chi", m.chi, math.isfinite(m.chi), "a finite number")
+    else:
+        _require("pE", m.pE, m.pE > 0 and math.isfinite(m.pE), "(0, inf) J/kg at x = 1 mm")
+        _require("qE", m.qE, math.isfinite(m.qE), "a finite number")
+    if m.gamma_D is not None:
+        _require("gamma_D", m.gamma_D, m.gamma_D > 0 and math.isfinite(m.gamma_D),
+                 "(0, inf), or None for no weakening")
+    _require("M", m.M, 0 < m.M <= 1, "(0, 1]")
+    _require("p_fracture", m.p_fracture, 0 < m.p_fracture < 1, "(0, 1)")
+    _require("e_min_J_per_kg", m.e_min_J_per_kg, m.e_min_J_per_kg >= 0 and math.isfinite(m.e_min_J_per_kg),
+             "[0, inf) J/kg")

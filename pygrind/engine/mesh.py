@@ -1,0 +1,199 @@
+"""Drum-and-lifter triangle mesh (trimesh), written as ASCII STL for `fix mesh/surface`.
+
+The mesh is the closed boundary of the free space inside the mill: the shell with its lifters
+(the cross-section of :mod:`pygrind.geometry` extruded along the axis y in [0, L]) and two end caps.
+Every triangle edge is at most `mill.mesh_max_edge_mm` long and no angle is tiny, so LIGGGHTS accepts
+the mesh without `curvature_tolerant` (see LIGGGHTS-NOTES: long thin strips are refused).
+Normals point into the free space (towards the particles).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..config import MillConfig
+from ..geometry import DrumGeometry
+
+
+def _stitch(inner_idx: np.ndarray, inner_ang: np.ndarray, outer_idx: np.ndarray, outer_ang: np.ndarray):
+    """Counter-clockwise triangles of the band between two closed rings sorted by increasing angle."""
+    tris = []
+    ni, no = len(inner_idx), len(outer_idx)
+    i = j = 0
+    ai = np.append(inner_ang, inner_ang[0] + 2 * math.pi)
+    ao = np.append(outer_ang, outer_ang[0] + 2 * math.pi)
+    while i < ni or j < no:
+        if j >= no or (i < ni and ai[i + 1] <= ao[j + 1]):
+            tris.append((inner_idx[i % ni], outer_idx[j % no], inner_idx[(i + 1) % ni]))
+            i += 1
+        else:
+            tris.append((inner_idx[i % ni], outer_idx[j % no], outer_idx[(j + 1) % no]))
+            j += 1
+    return tris
+
+
+def _stitch_open(lo: np.ndarray, hi: np.ndarray, ang_lo: np.ndarray, ang_hi: np.ndarray):
+    """Counter-clockwise triangles between two open polylines (indices, sorted by angle) that share
+    their end angles; `lo` is the inner polyline."""
+    tris = []
+    i = j = 0
+    while i < len(lo) - 1 or j < len(hi) - 1:
+        if j >= len(hi) - 1 or (i < len(lo) - 1 and ang_lo[i + 1] <= ang_hi[j + 1]):
+            tris.append((lo[i], hi[j], lo[i + 1]))
+            i += 1
+        else:
+            tris.append((lo[i], hi[j], hi[j + 1]))
+            j += 1
+    return tris
+
+
+def _disk(boundary: np.ndarray, h: float):
+    """Triangulate a near-circular star-shaped polygon (angles increasing) with concentric rings.
+
+    Returns (vertices_2d, triangles), boundary points first, counter-clockwise triangles.
+    """
+    r_in = np.hypot(boundary[:, 0], boundary[:, 1]).min()
+    ang_b = np.arctan2(boundary[:, 1], boundary[:, 0])
+    a0 = ang_b[0]
+    ang_b = a0 + np.mod(ang_b - a0, 2 * math.pi)
+    verts = [boundary]
+    n_r = max(1, math.ceil((r_in - 0.5 * h) / h))
+    radii = np.linspace(r_in - 0.5 * h, h, n_r) if r_in > 1.5 * h else np.array([])
+    offset = len(boundary)
+    prev_idx, prev_ang = np.arange(len(boundary)), ang_b
+    tris = []
+    for r in radii:
+        n = max(6, math.ceil(2 * math.pi * r / h))
+        a = a0 + 2 * math.pi * (np.arange(n) + 0.5) / n
+        idx = offset + np.arange(n)
+        verts.append(np.c_[r * np.cos(a), r * np.sin(a)])
+        tris += _stitch(idx, a, prev_idx, prev_ang)
+        prev_idx, prev_ang = idx, a
+        offset += n
+    centre = offset
+    verts.append(np.zeros((1, 2)))
+    n = len(prev_idx)
+    tris += [(centre, prev_idx[k], prev_idx[(k + 1) % n]) for k in range(n)]
+    return np.vstack(verts), np.array(tris)
+
+
+def _cap(g: DrumGeometry, sec: np.ndarray, h: float):
+    """End-cap triangulation matching the cross-section `sec` point for point.
+
+    Between lifters: layered bands from the lifter tops out to the shell, one layer per lifter-side
+    subdivision; inside the lifter tops: a concentric-ring disk. Returns (vertices_2d, triangles).
+    """
+    if g.n_lifters == 0 or g.lifter_height_m <= 0:
+        return _disk(sec, h)
+    polys = g.lifter_polygons()
+    R = g.radius_m
+    n_side = max(1, math.ceil(np.linalg.norm(polys[0, 1] - polys[0, 0]) / h))
+    verts: list[np.ndarray] = []
+    tris: list[tuple] = []
+    count = 0
+    inner_ring: list[np.ndarray] = []
+
+    def add(pts):
+        nonlocal count
+        verts.append(pts)
+        idx = count + np.arange(len(pts))
+        count += len(pts)
+        return idx
+
+    angles = g.lifter_angles()
+    for i in range(g.n_lifters):
+        k = (i + 1) % g.n_lifters
+        p, q = polys[i], polys[k]
+        layers, layer_ang = [], []
+        for j in range(n_side + 1):
+            left = p[2] + (j / n_side) * (p[3] - p[2])               # +s side of lifter i (top -> base)
+            right = q[0] + ((n_side - j) / n_side) * (q[1] - q[0])   # -s side of lifter k (top -> base)
+            al = math.atan2(left[1], left[0])
+            ar = math.atan2(right[1], right[0])
+            ar = al + (ar - al) % (2 * math.pi)
+            if j == n_side:
+                a0 = angles[i] + g.half_angle_rad
+                a1 = angles[k] - g.half_angle_rad + (2 * math.pi if k == 0 else 0)
+                n = max(1, math.ceil(R * (a1 - a0) / h))
+                a = a0 + (a1 - a0) * np.arange(1, n) / n
+                mid = np.c_[R * np.cos(a), R * np.sin(a)]
+            else:
+                r = 0.5 * (np.hypot(*left) + np.hypot(*right))
+                n = max(1, math.ceil(r * (ar - al) / h))
+                a = al + (ar - al) * np.arange(1, n) / n
+                mid = np.c_[r * np.cos(a), r * np.sin(a)]
+            pts = np.vstack([left, mid, right])
+            idx = add(pts)
+            layers.append(idx)
+            ang = np.arctan2(pts[:, 1], pts[:, 0])
+            layer_ang.append(al + np.mod(ang - al, 2 * math.pi))
+            if j == 0:
+                inner_ring.append(pts[:-1])  # top(+s) of lifter i and the layer-0 arc; top(-s) of k next
+        for j in range(n_side):
+            tris += _stitch_open(layers[j], layers[j + 1], layer_ang[j], layer_ang[j + 1])
+    # the disk inside the lifter tops: boundary = [top(-s) of lifter i, then ring piece i] for every i
+    ring = []
+    for i in range(g.n_lifters):
+        ring.append(polys[i][1][None, :])
+        ring.append(inner_ring[i])
+    ring = np.vstack(ring)
+    ang = np.unwrap(np.arctan2(ring[:, 1], ring[:, 0]))
+    ring = ring[np.argsort(np.mod(ang, 2 * math.pi), kind="stable")]
+    dv, dt = _disk(ring, h)
+    base = count
+    verts.append(dv)
+    tris = np.vstack([np.array(tris), dt + base])
+    return np.vstack(verts), tris
+
+
+def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
+    """Watertight drum with end caps and lifters; metres; normals into the free space."""
+    g = DrumGeometry.from_config(cfg)
+    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    sec = g.cross_section(h)                     # (M, 2) in x-z
+    M = len(sec)
+    nz = max(1, math.ceil(g.length_m / h))
+    ys = np.linspace(0.0, g.length_m, nz + 1)
+    # side vertices: ring k at y = ys[k]
+    side = np.array([[x, y, z] for y in ys for (x, z) in sec])
+    faces = []
+    for k in range(nz):
+        a, b = k * M, (k + 1) * M
+        for i in range(M):
+            i1 = (i + 1) % M
+            faces.append((a + i, b + i, a + i1))
+            faces.append((a + i1, b + i, b + i1))
+    faces = np.array(faces)
+    verts = [side]
+    nv = len(side)
+    cap2d, cap_t = _cap(g, sec, h)
+    for y, flip in ((0.0, False), (g.length_m, True)):
+        verts.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
+        faces = np.vstack([faces, (cap_t[:, ::-1] if flip else cap_t) + nv])
+        nv += len(cap2d)
+    # cap vertices that coincide with side vertices are merged here (same formulas, same points)
+    mesh = trimesh.Trimesh(np.vstack(verts), faces, process=True)
+    mesh.remove_unreferenced_vertices()
+    if not mesh.is_winding_consistent:
+        raise RuntimeError("drum mesh: inconsistent triangle winding (bug in mesh construction)")
+    # a closed surface with outward normals has positive volume; we want normals into the free space
+    if mesh.volume > 0:
+        mesh.invert()
+    return mesh
+
+
+def mesh_quality(mesh: trimesh.Trimesh) -> dict:
+    """Smallest angle (deg), longest edge (m), watertightness."""
+    ang = np.degrees(mesh.face_angles)
+    return {"min_angle_deg": float(ang.min()), "max_edge_m": float(mesh.edges_unique_length.max()),
+            "watertight": bool(mesh.is_watertight), "n_faces": int(len(mesh.faces))}
+
+
+def write_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
+    """ASCII STL (LIGGGHTS cannot read binary STL)."""
+    path = Path(path)
+    mesh.export(path, file_type="stl_ascii")
+    return path

@@ -1,0 +1,322 @@
+"""Size-only batch grinding kinetics (Lee 2022, §2.1.1.1-2.1.1.3).
+
+Units: this chapter of the thesis works in **mm and min**, and so does this module
+(sizes in mm, times in min, rates in 1/min).  Nothing is converted to SI here.
+
+Size classes
+------------
+``sieves_mm`` holds the *upper* sieve size of every class, strictly decreasing,
+``u_1 > u_2 > ... > u_n``.  Class ``i`` (0-based ``i-1`` in code) holds material in
+``(u_{i+1}, u_i]``; the last class ``n`` is the **sink**: everything below ``u_n``.
+The sink does not break (S_n = 0) but receives mass, so total mass is conserved.
+
+Conventions (the thesis does not state them; they follow Austin's usage):
+
+* S_i (Eq. 2.3) is evaluated at the class's upper sieve size ``u_i``.
+* B_{i,j} (Eq. 2.8) is the cumulative mass fraction of the primary fragments of class j
+  that is finer than the upper sieve of class i, with relative size
+  ``x_{i-1}/x_j`` read as ``u_i / u_{j+1}`` (``x_k`` is the *lower* sieve of class k),
+  so that B_{j+1,j} = 1: every primary fragment leaves its parent class.
+* b_{i,j} = B_{i,j} - B_{i+1,j} with B_{n+1,j} = 0 (the sink collects the rest).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import UserError
+
+SQRT2 = math.sqrt(2.0)
+X0_MM = 1.0  # reference size x_0 of Eq. (2.3), mm
+
+
+# --------------------------------------------------------------------------
+# Parameter dataclasses
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RateParams:
+    """Specific rate of breakage, Eq. (2.3): S = A (x/x0)^alpha / (1 + (x/mu)^Lambda).
+
+    A_per_min: rate of the 1 mm class (1/min); alpha (-); mu_mm: size (mm) where the
+    large-size correction halves S (None = no correction, Eq. 4.1); Lambda (-).
+    """
+    A_per_min: float
+    alpha: float
+    mu_mm: float | None = None
+    Lambda: float = 0.0
+
+    def __post_init__(self):
+        _check("rate.A_per_min", self.A_per_min, 0.0, None, lo_open=False)
+        _check("rate.alpha", self.alpha, -5.0, 10.0)
+        if self.mu_mm is not None:
+            _check("rate.mu_mm", self.mu_mm, 0.0, None, lo_open=True)
+            _check("rate.Lambda", self.Lambda, 0.0, 20.0)
+
+
+@dataclass(frozen=True)
+class BreakageParams:
+    """Cumulative primary breakage distribution, Eq. (2.8).
+
+    Phi: intercept (-, in [0, 1]); gamma: fines slope (> 0); beta: coarse slope (> 0).
+    """
+    Phi: float
+    gamma: float
+    beta: float
+
+    def __post_init__(self):
+        _check("breakage.Phi", self.Phi, 0.0, 1.0)
+        _check("breakage.gamma", self.gamma, 0.0, 20.0, lo_open=True)
+        _check("breakage.beta", self.beta, 0.0, 50.0, lo_open=True)
+
+
+def _check(name, value, lo=None, hi=None, lo_open=False, hi_open=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} = {value!r} is not a number") from None
+    bad = (not math.isfinite(v) or (lo is not None and (v < lo or (lo_open and v == lo)))
+           or (hi is not None and (v > hi or (hi_open and v == hi))))
+    if bad:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise UserError(f"{name} = {value!r} is outside the allowed range {lb}{lo_s}, {hi_s}{rb}")
+
+
+# --------------------------------------------------------------------------
+# Size grid
+# --------------------------------------------------------------------------
+
+def sqrt2_sieves(top_mm: float, n_classes: int) -> np.ndarray:
+    """Upper sieve sizes (mm) of ``n_classes`` sqrt(2)-spaced classes, the last being the sink."""
+    _check("sizes.top_mm", top_mm, 0.0, None, lo_open=True)
+    if int(n_classes) != n_classes or n_classes < 2:
+        raise UserError(f"sizes.n = {n_classes!r} must be an integer >= 2 (the last class is the sink)")
+    return float(top_mm) / SQRT2 ** np.arange(int(n_classes))
+
+
+def check_sieves(sieves_mm, name: str = "sizes.sieves_mm") -> np.ndarray:
+    """Validate upper sieve sizes: finite, positive, strictly decreasing, at least 2."""
+    x = np.asarray(sieves_mm, dtype=float)
+    if x.ndim != 1 or x.size < 2:
+        raise UserError(f"{name} must list at least 2 sieve sizes (mm), got {sieves_mm!r}")
+    if not np.all(np.isfinite(x)) or np.any(x <= 0):
+        raise UserError(f"{name} = {x.tolist()} must be finite and > 0 mm")
+    d = np.diff(x)
+    if np.any(d >= 0):
+        k = int(np.argmax(d >= 0))
+        raise UserError(f"{name}: size classes must be strictly decreasing, but entry {k + 1} "
+                        f"({x[k + 1]:g} mm) is not smaller than entry {k} ({x[k]:g} mm)")
+    return x
+
+
+def check_fractions(w, n: int, name: str = "feed.size_fractions", tol: float = 1e-6) -> np.ndarray:
+    """Validate a mass-fraction vector of length n: entries in [0, 1], sum 1 within ``tol``."""
+    w = np.asarray(w, dtype=float)
+    if w.shape != (n,):
+        raise UserError(f"{name} has {w.size} entries; {n} expected (one per class)")
+    if not np.all(np.isfinite(w)) or np.any(w < 0) or np.any(w > 1):
+        raise UserError(f"{name} = {w.tolist()}: every fraction must lie in [0, 1]")
+    s = float(w.sum())
+    if abs(s - 1.0) > tol:
+        raise UserError(f"{name} sums to {s:.9g}; fractions must sum to 1 within {tol:g}")
+    return w
+
+
+def class_mid_mm(sieves_mm) -> np.ndarray:
+    """Representative (geometric-mean) size of each class, mm; the sink is treated as one more
+    class of the same ratio as the last sieve interval."""
+    x = np.asarray(sieves_mm, float)
+    ratio = x[-2] / x[-1]
+    lower = np.append(x[1:], x[-1] / ratio)
+    return np.sqrt(x * lower)
+
+
+# --------------------------------------------------------------------------
+# Breakage functions
+# --------------------------------------------------------------------------
+
+def specific_rates(sieves_mm, rate: RateParams) -> np.ndarray:
+    """Eq. (2.3) [Eq. (4.1) when mu is None]: S_i (1/min) at the upper sieve of each class;
+    the sink class gets S = 0."""
+    x = np.asarray(sieves_mm, float)
+    s = rate.A_per_min * (x / X0_MM) ** rate.alpha
+    if rate.mu_mm is not None:
+        s = s / (1.0 + (x / rate.mu_mm) ** rate.Lambda)
+    s[-1] = 0.0
+    return s
+
+
+def cumulative_breakage(sieves_mm, brk: BreakageParams) -> np.ndarray:
+    """Eq. (2.8): matrix B[i, j] (0-based), cumulative fraction of primary progeny of class j
+    finer than the upper sieve of class i, for i > j (zero elsewhere); B[j+1, j] = 1."""
+    x = np.asarray(sieves_mm, float)
+    n = x.size
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    low = np.append(x[1:], np.nan)       # lower sieve of class j
+    with np.errstate(invalid="ignore"):
+        rel = x[i] / low[j]
+        B = brk.Phi * rel ** brk.gamma + (1.0 - brk.Phi) * rel ** brk.beta
+    return np.where(i > j, B, 0.0)
+
+
+def breakage_matrix(B: np.ndarray) -> np.ndarray:
+    """b[i, j] = B[i, j] - B[i+1, j] (Eq. 2.8 -> b_ij of Eq. 2.9); the sink takes B[n-1, j].
+    Each column j < n-1 sums to B[j+1, j] = 1 (mass conservation)."""
+    B = np.asarray(B, float)
+    Bn = np.vstack([B[1:], np.zeros((1, B.shape[1]))])
+    b = B - Bn
+    n = B.shape[0]
+    return np.where(np.tri(n, k=-1, dtype=bool), b, 0.0)
+
+
+def rate_matrix(S: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Matrix M of the batch equation (2.9), dw/dt = M w: M = b diag(S) - diag(S)."""
+    S = np.asarray(S, float)
+    return b * S[None, :] - np.diag(S)
+
+
+# --------------------------------------------------------------------------
+# Solutions of Eq. (2.9)
+# --------------------------------------------------------------------------
+
+def reid_coefficients(S: np.ndarray, b: np.ndarray, w0: np.ndarray) -> np.ndarray:
+    """Eq. (2.11): Reid coefficients a[i, j], computed top size first.  Requires distinct S."""
+    S = np.asarray(S, float)
+    n = S.size
+    a = np.zeros((n, n))
+    a[0, 0] = w0[0]
+    for i in range(1, n):
+        # a_ij = 1/(S_i - S_j) * sum_{k=j}^{i-1} S_k b_ik a_kj   (j < i)
+        contrib = (S[:i] * b[i, :i]) @ a[:i, :i]          # sum over k of S_k b_ik a_kj, shape (i,)
+        a[i, :i] = contrib / (S[i] - S[:i])
+        a[i, i] = w0[i] - a[i, :i].sum()
+    return a
+
+
+def _min_rel_gap(S: np.ndarray) -> float:
+    s = np.sort(np.asarray(S, float))
+    scale = max(float(np.max(np.abs(s))), 1e-300)
+    return float(np.min(np.diff(s))) / scale if s.size > 1 else np.inf
+
+
+# relative gap below which the Reid coefficients lose too many digits to cancellation
+REID_MIN_REL_GAP = 1e-3
+# largest tolerated rounding-error estimate of the Reid sum before falling back to expm
+REID_MAX_ERR = 1e-12
+
+
+def solve_batch(S, b, w0, times_min, method: str = "auto") -> np.ndarray:
+    """Solve Eq. (2.9) for mass fractions w[t, i] at ``times_min``.
+
+    method: "reid" (Eqs. 2.10-2.11), "expm" (scipy matrix exponential) or "auto":
+    Reid unless two S values are equal or nearly equal (relative gap < REID_MIN_REL_GAP),
+    where Eq. (2.11) divides by zero, or unless the Reid coefficients are so large that
+    the sum (2.10) cancels catastrophically (eps * max_i sum_j |a_ij| > REID_MAX_ERR);
+    then the matrix exponential is used.
+    """
+    S = np.asarray(S, float)
+    w0 = np.asarray(w0, float)
+    t = np.atleast_1d(np.asarray(times_min, float))
+    if np.any(t < 0) or not np.all(np.isfinite(t)):
+        raise UserError(f"times_min = {t.tolist()} must be finite and >= 0")
+    if method == "auto":
+        method = "expm"
+        if _min_rel_gap(S) >= REID_MIN_REL_GAP:
+            a = reid_coefficients(S, b, w0)
+            # rounding error of sum_j a_ij exp(-S_j t) is about eps * sum_j |a_ij|
+            if np.all(np.isfinite(a)) and np.finfo(float).eps * np.abs(a).sum(1).max() < REID_MAX_ERR:
+                return np.exp(-np.outer(t, S)) @ a.T      # Eq. (2.10)
+    if method == "reid":
+        a = reid_coefficients(S, b, w0)
+        return np.exp(-np.outer(t, S)) @ a.T          # Eq. (2.10): w_i = sum_j a_ij exp(-S_j t)
+    if method == "expm":
+        return propagate_expm(rate_matrix(S, b), w0, t)
+    raise UserError(f"method = {method!r}; allowed: 'auto', 'reid', 'expm'")
+
+
+def propagate_expm(M: np.ndarray, w0: np.ndarray, times_min) -> np.ndarray:
+    """w(t) = expm(M t) w0 for each time; consecutive equal steps reuse one exponential
+    (a uniform time grid costs one expm).  Returns w[t, :]."""
+    t = np.atleast_1d(np.asarray(times_min, float))
+    order = np.argsort(t, kind="stable")
+    out = np.empty((t.size, w0.size))
+    cache: dict[float, np.ndarray] = {}
+    w = np.asarray(w0, float).copy()
+    t_prev = 0.0
+    for idx in order:
+        dt = float(t[idx]) - t_prev
+        if dt > 0:
+            key = round(dt, 12)
+            E = cache.get(key)
+            if E is None:
+                E = scipy.linalg.expm(M * dt)
+                cache[key] = E
+            w = E @ w
+        out[idx] = w
+        t_prev = float(t[idx])
+    return out
+
+
+# --------------------------------------------------------------------------
+# Size distribution summaries
+# --------------------------------------------------------------------------
+
+def cumulative_passing(w: np.ndarray) -> np.ndarray:
+    """Cumulative fraction finer than each class's upper sieve: P_i = sum_{k>=i} w_k
+    (works on the last axis)."""
+    w = np.asarray(w, float)
+    return np.flip(np.cumsum(np.flip(w, -1), -1), -1)
+
+
+def passing_size(sieves_mm, w, fraction: float = 0.8) -> np.ndarray:
+    """Size (mm) at which the cumulative passing equals ``fraction`` (P80 for 0.8), by linear
+    interpolation of passing against log size between sieves.  NaN if below the sink's sieve."""
+    _check("fraction", fraction, 0.0, 1.0, True, True)
+    x = np.asarray(sieves_mm, float)
+    P = cumulative_passing(w)
+    P = np.atleast_2d(P)
+    out = np.full(P.shape[0], np.nan)
+    lx = np.log(x)
+    for r, p in enumerate(P):
+        # p decreases with index (finer sieves); find k with p[k] >= f > p[k+1]
+        above = np.nonzero(p >= fraction)[0]
+        if above.size == 0:
+            continue
+        k = int(above.max())
+        if k == x.size - 1:
+            continue  # the fraction is reached only inside the sink
+        p1, p2 = p[k], p[k + 1]
+        frac = (p1 - fraction) / (p1 - p2) if p1 > p2 else 0.0
+        out[r] = math.exp(lx[k] + frac * (lx[k + 1] - lx[k]))
+    return out if np.ndim(w) > 1 else out[0]
+
+
+# --------------------------------------------------------------------------
+# BII method, Eqs. (2.4)-(2.7)
+# --------------------------------------------------------------------------
+
+def bii_estimate(w_initial, w_t) -> np.ndarray:
+    """Eq. (2.7): estimate B_{i,1} (i = 2..n, 0-based rows 1..n-1) from a single-fraction test.
+
+    w_initial, w_t: mass fractions per class at time 0 and after a short grinding time.
+    P_i is the fraction finer than the upper sieve of class i.  Returns B[1:], with
+    B_{2,1} = 1 by construction.  Exact when S_j B_{i,j} depends on i only (the
+    compensation condition of Austin and Luckie).
+    """
+    P0 = cumulative_passing(np.asarray(w_initial, float))
+    Pt = cumulative_passing(np.asarray(w_t, float))
+    if P0.shape != Pt.shape:
+        raise UserError("bii_estimate: the two size distributions have different lengths")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        num = np.log((1.0 - P0[1:]) / (1.0 - Pt[1:]))
+    den = num[0]
+    if not den > 0:
+        raise UserError("bii_estimate: the top class did not break (P_2 unchanged); "
+                        "use a longer grinding time or check the data")
+    return num / den
