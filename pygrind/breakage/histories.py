@@ -1,0 +1,121 @@
+"""Per-rock collision histories from energy.h5, arranged for vectorised breakage analysis.
+
+Only stabilised events (§3.3: energies count from 5 s on) received by rocks inside the recording
+window [t_record_start_s, t_record_end_s) are kept; events are sorted by (rock, time).  Rocks with no
+event are kept too (they survive with probability 1).
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..energy.store import KIND_ROCK, EnergyData, EnergyDataError, load_energy
+from ..errors import UserError
+
+
+@dataclass
+class Histories:
+    particle_id: np.ndarray       # (n_rocks,) int64
+    diameter_mm: np.ndarray       # (n_rocks,)
+    mass_kg: np.ndarray           # (n_rocks,)
+    size_class: np.ndarray        # (n_rocks,) 0 = top size
+    top_size_mm: float            # upper sieve of class 0 (config rock.top_size_mm, else largest rock)
+    T_rec_s: float                # observation window length
+    ev_rock: np.ndarray           # (n_events,) index into the rock arrays, sorted by (rock, time)
+    ev_tau_s: np.ndarray          # (n_events,) time since the window start
+    ev_E: np.ndarray              # (n_events,) mass-specific energy received (J/kg)
+    source: str = ""
+
+    @property
+    def n_rocks(self) -> int:
+        return len(self.particle_id)
+
+    @property
+    def n_events(self) -> int:
+        return len(self.ev_E)
+
+    def classes(self) -> np.ndarray:
+        return np.unique(self.size_class)
+
+    def class_size_mm(self, c) -> np.ndarray:
+        """Upper sieve size of sqrt(2) class c: top / sqrt(2)^c (mm)."""
+        return self.top_size_mm * 2.0 ** (-0.5 * np.asarray(c, float))
+
+    def sizes_mm(self, basis: str = "particle") -> np.ndarray:
+        """Size x used in E_0 = xE0/x and E_b(x): each rock's diameter, or its class's upper sieve."""
+        if basis == "particle":
+            return self.diameter_mm
+        if basis == "class":
+            return self.class_size_mm(self.size_class)
+        raise UserError(f"size_basis = {basis!r}; allowed 'particle', 'class'")
+
+    def select(self, rocks: np.ndarray) -> "Histories":
+        """Sub-history of the given rock indices (e.g. one size class)."""
+        rocks = np.asarray(rocks, int)
+        new = -np.ones(self.n_rocks, int)
+        new[rocks] = np.arange(len(rocks))
+        keep = new[self.ev_rock] >= 0
+        er = new[self.ev_rock[keep]]
+        order = np.lexsort((self.ev_tau_s[keep], er))
+        return Histories(self.particle_id[rocks], self.diameter_mm[rocks], self.mass_kg[rocks],
+                         self.size_class[rocks], self.top_size_mm, self.T_rec_s, er[order],
+                         self.ev_tau_s[keep][order], self.ev_E[keep][order], self.source)
+
+    def of_class(self, c: int) -> "Histories":
+        idx = np.flatnonzero(self.size_class == c)
+        if len(idx) == 0:
+            raise UserError(f"size class {c} has no rocks in {self.source or 'the data'}; "
+                            f"classes present: {self.classes().tolist()}")
+        return self.select(idx)
+
+    def offsets(self) -> np.ndarray:
+        """Start of each rock's events in ev_* (length n_rocks + 1)."""
+        return np.concatenate(([0], np.cumsum(np.bincount(self.ev_rock, minlength=self.n_rocks))))
+
+
+def _top_size_mm(attrs: dict, rock_d_mm: np.ndarray) -> float:
+    try:
+        cfg = tomllib.loads(attrs.get("config_toml", "") or "")
+        return float(cfg["rock"]["top_size_mm"])
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+        return float(rock_d_mm.max()) if len(rock_d_mm) else float("nan")
+
+
+def histories_from_energy(data: EnergyData) -> Histories:
+    parts = data.particles
+    rocks = parts[parts["kind"].to_numpy() == KIND_ROCK]
+    if len(rocks) == 0:
+        raise UserError(f"{data.path}: no rock particles in /particles")
+    pid = rocks["id"].to_numpy(np.int64)
+    d_mm = rocks["diameter_m"].to_numpy(float) * 1e3
+    t0 = float(data.attrs["t_record_start_s"])
+    t1 = float(data.attrs["t_record_end_s"])
+    T = t1 - t0
+    if not T > 0:
+        raise UserError(f"{data.path}: recording window t_record_end_s - t_record_start_s = {T} s; "
+                              f"allowed (0, inf)")
+    ev = data.recorded()
+    t = ev["t_start_s"].to_numpy(float)
+    e = ev["energy_J_per_kg"].to_numpy(float)
+    order_ids = np.argsort(pid)
+    pos = np.searchsorted(pid[order_ids], ev["particle_id"].to_numpy(np.int64))
+    pos = np.clip(pos, 0, len(pid) - 1)
+    is_rock = pid[order_ids][pos] == ev["particle_id"].to_numpy(np.int64)
+    keep = is_rock & (t >= t0) & (t < t1) & np.isfinite(e) & (e > 0)
+    er = order_ids[pos[keep]]
+    tau = t[keep] - t0
+    order = np.lexsort((tau, er))
+    return Histories(pid, d_mm, rocks["mass_kg"].to_numpy(float), rocks["size_class"].to_numpy(int),
+                     _top_size_mm(data.attrs, d_mm), T, er[order], tau[order], e[keep][order],
+                     str(data.path))
+
+
+def load_histories(run_dir: str | Path) -> Histories:
+    """Histories of a run folder (or energy.h5 path); EnergyDataError (a UserError) if none."""
+    try:
+        return histories_from_energy(load_energy(run_dir))
+    except EnergyDataError as e:
+        raise UserError(str(e)) from None

@@ -1,0 +1,144 @@
+"""Progeny sizes of a broken rock (Lee 2022, §3.3.2): t10 (Eq. 3.13), t_n family, class fractions.
+
+* t10 = M (1 - exp(-(E_k - E_0,n) / E_b,n)), Eq. (3.13).  The thesis prints the exponent without the
+  minus sign, which would make t10 negative and falling with energy; the Eq. (2.35) form it derives
+  from (and Eq. 3.5) has the minus sign, so t10 rises from 0 to M with energy.
+* t_n (fraction passing x_parent / n) from t10 by one of two one-parameter-per-n families:
+  - 'rosin_rammler': truncated Rosin-Rammler form t_n = 1 - (1 - t10)^((9/(n-1))^lam); it is exact
+    at n = 10 and has t_n(t10 = 0) = 0, t_n(1) = 1.  Default lam = 0.62 (our choice, not the thesis's:
+    gives t2 ~ 0.58, t4 ~ 0.36, t25 ~ 0.11, t75 ~ 0.06 at t10 = 0.2, the usual Narayanan-Whiten shape).
+  - 'beta': King's incomplete-beta form t_n = I_{t10}(a_n, b_n) (regularised incomplete beta,
+    scipy.special.betainc), two parameters per n.  Since I_t(1, b) = 1 - (1 - t)^b, a_n = 1 and
+    b_n = (9/(n-1))^lam reproduces the Rosin-Rammler family exactly; that is the default (so both
+    families agree out of the box, a tested identity).  Pass fitted (a_n, b_n) of a material to use
+    the extra freedom.
+* conversion to mass fractions on sqrt(2) classes: a monotone (PCHIP) spline of the cumulative passing
+  through (x_parent / n, t_n) in log size, evaluated at the sieve sizes of the classes below the parent;
+  nothing stays in the parent's class (the passing fractions are renormalised by the value at the
+  parent class's lower sieve, as for B_{i,j} with B_{j+1,j} = 1), and the finest rock class ends at
+  x_min = 1.72 mm (§3.3.2): everything finer is lumped into it (or returned apart).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+from scipy.special import betainc
+
+from .params import BreakageParameterError
+
+TN_SIZES = (2.0, 4.0, 10.0, 25.0, 50.0, 75.0)
+RR_LAMBDA = 0.62
+# (a_n, b_n) of King's incomplete-beta t_n family; default = the RR family (a_n = 1), see docstring.
+BETA_PARAMS: dict[float, tuple[float, float]] = {n: (1.0, (9.0 / (n - 1.0)) ** RR_LAMBDA) for n in TN_SIZES}
+X_MIN_MM = 1.72
+
+
+def t10_from_energy(E_J_per_kg, E0_J_per_kg, Eb_J_per_kg, M: float) -> np.ndarray:
+    """Eq. (3.13) with the sign of Eq. (2.35): t10 = M (1 - exp(-(E_k - E_0,n)/E_b,n)), zero below E_0."""
+    from .probability import breakage_probability
+    if not 0 < M <= 1:
+        raise BreakageParameterError(f"M = {M!r}; allowed (0, 1]")
+    return M * breakage_probability(E_J_per_kg, E0_J_per_kg, Eb_J_per_kg)
+
+
+def _check_t10(t10) -> np.ndarray:
+    t = np.asarray(t10, float)
+    if np.any((t < 0) | (t > 1)) or np.any(np.isnan(t)):
+        raise BreakageParameterError(f"t10 has a value outside [0, 1] (min {t.min()}, max {t.max()}); "
+                                     f"allowed [0, 1]")
+    return t
+
+
+def tn_rosin_rammler(t10, n, lam: float = RR_LAMBDA) -> np.ndarray:
+    """Truncated Rosin-Rammler t_n family: t_n = 1 - (1 - t10)^((9/(n-1))^lam), n > 1."""
+    t = _check_t10(t10)
+    n = np.asarray(n, float)
+    if np.any(n <= 1):
+        raise BreakageParameterError(f"n = {n!r}; allowed (1, inf)")
+    if not lam > 0:
+        raise BreakageParameterError(f"lam = {lam!r}; allowed (0, inf)")
+    return -np.expm1((9.0 / (n - 1.0)) ** lam * np.log1p(-np.minimum(t, 1.0 - 1e-300)))
+
+
+def tn_beta(t10, n, params: dict[float, tuple[float, float]] | None = None) -> np.ndarray:
+    """King's incomplete-beta t_n family: t_n = I_{t10}(a_n, b_n); n must be a key of params."""
+    t = _check_t10(t10)
+    params = BETA_PARAMS if params is None else params
+    if float(n) not in params:
+        raise BreakageParameterError(f"n = {n!r} has no beta parameters; allowed {sorted(params)}")
+    a, b = params[float(n)]
+    return betainc(a, b, t)
+
+
+def tn_family(t10, family: str = "rosin_rammler", ns=TN_SIZES, **kw) -> np.ndarray:
+    """t_n for each n in ns (last axis), by family 'rosin_rammler' or 'beta'."""
+    if family == "rosin_rammler":
+        return np.stack([tn_rosin_rammler(t10, n, **kw) for n in ns], axis=-1)
+    if family == "beta":
+        return np.stack([tn_beta(t10, n, **kw) for n in ns], axis=-1)
+    raise BreakageParameterError(f"family = {family!r}; allowed 'rosin_rammler', 'beta'")
+
+
+def sqrt2_sieves_mm(top_mm: float, x_min_mm: float = X_MIN_MM) -> np.ndarray:
+    """Upper sieve sizes of sqrt(2) classes top, top/sqrt2, ... while above x_min, then x_min itself.
+
+    Class c holds sizes in (sieve[c+1], sieve[c]]; the last entry is the lower end of the finest class.
+    """
+    if not top_mm > x_min_mm > 0:
+        raise BreakageParameterError(f"top_mm = {top_mm!r} must exceed x_min_mm = {x_min_mm!r} > 0")
+    k = int(np.floor(np.log(top_mm / x_min_mm) / np.log(np.sqrt(2.0)) + 1e-9))
+    s = top_mm * 2.0 ** (-0.5 * np.arange(k + 1))
+    if s[-1] > x_min_mm * (1 + 1e-9):
+        s = np.append(s, x_min_mm)
+    return s
+
+
+def passing_spline(t10: float, parent_mm: float, family: str = "rosin_rammler", **kw) -> PchipInterpolator:
+    """Monotone spline of the progeny's cumulative passing vs ln(size) through (x/n, t_n) and (x, 1)."""
+    tn = tn_family(float(t10), family, **kw)
+    ns = np.asarray(TN_SIZES)
+    x = np.concatenate(([parent_mm], parent_mm / ns))[::-1]
+    y = np.concatenate(([1.0], tn))[::-1]
+    y = np.maximum.accumulate(y)
+    return PchipInterpolator(np.log(x), y, extrapolate=True)
+
+
+@dataclass
+class ProgenyFractions:
+    """Mass fractions of the progeny of one breakage on the classes below the parent's."""
+    classes: np.ndarray            # class indices parent+1 .. last rock class
+    fractions: np.ndarray          # mass fraction per class (fines lumped into the last if lump_fines)
+    fines: float                   # fraction finer than x_min (0 if lumped)
+    sieves_mm: np.ndarray = field(repr=False, default=None)
+
+
+def progeny_mass_fractions(t10: float, parent_class: int, top_mm: float, parent_mm: float | None = None,
+                           family: str = "rosin_rammler", x_min_mm: float = X_MIN_MM,
+                           lump_fines: bool = True, **kw) -> ProgenyFractions:
+    """Progeny of a rock of class parent_class (sqrt(2) classes from top_mm, finest ending at x_min).
+
+    parent_mm is the size the t_n are relative to (default: the parent class's upper sieve).
+    No progeny stays in the parent's class; fractions sum to 1 (with fines if not lumped).
+    """
+    sieves = sqrt2_sieves_mm(top_mm, x_min_mm)
+    n_classes = len(sieves) - 1
+    if not 0 <= parent_class < n_classes - 1:
+        raise BreakageParameterError(f"parent_class = {parent_class!r}; allowed [0, {n_classes - 2}] "
+                                     f"(the finest class {n_classes - 1} ends at x_min = {x_min_mm} mm)")
+    t10 = float(_check_t10(t10))
+    if t10 <= 0:
+        raise BreakageParameterError("t10 = 0: an unbroken particle has no progeny; allowed (0, 1]")
+    parent_mm = sieves[parent_class] if parent_mm is None else float(parent_mm)
+    P = passing_spline(t10, parent_mm, family, **kw)
+    lower = sieves[parent_class + 1:]                     # sieves from the parent's lower edge down
+    cum = np.clip(P(np.log(lower)), 0.0, 1.0)
+    cum = np.minimum.accumulate(cum)
+    cum = cum / cum[0]                                    # nothing stays in the parent class
+    frac = -np.diff(cum)                                  # classes parent+1 .. last
+    fines = float(cum[-1])
+    if lump_fines:
+        frac[-1] += fines
+        fines = 0.0
+    return ProgenyFractions(np.arange(parent_class + 1, n_classes), frac, fines, sieves)
