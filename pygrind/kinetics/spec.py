@@ -1,0 +1,254 @@
+"""TOML specs of the ``kinetics`` and ``liberate`` commands.
+
+Interface units are the thesis's Chapter-4 units: sizes in mm (``*_mm``) or micrometres
+(``*_um``, converted to mm), times in min, rates in 1/min.  See ``examples/*.toml``.
+
+kinetics spec::
+
+    [sizes]     top_mm = 0.59, n = 13          # sqrt(2) classes incl. the sink; or sieves_mm = [...]
+    [rate]      A_per_min, alpha, mu_mm (opt.), Lambda (opt.)          # Eq. (2.3)
+    [breakage]  Phi, gamma, beta                                        # Eq. (2.8)
+    [feed]      size_fractions = [...]          # default: everything in class 1
+    [time]      times_min = [...]               # or t_end_min + dt_min
+    [fit]       data_csv = "file.csv", fit_mu = false   # optional: BII + least squares
+
+liberate spec::
+
+    [sizes]     as above
+    [[breakage.samples]]  name, grade, A_per_min, alpha, Phi, gamma, beta   # Tables 4.3-4.4
+    [breakage]  mu_mm, Lambda (optional)
+    [liberation] delta0, eta, D_lib_um = [...] (or D_lib_mm), weights (opt.)
+                 or grain_size_um = [...], grain_passing = [...]  (Table 4.5 method)
+    [feed]      size_fractions, grade, grade_model = "crushed" | "narrow" | "explicit",
+                parent_size_mm (crushed), grade_fractions (explicit)
+    [time]      t_end_min, dt_min               # or times_min
+    [target]    liberation = 0.8, t_max_min = 256, passing = 0.8
+    [fit]       grade_csv = "file.csv"          # optional: fit delta0, eta
+
+Both accept an informational ``[mill]`` table (e.g. Table 4.2), copied to the outputs, and
+``title`` / ``note`` strings.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import UserError
+from .model import (BreakageParams, RateParams, check_fractions, check_sieves, sqrt2_sieves)
+
+
+def read_toml(path) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"spec file {p} does not exist")
+    try:
+        with open(p, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{p}: not valid TOML: {e}") from None
+
+
+def _section(d: dict, name: str, allowed: set[str], required: bool = True) -> dict:
+    if name not in d:
+        if required:
+            raise UserError(f"spec: section [{name}] is missing")
+        return {}
+    sec = d[name]
+    if not isinstance(sec, dict):
+        raise UserError(f"spec: [{name}] must be a table")
+    unknown = set(sec) - allowed
+    if unknown:
+        raise UserError(f"spec: unknown key(s) {sorted(unknown)} in [{name}]; allowed: {sorted(allowed)}")
+    return sec
+
+
+def _need(sec: dict, sec_name: str, key: str) -> Any:
+    if key not in sec:
+        raise UserError(f"spec: [{sec_name}] {key} is required")
+    return sec[key]
+
+
+def _check_top(d: dict, allowed: set[str]):
+    unknown = set(d) - allowed
+    if unknown:
+        raise UserError(f"spec: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+
+
+def parse_sizes(d: dict) -> np.ndarray:
+    sec = _section(d, "sizes", {"top_mm", "n", "sieves_mm"})
+    if "sieves_mm" in sec:
+        if "top_mm" in sec or "n" in sec:
+            raise UserError("spec: [sizes] give either sieves_mm or top_mm + n, not both")
+        return check_sieves(sec["sieves_mm"], "sizes.sieves_mm")
+    return sqrt2_sieves(_need(sec, "sizes", "top_mm"), _need(sec, "sizes", "n"))
+
+
+def parse_times(d: dict, default_end: float = 64.0) -> np.ndarray:
+    sec = _section(d, "time", {"times_min", "t_end_min", "dt_min"}, required=False)
+    if "times_min" in sec:
+        t = np.asarray(sec["times_min"], float)
+        if t.ndim != 1 or t.size == 0 or np.any(~np.isfinite(t)) or np.any(t < 0):
+            raise UserError(f"spec: time.times_min = {sec['times_min']!r} must be times >= 0 (min)")
+        if np.any(np.diff(t) <= 0):
+            raise UserError("spec: time.times_min must be strictly increasing")
+        return t
+    end = float(sec.get("t_end_min", default_end))
+    dt = float(sec.get("dt_min", 1.0))
+    if not (end > 0 and dt > 0 and dt <= end):
+        raise UserError(f"spec: time.t_end_min = {end:g} and dt_min = {dt:g} must satisfy 0 < dt <= t_end")
+    return np.arange(0.0, end + 0.5 * dt, dt)
+
+
+def parse_size_feed(sec: dict, n: int) -> np.ndarray:
+    if "size_fractions" in sec:
+        return check_fractions(sec["size_fractions"], n, "feed.size_fractions")
+    w = np.zeros(n)
+    w[0] = 1.0
+    return w
+
+
+@dataclass
+class KineticsSpec:
+    sieves_mm: np.ndarray
+    rate: RateParams
+    breakage: BreakageParams
+    feed: np.ndarray
+    times_min: np.ndarray
+    data_csv: Path | None = None
+    fit_mu: bool = False
+
+
+def load_kinetics_spec(path) -> KineticsSpec:
+    d = read_toml(path)
+    _check_top(d, {"sizes", "rate", "breakage", "feed", "time", "fit", "title", "note", "mill"})
+    x = parse_sizes(d)
+    r = _section(d, "rate", {"A_per_min", "alpha", "mu_mm", "Lambda"})
+    rate = RateParams(_need(r, "rate", "A_per_min"), _need(r, "rate", "alpha"),
+                      r.get("mu_mm"), r.get("Lambda", 0.0))
+    b = _section(d, "breakage", {"Phi", "gamma", "beta"})
+    brk = BreakageParams(_need(b, "breakage", "Phi"), _need(b, "breakage", "gamma"),
+                         _need(b, "breakage", "beta"))
+    feed = parse_size_feed(_section(d, "feed", {"size_fractions"}, required=False), x.size)
+    t = parse_times(d, 16.0)
+    f = _section(d, "fit", {"data_csv", "fit_mu"}, required=False)
+    csv = (Path(path).parent / f["data_csv"]) if "data_csv" in f else None
+    return KineticsSpec(x, rate, brk, feed, t, csv, bool(f.get("fit_mu", False)))
+
+
+def load_size_data(csv_path, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Measured batch data: CSV with a header, column time_min then one mass fraction per class
+    (n columns, class 1 first).  Returns times and w[t, i]."""
+    p = Path(csv_path)
+    if not p.is_file():
+        raise UserError(f"fit.data_csv: {p} does not exist")
+    arr = np.genfromtxt(p, delimiter=",", names=True)
+    cols = arr.dtype.names
+    if cols is None or cols[0] != "time_min" or len(cols) != n + 1:
+        raise UserError(f"{p}: expected columns time_min + {n} mass fractions, got {cols}")
+    a = np.array([arr[c] for c in cols]).T.reshape(-1, n + 1)
+    for row in a:
+        check_fractions(row[1:], n, f"{p.name} at t = {row[0]:g} min")
+    return a[:, 0], a[:, 1:]
+
+
+# --------------------------------------------------------------------------
+# liberate
+# --------------------------------------------------------------------------
+
+@dataclass
+class LiberateSpec:
+    sieves_mm: np.ndarray
+    law: Any                  # GradeLaw
+    texture: Any              # Texture
+    size_feed: np.ndarray
+    feed_grade: float
+    grade_model: str
+    parent_size_mm: float | None
+    grade_fractions: Any
+    times_min: np.ndarray
+    target_liberation: float
+    t_max_min: float
+    passing: float
+    grade_csv: Path | None
+    samples: list
+    grain_table: tuple | None = None
+    mill: dict | None = None
+
+
+def load_liberate_spec(path) -> LiberateSpec:
+    from ..liberation.model import GradeLaw, GradeSample, Texture
+    from ..liberation.texture import liberation_sizes
+    d = read_toml(path)
+    _check_top(d, {"sizes", "breakage", "liberation", "feed", "time", "target", "fit", "title",
+                   "note", "mill"})
+    x = parse_sizes(d)
+    b = _section(d, "breakage", {"samples", "mu_mm", "Lambda"})
+    raw = _need(b, "breakage", "samples")
+    if not isinstance(raw, list) or not raw:
+        raise UserError("spec: [[breakage.samples]] must list at least one sample")
+    keys = {"name", "grade", "A_per_min", "alpha", "Phi", "gamma", "beta"}
+    samples = []
+    for i, s in enumerate(raw):
+        unknown = set(s) - keys
+        missing = keys - set(s) - {"name"}
+        if unknown or missing:
+            raise UserError(f"spec: breakage.samples[{i}]: unknown {sorted(unknown)}, "
+                            f"missing {sorted(missing)}")
+        samples.append(GradeSample(str(s.get("name", f"sample{i + 1}")), s["grade"], s["A_per_min"],
+                                   s["alpha"], s["Phi"], s["gamma"], s["beta"]))
+    law = GradeLaw.from_samples(samples, b.get("mu_mm"), b.get("Lambda", 0.0))
+
+    lib = _section(d, "liberation", {"delta0", "eta", "D_lib_um", "D_lib_mm", "weights",
+                                     "grain_size_um", "grain_size_mm", "grain_passing"})
+    grain_table = None
+    if "D_lib_um" in lib or "D_lib_mm" in lib:
+        if "grain_passing" in lib:
+            raise UserError("spec: [liberation] give either D_lib or a grain size distribution")
+        D = (np.asarray(lib["D_lib_um"], float) / 1000.0 if "D_lib_um" in lib
+             else np.asarray(lib["D_lib_mm"], float))
+        w = lib.get("weights")
+    elif "grain_passing" in lib:
+        gs = (np.asarray(lib["grain_size_um"], float) / 1000.0 if "grain_size_um" in lib
+              else np.asarray(_need(lib, "liberation", "grain_size_mm"), float))
+        D, w = liberation_sizes(gs, lib["grain_passing"])
+        grain_table = (gs, np.asarray(lib["grain_passing"], float))
+    else:
+        raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
+    D = np.asarray(D, float).ravel()
+    tex = Texture(tuple(float(v) for v in D), float(lib.get("delta0", 1.3)), float(lib.get("eta", 1.6)),
+                  None if w is None else tuple(float(v) for v in w))
+
+    f = _section(d, "feed", {"size_fractions", "grade", "grade_model", "parent_size_mm",
+                             "grade_fractions"})
+    size_feed = parse_size_feed(f, x.size)
+    grade = _need(f, "feed", "grade")
+    g = float(grade)
+    if not 0.0 <= g <= 1.0:
+        raise UserError(f"feed.grade = {grade!r} is outside the allowed range [0, 1]")
+    model = str(f.get("grade_model", "explicit" if "grade_fractions" in f else "narrow"))
+    t = parse_times(d, 64.0)
+    tg = _section(d, "target", {"liberation", "t_max_min", "passing"}, required=False)
+    fit = _section(d, "fit", {"grade_csv"}, required=False)
+    return LiberateSpec(x, law, tex, size_feed, g, model, f.get("parent_size_mm"),
+                        f.get("grade_fractions"), t, float(tg.get("liberation", 0.8)),
+                        float(tg.get("t_max_min", 256.0)), float(tg.get("passing", 0.8)),
+                        (Path(path).parent / fit["grade_csv"]) if "grade_csv" in fit else None,
+                        samples, grain_table, d.get("mill"))
+
+
+def load_grade_data(csv_path):
+    """Measured grade distributions by size: CSV with header time_min, size_class (1-based),
+    then 12 grade-class fractions ({0}, (0,0.1], ..., (0.9,1), {1})."""
+    from ..liberation.model import GradeObservation
+    p = Path(csv_path)
+    if not p.is_file():
+        raise UserError(f"fit.grade_csv: {p} does not exist")
+    a = np.atleast_2d(np.genfromtxt(p, delimiter=",", skip_header=1))
+    if a.shape[1] != 14:
+        raise UserError(f"{p}: expected 14 columns (time_min, size_class, 12 grade fractions), "
+                        f"got {a.shape[1]}")
+    return [GradeObservation(float(r[0]), int(r[1]) - 1, r[2:]) for r in a]
