@@ -114,7 +114,13 @@ def histories_from_energy(data: EnergyData) -> Histories:
 
 
 def load_histories(run_dir: str | Path) -> Histories:
-    """Histories of a run folder (or energy.h5 path); EnergyDataError (a UserError) if none."""
+    """Histories of a run folder (or energy.h5 path); a UserError naming the path if there is none."""
+    p = Path(run_dir)
+    if not p.exists():
+        raise UserError(f"run folder {p} does not exist (no energy.h5 to analyse)")
+    if p.is_dir() and not (p / "energy.h5").exists():
+        raise UserError(f"{p / 'energy.h5'} does not exist: no collision-energy data in this run folder "
+                        f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
     try:
         return histories_from_energy(load_energy(run_dir))
     except EnergyDataError as e:

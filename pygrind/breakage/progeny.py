@@ -59,7 +59,8 @@ def tn_rosin_rammler(t10, n, lam: float = RR_LAMBDA) -> np.ndarray:
         raise BreakageParameterError(f"n = {n!r}; allowed (1, inf)")
     if not lam > 0:
         raise BreakageParameterError(f"lam = {lam!r}; allowed (0, inf)")
-    return -np.expm1((9.0 / (n - 1.0)) ** lam * np.log1p(-np.minimum(t, 1.0 - 1e-300)))
+    with np.errstate(divide="ignore"):                    # t10 = 1 -> log(0) = -inf -> t_n = 1
+        return -np.expm1((9.0 / (n - 1.0)) ** lam * np.log1p(-t))
 
 
 def tn_beta(t10, n, params: dict[float, tuple[float, float]] | None = None) -> np.ndarray:

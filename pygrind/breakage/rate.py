@@ -66,7 +66,8 @@ def survival_no_weakening(h: Histories, mat: Material, t_s, size_basis: str = "p
 
 def S_eq320(h: Histories, mat: Material, size_basis: str = "particle") -> float:
     """Eq. (3.20): S = -ln[sum_i w_i exp(-f (E-E_0)_i / E_b * 1 min) / sum_i w_i], in 1/min."""
-    return float(-np.log(survival_no_weakening(h, mat, SECONDS_PER_MIN, size_basis)[0]))
+    with np.errstate(divide="ignore"):
+        return float(-np.log(survival_no_weakening(h, mat, SECONDS_PER_MIN, size_basis)[0]))
 
 
 def S_eq321(h: Histories, mat: Material, size_basis: str = "particle") -> float:

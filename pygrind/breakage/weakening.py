@@ -30,32 +30,59 @@ def damage_residual(D, r, gamma_D) -> np.ndarray:
     return D - (2 * g / (2 * g - 5 * D + 5) * np.asarray(r, float)) ** (2 * g / 5)
 
 
+_TABLE_N = 4096
+_tables: dict[float, np.ndarray] = {}
+
+
+def _phi(D, g):
+    """Left side of Eq. (3.10) rearranged: phi(D) = D^(5/(2g)) (2g + 5 - 5D) / (2g), rising 0 -> 1."""
+    return D ** (2.5 / g) * (2 * g + 5 - 5 * D) / (2 * g)
+
+
+def _phi_table(g: float) -> np.ndarray:
+    tab = _tables.get(g)
+    if tab is None:
+        tab = _phi(np.linspace(0.0, 1.0, _TABLE_N + 1), g)
+        if len(_tables) > 64:
+            _tables.clear()
+        _tables[g] = tab
+    return tab
+
+
 def damage(r, gamma_D, tol: float = 1e-13, max_iter: int = 60) -> np.ndarray:
     """Eq. (3.10), vectorised bisection on D in [0, 1] for energy ratio(s) r = E / E_f (>= 0).
 
-    Returns D with |D - RHS(D)| below ~tol (bisection halves [0, 1] until the bracket is < tol).
-    r >= 1 gives D = 1, r <= 0 gives D = 0.
+    The bisection runs on the monotone form phi(D) = r (module docstring), which keeps the bracket
+    exact even where the right side of (3.10) is steep; for a scalar gamma_D the starting bracket
+    is taken from a 4096-interval table of phi, saving 12 halvings.  It stops when the bracket is
+    narrower than tol.  r >= 1 gives D = 1, r <= 0 gives D = 0.
     """
     g = _check_gamma(gamma_D)
     r = np.asarray(r, float)
     if np.any(np.isnan(r)):
         raise BreakageParameterError("damage: energy ratio r contains NaN; allowed [0, inf)")
-    rr, gg = np.broadcast_arrays(np.clip(r, 0.0, 1.0), g)
-    a = 2 * gg / 5
-    # Eq. (3.10) rearranged into the monotone form phi(D) = r (see module docstring); bisection
-    # on phi keeps the bracket exact even where the right side of (3.10) is steep.
-    lo = np.zeros(rr.shape)
-    hi = np.ones(rr.shape)
-    n = min(max_iter, int(np.ceil(np.log2(1.0 / tol))) + 1)
+    rr = np.clip(r, 0.0, 1.0)
+    if g.ndim == 0:
+        gs = float(g)
+        tab = _phi_table(gs)
+        j = np.clip(np.searchsorted(tab, rr, side="right") - 1, 0, _TABLE_N - 1)
+        lo = j / _TABLE_N
+        hi = (j + 1) / _TABLE_N
+        width = 1.0 / _TABLE_N
+        gg = gs
+    else:
+        rr, gg = np.broadcast_arrays(rr, g)
+        lo = np.zeros(rr.shape)
+        hi = np.ones(rr.shape)
+        width = 1.0
+    n = min(max_iter, max(0, int(np.ceil(np.log2(width / tol)))))
     for _ in range(n):
         mid = 0.5 * (lo + hi)
-        phi = mid ** (1.0 / a) * (2 * gg + 5 - 5 * mid) / (2 * gg)
-        up = phi < rr
+        up = _phi(mid, gg) < rr
         lo = np.where(up, mid, lo)
         hi = np.where(up, hi, mid)
     D = 0.5 * (lo + hi)
-    D = np.where(rr >= 1.0, 1.0, np.where(rr <= 0.0, 0.0, D))
-    return D
+    return np.where(rr >= 1.0, 1.0, np.where(rr <= 0.0, 0.0, D))
 
 
 def damage_from_energy(E_eff_J_per_kg, Eb_J_per_kg, gamma_D, p_fracture: float = 0.99, **kw) -> np.ndarray:
