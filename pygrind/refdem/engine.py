@@ -1,0 +1,415 @@
+"""Reference DEM integrator: spheres, the deck's contact law, an analytic rotating drum, exact dissipation.
+
+Time stepping is velocity-Verlet exactly as LIGGGHTS' ``fix nve/sphere`` orders it (§2.2, Eqs. 2.36-2.48):
+
+    v += dt/2 F/m ;  w += dt/2 T/I ;  x += dt v          (initial_integrate)
+    F, T <- contact law at x(n+1) with the half-step velocities v(n+1/2), w(n+1/2)
+    v += dt/2 F/m ;  w += dt/2 T/I                       (final_integrate)
+
+with I = 2/5 m R^2 and the time step of Eq. (3.3) (``derive(cfg).dt``).
+
+Exact dissipation (Eq. 3.4, "damping force times displacement").  In this scheme the kinetic energy
+measured at half steps changes by exactly sum_n F(n) . (x(n+1) - x(n-1))/2, i.e. the force of step n
+works on the *central* velocity v_c(n) = (v(n-1/2) + v(n+1/2))/2.  Each contact therefore accumulates,
+every step it is in contact,
+
+    e_normal     += cn vn v_c,n dt          (work of the normal dashpot, Eq. 3.4; = cn vn^2 dt + O(dt^2))
+    e_tangential += -F_t . v_c,t dt         (all work of the tangential force: viscous while sticking,
+                                             Coulomb friction while sliding; the spring's stored energy
+                                             telescopes to what is left when the contact ends, and that
+                                             is lost with the history, as in LIGGGHTS)
+
+where v_c is the contact-point relative velocity at the central time (v(n+1/2) = v(n-1/2) + dt F/m is
+known once all forces of the step are summed).  The only other sinks or sources of mechanical energy
+are the rolling-friction torque (Eq. 2.49; tracked as a total, not allocated, as in the thesis), the
+work of the turning drum, and the O(kn v^2 dt^2) elastic residue of a contact's first and last step
+(the discrete spring's onset; LIGGGHTS has the same).  ``totals`` holds every term, so the energy balance
+closes.
+
+Neighbours: a Verlet list from scipy.spatial.cKDTree with a skin, rebuilt when a particle has moved more
+than skin/2; contact state (shear history and episode accumulators) is keyed by the pair and carried
+across rebuilds.  Wall contacts are found every step against the analytic drum (:mod:`.walls`) and keyed
+by (particle, surface).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..derived import ContactTable
+from .contact import normal_force, relative_velocity, rolling_torque_cdt, tangential_force
+from .walls import AnalyticDrum
+
+G_VEC = np.array([0.0, 0.0, -9.81])
+
+EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max")
+
+
+@dataclass
+class Particles:
+    """Particle state (SI). ptype is the 1-based atom type (1 ball, 2.. rock sizes)."""
+    x: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    radius: np.ndarray
+    mass: np.ndarray
+    ptype: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.radius)
+
+    @property
+    def inertia(self) -> np.ndarray:
+        return 0.4 * self.mass * self.radius ** 2
+
+    @classmethod
+    def make(cls, x, radius, mass, ptype, v=None, w=None) -> "Particles":
+        x = np.array(x, float).reshape(-1, 3)
+        n = len(x)
+        v = np.zeros((n, 3)) if v is None else np.array(v, float).reshape(n, 3)
+        w = np.zeros((n, 3)) if w is None else np.array(w, float).reshape(n, 3)
+        return cls(x, v, w, np.broadcast_to(np.asarray(radius, float), (n,)).copy(),
+                   np.broadcast_to(np.asarray(mass, float), (n,)).copy(),
+                   np.broadcast_to(np.asarray(ptype, int), (n,)).copy())
+
+
+@dataclass
+class _ContactState:
+    """Per-contact state aligned with a sorted key array."""
+    keys: np.ndarray
+    shear: np.ndarray
+    active: np.ndarray
+    t0: np.ndarray
+    e_n: np.ndarray
+    e_t: np.ndarray
+    vimp: np.ndarray
+    dmax: np.ndarray
+
+    @classmethod
+    def empty(cls, keys: np.ndarray) -> "_ContactState":
+        n = len(keys)
+        return cls(keys, np.zeros((n, 3)), np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n),
+                   np.zeros(n), np.zeros(n))
+
+    def remap(self, new_keys: np.ndarray) -> tuple["_ContactState", np.ndarray]:
+        """State for new_keys (sorted); returns it and the indices of old entries not carried over."""
+        new = _ContactState.empty(new_keys)
+        if len(self.keys) and len(new_keys):
+            pos = np.minimum(np.searchsorted(self.keys, new_keys), len(self.keys) - 1)
+            found = self.keys[pos] == new_keys
+            src = pos[found]
+            for name in ("shear", "active", "t0", "e_n", "e_t", "vimp", "dmax"):
+                getattr(new, name)[found] = getattr(self, name)[src]
+            kept = np.zeros(len(self.keys), bool)
+            kept[src] = True
+            lost = np.nonzero(~kept)[0]
+        else:
+            lost = np.arange(len(self.keys))
+        return new, lost
+
+
+@dataclass
+class Totals:
+    """Cumulative energy terms (J) since the engine was built, all contacts (ball-ball included)."""
+    e_normal: float = 0.0        # normal dashpot work, Eq. (3.4)
+    e_tangential: float = 0.0    # tangential work (viscous + friction + history lost at contact end)
+    e_rolling: float = 0.0       # work of the rolling-friction torques (Eq. 2.49), positive = dissipated
+    drum_work: float = 0.0       # work done by the drum on the particles
+    by_kind: dict = field(default_factory=dict)
+
+
+class RefDEM:
+    """Velocity-Verlet DEM of spheres in an (optional) rotating analytic drum.
+
+    drum_motion(t) -> (rotation angle (rad), angular speed omega (rad/s)) of the drum at time t;
+    the angular velocity vector is -omega y_hat.  gravity: (3,) m/s^2.
+    """
+
+    def __init__(self, p: Particles, table: ContactTable, dt_s: float, drum: AnalyticDrum | None = None,
+                 drum_motion: Callable[[float], tuple[float, float]] | None = None,
+                 gravity=G_VEC, skin_m: float | None = None, t0_s: float = 0.0):
+        if dt_s <= 0:
+            raise ValueError(f"dt_s = {dt_s!r}; allowed (0, inf)")
+        self.p, self.table, self.dt, self.drum = p, table, float(dt_s), drum
+        self.drum_motion = drum_motion or (lambda t: (0.0, 0.0))
+        self.g = np.asarray(gravity, float)
+        self.t = float(t0_s)
+        self.nstep = 0
+        self.inv_m = 1.0 / p.mass
+        self.inv_I = 1.0 / p.inertia
+        self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
+        self.ti = p.ptype - 1                         # 0-based type index into the table
+        self.wall_t = table.n_types - 1
+        self.totals = Totals()
+        self.ended: list[dict[str, np.ndarray]] = []  # finished contact episodes, raw
+        self.torque_drum = 0.0                        # N m, positive opposes rotation
+        self.n_builds = 0
+        self.rot, self.omega = self.drum_motion(self.t)
+        n_elem = drum.n_elem if drum else 1
+        self.n_elem = n_elem
+        self.wstate = _ContactState.empty(np.zeros(0, np.int64))
+        self._build_neighbours()
+        self.f = np.zeros((p.n, 3))
+        self.tq = np.zeros((p.n, 3))
+        self._forces()
+
+    # ------------------------------------------------------------------ neighbours
+    def _build_neighbours(self) -> None:
+        x, r, s = self.p.x, self.p.radius, self.skin
+        n = len(r)
+        big = r > 2.0 * r.min()
+        groups = [np.nonzero(big)[0], np.nonzero(~big)[0]]
+        groups = [g for g in groups if len(g)]
+        trees = [cKDTree(x[g]) for g in groups]
+        rmax = [r[g].max() for g in groups]
+        ii, jj = [], []
+        for a in range(len(groups)):
+            for b in range(a, len(groups)):
+                cut = rmax[a] + rmax[b] + s
+                if a == b:
+                    pr = trees[a].query_pairs(cut, output_type="ndarray")
+                    if len(pr):
+                        ii.append(groups[a][pr[:, 0]]); jj.append(groups[a][pr[:, 1]])
+                else:
+                    lists = trees[a].query_ball_tree(trees[b], cut)
+                    cnt = np.fromiter((len(l) for l in lists), int, len(lists))
+                    if cnt.sum():
+                        ii.append(np.repeat(groups[a], cnt))
+                        jj.append(groups[b][np.concatenate([np.asarray(l, int) for l in lists])])
+        if ii:
+            i, j = np.concatenate(ii), np.concatenate(jj)
+            lo, hi = np.minimum(i, j), np.maximum(i, j)
+            d = np.linalg.norm(x[lo] - x[hi], axis=1)
+            keep = d < r[lo] + r[hi] + s
+            lo, hi = lo[keep], hi[keep]
+            keys = lo.astype(np.int64) * n + hi
+            order = np.argsort(keys)
+            keys, lo, hi = keys[order], lo[order], hi[order]
+        else:
+            keys = np.zeros(0, np.int64)
+            lo = hi = np.zeros(0, int)
+        old = getattr(self, "pstate", None)
+        if old is None:
+            self.pstate = _ContactState.empty(keys)
+        else:
+            self.pstate, lost = old.remap(keys)
+            lost = lost[old.active[lost]]
+            if len(lost):   # cannot happen with skin/2 rebuilds, kept for safety
+                self._emit(old, lost, old.keys[lost] // n, old.keys[lost] % n, -1, self.t)
+        self.pi, self.pj = lo, hi
+        self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
+        self.x_built = x.copy()
+        self.n_builds += 1
+
+    # ------------------------------------------------------------------ episodes
+    def _emit(self, st: _ContactState, idx: np.ndarray, i, j, elem, t_end: float) -> None:
+        m = len(idx)
+        self.ended.append({
+            "i": np.broadcast_to(np.asarray(i), (m,)).astype(np.int64),
+            "j": np.broadcast_to(np.asarray(j), (m,)).astype(np.int64),
+            "elem": np.broadcast_to(np.asarray(elem), (m,)).astype(np.int64),
+            "t_start": st.t0[idx].copy(), "t_end": np.full(m, t_end),
+            "e_n": st.e_n[idx].copy(), "e_t": st.e_t[idx].copy(),
+            "v_impact": st.vimp[idx].copy(), "delta_max": st.dmax[idx].copy()})
+
+    def pop_episodes(self) -> dict[str, np.ndarray]:
+        """Finished contact episodes since the last call (raw: i, j (-1 wall), elem (-1 pair), ...)."""
+        if not self.ended:
+            return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else float) for k in EPISODE_FIELDS}
+        out = {k: np.concatenate([e[k] for e in self.ended]) for k in EPISODE_FIELDS}
+        self.ended = []
+        return out
+
+    def active_t_start_min(self) -> float:
+        """Earliest start time of a contact still going on (inf if none)."""
+        t = np.inf
+        for st in (self.pstate, self.wstate):
+            if st.active.any():
+                t = min(t, float(st.t0[st.active].min()))
+        return t
+
+    def flush_active(self) -> None:
+        """End every ongoing contact now (end of the run), so its episode is reported."""
+        n = self.p.n
+        a = np.nonzero(self.pstate.active)[0]
+        if len(a):
+            self._emit(self.pstate, a, self.pi[a], self.pj[a], -1, self.t)
+            self.pstate.active[a] = False
+        a = np.nonzero(self.wstate.active)[0]
+        if len(a):
+            k = self.wstate.keys[a]
+            self._emit(self.wstate, a, k // self.n_elem, -1, k % self.n_elem, self.t)
+            self.wstate.active[a] = False
+        del n
+
+    # ------------------------------------------------------------------ forces
+    def _forces(self) -> None:
+        p, tb, dt, t = self.p, self.table, self.dt, self.t
+        x, v, w, rad = p.x, p.v, p.w, p.radius
+        n = p.n
+        f = np.zeros((n, 3))
+        f += p.mass[:, None] * self.g
+        tq = np.zeros((n, 3))
+        t_prev = t - dt
+
+        # ---------------- particle-particle
+        st = self.pstate
+        pi, pj = self.pi, self.pj
+        dvec = x[pi] - x[pj]
+        dist = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
+        delta = rad[pi] + rad[pj] - dist
+        touch = delta > 0
+        ended = np.nonzero(st.active & ~touch)[0]
+        if len(ended):
+            self._emit(st, ended, pi[ended], pj[ended], -1, t_prev)
+            st.active[ended] = False
+        st.shear[~touch] = 0.0
+        c = np.nonzero(touch)[0]
+        pc = None
+        if len(c):
+            i, j = pi[c], pj[c]
+            ti, tj = self.pair_ti[c], self.pair_tj[c]
+            dl = delta[c]
+            en = dvec[c] / dist[c][:, None]
+            cri, crj = rad[i] - 0.5 * dl, rad[j] - 0.5 * dl
+            vn, vt = relative_velocity(v[i], v[j], w[i], w[j], cri, crj, en)
+            new = ~st.active[c]
+            if new.any():
+                cn_ = c[new]
+                st.active[cn_] = True
+                st.t0[cn_] = t
+                st.e_n[cn_] = 0.0
+                st.e_t[cn_] = 0.0
+                st.vimp[cn_] = -vn[new]
+                st.dmax[cn_] = 0.0
+                st.shear[cn_] = 0.0
+            st.dmax[c] = np.maximum(st.dmax[c], dl)
+            kn, cn = tb.kn[ti, tj], tb.cn[ti, tj]
+            fn = normal_force(kn, cn, dl, vn)
+            ft, st.shear[c], _ = tangential_force(st.shear[c], vt, en, dt, tb.kt[ti, tj], tb.ct[ti, tj],
+                                                  tb.friction[ti, tj], fn)
+            rstar = rad[i] * rad[j] / (rad[i] + rad[j])
+            mr = rolling_torque_cdt(w[i] - w[j], en, tb.rolling_friction[ti, tj], kn, dl, rstar)
+            fi = fn[:, None] * en + ft
+            enxft = np.cross(en, ft)
+            ti_ = -cri[:, None] * enxft + mr
+            tj_ = -crj[:, None] * enxft - mr
+            for k in range(3):
+                f[:, k] += np.bincount(i, fi[:, k], n) - np.bincount(j, fi[:, k], n)
+                tq[:, k] += np.bincount(i, ti_[:, k], n) + np.bincount(j, tj_[:, k], n)
+            pc = (c, i, j, en, cri, crj, vn, vt, cn, ft, mr)
+
+        # ---------------- particle-wall
+        wc_data = None
+        if self.drum is not None:
+            wc = self.drum.contacts(x, rad, self.rot, self.omega)
+            keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
+            order = np.argsort(keys)
+            keys = keys[order]
+            wst, lost = self.wstate.remap(keys)
+            lost = lost[self.wstate.active[lost]]
+            if len(lost):
+                k = self.wstate.keys[lost]
+                self._emit(self.wstate, lost, k // self.n_elem, -1, k % self.n_elem, t_prev)
+            self.wstate = wst
+            if len(keys):
+                pid = wc.pid[order]
+                dl, en, pt, vw = wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order]
+                ti = self.ti[pid]
+                tw = np.full(len(pid), self.wall_t)
+                cri = rad[pid] - 0.5 * dl
+                zero = np.zeros(len(pid))
+                z3 = np.zeros((len(pid), 3))
+                vn, vt = relative_velocity(v[pid], vw, w[pid], z3, cri, zero, en)
+                new = ~wst.active
+                if new.any():
+                    wst.active[new] = True
+                    wst.t0[new] = t
+                    wst.vimp[new] = -vn[new]
+                kn, cn = tb.kn[ti, tw], tb.cn[ti, tw]
+                wst.dmax = np.maximum(wst.dmax, dl)
+                fn = normal_force(kn, cn, dl, vn)
+                ft, wst.shear, _ = tangential_force(wst.shear, vt, en, dt, tb.kt[ti, tw], tb.ct[ti, tw],
+                                                    tb.friction[ti, tw], fn)
+                # LIGGGHTS' wall branch: w_rel = the particle's own w (scaled, direction only), R* = R_i
+                mr = rolling_torque_cdt(w[pid], en, tb.rolling_friction[ti, tw], kn, dl, rad[pid])
+                fp = fn[:, None] * en + ft
+                tp = -cri[:, None] * np.cross(en, ft) + mr
+                for k in range(3):
+                    f[:, k] += np.bincount(pid, fp[:, k], n)
+                    tq[:, k] += np.bincount(pid, tp[:, k], n)
+                # torque on the drum about +y from the reaction -fp at the contact point
+                self.torque_drum = float(-(pt[:, 2] * fp[:, 0] - pt[:, 0] * fp[:, 2]).sum())
+                wc_data = (pid, en, cri, vn, vt, cn, ft, mr, fp, vw)
+            else:
+                self.torque_drum = 0.0
+
+        # ---------------- exact work with the central velocities
+        vh = v + dt * f * self.inv_m[:, None]
+        wh = w + dt * tq * self.inv_I[:, None]
+        tot = self.totals
+        if pc is not None:
+            c, i, j, en, cri, crj, vn, vt, cn, ft, mr = pc
+            vn2, vt2 = relative_velocity(vh[i], vh[j], wh[i], wh[j], cri, crj, en)
+            den = cn * vn * 0.5 * (vn + vn2) * dt
+            det = -np.einsum("ij,ij->i", ft, 0.5 * (vt + vt2)) * dt
+            st.e_n[c] += den
+            st.e_t[c] += det
+            tot.e_normal += float(den.sum())
+            tot.e_tangential += float(det.sum())
+            tot.e_rolling -= float(np.einsum("ij,ij->i", mr, 0.5 * (w[i] - w[j] + wh[i] - wh[j])).sum() * dt)
+        if wc_data is not None:
+            pid, en, cri, vn, vt, cn, ft, mr, fp, vw = wc_data
+            z3 = np.zeros((len(pid), 3))
+            vn2, vt2 = relative_velocity(vh[pid], vw, wh[pid], z3, cri, np.zeros(len(pid)), en)
+            den = cn * vn * 0.5 * (vn + vn2) * dt
+            det = -np.einsum("ij,ij->i", ft, 0.5 * (vt + vt2)) * dt
+            self.wstate.e_n += den
+            self.wstate.e_t += det
+            tot.e_normal += float(den.sum())
+            tot.e_tangential += float(det.sum())
+            tot.e_rolling -= float(np.einsum("ij,ij->i", mr, 0.5 * (w[pid] + wh[pid])).sum() * dt)
+            tot.drum_work += float(np.einsum("ij,ij->i", fp, vw).sum() * dt)
+        self.f, self.tq = f, tq
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        p, dt = self.p, self.dt
+        half = 0.5 * dt
+        for _ in range(n):
+            p.v += half * self.f * self.inv_m[:, None]
+            p.w += half * self.tq * self.inv_I[:, None]
+            p.x += dt * p.v
+            self.nstep += 1
+            self.t += dt
+            self.rot, self.omega = self.drum_motion(self.t)
+            disp = p.x - self.x_built
+            if np.einsum("ij,ij->i", disp, disp).max() > (0.5 * self.skin) ** 2:
+                self._build_neighbours()
+            self._forces()
+            p.v += half * self.f * self.inv_m[:, None]
+            p.w += half * self.tq * self.inv_I[:, None]
+
+    # ------------------------------------------------------------------ diagnostics
+    def kinetic_energy(self) -> float:
+        p = self.p
+        return float(0.5 * (p.mass * np.einsum("ij,ij->i", p.v, p.v)).sum()
+                     + 0.5 * (p.inertia * np.einsum("ij,ij->i", p.w, p.w)).sum())
+
+    def half_step_kinetic_energy(self) -> float:
+        """Kinetic energy with the velocities v(n+1/2) = v(n) + dt/2 F/m (the exact-balance measure)."""
+        p = self.p
+        vh = p.v + 0.5 * self.dt * self.f * self.inv_m[:, None]
+        wh = p.w + 0.5 * self.dt * self.tq * self.inv_I[:, None]
+        return float(0.5 * (p.mass * np.einsum("ij,ij->i", vh, vh)).sum()
+                     + 0.5 * (p.inertia * np.einsum("ij,ij->i", wh, wh)).sum())
+
+    def potential_energy(self) -> float:
+        return float(-(self.p.mass[:, None] * self.g * self.p.x).sum())
+
+    def n_contacts(self) -> tuple[int, int]:
+        return int(self.pstate.active.sum()), int(self.wstate.active.sum())

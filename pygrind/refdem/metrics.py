@@ -1,0 +1,137 @@
+"""Cross-check metrics from a run folder's common outputs (either engine: refdem or LIGGGHTS).
+
+Inputs are only ``series.csv``, ``post/particles.dump`` and ``energy.h5`` (see :mod:`pygrind.refdem.run`),
+so the same functions serve both engines.  "After stabilization" means t >= t_record_start_s (energy.h5
+attrs; summary.json as a fallback).
+
+Charge shoulder and toe (definition used here).  The drum turns so that wall points move from the bottom
+towards +x and up (polar angle from +x towards +z grows).  For a snapshot, take the particles whose
+surface is within one ball diameter of the shell (rho + r > R - d_ball, rho = sqrt(x^2 + z^2)) and their
+angle measured in the x-z plane from the lowest point of the drum, phi = atan2(x, -z) (degrees, positive
+on the rising +x side).  The shoulder angle is the ``upper`` quantile (default 0.97) of phi over those
+particles - the highest point where the charge still touches the shell on the rising side - and the toe
+angle the ``lower`` quantile (0.03), negative, on the falling side where the charge meets the shell.
+Quantiles rather than extremes keep single bouncing particles from defining the charge edge.  Angles are
+averaged over the snapshots after stabilization.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..energy.store import load_energy
+
+THRESHOLDS_J_PER_KG = (0.1, 1.0, 3.0)
+
+
+def record_start_s(run_dir: str | Path) -> float:
+    """t_record_start_s of a run folder (energy.h5 attrs, else summary.json)."""
+    run_dir = Path(run_dir)
+    try:
+        return float(load_energy(run_dir).attrs["t_record_start_s"])
+    except Exception:
+        s = json.loads((run_dir / "summary.json").read_text())
+        return float(s["t_record_start_s"])
+
+
+def load_series(run_dir: str | Path) -> pd.DataFrame:
+    return pd.read_csv(Path(run_dir) / "series.csv")
+
+
+def mean_power_W(run_dir: str | Path, t_start_s: float | None = None) -> float:
+    """Mean mill power draw (W) over series.csv rows with t_s >= t_start (default: record start)."""
+    s = load_series(run_dir)
+    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
+    sel = s["t_s"] >= t0
+    if not sel.any():
+        raise ValueError(f"{run_dir}: series.csv has no row at or after t = {t0} s")
+    return float(s.loc[sel, "power_W"].mean())
+
+
+def mean_speeds_m_s(run_dir: str | Path, t_start_s: float | None = None) -> tuple[float, float]:
+    """(mean ball speed, mean rock speed) in m/s after stabilization, from series.csv."""
+    s = load_series(run_dir)
+    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
+    sel = s["t_s"] >= t0
+    if not sel.any():
+        raise ValueError(f"{run_dir}: series.csv has no row at or after t = {t0} s")
+    return float(s.loc[sel, "mean_ball_speed_m_s"].mean()), float(s.loc[sel, "mean_rock_speed_m_s"].mean())
+
+
+def read_dump(path: str | Path):
+    """Yield (timestep, DataFrame) per frame of a LIGGGHTS `dump custom` text file (columns by name)."""
+    with open(path) as fh:
+        while True:
+            line = fh.readline()
+            if not line:
+                return
+            if not line.startswith("ITEM: TIMESTEP"):
+                continue
+            step = int(fh.readline())
+            fh.readline()
+            n = int(fh.readline())
+            fh.readline()
+            for _ in range(3):
+                fh.readline()
+            cols = fh.readline().split()[2:]
+            rows = [fh.readline() for _ in range(n)]
+            data = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(cols)))
+            yield step, pd.DataFrame(data, columns=cols)
+
+
+def charge_angles_deg(frame: pd.DataFrame, radius_m: float, ball_diameter_m: float,
+                      lower: float = 0.03, upper: float = 0.97) -> tuple[float, float]:
+    """(shoulder, toe) angles in degrees from the drum bottom for one snapshot (module docstring)."""
+    x, z, r = frame["x"].to_numpy(), frame["z"].to_numpy(), frame["radius"].to_numpy()
+    band = np.hypot(x, z) + r > radius_m - ball_diameter_m
+    if band.sum() < 3:
+        return math.nan, math.nan
+    phi = np.degrees(np.arctan2(x[band], -z[band]))
+    return float(np.quantile(phi, upper)), float(np.quantile(phi, lower))
+
+
+@dataclass
+class ChargeAngles:
+    shoulder_deg: float
+    toe_deg: float
+    n_snapshots: int
+
+
+def charge_angles(run_dir: str | Path, radius_m: float, ball_diameter_m: float, dt_s: float,
+                  t_start_s: float | None = None) -> ChargeAngles:
+    """Shoulder and toe angles averaged over the snapshots at or after t_start (default record start)."""
+    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
+    sh, to = [], []
+    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
+        if step * dt_s + 0.5 * dt_s < t0:
+            continue
+        a, b = charge_angles_deg(fr, radius_m, ball_diameter_m)
+        if not math.isnan(a):
+            sh.append(a)
+            to.append(b)
+    if not sh:
+        return ChargeAngles(math.nan, math.nan, 0)
+    return ChargeAngles(float(np.mean(sh)), float(np.mean(to)), len(sh))
+
+
+def collision_stats(run_dir: str | Path, thresholds=THRESHOLDS_J_PER_KG) -> dict[str, float]:
+    """Recorded (stabilized) events: rate per rock per second and counts above energy thresholds (J/kg).
+
+    The rate counts event rows (one per receiving rock, so a rock-rock contact counts for both rocks)
+    divided by the number of rocks and the recording duration.
+    """
+    data = load_energy(run_dir)
+    ev = data.recorded()
+    n_rocks = len(data.rocks())
+    T = data.record_duration_s
+    out = {"n_events": float(len(ev)),
+           "rate_per_rock_per_s": float(len(ev) / (n_rocks * T)) if n_rocks and T > 0 else math.nan}
+    e = ev["energy_J_per_kg"].to_numpy()
+    for th in thresholds:
+        out[f"n_above_{th:g}_J_per_kg"] = float((e > th).sum())
+    return out

@@ -1,0 +1,224 @@
+"""Staged reference-DEM run of one condition, written as a run folder like the LIGGGHTS runs (§3.3).
+
+Stages (config ``sim``): all particles are inserted without overlap on a jittered lattice in the lower
+part of the drum (inside the lifter-top circle), fall and settle for ``settle_time_s`` with the drum
+still, then the drum turns at ``derive(cfg).omega`` (rotation angle omega (t - settle)).  Events whose
+contact starts at or after ``settle + stabilization`` are flagged ``stabilized``; the run ends at
+``settle + stabilization + record_time``.  Times in every output are simulation time from 0.
+
+Run folder::
+
+    energy.h5            pygrind.energy.store schema, engine = "refdem", mode = "exact"
+    series.csv           t_s, mean_ball_speed_m_s, mean_rock_speed_m_s, torque_Nm, power_W
+                         (speeds at t_s; torque = mean over the interval ending at t_s of the torque of all
+                         particle forces on the drum about its axis, positive opposing rotation; power =
+                         torque * omega)
+    post/particles.dump  LIGGGHTS `dump custom` text, every snapshot_interval_s
+                         (ITEM: ATOMS id type radius mass x y z vx vy vz)
+    summary.json         engine, counts, dt, steps, wall time, mean power after stabilization, energy totals
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import MillConfig, dump_toml
+from ..derived import Derived, derive
+from ..energy.store import ENERGY_FILE, EnergyWriter
+from ..errors import UserError
+from ..geometry import DrumGeometry
+from .energy import EventBuffer, allocate
+from .engine import G_VEC, Particles, RefDEM
+from .walls import AnalyticDrum
+
+SERIES_COLUMNS = ("t_s", "mean_ball_speed_m_s", "mean_rock_speed_m_s", "torque_Nm", "power_W")
+
+
+@dataclass
+class Schedule:
+    """Stage times (s, from t = 0) and step counts of one run."""
+    dt_s: float
+    t_settle_s: float
+    t_record_start_s: float
+    t_end_s: float
+    n_steps: int
+    thermo_every: int
+    snap_every: int
+
+    @classmethod
+    def from_config(cls, cfg: MillConfig, d: Derived) -> "Schedule":
+        s = cfg.sim
+        t_rec = s.settle_time_s + s.stabilization_time_s
+        t_end = t_rec + s.record_time_s
+        return cls(d.dt, s.settle_time_s, t_rec, t_end, int(math.ceil(t_end / d.dt - 1e-9)),
+                   max(1, int(round(s.thermo_interval_s / d.dt))),
+                   max(1, int(round(s.snapshot_interval_s / d.dt))))
+
+
+def _lattice(g: DrumGeometry, r: float, spacing: float, rng: np.random.Generator) -> np.ndarray:
+    """Lattice points (lowest first) where a sphere of radius r fits inside the lifter-top circle."""
+    rc = g.inner_clear_radius_m() - r - 0.02 * spacing
+    ys = np.arange(r + 0.5 * spacing, g.length_m - r - 0.25 * spacing, spacing)
+    xs = np.arange(-rc, rc + 1e-12, spacing)
+    X, Y, Z = np.meshgrid(xs, ys, xs, indexing="ij")
+    pts = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    pts = pts[np.hypot(pts[:, 0], pts[:, 2]) < rc]
+    jit = 0.02 * spacing
+    pts = pts + rng.uniform(-jit, jit, pts.shape)
+    order = np.lexsort((pts[:, 1], pts[:, 0], pts[:, 2]))
+    return pts[order]
+
+
+def insert_particles(cfg: MillConfig, d: Derived | None = None) -> Particles:
+    """Balls (type 1), then rocks (types 2.., largest first, shuffled over the slots), no overlaps."""
+    d = d or derive(cfg)
+    g = DrumGeometry.from_config(cfg)
+    rng = np.random.default_rng(cfg.sim.seed)
+    rb = d.d_ball / 2
+    slots_b = _lattice(g, rb, 1.06 * d.d_ball, rng)
+    if len(slots_b) < d.n_balls:
+        raise UserError(f"cannot insert {d.n_balls} balls of {d.d_ball * 1e3:.4g} mm in the drum "
+                        f"({len(slots_b)} places); lower balls.filling_J")
+    xb = slots_b[:d.n_balls]
+    rmax = d.rock_sizes.max() / 2
+    slots_r = _lattice(g, rmax, 2.12 * rmax, rng)
+    if len(xb):
+        from scipy.spatial import cKDTree
+        dist, _ = cKDTree(xb).query(slots_r)
+        slots_r = slots_r[dist > rb + rmax * 1.06]
+    n_r = d.n_rocks
+    if len(slots_r) < n_r:
+        raise UserError(f"cannot insert {n_r} rocks of top size {d.rock_sizes.max() * 1e3:.4g} mm next to the "
+                        f"balls ({len(slots_r)} places); lower rock.filling_U")
+    xr = slots_r[:n_r]
+    rtype = np.repeat(d.rock_types, d.rock_counts)
+    rtype = rtype[rng.permutation(n_r)]
+    radius = np.concatenate([np.full(d.n_balls, rb), d.rock_sizes[rtype - 2] / 2])
+    mass = np.concatenate([np.full(d.n_balls, d.ball_mass), d.rock_masses[rtype - 2]])
+    ptype = np.concatenate([np.ones(d.n_balls, int), rtype])
+    return Particles.make(np.vstack([xb, xr]), radius, mass, ptype)
+
+
+def drum_motion_fn(t_settle_s: float, omega_rad_s: float):
+    """Drum still until t_settle, then rotation angle omega (t - t_settle) at constant omega."""
+    def motion(t: float) -> tuple[float, float]:
+        if t <= t_settle_s:
+            return 0.0, 0.0
+        return omega_rad_s * (t - t_settle_s), omega_rad_s
+    return motion
+
+
+def build_engine(cfg: MillConfig, d: Derived | None = None, particles: Particles | None = None) -> RefDEM:
+    d = d or derive(cfg)
+    g = DrumGeometry.from_config(cfg)
+    p = particles or insert_particles(cfg, d)
+    return RefDEM(p, d.contacts, d.dt, drum=AnalyticDrum(g),
+                  drum_motion=drum_motion_fn(cfg.sim.settle_time_s, d.omega), gravity=G_VEC,
+                  skin_m=0.5 * d.rock_sizes.min())
+
+
+def write_dump_frame(fh, step: int, p: Particles, bounds: np.ndarray) -> None:
+    """One LIGGGHTS `dump custom` frame."""
+    fh.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{p.n}\nITEM: BOX BOUNDS ff ff ff\n")
+    for lo, hi in bounds:
+        fh.write(f"{lo:.10g} {hi:.10g}\n")
+    fh.write("ITEM: ATOMS id type radius mass x y z vx vy vz\n")
+    data = np.column_stack([np.arange(1, p.n + 1), p.ptype, p.radius, p.mass, p.x, p.v])
+    np.savetxt(fh, data, fmt=["%d", "%d"] + ["%.9g"] * 8)
+
+
+def particle_table(p: Particles) -> dict[str, np.ndarray]:
+    """energy.h5 /particles columns."""
+    ball = p.ptype == 1
+    return {"id": np.arange(1, p.n + 1), "type": p.ptype, "kind": ball.astype(np.int8),
+            "size_class": np.where(ball, -1, p.ptype - 2), "diameter_m": 2 * p.radius, "mass_kg": p.mass}
+
+
+def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = None,
+               max_steps: int | None = None) -> dict:
+    """Run the staged reference DEM of cfg into run_dir; returns the summary dict.
+
+    max_steps (optional) stops early (the outputs then cover what was simulated; energy.h5 is still
+    complete for that span, t_record_end_s = the time reached).
+    """
+    cfg.validate()
+    d = derive(cfg)
+    sch = Schedule.from_config(cfg, d)
+    run_dir = Path(run_dir)
+    (run_dir / "post").mkdir(parents=True, exist_ok=True)
+    eng = build_engine(cfg, d)
+    p = eng.p
+    g = eng.drum.g
+    is_ball = p.ptype == 1
+    bounds = np.array([[-g.radius_m, g.radius_m], [0.0, g.length_m], [-g.radius_m, g.radius_m]])
+    attrs = {"engine": "refdem", "mode": "exact", "t_stabilization_s": sch.t_record_start_s,
+             "t_record_start_s": sch.t_record_start_s, "t_record_end_s": sch.t_end_s, "dt_s": d.dt,
+             "sample_every_steps": 1, "config_toml": dump_toml(cfg), "n_frames": 0, "truncated_frames": 0,
+             "notes": "reference numpy DEM: exact per-contact dissipation (dashpot and tangential work "
+                      "with central velocities every step), analytic drum"}
+    writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p), attrs)
+    buf = EventBuffer(writer)
+    n_steps = sch.n_steps if max_steps is None else min(sch.n_steps, int(max_steps))
+    show = cfg.run.progress if progress is None else progress
+    bar = None
+    if show:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, unit="step", desc=f"refdem {cfg.name}", mininterval=2.0)
+    wall0 = time.perf_counter()
+    series = []
+    torque_acc, n_acc = 0.0, 0
+    complete = False
+    try:
+        with open(run_dir / "post" / "particles.dump", "w") as dump:
+            write_dump_frame(dump, 0, p, bounds)
+            for k in range(1, n_steps + 1):
+                eng.step()
+                torque_acc += eng.torque_drum
+                n_acc += 1
+                if k % sch.thermo_every == 0 or k == n_steps:
+                    sp = np.linalg.norm(p.v, axis=1)
+                    tq = torque_acc / n_acc
+                    series.append((eng.t, float(sp[is_ball].mean()) if is_ball.any() else 0.0,
+                                   float(sp[~is_ball].mean()) if (~is_ball).any() else 0.0, tq,
+                                   tq * eng.omega))
+                    torque_acc, n_acc = 0.0, 0
+                    buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
+                                     cfg.energy.wall_share_rock, sch.t_record_start_s))
+                    buf.flush(eng.active_t_start_min())
+                    if bar is not None:
+                        bar.update(sch.thermo_every)
+                if k % sch.snap_every == 0:
+                    write_dump_frame(dump, k, p, bounds)
+        eng.flush_active()
+        buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
+                         cfg.energy.wall_share_rock, sch.t_record_start_s))
+        buf.flush(np.inf)
+        complete = True
+    finally:
+        if bar is not None:
+            bar.close()
+        wall = time.perf_counter() - wall0
+        ser = np.array(series, float).reshape(-1, len(SERIES_COLUMNS))
+        np.savetxt(run_dir / "series.csv", ser, delimiter=",", header=",".join(SERIES_COLUMNS),
+                   comments="", fmt="%.10g")
+        after = ser[:, 0] > sch.t_record_start_s
+        tot = eng.totals
+        summary = {
+            "engine": "refdem", "name": cfg.name, "complete": complete,
+            "n_balls": int(is_ball.sum()), "n_rocks": int((~is_ball).sum()),
+            "rock_counts": [int(c) for c in d.rock_counts], "dt_s": d.dt, "n_steps": eng.nstep,
+            "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
+            "wall_time_s": wall, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
+            "neighbour_builds": eng.n_builds, "n_events": buf.n_written,
+            "mean_power_W": float(ser[after, 4].mean()) if after.any() else None,
+            "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
+                                "rolling": tot.e_rolling, "drum_work": tot.drum_work},
+        }
+        writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
