@@ -124,6 +124,12 @@ def test_alpha_equals_chi():
         a = av[av.chi == c].sort_values("Einf")
         assert abs(a.alpha.iloc[0] - a.alpha.iloc[1]) < 0.01
         assert a.A.iloc[0] / a.A.iloc[1] == pytest.approx(10.0, rel=0.05)
+    # x0f = 50 mm (Fig. 3.18): the '1 +' of Eq. (3.8) lowers alpha below chi (Eq. 3.24, not 3.25),
+    # but alpha still rises linearly with chi at slope 1
+    g50 = studies.rate_grid(feeds, [1e3], [50.0], chis, [0.0], base=Material(e_min_J_per_kg=0.0))
+    av50 = studies.alpha_vs_chi(g50)
+    assert np.all(av50.alpha < av50.chi - 0.05)
+    assert np.polyfit(av50.chi, av50.alpha, 1)[0] == pytest.approx(1.0, abs=0.05)
 
 
 def test_fit_helpers_exact():

@@ -191,11 +191,16 @@ def walk(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = Non
     rows = np.arange(n)
     steps = 0
     ln_f = -np.log1p(-mat.p_fracture)
+    colmax = Em.max(axis=0) if K else np.zeros(0)    # a step with no energy above every E_0 is a no-op
+    e0min = float(E0.min()) if n else 0.0
     for c in range(n_cycles):
         start_logS = logS.copy()
         hist = np.empty((n, K))
         if K and (c * T) <= t.max():
             for k in range(K):
+                if colmax[k] <= e0min:
+                    hist[:, k] = logS
+                    continue
                 eff = Em[:, k] - E0
                 act = np.flatnonzero(eff > 0)
                 if len(act):
@@ -218,6 +223,7 @@ def walk(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = Non
                         D = damage(r, mat.gamma_D)
                         Eb[act] *= 1.0 - D
                         E0[act] *= 1.0 - D
+                        e0min = min(e0min, float(E0[act].min()))
                 hist[:, k] = logS
                 steps += 1
         sel = np.flatnonzero(cyc == c)
