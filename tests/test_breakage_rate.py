@@ -54,6 +54,15 @@ def test_rock_without_events_survives():
     t = np.array([0.0, 1e4])
     es = rate.survival_no_weakening(h2, Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0), t)
     assert es[-1] == pytest.approx(h.mass_kg[0] / h.mass_kg.sum(), rel=1e-9)
+    # a class where a third of the mass never breaks: the time grid stops near the plateau
+    keep = h.ev_rock >= 5
+    h3 = Histories(h.particle_id, h.diameter_mm, h.mass_kg, h.size_class, h.top_size_mm, h.T_rec_s,
+                   h.ev_rock[keep], h.ev_tau_s[keep], h.ev_E[keep])
+    m = Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0)
+    tg = rate.time_grid_s(h3, m)
+    p = h.mass_kg[:5].sum() / h.mass_kg.sum()
+    es = rate.survival_no_weakening(h3, m, tg)
+    assert es[-1] == pytest.approx(p + 0.05 * (1 - p), rel=1e-6) and np.isfinite(tg[-1])
 
 
 # ---------------------------------------------------------------- S without weakening

@@ -63,6 +63,8 @@ def _plots(rates, out: Path) -> list[str]:
         tm = r.t_s / 60
         lab = f"class {r.size_class} ({r.size_mm:.3g} mm)"
         l, = ax.semilogy(tm, r.E_S, label=f"{lab}, no weakening, S = {r.S_slope:.3g}/min")
+        ax.semilogy(tm, np.exp(-r.S_eq320 * tm), lw=0.8, color=l.get_color(), alpha=0.5,
+                    label=f"exp(-S t), S = {r.S_eq320:.3g}/min (Eq. 3.20)")
         ax2.plot(tm, r.E_S, color=l.get_color(), label=f"{lab}, no weakening")
         if r.E_S_weak is not None:
             ax.semilogy(tm, r.E_S_weak, "--", color=l.get_color(),

@@ -124,16 +124,22 @@ def first_order_fit(t_s, w, w_floor: float = 0.1) -> float:
 
 def time_grid_s(h: Histories, mat: Material, w_end: float = 0.05, n: int = 241,
                 size_basis: str = "particle") -> np.ndarray:
-    """Uniform grid from 0 to the time at which E_S without weakening falls to w_end (s)."""
-    f = lambda t: survival_no_weakening(h, mat, t, size_basis)[0] - w_end  # noqa: E731
-    hi = SECONDS_PER_MIN
-    for _ in range(40):
-        if f(hi) < 0:
-            break
+    """Uniform grid from 0 to the time at which E_S without weakening falls to w_end (s).
+
+    Rocks without any effective collision never break; if their mass fraction p is not below
+    w_end, the grid ends where E_S is within 5 % of the way down to that plateau.  With no
+    effective collision at all the grid spans one minute."""
+    lam = loads_per_s(h, mat, size_basis)
+    w = h.mass_kg / h.mass_kg.sum()
+    plateau = float(w[lam <= 0].sum())
+    if plateau >= 1.0 - 1e-12:
+        return np.linspace(0.0, SECONDS_PER_MIN, n)
+    target = w_end if plateau < 0.5 * w_end else plateau + 0.05 * (1.0 - plateau)
+    f = lambda t: float(np.exp(-lam * t) @ w) - target  # noqa: E731
+    hi = 1.0 / lam[lam > 0].max()
+    while f(hi) > 0:
         hi *= 2.0
-    else:
-        return np.linspace(0.0, hi, n)
-    return np.linspace(0.0, brentq(f, 0.0, hi, xtol=1e-6 * hi), n)
+    return np.linspace(0.0, brentq(f, 0.0, hi, xtol=1e-9 * hi), n)
 
 
 # ----------------------------------------------------------------------------- with weakening

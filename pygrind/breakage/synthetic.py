@@ -27,9 +27,9 @@ class SyntheticSpec:
     density_kg_m3: float = 3500.0
     rate_per_s: float = 40.0          # collisions per second of a top-size rock
     rate_exponent: float = 0.0
-    median_J_per_kg: float = 1.0
+    median_J_per_kg: float = 0.05      # with sigma_ln 1.2, rate 40/s: S ~ 3/min for xE0 = 2, E_b = 8.1
     energy_exponent: float = 0.0
-    sigma_ln: float = 1.0
+    sigma_ln: float = 1.2
     t_stabilization_s: float = 5.0
     record_time_s: float = 5.0
     pre_events_per_rock: int = 3      # unstabilised events (must be ignored)
