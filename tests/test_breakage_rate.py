@@ -119,7 +119,7 @@ def test_dlnS_dlnEinf_is_minus_one():
     assert studies.einf_slopes(gw).slope.iloc[0] > -0.97
 
 
-def test_alpha_equals_chi():
+def test_alpha_equals_chi(tmp_path):
     """Acceptance (§3.4.4, Fig. 3.21): xE0 = 0, x << x0f, size-independent energies -> alpha = chi."""
     feeds = [hist(top_size_mm=x, rocks_per_size=20, rate_per_s=200, median_J_per_kg=1.0, sigma_ln=0.3,
                   seed=10 + i) for i, x in enumerate([3.34, 4.72, 6.675, 9.44])]
@@ -127,6 +127,9 @@ def test_alpha_equals_chi():
     g = studies.rate_grid(feeds, [1e3, 1e4], [1e6], chis, [0.0], base=Material(e_min_J_per_kg=0.0))
     av = studies.alpha_vs_chi(g)
     assert len(av) == 8
+    files = studies.plot_study(g, tmp_path)
+    assert [f.rsplit("/", 1)[-1] for f in files] == ["S_vs_Einf.png", "alpha_vs_chi.png"]
+    assert all((tmp_path / f.rsplit("/", 1)[-1]).stat().st_size > 1000 for f in files)
     assert np.all(np.abs(av.alpha - av.chi) < 0.03)
     # E_inf does not change alpha (Fig. 3.18), only A (inversely)
     for c in chis:

@@ -98,10 +98,14 @@ def cmd_rate(a) -> int:
     files = _plots(rates, out)
     result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis,
               "T_rec_s": h.T_rec_s, "units": {"S": "1/min", "size_mm": "mm"},
-              "classes": [r.summary() for r in rates], "figures": files}
+              "classes": [r.summary() for r in rates], "figures": files,
+              "curves": [{"size_class": r.size_class, "t_min": (r.t_s / 60).tolist(), "E_S": r.E_S.tolist(),
+                          "E_S_weak": None if r.E_S_weak is None else r.E_S_weak.tolist(),
+                          "E_S_weak_cum": None if r.E_S_weak_cum is None else r.E_S_weak_cum.tolist()}
+                         for r in rates]}
     (out / "rate.json").write_text(json.dumps(result, indent=2))
     if a.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps({k: v for k, v in result.items() if k != "curves"}, indent=2))
     else:
         print(f"{'class':>5} {'x (mm)':>7} {'rocks':>6} {'S 3.20':>8} {'S 3.21':>8} {'S 3.23':>8} "
               f"{'S slope':>8} {'S weak':>8} {'S weak cum':>10}   (1/min)")

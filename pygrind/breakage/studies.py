@@ -68,3 +68,44 @@ def alpha_vs_chi(grid: pd.DataFrame, col: str = "S_eq320", x0_mm: float = 1.0) -
             A, al = fit_size_power(g.x_mm, g[col], x0_mm)
             out.append(dict(Einf=k[0], x0f=k[1], chi=k[2], xE0=k[3], A=A, alpha=al))
     return pd.DataFrame(out)
+
+
+def plot_study(grid: pd.DataFrame, out_dir, col: str = "S_eq320") -> list[str]:
+    """Figures like Figs. 3.15/3.19 (S vs E_inf, log-log) and 3.18/3.21 (alpha vs chi) from rate_grid."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from pathlib import Path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    sl = einf_slopes(grid, col)
+    if len(sl):
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for k, g in grid.groupby(["feed", "x0f", "chi", "xE0"]):
+            if g.Einf.nunique() > 1:
+                s = sl[(sl.feed == k[0]) & (sl.x0f == k[1]) & (sl.chi == k[2]) & (sl.xE0 == k[3])].slope.iloc[0]
+                ax.loglog(g.Einf, g[col], "o-", ms=3, label=f"x={g.x_mm.iloc[0]:.3g} mm, x0f={k[1]:g}, "
+                          f"chi={k[2]:g}, xE0={k[3]:g}: slope {s:.2f}")
+        ax.set_xlabel("E_inf (J/kg)")
+        ax.set_ylabel("S (1/min)")
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        files.append(str(out / "S_vs_Einf.png"))
+        fig.savefig(files[-1], dpi=120)
+        plt.close(fig)
+    av = alpha_vs_chi(grid, col)
+    if len(av):
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for k, g in av.groupby(["Einf", "x0f", "xE0"]):
+            ax.plot(g.chi, g.alpha, "o-", ms=3, label=f"E_inf={k[0]:g}, x0f={k[1]:g}, xE0={k[2]:g}")
+        lim = [av.chi.min(), av.chi.max()]
+        ax.plot(lim, lim, "k:", lw=0.8, label="alpha = chi")
+        ax.set_xlabel("chi (Eq. 3.8)")
+        ax.set_ylabel("alpha (Eq. 4.1)")
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        files.append(str(out / "alpha_vs_chi.png"))
+        fig.savefig(files[-1], dpi=120)
+        plt.close(fig)
+    return files
