@@ -112,3 +112,10 @@ def test_shell_facet_deviation_base_case():
     # 8 mm edges on R = 100 mm: n = ceil(2 pi 100 / 8) = 79 facets, R (1 - cos(pi/79)) = 0.079 mm
     assert shell_facet_deviation_m(0.1, 0.008) == pytest.approx(0.1 * (1 - math.cos(math.pi / 79)))
     assert shell_facet_deviation_m(0.1, 0.008) < 1e-4
+
+
+def test_vectorised_lifter_corners_match_geometry():
+    g = DrumGeometry.from_config(MillConfig())
+    drum = AnalyticDrum(g)
+    for rot in (0.0, 0.3, -2.0):
+        np.testing.assert_allclose(drum.lifter_polygons(rot), g.lifter_polygons(rot), atol=1e-15)

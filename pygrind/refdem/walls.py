@@ -74,6 +74,15 @@ class AnalyticDrum:
         self.has_lifters = geom.n_lifters > 0 and geom.lifter_height_m > 0
         # radius inside which no lifter can be touched by a particle of radius r: r_top - r
         self.r_top = geom.base_distance_m - geom.lifter_height_m
+        loc = geom.lifter_local()                                  # (4, 2) radial, tangential
+        self._loc_r, self._loc_s = loc[:, 0], loc[:, 1]
+        self._ang = geom.lifter_angles()
+
+    def lifter_polygons(self, rotation_rad: float) -> np.ndarray:
+        """Same corners as DrumGeometry.lifter_polygons (vectorised), shape (N, 4, 2)."""
+        th = self._ang + rotation_rad
+        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+        return np.stack([self._loc_r * c - self._loc_s * s, self._loc_r * s + self._loc_s * c], axis=-1)
 
     def contacts(self, x: np.ndarray, radius: np.ndarray, rotation_rad: float,
                  omega_rad_s: float) -> WallContacts:
@@ -102,7 +111,7 @@ class AnalyticDrum:
         if self.has_lifters:
             cand = np.nonzero(rho + radius > self.r_top)[0]
             if len(cand):
-                poly = g.lifter_polygons(rotation_rad)            # (N, 4, 2)
+                poly = self.lifter_polygons(rotation_rad)         # (N, 4, 2)
                 a = poly[:, :3, :].reshape(-1, 2)
                 b = poly[:, 1:, :].reshape(-1, 2)
                 cx, cz, dist = _segment_closest(px[cand], pz[cand], a, b)
