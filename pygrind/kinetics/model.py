@@ -28,6 +28,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import UserError
+from ._blas import single_blas_thread
 
 SQRT2 = math.sqrt(2.0)
 X0_MM = 1.0  # reference size x_0 of Eq. (2.3), mm
@@ -249,17 +250,18 @@ def propagate_expm(M: np.ndarray, w0: np.ndarray, times_min) -> np.ndarray:
     cache: dict[float, np.ndarray] = {}
     w = np.asarray(w0, float).copy()
     t_prev = 0.0
-    for idx in order:
-        dt = float(t[idx]) - t_prev
-        if dt > 0:
-            key = round(dt, 12)
-            E = cache.get(key)
-            if E is None:
-                E = scipy.linalg.expm(M * dt)
-                cache[key] = E
-            w = E @ w
-        out[idx] = w
-        t_prev = float(t[idx])
+    with single_blas_thread():
+        for idx in order:
+            dt = float(t[idx]) - t_prev
+            if dt > 0:
+                key = round(dt, 12)
+                E = cache.get(key)
+                if E is None:
+                    E = scipy.linalg.expm(M * dt)
+                    cache[key] = E
+                w = E @ w
+            out[idx] = w
+            t_prev = float(t[idx])
     return out
 
 

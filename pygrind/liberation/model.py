@@ -375,16 +375,26 @@ class LiberationFit:
 
 
 def fit_texture(sieves_mm, law: GradeLaw, D_lib_mm, weights, feed, observations,
-                guess=(1.0, 1.0), feed_builder=None) -> LiberationFit:
+                guess=(1.0, 1.0), feed_builder=None, grid: int = 7,
+                bounds=((0.2, 6.0), (0.2, 6.0))) -> LiberationFit:
     """Least-squares estimates of delta0 and eta (§4.3.3: thesis 1.3 and 1.6) from measured grade
     distributions by size.  ``feed`` is w0[j, k] or a callable(texture) -> w0 (e.g. a crushed feed
-    depending on the texture)."""
+    depending on the texture).
+
+    The residuals are continuous but, where the beta distribution is strongly U-shaped (small r),
+    extremely steep whenever a grade bound g_u or g_l crosses a class edge: the mass piled at the
+    bound changes class almost at once.  Gradient-based least squares then stalls in the ripples,
+    so the minimiser is derivative-free: a log-spaced ``grid`` x ``grid`` search (plus ``guess``)
+    within ``bounds``, then Nelder-Mead on the residual sum of squares.  Standard errors come from
+    a central-difference Jacobian with a 1e-3 relative step (indicative only).
+    """
     obs = list(observations)
     if not obs:
         raise UserError("fit_texture: no grade observations")
     times = np.array(sorted({o.time_min for o in obs}))
     tix = {t: i for i, t in enumerate(times)}
     meas = np.array([check_fractions(o.fractions, N_GRADES, "observation.fractions") for o in obs])
+    (lo0, hi0), (lo1, hi1) = bounds
 
     def resid(p):
         tex = Texture(tuple(D_lib_mm), float(p[0]), float(p[1]),
@@ -393,15 +403,35 @@ def fit_texture(sieves_mm, law: GradeLaw, D_lib_mm, weights, feed, observations,
         w0 = feed(tex) if callable(feed) else feed
         gd = grade_distribution_by_size(model.solve(w0, times))
         pred = np.array([gd[tix[o.time_min], o.size_index] for o in obs])
-        return (pred - meas).ravel()
+        return np.nan_to_num(pred - meas, nan=1.0).ravel()
 
-    res = scipy.optimize.least_squares(resid, np.asarray(guess, float),
-                                       bounds=([0.05, 0.05], [20.0, 20.0]), x_scale="jac",
-                                       xtol=1e-12, ftol=1e-12, gtol=1e-12, diff_step=1e-6)
-    rss = float(res.fun @ res.fun)
-    m = res.fun.size
-    cov = np.linalg.pinv(res.jac.T @ res.jac) * (rss / max(m - 2, 1))
+    def rss_of(q):                      # q = log parameters, clipped to the bounds
+        p = np.exp(np.clip(q, np.log([lo0, lo1]), np.log([hi0, hi1])))
+        r = resid(p)
+        return float(r @ r)
+
+    cands = [np.log(np.clip(np.asarray(guess, float), [lo0, lo1], [hi0, hi1]))]
+    for a in np.linspace(np.log(lo0), np.log(hi0), grid):
+        for b in np.linspace(np.log(lo1), np.log(hi1), grid):
+            cands.append(np.array([a, b]))
+    vals = [rss_of(c) for c in cands]
+    start = cands[int(np.argmin(vals))]
+    step = 0.5 * (np.log(hi0 / lo0) / max(grid - 1, 1))
+    simplex = np.array([start, start + [step, 0.0], start + [0.0, step]])
+    res = scipy.optimize.minimize(rss_of, start, method="Nelder-Mead",
+                                  options=dict(initial_simplex=simplex, xatol=1e-9, fatol=1e-16,
+                                               maxiter=2000, maxfev=2000))
+    p = np.exp(np.clip(res.x, np.log([lo0, lo1]), np.log([hi0, hi1])))
+    r0 = resid(p)
+    rss = float(r0 @ r0)
+    m = r0.size
+    J = np.empty((m, 2))
+    for k in range(2):
+        h = 1e-3 * p[k]
+        e = np.zeros(2)
+        e[k] = h
+        J[:, k] = (resid(p + e) - resid(p - e)) / (2 * h)
+    cov = np.linalg.pinv(J.T @ J) * (rss / max(m - 2, 1))
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
-    return LiberationFit(float(res.x[0]), float(res.x[1]), (float(se[0]), float(se[1])), rss, m,
+    return LiberationFit(float(p[0]), float(p[1]), (float(se[0]), float(se[1])), rss, m,
                          bool(res.success))
-

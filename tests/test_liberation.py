@@ -1,0 +1,279 @@
+"""Coupled size-grade model: Eqs. (2.12)-(2.26), texture (§4.3.3), liberation targets, CLI."""
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pygrind.errors import UserError
+from pygrind.kinetics import commands
+from pygrind.kinetics.model import (BreakageParams, RateParams, breakage_matrix, class_mid_mm,
+                                    cumulative_breakage, solve_batch, specific_rates, sqrt2_sieves)
+from pygrind.kinetics.spec import load_liberate_spec
+from pygrind.liberation.grades import (GRADE_REP, grade_class_of, king_bounds,
+                                       progeny_grade_distribution)
+from pygrind.liberation.model import (GradeLaw, GradeObservation, GradeSample, SizeGradeModel,
+                                      Texture, degree_of_liberation, feed_grade_distribution,
+                                      feed_state, fit_texture, grade_distribution_by_size,
+                                      mineral_mass, overall_grade_distribution, time_to_liberation)
+from pygrind.liberation.texture import liberation_sizes
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SAMPLES = [GradeSample("feed", 0.44, 0.295, 0.8323, 0.4956, 0.6152, 3.6968),
+           GradeSample("concentrate", 0.73, 0.295, 0.8844, 0.5757, 0.6569, 3.3023),
+           GradeSample("middling", 0.41, 0.295, 0.8477, 0.4996, 0.6378, 4.2308),
+           GradeSample("tailing", 0.0, 0.295, 0.7014, 0.3591, 0.5242, 4.1820)]
+LAW = GradeLaw.from_samples(SAMPLES)
+D_CONC = tuple(np.array([545.03, 433.38, 214.20, 93.80, 40.48]) / 1000)       # Table 4.5, mm
+
+
+# ---------------------------------------------------------------- grade classes and bounds
+
+def test_grade_classes_section_4_3_2():
+    assert GRADE_REP.size == 12 and GRADE_REP[0] == 0 and GRADE_REP[-1] == 1
+    assert np.allclose(np.diff(GRADE_REP[1:-1]), 0.1)
+    assert grade_class_of([0.0, 1e-9, 0.1, 0.1000001, 0.95, 0.999, 1.0]).tolist() == [0, 1, 1, 2, 10, 10, 11]
+
+
+def test_king_bounds_limits():
+    # progeny as large as the parent and D_lib below it: no spread (both terms <= 1)
+    gl, gu = king_bounds(0.4, 0.5, 0.5, 0.1, 1.3)
+    assert gl == pytest.approx(0.4) and gu == pytest.approx(0.4)
+    # coarse progeny, fine texture: the 0.2-power conservation term governs, Eq. (2.13)
+    gl, gu = king_bounds(0.4, 0.5, 0.25, 0.01, 1.3)
+    assert gu == pytest.approx(0.4 * 2 ** 0.2) and 1 - gl == pytest.approx(0.6 * 2 ** 0.2)
+    # delta is capped at 3 (Eq. 2.15): huge delta0 gives the same bounds as delta = 3
+    a = king_bounds(0.4, 0.5, 0.1, 0.45, 100.0)
+    b = king_bounds(0.4, 0.5, 0.1, 0.45, 3.0 / np.sqrt(0.45 / 0.5))
+    assert np.allclose(a, b)
+    assert a[1] == pytest.approx(0.4 * (0.45 / 0.1) ** 3)
+
+
+def test_progeny_mean_grade_exact_and_distribution_valid():
+    rng = np.random.default_rng(1)
+    n = 4000
+    g = rng.choice(GRADE_REP[1:-1], n)
+    dP = rng.uniform(0.02, 2.0, n)
+    dp = dP / rng.uniform(1.05, 200.0, n)
+    D = rng.uniform(0.005, 1.0, n)
+    P = progeny_grade_distribution(g, dP, dp, D, rng.uniform(0.3, 3.0, n), 1.6)
+    assert P.shape == (n, 12)
+    assert np.all(P >= 0)
+    assert np.abs(P.sum(1) - 1).max() < 1e-13
+    assert np.abs(P @ GRADE_REP - g).max() < 1e-12            # acceptance: 1e-8
+    # also for a non-representative parent grade (used for crushed feeds)
+    P2 = progeny_grade_distribution(0.73, 9.5, 0.5, np.array(D_CONC), 1.3, 1.6)
+    assert np.abs(P2 @ GRADE_REP - 0.73).max() < 1e-12
+
+
+def test_progeny_distribution_shape_limits():
+    # coarse progeny (d_p >> D_lib): tight around the parent grade; fine progeny: U-shaped
+    coarse = progeny_grade_distribution(0.45, 0.6, 0.5, 0.01, 1.3, 1.6)
+    assert coarse[5] > 0.99
+    fine = progeny_grade_distribution(0.45, 0.6, 0.001, 0.5, 1.3, 1.6)
+    assert fine[0] + fine[-1] > 0.95
+    assert fine[-1] == pytest.approx(0.45, abs=0.03)            # liberated ends carry the mineral
+    # liberated parents stay liberated
+    assert np.array_equal(progeny_grade_distribution(0.0, 0.6, 0.01, 0.5, 1.3, 1.6), np.eye(12)[0])
+    assert np.array_equal(progeny_grade_distribution(1.0, 0.6, 0.01, 0.5, 1.3, 1.6), np.eye(12)[11])
+
+
+# ---------------------------------------------------------------- assembled model
+
+def _model(n=13, D=D_CONC, law=LAW, delta0=1.3, eta=1.6):
+    return SizeGradeModel(sqrt2_sieves(0.59, n), law, Texture(tuple(D), delta0, eta))
+
+
+def test_conservation_of_mass_and_mineral_at_every_time():
+    m = _model(13)
+    x = m.sieves_mm
+    fg = feed_grade_distribution("crushed", 0.73, class_mid_mm(x)[0], 9.5, m.texture)
+    sf = np.zeros(13)
+    sf[0] = 1.0
+    w0 = feed_state(sf, fg)
+    t = np.arange(0, 64.5, 0.5)
+    w = m.solve(w0, t)
+    assert np.abs(w.sum((1, 2)) - 1).max() < 1e-10
+    assert np.abs(mineral_mass(w) - 0.73).max() < 1e-10
+    assert w.min() > -1e-14                                     # grades stay in the 12 classes in [0, 1]
+    # per D_lib too, and each progeny column conserves mass and mineral
+    assert np.abs(m.solve_each(w0, [64.0]).sum((2, 3)) - 1).max() < 1e-10
+    gain = m.p_grade * m.b_size[None, :, None, :, :]           # [m, i, l, j, k]
+    col = gain.sum((1, 2))
+    assert np.allclose(col[:, :-1, :], 1.0, atol=1e-13)
+    minr = (gain * GRADE_REP[None, None, :, None, None]).sum((1, 2))
+    assert np.allclose(minr[:, :-1, :], GRADE_REP[None, None, :], atol=1e-13)
+
+
+def test_grade_independent_law_reduces_to_size_only_kinetics():
+    law = GradeLaw.from_samples([GradeSample("one", 0.5, 0.295, 0.8844, 0.5757, 0.6569, 3.3023)])
+    m = _model(11, law=law)
+    x = m.sieves_mm
+    fg = feed_grade_distribution("narrow", 0.44)
+    sf = np.zeros(11)
+    sf[:2] = [0.7, 0.3]
+    t = np.array([0.0, 1.0, 4.0, 16.0, 64.0])
+    w = m.solve(feed_state(sf, fg), t)
+    S = specific_rates(x, RateParams(0.295, 0.8844))
+    b = breakage_matrix(cumulative_breakage(x, BreakageParams(0.5757, 0.6569, 3.3023)))
+    assert np.abs(w.sum(-1) - solve_batch(S, b, sf, t)).max() < 1e-10
+
+
+def test_liberation_increases_and_liberated_feed_stays_liberated():
+    m = _model(10, D=D_CONC[:2])
+    sf = np.eye(10)[0]
+    w = m.solve(feed_state(sf, feed_grade_distribution("narrow", 0.73)), np.arange(0, 33, 4.0))
+    L = degree_of_liberation(w)
+    assert L[0] == 0.0 and np.all(np.diff(L) > 0)
+    pure = np.zeros(12)
+    pure[[0, 11]] = [0.5, 0.5]
+    wp = m.solve(feed_state(sf, pure), [10.0])
+    assert degree_of_liberation(wp)[0] == pytest.approx(1.0, abs=1e-14)
+    assert wp[0][:, 1:11].max() == 0.0
+
+
+def test_degree_of_liberation_hand_example_and_eq_4_2():
+    w = np.zeros((2, 12))
+    w[0, 11] = 0.2          # 0.2 of pure mineral
+    w[0, 10] = 0.1          # grade 0.95
+    w[1, 5] = 0.5           # grade 0.45
+    w[1, 0] = 0.2
+    mineral = 0.2 + 0.095 + 0.225
+    assert degree_of_liberation(w) == pytest.approx((0.2 + 0.095) / mineral)
+    og = overall_grade_distribution(w)
+    assert og.sum() == pytest.approx(1.0) and og[5] == pytest.approx(0.5)
+    gd = grade_distribution_by_size(w)
+    assert gd[1, 5] == pytest.approx(0.5 / 0.7)
+
+
+def test_time_to_liberation_target():
+    m = _model(10, D=D_CONC[:3])
+    sf = np.eye(10)[0]
+    w0 = feed_state(sf, feed_grade_distribution("narrow", 0.73))
+    r = time_to_liberation(m, w0, 0.5, t_max_min=128)
+    assert degree_of_liberation(m.solve(w0, [r.time_min]))[0] == pytest.approx(0.5, abs=1e-9)
+    assert degree_of_liberation(m.solve(w0, [0.95 * r.time_min]))[0] < 0.5
+    assert 0.0 < r.p80_mm < 0.59
+    with pytest.raises(UserError, match="not reached"):
+        time_to_liberation(m, w0, 0.999, t_max_min=4)
+
+
+def test_thesis_concentrate_target_same_order_as_thesis():
+    """Thesis Fig. 4.15: ~38 min to 80 % liberation, P80 ~0.060 mm.  Our conventions and the assumed
+    feed grade distribution (see examples/liberate_concentrate.toml) give about 46 min and 0.080 mm;
+    this checks the order of magnitude only (within 40 %)."""
+    spec = load_liberate_spec(EXAMPLES / "liberate_concentrate.toml")
+    model, w0, _ = commands.build_liberation(spec)
+    r = time_to_liberation(model, w0, 0.8)
+    assert r.time_min == pytest.approx(38.0, rel=0.4)
+    assert r.p80_mm == pytest.approx(0.060, rel=0.4)
+
+
+# ---------------------------------------------------------------- texture
+
+def test_liberation_sizes_from_lognormal_grain_distribution():
+    from scipy.stats import norm
+    med, s = 0.15, 0.9
+    size = np.geomspace(0.005, 3.0, 400)
+    P = norm.cdf(np.log(size / med) / s)
+    D, wts = liberation_sizes(size, P)
+    expect = med * np.exp(s * norm.ppf([0.82, 0.66, 0.50, 0.34, 0.18]))
+    assert np.allclose(D, expect, rtol=2e-3)
+    assert np.allclose(wts, 0.2) and np.all(np.diff(D) < 0)
+    with pytest.raises(UserError, match="must not decrease"):
+        liberation_sizes([0.1, 0.2, 0.3], [0.1, 0.5, 0.4])
+
+
+# ---------------------------------------------------------------- fitting delta0, eta
+
+def test_fit_delta0_eta_recovers_thesis_values():
+    x = sqrt2_sieves(0.59, 8)
+    tex_true = Texture(D_CONC[1:4:2], 1.3, 1.6)
+    m = SizeGradeModel(x, LAW, tex_true)
+    w0 = feed_state(np.eye(8)[0], feed_grade_distribution("narrow", 0.41))
+    times = [1.0, 4.0, 8.0]
+    gd = grade_distribution_by_size(m.solve(w0, times))
+    obs = [GradeObservation(t, j, gd[i, j]) for i, t in enumerate(times) for j in (0, 2, 4, 6)]
+    fit = fit_texture(x, LAW, tex_true.D_lib_mm, None, w0, obs, guess=(0.8, 1.0))
+    assert fit.delta0 == pytest.approx(1.3, rel=1e-4)
+    assert fit.eta == pytest.approx(1.6, rel=1e-4)
+    assert fit.rss < 1e-12
+
+
+# ---------------------------------------------------------------- specs, errors, CLI
+
+SPEC_SMALL = """
+[sizes]
+top_mm = 0.59
+n = 8
+[[breakage.samples]]
+name = "a"
+grade = 0.0
+A_per_min = 0.295
+alpha = 0.7014
+Phi = 0.3591
+gamma = 0.5242
+beta = 4.1820
+[[breakage.samples]]
+name = "b"
+grade = 0.73
+A_per_min = 0.295
+alpha = 0.8844
+Phi = 0.5757
+gamma = 0.6569
+beta = 3.3023
+[liberation]
+D_lib_um = [433.38, 93.80]
+[feed]
+grade = {grade}
+grade_model = "crushed"
+parent_size_mm = 9.5
+[time]
+t_end_min = 32
+dt_min = 2
+[target]
+liberation = 0.5
+t_max_min = 128
+"""
+
+
+def test_spec_errors(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(SPEC_SMALL.format(grade=1.3))
+    with pytest.raises(UserError, match=r"feed.grade = 1.3 .*\[0, 1\]"):
+        load_liberate_spec(p)
+    p.write_text(SPEC_SMALL.format(grade=0.5).replace("top_mm = 0.59\nn = 8", "sieves_mm = [0.59, 0.6]"))
+    with pytest.raises(UserError, match="strictly decreasing"):
+        load_liberate_spec(p)
+    p.write_text(SPEC_SMALL.format(grade=0.5).replace('grade_model = "crushed"',
+                 'grade_model = "explicit"\ngrade_fractions = [0.5, 0.4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]'))
+    spec = load_liberate_spec(p)
+    with pytest.raises(UserError, match="grade_fractions sums to 0.9"):
+        commands.build_liberation(spec)
+    p.write_text(SPEC_SMALL.format(grade=0.5).replace("grade = 0.73", "grade = -0.1"))
+    with pytest.raises(UserError, match="grade = -0.1"):
+        load_liberate_spec(p)
+
+
+def test_cli_liberate(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(SPEC_SMALL.format(grade=0.6))
+    ap = argparse.ArgumentParser()
+    commands.register(ap.add_subparsers())
+    args = ap.parse_args(["liberate", str(p), "--out", str(tmp_path / "o"), "--target-liberation", "0.6"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "time to 60% liberation" in out and "P80" in out
+    o = tmp_path / "o"
+    s = json.loads((o / "summary.json").read_text())
+    assert s["conservation"]["mass_max_error"] < 1e-10 and s["conservation"]["mineral_max_error"] < 1e-10
+    assert s["target"]["liberation"] == 0.6
+    lib = pd.read_csv(o / "liberation.csv")
+    assert np.isclose(np.interp(s["target"]["time_min"], lib.time_min, lib.degree_of_liberation), 0.6,
+                      atol=0.02)
+    sg = pd.read_csv(o / "size_grade.csv")
+    assert np.allclose(sg.groupby("time_min")["mass_fraction"].sum(), 1.0, atol=1e-10)
+    for f in ("size_distributions.png", "grade_by_size.png", "andrews_mika.png", "liberation.png"):
+        assert (o / f).stat().st_size > 1000
