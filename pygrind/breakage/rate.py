@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lstsq
 from scipy.optimize import brentq
+from scipy.special import logsumexp
 
 from .histories import Histories
 from .params import Material
@@ -66,8 +67,13 @@ def survival_no_weakening(h: Histories, mat: Material, t_s, size_basis: str = "p
 
 def S_eq320(h: Histories, mat: Material, size_basis: str = "particle") -> float:
     """Eq. (3.20): S = -ln[sum_i w_i exp(-f (E-E_0)_i / E_b * 1 min) / sum_i w_i], in 1/min."""
-    with np.errstate(divide="ignore"):
-        return float(-np.log(survival_no_weakening(h, mat, SECONDS_PER_MIN, size_basis)[0]))
+    lam = loads_per_s(h, mat, size_basis)
+    return _denoise(float(-logsumexp(-lam * SECONDS_PER_MIN, b=h.mass_kg / h.mass_kg.sum())))
+
+
+def _denoise(S: float) -> float:
+    """Round-off (|S| < 1e-12 1/min, e.g. -ln(1 + 2e-16)) to an exact 0."""
+    return 0.0 if abs(S) < 1e-12 else S
 
 
 def S_eq321(h: Histories, mat: Material, size_basis: str = "particle") -> float:
@@ -102,7 +108,7 @@ def S_eq320_many(h: Histories, materials, size_basis: str = "particle") -> np.nd
         if mat.e_min_J_per_kg > 0:
             eff[E < mat.e_min_J_per_kg] = 0.0
         lam = np.bincount(rock, weights=eff, minlength=h.n_rocks) / (mat.Eb(x) * h.T_rec_s)
-        out[j] = -np.log(np.exp(-lam * SECONDS_PER_MIN) @ w)
+        out[j] = _denoise(float(-logsumexp(-lam * SECONDS_PER_MIN, b=w)))   # stable -ln sum w e^-x
     return out
 
 
@@ -119,7 +125,7 @@ def first_order_fit(t_s, w, w_floor: float = 0.1) -> float:
     if end < 2 or not np.any(tt > 0):
         raise ValueError("first_order_fit needs at least two time points")
     sol = lstsq(tt[:, None], yy)[0]
-    return float(-sol[0])
+    return _denoise(float(-sol[0]))
 
 
 def time_grid_s(h: Histories, mat: Material, w_end: float = 0.05, n: int = 241,
