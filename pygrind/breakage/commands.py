@@ -127,12 +127,13 @@ def cmd_replay(a) -> int:
     h = load_histories(a.run_dir).of_class(a.size_class)
     t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)
     res = replay(h, mat, t, a.seed, a.size_basis)
-    ref = replay(h, mat.replace(gamma_D=None), t, a.seed, a.size_basis) if mat.weakening else res
+    from .rate import survival_collision
+    w_noweak = survival_collision(h, mat.replace(gamma_D=None), t, a.size_basis) if mat.weakening else None
     out = _analysis_dir(a.run_dir)
     meas = None
     if mat.weakening:
         try:
-            aw, an, ratio = weakening_measure(t, res.w_expected, ref.w_expected)
+            aw, an, ratio = weakening_measure(t, res.w_expected, w_noweak)
             meas = {"area_weakening_min": aw, "area_no_weakening_min": an, "ratio": ratio}
         except ValueError as e:
             meas = {"error": str(e)}
@@ -140,7 +141,7 @@ def cmd_replay(a) -> int:
     ax.plot(t / 60, res.w_simulated, label=f"simulated (seed {a.seed})")
     ax.plot(t / 60, res.w_expected, "--", label="expected")
     if mat.weakening:
-        ax.plot(t / 60, ref.w_expected, ":", label="expected, no weakening")
+        ax.plot(t / 60, w_noweak, ":", label="expected, no weakening")
     ax.set_xlabel("grinding time (min)")
     ax.set_ylabel("weight fraction remaining in the class")
     ax.legend()
