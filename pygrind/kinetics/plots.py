@@ -21,7 +21,7 @@ def fig_size_distributions(sieves_mm, times_min, w, path, measured=None, title="
     P = cumulative_passing(np.asarray(w))
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(times_min)))
     for t, p, c in zip(times_min, P, colors):
-        ax.plot(sieves_mm, p, "-", color=c, label=f"{t:g} min")
+        ax.plot(sieves_mm, np.where(p > 0, p, np.nan), "-", color=c, label=f"{t:g} min")
     if measured is not None:
         for t, wm in zip(*measured):
             ax.plot(sieves_mm, cumulative_passing(wm), "o", mfc="none", color="k", ms=4)
