@@ -277,3 +277,35 @@ def test_cli_liberate(tmp_path, capsys):
     assert np.allclose(sg.groupby("time_min")["mass_fraction"].sum(), 1.0, atol=1e-10)
     for f in ("size_distributions.png", "grade_by_size.png", "andrews_mika.png", "liberation.png"):
         assert (o / f).stat().st_size > 1000
+
+
+def test_spec_with_grain_size_distribution(tmp_path):
+    from scipy.stats import norm
+    size_um = np.geomspace(10, 600, 30)
+    P = norm.cdf(np.log(size_um / 120.0) / 0.8)
+    P = P / P[-1]
+    body = SPEC_SMALL.format(grade=0.5).replace(
+        "D_lib_um = [433.38, 93.80]",
+        f"grain_size_um = {size_um.tolist()}\ngrain_passing = {P.tolist()}")
+    p = tmp_path / "g.toml"
+    p.write_text(body)
+    spec = load_liberate_spec(p)
+    D, _ = liberation_sizes(size_um / 1000, P)
+    assert np.allclose(spec.texture.D_lib_mm, D) and len(D) == 5
+    assert np.allclose(spec.texture.w, 0.2)
+
+
+def test_cli_liberate_fits_delta0_eta_from_grade_csv(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(SPEC_SMALL.format(grade=0.5))
+    spec = load_liberate_spec(p)                       # delta0 = 1.3, eta = 1.6 by default
+    model, w0, _ = commands.build_liberation(spec)
+    gd = grade_distribution_by_size(model.solve(w0, [2.0, 8.0]))
+    rows = [[t, j + 1, *gd[i, j]] for i, t in enumerate([2.0, 8.0]) for j in (0, 2, 4)]
+    hdr = "time_min,size_class," + ",".join(f"g{k}" for k in range(12))
+    np.savetxt(tmp_path / "grades.csv", rows, delimiter=",", header=hdr, comments="", fmt="%.17g")
+    p.write_text(SPEC_SMALL.format(grade=0.5).replace("D_lib_um = [433.38, 93.80]",
+                 "D_lib_um = [433.38, 93.80]\ndelta0 = 0.9\neta = 1.1") + '\n[fit]\ngrade_csv = "grades.csv"\n')
+    r = commands.run_liberate(p, tmp_path / "o", figures=False)
+    assert r["summary"]["fit"]["delta0"] == pytest.approx(1.3, rel=1e-3)
+    assert r["summary"]["fit"]["eta"] == pytest.approx(1.6, rel=1e-3)
