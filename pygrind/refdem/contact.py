@@ -25,6 +25,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (m, 3) arrays (faster than np.cross for this shape)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def normal_force(kn: np.ndarray, cn: np.ndarray, delta_m: np.ndarray, vn_m_s: np.ndarray) -> np.ndarray:
     """Eq. (2.39) linear spring-dashpot, signed magnitude along en (N): kn delta - cn vn.
 
@@ -42,7 +51,7 @@ def relative_velocity(v_i: np.ndarray, v_j: np.ndarray, w_i: np.ndarray, w_j: np
     cr_j = 0 and v_j = the wall velocity at the contact point.
     """
     w = cr_i[:, None] * w_i + cr_j[:, None] * w_j
-    vrel = v_i - v_j - np.cross(w, en)
+    vrel = v_i - v_j - cross3(w, en)
     vn = np.einsum("ij,ij->i", vrel, en)
     vt = vrel - vn[:, None] * en
     return vn, vt

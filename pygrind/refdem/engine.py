@@ -40,12 +40,21 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..derived import ContactTable
-from .contact import normal_force, relative_velocity, rolling_torque_cdt, tangential_force
+from .contact import cross3, normal_force, relative_velocity, rolling_torque_cdt, tangential_force
 from .walls import AnalyticDrum
 
 G_VEC = np.array([0.0, 0.0, -9.81])
 
 EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max")
+
+
+_AR6 = np.arange(6)
+
+
+def _scatter6(idx: np.ndarray, vals: np.ndarray, n: int) -> np.ndarray:
+    """Sum rows of vals (m, 6) into an (n, 6) array at rows idx (one bincount)."""
+    flat = (idx[:, None] * 6 + _AR6).ravel()
+    return np.bincount(flat, vals.ravel(), 6 * n).reshape(n, 6)
 
 
 @dataclass
@@ -149,6 +158,8 @@ class RefDEM:
         self.torque_drum = 0.0                        # N m, positive opposes rotation
         self.n_builds = 0
         self.rot, self.omega = self.drum_motion(self.t)
+        if drum is not None:
+            drum.set_max_radius(float(p.radius.max()))
         n_elem = drum.n_elem if drum else 1
         self.n_elem = n_elem
         self.wstate = _ContactState.empty(np.zeros(0, np.int64))
@@ -295,12 +306,16 @@ class RefDEM:
             rstar = rad[i] * rad[j] / (rad[i] + rad[j])
             mr = rolling_torque_cdt(w[i] - w[j], en, tb.rolling_friction[ti, tj], kn, dl, rstar)
             fi = fn[:, None] * en + ft
-            enxft = np.cross(en, ft)
-            ti_ = -cri[:, None] * enxft + mr
-            tj_ = -crj[:, None] * enxft - mr
-            for k in range(3):
-                f[:, k] += np.bincount(i, fi[:, k], n) - np.bincount(j, fi[:, k], n)
-                tq[:, k] += np.bincount(i, ti_[:, k], n) + np.bincount(j, tj_[:, k], n)
+            enxft = cross3(en, ft)
+            m = len(c)
+            vals = np.empty((2 * m, 6))
+            vals[:m, :3] = fi
+            vals[m:, :3] = -fi
+            vals[:m, 3:] = -cri[:, None] * enxft + mr
+            vals[m:, 3:] = -crj[:, None] * enxft - mr
+            ft6 = _scatter6(np.concatenate([i, j]), vals, n)
+            f += ft6[:, :3]
+            tq += ft6[:, 3:]
             pc = (c, i, j, en, cri, crj, vn, vt, cn, ft, mr)
 
         # ---------------- particle-wall
@@ -338,10 +353,12 @@ class RefDEM:
                 # LIGGGHTS' wall branch: w_rel = the particle's own w (scaled, direction only), R* = R_i
                 mr = rolling_torque_cdt(w[pid], en, tb.rolling_friction[ti, tw], kn, dl, rad[pid])
                 fp = fn[:, None] * en + ft
-                tp = -cri[:, None] * np.cross(en, ft) + mr
-                for k in range(3):
-                    f[:, k] += np.bincount(pid, fp[:, k], n)
-                    tq[:, k] += np.bincount(pid, tp[:, k], n)
+                vals = np.empty((len(pid), 6))
+                vals[:, :3] = fp
+                vals[:, 3:] = -cri[:, None] * cross3(en, ft) + mr
+                ft6 = _scatter6(pid, vals, n)
+                f += ft6[:, :3]
+                tq += ft6[:, 3:]
                 # torque on the drum about +y from the reaction -fp at the contact point
                 self.torque_drum = float(-(pt[:, 2] * fp[:, 0] - pt[:, 0] * fp[:, 2]).sum())
                 wc_data = (pid, en, cri, vn, vt, cn, ft, mr, fp, vw)

@@ -54,17 +54,6 @@ def wall_velocity(points: np.ndarray, omega_rad_s: float) -> np.ndarray:
     return v
 
 
-def _segment_closest(px, pz, a, b):
-    """Closest points of segments a->b (K, 2) to points (n,) x (n,): returns cx, cz, dist (n, K)."""
-    ab = b - a                                      # (K, 2)
-    L2 = np.einsum("kj,kj->k", ab, ab)
-    t = ((px[:, None] - a[None, :, 0]) * ab[None, :, 0] + (pz[:, None] - a[None, :, 1]) * ab[None, :, 1]) / L2
-    t = np.clip(t, 0.0, 1.0)
-    cx = a[None, :, 0] + t * ab[None, :, 0]
-    cz = a[None, :, 1] + t * ab[None, :, 1]
-    return cx, cz, np.hypot(px[:, None] - cx, pz[:, None] - cz)
-
-
 class AnalyticDrum:
     """Contact detection against the analytic drum at a given rotation angle."""
 
@@ -77,6 +66,18 @@ class AnalyticDrum:
         loc = geom.lifter_local()                                  # (4, 2) radial, tangential
         self._loc_r, self._loc_s = loc[:, 0], loc[:, 1]
         self._ang = geom.lifter_angles()
+        self.n_near = geom.n_lifters
+        self.set_max_radius(None)
+
+    def set_max_radius(self, r_max_m: float | None) -> None:
+        """Restrict the lifter search to the two lifters around a particle's angle when no particle of
+        radius <= r_max_m can reach a third one (gap at the lifter tops > 2 r_max + top width)."""
+        g = self.g
+        if r_max_m is None or not self.has_lifters or g.n_lifters < 3:
+            self.n_near = g.n_lifters
+            return
+        gap = 2 * self.r_top * math.sin(math.pi / g.n_lifters) - g.base_width_m
+        self.n_near = 2 if gap > 2 * r_max_m + 1e-9 else g.n_lifters
 
     def lifter_polygons(self, rotation_rad: float) -> np.ndarray:
         """Same corners as DrumGeometry.lifter_polygons (vectorised), shape (N, 4, 2)."""
@@ -97,39 +98,51 @@ class AnalyticDrum:
         i = np.nonzero(d > 0)[0]
         if len(i):
             ux, uz = px[i] / rho[i], pz[i] / rho[i]
-            pid.append(i); elem.append(np.full(len(i), SHELL)); delta.append(d[i])
-            en.append(np.c_[-ux, np.zeros(len(i)), -uz])
-            pt.append(np.c_[R * ux, py[i], R * uz])
+            m = len(i)
+            n_ = np.zeros((m, 3)); n_[:, 0] = -ux; n_[:, 2] = -uz
+            q = np.empty((m, 3)); q[:, 0] = R * ux; q[:, 1] = py[i]; q[:, 2] = R * uz
+            pid.append(i); elem.append(np.full(m, SHELL)); delta.append(d[i]); en.append(n_); pt.append(q)
         # end caps
         for e, dd, ny, yw in ((CAP0, radius - py, 1.0, 0.0), (CAP1, radius - (L - py), -1.0, L)):
             i = np.nonzero(dd > 0)[0]
             if len(i):
-                pid.append(i); elem.append(np.full(len(i), e)); delta.append(dd[i])
-                en.append(np.tile([0.0, ny, 0.0], (len(i), 1)))
-                pt.append(np.c_[px[i], np.full(len(i), yw), pz[i]])
-        # lifters: two sides and the top of each trapezoid (segments 0-1, 1-2, 2-3 of lifter_polygons)
+                m = len(i)
+                n_ = np.zeros((m, 3)); n_[:, 1] = ny
+                q = x[i].copy(); q[:, 1] = yw
+                pid.append(i); elem.append(np.full(m, e)); delta.append(dd[i]); en.append(n_); pt.append(q)
+        # lifters: two sides and the top of each trapezoid (segments 0-1, 1-2, 2-3 of lifter_polygons);
+        # only the lifters nearest in angle can be reached (see self.n_near)
         if self.has_lifters:
             cand = np.nonzero(rho + radius > self.r_top)[0]
             if len(cand):
                 poly = self.lifter_polygons(rotation_rad)         # (N, 4, 2)
-                a = poly[:, :3, :].reshape(-1, 2)
-                b = poly[:, 1:, :].reshape(-1, 2)
-                cx, cz, dist = _segment_closest(px[cand], pz[cand], a, b)
                 nl = g.n_lifters
-                dist = dist.reshape(len(cand), nl, 3)
-                k = np.argmin(dist, axis=2)                        # nearest face of each lifter
-                dmin = np.take_along_axis(dist, k[..., None], 2)[..., 0]
-                ov = radius[cand][:, None] - dmin
-                ci, li = np.nonzero(ov > 0)
+                if self.n_near < nl:
+                    theta = np.arctan2(pz[cand], px[cand]) - rotation_rad
+                    u = theta / (2 * math.pi / nl)
+                    k0 = np.floor(u).astype(int)
+                    lif = np.mod(k0[:, None] + np.arange(self.n_near)[None, :] - (self.n_near // 2 - 1), nl)
+                else:
+                    lif = np.broadcast_to(np.arange(nl), (len(cand), nl))
+                pl = poly[lif]                                     # (c, nn, 4, 2)
+                a, b = pl[:, :, :3, :], pl[:, :, 1:, :]
+                abx, abz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+                qx0 = px[cand][:, None, None] - a[..., 0]
+                qz0 = pz[cand][:, None, None] - a[..., 1]
+                t = np.clip((qx0 * abx + qz0 * abz) / (abx * abx + abz * abz), 0.0, 1.0)
+                cx, cz = a[..., 0] + t * abx, a[..., 1] + t * abz
+                dist = np.hypot(px[cand][:, None, None] - cx, pz[cand][:, None, None] - cz)
+                kf = np.argmin(dist, axis=2)                       # nearest face of each lifter
+                ci, li = np.nonzero(np.take_along_axis(dist, kf[..., None], 2)[..., 0] < radius[cand][:, None])
                 if len(ci):
-                    flat = li * 3 + k[ci, li]
-                    qx, qz = cx[ci, flat], cz[ci, flat]
+                    f = kf[ci, li]
+                    qx, qz, dm = cx[ci, li, f], cz[ci, li, f], dist[ci, li, f]
                     p = cand[ci]
-                    dm = dmin[ci, li]
-                    nx, nz = (px[p] - qx) / dm, (pz[p] - qz) / dm
-                    pid.append(p); elem.append(LIFTER0 + li); delta.append(ov[ci, li])
-                    en.append(np.c_[nx, np.zeros(len(p)), nz])
-                    pt.append(np.c_[qx, py[p], qz])
+                    m = len(p)
+                    n_ = np.zeros((m, 3)); n_[:, 0] = (px[p] - qx) / dm; n_[:, 2] = (pz[p] - qz) / dm
+                    q = np.empty((m, 3)); q[:, 0] = qx; q[:, 1] = py[p]; q[:, 2] = qz
+                    pid.append(p); elem.append(LIFTER0 + lif[ci, li]); delta.append(radius[p] - dm)
+                    en.append(n_); pt.append(q)
         if not pid:
             z = np.zeros((0, 3))
             return WallContacts(np.zeros(0, int), np.zeros(0, int), np.zeros(0), z, z, z)
