@@ -154,3 +154,45 @@ def test_charge_angle_definition_on_synthetic_snapshot():
     fr = pd.concat([fr, pd.DataFrame({"x": [0.0], "z": [0.05], "radius": [0.005]})])   # one in flight
     sh, toe = metrics.charge_angles_deg(fr, R, db, lower=0.0, upper=1.0)
     assert sh == pytest.approx(70) and toe == pytest.approx(-40)
+
+
+def test_cli_refdem_command(tmp_path, capsys):
+    import argparse
+    from pygrind.refdem import commands
+    ap = argparse.ArgumentParser()
+    commands.register(ap.add_subparsers())
+    cfg_file = tmp_path / "tiny.toml"
+    from pygrind.config import dump_toml
+    cfg_file.write_text(dump_toml(TINY))
+    out = tmp_path / "run"
+    args = ap.parse_args(["refdem", str(cfg_file), "--out", str(out), "--max-steps", "300", "--no-progress"])
+    assert args.func(args) == 0
+    text = capsys.readouterr().out
+    assert "run folder" in text and (out / "energy.h5").exists() and (out / "series.csv").exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_steps"] == 300
+    bad = ap.parse_args(["refdem", str(cfg_file), "--out", str(out), "--max-steps", "0"])
+    from pygrind.errors import UserError
+    with pytest.raises(UserError, match="max-steps"):
+        bad.func(bad)
+
+
+def test_nearest_lifter_search_equals_full_search():
+    from pygrind.geometry import DrumGeometry
+    from pygrind.refdem.walls import AnalyticDrum
+    g = DrumGeometry.from_config(MillConfig())
+    rng = np.random.default_rng(7)
+    n = 4000
+    ang = rng.uniform(-np.pi, np.pi, n)
+    rho = rng.uniform(0.07, 0.1, n)
+    r = rng.uniform(0.002, 0.0127, n)
+    x = np.c_[rho * np.cos(ang), rng.uniform(0.02, 0.14, n), rho * np.sin(ang)]
+    fast, full = AnalyticDrum(g), AnalyticDrum(g)
+    fast.set_max_radius(r.max())
+    assert fast.n_near == 2 and full.n_near == g.n_lifters
+    for rot in (0.0, 1.234):
+        a, b = fast.contacts(x, r, rot, 1.0), full.contacts(x, r, rot, 1.0)
+        ka = np.sort(a.pid * 100 + a.elem)
+        kb = np.sort(b.pid * 100 + b.elem)
+        np.testing.assert_array_equal(ka, kb)
+        assert (b.elem >= 3).sum() > 100

@@ -9,8 +9,8 @@ contact starts at or after ``settle + stabilization`` are flagged ``stabilized``
 Run folder::
 
     energy.h5            pygrind.energy.store schema, engine = "refdem", mode = "exact"
-    series.csv           t_s, mean_ball_speed_m_s, mean_rock_speed_m_s, torque_Nm, power_W
-                         (speeds at t_s; torque = mean over the interval ending at t_s of the torque of all
+    series.csv           t_s, stage (settle/rotate), mean_ball_speed_m_s, mean_rock_speed_m_s, torque_Nm,
+                         power_W, kinetic_energy_J, atoms (as the LIGGGHTS runs' series.csv; speeds at t_s; torque = mean over the interval ending at t_s of the torque of all
                          particle forces on the drum about its axis, positive opposing rotation; power =
                          torque * omega)
     post/particles.dump  LIGGGHTS `dump custom` text, every snapshot_interval_s
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
@@ -36,7 +37,8 @@ from .energy import EventBuffer, allocate
 from .engine import G_VEC, Particles, RefDEM
 from .walls import AnalyticDrum
 
-SERIES_COLUMNS = ("t_s", "mean_ball_speed_m_s", "mean_rock_speed_m_s", "torque_Nm", "power_W")
+SERIES_COLUMNS = ("t_s", "stage", "mean_ball_speed_m_s", "mean_rock_speed_m_s", "torque_Nm", "power_W",
+                  "kinetic_energy_J", "atoms")   # the LIGGGHTS runs' series.csv columns
 
 
 @dataclass
@@ -183,9 +185,10 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                 if k % sch.thermo_every == 0 or k == n_steps:
                     sp = np.linalg.norm(p.v, axis=1)
                     tq = torque_acc / n_acc
-                    series.append((eng.t, float(sp[is_ball].mean()) if is_ball.any() else 0.0,
+                    series.append((eng.t, "rotate" if eng.t > sch.t_settle_s else "settle",
+                                   float(sp[is_ball].mean()) if is_ball.any() else 0.0,
                                    float(sp[~is_ball].mean()) if (~is_ball).any() else 0.0, tq,
-                                   tq * eng.omega))
+                                   tq * eng.omega, eng.kinetic_energy(), p.n))
                     torque_acc, n_acc = 0.0, 0
                     buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
                                      cfg.energy.wall_share_rock, sch.t_record_start_s))
@@ -203,19 +206,32 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
         if bar is not None:
             bar.close()
         wall = time.perf_counter() - wall0
-        ser = np.array(series, float).reshape(-1, len(SERIES_COLUMNS))
-        np.savetxt(run_dir / "series.csv", ser, delimiter=",", header=",".join(SERIES_COLUMNS),
-                   comments="", fmt="%.10g")
-        after = ser[:, 0] > sch.t_record_start_s
+        ser = pd.DataFrame(series, columns=list(SERIES_COLUMNS))
+        ser.to_csv(run_dir / "series.csv", index=False, float_format="%.10g")
+        rot = ser[ser["t_s"] >= sch.t_record_start_s]
         tot = eng.totals
+
+        def after(col):
+            return float(rot[col].mean()) if len(rot) else None
         summary = {
             "engine": "refdem", "name": cfg.name, "complete": complete,
+            "status": "complete" if complete else "interrupted",
             "n_balls": int(is_ball.sum()), "n_rocks": int((~is_ball).sum()),
-            "rock_counts": [int(c) for c in d.rock_counts], "dt_s": d.dt, "n_steps": eng.nstep,
+            "rock_counts": [int(c) for c in d.rock_counts],
+            "counts": {"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
+                       "rock_counts_expected": [int(c) for c in d.rock_counts]},
+            "critical_speed_rpm": d.critical_rpm, "speed_rpm": d.rpm, "omega_rad_s": d.omega,
+            "durations_s": {"settle": sch.t_settle_s, "stabilization": cfg.sim.stabilization_time_s,
+                            "record": cfg.sim.record_time_s, "energies_counted_from": sch.t_record_start_s},
+            "dt_s": d.dt, "n_steps": eng.nstep,
             "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
-            "wall_time_s": wall, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
+            "wall_time_s": {"run": wall}, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
             "neighbour_builds": eng.n_builds, "n_events": buf.n_written,
-            "mean_power_W": float(ser[after, 4].mean()) if after.any() else None,
+            "mean_power_W": after("power_W"),
+            "mean_power_W_after_stabilization": after("power_W"),
+            "mean_torque_Nm_after_stabilization": after("torque_Nm"),
+            "mean_ball_speed_m_s_after_stabilization": after("mean_ball_speed_m_s"),
+            "mean_rock_speed_m_s_after_stabilization": after("mean_rock_speed_m_s"),
             "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
                                 "rolling": tot.e_rolling, "drum_work": tot.drum_work},
         }
