@@ -10,6 +10,8 @@ import sys
 
 COMMAND_MODULES = [
     "pygrind.engine.commands",      # run, config
+    "pygrind.breakage.commands",    # rate, replay
+    "pygrind.kinetics.commands",    # kinetics, liberate
 ]
 
 

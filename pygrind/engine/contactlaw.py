@@ -16,8 +16,9 @@ from ..derived import ContactTable
 
 PAIR_STYLE = ("pair_style gran model hooke/stiffness tangential history rolling_friction cdt "
               "absolute_damping on limitForce off tangential_damping on")
-WALL_MODEL = ("model hooke/stiffness tangential history rolling_friction cdt "
-              "absolute_damping on limitForce off tangential_damping on")
+WALL_MODEL = "model hooke/stiffness tangential history rolling_friction cdt"
+#: model keywords go after the wall style in fix wall/gran
+WALL_MODEL_KEYWORDS = "absolute_damping on limitForce off tangential_damping on"
 
 
 def _matrix(name: str, m: np.ndarray) -> str:

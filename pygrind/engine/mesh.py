@@ -2,7 +2,8 @@
 
 The mesh is the closed boundary of the free space inside the mill: the shell with its lifters
 (the cross-section of :mod:`pygrind.geometry` extruded along the axis y in [0, L]) and two end caps.
-Every triangle edge is at most `mill.mesh_max_edge_mm` long and no angle is tiny, so LIGGGHTS accepts
+Edges are at most `mill.mesh_max_edge_mm` in the cross-section and caps and `mill.mesh_axial_edge_mm`
+along the axis, and no angle is tiny, so LIGGGHTS accepts
 the mesh without `curvature_tolerant` (see LIGGGHTS-NOTES: long thin strips are refused).
 Normals point into the free space (towards the particles).
 """
@@ -155,7 +156,7 @@ def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     sec = g.cross_section(h)                     # (M, 2) in x-z
     M = len(sec)
-    nz = max(1, math.ceil(g.length_m / h))
+    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
     ys = np.linspace(0.0, g.length_m, nz + 1)
     # side vertices: ring k at y = ys[k]
     side = np.array([[x, y, z] for y in ys for (x, z) in sec])
@@ -197,3 +198,85 @@ def write_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
     path = Path(path)
     mesh.export(path, file_type="stl_ascii")
     return path
+
+
+def _extrude_polyline(pts2d: np.ndarray, length: float, nz: int, closed: bool):
+    """Quad strip of a 2-D polyline (x-z) extruded along y in [0, length], split into triangles."""
+    M = len(pts2d)
+    ys = np.linspace(0.0, length, nz + 1)
+    verts = np.array([[x, y, z] for y in ys for (x, z) in pts2d])
+    faces = []
+    segs = M if closed else M - 1
+    for k in range(nz):
+        a, b = k * M, (k + 1) * M
+        for i in range(segs):
+            i1 = (i + 1) % M
+            faces.append((a + i, b + i, a + i1))
+            faces.append((a + i1, b + i, b + i1))
+    return verts, np.array(faces)
+
+
+def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
+    """Engine mesh 1: the bare shell cylinder with both end caps (no lifters), normals inward.
+
+    LIGGGHTS keeps it still and gives it the drum's surface angular velocity (`surface_ang_vel`), which
+    is exact for a surface of revolution and avoids moving ~1000 triangles every step.
+    """
+    g = DrumGeometry.from_config(cfg)
+    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    n = max(12, math.ceil(2 * math.pi * g.radius_m / h))
+    a = 2 * math.pi * np.arange(n) / n
+    circle = np.c_[g.radius_m * np.cos(a), g.radius_m * np.sin(a)]
+    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
+    verts, faces = _extrude_polyline(circle, g.length_m, nz, closed=True)
+    nv = len(verts)
+    cap2d, cap_t = _disk(circle, h)
+    vl, fl = [verts], [faces]
+    for y, flip in ((0.0, False), (g.length_m, True)):
+        vl.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
+        fl.append((cap_t[:, ::-1] if flip else cap_t) + nv)
+        nv += len(cap2d)
+    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
+    mesh.remove_unreferenced_vertices()
+    if mesh.volume > 0:
+        mesh.invert()
+    return mesh
+
+
+def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
+    """Engine mesh 2: the lifters' exposed faces (two sides and the top), rotated by `move/mesh`.
+
+    The sides are extended 1 mm beyond the shell so no gap opens between the faceted shell and a lifter.
+    Normals point away from the lifter body. None if the mill has no lifters.
+    """
+    g = DrumGeometry.from_config(cfg)
+    if g.n_lifters == 0 or g.lifter_height_m <= 0:
+        return None
+    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
+    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    vl, fl, nv = [], [], 0
+    for p in g.lifter_polygons():
+        b0, t0, t1, b1 = p
+        ext0 = b0 + (b0 - t0) / np.linalg.norm(b0 - t0) * 1e-3
+        ext1 = b1 + (b1 - t1) / np.linalg.norm(b1 - t1) * 1e-3
+        pts = [ext0]
+        for a, b in ((ext0, t0), (t0, t1), (t1, ext1)):
+            n = max(1, math.ceil(np.linalg.norm(b - a) / h))
+            pts += [a + (b - a) * k / n for k in range(1, n + 1)]
+        v, f = _extrude_polyline(np.array(pts), g.length_m, nz, closed=False)
+        vl.append(v)
+        fl.append(f + nv)
+        nv += len(v)
+    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
+    # the polyline runs base(-s) -> top -> base(+s), counter-clockwise about the axis, so the extruded
+    # normals point outward radially from the drum axis side... make them face away from the lifter body:
+    centre = np.array([0.0, g.length_m / 2, 0.0])
+    # face normals of the lifter top must point towards the axis
+    top_like = np.abs(mesh.triangles_center[:, [0, 2]]).sum(axis=1) > 0
+    if top_like.any():
+        c = mesh.triangles_center
+        radial = c - centre
+        radial[:, 1] = 0
+        if np.mean(np.einsum("ij,ij->i", mesh.face_normals, radial)) > 0:
+            mesh.invert()
+    return mesh

@@ -1,0 +1,54 @@
+"""CLI: `pygrind run [CONFIG.toml] [--set k=v ...] [--out DIR]`, `pygrind config --defaults`."""
+from __future__ import annotations
+
+import json
+import sys
+
+from ..config import dump_toml, load_config
+
+
+def cmd_config(args) -> int:
+    cfg = load_config(args.config, args.set)
+    sys.stdout.write(dump_toml(cfg, comments=True))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .runner import run_condition
+    cfg = load_config(args.config, args.set)
+    if args.no_progress:
+        cfg = cfg.replace(run={"progress": False})
+    res = run_condition(cfg, args.out)
+    s = res.summary
+    print(f"run folder: {res.run_dir}")
+    print(f"status: {s['status']}; balls {s['counts']['n_balls_expected']}, rocks {s['counts']['n_rocks_expected']}; "
+          f"critical speed {s['critical_speed_rpm']:.1f} rpm, running at {s['speed_rpm']:.1f} rpm; dt {s['dt_s']:.3g} s")
+    d = s["durations_s"]
+    print(f"settle {d['settle']:.2f} s, stabilization {d['stabilization']:.2f} s, recording {d['record']:.2f} s "
+          f"(simulated); wall time {sum(v for v in s['wall_time_s'].values()):.0f} s")
+    if s.get("mean_power_W_after_stabilization") is not None:
+        print(f"mean power draw after stabilization: {s['mean_power_W_after_stabilization']:.1f} W")
+    if s.get("energy"):
+        print(f"collision events recorded: {s['energy']['events']} (energy.h5, complete={s['energy']['complete']})")
+    if args.json:
+        print(json.dumps(s, indent=2, default=float))
+    return 0 if s["status"] == "complete" else 1
+
+
+def _add_config_args(p):
+    p.add_argument("config", nargs="?", help="operating condition TOML (default: the thesis base case)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one field, e.g. --set mill.speed_fraction=0.5 (repeatable)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run the DEM (LIGGGHTS) on one operating condition")
+    _add_config_args(p)
+    p.add_argument("--out", help="run folder (default runs/NAME-TIMESTAMP)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print summary.json")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("config", help="print the resolved configuration as commented TOML")
+    _add_config_args(p)
+    p.add_argument("--defaults", action="store_true", help="print the built-in defaults (thesis base case)")
+    p.set_defaults(func=cmd_config)

@@ -1,0 +1,200 @@
+"""Deck writer: MillConfig -> LIGGGHTS input deck + a column map of every dump it writes.
+
+Writing the input is separate from executing the engine (`runner.py`) and reading its output
+(`parsers.py`), as in ASE's GenericFileIO calculators. Every number that reaches the deck is formatted
+here from validated config fields; no user text reaches the deck except the validated condition name
+(in a comment) and paths built by pygrind.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from string import Template
+
+import numpy as np
+
+from ..config import MillConfig
+from ..derived import Derived, derive
+from ..geometry import DrumGeometry
+from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+
+TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "liggghts_inputs"
+PACKAGE_TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
+
+#: meaning of every column of the particle snapshots (dump custom and write_dump share it)
+SNAPSHOT_COLUMNS = {"id": "atom id", "type": "atom type (1 ball, 2.. rock sizes)", "radius": "m",
+                    "mass": "kg", "x": "m", "y": "m (drum axis)", "z": "m (up)",
+                    "vx": "m/s", "vy": "m/s", "vz": "m/s"}
+#: meaning of the thermo columns (the header names c_vball etc. are not self-explanatory)
+THERMO_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total kinetic energy (J)",
+                  "c_vball": "mean ball speed (m/s)", "c_vrock": "mean rock speed (m/s)",
+                  "f_shell[5]": "torque of the particles on shell + end caps about the y axis (N m)",
+                  "f_lifters[5]": "torque of the particles on the lifters about the y axis (N m)"}
+
+_SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
+
+
+def _safe_path(p: str | Path) -> str:
+    s = str(p)
+    if not _SAFE_PATH.match(s):
+        raise ValueError(f"path {s!r} has characters LIGGGHTS decks cannot take safely; "
+                         f"allowed [A-Za-z0-9_./-]")
+    return s
+
+
+def _template(name: str) -> Template:
+    for d in (TEMPLATE_DIR, PACKAGE_TEMPLATE_DIR):
+        p = d / name
+        if p.exists():
+            return Template(p.read_text())
+    raise FileNotFoundError(f"deck template {name} not found in {TEMPLATE_DIR}")
+
+
+@dataclass
+class Deck:
+    """The two stage decks of one run and what they will produce."""
+    decks: dict[str, str]            # file name -> text: settle.in, rotate.in
+    steps: dict[str, int]            # settle, rotate
+    dt: float
+    files: dict[str, str]            # role -> path relative to the run folder
+    columns: dict[str, dict]         # file role -> {column: meaning}
+    energy: dict = field(default_factory=dict)  # contact-dump spec (empty if energy.mode == off)
+
+    def write(self, run_dir: Path) -> list[Path]:
+        run_dir = Path(run_dir)
+        (run_dir / "post").mkdir(parents=True, exist_ok=True)
+        out = []
+        for name, text in self.decks.items():
+            p = run_dir / name
+            p.write_text(text)
+            out.append(p)
+        (run_dir / "deck_columns.json").write_text(json.dumps(
+            {"dt_s": self.dt, "steps": self.steps, "files": self.files, "columns": self.columns,
+             "energy": self.energy}, indent=2))
+        return out
+
+
+def stage_steps(cfg: MillConfig, dt: float) -> dict[str, int]:
+    """Step counts of the two stages; the step counter continues across the restart."""
+    s = cfg.sim
+    return {"settle": max(1, int(round(s.settle_time_s / dt))),
+            "rotate": max(1, int(round((s.stabilization_time_s + s.record_time_s) / dt)))}
+
+
+def _prime_seed(seed: int, k: int) -> int:
+    """LIGGGHTS wants prime seeds > 10000."""
+    n = 10007 + (seed * 7919 + k * 104729) % 5_000_000
+    while any(n % p == 0 for p in range(2, int(math.isqrt(n)) + 1)):
+        n += 1
+    return n
+
+
+def _processor_grid(n: int) -> str:
+    """Split the box along x only: the charge lies in the lower half, so a z split would leave one
+    rank idle; the axis y is short."""
+    return "* 1 1"
+
+
+def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = None,
+               has_lifters: bool | None = None) -> Deck:
+    """Both stage decks. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,
+    dump_lines, files, columns, spec (see pygrind.energy.dumps); None writes no contact dumps."""
+    d = derived or derive(cfg)
+    g = DrumGeometry.from_config(cfg)
+    ct = d.contacts
+    dt = d.dt
+    steps = stage_steps(cfg, dt)
+    R, L = g.radius_m, g.length_m
+    margin = 0.01 + 0.05 * R
+    n_types = ct.n_types
+    last_rock = 1 + len(d.rock_sizes)
+    if has_lifters is None:
+        has_lifters = g.n_lifters > 0 and g.lifter_height_m > 0
+    nr = len(d.rock_sizes)
+    youngs = [cfg.balls.youngs_modulus_MPa * 1e6] + [cfg.rock.youngs_modulus_MPa * 1e6] * nr + \
+             [cfg.balls.youngs_modulus_MPa * 1e6]
+    poisson = [cfg.balls.poisson] + [cfg.rock.poisson] * nr + [cfg.balls.poisson]
+    templates, inserts = [], []
+    diam = d.type_diameter()
+    rho = [d.rho_ball] + [d.rho_rock] * nr
+    counts = [d.n_balls] + [int(c) for c in d.rock_counts]
+    ins_radius = g.inner_clear_radius_m() - 1e-3
+    cum = 0
+    for k in range(len(diam)):
+        t = k + 1
+        templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
+                         f"density constant {rho[k]:.6g} radius constant {diam[k] / 2:.8g}")
+        templates.append(f"fix pdd{t} all particledistribution/discrete {_prime_seed(cfg.sim.seed, 2 * t + 1)} "
+                         f"1 pts{t} 1.0")
+        cum += counts[k]
+        # particles_in_region counts every particle already in the region (LIGGGHTS-NOTES): cumulative
+        inserts += [f"fix ins{t} all insert/pack seed {_prime_seed(cfg.sim.seed, 100 + t)} distributiontemplate "
+                    f"pdd{t} insert_every once overlapcheck yes all_in yes particles_in_region {cum} "
+                    f"region insreg",
+                    "run 1", f"unfix ins{t}"]
+    thermo_every = max(1, int(round(cfg.sim.thermo_interval_s / dt)))
+    snap_every = max(1, int(round(cfg.sim.snapshot_interval_s / dt)))
+    files = {"shell_mesh": "meshes/shell.stl", "snapshots_settle": "post/settle.dump",
+             "snapshots": "post/particles.dump", "initial": "post/initial.dump",
+             "restart": "post/settled.restart", "final_restart": "post/final.restart",
+             "log_settle": "log.settle", "log_rotate": "log.rotate", "drum_mesh": "meshes/drum.stl"}
+    if has_lifters:
+        files["lifter_mesh"] = "meshes/lifters.stl"
+    columns = {"snapshots": SNAPSHOT_COLUMNS, "snapshots_settle": SNAPSHOT_COLUMNS,
+               "initial": SNAPSHOT_COLUMNS, "thermo": THERMO_COLUMNS if has_lifters else
+               {k: v for k, v in THERMO_COLUMNS.items() if k != "f_lifters[5]"}}
+    energy = {}
+    compute_lines, dump_lines = "", ""
+    if energy_lines is not None:
+        e = energy_lines(cfg, d, dt, steps)
+        compute_lines = "\n".join(e["compute_lines"])
+        dump_lines = "\n".join(e["dump_lines"])
+        files.update(e["files"])
+        columns.update(e["columns"])
+        energy = e.get("spec", {})
+    torque_cols = "f_shell[5] f_lifters[5]" if has_lifters else "f_shell[5]"
+    thermo_lines = "\n".join([
+        "group           balls type 1",
+        f"group           rocks type 2:{last_rock}",
+        "variable        spd atom sqrt(vx*vx+vy*vy+vz*vz)",
+        "compute         vball balls reduce ave v_spd",
+        "compute         vrock rocks reduce ave v_spd",
+        f"thermo_style    custom step atoms ke c_vball c_vrock {torque_cols}",
+        "thermo_modify   lost ignore norm no",
+        f"thermo          {thermo_every}"])
+    common = "\n".join([
+        f"neighbor        {0.5 * d.rock_sizes.min():.6g} bin",
+        "neigh_modify    delay 0",
+        "# contact law (§2.2): linear spring-dashpot, kn = 0.094 E* R* (Eq. 2.41), C_n from e (Eq. 2.44)",
+        *property_lines(ct, np.array(youngs), np.array(poisson)),
+        PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
+        "fix             gravi all gravity 9.81 vector 0.0 0.0 -1.0"])
+    subs = dict(
+        name=cfg.name, last_rock_type=last_rock, wall_type=n_types, n_types=n_types,
+        processors=_processor_grid(cfg.run.n_procs),
+        xlo=f"{-R - margin:.6g}", xhi=f"{R + margin:.6g}", ylo=f"{-margin:.6g}", yhi=f"{L + margin:.6g}",
+        zlo=f"{-R - margin:.6g}", zhi=f"{R + margin:.6g}", common_lines=common,
+        shell_file=_safe_path(files["shell_mesh"]),
+        lifter_mesh_line=(f"fix             lifters all mesh/surface/stress file {_safe_path(files['lifter_mesh'])} "
+                          f"type {n_types} reference_point 0.0 0.0 0.0") if has_lifters else "",
+        n_meshes=2 if has_lifters else 1, mesh_ids="shell lifters" if has_lifters else "shell",
+        wall_model=WALL_MODEL, wall_keywords=WALL_MODEL_KEYWORDS,
+        template_lines="\n".join(templates), insert_lines="\n".join(inserts),
+        ins_radius=f"{ins_radius:.6g}", ins_ylo="0.0005", ins_yhi=f"{L - 5e-4:.6g}",
+        thermo_lines=thermo_lines, snap_every=snap_every,
+        restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
+        initial_file=_safe_path(files["initial"]), settle_steps=steps["settle"],
+        compute_lines=compute_lines, dump_lines=dump_lines,
+        rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis 0.0 -1.0 0.0 "
+                     f"period {d.period:.10g}") if has_lifters else "",
+        rotate_steps=steps["rotate"], omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
+        speed_fraction=f"{cfg.mill.speed_fraction:.4g}",
+    )
+    decks = {
+        "settle.in": _template("settle.in.template").substitute(subs, snapshot_file=_safe_path(files["snapshots_settle"])),
+        "rotate.in": _template("rotate.in.template").substitute(subs, snapshot_file=_safe_path(files["snapshots"])),
+    }
+    return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy)

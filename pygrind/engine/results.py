@@ -1,0 +1,253 @@
+"""Reading a run folder's results: thermo series, snapshots, VTK for ParaView, figures, summary.json.
+
+Pure functions of the files in the run folder (no engine needed), so they also serve a failed run.
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+
+from ..config import MillConfig
+from ..derived import derive
+
+SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
+                  "mean_ball_speed_m_s": "mean ball speed (m/s)", "mean_rock_speed_m_s": "mean rock speed (m/s)",
+                  "torque_Nm": "torque of the particles on the drum about its axis (N m), positive opposes rotation",
+                  "power_W": "mill power draw = torque * omega (W)", "kinetic_energy_J": "total kinetic energy (J)",
+                  "atoms": "particles in the simulation"}
+
+
+def read_snapshots(path: str | Path) -> Iterator[tuple[int, pd.DataFrame]]:
+    """Frames of a `dump custom` file as (timestep, DataFrame with the ITEM: ATOMS columns).
+
+    A truncated last frame is skipped.
+    """
+    with open(path) as f:
+        while True:
+            line = f.readline()
+            if not line:
+                return
+            if not line.startswith("ITEM: TIMESTEP"):
+                continue
+            step = int(f.readline())
+            f.readline()
+            n = int(f.readline())
+            for _ in range(4):
+                f.readline()
+            cols = f.readline().split()[2:]
+            rows = [f.readline() for _ in range(n)]
+            if len(rows) < n or not rows or not rows[-1].endswith("\n"):
+                return
+            arr = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(cols)))
+            df = pd.DataFrame(arr, columns=cols)
+            for c in ("id", "type"):
+                if c in df:
+                    df[c] = df[c].astype("int64")
+            yield step, df
+
+
+def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> pd.DataFrame:
+    from .logparse import parse_thermo_file
+    frames = []
+    for stage, key in (("settle", "log_settle"), ("rotate", "log_rotate")):
+        p = run_dir / deck_files[key]
+        if not p.exists():
+            continue
+        th = parse_thermo_file(p)
+        if th.empty:
+            continue
+        cols = list(th.columns)
+        # header names are truncated by LIGGGHTS; the deck's order is: step atoms ke vball vrock torque(s)
+        df = pd.DataFrame({"t_s": th[cols[0]].to_numpy() * dt, "stage": stage,
+                           "atoms": th[cols[1]].to_numpy(), "kinetic_energy_J": th[cols[2]].to_numpy(),
+                           "mean_ball_speed_m_s": th[cols[3]].to_numpy(),
+                           "mean_rock_speed_m_s": th[cols[4]].to_numpy()})
+        torque = th[cols[5:]].sum(axis=1).to_numpy()
+        df["torque_Nm"] = torque if stage == "rotate" else np.nan
+        df["power_W"] = torque * omega if stage == "rotate" else np.nan
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SERIES_COLUMNS))
+
+
+def write_vtk(run_dir: Path, snapshot_file: Path, out_sub: str = "post/vtk") -> list[str]:
+    """Each snapshot frame as a VTU point cloud (radius, type, velocity) for ParaView, via meshio."""
+    import meshio
+    out = run_dir / out_sub
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for step, df in read_snapshots(snapshot_file):
+        pts = df[["x", "y", "z"]].to_numpy(float)
+        cells = [("vertex", np.arange(len(pts)).reshape(-1, 1))]
+        pdata = {"radius": df["radius"].to_numpy(float), "type": df["type"].to_numpy(np.int32),
+                 "velocity": df[["vx", "vy", "vz"]].to_numpy(float)}
+        name = f"particles_{step:010d}.vtu"
+        meshio.write(out / name, meshio.Mesh(pts, cells, point_data=pdata))
+        written.append(str(Path(out_sub) / name))
+    return written
+
+
+def _last_frame(path: Path):
+    last = None
+    for frame in read_snapshots(path):
+        last = frame
+    return last
+
+
+def particles_inside(df: pd.DataFrame, radius_m: float, length_m: float, tol_m: float = 1e-3) -> dict:
+    r = np.hypot(df["x"].to_numpy(float), df["z"].to_numpy(float)) + df["radius"].to_numpy(float)
+    y = df["y"].to_numpy(float)
+    outside = (r > radius_m + tol_m) | (y < -tol_m) | (y > length_m + tol_m)
+    return {"n_particles": int(len(df)), "n_outside": int(outside.sum()),
+            "max_radial_extent_m": float(r.max()) if len(r) else 0.0}
+
+
+def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | None, cfg: MillConfig,
+                 t_stab: float) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from ..geometry import DrumGeometry
+
+    figs = []
+    fdir = run_dir / "figures"
+    fdir.mkdir(exist_ok=True)
+    if not series.empty:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.plot(series["t_s"], series["mean_ball_speed_m_s"], label="balls")
+        ax.plot(series["t_s"], series["mean_rock_speed_m_s"], label="rocks")
+        ax.axvline(t_stab, color="k", ls="--", lw=0.8, label="energies counted from here")
+        ax.set_xlabel("simulation time (s)")
+        ax.set_ylabel("mean speed (m/s)")
+        ax.set_title("Mean ball and rock speed (cf. thesis Fig. 3.3)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(fdir / "mean_speed.png", dpi=120)
+        plt.close(fig)
+        figs.append("figures/mean_speed.png")
+        rot = series[series["stage"] == "rotate"]
+        if len(rot):
+            fig, ax = plt.subplots(figsize=(6, 3.5))
+            ax.plot(rot["t_s"], rot["power_W"], lw=0.6)
+            ax.axvline(t_stab, color="k", ls="--", lw=0.8)
+            ax.set_xlabel("simulation time (s)")
+            ax.set_ylabel("power draw (W)")
+            ax.set_title("Mill power draw from the torque on the drum")
+            fig.tight_layout()
+            fig.savefig(fdir / "power.png", dpi=120)
+            plt.close(fig)
+            figs.append("figures/power.png")
+    if snapshot is not None and len(snapshot):
+        g = DrumGeometry.from_config(cfg)
+        fig, ax = plt.subplots(figsize=(5, 5))
+        order = np.argsort(snapshot["y"].to_numpy())
+        s = snapshot.iloc[order]
+        from matplotlib.collections import EllipseCollection
+        rr = s["radius"].to_numpy(float)
+        ec = EllipseCollection(2 * rr, 2 * rr, np.zeros_like(rr), offsets=s[["x", "z"]].to_numpy(float),
+                               units="xy", offset_transform=ax.transData, array=rr * 1e3, cmap="jet")
+        ax.add_collection(ec)
+        fig.colorbar(ec, ax=ax, label="radius (mm)", shrink=0.8)
+        th = np.linspace(0, 2 * math.pi, 361)
+        ax.plot(g.radius_m * np.cos(th), g.radius_m * np.sin(th), "k-", lw=1)
+        t = float(snapshot.attrs.get("t_s", float("nan")))
+        rot_angle = float(snapshot.attrs.get("drum_angle_rad", 0.0))
+        for p in g.lifter_polygons(rot_angle):
+            ax.fill(p[:, 0], p[:, 1], color="0.4")
+        ax.set_aspect("equal")
+        ax.set_xlim(-1.05 * g.radius_m, 1.05 * g.radius_m)
+        ax.set_ylim(-1.05 * g.radius_m, 1.05 * g.radius_m)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
+        ax.set_title(f"Charge at t = {t:.2f} s, coloured by radius (cf. Fig. 3.2/3.6)", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(fdir / "charge_snapshot.png", dpi=120)
+        plt.close(fig)
+        figs.append("figures/charge_snapshot.png")
+    return figs
+
+
+def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None):
+    """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult."""
+    from .logparse import liggghts_version
+    from .runner import RunResult
+
+    run_dir = Path(run_dir)
+    d = derive(cfg)
+    t_settle = deck.steps["settle"] * d.dt
+    t_stab = t_settle + cfg.sim.stabilization_time_s
+    series = thermo_series(run_dir, deck.files, d.dt, d.omega)
+    if not series.empty:
+        series.to_csv(run_dir / "series.csv", index=False)
+    snap = None
+    snap_path = run_dir / deck.files["snapshots"]
+    vtk = []
+    if snap_path.exists():
+        fr = _last_frame(snap_path)
+        if fr is not None:
+            step, snap = fr
+            snap.attrs["t_s"] = step * d.dt
+            snap.attrs["drum_angle_rad"] = (step * d.dt - t_settle) * d.omega
+        vtk = write_vtk(run_dir, snap_path)
+    rot = series[(series["stage"] == "rotate") & (series["t_s"] >= t_stab)] if not series.empty else series
+    version = None
+    for key in ("log_settle", "log_rotate"):
+        p = run_dir / deck.files[key]
+        if p.exists():
+            version = version or liggghts_version(p.read_text(errors="replace")[:2000])
+    counts = {}
+    init = run_dir / deck.files["initial"]
+    if init.exists():
+        fr = _last_frame(init)
+        if fr is not None:
+            vc = fr[1]["type"].value_counts().sort_index()
+            counts = {int(k): int(v) for k, v in vc.items()}
+    energy_info = None
+    eh5 = run_dir / "energy.h5"
+    if eh5.exists():
+        import h5py
+        with h5py.File(eh5, "r") as f:
+            energy_info = {"events": int(f["events"]["particle_id"].shape[0]),
+                           "complete": bool(f.attrs.get("complete", False)), "mode": str(f.attrs.get("mode", ""))}
+    g_inside = None
+    if snap is not None:
+        from ..geometry import DrumGeometry
+        g = DrumGeometry.from_config(cfg)
+        g_inside = particles_inside(snap, g.radius_m, g.length_m)
+    summary = {
+        "status": status,
+        "condition": cfg.to_dict(),
+        "engine": {"name": "LIGGGHTS", "version": version, "launcher": cfg.run.launcher.replace("{n}", str(cfg.run.n_procs)),
+                   "n_procs": cfg.run.n_procs},
+        "counts": {"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
+                   "rock_counts_expected": [int(c) for c in d.rock_counts],
+                   "per_type_inserted": counts},
+        "critical_speed_rpm": d.critical_rpm, "speed_rpm": d.rpm, "omega_rad_s": d.omega,
+        "dt_s": d.dt, "steps": deck.steps,
+        "durations_s": {"settle": t_settle, "stabilization": cfg.sim.stabilization_time_s,
+                        "record": cfg.sim.record_time_s, "energies_counted_from": t_stab},
+        "wall_time_s": walls,
+        "mean_power_W_after_stabilization": float(rot["power_W"].mean()) if len(rot) else None,
+        "mean_torque_Nm_after_stabilization": float(rot["torque_Nm"].mean()) if len(rot) else None,
+        "mean_ball_speed_m_s_after_stabilization": float(rot["mean_ball_speed_m_s"].mean()) if len(rot) else None,
+        "mean_rock_speed_m_s_after_stabilization": float(rot["mean_rock_speed_m_s"].mean()) if len(rot) else None,
+        "final_snapshot_inside_drum": g_inside,
+        "energy": energy_info, "extractor_exit_code": extractor_rc,
+        "files": {"series": "series.csv", "vtk": vtk[-3:], "vtk_count": len(vtk), **deck.files},
+        "series_columns": SERIES_COLUMNS,
+        "host": platform.node(), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    try:
+        summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab)
+    except Exception as e:  # a figure must never cost the run's results
+        summary["figures_error"] = repr(e)
+    tmp = run_dir / "summary.json.part"
+    tmp.write_text(json.dumps(summary, indent=2, default=float))
+    tmp.replace(run_dir / "summary.json")
+    return RunResult(run_dir=run_dir, summary=summary, wall_time_s=walls)

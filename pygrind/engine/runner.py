@@ -1,0 +1,233 @@
+"""Engine runner: prepare a run folder, execute LIGGGHTS stage by stage, collect results.
+
+Three separate pieces, as in ASE's GenericFileIO calculators:
+  * writing the input    -> `prepare_run` (config.toml, meshes, decks via `deck.build_deck`)
+  * executing the engine -> `execute_stage` (launcher + liggghts, progress, errors)
+  * reading the results  -> `pygrind.engine.results.collect` (pure parsers, figures, summary.json)
+
+A failed or interrupted run keeps its folder: config, decks, meshes, logs and every result written.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import MillConfig, dump_toml
+from ..derived import derive
+from ..errors import EngineError, UserError
+from .deck import Deck, build_deck
+from .logparse import find_error, is_thermo_header, liggghts_version
+from .mesh import drum_mesh, lifter_mesh, shell_mesh, write_stl
+
+INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "
+                "liggghts   (Debian package; brings /usr/bin/liggghts and Open MPI's mpirun)")
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    summary: dict = field(default_factory=dict)
+    wall_time_s: dict = field(default_factory=dict)
+
+
+def default_run_dir(cfg: MillConfig, root: str | Path = "runs") -> Path:
+    return Path(root) / f"{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _energy_lines_fn(cfg: MillConfig):
+    if cfg.energy.mode == "off":
+        return None
+    try:
+        from ..energy.dumps import contact_dump_lines
+    except ImportError as e:  # pragma: no cover - only while the energy package is incomplete
+        raise UserError(f"energy extraction is not available ({e}); set energy.mode = 'off'") from None
+    return contact_dump_lines
+
+
+def prepare_run(cfg: MillConfig, run_dir: str | Path) -> Deck:
+    """Write config.toml, the meshes and both decks into run_dir (created); return the Deck."""
+    cfg.validate()
+    run_dir = Path(run_dir)
+    for sub in ("meshes", "post", "figures"):
+        (run_dir / sub).mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.toml").write_text(dump_toml(cfg))
+    write_stl(drum_mesh(cfg), run_dir / "meshes" / "drum.stl")
+    write_stl(shell_mesh(cfg), run_dir / "meshes" / "shell.stl")
+    lm = lifter_mesh(cfg)
+    if lm is not None:
+        write_stl(lm, run_dir / "meshes" / "lifters.stl")
+    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), has_lifters=lm is not None)
+    deck.write(run_dir)
+    return deck
+
+
+def launcher_command(cfg: MillConfig, deck_name: str, log_name: str) -> list[str]:
+    """The full command line: launcher prefix (with {n}) + liggghts -in DECK -log LOG."""
+    prefix = shlex.split(cfg.run.launcher.replace("{n}", str(cfg.run.n_procs))) if cfg.run.launcher.strip() else []
+    exe = shlex.split(cfg.run.liggghts)
+    for tool in ([prefix[0]] if prefix else []) + [exe[0]]:
+        if shutil.which(tool) is None:
+            raise EngineError(f"'{tool}' not found on PATH; {INSTALL_HINT}")
+    return prefix + exe + ["-in", deck_name, "-log", log_name]
+
+
+def _engine_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    return env
+
+
+class _Progress:
+    """tqdm bar over simulated time (s), fed with thermo step numbers."""
+
+    def __init__(self, enabled: bool, total_s: float, dt: float, desc: str):
+        self.dt, self.bar, self.last = dt, None, 0.0
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(total=round(total_s, 4), desc=desc, unit="sim-s", file=sys.stderr,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} sim-s "
+                                       "[{elapsed}<{remaining}]")
+
+    def step(self, step: int, step0: int):
+        if self.bar is None:
+            return
+        t = round((step - step0) * self.dt, 4)
+        if t > self.last:
+            self.bar.update(min(t, self.bar.total) - self.last)
+            self.last = min(t, self.bar.total)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str, n_steps: int,
+                  step0: int, dt: float, desc: str) -> float:
+    """Run one deck; stream its screen output to `<log>.screen`; return wall time (s).
+
+    Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails.
+    """
+    cmd = launcher_command(cfg, deck_name, log_name)
+    screen_path = run_dir / (log_name + ".screen")
+    prog = _Progress(cfg.run.progress, n_steps * dt, dt, desc)
+    t0 = time.perf_counter()
+    in_thermo = False
+    with open(screen_path, "w") as screen:
+        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, bufsize=1, env=_engine_env(), start_new_session=True)
+        try:
+            for line in proc.stdout:
+                screen.write(line)
+                if is_thermo_header(line) if line.strip() else False:
+                    in_thermo = True
+                    continue
+                if in_thermo:
+                    tok = line.split(None, 1)
+                    if tok and tok[0].isdigit():
+                        prog.step(int(tok[0]), step0)
+                    else:
+                        in_thermo = False
+            rc = proc.wait()
+        except BaseException:
+            _terminate(proc)
+            raise
+        finally:
+            prog.close()
+    wall = time.perf_counter() - t0
+    if rc != 0:
+        text = screen_path.read_text(errors="replace")
+        log = run_dir / log_name
+        err = find_error(text) or (find_error(log.read_text(errors="replace")) if log.exists() else None)
+        raise EngineError(f"LIGGGHTS failed in {deck_name} (exit code {rc}): "
+                          f"{err or 'no ERROR line; see the log'}\n  log: {log}\n  screen: {screen_path}")
+    return wall
+
+
+def _terminate(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=grace_s)
+    except (ProcessLookupError, subprocess.TimeoutExpired):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+
+
+def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
+    if not deck.energy:
+        return None
+    for rel in deck.energy.get("fifos", []):
+        p = run_dir / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if p.exists():
+            p.unlink()
+        os.mkfifo(p)
+    log = open(run_dir / "extract.log", "w")
+    return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(run_dir)], cwd=run_dir,
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, timeout_s: float = 600) -> int | None:
+    """Wait for the extractor. If LIGGGHTS never opened a FIFO, open it ourselves so the reader sees EOF."""
+    if proc is None:
+        return None
+    for rel in deck.energy.get("fifos", []):
+        try:
+            fd = os.open(run_dir / rel, os.O_WRONLY | os.O_NONBLOCK)
+            os.close(fd)
+        except OSError:
+            pass
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _terminate(proc)
+        return proc.returncode
+
+
+def run_condition(cfg: MillConfig, out_dir: str | Path | None = None) -> RunResult:
+    """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
+
+    Returns the RunResult; the run folder holds everything even if a stage fails.
+    """
+    from .results import collect
+
+    run_dir = Path(out_dir) if out_dir else default_run_dir(cfg)
+    if (run_dir / "summary.json").exists() and \
+            json.loads((run_dir / "summary.json").read_text()).get("status") == "complete":
+        raise UserError(f"{run_dir} already holds a finished run; choose another --out")
+    deck = prepare_run(cfg, run_dir)
+    d = derive(cfg)
+    walls: dict[str, float] = {}
+    status = "failed"
+    extractor = None
+    try:
+        walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
+                                        0, d.dt, "settle")
+        extractor = _start_extractor(run_dir, deck)
+        walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
+                                        deck.steps["settle"], d.dt, "rotate")
+        status = "complete"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    finally:
+        t_ex = time.perf_counter()
+        rc = _finish_extractor(extractor, run_dir, deck)
+        if extractor is not None:
+            walls["extract_after_engine"] = time.perf_counter() - t_ex
+        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc)
+    return result
