@@ -196,3 +196,15 @@ def test_nearest_lifter_search_equals_full_search():
         kb = np.sort(b.pid * 100 + b.elem)
         np.testing.assert_array_equal(ka, kb)
         assert (b.elem >= 3).sum() > 100
+
+
+def test_particle_outside_drum_is_an_engine_error():
+    from pygrind.errors import EngineError
+    from pygrind.geometry import DrumGeometry
+    from pygrind.refdem.run import check_inside
+    p = insert_particles(TINY)
+    g = DrumGeometry.from_config(TINY)
+    check_inside(p, g, 0.0)
+    p.x[3] = [0.0, 0.015, -0.05]
+    with pytest.raises(EngineError, match="id 4"):
+        check_inside(p, g, 0.1)

@@ -31,7 +31,7 @@ import pandas as pd
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter
-from ..errors import UserError
+from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate
 from .engine import G_VEC, Particles, RefDEM
@@ -134,6 +134,17 @@ def write_dump_frame(fh, step: int, p: Particles, bounds: np.ndarray) -> None:
     np.savetxt(fh, data, fmt=["%d", "%d"] + ["%.9g"] * 8)
 
 
+def check_inside(p: Particles, g: DrumGeometry, t_s: float) -> None:
+    """Raise EngineError if a particle centre has left the drum (a blown-up run)."""
+    out = (np.hypot(p.x[:, 0], p.x[:, 2]) > g.radius_m) | (p.x[:, 1] < 0) | (p.x[:, 1] > g.length_m) | \
+        ~np.isfinite(p.x).all(axis=1)
+    if out.any():
+        k = int(np.nonzero(out)[0][0])
+        raise EngineError(f"refdem: {int(out.sum())} particle(s) left the drum at t = {t_s:.6g} s "
+                          f"(first: id {k + 1} at {p.x[k].tolist()} m); the time step is too large "
+                          f"for the contact stiffness (sim.dt_fraction)")
+
+
 def particle_table(p: Particles) -> dict[str, np.ndarray]:
     """energy.h5 /particles columns."""
     ball = p.ptype == 1
@@ -183,6 +194,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                 torque_acc += eng.torque_drum
                 n_acc += 1
                 if k % sch.thermo_every == 0 or k == n_steps:
+                    check_inside(p, g, eng.t)
                     sp = np.linalg.norm(p.v, axis=1)
                     tq = torque_acc / n_acc
                     series.append((eng.t, "rotate" if eng.t > sch.t_settle_s else "settle",
