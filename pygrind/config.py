@@ -51,9 +51,12 @@ class Mill:
     lifter_half_angle_deg: float = _f(1.8, "half-angle spanned by the lifter base at the shell (deg), Fig. 3.1",
                                       0.0, 20.0, True)
     lifter_top_ratio: float = _f(0.8, "lifter top width / base width (-), Fig. 3.1", 0.0, 1.0, True)
-    mesh_max_edge_mm: float = _f(16.0, "longest triangle edge in the drum cross-section and the end caps "
-                                 "(mm); the moving mesh's cost grows with its triangle count", 1.0, 100.0)
-    mesh_axial_edge_mm: float = _f(32.0, "longest triangle edge along the drum axis (mm); LIGGGHTS refuses "
+    mesh_max_edge_mm: float = _f(24.0, "longest triangle edge along the shell circumference and the lifter "
+                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle",
+                                 1.0, 100.0)
+    mesh_cap_edge_mm: float = _f(40.0, "target triangle edge inside the end caps (mm); LIGGGHTS' wall cost "
+                                 "grows with the triangle count", 1.0, 200.0)
+    mesh_axial_edge_mm: float = _f(40.0, "longest triangle edge along the drum axis (mm); LIGGGHTS refuses "
                                    "long thin triangles (LIGGGHTS-NOTES)", 1.0, 1000.0)
 
 

@@ -51,11 +51,12 @@ def _stitch_open(lo: np.ndarray, hi: np.ndarray, ang_lo: np.ndarray, ang_hi: np.
     return tris
 
 
-def _disk(boundary: np.ndarray, h: float):
+def _disk(boundary: np.ndarray, h: float, h_inner: float | None = None):
     """Triangulate a near-circular star-shaped polygon (angles increasing) with concentric rings.
 
     Returns (vertices_2d, triangles), boundary points first, counter-clockwise triangles.
     """
+    h = max(h, h_inner or h)
     r_in = np.hypot(boundary[:, 0], boundary[:, 1]).min()
     ang_b = np.arctan2(boundary[:, 1], boundary[:, 0])
     a0 = ang_b[0]
@@ -81,14 +82,14 @@ def _disk(boundary: np.ndarray, h: float):
     return np.vstack(verts), np.array(tris)
 
 
-def _cap(g: DrumGeometry, sec: np.ndarray, h: float):
+def _cap(g: DrumGeometry, sec: np.ndarray, h: float, h_cap: float | None = None):
     """End-cap triangulation matching the cross-section `sec` point for point.
 
     Between lifters: layered bands from the lifter tops out to the shell, one layer per lifter-side
     subdivision; inside the lifter tops: a concentric-ring disk. Returns (vertices_2d, triangles).
     """
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
-        return _disk(sec, h)
+        return _disk(sec, h, h_cap)
     polys = g.lifter_polygons()
     R = g.radius_m
     n_side = max(1, math.ceil(np.linalg.norm(polys[0, 1] - polys[0, 0]) / h))
@@ -143,7 +144,7 @@ def _cap(g: DrumGeometry, sec: np.ndarray, h: float):
     ring = np.vstack(ring)
     ang = np.unwrap(np.arctan2(ring[:, 1], ring[:, 0]))
     ring = ring[np.argsort(np.mod(ang, 2 * math.pi), kind="stable")]
-    dv, dt = _disk(ring, h)
+    dv, dt = _disk(ring, h, h_cap)
     base = count
     verts.append(dv)
     tris = np.vstack([np.array(tris), dt + base])
@@ -170,7 +171,7 @@ def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     faces = np.array(faces)
     verts = [side]
     nv = len(side)
-    cap2d, cap_t = _cap(g, sec, h)
+    cap2d, cap_t = _cap(g, sec, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
     for y, flip in ((0.0, False), (g.length_m, True)):
         verts.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
         faces = np.vstack([faces, (cap_t[:, ::-1] if flip else cap_t) + nv])
@@ -230,7 +231,7 @@ def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
     verts, faces = _extrude_polyline(circle, g.length_m, nz, closed=True)
     nv = len(verts)
-    cap2d, cap_t = _disk(circle, h)
+    cap2d, cap_t = _disk(circle, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
     vl, fl = [verts], [faces]
     for y, flip in ((0.0, False), (g.length_m, True)):
         vl.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
