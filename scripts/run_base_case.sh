@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# The main job: the thesis base case (Tables 3.1-3.2, 6.675 mm feed) through the whole pipeline:
+#   LIGGGHTS DEM with balls and rocks -> collision energies (energy.h5) -> specific rate of breakage S
+# for the thesis material (xE0 = 2 J mm/kg, E_b = 8.1 J/kg), with and without weakening.
+# Installs what it needs first. Stage durations are shortened so the job fits in ~10 min on 2 cores
+# (the thesis used 5 s of stabilization); they are stated in the run's summary.json.
+# Usage: scripts/run_base_case.sh [OUT_DIR] [--set section.key=value ...]
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/bootstrap.sh"
+cd "$ROOT"
+OUT="${1:-runs/base-case}"
+shift || true
+"$PY" -m pygrind run --out "$OUT" \
+  --set sim.stabilization_time_s=2.0 --set sim.record_time_s=3.0 "$@"
+"$PY" -m pygrind energy "$OUT"
+"$PY" -m pygrind rate "$OUT" --xE0 2 --Eb 8.1
+echo "results: $OUT (summary.json, energy.h5, figures/, analysis/)"

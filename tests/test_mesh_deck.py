@@ -1,0 +1,92 @@
+import math
+import re
+
+import numpy as np
+import pytest
+
+from pygrind.config import MillConfig
+from pygrind.derived import derive
+from pygrind.engine.deck import build_deck
+from pygrind.engine.mesh import drum_mesh, lifter_mesh, mesh_quality, shell_mesh
+from pygrind.geometry import DrumGeometry
+
+
+def test_lifter_dimensions_fig_3_1():
+    g = DrumGeometry.from_config(MillConfig())
+    p = g.lifter_local()
+    R = 0.1
+    # base corners on the shell at +-1.8 deg
+    assert np.hypot(*p[0]) == pytest.approx(R) and np.hypot(*p[3]) == pytest.approx(R)
+    assert math.degrees(math.atan2(p[3, 1], p[3, 0])) == pytest.approx(1.8)
+    base, top = p[3, 1] - p[0, 1], p[2, 1] - p[1, 1]
+    assert top / base == pytest.approx(0.8)
+    assert p[0, 0] - p[1, 0] == pytest.approx(0.012)  # height 12 mm
+    polys = g.lifter_polygons()
+    assert polys.shape == (8, 4, 2)
+    ang = np.degrees(np.arctan2(polys[:, :, 1].mean(1), polys[:, :, 0].mean(1))) % 360
+    assert np.diff(np.sort(ang)) == pytest.approx([45] * 7)
+
+
+@pytest.mark.parametrize("h", [8.0, 12.0, 16.0])
+def test_drum_mesh_watertight_with_caps_and_lifters(h):
+    cfg = MillConfig().replace(mill={"lifter_height_mm": h})
+    m = drum_mesh(cfg)
+    q = mesh_quality(m)
+    assert q["watertight"] and m.is_winding_consistent
+    assert q["min_angle_deg"] > 3.0  # LIGGGHTS refuses slivers
+    g = DrumGeometry.from_config(cfg)
+    lifter_area = 0.5 * (g.base_width_m + g.top_width_m) * g.lifter_height_m
+    # enclosed volume = (polygonal) cylinder minus the lifter prisms; normals point into the free space
+    vol = -m.volume
+    cyl = math.pi * 0.1 ** 2 * 0.16
+    assert vol < cyl
+    assert vol == pytest.approx(cyl - 8 * lifter_area * 0.16, rel=0.01)
+    lo, hi = m.bounds
+    assert lo[1] == pytest.approx(0) and hi[1] == pytest.approx(0.16)
+
+
+def test_engine_meshes():
+    cfg = MillConfig()
+    s, l = shell_mesh(cfg), lifter_mesh(cfg)
+    assert s.is_watertight and s.volume < 0  # normals inward
+    r = np.hypot(s.vertices[:, 0], s.vertices[:, 2])
+    assert r.max() == pytest.approx(0.1)
+    assert mesh_quality(s)["min_angle_deg"] > 3 and mesh_quality(l)["min_angle_deg"] > 3
+    assert len(s.faces) + len(l.faces) < 1000  # the wall cost grows with the triangle count
+    # lifter faces reach from the shell to 12 mm inward
+    rl = np.hypot(l.vertices[:, 0], l.vertices[:, 2])
+    g = DrumGeometry.from_config(cfg)
+    assert rl.min() == pytest.approx(math.hypot(g.base_distance_m - 0.012, g.top_width_m / 2), abs=1e-9)
+    assert lifter_mesh(cfg.replace(mill={"n_lifters": 0})) is None
+
+
+def _matrix(deck_text, name):
+    m = re.search(rf"property/global {name} peratomtypepair (\d+) ([^\n]*)", deck_text)
+    n = int(m.group(1))
+    return np.array([float(v) for v in m.group(2).split()]).reshape(n, n)
+
+
+def test_deck_has_per_pair_kn_eq_2_41_and_damping():
+    cfg = MillConfig()
+    d = derive(cfg)
+    deck = build_deck(cfg)
+    for name in ("settle.in", "rotate.in"):
+        text = deck.decks[name]
+        kn = _matrix(text, "kn")
+        assert kn == pytest.approx(d.contacts.kn, rel=1e-9)
+        r = d.type_diameter() / 2
+        # rock type 2 against rock type 3, by hand from Eq. 2.41-2.43
+        es = 1 / (2 * (1 - 0.2 ** 2) / 5e8)
+        assert kn[1, 2] == pytest.approx(0.094 * es * r[1] * r[2] / (r[1] + r[2]), rel=1e-9)
+        assert _matrix(text, "gamman_abs") == pytest.approx(d.contacts.cn, rel=1e-9)
+        assert "hard_particles  yes" in text
+        assert "rolling_friction cdt" in text and "absolute_damping on" in text
+    assert f"timestep        {d.dt:.8g}" in deck.decks["rotate.in"]
+    assert "surface_ang_vel" in deck.decks["rotate.in"] and "move/mesh mesh lifters rotate" in deck.decks["rotate.in"]
+    assert "particles_in_region 70 " in deck.decks["settle.in"]
+    assert deck.columns["snapshots"]["radius"] == "m"
+
+
+def test_deck_rejects_unsafe_text():
+    with pytest.raises(Exception):
+        MillConfig(name="x\nshell rm -rf /").validate()

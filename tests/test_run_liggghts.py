@@ -1,0 +1,73 @@
+"""Integration: the real LIGGGHTS on a tiny condition (well under a minute)."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pygrind.cli import main
+from pygrind.engine.results import read_snapshots
+from pygrind.engine.runner import run_condition
+from pygrind.errors import EngineError
+
+from conftest import tiny_config
+
+pytestmark = pytest.mark.liggghts
+
+
+def test_tiny_run_folder(tmp_path, liggghts):
+    cfg = tiny_config()
+    res = run_condition(cfg, tmp_path / "run")
+    run = res.run_dir
+    s = json.loads((run / "summary.json").read_text())
+    assert s["status"] == "complete"
+    for f in ("config.toml", "settle.in", "rotate.in", "deck_columns.json", "meshes/drum.stl", "meshes/shell.stl",
+              "meshes/lifters.stl", "log.settle", "log.rotate", "post/initial.dump", "post/particles.dump",
+              "series.csv", "figures/charge_snapshot.png", "figures/mean_speed.png", "figures/power.png"):
+        assert (run / f).exists(), f
+    assert s["files"]["vtk_count"] >= 2
+    assert s["engine"]["version"].startswith("LIGGGHTS-PUBLIC")
+    # every requested particle was inserted, per type
+    expected = [s["counts"]["n_balls_expected"]] + s["counts"]["rock_counts_expected"]
+    assert [s["counts"]["per_type_inserted"][str(t)] for t in range(1, len(expected) + 1)] == expected
+    # particles stay inside the drum in every snapshot
+    for step, df in read_snapshots(run / "post" / "particles.dump"):
+        r = np.hypot(df["x"], df["z"]) + df["radius"]
+        assert r.max() < 0.1 + 1e-3 and df["y"].min() > 0 and df["y"].max() < 0.16
+    ser = pd.read_csv(run / "series.csv")
+    rot = ser[ser["stage"] == "rotate"]
+    assert len(rot) > 5 and np.isfinite(rot["power_W"]).all()
+    # the charge resists rotation: mean torque opposes it, so the drive delivers positive power
+    assert rot["power_W"].mean() > 0
+    assert ser["mean_ball_speed_m_s"].max() > 0.05
+    assert s["durations_s"]["stabilization"] == cfg.sim.stabilization_time_s
+
+
+def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):
+    cfg = tiny_config()
+    # a launcher that runs liggghts on a deck with a command LIGGGHTS rejects
+    from pygrind.engine import runner
+    deck = runner.prepare_run(cfg, tmp_path / "bad")
+    (tmp_path / "bad" / "settle.in").write_text("atom_style granular\nthis_is_not_a_command\n")
+    with pytest.raises(EngineError) as e:
+        runner.execute_stage(cfg, tmp_path / "bad", "settle.in", "log.settle", 10, 0, 1e-5, "settle")
+    assert "ERROR" in str(e.value) and "log.settle" in str(e.value)
+    assert (tmp_path / "bad" / "config.toml").exists() and (tmp_path / "bad" / "log.settle").exists()
+
+
+def test_missing_engine_gives_install_hint(tmp_path):
+    cfg = tiny_config(run={"liggghts": "liggghts-not-installed-xyz"})
+    with pytest.raises(EngineError, match="apt-get install"):
+        run_condition(cfg, tmp_path / "r")
+    assert (tmp_path / "r" / "settle.in").exists()
+
+
+def test_cli_set_unknown_key_fails(capsys):
+    assert main(["run", "--set", "mill.speedfraction=0.5"]) == 2
+    assert "unknown key mill.speedfraction" in capsys.readouterr().err
+
+
+def test_cli_config_defaults(capsys):
+    assert main(["config", "--defaults"]) == 0
+    out = capsys.readouterr().out
+    assert "speed_fraction = 0.7" in out and "filling_J = 0.2" in out
