@@ -147,13 +147,30 @@ def test_metrics_on_run(run_dir):
 
 
 def test_charge_angle_definition_on_synthetic_snapshot():
-    # particles on the shell from -40 deg (toe) to +70 deg (shoulder), measured from the bottom
+    # a dense charge on the shell from -40 deg (toe) to +70 deg (shoulder), measured from the bottom,
+    # plus sparse lifter-carried particles up to 170 deg and over the top, and one particle in flight
     R, db = 0.1, 0.02
-    phi = np.radians(np.linspace(-40, 70, 1001))
-    fr = pd.DataFrame({"x": (R - 0.006) * np.sin(phi), "z": -(R - 0.006) * np.cos(phi), "radius": 0.005})
-    fr = pd.concat([fr, pd.DataFrame({"x": [0.0], "z": [0.05], "radius": [0.005]})])   # one in flight
-    sh, toe = metrics.charge_angles_deg(fr, R, db, lower=0.0, upper=1.0)
-    assert sh == pytest.approx(70) and toe == pytest.approx(-40)
+    rng = np.random.default_rng(3)
+    phi = np.concatenate([rng.uniform(-40, 70, 2000), rng.uniform(75, 170, 40), rng.uniform(-170, -120, 10)])
+    rr = R - rng.uniform(0.005, 0.02, len(phi))
+    ph = np.radians(phi)
+    fr = pd.DataFrame({"x": rr * np.sin(ph), "z": -rr * np.cos(ph), "radius": 0.004})
+    fr = pd.concat([fr, pd.DataFrame({"x": [0.0], "z": [0.05], "radius": [0.005]})])
+    sh, toe = metrics.charge_angles_deg(fr, R, db, bin_deg=5.0)
+    assert sh == pytest.approx(70, abs=5) and toe == pytest.approx(-40, abs=5)
+    sh10, toe10 = metrics.charge_angles_deg(fr, R, db)
+    assert sh10 == pytest.approx(70, abs=10) and toe10 == pytest.approx(-40, abs=10)
+    # a longer charge gives a larger shoulder angle: the measure follows the charge
+    ph2 = np.radians(np.concatenate([rng.uniform(-40, 100, 2000)]))
+    fr2 = pd.DataFrame({"x": (R - 0.01) * np.sin(ph2), "z": -(R - 0.01) * np.cos(ph2), "radius": 0.004})
+    assert metrics.charge_angles_deg(fr2, R, db, bin_deg=5.0)[0] == pytest.approx(100, abs=5)
+    # a charge carried over the top: the shoulder is reported beyond 180 deg
+    ph3 = np.radians(rng.uniform(-60, 200, 3000))
+    fr3 = pd.DataFrame({"x": (R - 0.01) * np.sin(ph3), "z": -(R - 0.01) * np.cos(ph3), "radius": 0.004})
+    sh3, toe3 = metrics.charge_angles_deg(fr3, R, db, bin_deg=5.0)
+    assert sh3 == pytest.approx(200, abs=5) and toe3 == pytest.approx(-60, abs=5)
+    with pytest.raises(ValueError, match="frac"):
+        metrics.charge_angles_deg(fr, R, db, frac=1.5)
 
 
 def test_cli_refdem_command(tmp_path, capsys):

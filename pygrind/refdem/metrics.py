@@ -7,12 +7,15 @@ attrs; summary.json as a fallback).
 Charge shoulder and toe (definition used here).  The drum turns so that wall points move from the bottom
 towards +x and up (polar angle from +x towards +z grows).  For a snapshot, take the particles whose
 surface is within one ball diameter of the shell (rho + r > R - d_ball, rho = sqrt(x^2 + z^2)) and their
-angle measured in the x-z plane from the lowest point of the drum, phi = atan2(x, -z) (degrees, positive
-on the rising +x side).  The shoulder angle is the ``upper`` quantile (default 0.97) of phi over those
-particles - the highest point where the charge still touches the shell on the rising side - and the toe
-angle the ``lower`` quantile (0.03), negative, on the falling side where the charge meets the shell.
-Quantiles rather than extremes keep single bouncing particles from defining the charge edge.  Angles are
-averaged over the snapshots after stabilization.
+angle in the x-z plane measured from the lowest point of the drum, phi = atan2(x, -z) (degrees,
+positive on the rising +x side).  Their volume is binned around the circle (``bin_deg`` = 10 deg) and
+smoothed over three bins; bins holding less than ``frac`` (0.1) of the fullest are "empty".  The longest
+circular run of empty bins is the free part of the shell; its complement is the charge's contact with the
+shell.  The toe angle is where that arc starts (the falling side, usually negative: where the charge meets
+the shell) and the shoulder angle where it ends on the rising side (toe + arc length; it may exceed 180
+if the charge is carried over the top).  Bin edges give a resolution of ``bin_deg``.  The sparse
+particles that lifters carry above the shoulder, or that land beyond the toe, fall below ``frac`` and do
+not move the edges.  Angles are averaged over the snapshots after stabilization.
 """
 from __future__ import annotations
 
@@ -84,15 +87,36 @@ def read_dump(path: str | Path):
             yield step, pd.DataFrame(data, columns=cols)
 
 
-def charge_angles_deg(frame: pd.DataFrame, radius_m: float, ball_diameter_m: float,
-                      lower: float = 0.03, upper: float = 0.97) -> tuple[float, float]:
+def charge_angles_deg(frame: pd.DataFrame, radius_m: float, ball_diameter_m: float, bin_deg: float = 10.0,
+                      frac: float = 0.1) -> tuple[float, float]:
     """(shoulder, toe) angles in degrees from the drum bottom for one snapshot (module docstring)."""
+    if not (0 < frac < 1):
+        raise ValueError(f"frac = {frac!r}; allowed (0, 1)")
+    nb = int(round(360.0 / bin_deg))
+    if not (4 <= nb <= 3600) or abs(nb * bin_deg - 360.0) > 1e-9:
+        raise ValueError(f"bin_deg = {bin_deg!r}; allowed: 360 / n for an integer n in [4, 3600]")
     x, z, r = frame["x"].to_numpy(), frame["z"].to_numpy(), frame["radius"].to_numpy()
     band = np.hypot(x, z) + r > radius_m - ball_diameter_m
     if band.sum() < 3:
         return math.nan, math.nan
     phi = np.degrees(np.arctan2(x[band], -z[band]))
-    return float(np.quantile(phi, upper)), float(np.quantile(phi, lower))
+    edges = -180.0 + bin_deg * np.arange(nb + 1)
+    vol, _ = np.histogram(phi, bins=edges, weights=r[band] ** 3)
+    smooth = (np.roll(vol, 1) + vol + np.roll(vol, -1)) / 3.0
+    empty = smooth < frac * smooth.max()
+    if not empty.any():
+        return math.nan, math.nan
+    # longest circular run of empty bins: unroll twice and scan
+    e2 = np.concatenate([empty, empty])
+    best_len, best_start, run = 0, 0, 0
+    for k in range(2 * nb):
+        run = run + 1 if e2[k] else 0
+        if run > best_len and run <= nb:
+            best_len, best_start = run, k - run + 1
+    toe_bin = (best_start + best_len) % nb           # first occupied bin after the gap
+    arc = (nb - best_len) * bin_deg
+    toe = float(edges[toe_bin])
+    return toe + arc, toe
 
 
 @dataclass
