@@ -214,6 +214,8 @@ class RefDEM:
         self.pi, self.pj = lo, hi
         self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
         self.x_built = x.copy()
+        # particles that can touch the drum before the next rebuild (they move < skin/2 until then)
+        self.wall_cand = self.drum.candidates(x, r, s) if self.drum is not None else None
         self.n_builds += 1
 
     # ------------------------------------------------------------------ episodes
@@ -278,7 +280,8 @@ class RefDEM:
         if len(ended):
             self._emit(st, ended, pi[ended], pj[ended], -1, t_prev)
             st.active[ended] = False
-        st.shear[~touch] = 0.0
+            st.shear[ended] = 0.0
+        # (shear is zero for every pair not in contact: it is only accumulated in contact and reset here)
         c = np.nonzero(touch)[0]
         pc = None
         if len(c):
@@ -321,7 +324,7 @@ class RefDEM:
         # ---------------- particle-wall
         wc_data = None
         if self.drum is not None:
-            wc = self.drum.contacts(x, rad, self.rot, self.omega)
+            wc = self.drum.contacts(x, rad, self.rot, self.omega, self.wall_cand)
             keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
             order = np.argsort(keys)
             keys = keys[order]

@@ -85,8 +85,22 @@ class AnalyticDrum:
         c, s = np.cos(th)[:, None], np.sin(th)[:, None]
         return np.stack([self._loc_r * c - self._loc_s * s, self._loc_r * s + self._loc_s * c], axis=-1)
 
+    def candidates(self, x: np.ndarray, radius: np.ndarray, margin_m: float) -> np.ndarray:
+        """Indices of particles within margin_m of some drum surface (rotation-invariant test)."""
+        g = self.g
+        rho = np.hypot(x[:, 0], x[:, 2])
+        r_in = min(g.radius_m, self.r_top) if self.has_lifters else g.radius_m
+        near = (rho + radius > r_in - margin_m) | (x[:, 1] - radius < margin_m) | \
+            (g.length_m - x[:, 1] - radius < margin_m)
+        return np.nonzero(near)[0]
+
     def contacts(self, x: np.ndarray, radius: np.ndarray, rotation_rad: float,
-                 omega_rad_s: float) -> WallContacts:
+                 omega_rad_s: float, subset: np.ndarray | None = None) -> WallContacts:
+        """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays)."""
+        if subset is not None:
+            wc = self.contacts(x[subset], radius[subset], rotation_rad, omega_rad_s)
+            wc.pid = subset[wc.pid]
+            return wc
         g = self.g
         R, L = g.radius_m, g.length_m
         px, py, pz = x[:, 0], x[:, 1], x[:, 2]
