@@ -188,6 +188,12 @@ def test_cli_refdem_command(tmp_path, capsys):
     assert "run folder" in text and (out / "energy.h5").exists() and (out / "series.csv").exists()
     s = json.loads((out / "summary.json").read_text())
     assert s["n_steps"] == 300
+    off = tmp_path / "off"
+    args = ap.parse_args(["refdem", str(cfg_file), "--out", str(off), "--max-steps", "50", "--no-progress",
+                          "--set", "energy.mode=off"])
+    assert args.func(args) == 0
+    assert (off / "series.csv").exists() and not (off / "energy.h5").exists()
+    assert metrics.record_start_s(off) == pytest.approx(0.07)
     bad = ap.parse_args(["refdem", str(cfg_file), "--out", str(out), "--max-steps", "0"])
     from pygrind.errors import UserError
     with pytest.raises(UserError, match="max-steps"):

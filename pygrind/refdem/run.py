@@ -8,7 +8,8 @@ contact starts at or after ``settle + stabilization`` are flagged ``stabilized``
 
 Run folder::
 
-    energy.h5            pygrind.energy.store schema, engine = "refdem", mode = "exact"
+    energy.h5            pygrind.energy.store schema, engine = "refdem", mode = "exact" (not written
+                         when energy.mode = "off"; "default" and "reference" both mean exact here)
     series.csv           t_s, stage (settle/rotate), mean_ball_speed_m_s, mean_rock_speed_m_s, torque_Nm,
                          power_W, kinetic_energy_J, atoms (as the LIGGGHTS runs' series.csv; speeds at t_s; torque = mean over the interval ending at t_s of the torque of all
                          particle forces on the drum about its axis, positive opposing rotation; power =
@@ -174,7 +175,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
              "sample_every_steps": 1, "config_toml": dump_toml(cfg), "n_frames": 0, "truncated_frames": 0,
              "notes": "reference numpy DEM: exact per-contact dissipation (dashpot and tangential work "
                       "with central velocities every step), analytic drum"}
-    writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p), attrs)
+    # energy.mode = "off": no energy.h5, as in the LIGGGHTS runs; any other mode is exact here
+    writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p), attrs) if cfg.energy.mode != "off" else None
     buf = EventBuffer(writer)
     n_steps = sch.n_steps if max_steps is None else min(sch.n_steps, int(max_steps))
     show = cfg.run.progress if progress is None else progress
@@ -247,6 +249,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
                                 "rolling": tot.e_rolling, "drum_work": tot.drum_work},
         }
-        writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
+        if writer is not None:
+            writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
