@@ -58,6 +58,11 @@ def test_engine_meshes():
     g = DrumGeometry.from_config(cfg)
     assert rl.min() == pytest.approx(math.hypot(g.base_distance_m - 0.012, g.top_width_m / 2), abs=1e-9)
     assert lifter_mesh(cfg.replace(mill={"n_lifters": 0})) is None
+    # lifter top faces face the axis (free space)
+    c = l.triangles_center
+    top = np.isclose(np.hypot(c[:, 0], c[:, 2]), np.hypot(c[:, 0], c[:, 2]).min(), atol=2e-3)
+    radial = c[top][:, [0, 2]]
+    assert (np.einsum("ij,ij->i", l.face_normals[top][:, [0, 2]], radial) < 0).all()
 
 
 def _matrix(deck_text, name):

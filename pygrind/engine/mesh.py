@@ -151,33 +151,22 @@ def _cap(g: DrumGeometry, sec: np.ndarray, h: float, h_cap: float | None = None)
     return np.vstack(verts), tris
 
 
-def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
-    """Watertight drum with end caps and lifters; metres; normals into the free space."""
-    g = DrumGeometry.from_config(cfg)
-    h = cfg.mill.mesh_max_edge_mm * 1e-3
-    sec = g.cross_section(h)                     # (M, 2) in x-z
-    M = len(sec)
-    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
-    ys = np.linspace(0.0, g.length_m, nz + 1)
-    # side vertices: ring k at y = ys[k]
-    side = np.array([[x, y, z] for y in ys for (x, z) in sec])
-    faces = []
-    for k in range(nz):
-        a, b = k * M, (k + 1) * M
-        for i in range(M):
-            i1 = (i + 1) % M
-            faces.append((a + i, b + i, a + i1))
-            faces.append((a + i1, b + i, b + i1))
-    faces = np.array(faces)
-    verts = [side]
-    nv = len(side)
-    cap2d, cap_t = _cap(g, sec, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
-    for y, flip in ((0.0, False), (g.length_m, True)):
-        verts.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
-        faces = np.vstack([faces, (cap_t[:, ::-1] if flip else cap_t) + nv])
+def _n_axial(cfg: MillConfig, g: DrumGeometry) -> int:
+    return max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
+
+
+def _closed_prism(section: np.ndarray, length: float, nz: int, cap2d: np.ndarray, cap_t: np.ndarray):
+    """A cross-section extruded along y in [0, length] and closed by two caps, normals inward.
+
+    `cap2d` must start with the section's points (the caps share them with the side)."""
+    verts, faces = _extrude_polyline(section, length, nz, closed=True)
+    vl, fl, nv = [verts], [faces], len(verts)
+    for y, flip in ((0.0, False), (length, True)):
+        vl.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
+        fl.append((cap_t[:, ::-1] if flip else cap_t) + nv)
         nv += len(cap2d)
     # cap vertices that coincide with side vertices are merged here (same formulas, same points)
-    mesh = trimesh.Trimesh(np.vstack(verts), faces, process=True)
+    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
     mesh.remove_unreferenced_vertices()
     if not mesh.is_winding_consistent:
         raise RuntimeError("drum mesh: inconsistent triangle winding (bug in mesh construction)")
@@ -185,6 +174,15 @@ def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     if mesh.volume > 0:
         mesh.invert()
     return mesh
+
+
+def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
+    """Watertight drum with end caps and lifters; metres; normals into the free space."""
+    g = DrumGeometry.from_config(cfg)
+    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    sec = g.cross_section(h)                     # (M, 2) in x-z
+    cap2d, cap_t = _cap(g, sec, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
+    return _closed_prism(sec, g.length_m, _n_axial(cfg, g), cap2d, cap_t)
 
 
 def mesh_quality(mesh: trimesh.Trimesh) -> dict:
@@ -221,27 +219,15 @@ def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     """Engine mesh 1: the bare shell cylinder with both end caps (no lifters), normals inward.
 
     LIGGGHTS keeps it still and gives it the drum's surface angular velocity (`surface_ang_vel`), which
-    is exact for a surface of revolution and avoids moving ~1000 triangles every step.
+    is exact for a surface of revolution and avoids moving its triangles every step.
     """
     g = DrumGeometry.from_config(cfg)
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     n = max(12, math.ceil(2 * math.pi * g.radius_m / h))
     a = 2 * math.pi * np.arange(n) / n
     circle = np.c_[g.radius_m * np.cos(a), g.radius_m * np.sin(a)]
-    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
-    verts, faces = _extrude_polyline(circle, g.length_m, nz, closed=True)
-    nv = len(verts)
     cap2d, cap_t = _disk(circle, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
-    vl, fl = [verts], [faces]
-    for y, flip in ((0.0, False), (g.length_m, True)):
-        vl.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
-        fl.append((cap_t[:, ::-1] if flip else cap_t) + nv)
-        nv += len(cap2d)
-    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
-    mesh.remove_unreferenced_vertices()
-    if mesh.volume > 0:
-        mesh.invert()
-    return mesh
+    return _closed_prism(circle, g.length_m, _n_axial(cfg, g), cap2d, cap_t)
 
 
 def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
@@ -253,7 +239,7 @@ def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
     g = DrumGeometry.from_config(cfg)
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
         return None
-    nz = max(1, math.ceil(g.length_m / (cfg.mill.mesh_axial_edge_mm * 1e-3)))
+    nz = _n_axial(cfg, g)
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     vl, fl, nv = [], [], 0
     for p in g.lifter_polygons():
@@ -269,15 +255,7 @@ def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
         fl.append(f + nv)
         nv += len(v)
     mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
-    # the polyline runs base(-s) -> top -> base(+s), counter-clockwise about the axis, so the extruded
-    # normals point outward radially from the drum axis side... make them face away from the lifter body:
-    centre = np.array([0.0, g.length_m / 2, 0.0])
-    # face normals of the lifter top must point towards the axis
-    top_like = np.abs(mesh.triangles_center[:, [0, 2]]).sum(axis=1) > 0
-    if top_like.any():
-        c = mesh.triangles_center
-        radial = c - centre
-        radial[:, 1] = 0
-        if np.mean(np.einsum("ij,ij->i", mesh.face_normals, radial)) > 0:
-            mesh.invert()
+    # each profile runs base(-s) -> top -> base(+s), i.e. with growing polar angle, so the extruded
+    # normals point away from the axis, into the lifter body: flip them towards the free space
+    mesh.invert()
     return mesh
