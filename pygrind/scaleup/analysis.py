@@ -1,0 +1,404 @@
+"""Scale-up analysis of a sweep folder (Lee 2022, §3.4.5-3.4.6, Figs. 3.22-3.51).
+
+For every complete point with collision energies the top-size class's histories are read
+(:func:`pygrind.breakage.histories.load_histories`) and S is computed for every material of the
+grid xE0 x E_b by Eq. (3.20) (:func:`pygrind.breakage.rate.S_eq320_many`; optionally also the
+first-order slope with Tavares-King weakening, Eqs. 3.9-3.12).  The same DEM energies serve every
+material (§3.4.5: machine- and material-dependent factors apart).
+
+Relative S: S(point) / S(reference point with the same lifter height), next to Austin's
+Eqs. (3.26)-(3.28) normalised to the same reference (:mod:`pygrind.scaleup.austin`).  Across lifters,
+``rel_S_global`` divides by the reference point of ``reference_lifter_mm`` (12 mm, the base case).
+
+Outputs (SWEEP_DIR/scaleup/): scaleup.csv (one row per point and material), energy_distribution.csv,
+scaleup.json, and figures: energy distributions per condition (Figs. 3.23/3.25/3.29/3.31/3.35 and,
+per lifter, 3.38/3.41/3.44/3.47/3.50), first-order plots (Figs. 3.26a...) and relative S against the
+empirical curve (Figs. 3.26b/3.27b/3.32b/3.33b/3.36b, 3.39/3.42/3.45/3.48/3.51).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..breakage.histories import Histories, load_histories
+from ..breakage.params import Material
+from ..breakage.rate import S_eq320_many, class_rates, survival_no_weakening, time_grid_s
+from ..config import load_config
+from ..errors import UserError
+from .austin import Condition, austin_factor, wet_dry_coefficient
+
+AUSTIN_VAR = {"balls.filling_J": ("J", 1.0), "rock.filling_U": ("U", 1.0), "mill.diameter_mm": ("D_m", 1e-3),
+              "balls.diameter_mm": ("d_mm", 1.0), "mill.speed_fraction": ("phi", 1.0)}
+AXIS_LABEL = {"balls.filling_J": "formal ball filling J (-)", "rock.filling_U": "formal powder filling U (-)",
+              "mill.diameter_mm": "mill diameter D (m)", "balls.diameter_mm": "ball diameter d (mm)",
+              "mill.speed_fraction": "fraction of critical speed phi (-)",
+              "mill.lifter_height_mm": "lifter height (mm)"}
+AUSTIN_EQ = {"balls.filling_J": "Eq. 3.26", "rock.filling_U": "Eq. 3.26", "mill.diameter_mm": "Eq. 3.27",
+             "balls.diameter_mm": "Eq. 3.27", "mill.speed_fraction": "Eq. 3.28"}
+ENERGY_BINS_J_PER_KG = np.logspace(-4, 2, 61)     # 10 bins per decade, 1e-4 .. 100 J/kg
+
+
+@dataclass(frozen=True)
+class MaterialSet:
+    """One material of the grid: threshold xE0 (J*mm/kg) and constant strength E_b (J/kg)."""
+    xE0_Jmm_per_kg: float
+    Eb_J_per_kg: float
+
+    def material(self, gamma_D: float | None = None) -> Material:
+        return Material(xE0_Jmm_per_kg=self.xE0_Jmm_per_kg, strength="constant", Eb_J_per_kg=self.Eb_J_per_kg,
+                        gamma_D=gamma_D)
+
+    @property
+    def label(self) -> str:
+        return f"xE0 {self.xE0_Jmm_per_kg:g}, Eb {self.Eb_J_per_kg:g}"
+
+
+def material_grid(xE0, Eb) -> list[MaterialSet]:
+    """Every (xE0, E_b) pair; each validated by :class:`pygrind.breakage.params.Material`."""
+    out = [MaterialSet(float(x), float(e)) for x in xE0 for e in Eb]
+    for m in out:
+        m.material()
+    return out
+
+
+def energy_distribution(h: Histories, bins=ENERGY_BINS_J_PER_KG) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Collision frequency per rock and second in each energy bin (Fig. 3.7 style) and at or above E.
+
+    Returns (bin centres J/kg (geometric), frequency per bin 1/(rock s), cumulative >= lower edge)."""
+    counts, _ = np.histogram(h.ev_E, bins=bins)
+    norm = h.n_rocks * h.T_rec_s
+    freq = counts / norm
+    cum = np.cumsum(counts[::-1])[::-1] / norm
+    return np.sqrt(bins[:-1] * bins[1:]), freq, cum
+
+
+def effective_energy_rate(h: Histories, E0_J_per_kg: float) -> float:
+    """Sum over collisions of (E - E_0)^+ per rock and second (J/kg/s): the quantity Eq. (3.21) scales
+    with; the thesis quotes it to explain Fig. 3.51 (0.352, 0.350, 0.325 J/kg/s)."""
+    return float(np.maximum(h.ev_E - E0_J_per_kg, 0.0).sum() / (h.n_rocks * h.T_rec_s))
+
+
+@dataclass
+class PointData:
+    name: str
+    lifter_mm: float
+    reference: str
+    overrides: dict[str, Any]
+    condition: Condition
+    hist: Histories
+
+
+@dataclass
+class ScaleupResult:
+    sweep_dir: Path
+    out_dir: Path
+    vary_keys: list[str]
+    materials: list[MaterialSet]
+    table: pd.DataFrame                 # one row per (point, material)
+    energy: pd.DataFrame                # energy distribution per point
+    skipped: dict[str, str]             # point -> reason
+    figures: list[str] = field(default_factory=list)
+    c: float = 1.2
+    reference_lifter_mm: float | None = None
+
+    def summary(self) -> dict:
+        return {"sweep_dir": str(self.sweep_dir), "out_dir": str(self.out_dir), "vary_keys": self.vary_keys,
+                "materials": [dataclasses.asdict(m) for m in self.materials], "c": self.c,
+                "reference_lifter_mm": self.reference_lifter_mm, "skipped": self.skipped,
+                "figures": self.figures, "units": {"S_per_min": "1/min", "rel_S": "-", "austin_rel": "-"},
+                "rows": json.loads(self.table.to_json(orient="records"))}
+
+    def report(self, materials: list[MaterialSet] | None = None) -> str:
+        """Relative-S tables per lifter height, Austin's relation side by side."""
+        mats = materials or self.materials
+        key = self.vary_keys[0] if self.vary_keys else None
+        lines = []
+        for lift, g in self.table.groupby("lifter_mm"):
+            lines.append(f"lifter {lift:g} mm" + (f" - relative S vs {key} (reference {g['reference'].iloc[0]})"
+                                                   if key else ""))
+            head = f"{'point':>22} {'Austin':>7} " + " ".join(f"{m.label:>17}" for m in mats)
+            lines.append(head)
+            ref_rows = g[g["point"] == g["reference"]].set_index(["xE0", "Eb"])
+            lines.append(f"{'S_ref (1/min)':>22} {'':>7} " + " ".join(
+                f"{ref_rows.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg), 'S_per_min']:17.4g}"
+                if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in ref_rows.index else f"{'-':>17}" for m in mats))
+            for name, gp in g.groupby("point", sort=False):
+                row = gp.set_index(["xE0", "Eb"])
+                cells = [f"{row.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg), 'rel_S']:17.3f}"
+                         if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in row.index else f"{'-':>17}" for m in mats]
+                lines.append(f"{name:>22} {gp['austin_rel'].iloc[0]:7.3f} " + " ".join(cells))
+            lines.append("")
+        if self.skipped:
+            lines.append("skipped: " + "; ".join(f"{k}: {v}" for k, v in self.skipped.items()))
+        lines.append(f"wrote {self.out_dir / 'scaleup.csv'}, {self.out_dir / 'scaleup.json'}, "
+                     f"{len(self.figures)} figure(s) in {self.out_dir}")
+        return "\n".join(lines)
+
+
+def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str, str]]:
+    pts, skipped = [], {}
+    for p in doc["points"]:
+        if p["status"] != "complete":
+            skipped[p["name"]] = f"status {p['status']}"
+            continue
+        pdir = sweep_dir / p["dir"]
+        cfg = load_config(sweep_dir / p["condition"])
+        if cfg.energy.mode == "off":
+            skipped[p["name"]] = "energy.mode = off (no energy.h5)"
+            continue
+        try:
+            h = load_histories(pdir)
+        except UserError as e:
+            skipped[p["name"]] = str(e)
+            continue
+        top = int(h.size_class.min())
+        pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
+                             Condition.from_config(cfg), h.of_class(top)))
+    return pts, skipped
+
+
+def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: float | None = None) -> pd.DataFrame:
+    """S (1/min) of every point's top class for every material: Eq. (3.20), and optionally the
+    first-order slope with weakening (Eqs. 3.9-3.12 per collision, `class_rates`)."""
+    rows = []
+    for p in points:
+        mats = [m.material() for m in materials]
+        S = S_eq320_many(p.hist, mats)
+        for m, s in zip(materials, S):
+            r = {"point": p.name, "lifter_mm": p.lifter_mm, "reference": p.reference, **p.overrides,
+                 **dataclasses.asdict(p.condition), "xE0": m.xE0_Jmm_per_kg, "Eb": m.Eb_J_per_kg,
+                 "S_per_min": float(s), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
+                 "T_rec_s": p.hist.T_rec_s,
+                 "eff_energy_rate_J_per_kg_s": effective_energy_rate(p.hist, m.xE0_Jmm_per_kg /
+                                                                     float(p.hist.class_size_mm(0)))}
+            if gamma_D is not None:
+                cr = class_rates(p.hist, m.material(gamma_D), classes=[int(p.hist.size_class.min())],
+                                 weakening_methods=("collision",))[0]
+                r["S_weak_per_min"] = cr.S_slope_weak
+            rows.append(r)
+    return pd.DataFrame(rows)
+
+
+def relative_table(rates: pd.DataFrame, conditions: dict[str, Condition], c: float,
+                   reference_lifter_mm: float | None) -> pd.DataFrame:
+    """Add S_ref, rel_S (per lifter), austin_rel (Eqs. 3.26-3.28 / reference) and the global columns."""
+    t = rates.copy()
+    key = t.set_index(["point", "xE0", "Eb"])["S_per_min"]
+    ref_S = np.array([key.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])])
+    t["S_ref_per_min"] = ref_S
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t["rel_S"] = np.where(ref_S > 0, t["S_per_min"] / ref_S, np.nan)
+    fac = {n: austin_factor(cnd, c) for n, cnd in conditions.items()}
+    t["austin_rel"] = [fac[p] / fac[r] if r in fac else np.nan for p, r in zip(t["point"], t["reference"])]
+    # across lifters: the reference point of the reference lifter with the same other values
+    gref = {}
+    if reference_lifter_mm is not None:
+        per = t.drop_duplicates("point").set_index("point")
+        refs = per[per["lifter_mm"] == reference_lifter_mm]["reference"].unique()
+        if len(refs):
+            gref_name = refs[0]
+            gref = {p: gref_name for p in per.index}
+    g_S = np.array([key.get((gref.get(p), x, e), np.nan) for p, x, e in zip(t["point"], t["xE0"], t["Eb"])])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t["rel_S_global"] = np.where(g_S > 0, t["S_per_min"] / g_S, np.nan)
+    t["austin_rel_global"] = [fac[p] / fac[gref[p]] if gref.get(p) in fac else np.nan for p in t["point"]]
+    if "S_weak_per_min" in t:
+        kw = t.set_index(["point", "xE0", "Eb"])["S_weak_per_min"]
+        rw = np.array([kw.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])], float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t["rel_S_weak"] = np.where(rw > 0, t["S_weak_per_min"].astype(float) / rw, np.nan)
+    return t
+
+
+def _x_of(over: dict, cond: Condition, key: str | None) -> float:
+    if key is None:
+        return 0.0
+    if key in AUSTIN_VAR:
+        name, _ = AUSTIN_VAR[key]
+        return getattr(cond, name)
+    return float(over.get(key, np.nan))
+
+
+def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: float | None = None,
+                  out_dir: str | Path | None = None, reference_lifter_mm: float | None = None,
+                  figures: bool = True) -> ScaleupResult:
+    """`pygrind scaleup SWEEP_DIR`: S per point and material, relative S vs Austin, figures."""
+    sd = Path(sweep_dir)
+    doc_p = sd / "sweep.json"
+    if not doc_p.exists():
+        raise UserError(f"{doc_p} does not exist: {sd} is not a sweep folder (run `pygrind sweep SWEEP.toml` first)")
+    doc = json.loads(doc_p.read_text())
+    an = doc.get("analysis", {})
+    mats = material_grid(xE0 if xE0 is not None else an.get("xE0", [0.0, 2.0, 6.0]),
+                         Eb if Eb is not None else an.get("Eb", [8.1, 16.2]))
+    cin = c if c is not None else an.get("c", "dry")
+    if isinstance(cin, str) and cin not in ("dry", "wet"):
+        try:
+            cin = float(cin)
+        except ValueError:
+            pass
+    cval = wet_dry_coefficient(cin)
+    ref_lift = reference_lifter_mm if reference_lifter_mm is not None else an.get("reference_lifter_mm", 12.0)
+    points, skipped = _load_points(sd, doc)
+    if not points:
+        raise UserError(f"{sd}: no complete point with collision energies to analyse"
+                        + (f" ({'; '.join(f'{k}: {v}' for k, v in skipped.items())})" if skipped else ""))
+    names = {p.name for p in points}
+    for p in points:
+        if p.reference not in names:
+            skipped_ref = skipped.get(p.reference, "not in the sweep")
+            raise UserError(f"reference point {p.reference} of {p.name} cannot be analysed ({skipped_ref}); "
+                            f"finish it (`pygrind sweep` resumes) or choose another [reference]")
+    lifts = {p.lifter_mm for p in points}
+    ref_lift = ref_lift if ref_lift in lifts else (sorted(lifts)[len(lifts) // 2] if lifts else None)
+    rates = point_rates(points, mats, gamma_D)
+    conds = {p.name: p.condition for p in points}
+    table = relative_table(rates, conds, cval, ref_lift)
+    key = doc.get("vary_keys", [None])[0] if doc.get("vary_keys") else None
+    table["x"] = [_x_of(p_over, conds[n], key) for n, p_over in
+                  zip(table["point"], [next(q.overrides for q in points if q.name == n) for n in table["point"]])]
+    table = table.sort_values(["lifter_mm", "x", "xE0", "Eb"], kind="stable").reset_index(drop=True)
+    erows = []
+    for p in points:
+        ec, fr, cum = energy_distribution(p.hist)
+        for e, f, cu in zip(ec, fr, cum):
+            erows.append({"point": p.name, "lifter_mm": p.lifter_mm, "x": _x_of(p.overrides, p.condition, key),
+                          "E_J_per_kg": e, "freq_per_rock_s": f, "cum_freq_per_rock_s": cu})
+    energy = pd.DataFrame(erows)
+    out = Path(out_dir) if out_dir else sd / "scaleup"
+    out.mkdir(parents=True, exist_ok=True)
+    res = ScaleupResult(sd, out, list(doc.get("vary_keys", [])), mats, table, energy, skipped, [], cval, ref_lift)
+    table.to_csv(out / "scaleup.csv", index=False)
+    energy.to_csv(out / "energy_distribution.csv", index=False)
+    if figures:
+        res.figures = make_figures(res, points, key)
+    (out / "scaleup.json").write_text(json.dumps(res.summary(), indent=2, default=float))
+    return res
+
+
+# ----------------------------------------------------------------------------- figures
+def _main_material(mats: list[MaterialSet]) -> MaterialSet:
+    for m in mats:
+        if m.xE0_Jmm_per_kg == 2.0 and m.Eb_J_per_kg == 8.1:
+            return m
+    return mats[0]
+
+
+def _austin_line(key: str, xs: np.ndarray, ref: Condition, c: float) -> np.ndarray:
+    name = AUSTIN_VAR[key][0]
+    f0 = austin_factor(ref, c)
+    return np.array([austin_factor(dataclasses.replace(ref, **{name: float(x)}), c) / f0 for x in xs])
+
+
+def make_figures(res: ScaleupResult, points: list[PointData], key: str | None) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = res.out_dir
+    files = []
+    tag = (key or "point").split(".")[-1]
+    lifts = sorted({p.lifter_mm for p in points})
+    nl = len(lifts)
+    xlab = AXIS_LABEL.get(key, key or "point")
+    main = _main_material(res.materials)
+
+    # energy distributions (Figs. 3.23, 3.25, 3.29, 3.31, 3.35; 3.38, 3.41, 3.44, 3.47, 3.50)
+    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
+    for ax, lift in zip(axs[0], lifts):
+        for p in sorted((q for q in points if q.lifter_mm == lift), key=lambda q: _x_of(q.overrides, q.condition, key)):
+            ec, fr, _ = energy_distribution(p.hist)
+            m = fr > 0
+            ax.loglog(ec[m], fr[m], marker=".", lw=1, label=p.name)
+        E0 = main.xE0_Jmm_per_kg / float(points[0].hist.class_size_mm(0)) if main.xE0_Jmm_per_kg > 0 else None
+        if E0:
+            ax.axvline(E0, color="0.5", ls=":", lw=0.8, label=f"E_0 at xE0 = {main.xE0_Jmm_per_kg:g}")
+        ax.set_xlabel("collision energy E (J/kg)")
+        ax.set_title(f"lifter {lift:g} mm", fontsize=9)
+        ax.legend(fontsize=7)
+    axs[0][0].set_ylabel("collisions per rock per second in the bin (1/s)")
+    fig.suptitle("Energy distribution of the top-size class per condition", fontsize=10)
+    fig.tight_layout()
+    f = out / f"energy_{tag}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(str(f))
+
+    # first-order plots for the main material (Figs. 3.26a, 3.27a, 3.32a, 3.33a, 3.36a)
+    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
+    mat = main.material()
+    for ax, lift in zip(axs[0], lifts):
+        sel = [q for q in points if q.lifter_mm == lift]
+        t_end = min(float(time_grid_s(q.hist, mat, w_end=0.1)[-1]) for q in sel)
+        t = np.linspace(0.0, t_end, 61)
+        for p in sorted(sel, key=lambda q: _x_of(q.overrides, q.condition, key)):
+            w = survival_no_weakening(p.hist, mat, t)
+            ax.semilogy(t / 60, w, label=p.name)
+        ax.set_xlabel("grinding time (min)")
+        ax.set_title(f"lifter {lift:g} mm, {main.label}", fontsize=9)
+        ax.legend(fontsize=7)
+    axs[0][0].set_ylabel("w1(t) / w1(0)")
+    fig.tight_layout()
+    f = out / f"first_order_{tag}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(str(f))
+
+    # relative S vs the empirical curve, per lifter (Figs. 3.26b ... 3.36b; 3.39 ... 3.51)
+    t = res.table
+    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
+    markers = "osD^v<>"
+    xe_vals = sorted({m.xE0_Jmm_per_kg for m in res.materials})
+    eb_vals = sorted({m.Eb_J_per_kg for m in res.materials})
+    cmap = plt.get_cmap("viridis")
+    for ax, lift in zip(axs[0], lifts):
+        g = t[t["lifter_mm"] == lift]
+        for m in res.materials:
+            gm = g[(g["xE0"] == m.xE0_Jmm_per_kg) & (g["Eb"] == m.Eb_J_per_kg)].sort_values("x")
+            col = cmap(xe_vals.index(m.xE0_Jmm_per_kg) / max(1, len(xe_vals) - 1) * 0.85)
+            ax.plot(gm["x"], gm["rel_S"], marker=markers[eb_vals.index(m.Eb_J_per_kg) % len(markers)], color=col,
+                    ls="-" if m.Eb_J_per_kg == eb_vals[0] else "--", lw=0.8, label=f"DEM, {m.label}")
+        if key in AUSTIN_VAR and len(g):
+            ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])
+            xs = np.linspace(g["x"].min(), g["x"].max(), 200)
+            ax.plot(xs, _austin_line(key, xs, ref, res.c), "k-", lw=1.5, label=f"Austin, {AUSTIN_EQ[key]}")
+        ax.axhline(1.0, color="0.7", lw=0.6)
+        ax.set_xlabel(xlab)
+        ax.set_title(f"lifter {lift:g} mm (reference {g['reference'].iloc[0] if len(g) else '-'})", fontsize=9)
+        ax.legend(fontsize=6)
+    axs[0][0].set_ylabel("relative specific rate of breakage S / S_ref (-)")
+    fig.tight_layout()
+    f = out / f"relative_S_{tag}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(str(f))
+
+    # lifters side by side for the main material (Figs. 3.39, 3.42, 3.45, 3.48, 3.51)
+    if nl > 1:
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for lift in lifts:
+            gm = t[(t["lifter_mm"] == lift) & (t["xE0"] == main.xE0_Jmm_per_kg) & (t["Eb"] == main.Eb_J_per_kg)]
+            gm = gm.sort_values("x")
+            ax.plot(gm["x"], gm["rel_S"], marker="o", label=f"DEM, lifter {lift:g} mm")
+        if key in AUSTIN_VAR:
+            g = t[t["lifter_mm"] == lifts[0]]
+            ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])
+            xs = np.linspace(t["x"].min(), t["x"].max(), 200)
+            ax.plot(xs, _austin_line(key, xs, ref, res.c), "k-", lw=1.5, label=f"Austin, {AUSTIN_EQ[key]}")
+        ax.set_xlabel(xlab)
+        ax.set_ylabel("S / S_ref (same lifter) (-)")
+        ax.set_title(f"Lifter height effect, {main.label}", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        f = out / f"lifters_{tag}.png"
+        fig.savefig(f, dpi=110)
+        plt.close(fig)
+        files.append(str(f))
+    return files
