@@ -138,7 +138,7 @@ def test_allocation_shares_and_kinds():
     raw = {"i": np.array([0, 0, 2, 2, 0]), "j": np.array([1, 2, 3, -1, -1]), "elem": np.array([-1, -1, -1, 0, 0]),
            "t_start": np.array([1.0, 2.0, 3.0, 4.0, 5.0]), "t_end": np.array([1.1, 2.1, 3.1, 4.1, 5.1]),
            "e_n": np.array([1.0, 2.0, 3.0, 4.0, 5.0]), "e_t": np.array([0.5, 0.5, 0.5, 0.5, 0.5]),
-           "v_impact": np.ones(5), "delta_max": np.ones(5) * 1e-5}
+           "v_impact": np.ones(5), "delta_max": np.ones(5) * 1e-5, "open_at_end": np.zeros(5, bool)}
     ev = allocate(raw, is_ball, mass, 0.9, 1.0, t_stabilized_s=3.0)
     # ball-ball and ball-wall dropped; ball-rock one row; rock-rock two rows; rock-wall one row
     assert len(ev["particle_id"]) == 4

@@ -76,6 +76,7 @@ def test_run_folder_outputs(run_dir):
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["engine"] == "refdem" and s["complete"] and s["n_steps"] == sch.n_steps
     assert s["n_balls"] == d.n_balls and s["n_rocks"] == d.n_rocks and s["dt_s"] == d.dt
+    assert 0 < s["shell_facet_deviation_m"] < 0.04 * (1 - math.cos(math.pi / 4))
     ser = pd.read_csv(run_dir / "series.csv")
     assert tuple(ser.columns) == SERIES_COLUMNS
     rot = ser["t_s"] > TINY.sim.settle_time_s + 2 * d.dt
@@ -118,6 +119,9 @@ def test_energy_h5_contract(run_dir):
     assert -e[e < 0].sum() < 1e-4 * e[e > 0].sum()
     assert np.all(ev["delta_max_m"] > 0)
     assert ev["stabilized"].any() and (~ev["stabilized"]).any()
+    if "open_at_end" in ev:   # contacts still going on at the end are closed there and flagged
+        op = ev[ev["open_at_end"]]
+        assert len(op) and np.allclose(op["t_end_s"], ev["t_end_s"].max())
 
 
 def load_config_from_text(text, tmp=None):

@@ -12,7 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..energy.store import EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, sort_events
+from ..energy import store
+from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, sort_events
+
+#: every event column written (the store's optional ones, e.g. open_at_end, included when it has them)
+EVENT_COLUMNS = getattr(store, "ALL_EVENT_COLUMNS", store.EVENT_COLUMNS)
 
 
 def allocate(raw: dict[str, np.ndarray], is_ball: np.ndarray, mass_kg: np.ndarray, ball_share_rock: float,
@@ -53,6 +57,8 @@ def allocate(raw: dict[str, np.ndarray], is_ball: np.ndarray, mass_kg: np.ndarra
         "energy_J_per_kg": energy / mass_kg[rock], "v_impact_m_s": raw["v_impact"][src],
         "delta_max_m": raw["delta_max"][src], "stabilized": raw["t_start"][src] >= t_stabilized_s,
     }
+    if "open_at_end" in EVENT_COLUMNS:
+        out["open_at_end"] = raw["open_at_end"][src] if "open_at_end" in raw else np.zeros(len(src), bool)
     return sort_events(out)
 
 

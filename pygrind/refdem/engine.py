@@ -45,7 +45,7 @@ from .walls import AnalyticDrum
 
 G_VEC = np.array([0.0, 0.0, -9.81])
 
-EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max")
+EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max", "open_at_end")
 
 
 _AR6 = np.arange(6)
@@ -219,7 +219,7 @@ class RefDEM:
         self.n_builds += 1
 
     # ------------------------------------------------------------------ episodes
-    def _emit(self, st: _ContactState, idx: np.ndarray, i, j, elem, t_end: float) -> None:
+    def _emit(self, st: _ContactState, idx: np.ndarray, i, j, elem, t_end: float, open_at_end: bool = False) -> None:
         m = len(idx)
         self.ended.append({
             "i": np.broadcast_to(np.asarray(i), (m,)).astype(np.int64),
@@ -227,12 +227,14 @@ class RefDEM:
             "elem": np.broadcast_to(np.asarray(elem), (m,)).astype(np.int64),
             "t_start": st.t0[idx].copy(), "t_end": np.full(m, t_end),
             "e_n": st.e_n[idx].copy(), "e_t": st.e_t[idx].copy(),
-            "v_impact": st.vimp[idx].copy(), "delta_max": st.dmax[idx].copy()})
+            "v_impact": st.vimp[idx].copy(), "delta_max": st.dmax[idx].copy(),
+            "open_at_end": np.full(m, bool(open_at_end))})
 
     def pop_episodes(self) -> dict[str, np.ndarray]:
         """Finished contact episodes since the last call (raw: i, j (-1 wall), elem (-1 pair), ...)."""
         if not self.ended:
-            return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else float) for k in EPISODE_FIELDS}
+            return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else bool if k == "open_at_end" else float)
+                    for k in EPISODE_FIELDS}
         out = {k: np.concatenate([e[k] for e in self.ended]) for k in EPISODE_FIELDS}
         self.ended = []
         return out
@@ -250,12 +252,12 @@ class RefDEM:
         n = self.p.n
         a = np.nonzero(self.pstate.active)[0]
         if len(a):
-            self._emit(self.pstate, a, self.pi[a], self.pj[a], -1, self.t)
+            self._emit(self.pstate, a, self.pi[a], self.pj[a], -1, self.t, open_at_end=True)
             self.pstate.active[a] = False
         a = np.nonzero(self.wstate.active)[0]
         if len(a):
             k = self.wstate.keys[a]
-            self._emit(self.wstate, a, k // self.n_elem, -1, k % self.n_elem, self.t)
+            self._emit(self.wstate, a, k // self.n_elem, -1, k % self.n_elem, self.t, open_at_end=True)
             self.wstate.active[a] = False
         del n
 

@@ -36,7 +36,7 @@ from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate
 from .engine import G_VEC, Particles, RefDEM
-from .walls import AnalyticDrum
+from .walls import AnalyticDrum, shell_facet_deviation_m
 
 SERIES_COLUMNS = ("t_s", "stage", "mean_ball_speed_m_s", "mean_rock_speed_m_s", "torque_Nm", "power_W",
                   "kinetic_energy_J", "atoms")   # the LIGGGHTS runs' series.csv columns
@@ -238,6 +238,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             "durations_s": {"settle": sch.t_settle_s, "stabilization": cfg.sim.stabilization_time_s,
                             "record": cfg.sim.record_time_s, "energies_counted_from": sch.t_record_start_s},
             "dt_s": d.dt, "n_steps": eng.nstep,
+            "geometry": "analytic drum (circle R, planes y=0 and y=L, trapezoid lifter prisms)",
+            "shell_facet_deviation_m": shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3),
             "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
             "wall_time_s": {"run": wall}, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
             "neighbour_builds": eng.n_builds, "n_events": buf.n_written,

@@ -6,9 +6,11 @@ the base chord lies inside the shell and is never touched).  Corners come from
 :meth:`pygrind.geometry.DrumGeometry.lifter_polygons` at the current drum rotation.
 
 Neglected against the LIGGGHTS mesh (:func:`pygrind.engine.mesh.drum_mesh`): the mesh shell is a polygon
-with vertices on the circle, so its facets sit up to R (1 - cos(pi/n)) inside the circle for an arc of n
-facets per turn (:func:`shell_facet_deviation_m`; 0.08 mm for the 8 mm edges of the base case, about 3 %
-of the smallest rock's radius); the analytic shell has no facet edges.
+with vertices on the circle, so the middle of each facet lies R (1 - cos(pi/n)) inside the circle, n the
+facets per turn (:func:`shell_facet_deviation_m` of ``mill.diameter_mm / 2`` and ``mill.mesh_max_edge_mm``;
+R = 100 mm: 0.08 mm for 8 mm edges, 0.68 mm for 24 mm edges).  The analytic shell is the circle itself:
+it has no flats and no facet edges.  run.py records the value in summary.json (``shell_facet_deviation_m``)
+so a cross-check can quote it.
 
 The drum turns with angular velocity vector -omega y_hat (polar angles from +x towards +z grow), so a
 wall point p has velocity (-omega p_z, 0, omega p_x); the end caps turn with the shell.
