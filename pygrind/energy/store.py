@@ -17,6 +17,8 @@ Layout (h5py; every dataset 1-D, one row per particle or per event)::
                  v_impact_m_s             normal approach speed at contact start
                  delta_max_m              peak normal overlap
                  stabilized (bool)        t_start_s >= stabilization time (events before are kept)
+                 open_at_end (bool)       the contact was still going on at the last frame of the run
+                                          (closed there); optional for writers, default False
     attrs:       engine, mode, config_toml, units (JSON), t_stabilization_s, t_record_start_s,
                  t_record_end_s, dt_s, sample_every_steps, n_frames, complete (bool),
                  truncated_frames, notes
@@ -50,6 +52,10 @@ EVENT_COLUMNS: dict[str, str] = {
     "energy_J": "float64", "energy_J_per_kg": "float64",
     "v_impact_m_s": "float64", "delta_max_m": "float64", "stabilized": "bool",
 }
+#: event columns a writer may omit (filled with the default); written and loaded like the others
+OPTIONAL_EVENT_COLUMNS: dict[str, str] = {"open_at_end": "bool"}
+OPTIONAL_EVENT_DEFAULTS: dict[str, Any] = {"open_at_end": False}
+ALL_EVENT_COLUMNS: dict[str, str] = {**EVENT_COLUMNS, **OPTIONAL_EVENT_COLUMNS}
 UNITS: dict[str, str] = {
     "diameter_m": "m", "mass_kg": "kg", "t_start_s": "s", "t_end_s": "s", "e_normal_J": "J",
     "e_tangential_J": "J", "energy_J": "J", "energy_J_per_kg": "J/kg", "v_impact_m_s": "m/s",
@@ -81,7 +87,7 @@ class EnergyWriter:
                 raise ValueError(f"particles column {col} has {len(a)} rows, expected {n}")
             g.create_dataset(col, data=a)
         ev = self.f.create_group("events")
-        for col, dt in EVENT_COLUMNS.items():
+        for col, dt in ALL_EVENT_COLUMNS.items():
             ev.create_dataset(col, shape=(0,), maxshape=(None,), dtype=dt, chunks=(chunk,),
                               compression="gzip", compression_opts=1, shuffle=True)
         for k, v in attrs.items():
@@ -97,8 +103,11 @@ class EnergyWriter:
         if n == 0:
             return
         ev = self.f["events"]
-        for col, dt in EVENT_COLUMNS.items():
-            a = np.asarray(events[col]).astype(dt)
+        for col, dt in ALL_EVENT_COLUMNS.items():
+            if col not in events and col in OPTIONAL_EVENT_DEFAULTS:
+                a = np.full(n, OPTIONAL_EVENT_DEFAULTS[col], dtype=dt)
+            else:
+                a = np.asarray(events[col]).astype(dt)
             if len(a) != n:
                 raise ValueError(f"event column {col} has {len(a)} rows, expected {n}")
             ds = ev[col]
@@ -163,6 +172,17 @@ def write_energy(path: str | Path, particles: Mapping[str, np.ndarray], events: 
     return Path(path)
 
 
+def resort_events(f: h5py.File) -> None:
+    """Sort the events of an open (writable) energy file by t_start_s, column by column (memory: one
+    index array and one column). For a writer whose buffer had to be written out of order; call it
+    on ``EnergyWriter.f`` before ``close`` so the published file is already sorted."""
+    ev = f["events"]
+    order = np.argsort(ev["t_start_s"][...], kind="stable")
+    for col in list(ev):
+        ev[col][...] = ev[col][...][order]
+    f.attrs["resorted"] = True
+
+
 def energy_path(run_dir_or_file: str | Path) -> Path:
     p = Path(run_dir_or_file)
     return p / ENERGY_FILE if p.is_dir() else p
@@ -180,7 +200,10 @@ def load_energy(run_dir_or_file: str | Path, require_complete: bool = False) -> 
                               f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
     with h5py.File(p, "r") as f:
         parts = pd.DataFrame({c: f["particles"][c][...] for c in PARTICLE_COLUMNS})
-        events = pd.DataFrame({c: f["events"][c][...] for c in EVENT_COLUMNS})
+        n_ev = len(f["events"]["particle_id"])
+        events = pd.DataFrame({c: (f["events"][c][...] if c in f["events"] else
+                                   np.full(n_ev, OPTIONAL_EVENT_DEFAULTS[c], dtype=ALL_EVENT_COLUMNS[c]))
+                               for c in ALL_EVENT_COLUMNS})
         attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
     if require_complete and not attrs.get("complete", False):
         raise EnergyDataError(f"{p} is from an interrupted run (complete = False)")

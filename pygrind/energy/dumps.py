@@ -1,0 +1,97 @@
+"""Deck lines for the contact dumps the energy extraction reads, and their column map.
+
+Two computes, `pair/gran/local` and `wall/gran/local`, each with the keywords
+``id force_normal force_tangential history delta``. LIGGGHTS writes them in a fixed order whatever
+order is listed (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1),
+13 columns. The history of `tangential history` is the shear displacement vector (3 values, m).
+
+From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
+:mod:`pygrind.derived`) the extractor recovers, at each sample,
+  * the normal approach speed u = (F_n - kn delta) / C_n  (F_n signed: Fn = kn delta + C_n u,
+    `normal_model_hooke_stiffness.h` with absolute damping), so the normal damping power C_n u²
+    of Eq. (3.4) is exact at every sample, without velocities or positions in the dump;
+  * the tangential state: stick (|kt s| < mu |F_n|, F_t = -kt s - C_t v_t, so v_t is exact) or
+    slip (F_t = mu |F_n|, no viscous term), see `tangential_model_history.h`.
+
+Sampling (cfg.energy.samples_per_contact = n_s): the dump is written every
+``every = max(1, floor(T_min / (n_s dt)))`` steps, where T_min is the shortest undamped contact
+duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-dashpot contact lasts
+π/ω_d ≥ T_min whatever the impact speed, so every contact is sampled at least n_s - 1 times; the
+motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
+Reference mode dumps every step.
+"""
+from __future__ import annotations
+
+import math
+
+from ..config import MillConfig
+from ..derived import Derived
+
+PAIR_COMPUTE = "cpgl"
+WALL_COMPUTE = "cwgl"
+KEYWORDS = "id force_normal force_tangential history delta"
+HISTORY_WIDTH = 3  # shearx sheary shearz of tangential history (rolling_friction cdt keeps none)
+
+PAIR_COLUMNS = {
+    "id1": "atom id of particle i (-)", "id2": "atom id of particle j (-)",
+    "periodic": "1 if the contact crosses a periodic boundary (-)",
+    "fnx": "normal contact force on i, x (N), along the line of centres",
+    "fny": "normal contact force on i, y (N)", "fnz": "normal contact force on i, z (N)",
+    "ftx": "tangential contact force on i, x (N)", "fty": "tangential contact force on i, y (N)",
+    "ftz": "tangential contact force on i, z (N)",
+    "shx": "tangential spring (shear history) displacement, x (m)", "shy": "shear history y (m)",
+    "shz": "shear history z (m)", "delta": "normal overlap r_i + r_j - |x_i - x_j| (m)",
+}
+WALL_COLUMNS = {
+    "mesh": "mesh index in fix wall/gran (-): 0 shell + end caps, 1 lifters",
+    "tri": "triangle index in the mesh file (-)", "id": "atom id of the particle (-)",
+    **{k: v.replace("on i", "on the particle") for k, v in list(PAIR_COLUMNS.items())[3:12]},
+    "delta": "normal overlap radius - distance to the wall (m)",
+}
+
+
+def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
+    """Steps between contact-dump frames: 1 in reference mode, else floor(T_min / (n_s dt))."""
+    if cfg.energy.mode == "reference":
+        return 1
+    t_min = float(derived.contacts.duration[:-1, :].min())
+    return max(1, int(math.floor(t_min / (cfg.energy.samples_per_contact * dt) + 1e-9)))
+
+
+def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict, every: int | None = None,
+                       fifo: bool = True, wall: bool = True, prefix: str = "post/") -> dict:
+    """Compute and dump lines for the rotate deck (see module docstring), plus the extractor spec.
+
+    Returns dict(compute_lines, dump_lines, files, columns, spec). `files` are relative to the run
+    folder; with fifo=True the runner creates them as FIFOs (os.mkfifo) before starting LIGGGHTS.
+    `steps` = stage step counts {settle, rotate} (pygrind.engine.deck.stage_steps).
+    """
+    ev = sample_every(cfg, derived, dt) if every is None else int(every)
+    if ev < 1:
+        raise ValueError(f"every = {ev}; allowed >= 1")
+    ext = ".fifo" if fifo else ".dump"
+    files = {"contacts_pair": f"{prefix}contacts_pair{ext}"}
+    compute_lines = [f"compute {PAIR_COMPUTE} all pair/gran/local {KEYWORDS}"]
+    ncol = 3 + 3 + 3 + HISTORY_WIDTH + 1
+    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in range(1, ncol + 1))
+    dump_lines = [f"dump dcpair all local {ev} {files['contacts_pair']} {cols_p}"]
+    columns = {"contacts_pair": PAIR_COLUMNS}
+    if wall:
+        files["contacts_wall"] = f"{prefix}contacts_wall{ext}"
+        compute_lines.append(f"compute {WALL_COMPUTE} all wall/gran/local {KEYWORDS}")
+        cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in range(1, ncol + 1))
+        dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
+        columns["contacts_wall"] = WALL_COLUMNS
+    settle = int(steps.get("settle", 0))
+    rotate = int(steps.get("rotate", 0))
+    t_stab = settle * dt + cfg.sim.stabilization_time_s
+    spec = {
+        "format": "pygrind-contacts-1", "mode": cfg.energy.mode, "every": ev, "dt_s": dt,
+        "fifo": fifo, "files": files, "n_columns": ncol,
+        "columns": {role: list(c) for role, c in columns.items()},
+        "first_step": settle, "last_step": settle + rotate,
+        "t_stabilization_s": t_stab, "t_record_end_s": (settle + rotate) * dt,
+        "samples_per_contact": cfg.energy.samples_per_contact,
+    }
+    return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
+            "columns": columns, "spec": spec}

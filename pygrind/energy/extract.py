@@ -1,0 +1,707 @@
+"""Contact dumps of a LIGGGHTS run -> collision events per rock particle -> energy.h5.
+
+    python -m pygrind.energy.extract RUN_DIR
+
+reads RUN_DIR/deck_columns.json ('energy' = the spec of :func:`pygrind.energy.dumps.contact_dump_lines`),
+RUN_DIR/config.toml and RUN_DIR/post/initial.dump (id -> type, radius, mass), consumes the contact
+dumps (FIFOs or files; one reader thread per file, so two FIFOs cannot block each other) and writes
+RUN_DIR/energy.h5 through :class:`pygrind.energy.store.EnergyWriter` (atomic).
+
+Contact episodes. A pair episode is one uninterrupted run of frames in which the pair (id_a < id_b)
+is listed. A wall episode is one per (particle, mesh id): when a particle touches several triangles
+of one mesh in a frame, the row with the largest overlap carries the episode's time series (it moves
+from triangle to triangle as the particle rolls over edges) and the other rows (a second face, e.g.
+an end cap and the shell) add their instantaneous dissipation power times the sample interval.
+Energies per episode: :mod:`pygrind.energy.reconstruct` (normal damping work, Eq. 3.4; tangential
+viscous work; friction work while sliding).
+
+Frames are processed in batches (all complete frames of a read chunk) with vectorised numpy: rows of
+the batch plus one carried row per contact still open are sorted by (contact, frame), episodes are
+the runs of consecutive frames, and every per-row and per-interval quantity is an array operation.
+Only open contacts are kept between batches; completed events wait in a buffer until no open contact
+can still produce an earlier start time, then go to disk, so memory does not grow with run length.
+
+End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
+complete = False keeping every complete frame's events. Contacts still open at the last frame are
+closed there and flagged (`open_at_end` = True; their t_end_s is that frame's time).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import MillConfig, dump_toml, load_config
+from ..derived import Derived, derive
+from ..engine.dumpfiles import LocalStreamParser, ParseReport, read_custom
+from ..errors import UserError
+from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, \
+    tangential_state
+from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, sort_events
+
+READ_BYTES = 1 << 20
+
+
+class ExtractError(UserError):
+    """The run folder lacks what the extractor needs, or the dump does not match its column map."""
+
+
+# ----------------------------------------------------------------------------------------------
+# particles and law tables
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class Particles:
+    """Particle table from post/initial.dump: arrays indexed by atom id (0 unused)."""
+    id: np.ndarray
+    type: np.ndarray
+    radius_m: np.ndarray
+    mass_kg: np.ndarray
+    type_by_id: np.ndarray
+    mass_by_id: np.ndarray
+
+    @classmethod
+    def from_dump(cls, path: str | Path) -> "Particles":
+        frames = list(read_custom(path))
+        if not frames:
+            raise ExtractError(f"{path}: no complete frame (the settle stage did not finish?)")
+        c = frames[-1].columns
+        for k in ("id", "type", "radius", "mass"):
+            if k not in c:
+                raise ExtractError(f"{path}: column {k!r} missing; has {sorted(c)}")
+        ids = c["id"].astype(np.int64)
+        order = np.argsort(ids)
+        ids = ids[order]
+        typ = c["type"].astype(np.int64)[order]
+        n = int(ids.max()) + 1
+        tb = np.zeros(n, np.int64)
+        mb = np.zeros(n)
+        tb[ids] = typ
+        mb[ids] = c["mass"][order]
+        return cls(ids, typ, c["radius"][order], c["mass"][order], tb, mb)
+
+    def table(self, type_ball: int = 1) -> dict[str, np.ndarray]:
+        """Rows of /particles (store.PARTICLE_COLUMNS)."""
+        ball = self.type == type_ball
+        return {"id": self.id, "type": self.type, "kind": np.where(ball, KIND_BALL, KIND_ROCK),
+                "size_class": np.where(ball, -1, self.type - 2), "diameter_m": 2 * self.radius_m,
+                "mass_kg": self.mass_kg}
+
+
+@dataclass
+class LawTable:
+    """Per type pair (flat index (ti-1)*n + tj-1) constants and interval forms for step h."""
+    n: int
+    kn: np.ndarray
+    cn: np.ndarray
+    kt: np.ndarray
+    ct: np.ndarray
+    mu: np.ndarray
+    m_star: np.ndarray
+    a: np.ndarray
+    w: np.ndarray
+    Q: np.ndarray        # (n*n, 4, 4) normal, discrete-step form
+    Qt: np.ndarray       # (n*n, 4, 4) tangential stick motion (k_t, C_t, m_t = 2/7 m*)
+
+    @classmethod
+    def build(cls, derived: Derived, dt: float, every: int) -> "LawTable":
+        ct = derived.contacts
+        n = ct.n_types
+        kn, cn = ct.kn.ravel(), ct.cn.ravel()
+        ms = ct.m_star.ravel()
+        laws = [Law(float(kn[k]), float(cn[k]), float(ms[k])) for k in range(n * n)]
+        Q = np.stack([interval_form_discrete(law, dt, every) for law in laws])
+        kt, ctn = ct.kt.ravel(), ct.ct.ravel()
+        Qt = np.stack([interval_form_discrete(Law(float(kt[k]), float(max(ctn[k], 1e-300)),
+                                                  float(M_T_FACTOR * ms[k])), dt, every) for k in range(n * n)])
+        return cls(n, kn, cn, kt, ctn, ct.friction.ravel(), ms,
+                   np.array([law.a for law in laws]), np.array([law.omega_d for law in laws]), Q, Qt)
+
+
+# ----------------------------------------------------------------------------------------------
+# contact tracker (one per dump: pair or wall)
+# ----------------------------------------------------------------------------------------------
+
+_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "delta", "u", "sign", "slip", "vt", "pvisc",
+          "ffric", "J", "t_start", "e_n", "e_t", "v_imp", "dmax", "unanch")
+
+
+@dataclass
+class Episodes:
+    """Completed contact episodes (raw, before allocation)."""
+    ida: np.ndarray
+    idb: np.ndarray          # -1 for wall
+    t_start: np.ndarray
+    t_end: np.ndarray
+    e_n: np.ndarray
+    e_t: np.ndarray
+    v_imp: np.ndarray
+    dmax: np.ndarray
+    open_at_end: np.ndarray
+    unanchored: np.ndarray
+
+
+def _empty_state():
+    z = np.zeros(0)
+    zi = np.zeros(0, np.int64)
+    return {"key": zi, "ida": zi, "idb": zi, "li": zi, "g": zi, "fn": np.zeros((0, 3)), "ft": np.zeros((0, 3)),
+            "sh": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z,
+            "pvisc": z, "ffric": z, "J": z, "t_start": z, "e_n": z, "e_t": z, "v_imp": z, "dmax": z,
+            "unanch": np.zeros(0, bool)}
+
+
+class ContactTracker:
+    """Streams frames of one contact dump into completed episodes (vectorised per batch)."""
+
+    def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
+                 type_ball: int = 1, type_wall: int | None = None):
+        self.role = role
+        self.wall = role == "contacts_wall"
+        self.p = parts
+        self.laws = laws
+        self.every = every
+        self.dt = dt
+        self.h = every * dt
+        self.first_step = first_step
+        self.type_ball = type_ball
+        self.type_wall = laws.n if type_wall is None else type_wall
+        self.open = _empty_state()
+        self.last_g: int | None = None
+        self.n_frames = 0
+        self.n_rows = 0
+        self.n_unanchored = 0
+        self.n_secondary = 0
+
+    # -- rows of a batch -> canonical per-row arrays
+    def _rows(self, frames) -> dict | None:
+        data = [f.data for f in frames if len(f.data)]
+        if not data:
+            return None
+        counts = np.array([len(f.data) for f in frames])
+        G = np.array([(f.step - self.first_step) // self.every for f in frames], np.int64)
+        A = np.concatenate(data)
+        g = np.repeat(G, counts)
+        tb = self.p.type_by_id
+        fn, ft, sh, delta = A[:, 3:6], A[:, 6:9], A[:, 9:12], A[:, 12]
+        if self.wall:
+            pid = A[:, 2].astype(np.int64)
+            mesh = A[:, 0].astype(np.int64)
+            if pid.max(initial=0) >= len(tb):
+                raise ExtractError(f"{self.role}: particle id {pid.max()} not in initial.dump")
+            ti = tb[pid]
+            keep = ti != self.type_ball
+            ida, idb = pid, np.full(len(pid), -1, np.int64)
+            key = pid * 64 + mesh
+            li = (ti - 1) * self.laws.n + (self.type_wall - 1)
+        else:
+            i1 = A[:, 0].astype(np.int64)
+            i2 = A[:, 1].astype(np.int64)
+            if max(i1.max(initial=0), i2.max(initial=0)) >= len(tb):
+                raise ExtractError(f"{self.role}: atom id not in initial.dump")
+            swap = i1 > i2
+            ida, idb = np.where(swap, i2, i1), np.where(swap, i1, i2)
+            sgn = np.where(swap, -1.0, 1.0)[:, None]
+            fn, ft, sh = fn * sgn, ft * sgn, sh * sgn
+            ta, tb_ = tb[ida], tb[idb]
+            keep = ~((ta == self.type_ball) & (tb_ == self.type_ball))
+            key = ida * (1 << 31) + idb
+            li = (ta - 1) * self.laws.n + (tb_ - 1)
+        r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "delta": delta}
+        r = {k: v[keep] for k, v in r.items()}
+        return r
+
+    def feed(self, frames) -> Episodes | None:
+        """Process a batch of consecutive frames; returns the episodes that ended in it."""
+        if not frames:
+            return None
+        self.n_frames += len(frames)
+        G_last = (frames[-1].step - self.first_step) // self.every
+        rows = self._rows(frames)
+        n_new = 0 if rows is None else len(rows["key"])
+        self.n_rows += n_new
+        o = self.open
+        no = len(o["key"])
+        if n_new == 0 and no == 0:
+            self.last_g = G_last
+            return None
+        L = self.laws
+        # ---- assemble carried rows + new rows
+        if rows is None:
+            rows = {k: v[:0] for k, v in o.items() if k in ("key", "ida", "idb", "li", "g", "fn", "ft", "sh",
+                                                            "delta")}
+        carried = np.concatenate([np.ones(no, bool), np.zeros(n_new, bool)])
+        R = {k: np.concatenate([o[k], rows[k]]) for k in ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "delta")}
+        order = np.lexsort((R["g"], R["key"]))
+        R = {k: v[order] for k, v in R.items()}
+        carried = carried[order]
+        cidx = np.where(carried, np.cumsum(carried) - 1, -1)   # index into open state, per carried row
+        # carried rows are ordered by key; open state is sorted by key too, so cidx maps back
+        o_ord = np.argsort(o["key"], kind="stable")
+        cmap = np.full(len(carried), -1)
+        cmap[carried] = o_ord[cidx[carried]]
+        key, g = R["key"], R["g"]
+        n = len(key)
+        # ---- secondary wall rows (same key and frame): fold into the primary (largest overlap)
+        sec_energy = None
+        if self.wall and n > 1:
+            same = np.zeros(n, bool)
+            same[1:] = (key[1:] == key[:-1]) & (g[1:] == g[:-1])
+            if same.any():
+                grp = np.cumsum(~same) - 1
+                # primary = max delta in each group; carried rows are unique, so groups only have new rows
+                ordd = np.lexsort((-R["delta"], grp))
+                first = np.ones(n, bool)
+                first[1:] = grp[ordd][1:] != grp[ordd][:-1]
+                prim_rows = ordd[first]
+                sec_rows = ordd[~first]
+                law = R["li"][sec_rows]
+                fnm = np.linalg.norm(R["fn"][sec_rows], axis=1)
+                u_s = (fnm - L.kn[law] * R["delta"][sec_rows]) / L.cn[law]
+                _, _, pv, _ = tangential_state(fnm, fnm, R["ft"][sec_rows], R["sh"][sec_rows], L.kt[law],
+                                               L.ct[law], L.mu[law])
+                e_sec = (L.cn[law] * u_s ** 2 + pv) * self.h
+                self.n_secondary += len(sec_rows)
+                # primary row index for each group
+                prim_of_grp = np.empty(grp.max() + 1, np.int64)
+                prim_of_grp[grp[prim_rows]] = prim_rows
+                keep = np.zeros(n, bool)
+                keep[prim_rows] = True
+                acc = np.zeros(n)
+                np.add.at(acc, prim_of_grp[grp[sec_rows]], e_sec)
+                R = {k: v[keep] for k, v in R.items()}
+                carried, cmap = carried[keep], cmap[keep]
+                sec_energy = acc[keep]
+                key, g = R["key"], R["g"]
+                n = len(key)
+        # ---- episodes: runs of consecutive frames of the same contact
+        start = np.ones(n, bool)
+        start[1:] = (key[1:] != key[:-1]) | (g[1:] != g[:-1] + 1)
+        seg = np.cumsum(start) - 1
+        nseg = int(seg[-1]) + 1
+        starts = np.nonzero(start)[0]
+        ends = np.append(starts[1:], n) - 1
+        li = R["li"]
+        kn, cn, kt, ctan, mu = L.kn[li], L.cn[li], L.kt[li], L.ct[li], L.mu[li]
+        fnv = R["fn"]
+        fnm = np.sqrt((fnv ** 2).sum(axis=1))
+        # sign of the normal force: +1 (repulsive) at a contact's first sample, flips when the
+        # force vector reverses between samples (the normal turns far less than 90 deg in h)
+        dot = np.zeros(n)
+        dot[1:] = (fnv[1:] * fnv[:-1]).sum(axis=1)
+        flip = (~start) & (dot < 0)
+        s0 = np.ones(nseg)
+        cs = carried[starts]
+        s0[cs] = o["sign"][cmap[starts[cs]]]
+        par = np.cumsum(flip)
+        par = par - par[starts][seg]
+        sign = s0[seg] * np.where(par % 2 == 1, -1.0, 1.0)
+        Fn = sign * fnm
+        delta = R["delta"]
+        u = (Fn - kn * delta) / cn
+        # carried rows keep their exact state (u, sign were computed when they were new)
+        if carried.any():
+            cm = cmap[carried]
+            u[carried] = o["u"][cm]
+            Fn[carried] = o["sign"][cm] * fnm[carried]
+        # ---- normal damping work over sample intervals inside episodes (Eq. 3.4)
+        inner = ~start
+        ii = np.nonzero(inner)[0]
+        e_int = np.zeros(n)
+        if len(ii):
+            e_int[ii] = interval_energy(L.Q[li[ii]], cn[ii], delta[ii - 1], u[ii - 1], delta[ii], u[ii])
+        # ---- tangential state per row and work per interval
+        w_half = half_step_speed(delta, u, kn, cn, L.m_star[li], self.dt)
+        Fn_dyn = kn * delta + cn * w_half
+        slip, known, pvisc, vt = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu)
+        ffric = np.where(slip, mu * np.abs(Fn_dyn), 0.0)
+        if carried.any():
+            cm = cmap[carried]
+            slip[carried] = o["slip"][cm]
+            vt[carried] = o["vt"][cm]
+            pvisc[carried] = o["pvisc"][cm]
+            ffric[carried] = o["ffric"][cm]
+        dJ = np.zeros(n)
+        dJ[ii] = 0.5 * (ffric[ii] + ffric[ii - 1]) * self.h
+        J = np.cumsum(dJ)
+        J0 = np.zeros(nseg)
+        if cs.any():
+            J0[cs] = o["J"][cmap[starts[cs]]]
+        J = J - J[starts][seg] + J0[seg]
+        m_t = M_T_FACTOR * L.m_star[li]
+        # rows with a known speed (stick branch in the dump, or a carried estimate) anchor the others
+        vt_known = np.where(np.isnan(vt), 0.0, vt)
+        slip_eff = slip
+        anchor = ~np.isnan(vt)
+        speed, unanch = fill_slip_speeds(start, ~anchor, vt_known, J, m_t)
+        p_tan = np.where(slip_eff, ffric * speed, pvisc)      # tangential dissipation power (W)
+        U = 0.5 * kt * (R["sh"] ** 2).sum(axis=1)              # tangential spring energy (J)
+        et_int = np.zeros(n)
+        vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
+        stick_ok = ~slip_eff & known & ~carried
+        if len(ii):
+            et_int[ii] = 0.5 * (p_tan[ii] + p_tan[ii - 1]) * self.h
+            # stick at both ends: the tangential motion is the law's damped oscillator, like delta(t)
+            # (guard: both ends well inside the Coulomb cone, repulsive, so no slip clipped the spring
+            # in between; and the estimate no larger than twice the end powers' rectangle)
+            far = stick_ok & (kt * np.sqrt((R["sh"] ** 2).sum(axis=1)) < 0.7 * mu * Fn_dyn)
+            sk = ii[far[ii] & far[ii - 1]]
+            if len(sk):
+                eq = sum(interval_energy(L.Qt[li[sk]], ctan[sk], R["sh"][sk - 1, c], vvec[sk - 1, c],
+                                         R["sh"][sk, c], vvec[sk, c]) for c in range(3))
+                ok = (eq >= 0) & (eq <= 2 * np.maximum(p_tan[sk], p_tan[sk - 1]) * self.h)
+                et_int[sk[ok]] = eq[ok]
+            # LIGGGHTS clips the spring to mu|F_n| in slip steps: the spring energy given up then is
+            # dissipated (it is the friction loss of an unloading contact)
+            et_int[ii] += np.where(slip_eff[ii], np.maximum(U[ii - 1] - U[ii], 0.0), 0.0)
+        # ---- per-episode sums
+        e_n = np.bincount(seg, e_int, nseg)
+        e_t = np.bincount(seg, et_int, nseg)
+        if sec_energy is not None:
+            e_n += np.bincount(seg, sec_energy, nseg)
+        dmax = np.full(nseg, -np.inf)
+        np.maximum.at(dmax, seg, delta)
+        seg_unanch = np.bincount(seg, unanch & ~carried, nseg) > 0
+        t_row = (g * self.every + self.first_step) * self.dt
+        # ---- starts: carried episodes continue; new ones are extrapolated back to the touch
+        t_start = np.empty(nseg)
+        v_imp = np.empty(nseg)
+        if cs.any():
+            cm = cmap[starts[cs]]
+            e_n[cs] += o["e_n"][cm]
+            e_t[cs] += o["e_t"][cm]
+            dmax[cs] = np.maximum(dmax[cs], o["dmax"][cm])
+            t_start[cs] = o["t_start"][cm]
+            v_imp[cs] = o["v_imp"][cm]
+            seg_unanch[cs] |= o["unanch"][cm]
+        ns = ~cs
+        if ns.any():
+            r0 = starts[ns]
+            # discrete leapfrog back to the touch (LIGGGHTS' own steps, see reconstruct.discrete_end)
+            # plus the first sample's own step
+            _, ed, w_touch, tau = discrete_end(delta[r0], u[r0], kn[r0], cn[r0], L.m_star[li[r0]], self.dt,
+                                               self.every + 1, backward=True)
+            t_start[ns] = t_row[r0] - tau
+            v_imp[ns] = np.maximum(w_touch, 0.0)
+            e_n[ns] += ed + step_dissipation(delta[r0], u[r0], kn[r0], cn[r0], L.m_star[li[r0]], self.dt)
+            # tangential power of the first sample over the partial interval
+            st0 = stick_ok[r0]
+            e_t[ns] += np.where(st0, free_work(R["sh"][r0], vvec[r0], M_T_FACTOR * L.m_star[li[r0]], kt[r0],
+                                               ctan[r0], tau, backward=True), 0.5 * p_tan[r0] * tau)
+        # ---- ends: episodes whose last row is before this batch's last frame ended in it
+        r1 = ends
+        ended = g[r1] < G_last
+        t_end = t_row[r1].copy()
+        if ended.any():
+            re_ = r1[ended]
+            _, ed, _, tau = discrete_end(delta[re_], u[re_], kn[re_], cn[re_], L.m_star[li[re_]], self.dt,
+                                         self.every + 1, backward=False)
+            t_end[ended] += tau
+            e_n[ended] += ed
+            # ... and the spring energy left when the contact opens is lost with the history
+            st1 = stick_ok[re_]
+            e_t[ended] += np.where(st1, free_work(R["sh"][re_], vvec[re_], M_T_FACTOR * L.m_star[li[re_]],
+                                                  kt[re_], ctan[re_], tau, backward=False),
+                                   0.5 * p_tan[re_] * tau) + U[re_]
+        # ---- new open state: last row of every episode that did not end
+        op = ~ended
+        ro = r1[op]
+        self.open = {
+            "key": key[ro], "ida": R["ida"][ro], "idb": R["idb"][ro], "li": li[ro], "g": g[ro],
+            "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "delta": delta[ro], "u": u[ro],
+            "sign": sign[ro], "slip": slip_eff[ro],
+            "vt": np.where(unanch[ro], np.nan, speed[ro]),
+            "pvisc": pvisc[ro], "ffric": ffric[ro], "J": J[ro], "t_start": t_start[op], "e_n": e_n[op],
+            "e_t": e_t[op], "v_imp": v_imp[op], "dmax": dmax[op], "unanch": seg_unanch[op],
+        }
+        self.last_g = G_last
+        if not ended.any():
+            return None
+        self.n_unanchored += int(seg_unanch[ended].sum())
+        return Episodes(R["ida"][r1[ended]], R["idb"][r1[ended]], t_start[ended], t_end[ended], e_n[ended],
+                        e_t[ended], v_imp[ended], dmax[ended], np.zeros(int(ended.sum()), bool),
+                        seg_unanch[ended])
+
+    def min_open_start(self) -> float:
+        return float(self.open["t_start"].min()) if len(self.open["t_start"]) else np.inf
+
+    def close(self) -> Episodes | None:
+        """End of stream: contacts still open end at their last sample, flagged open_at_end."""
+        o = self.open
+        if not len(o["key"]):
+            return None
+        t_end = (o["g"] * self.every + self.first_step) * self.dt
+        self.open = _empty_state()
+        self.n_unanchored += int(o["unanch"].sum())
+        return Episodes(o["ida"], o["idb"], o["t_start"], t_end, o["e_n"], o["e_t"], o["v_imp"], o["dmax"],
+                        np.ones(len(t_end), bool), o["unanch"])
+
+
+# ----------------------------------------------------------------------------------------------
+# allocation (§3.3) and buffered, time-ordered writing
+# ----------------------------------------------------------------------------------------------
+
+def allocate(ep: Episodes, parts: Particles, ball_share_rock: float, wall_share_rock: float,
+             t_stab_s: float, type_ball: int = 1) -> dict[str, np.ndarray]:
+    """Event rows for store.EVENT_COLUMNS. §3.3: rock-rock 50/50 (one row per rock), ball-rock
+    `ball_share_rock` (0.9) to the rock, rock-wall `wall_share_rock` (documented choice: 1.0, the
+    liner does not break). Ball-ball and ball-wall episodes are not stored."""
+    wall = ep.idb < 0
+    ta = parts.type_by_id[ep.ida]
+    tb = np.where(wall, 0, parts.type_by_id[np.maximum(ep.idb, 0)])
+    ba, bb = ta == type_ball, tb == type_ball
+    pieces = []
+
+    def add(sel, rock, partner, kind, share):
+        idx = np.nonzero(sel)[0]
+        if len(idx):
+            pieces.append((idx, rock[idx], partner[idx], np.full(len(idx), kind, np.int8),
+                           np.full(len(idx), share)))
+
+    rr = ~wall & ~ba & ~bb
+    add(rr, ep.ida, ep.idb, KIND_ROCK, 0.5)
+    add(rr, ep.idb, ep.ida, KIND_ROCK, 0.5)
+    add(~wall & ba & ~bb, ep.idb, ep.ida, KIND_BALL, ball_share_rock)
+    add(~wall & ~ba & bb, ep.ida, ep.idb, KIND_BALL, ball_share_rock)
+    add(wall & ~ba, ep.ida, np.full(len(wall), -1, np.int64), KIND_WALL, wall_share_rock)
+    if not pieces:
+        return {c: np.zeros(0, dt) for c, dt in EVENT_COLUMNS.items()}
+    src = np.concatenate([p[0] for p in pieces])
+    rock = np.concatenate([p[1] for p in pieces])
+    share = np.concatenate([p[4] for p in pieces])
+    energy = share * (ep.e_n[src] + ep.e_t[src])
+    out = {"particle_id": rock, "partner_id": np.concatenate([p[2] for p in pieces]),
+           "partner_kind": np.concatenate([p[3] for p in pieces]), "t_start_s": ep.t_start[src],
+           "t_end_s": ep.t_end[src], "e_normal_J": ep.e_n[src], "e_tangential_J": ep.e_t[src], "share": share,
+           "energy_J": energy, "energy_J_per_kg": energy / parts.mass_by_id[rock],
+           "v_impact_m_s": ep.v_imp[src], "delta_max_m": ep.dmax[src],
+           "stabilized": ep.t_start[src] >= t_stab_s, "open_at_end": ep.open_at_end[src]}
+    return out
+
+
+class EventBuffer:
+    """Completed events wait until no open contact can produce an earlier t_start, then are written
+    sorted. If contacts stay open very long (resting rocks), the buffer is written anyway once it
+    holds `max_rows` rows; the file is then re-sorted column by column at close (`resorted` attr)."""
+
+    def __init__(self, writer: EnergyWriter | None, max_rows: int = 400_000):
+        self.w = writer
+        self.parts: list[dict] = []
+        self.n = 0
+        self.max_rows = max_rows
+        self.last_written = -np.inf
+        self.out_of_order = False
+        self.kept: list[dict] = []     # writer None: keep in memory (tests)
+
+    def add(self, ev: dict) -> None:
+        if len(ev["particle_id"]):
+            self.parts.append(ev)
+            self.n += len(ev["particle_id"])
+
+    def _write(self, ev):
+        if not len(ev["particle_id"]):
+            return
+        if ev["t_start_s"][0] < self.last_written:
+            self.out_of_order = True
+        self.last_written = float(ev["t_start_s"][-1])
+        if self.w is None:
+            self.kept.append(ev)
+        else:
+            self.w.append(ev)
+
+    def flush(self, t_safe: float, force: bool = False) -> None:
+        if not self.parts:
+            return
+        if not force and self.n < 20_000 and np.isfinite(t_safe):
+            return
+        allr = sort_events({c: np.concatenate([p[c] for p in self.parts]) for c in self.parts[0]})
+        if force or self.n > self.max_rows:
+            k = len(allr["t_start_s"])
+        else:
+            k = int(np.searchsorted(allr["t_start_s"], t_safe, side="left"))
+        self._write({c: v[:k] for c, v in allr.items()})
+        rest = {c: v[k:] for c, v in allr.items()}
+        self.parts = [rest] if len(rest["t_start_s"]) else []
+        self.n = len(rest["t_start_s"])
+
+
+# ----------------------------------------------------------------------------------------------
+# stream driver
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class ExtractResult:
+    path: Path | None
+    complete: bool
+    n_frames: dict
+    n_events: int
+    truncated_frames: int
+    last_step: int | None
+    stats: dict = field(default_factory=dict)
+    events: dict | None = None       # in-memory result (writer None)
+
+
+def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
+    try:
+        with open(path, "rb", buffering=0) as f:
+            while not stop.is_set():
+                b = f.read(READ_BYTES)
+                if not b:
+                    break
+                q.put((role, b))
+    except OSError as e:
+        q.put((role, e))
+    q.put((role, None))
+
+
+def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: Particles,
+                    writer: EnergyWriter | None, derived: Derived | None = None,
+                    progress: bool = False) -> ExtractResult:
+    """Consume the contact dumps (files or FIFOs, one thread each) and write events."""
+    d = derived or derive(cfg)
+    every, dt = int(spec["every"]), float(spec["dt_s"])
+    first = int(spec.get("first_step", 0))
+    ncol = int(spec.get("n_columns", 13))
+    laws = LawTable.build(d, dt, every)
+    t_stab = float(spec["t_stabilization_s"])
+    trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall) for r in paths}
+    parsers = {r: LocalStreamParser(str(p), ncol) for r, p in paths.items()}
+    buf = EventBuffer(writer)
+    q: queue.Queue = queue.Queue(maxsize=8)
+    stop = threading.Event()
+    threads = [threading.Thread(target=_reader, args=(Path(p), r, q, stop), daemon=True) for r, p in paths.items()]
+    for t in threads:
+        t.start()
+    done = set()
+    frontier = {r: -np.inf for r in paths}
+    t0 = time.process_time()
+    parse_s = track_s = 0.0
+    errors = []
+    try:
+        while len(done) < len(paths):
+            role, b = q.get()
+            if b is None:
+                done.add(role)
+                continue
+            if isinstance(b, Exception):
+                errors.append(f"{paths[role]}: {b}")
+                continue
+            c0 = time.process_time()
+            frames = parsers[role].feed(b)
+            c1 = time.process_time()
+            ep = trackers[role].feed(frames)
+            if ep is not None:
+                buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
+            if frames:
+                frontier[role] = (frames[-1].step) * dt
+            safe = min(min(frontier.values()), min(tr.min_open_start() for tr in trackers.values()))
+            buf.flush(safe)
+            track_s += time.process_time() - c1
+            parse_s += c1 - c0
+    finally:
+        stop.set()
+    reports = {r: p.close() for r, p in parsers.items()}
+    for r, tr in trackers.items():
+        ep = tr.close()
+        if ep is not None:
+            buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
+    buf.flush(np.inf, force=True)
+    last_steps = [rep.last_step for rep in reports.values() if rep.last_step is not None]
+    last_step = min(last_steps) if last_steps else None
+    expected = spec.get("last_step")
+    truncated = sum(rep.truncated_frames for rep in reports.values())
+    complete = (not errors and expected is not None and last_step is not None and last_step >= int(expected)
+                and truncated == 0)
+    stats = {"cpu_parse_s": parse_s, "cpu_track_s": track_s, "cpu_total_s": time.process_time() - t0,
+             "rows": {r: tr.n_rows for r, tr in trackers.items()},
+             "unanchored_slip_contacts": sum(tr.n_unanchored for tr in trackers.values()),
+             "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
+             "resorted": buf.out_of_order, "errors": errors,
+             "messages": [m for rep in reports.values() for m in rep.messages]}
+    events = None
+    if writer is None:
+        events = ({c: np.concatenate([p[c] for p in buf.kept]) for c in buf.kept[0]} if buf.kept else
+                  {c: np.zeros(0, dt_) for c, dt_ in EVENT_COLUMNS.items()})
+    return ExtractResult(None, complete, {r: tr.n_frames for r, tr in trackers.items()},
+                         buf.n + sum(len(p["particle_id"]) for p in buf.kept) if writer is None else writer.n_events,
+                         truncated, last_step, stats, events)
+
+
+def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
+    """The runner's entry point: RUN_DIR -> RUN_DIR/energy.h5 (see module docstring)."""
+    run_dir = Path(run_dir)
+    dc = run_dir / "deck_columns.json"
+    if not dc.exists():
+        raise ExtractError(f"{dc} does not exist: not a pygrind run folder (deck not written)")
+    spec = json.loads(dc.read_text()).get("energy") or {}
+    if not spec:
+        raise ExtractError(f"{dc} has no 'energy' spec: the run was made with energy.mode = 'off'")
+    cfg_path = run_dir / "config.toml"
+    if not cfg_path.exists():
+        raise ExtractError(f"{cfg_path} does not exist (the runner writes the resolved config there)")
+    cfg = load_config(cfg_path)
+    paths = {r: run_dir / p for r, p in spec["files"].items()}
+    for r, p in paths.items():
+        if not p.exists():
+            raise ExtractError(f"contact dump {p} ({r}) does not exist")
+    d = derive(cfg)
+    init = run_dir / "post" / "initial.dump"
+    parts = _wait_initial(init, paths)
+    attrs = {"engine": "liggghts", "mode": spec.get("mode", cfg.energy.mode), "config_toml": dump_toml(cfg),
+             "t_stabilization_s": float(spec["t_stabilization_s"]),
+             "t_record_start_s": float(spec["t_stabilization_s"]), "dt_s": float(spec["dt_s"]),
+             "sample_every_steps": int(spec["every"]),
+             "notes": ("events from LIGGGHTS contact dumps, reconstructed with the linear spring-dashpot law "
+                       "(pygrind.energy.reconstruct); open_at_end marks contacts closed at the last frame")}
+    w = EnergyWriter(run_dir / "energy.h5", parts.table(d.type_ball), attrs)
+    try:
+        res = extract_streams(paths, spec, cfg, parts, w, d, progress)
+    except BaseException:
+        w.close(complete=False, t_record_end_s=float(spec.get("t_record_end_s", 0.0)), n_frames=0,
+                truncated_frames=0)
+        raise
+    t_end = (res.last_step or 0) * float(spec["dt_s"])
+    if res.stats["resorted"]:
+        resort_events(w.f)
+    path = w.close(complete=res.complete, t_record_end_s=t_end if not res.complete else
+                   float(spec["t_record_end_s"]), n_frames=int(max(res.n_frames.values(), default=0)),
+                   truncated_frames=int(res.truncated_frames),
+                   unanchored_slip_contacts=int(res.stats["unanchored_slip_contacts"]),
+                   extract_stats=json.dumps({k: v for k, v in res.stats.items()}, default=str))
+    res.path = path
+    return res
+
+
+def _wait_initial(init: Path, paths: dict, timeout_s: float = 3600.0) -> Particles:
+    """initial.dump is written by the settle deck before the rotate deck opens the FIFOs."""
+    t0 = time.time()
+    while not init.exists():
+        if time.time() - t0 > timeout_s:
+            raise ExtractError(f"{init} did not appear within {timeout_s} s")
+        time.sleep(0.2)
+    return Particles.from_dump(init)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pygrind.energy.extract",
+                                 description="LIGGGHTS contact dumps of RUN_DIR -> RUN_DIR/energy.h5")
+    ap.add_argument("run_dir")
+    a = ap.parse_args(argv)
+    try:
+        res = extract_run(a.run_dir)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{res.path}: {res.n_events} events, frames {res.n_frames}, complete={res.complete}, "
+          f"truncated_frames={res.truncated_frames}, cpu {res.stats['cpu_total_s']:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,325 @@
+"""Contact dissipation between dump samples, from the known linear spring-dashpot law (§2.2, §3.3).
+
+Normal direction, per contact (LIGGGHTS hooke/stiffness with absolute damping):
+    F_n = k_n δ + C_n u,   u = dδ/dt (approach speed)            (Eq. 2.40 with Eqs. 2.41, 2.44)
+so each sample gives u = (F_n - k_n δ) / C_n exactly, and the normal damping work of Eq. (3.4) is
+    E_n = ∫ F_d v_rel,n dt = ∫ C_n u² dt.
+Between two samples (t_a, t_b = t_a + h) the overlap is reconstructed in the span of the law's own
+solutions, δ(t) ∈ span{e^{-a t} cos ω_d t, e^{-a t} sin ω_d t, 1, t} (the free damped oscillator of
+m* δ'' + C_n δ' + k_n δ = f plus the response to a load f that varies linearly over the interval,
+e.g. gravity or neighbours), fitted to (δ_a, u_a, δ_b, u_b). Then ∫_a^b u² dt = dᵀ Q d with a 4x4
+matrix Q precomputed per type pair and h (Gauss-Legendre), so the integral is one small vectorised
+quadratic form per sample interval. A binary collision is exactly in this span: the reconstruction
+is exact whatever h is, up to LIGGGHTS' own time discretisation.
+
+Before the first and after the last sample of a contact the free oscillator (f = 0) is integrated
+from the sample to δ = 0 (at most h, since the neighbouring frames saw no contact): that gives the
+touch time, the impact speed u(t_touch) and the damping work of the partial intervals.
+
+Tangential direction (`tangential_model_history.h`): stick while k_t |s| <= mu |F_n|, with
+F_t = -k_t s - C_t v_t, so v_t = -(F_t + k_t s)/C_t and the viscous power is |F_t + k_t s|²/C_t;
+slip when k_t|s| reaches mu|F_n| (LIGGGHTS then resets s = -F_t/k_t and drops the viscous term):
+friction power mu |F_n| |v_t| ("when slipping occurs ... the friction force is used", §3.3). The dump
+cannot give |v_t| while slipping (s is reset), so it is carried from the nearest stick sample of
+the same contact with the sliding deceleration d|v_t|/dt = -mu|F_n| / m_t, m_t = (2/7) m* for solid
+spheres (rotation included). A contact that slips at every sample has no anchor and its friction
+work is reported as 0 (counted in the run's attrs).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: tangential effective mass of two solid spheres (or a sphere and a wall), m_t = M_T_FACTOR * m*
+M_T_FACTOR = 2.0 / 7.0
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
+
+
+@dataclass(frozen=True)
+class Law:
+    """Linear spring-dashpot constants of one type pair (SI): kn (N/m), cn (N s/m), m* (kg)."""
+    kn: float
+    cn: float
+    m_star: float
+
+    @property
+    def a(self) -> float:
+        """Decay rate C_n / (2 m*) (1/s)."""
+        return self.cn / (2 * self.m_star)
+
+    @property
+    def w2(self) -> float:
+        """kn/m* - a² (1/s²): > 0 underdamped (the normal law always is), < 0 overdamped."""
+        return self.kn / self.m_star - self.a ** 2
+
+    @property
+    def omega_d(self) -> float:
+        """Damped angular frequency sqrt(|kn/m* - a²|) (rad/s); a normal contact lasts pi/omega_d."""
+        return math.sqrt(max(abs(self.w2), 1e-300))
+
+
+def approach_speed(fn_signed, delta, kn, cn):
+    """u = dδ/dt = (F_n - k_n δ) / C_n (m/s): the normal law solved for the damping term."""
+    return (np.asarray(fn_signed) - np.asarray(kn) * np.asarray(delta)) / np.asarray(cn)
+
+
+def _basis(t, a, w, h, w2=None):
+    """Basis values and time derivatives at t (arrays), shape (4, len(t)).
+
+    Homogeneous solutions of m x'' + c x' + k x = 0 (a = c/2m, w² = k/m - a²): e^{-at} cos/sin(w t)
+    when underdamped, e^{-at} cosh/sinh(|w| t) when overdamped (w2 < 0), plus 1 and t/h.
+    """
+    e = np.exp(-a * t)
+    if w2 is not None and w2 < 0:
+        wo = math.sqrt(-w2)
+        c, s = np.cosh(wo * t), np.sinh(wo * t)
+        dc, ds = wo * s, wo * c
+    else:
+        c, s = np.cos(w * t), np.sin(w * t)
+        dc, ds = -w * s, w * c
+    f = np.array([e * c, e * s, np.ones_like(t), t / h])
+    df = np.array([e * (dc - a * c), e * (ds - a * s), np.zeros_like(t), np.full_like(t, 1.0 / h)])
+    return f, df
+
+
+def interval_form(law: Law, h: float) -> np.ndarray:
+    """Q (4x4) with ∫_0^h u(t)² dt = dᵀ Q d, d = (δ_a, u_a, δ_b, u_b); δ(t) in the law's span."""
+    a, w, w2 = law.a, law.omega_d, law.w2
+    f0, d0 = _basis(np.array([0.0]), a, w, h, w2)
+    f1, d1 = _basis(np.array([h]), a, w, h, w2)
+    M = np.vstack([f0[:, 0], d0[:, 0], f1[:, 0], d1[:, 0]])   # data = M @ coeff
+    t = 0.5 * h * (_GL_X + 1)
+    _, dq = _basis(t, a, w, h, w2)
+    G = (dq * (0.5 * h * _GL_W)) @ dq.T
+    Minv = np.linalg.inv(M)
+    Q = Minv.T @ G @ Minv
+    return 0.5 * (Q + Q.T)
+
+
+def interval_form_discrete(law: Law, dt: float, k: int) -> np.ndarray:
+    """Q (4x4) with sum_{steps n in (a, b]} w_n (w_n + w_{n+1})/2 dt = dᵀ Q d over an interval of k
+    steps (h = k dt), w_n = u(t_n - dt/2) of the reconstructed δ(t): LIGGGHTS' own discrete damping
+    work (see `discrete_end`) of the unsampled steps, evaluated on the law-based reconstruction."""
+    h = k * dt
+    a, w, w2 = law.a, law.omega_d, law.w2
+    f0, d0 = _basis(np.array([0.0]), a, w, h, w2)
+    f1, d1 = _basis(np.array([h]), a, w, h, w2)
+    M = np.vstack([f0[:, 0], d0[:, 0], f1[:, 0], d1[:, 0]])
+    j = np.arange(1, k + 1)
+    _, dm = _basis((j - 0.5) * dt, a, w, h, w2)      # w_n
+    _, dp = _basis((j + 0.5) * dt, a, w, h, w2)      # w_{n+1}
+    G = dt * (dm @ dm.T + 0.5 * (dm @ dp.T + dp @ dm.T)) / 2
+    Minv = np.linalg.inv(M)
+    Q = Minv.T @ G @ Minv
+    return 0.5 * (Q + Q.T)
+
+
+def step_dissipation(delta, u, kn, cn, m_star, dt):
+    """LIGGGHTS' damping work D_n = C_n w_n (w_n + w_{n+1})/2 dt of a sampled step n (J)."""
+    w = half_step_speed(delta, u, kn, cn, m_star, dt)
+    w1 = w - dt * (kn * delta + cn * w) / m_star
+    return cn * w * 0.5 * (w + w1) * dt
+
+
+def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b) -> np.ndarray:
+    """C_n ∫ u² dt over sample intervals (J); Q is (4,4) or (n,4,4) per interval."""
+    D = np.stack([d_a, u_a, d_b, u_b], axis=-1)
+    if Q.ndim == 2:
+        return np.asarray(cn) * np.einsum("ni,ij,nj->n", D, Q, D)
+    return np.asarray(cn) * np.einsum("ni,nij,nj->n", D, Q, D)
+
+
+def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
+    """Integrate the free oscillator from a sample (δ, u) to δ = 0, at most h away.
+
+    Vectorised over contacts (a, w arrays per contact). Returns (tau, u_touch, int_u2): the time
+    from the sample to the touch (or h if δ stays > 0), the approach speed there and ∫ u² dt.
+    Eq. (3.4) partial interval: multiply int_u2 by C_n.
+    """
+    delta, u, a, w, h = (np.asarray(x, float) for x in (delta, u, a, w, np.broadcast_to(h, np.shape(delta))))
+    n = len(delta)
+    if n == 0:
+        z = np.zeros(0)
+        return z, z, z
+    sgn = -1.0 if backward else 1.0
+    A = delta
+    B = (u + a * delta) / w
+
+    def x_and_v(tt):  # tt: (n, k) signed times
+        aa, ww = a[:, None], w[:, None]
+        e = np.exp(-aa * tt)
+        c, s = np.cos(ww * tt), np.sin(ww * tt)
+        x = e * (A[:, None] * c + B[:, None] * s)
+        v = e * ((B[:, None] * ww - aa * A[:, None]) * c - (A[:, None] * ww + aa * B[:, None]) * s)
+        return x, v
+
+    g = np.linspace(0.0, 1.0, n_grid)[None, :] * h[:, None]
+    x, _ = x_and_v(sgn * g)
+    neg = x <= 0
+    neg[:, 0] = False
+    has = neg.any(axis=1)
+    k = np.where(has, neg.argmax(axis=1), n_grid - 1)
+    rows = np.arange(n)
+    lo, hi = g[rows, np.maximum(k - 1, 0)], g[rows, k]
+    tau = np.where(has, hi, h)
+    # bisection refine of the root in [lo, hi]
+    lo_, hi_ = lo.copy(), hi.copy()
+    for _ in range(30):
+        mid = 0.5 * (lo_ + hi_)
+        xm, _ = x_and_v((sgn * mid)[:, None])
+        pos = xm[:, 0] > 0
+        lo_ = np.where(pos, mid, lo_)
+        hi_ = np.where(pos, hi_, mid)
+    tau = np.where(has, 0.5 * (lo_ + hi_), tau)
+    q = 0.5 * (_GL_X + 1)
+    tt = sgn * tau[:, None] * q[None, :]
+    _, v = x_and_v(tt)
+    int_u2 = (v ** 2 * _GL_W[None, :]).sum(axis=1) * 0.5 * tau
+    _, vt = x_and_v((sgn * tau)[:, None])
+    return tau, vt[:, 0], int_u2
+
+
+def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4):
+    """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown)).
+
+    The dump re-evaluates the contact at the end of the step (full-step velocities, shear history not
+    updated), while the step itself used F_n,dyn (half-step velocity, `half_step_speed`). LIGGGHTS
+    slid in the step iff the history was clipped to k_t|s| = mu|F_n,dyn| (within the dump's 6 digits);
+    the dumped F_t then either took the stick branch, F_t = -k_t s - C_t v_t, which gives
+    v_t = -(F_t + k_t s)/C_t exactly, or the slip branch (|F_t + k_t s| = 0), which hides v_t.
+    The viscous power |F_t + k_t s|²/C_t counts only in stick steps.
+    """
+    ft = np.asarray(ft)
+    shear = np.asarray(shear)
+    kt = np.asarray(kt, float)
+    ct = np.asarray(ct, float)
+    r = ft + (kt[:, None] if kt.ndim else kt) * shear
+    rmag = np.sqrt((r ** 2).sum(axis=1))
+    ks = kt * np.sqrt((shear ** 2).sum(axis=1))
+    lim_dyn = np.asarray(mu) * np.abs(fn_dyn)
+    lim_re = np.asarray(mu) * np.abs(fn_dump)
+    slip = (ks >= lim_dyn * (1 - tol)) & (ks > 0)
+    re_slip = (ks > lim_re * (1 + tol)) | ((ks > 0) & (rmag <= tol * ks))
+    known = ~re_slip
+    vt = np.where(known, rmag / ct, np.nan)
+    p_visc = np.where(slip | ~known, 0.0, rmag ** 2 / ct)
+    return slip, known, p_visc, vt
+
+
+def fill_slip_speeds(seg_start: np.ndarray, slip: np.ndarray, vt: np.ndarray, impulse: np.ndarray,
+                     m_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """|v_t| on slip samples from the nearest stick sample of the same contact (vectorised).
+
+    Rows are grouped in contacts (seg_start marks each contact's first row), time-ordered. impulse =
+    cumulative friction impulse mu|F_n| dt of the contact up to each row (N s). Sliding decelerates
+    the tangential relative motion, d|v_t|/dt = -mu|F_n|/m_t: forward from the previous stick row
+    v = max(0, v_prev - (J - J_prev)/m_t), else backward from the next one v = v_next + (J_next - J)/m_t.
+    Returns (speed per row, unanchored flag per row: no stick row in its contact).
+    """
+    n = len(slip)
+    idx = np.arange(n)
+    seg_id = np.cumsum(seg_start) - 1
+    stick = ~slip
+    prev = np.maximum.accumulate(np.where(stick, idx, -1))
+    first_of_seg = np.nonzero(seg_start)[0][seg_id]
+    prev_ok = prev >= first_of_seg
+    nxt = np.minimum.accumulate(np.where(stick, idx, n)[::-1])[::-1]
+    seg_end = np.append(np.nonzero(seg_start)[0][1:], n)[seg_id]
+    nxt_ok = nxt < seg_end
+    pc, nc = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
+    fwd = np.maximum(vt[pc] - (impulse - impulse[pc]) / m_t, 0.0)
+    bwd = vt[nc] + (impulse[nc] - impulse) / m_t
+    out = np.where(stick, vt, np.where(prev_ok, fwd, np.where(nxt_ok, bwd, 0.0)))
+    unanchored = slip & ~prev_ok & ~nxt_ok
+    return out, unanchored
+
+
+def half_step_speed(delta, u, kn, cn, m_star, dt):
+    """w_n = u_{n-1/2}, the speed LIGGGHTS' damping force used at step n (velocity Verlet: the force
+    is evaluated after the drift, with the half-step velocity), from the dumped full-step state
+    (δ_n, u_n) of a binary contact: u_n = w_n - dt F_n / (2 m*), F_n = kn δ_n + cn w_n."""
+    return (u + dt * kn * delta / (2 * m_star)) / (1 - cn * dt / (2 * m_star))
+
+
+def discrete_end(delta, u, kn, cn, m_star, dt, max_steps: int, backward: bool):
+    """Leapfrog steps of a free binary contact from a dumped sample (δ_n, u_n) to separation.
+
+    LIGGGHTS' damping dissipates, per contact step n, D_n = C_n w_n (w_n + w_{n+1})/2 dt (the work
+    of F_d,n over the drift (δ_{n+1} - δ_{n-1})/2 of velocity Verlet; this sum reproduces the
+    kinetic energy lost in a binary impact to 1e-6, the spring's share being < 0.1 %). Backward:
+    steps n0 .. n-1 before the sample (w_{n0} = the approach speed before the touch); forward:
+    steps n+1 .. N after it. Vectorised over contacts. Returns (steps, energy_J, w_touch, tau_s):
+    w_touch = the speed before the first (backward) or after the last (forward) contact step, and
+    tau_s = time from the touch (backward) to the sample, or from the sample to the separation,
+    with the crossing of δ = 0 interpolated inside its drift.
+    """
+    delta, u, kn, cn, m = (np.asarray(x, float) for x in (delta, u, kn, cn, m_star))
+    w = half_step_speed(delta, u, kn, cn, m, dt)
+    nsteps = np.zeros(len(delta), np.int64)
+    E = np.zeros(len(delta))
+    if backward:
+        # (δ_k, w_k) -> δ_{k-1} = δ_k - dt w_k ; w_{k-1} = (w_k + dt kn δ_{k-1}/m)/(1 - dt cn/m)
+        d_k, w_k = delta.copy(), w.copy()
+        alive = np.ones(len(delta), bool)
+        for _ in range(max_steps):
+            d_p = d_k - dt * w_k
+            inside = alive & (d_p > 0)
+            if not inside.any():
+                break
+            w_p = (w_k + dt * kn * d_p / m) / (1 - dt * cn / m)
+            E = np.where(inside, E + cn * w_p * 0.5 * (w_p + w_k) * dt, E)
+            nsteps += inside
+            d_k = np.where(inside, d_p, d_k)
+            w_k = np.where(inside, w_p, w_k)
+            alive = inside
+        frac = np.clip(d_k / np.maximum(dt * w_k, 1e-300), 0.0, 1.0)
+        return nsteps, E, w_k, (nsteps + frac) * dt
+    # forward: w_{k+1} = w_k - dt F_k/m ; δ_{k+1} = δ_k + dt w_{k+1}
+    d_k, w_k = delta.copy(), w.copy()
+    w_k1 = w_k - dt * (kn * d_k + cn * w_k) / m
+    alive = np.ones(len(delta), bool)
+    for _ in range(max_steps):
+        d_n = d_k + dt * w_k1
+        inside = alive & (d_n > 0)
+        if not inside.any():
+            break
+        w_n2 = w_k1 - dt * (kn * d_n + cn * w_k1) / m
+        E = np.where(inside, E + cn * w_k1 * 0.5 * (w_k1 + w_n2) * dt, E)
+        nsteps += inside
+        d_k = np.where(inside, d_n, d_k)
+        w_k = np.where(inside, w_k1, w_k)
+        w_k1 = np.where(inside, w_n2, w_k1)
+        alive = inside
+    frac = np.clip(d_k / np.maximum(-dt * w_k1, 1e-300), 0.0, 1.0)
+    return nsteps, E, w_k1, (nsteps + frac) * dt
+
+
+def free_work(x, v, m, k, c, tau, backward: bool):
+    """∫ c v² dt of the free oscillator m x'' + c x' + k x = 0 over tau from a sample (x, v), going
+    backward or forward in time; vectorised over rows (m, k, c, tau per row; x, v may be (n, 3)
+    vectors, summed over components). Used for the tangential stick motion before the first and
+    after the last sample (m = m_t, k = k_t, c = C_t)."""
+    x, v = np.asarray(x, float), np.asarray(v, float)
+    if x.ndim == 1:
+        x, v = x[:, None], v[:, None]
+    m, k, c, tau = (np.asarray(q, float)[:, None, None] for q in (m, k, c, tau))
+    sg = -1.0 if backward else 1.0
+    t = sg * tau * (0.5 * (_GL_X + 1))[None, :, None]          # (n, q, 1)
+    a = c / (2 * m)
+    w2 = k / m - a ** 2
+    wo = np.sqrt(np.abs(w2))
+    wo = np.where(wo < 1e-12, 1e-12, wo)
+    x0, v0 = x[:, None, :], v[:, None, :]
+    e = np.exp(-a * t)
+    under = w2 > 0
+    C = np.where(under, np.cos(wo * t), np.cosh(wo * t))
+    S = np.where(under, np.sin(wo * t), np.sinh(wo * t))
+    dC = np.where(under, -wo * np.sin(wo * t), wo * np.sinh(wo * t))
+    dS = wo * C
+    A = x0
+    B = (v0 + a * x0) / wo
+    vel = e * (A * (dC - a * C) + B * (dS - a * S))
+    return (c[:, :, 0] * ((vel ** 2).sum(axis=2) * _GL_W[None, :]).sum(axis=1, keepdims=True) * 0.5
+            * tau[:, :, 0])[:, 0]

@@ -1,0 +1,306 @@
+"""Pure parsers for LIGGGHTS `dump local` and `dump custom` text (no engine needed).
+
+Frame layout written by LIGGGHTS 3.8 (both styles)::
+
+    ITEM: TIMESTEP
+    <step>
+    ITEM: NUMBER OF ENTRIES          (dump local)   |  ITEM: NUMBER OF ATOMS  (dump custom)
+    <n>
+    ITEM: BOX BOUNDS ff ff ff
+    <3 lines>
+    ITEM: ENTRIES c_x[1] c_x[2] ...  (dump local)   |  ITEM: ATOMS id type ... (dump custom)
+    <n rows>
+
+`dump local` headers only say ``c_x[k]``; what each column means comes from the column map the deck
+writer stores in ``deck_columns.json`` (:func:`pygrind.energy.dumps.contact_dump_lines`).
+
+Design for speed: :class:`LocalStreamParser` takes raw bytes (a FIFO or file read in big chunks),
+finds frame boundaries with `bytes.find` (C speed) and parses all rows of all complete frames in a
+chunk with a single `numpy` C call; Python work per frame is a few header lookups. A truncated last
+frame (the writer was killed) is reported by :meth:`LocalStreamParser.close`, not raised; malformed
+input raises :class:`DumpFormatError` naming the file and the line number.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO, Iterator
+
+import numpy as np
+import pandas as pd
+
+_TS = b"ITEM: TIMESTEP\n"
+CHUNK_BYTES = 1 << 20
+
+
+class DumpFormatError(ValueError):
+    """Malformed dump text; the message names the file and the 1-based line."""
+
+
+@dataclass
+class LocalFrame:
+    """One `dump local` frame: step and an (n, n_columns) float array."""
+    step: int
+    data: np.ndarray
+
+
+@dataclass
+class CustomFrame:
+    """One `dump custom` frame: step and {column name: array}."""
+    step: int
+    columns: dict[str, np.ndarray]
+
+    @property
+    def n(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+
+@dataclass
+class ParseReport:
+    """What a parser saw: complete frames, and a truncated tail if the stream ended mid-frame."""
+    source: str
+    n_frames: int = 0
+    n_rows: int = 0
+    truncated_frames: int = 0
+    truncated_step: int | None = None
+    truncated_detail: str = ""
+    last_step: int | None = None
+    messages: list[str] = field(default_factory=list)
+
+
+class LocalStreamParser:
+    """Incremental parser of `dump local` (or `dump custom` with numeric columns) text.
+
+    feed(bytes) -> list of complete LocalFrame; close() -> ParseReport (truncation noted there).
+    n_columns: expected width (checked against every header); None takes the first header's.
+    """
+
+    def __init__(self, source: str = "<stream>", n_columns: int | None = None, kind: str = "local"):
+        self.source = source
+        self.ncol = n_columns
+        self.buf = b""
+        self.line0 = 1           # 1-based line number of buf[0] in the whole stream
+        self.report = ParseReport(source)
+        self.kind = kind
+        self.header_names: list[str] | None = None
+        self._count_key = b"ITEM: NUMBER OF ENTRIES" if kind == "local" else b"ITEM: NUMBER OF ATOMS"
+        self._rows_key = b"ITEM: ENTRIES" if kind == "local" else b"ITEM: ATOMS"
+
+    def _err(self, offset: int, msg: str):
+        line = self.line0 + self.buf.count(b"\n", 0, offset)
+        raise DumpFormatError(f"{self.source}, line {line}: {msg}")
+
+    def _header(self, p: int):
+        """Parse the 9 header lines at p. Returns (step, n, rows_start) or None if incomplete."""
+        b = self.buf
+        ends = []
+        q = p
+        for _ in range(9):
+            e = b.find(b"\n", q)
+            if e < 0:
+                return None
+            ends.append(e)
+            q = e + 1
+        if b[p:ends[0] + 1] != _TS:
+            self._err(p, f"expected 'ITEM: TIMESTEP', found {b[p:ends[0]][:60]!r}")
+        try:
+            step = int(b[ends[0] + 1:ends[1]])
+        except ValueError:
+            self._err(ends[0] + 1, f"timestep {b[ends[0] + 1:ends[1]][:40]!r} is not an integer")
+        if not b.startswith(self._count_key, ends[1] + 1):
+            self._err(ends[1] + 1, f"expected {self._count_key.decode()!r}")
+        try:
+            n = int(b[ends[2] + 1:ends[3]])
+        except ValueError:
+            self._err(ends[2] + 1, f"row count {b[ends[2] + 1:ends[3]][:40]!r} is not an integer")
+        if n < 0:
+            self._err(ends[2] + 1, f"row count {n} < 0")
+        if not b.startswith(b"ITEM: BOX BOUNDS", ends[3] + 1):
+            self._err(ends[3] + 1, "expected 'ITEM: BOX BOUNDS'")
+        if not b.startswith(self._rows_key, ends[7] + 1):
+            self._err(ends[7] + 1, f"expected {self._rows_key.decode()!r}")
+        names = b[ends[7] + 1 + len(self._rows_key):ends[8]].split()
+        if self.ncol is None:
+            self.ncol = len(names)
+            self.header_names = [x.decode() for x in names]
+        elif len(names) != self.ncol:
+            self._err(ends[7] + 1, f"header lists {len(names)} columns, expected {self.ncol}")
+        return step, n, ends[8] + 1
+
+    def feed(self, data: bytes) -> list[LocalFrame]:
+        if data:
+            self.buf += data
+        b = self.buf
+        p = 0
+        metas = []        # (step, n, start, end)
+        blocks = []
+        while p < len(b):
+            h = self._header(p)
+            if h is None:
+                break
+            step, n, rs = h
+            if n == 0:
+                re = rs
+            else:
+                # the n-th newline after rs ends the frame; find the next frame start as a fast path
+                nxt = b.find(_TS, rs)
+                if nxt >= 0:
+                    re = nxt
+                else:
+                    cnt = b.count(b"\n", rs)
+                    if cnt < n:
+                        break
+                    re = len(b) if cnt == n else _nth_newline(b, rs, n) + 1
+            metas.append((step, n, rs, re))
+            if n:
+                blocks.append(b[rs:re])
+            p = re
+        frames = self._parse(metas, blocks)
+        self.line0 += b.count(b"\n", 0, p)
+        self.buf = b[p:]
+        return frames
+
+    def _parse(self, metas, blocks) -> list[LocalFrame]:
+        if not metas:
+            return []
+        ncol = self.ncol
+        total = sum(m[1] for m in metas)
+        if total:
+            arr = _parse_rows(b"".join(blocks), ncol)
+            if arr is None or arr.shape != (total, ncol) or not np.isfinite(arr).all():
+                self._locate_bad(metas)
+        else:
+            arr = np.zeros((0, ncol))
+        out = []
+        k = 0
+        for step, n, rs, re in metas:
+            out.append(LocalFrame(step, arr[k:k + n]))
+            k += n
+        self.report.n_frames += len(metas)
+        self.report.n_rows += total
+        self.report.last_step = metas[-1][0]
+        return out
+
+    def _locate_bad(self, metas):
+        """Slow path: find the first bad row to name its line."""
+        for step, n, rs, re in metas:
+            rows = self.buf[rs:re].split(b"\n")
+            off = rs
+            for j, row in enumerate(rows[:n]):
+                toks = row.split()
+                ok = len(toks) == self.ncol
+                if ok:
+                    try:
+                        [float(t) for t in toks]
+                    except ValueError:
+                        ok = False
+                if not ok:
+                    self._err(off, f"row {j + 1} of step {step} has {len(toks)} fields "
+                                   f"{row[:80]!r}; expected {self.ncol} numbers")
+                off += len(row) + 1
+            if len(rows) - (1 if rows and rows[-1] == b"" else 0) != n:
+                self._err(rs, f"step {step} declares {n} rows but has {len(rows) - 1}")
+        self._err(metas[0][2], "unparseable rows")
+
+    def close(self) -> ParseReport:
+        """End of stream: a leftover partial frame is counted as truncated (not an error)."""
+        rest = self.buf.strip()
+        if rest:
+            self.report.truncated_frames += 1
+            step = None
+            if self.buf.startswith(_TS):
+                e = self.buf.find(b"\n", len(_TS))
+                try:
+                    step = int(self.buf[len(_TS):e if e > 0 else None])
+                except ValueError:
+                    step = None
+            self.report.truncated_step = step
+            self.report.truncated_detail = (f"{self.source}: last frame (step {step}) is incomplete, "
+                                            f"{len(self.buf)} bytes ignored")
+            self.report.messages.append(self.report.truncated_detail)
+        self.buf = b""
+        return self.report
+
+
+def _parse_rows(text: bytes, ncol: int) -> np.ndarray | None:
+    """Rows of space-separated numbers (LIGGGHTS writes a trailing space) with pandas' C reader,
+    about 1.7 million 13-column rows/s here; None if the text does not parse."""
+    try:
+        df = pd.read_csv(io.BytesIO(text), sep=" ", header=None, usecols=range(ncol), dtype=np.float64,
+                         na_filter=False, engine="c")
+    except (ValueError, pd.errors.ParserError, IndexError):
+        return None
+    return df.to_numpy()
+
+
+def _nth_newline(b: bytes, start: int, n: int) -> int:
+    p = start - 1
+    for _ in range(n):
+        p = b.find(b"\n", p + 1)
+    return p
+
+
+def _open(src) -> tuple[BinaryIO, str, bool]:
+    if isinstance(src, (str, Path)):
+        return open(src, "rb"), str(src), True
+    return src, getattr(src, "name", "<stream>"), False
+
+
+def iter_local(src, n_columns: int | None = None, report: ParseReport | None = None,
+               chunk_bytes: int = CHUNK_BYTES) -> Iterator[LocalFrame]:
+    """Frames of a `dump local` file/stream, in order. A truncated last frame is skipped and noted
+    in `report` (pass a ParseReport to receive it)."""
+    f, name, own = _open(src)
+    p = LocalStreamParser(name, n_columns)
+    try:
+        while True:
+            data = f.read(chunk_bytes)
+            yield from p.feed(data)
+            if not data:
+                break
+    finally:
+        rep = p.close()
+        if report is not None:
+            report.__dict__.update(rep.__dict__)
+        if own:
+            f.close()
+
+
+def read_local(src, n_columns: int | None = None) -> tuple[list[LocalFrame], ParseReport]:
+    """All frames of a `dump local` file and the parse report."""
+    rep = ParseReport(str(src))
+    frames = list(iter_local(src, n_columns, rep))
+    return frames, rep
+
+
+def read_custom(src, report: ParseReport | None = None) -> Iterator[CustomFrame]:
+    """Frames of a `dump custom` / `write_dump custom` file; columns named by the ATOMS header."""
+    f, name, own = _open(src)
+    p = LocalStreamParser(name, None, kind="custom")
+    try:
+        while True:
+            data = f.read(CHUNK_BYTES)
+            for fr in p.feed(data):
+                names = p.header_names
+                yield CustomFrame(fr.step, {c: fr.data[:, k] for k, c in enumerate(names)})
+            if not data:
+                break
+    finally:
+        rep = p.close()
+        if report is not None:
+            report.__dict__.update(rep.__dict__)
+        if own:
+            f.close()
+
+
+def parse_local_text(text: str | bytes, n_columns: int | None = None, source: str = "<text>"):
+    """Convenience for tests: (frames, report) from dump local text."""
+    b = text.encode() if isinstance(text, str) else text
+    p = LocalStreamParser(source, n_columns)
+    frames = p.feed(b)
+    return frames, p.close()
+
+
+__all__ = ["DumpFormatError", "LocalFrame", "CustomFrame", "ParseReport", "LocalStreamParser", "iter_local",
+           "read_local", "read_custom", "parse_local_text"]
