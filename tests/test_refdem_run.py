@@ -214,14 +214,17 @@ def test_nearest_lifter_search_equals_full_search():
     rho = rng.uniform(0.07, 0.1, n)
     r = rng.uniform(0.002, 0.0127, n)
     x = np.c_[rho * np.cos(ang), rng.uniform(0.02, 0.14, n), rho * np.sin(ang)]
-    fast, full = AnalyticDrum(g), AnalyticDrum(g)
+    fast, two, full = AnalyticDrum(g), AnalyticDrum(g), AnalyticDrum(g)
     fast.set_max_radius(r.max())
-    assert fast.n_near == 2 and full.n_near == g.n_lifters
-    for rot in (0.0, 1.234):
-        a, b = fast.contacts(x, r, rot, 1.0), full.contacts(x, r, rot, 1.0)
-        ka = np.sort(a.pid * 100 + a.elem)
+    two.set_max_radius(r.max())
+    two.n_near = 2
+    assert fast.n_near == 1 and full.n_near == g.n_lifters
+    for rot in (0.0, 1.234, -3.0):
+        b = full.contacts(x, r, rot, 1.0)
         kb = np.sort(b.pid * 100 + b.elem)
-        np.testing.assert_array_equal(ka, kb)
+        for eng in (fast, two):
+            a = eng.contacts(x, r, rot, 1.0)
+            np.testing.assert_array_equal(np.sort(a.pid * 100 + a.elem), kb)
         assert (b.elem >= 3).sum() > 100
 
 

@@ -153,6 +153,9 @@ class RefDEM:
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
+        tw = self.wall_t
+        self.wall_coef = np.array([table.kn[:, tw], table.cn[:, tw], table.kt[:, tw], table.ct[:, tw],
+                                   table.friction[:, tw], table.rolling_friction[:, tw]])
         self.totals = Totals()
         self.ended: list[dict[str, np.ndarray]] = []  # finished contact episodes, raw
         self.torque_drum = 0.0                        # N m, positive opposes rotation
@@ -213,6 +216,9 @@ class RefDEM:
                 self._emit(old, lost, old.keys[lost] // n, old.keys[lost] % n, -1, self.t)
         self.pi, self.pj = lo, hi
         self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
+        tb, ti, tj = self.table, self.pair_ti, self.pair_tj
+        self.pair_coef = np.array([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj], tb.friction[ti, tj],
+                                   tb.rolling_friction[ti, tj], r[lo] * r[hi] / (r[lo] + r[hi])]).reshape(7, -1)
         self.x_built = x.copy()
         # particles that can touch the drum before the next rebuild (they move < skin/2 until then)
         self.wall_cand = self.drum.candidates(x, r, s) if self.drum is not None else None
@@ -288,7 +294,6 @@ class RefDEM:
         pc = None
         if len(c):
             i, j = pi[c], pj[c]
-            ti, tj = self.pair_ti[c], self.pair_tj[c]
             dl = delta[c]
             en = dvec[c] / dist[c][:, None]
             cri, crj = rad[i] - 0.5 * dl, rad[j] - 0.5 * dl
@@ -304,12 +309,11 @@ class RefDEM:
                 st.dmax[cn_] = 0.0
                 st.shear[cn_] = 0.0
             st.dmax[c] = np.maximum(st.dmax[c], dl)
-            kn, cn = tb.kn[ti, tj], tb.cn[ti, tj]
+            pcoef = self.pair_coef[:, c]               # kn, cn, kt, ct, mu, mu_r, R* of these pairs
+            kn, cn = pcoef[0], pcoef[1]
             fn = normal_force(kn, cn, dl, vn)
-            ft, st.shear[c], _ = tangential_force(st.shear[c], vt, en, dt, tb.kt[ti, tj], tb.ct[ti, tj],
-                                                  tb.friction[ti, tj], fn)
-            rstar = rad[i] * rad[j] / (rad[i] + rad[j])
-            mr = rolling_torque_cdt(w[i] - w[j], en, tb.rolling_friction[ti, tj], kn, dl, rstar)
+            ft, st.shear[c], _ = tangential_force(st.shear[c], vt, en, dt, pcoef[2], pcoef[3], pcoef[4], fn)
+            mr = rolling_torque_cdt(w[i] - w[j], en, pcoef[5], kn, dl, pcoef[6])
             fi = fn[:, None] * en + ft
             enxft = cross3(en, ft)
             m = len(c)
@@ -340,7 +344,6 @@ class RefDEM:
                 pid = wc.pid[order]
                 dl, en, pt, vw = wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order]
                 ti = self.ti[pid]
-                tw = np.full(len(pid), self.wall_t)
                 cri = rad[pid] - 0.5 * dl
                 zero = np.zeros(len(pid))
                 z3 = np.zeros((len(pid), 3))
@@ -350,13 +353,13 @@ class RefDEM:
                     wst.active[new] = True
                     wst.t0[new] = t
                     wst.vimp[new] = -vn[new]
-                kn, cn = tb.kn[ti, tw], tb.cn[ti, tw]
+                wcoef = self.wall_coef[:, ti]              # kn, cn, kt, ct, mu, mu_r per particle type
+                kn, cn = wcoef[0], wcoef[1]
                 wst.dmax = np.maximum(wst.dmax, dl)
                 fn = normal_force(kn, cn, dl, vn)
-                ft, wst.shear, _ = tangential_force(wst.shear, vt, en, dt, tb.kt[ti, tw], tb.ct[ti, tw],
-                                                    tb.friction[ti, tw], fn)
+                ft, wst.shear, _ = tangential_force(wst.shear, vt, en, dt, wcoef[2], wcoef[3], wcoef[4], fn)
                 # LIGGGHTS' wall branch: w_rel = the particle's own w (scaled, direction only), R* = R_i
-                mr = rolling_torque_cdt(w[pid], en, tb.rolling_friction[ti, tw], kn, dl, rad[pid])
+                mr = rolling_torque_cdt(w[pid], en, wcoef[5], kn, dl, rad[pid])
                 fp = fn[:, None] * en + ft
                 vals = np.empty((len(pid), 6))
                 vals[:, :3] = fp

@@ -72,14 +72,16 @@ class AnalyticDrum:
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
-        """Restrict the lifter search to the two lifters around a particle's angle when no particle of
-        radius <= r_max_m can reach a third one (gap at the lifter tops > 2 r_max + top width)."""
+        """Restrict the lifter search for particles of radius <= r_max_m: to the nearest lifter in angle if
+        the free gap between lifters exceeds 4 r_max, to the two around the particle if it exceeds 2 r_max."""
         g = self.g
         if r_max_m is None or not self.has_lifters or g.n_lifters < 3:
             self.n_near = g.n_lifters
             return
         gap = 2 * self.r_top * math.sin(math.pi / g.n_lifters) - g.base_width_m
-        self.n_near = 2 if gap > 2 * r_max_m + 1e-9 else g.n_lifters
+        # a particle can only reach the lifter nearest to it in angle when two of the largest particles
+        # fit side by side between neighbouring lifters; else the two around it; else search all
+        self.n_near = 1 if gap > 4 * r_max_m + 1e-9 else 2 if gap > 2 * r_max_m + 1e-9 else g.n_lifters
 
     def lifter_polygons(self, rotation_rad: float) -> np.ndarray:
         """Same corners as DrumGeometry.lifter_polygons (vectorised), shape (N, 4, 2)."""
@@ -136,8 +138,10 @@ class AnalyticDrum:
                 if self.n_near < nl:
                     theta = np.arctan2(pz[cand], px[cand]) - rotation_rad
                     u = theta / (2 * math.pi / nl)
-                    k0 = np.floor(u).astype(int)
-                    lif = np.mod(k0[:, None] + np.arange(self.n_near)[None, :] - (self.n_near // 2 - 1), nl)
+                    if self.n_near == 1:
+                        lif = np.mod(np.rint(u).astype(int), nl)[:, None]
+                    else:
+                        lif = np.mod(np.floor(u).astype(int)[:, None] + np.arange(2)[None, :], nl)
                 else:
                     lif = np.broadcast_to(np.arange(nl), (len(cand), nl))
                 pl = poly[lif]                                     # (c, nn, 4, 2)
