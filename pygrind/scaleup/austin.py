@@ -34,7 +34,7 @@ def _check(name: str, x, lo: float, hi: float | None, lo_open: bool = True, hi_o
     if hi is not None:
         bad |= (a >= hi) if hi_open else (a > hi)
     if np.any(bad):
-        v = a[bad].flat[0] if a.ndim else float(a)
+        v = float(a[bad].flat[0]) if a.ndim else float(a)
         rng = f"{'(' if lo_open else '['}{lo}, {'inf' if hi is None else hi}{')' if hi_open or hi is None else ']'}"
         raise AustinError(f"{name} = {v!r}{unit} is out of range; allowed {rng}{unit}")
     return a

@@ -63,7 +63,7 @@ from ..errors import UserError
 
 LIFTER_KEY = "mill.lifter_height_mm"
 ALIASES = {"balls.filling_J": "J", "rock.filling_U": "U", "mill.diameter_mm": "Dmm", "balls.diameter_mm": "dmm",
-           "mill.speed_fraction": "phi", LIFTER_KEY: "lift"}
+           "mill.speed_fraction": "phi", LIFTER_KEY: "lift", "mill.lifter_half_angle_deg": "ang"}
 DEFAULT_QUICK = {"sim.settle_time_s": 0.5, "sim.stabilization_time_s": 1.5, "sim.record_time_s": 2.0}
 DEFAULT_ANALYSIS = {"xE0": [0.0, 2.0, 6.0], "Eb": [8.1, 16.2], "c": "dry", "reference_lifter_mm": 12.0}
 TOP_KEYS = {"name", "base", "lifters", "grid", "cores", "procs_per_point", "vary", "points", "reference",

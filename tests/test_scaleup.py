@@ -1,0 +1,314 @@
+"""Scale-up (issue 7): Austin's relations, sweep files, sweep-folder state, analysis on synthetic energies.
+
+The runs with the real engine are in tests/test_scaleup_liggghts.py.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pygrind.breakage.histories import load_histories
+from pygrind.breakage.synthetic import SyntheticSpec, write_synthetic
+from pygrind.config import ConfigError
+from pygrind.errors import UserError
+from pygrind.scaleup import austin
+from pygrind.scaleup.analysis import analyse_sweep, energy_distribution, material_grid
+from pygrind.scaleup.austin import AustinError, Condition
+from pygrind.scaleup.commands import register
+from pygrind.scaleup.sweep import (emit_jobs, load_sweep, move_aside, parse_sweep, point_status,
+                                   prepare_sweep_dir, write_status)
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts" / "sweeps"
+
+
+# ----------------------------------------------------------------------------- Austin, Eqs. 3.26-3.28
+def test_eq326_reference_values():
+    # exp(-1.2 * 0.5) / (1 + 6.6 * 0.2**2.3) = 0.548812 / 1.162896
+    assert float(austin.filling_factor(0.2, 0.5)) == pytest.approx(0.4719348872, rel=1e-9)
+    # J 0.3 and 0.4 against 0.2 (U = 0.5): 1.162896 / 1.413852 and 1.162896 / 1.802201
+    assert austin.relative_S(Condition(J=0.3), Condition()) == pytest.approx(0.8224594850, rel=1e-9)
+    assert austin.relative_S(Condition(J=0.4), Condition()) == pytest.approx(0.6452656887, rel=1e-9)
+    # U only enters through exp(-c dU): dry c = 1.2, wet c = 1.32
+    assert austin.relative_S(Condition(U=0.7), Condition(U=0.5)) == pytest.approx(math.exp(-0.24), rel=1e-12)
+    assert austin.relative_S(Condition(U=0.9), Condition(U=0.5), c="wet") == pytest.approx(0.5897833576, rel=1e-9)
+    assert austin.wet_dry_coefficient("dry") == 1.2 and austin.wet_dry_coefficient("wet") == 1.32
+
+
+def test_eq327_reference_values():
+    assert austin.relative_S(Condition(D_m=0.4), Condition(D_m=0.2)) == pytest.approx(math.sqrt(2), rel=1e-12)
+    assert austin.relative_S(Condition(D_m=0.3), Condition(D_m=0.2)) == pytest.approx(1.2247448714, rel=1e-9)
+    assert austin.relative_S(Condition(d_mm=25.4), Condition(d_mm=19.05)) == pytest.approx(0.75, rel=1e-12)
+    # units cancel: D in m and d in mm give the same ratio as any other consistent units
+    assert float(austin.diameter_factor(0.2, 25.4) / austin.diameter_factor(0.8, 50.8)) == pytest.approx(1.0)
+
+
+def test_eq328_reference_values_and_maximum():
+    # (0.7 - 0.1) / (1 + exp(15.7 * (0.7 - 0.94))) = 0.6 / 1.023078
+    assert float(austin.speed_factor(0.7)) == pytest.approx(0.5864539612, rel=1e-9)
+    rel = austin.relative_curve("phi", [0.5, 0.6, 0.8, 0.9], Condition(phi=0.7))
+    np.testing.assert_allclose(rel, [0.6813842582, 0.8485043805, 1.0743363984, 0.8894622572], rtol=1e-9)
+    phi_max = austin.speed_optimum()
+    assert 0.75 < phi_max < 0.85                      # Austin: the maximum near 0.8 of critical
+    h = 1e-5                                          # a stationary point: zero derivative
+    d = (austin.speed_factor(phi_max + h) - austin.speed_factor(phi_max - h)) / (2 * h)
+    assert abs(float(d)) < 1e-6
+    assert float(austin.speed_factor(0.1 + 1e-9)) == pytest.approx(1e-9, rel=1e-3)   # S -> 0 at phi = 0.1
+
+
+def test_relative_curve_matches_pointwise_and_reference_is_one():
+    ref = Condition(J=0.3, U=0.7, D_m=0.3, d_mm=31.75, phi=0.6)
+    for var, vals in (("J", [0.2, 0.3, 0.45]), ("U", [0.5, 0.7, 1.1]), ("D_m", [0.2, 0.3, 2.0]),
+                      ("d_mm", [19.05, 31.75, 60.0]), ("phi", [0.5, 0.6, 0.9])):
+        curve = austin.relative_curve(var, vals, ref)
+        import dataclasses
+        pts = [austin.relative_S(dataclasses.replace(ref, **{var: v}), ref) for v in vals]
+        np.testing.assert_allclose(curve, pts, rtol=1e-12)
+        assert curve[1] == pytest.approx(1.0)
+    # monotone limits: S falls with J and U, rises with D, falls with d
+    assert np.all(np.diff(austin.relative_curve("J", np.linspace(0.05, 0.9, 20), ref)) < 0)
+    assert np.all(np.diff(austin.relative_curve("d_mm", np.linspace(10, 90, 20), ref)) < 0)
+    assert np.all(np.diff(austin.relative_curve("D_m", np.linspace(0.1, 5, 20), ref)) > 0)
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: austin.filling_factor(1.2, 0.5), "J = 1.2"),
+    (lambda: austin.filling_factor(0.2, -0.1), "U = -0.1"),
+    (lambda: austin.diameter_factor(0.0, 25.4), "D = 0.0"),
+    (lambda: austin.diameter_factor(0.2, float("nan")), "d = nan"),
+    (lambda: austin.speed_factor(0.05), "phi = 0.05"),
+    (lambda: austin.speed_factor([0.5, 1.2]), "phi = 1.2"),
+    (lambda: austin.wet_dry_coefficient("moist"), "'moist'"),
+    (lambda: austin.relative_curve("L", [1], Condition()), "variable = 'L'"),
+])
+def test_austin_bad_input_names_parameter_and_range(call, name):
+    with pytest.raises(AustinError, match="allowed") as e:
+        call()
+    assert name in str(e.value)
+
+
+# ----------------------------------------------------------------------------- sweep files
+def test_example_sweeps_cover_the_thesis_ranges():
+    want = {"J": ("balls.filling_J", [0.2, 0.3, 0.4]), "U": ("rock.filling_U", [0.5, 0.7, 0.9]),
+            "D": ("mill.diameter_mm", [200.0, 300.0, 400.0]),
+            "d": ("balls.diameter_mm", [19.05, 25.4, 31.75, 38.1, 44.45]),
+            "phi": ("mill.speed_fraction", [0.5, 0.6, 0.7, 0.8, 0.9])}
+    for name, (key, vals) in want.items():
+        spec = load_sweep(SCRIPTS / f"{name}.toml")
+        quick = load_sweep(SCRIPTS / f"{name}.toml", quick=True)
+        assert spec.vary_keys[0] == key
+        assert spec.lifters == [8.0, 12.0, 16.0]
+        assert len(spec.points) == 3 * len(vals)
+        got = sorted({p.overrides[key] for p in spec.points})
+        assert got == vals
+        for p in spec.points:   # every point is a validated MillConfig with the varied value
+            sec, k = key.split(".")
+            assert getattr(getattr(p.cfg, sec), k) == p.overrides[key]
+            assert p.cfg.run.n_procs == spec.procs_per_point
+        assert spec.points[0].cfg.sim.record_time_s == 5.0
+        q = quick.points[0].cfg.sim
+        assert (q.settle_time_s, q.stabilization_time_s, q.record_time_s) == (0.5, 1.5, 2.0)
+    # D sweep keeps the lifter width constant: R sin(half angle) the same for all D
+    D = load_sweep(SCRIPTS / "D.toml")
+    widths = {round(p.cfg.mill.diameter_mm / 2 * math.sin(math.radians(p.cfg.mill.lifter_half_angle_deg)), 3)
+              for p in D.points}
+    assert len(widths) == 1
+
+
+def test_sweep_points_grid_and_references():
+    spec = parse_sweep({"name": "s", "vary": {"balls.filling_J": [0.2, 0.3], "rock.filling_U": [0.5, 0.9]},
+                        "lifters": [8, 16], "reference": {"balls.filling_J": 0.2}})
+    assert len(spec.points) == 8
+    p = spec.point("J0.3_U0.9_lift16")
+    assert (p.cfg.balls.filling_J, p.cfg.rock.filling_U, p.cfg.mill.lifter_height_mm) == (0.3, 0.9, 16.0)
+    assert p.reference == "J0.2_U0.9_lift16"            # same U and lifter, reference J
+    z = parse_sweep({"vary": {"balls.filling_J": [0.2, 0.3], "rock.filling_U": [0.5, 0.9]}, "grid": "zip"})
+    assert [q.name for q in z.points] == ["J0.2_U0.5", "J0.3_U0.9"]
+    e = parse_sweep({"points": [{"mill.speed_fraction": 0.6}, {"mill.speed_fraction": 0.7}],
+                     "reference": {"mill.speed_fraction": 0.7}})
+    assert [q.reference for q in e.points] == ["phi0.7", "phi0.7"]
+
+
+@pytest.mark.parametrize("data, match", [
+    ({"vary": {"balls.filling_J": [0.2, 1.5]}}, r"point J1\.5: balls\.filling_J = 1\.5 is out of range"),
+    ({"vary": {"balls.filing_J": [0.2]}}, "unknown key 'balls.filing_J'"),
+    ({"vary": {"mils.diameter_mm": [200]}}, "unknown section 'mils'"),
+    ({"vary": {"run.n_procs": [1, 2]}}, "cannot vary"),
+    ({"vary": {"balls.filling_J": [0.2]}, "cores": 1, "procs_per_point": 2}, "procs_per_point = 2 exceeds"),
+    ({"vary": {"balls.filling_J": [0.2]}, "reference": {"rock.filling_U": 0.5}}, "is not varied"),
+    ({"vary": {"balls.filling_J": [0.2, 0.3]}, "reference": {"balls.filling_J": 0.25}}, "no reference point"),
+    ({"vary": {"balls.filling_J": [0.2, 0.3], "rock.filling_U": [0.5]}, "grid": "zip"}, "equal length"),
+    ({"vary": {"balls.filling_J": [0.2]}, "lifters": [8, 100]}, "lifter_height_mm = 100.0 must be below"),
+    ({"vary": {"balls.filling_J": [0.2]}, "colour": 1}, "unknown key"),
+    ({"vary": {"balls.filling_J": [0.2]}, "cluster": {"launcher": "srun -n 4; rm"}}, "launcher"),
+    ({"vary": {"balls.filling_J": [0.2]}, "analysis": {"xE0": "two"}}, "analysis.xE0"),
+    ({"name": "a b", "vary": {"balls.filling_J": [0.2]}}, "sweep name"),
+])
+def test_sweep_validation_names_the_field(data, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_sweep(data)
+
+
+def test_base_file_relative_to_sweep_and_set_overrides(tmp_path):
+    (tmp_path / "b.toml").write_text("[mill]\nspeed_fraction = 0.6\n[rock]\ntop_size_mm = 9.44\n")
+    (tmp_path / "s.toml").write_text('name = "x"\nbase = "b.toml"\n[vary]\n"balls.filling_J" = [0.2, 0.3]\n')
+    spec = load_sweep(tmp_path / "s.toml", base_overrides={"sim.record_time_s": 1.5})
+    assert all(p.cfg.mill.speed_fraction == 0.6 and p.cfg.rock.top_size_mm == 9.44 for p in spec.points)
+    assert all(p.cfg.sim.record_time_s == 1.5 for p in spec.points)
+    (tmp_path / "s2.toml").write_text('base = "missing.toml"\n')
+    with pytest.raises(ConfigError, match="missing.toml"):
+        load_sweep(tmp_path / "s2.toml")
+
+
+# ----------------------------------------------------------------------------- sweep folder state
+def _fake_complete(pdir: Path, cfg, energy: SyntheticSpec | None = None, status: str = "complete") -> None:
+    """A run folder as the runner leaves it (summary.json, energy.h5 from known synthetic energies)."""
+    pdir.mkdir(parents=True, exist_ok=True)
+    if energy is not None:
+        write_synthetic(pdir, energy)
+    (pdir / "summary.json").write_text(json.dumps({"status": status, "condition": cfg.to_dict(),
+                                                   "wall_time_s": {"settle": 1.0, "rotate": 2.0}}))
+
+
+def test_point_status_move_aside_and_status_file(tmp_path):
+    spec = parse_sweep({"name": "s", "vary": {"balls.filling_J": [0.2, 0.3, 0.4]}})
+    sd = prepare_sweep_dir(spec, tmp_path / "sw")
+    a, b, c = spec.points
+    _fake_complete(sd / "points" / a.name, a.cfg, SyntheticSpec(rocks_per_size=4))
+    _fake_complete(sd / "points" / b.name, b.cfg, SyntheticSpec(rocks_per_size=4), status="interrupted")
+    assert point_status(sd / "points" / a.name, a.cfg) == "complete"
+    assert point_status(sd / "points" / b.name, b.cfg) == "interrupted"
+    assert point_status(sd / "points" / c.name, c.cfg) == "missing"
+    (sd / "points" / c.name).mkdir()
+    assert point_status(sd / "points" / c.name, c.cfg) == "no-summary"      # killed before the summary
+    # complete summary but energy.h5 missing -> not complete
+    (sd / "points" / a.name / "energy.h5").rename(sd / "points" / a.name / "energy.h5.bak")
+    assert point_status(sd / "points" / a.name, a.cfg) == "energy-incomplete"
+    (sd / "points" / a.name / "energy.h5.bak").rename(sd / "points" / a.name / "energy.h5")
+    # a complete run of another condition is refused (the sweep file changed), never overwritten
+    with pytest.raises(UserError, match="different condition"):
+        point_status(sd / "points" / a.name, b.cfg)
+    dest1 = move_aside(sd / "points" / b.name)
+    (sd / "points" / b.name).mkdir()
+    dest2 = move_aside(sd / "points" / b.name)
+    assert (dest1.name, dest2.name) == ("J0.3.failed-1", "J0.3.failed-2")
+    assert (dest1 / "energy.h5").exists()                                   # nothing deleted
+    doc = write_status(spec, sd)
+    st = {p["name"]: p for p in doc["points"]}
+    assert st["J0.2"]["status"] == "complete" and st["J0.3"]["status"] == "missing"
+    assert st["J0.3"]["attempts"] == ["points/J0.3.failed-1", "points/J0.3.failed-2"]
+    assert json.loads((sd / "sweep.json").read_text())["counts"] == {"complete": 1, "missing": 1, "no-summary": 1}
+    assert not list(sd.glob(".sweep.json.*.part"))                           # atomic write left nothing
+
+
+def test_emit_jobs_writes_one_command_per_point_and_a_job_array(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "jobs"\nprocs_per_point = 2\ncores = 4\nlifters = [8, 12]\n'
+                 '[vary]\n"mill.speed_fraction" = [0.6, 0.7]\n'
+                 '[cluster]\nlauncher = "srun -n {n}"\nsbatch = ["--time=01:00:00"]\nmax_parallel = 3\n')
+    spec = load_sweep(f, quick=True)
+    files = emit_jobs(spec, tmp_path / "sw", tmp_path / "jobs")
+    lines = files["commands"].read_text().strip().splitlines()
+    assert len(lines) == 4
+    for line, p in zip(lines, spec.points):
+        argv = shlex.split(line)
+        assert argv[argv.index("--only") + 1] == p.name
+        assert argv[argv.index("--launcher") + 1] == "srun -n {n}"
+        assert "--quick" in argv and argv[argv.index("--cores") + 1] == "2"
+    sb = files["sbatch"].read_text()
+    assert "#SBATCH --array=0-3%3" in sb and "#SBATCH --ntasks=2" in sb and "#SBATCH --time=01:00:00" in sb
+    assert (tmp_path / "sw" / "conditions" / "phi0.6_lift8.toml").exists()
+    assert not (tmp_path / "sw" / "points" / "phi0.6_lift8").exists()       # nothing was run
+
+
+# ----------------------------------------------------------------------------- analysis
+def _synthetic_sweep(tmp_path, median_for, lifters=None, reference=0.2, **spec_kw):
+    data = {"name": "syn", "vary": {"balls.filling_J": [0.2, 0.3, 0.4]}, "reference": {"balls.filling_J": reference},
+            "analysis": {"xE0": [0.0, 2.0], "Eb": [8.1, 16.2]}}
+    if lifters:
+        data["lifters"] = list(lifters)
+    spec = parse_sweep(data)
+    sd = prepare_sweep_dir(spec, tmp_path / "sw")
+    for p in spec.points:
+        kw = dict(rocks_per_size=30, seed=7, **spec_kw)
+        kw["median_J_per_kg"] = median_for(p)
+        _fake_complete(sd / "points" / p.name, p.cfg, SyntheticSpec(**kw))
+    write_status(spec, sd)
+    return spec, sd
+
+
+def test_relative_S_energy_scaling_equals_strength_scaling(tmp_path):
+    """xE0 = 0: multiplying every collision energy by a is the same as dividing E_b by a (Eq. 3.20),
+    so S(point with energies x a, E_b) / S(ref, E_b) = S(ref, E_b / a) / S(ref, E_b) exactly."""
+    scale = {0.2: 1.0, 0.3: 2.0, 0.4: 0.5}
+    # energies all far above e_min = 0.1 J/kg, so the e_min cut does not depend on the scaling
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 2.0 * scale[p.cfg.balls.filling_J], sigma_ln=0.2,
+                                rate_per_s=0.5, pre_events_per_rock=0)
+    res = analyse_sweep(sd, xE0=[0.0], Eb=[8.1, 16.2, 4.05], figures=False)
+    t = res.table.set_index(["point", "Eb"])
+    assert t.loc[("J0.2", 8.1), "rel_S"] == 1.0
+    S_ref = t.loc[("J0.2", 8.1), "S_per_min"]
+    assert t.loc[("J0.3", 8.1), "rel_S"] == pytest.approx(t.loc[("J0.2", 4.05), "S_per_min"] / S_ref, rel=1e-10)
+    assert t.loc[("J0.3", 16.2), "S_per_min"] == pytest.approx(S_ref, rel=1e-10)
+    assert t.loc[("J0.4", 4.05), "S_per_min"] == pytest.approx(S_ref, rel=1e-10)
+    # Austin's column is Eq. 3.26 for the points' J at the reference U
+    assert t.loc[("J0.3", 8.1), "austin_rel"] == pytest.approx(0.8224594850, rel=1e-9)
+
+
+def test_analysis_outputs_report_figures_and_energy_distribution(tmp_path):
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05 * (1.0 if p.cfg.balls.filling_J < 0.35 else 0.6),
+                                lifters=(8, 12))
+    res = analyse_sweep(sd)
+    for f in ("scaleup.csv", "scaleup.json", "energy_distribution.csv", "relative_S_filling_J.png",
+              "energy_filling_J.png", "first_order_filling_J.png", "lifters_filling_J.png"):
+        assert (sd / "scaleup" / f).exists(), f
+    t = res.table
+    assert len(t) == 6 * 4                                   # 6 points x (2 xE0 x 2 E_b)
+    assert np.allclose(t[t["point"] == t["reference"]]["rel_S"], 1.0)
+    # lower energies at J = 0.4 -> lower S for every material
+    assert (t[t["J"] == 0.4]["rel_S"] < 1).all()
+    # across lifters the 12 mm reference point is the global reference
+    assert np.allclose(t[t["point"] == "J0.2_lift12"]["rel_S_global"], 1.0)
+    rep = res.report()
+    assert "lifter 8 mm" in rep and "J0.3_lift12" in rep and "Austin" in rep
+    # energy distribution: frequency * rocks * T_rec counts every recorded event inside the bins
+    h = load_histories(sd / "points" / "J0.2_lift12")
+    e, f, cum = energy_distribution(h)
+    inside = ((h.ev_E >= 1e-4) & (h.ev_E <= 100)).sum()
+    assert f.sum() * h.n_rocks * h.T_rec_s == pytest.approx(inside)
+    assert cum[0] == pytest.approx(f.sum()) and np.all(np.diff(cum) <= 0)
+
+
+def test_analysis_refuses_missing_reference_and_skips_incomplete(tmp_path):
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    move_aside(sd / "points" / "J0.4")
+    write_status(spec, sd)
+    res = analyse_sweep(sd, figures=False)
+    assert "J0.4" in res.skipped and set(res.table["point"]) == {"J0.2", "J0.3"}
+    move_aside(sd / "points" / "J0.2")
+    write_status(spec, sd)
+    with pytest.raises(UserError, match="reference point J0.2 of J0.3"):
+        analyse_sweep(sd, figures=False)
+    with pytest.raises(UserError, match="not a sweep folder"):
+        analyse_sweep(tmp_path / "nothing")
+
+
+def test_cli_scaleup_and_list(tmp_path, capsys):
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    ap = argparse.ArgumentParser()
+    register(ap.add_subparsers())
+    a = ap.parse_args(["scaleup", str(sd), "--xE0", "2", "6", "--Eb", "8.1", "--no-figures", "--json"])
+    assert a.func(a) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {(m["xE0_Jmm_per_kg"], m["Eb_J_per_kg"]) for m in out["materials"]} == {(2.0, 8.1), (6.0, 8.1)}
+    assert len(out["rows"]) == 6
+    a = ap.parse_args(["sweep", str(SCRIPTS / "phi.toml"), "--list"])
+    assert a.func(a) == 0
+    assert "phi0.5_lift16" in capsys.readouterr().out
+    with pytest.raises(Exception, match="xE0"):
+        material_grid([-1.0], [8.1])
