@@ -128,6 +128,7 @@ class Totals:
     e_tangential: float = 0.0    # tangential work (viscous + friction + history lost at contact end)
     e_rolling: float = 0.0       # work of the rolling-friction torques (Eq. 2.49), positive = dissipated
     drum_work: float = 0.0       # work done by the drum on the particles
+    sliding_contact_steps: int = 0   # contact-steps in the Coulomb-sliding regime (diagnostic)
     by_kind: dict = field(default_factory=dict)
 
 
@@ -312,7 +313,8 @@ class RefDEM:
             pcoef = self.pair_coef[:, c]               # kn, cn, kt, ct, mu, mu_r, R* of these pairs
             kn, cn = pcoef[0], pcoef[1]
             fn = normal_force(kn, cn, dl, vn)
-            ft, st.shear[c], _ = tangential_force(st.shear[c], vt, en, dt, pcoef[2], pcoef[3], pcoef[4], fn)
+            ft, st.shear[c], slide = tangential_force(st.shear[c], vt, en, dt, pcoef[2], pcoef[3], pcoef[4], fn)
+            self.totals.sliding_contact_steps += int(slide.sum())
             mr = rolling_torque_cdt(w[i] - w[j], en, pcoef[5], kn, dl, pcoef[6])
             fi = fn[:, None] * en + ft
             enxft = cross3(en, ft)
@@ -357,7 +359,8 @@ class RefDEM:
                 kn, cn = wcoef[0], wcoef[1]
                 wst.dmax = np.maximum(wst.dmax, dl)
                 fn = normal_force(kn, cn, dl, vn)
-                ft, wst.shear, _ = tangential_force(wst.shear, vt, en, dt, wcoef[2], wcoef[3], wcoef[4], fn)
+                ft, wst.shear, slide = tangential_force(wst.shear, vt, en, dt, wcoef[2], wcoef[3], wcoef[4], fn)
+                self.totals.sliding_contact_steps += int(slide.sum())
                 # LIGGGHTS' wall branch: w_rel = the particle's own w (scaled, direction only), R* = R_i
                 mr = rolling_torque_cdt(w[pid], en, wcoef[5], kn, dl, rad[pid])
                 fp = fn[:, None] * en + ft
