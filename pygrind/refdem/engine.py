@@ -292,45 +292,11 @@ class RefDEM:
             st.shear[ended] = 0.0
         # (shear is zero for every pair not in contact: it is only accumulated in contact and reset here)
         c = np.nonzero(touch)[0]
-        pc = None
-        if len(c):
-            i, j = pi[c], pj[c]
-            dl = delta[c]
-            en = dvec[c] / dist[c][:, None]
-            cri, crj = rad[i] - 0.5 * dl, rad[j] - 0.5 * dl
-            vn, vt = relative_velocity(v[i], v[j], w[i], w[j], cri, crj, en)
-            new = ~st.active[c]
-            if new.any():
-                cn_ = c[new]
-                st.active[cn_] = True
-                st.t0[cn_] = t
-                st.e_n[cn_] = 0.0
-                st.e_t[cn_] = 0.0
-                st.vimp[cn_] = -vn[new]
-                st.dmax[cn_] = 0.0
-                st.shear[cn_] = 0.0
-            st.dmax[c] = np.maximum(st.dmax[c], dl)
-            pcoef = self.pair_coef[:, c]               # kn, cn, kt, ct, mu, mu_r, R* of these pairs
-            kn, cn = pcoef[0], pcoef[1]
-            fn = normal_force(kn, cn, dl, vn)
-            ft, st.shear[c], slide = tangential_force(st.shear[c], vt, en, dt, pcoef[2], pcoef[3], pcoef[4], fn)
-            self.totals.sliding_contact_steps += int(slide.sum())
-            mr = rolling_torque_cdt(w[i] - w[j], en, pcoef[5], kn, dl, pcoef[6])
-            fi = fn[:, None] * en + ft
-            enxft = cross3(en, ft)
-            m = len(c)
-            vals = np.empty((2 * m, 6))
-            vals[:m, :3] = fi
-            vals[m:, :3] = -fi
-            vals[:m, 3:] = -cri[:, None] * enxft + mr
-            vals[m:, 3:] = -crj[:, None] * enxft - mr
-            ft6 = _scatter6(np.concatenate([i, j]), vals, n)
-            f += ft6[:, :3]
-            tq += ft6[:, 3:]
-            pc = (c, i, j, en, cri, crj, vn, vt, cn, ft, mr)
+        i, j = pi[c], pj[c]
+        nP = len(c)
 
-        # ---------------- particle-wall
-        wc_data = None
+        # ---------------- particle-wall detection and episode bookkeeping
+        wst = self.wstate
         if self.drum is not None:
             wc = self.drum.contacts(x, rad, self.rot, self.omega, self.wall_cand)
             keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
@@ -342,66 +308,97 @@ class RefDEM:
                 k = self.wstate.keys[lost]
                 self._emit(self.wstate, lost, k // self.n_elem, -1, k % self.n_elem, t_prev)
             self.wstate = wst
-            if len(keys):
-                pid = wc.pid[order]
-                dl, en, pt, vw = wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order]
-                ti = self.ti[pid]
-                cri = rad[pid] - 0.5 * dl
-                zero = np.zeros(len(pid))
-                z3 = np.zeros((len(pid), 3))
-                vn, vt = relative_velocity(v[pid], vw, w[pid], z3, cri, zero, en)
-                new = ~wst.active
-                if new.any():
-                    wst.active[new] = True
-                    wst.t0[new] = t
-                    wst.vimp[new] = -vn[new]
-                wcoef = self.wall_coef[:, ti]              # kn, cn, kt, ct, mu, mu_r per particle type
-                kn, cn = wcoef[0], wcoef[1]
-                wst.dmax = np.maximum(wst.dmax, dl)
-                fn = normal_force(kn, cn, dl, vn)
-                ft, wst.shear, slide = tangential_force(wst.shear, vt, en, dt, wcoef[2], wcoef[3], wcoef[4], fn)
-                self.totals.sliding_contact_steps += int(slide.sum())
-                # LIGGGHTS' wall branch: w_rel = the particle's own w (scaled, direction only), R* = R_i
-                mr = rolling_torque_cdt(w[pid], en, wcoef[5], kn, dl, rad[pid])
-                fp = fn[:, None] * en + ft
-                vals = np.empty((len(pid), 6))
-                vals[:, :3] = fp
-                vals[:, 3:] = -cri[:, None] * cross3(en, ft) + mr
-                ft6 = _scatter6(pid, vals, n)
-                f += ft6[:, :3]
-                tq += ft6[:, 3:]
-                # torque on the drum about +y from the reaction -fp at the contact point
-                self.torque_drum = float(-(pt[:, 2] * fp[:, 0] - pt[:, 0] * fp[:, 2]).sum())
-                wc_data = (pid, en, cri, vn, vt, cn, ft, mr, fp, vw)
-            else:
-                self.torque_drum = 0.0
+            pid = wc.pid[order]
+            dlw, enw, pt, vw = wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order]
+        else:
+            if len(wst.keys):      # the drum was removed: its contacts end now
+                a = np.nonzero(wst.active)[0]
+                self._emit(wst, a, wst.keys[a] // self.n_elem, -1, wst.keys[a] % self.n_elem, t_prev)
+                wst = self.wstate = _ContactState.empty(np.zeros(0, np.int64))
+            pid = np.zeros(0, int)
+            dlw, enw, pt, vw = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+        nW = len(pid)
+        self.torque_drum = 0.0
+        if nP + nW == 0:
+            self.f, self.tq = f, tq
+            return
+
+        # ---------------- one pass of the contact law over pair and wall contacts together
+        # walls: partner velocity = wall velocity at the contact point, no partner spin or contact radius;
+        # rolling uses the particle's own w and R* = R_i (LIGGGHTS' wall branch)
+        I = np.concatenate([i, pid])
+        dl = np.concatenate([delta[c], dlw])
+        en = np.concatenate([dvec[c] / dist[c][:, None], enw])
+        cri = rad[I] - 0.5 * dl
+        crj = np.concatenate([rad[j] - 0.5 * delta[c], np.zeros(nW)])
+        vj = np.concatenate([v[j], vw])
+        wj = np.concatenate([w[j], np.zeros((nW, 3))])
+        coef = np.concatenate([self.pair_coef[:, c], np.vstack([self.wall_coef[:, self.ti[pid]], rad[pid]])],
+                              axis=1)                       # kn, cn, kt, ct, mu, mu_r, R*
+        kn, cn = coef[0], coef[1]
+        vi, wi = v[I], w[I]
+        vn, vt = relative_velocity(vi, vj, wi, wj, cri, crj, en)
+        newp = ~st.active[c]
+        if newp.any():
+            cn_ = c[newp]
+            st.active[cn_] = True
+            st.t0[cn_] = t
+            st.e_n[cn_] = 0.0
+            st.e_t[cn_] = 0.0
+            st.vimp[cn_] = -vn[:nP][newp]
+            st.dmax[cn_] = 0.0
+            st.shear[cn_] = 0.0
+        st.dmax[c] = np.maximum(st.dmax[c], dl[:nP])
+        if nW:
+            neww = ~wst.active
+            if neww.any():
+                wst.active[neww] = True
+                wst.t0[neww] = t
+                wst.vimp[neww] = -vn[nP:][neww]
+            wst.dmax = np.maximum(wst.dmax, dlw)
+        fn = normal_force(kn, cn, dl, vn)
+        ft, shear, slide = tangential_force(np.concatenate([st.shear[c], wst.shear]), vt, en, dt,
+                                            coef[2], coef[3], coef[4], fn)
+        st.shear[c] = shear[:nP]
+        wst.shear = shear[nP:]
+        self.totals.sliding_contact_steps += int(slide.sum())
+        wrel = wi - wj
+        mr = rolling_torque_cdt(wrel, en, coef[5], kn, dl, coef[6])
+        fi = fn[:, None] * en + ft
+        enxft = cross3(en, ft)
+        vals = np.empty((nP + nW + nP, 6))
+        vals[:nP + nW, :3] = fi
+        vals[:nP + nW, 3:] = -cri[:, None] * enxft + mr
+        vals[nP + nW:, :3] = -fi[:nP]
+        vals[nP + nW:, 3:] = -crj[:nP, None] * enxft[:nP] - mr[:nP]
+        ft6 = _scatter6(np.concatenate([I, j]), vals, n)
+        f += ft6[:, :3]
+        tq += ft6[:, 3:]
+        fw = fi[nP:]
+        if nW:
+            # torque on the drum about +y from the reaction -fw at the contact point
+            self.torque_drum = float(-(pt[:, 2] * fw[:, 0] - pt[:, 0] * fw[:, 2]).sum())
 
         # ---------------- exact work with the central velocities
         vh = v + dt * f * self.inv_m[:, None]
         wh = w + dt * tq * self.inv_I[:, None]
+        vj2 = np.concatenate([vh[j], vw])
+        wj2 = np.concatenate([wh[j], np.zeros((nW, 3))])
+        whi = wh[I]
+        vn2, vt2 = relative_velocity(vh[I], vj2, whi, wj2, cri, crj, en)
+        den = cn * vn * 0.5 * (vn + vn2) * dt
+        det = -np.einsum("ij,ij->i", ft, vt + vt2) * (0.5 * dt)
+        st.e_n[c] += den[:nP]
+        st.e_t[c] += det[:nP]
+        if nW:
+            wst.e_n += den[nP:]
+            wst.e_t += det[nP:]
         tot = self.totals
-        if pc is not None:
-            c, i, j, en, cri, crj, vn, vt, cn, ft, mr = pc
-            vn2, vt2 = relative_velocity(vh[i], vh[j], wh[i], wh[j], cri, crj, en)
-            den = cn * vn * 0.5 * (vn + vn2) * dt
-            det = -np.einsum("ij,ij->i", ft, 0.5 * (vt + vt2)) * dt
-            st.e_n[c] += den
-            st.e_t[c] += det
-            tot.e_normal += float(den.sum())
-            tot.e_tangential += float(det.sum())
-            tot.e_rolling -= float(np.einsum("ij,ij->i", mr, 0.5 * (w[i] - w[j] + wh[i] - wh[j])).sum() * dt)
-        if wc_data is not None:
-            pid, en, cri, vn, vt, cn, ft, mr, fp, vw = wc_data
-            z3 = np.zeros((len(pid), 3))
-            vn2, vt2 = relative_velocity(vh[pid], vw, wh[pid], z3, cri, np.zeros(len(pid)), en)
-            den = cn * vn * 0.5 * (vn + vn2) * dt
-            det = -np.einsum("ij,ij->i", ft, 0.5 * (vt + vt2)) * dt
-            self.wstate.e_n += den
-            self.wstate.e_t += det
-            tot.e_normal += float(den.sum())
-            tot.e_tangential += float(det.sum())
-            tot.e_rolling -= float(np.einsum("ij,ij->i", mr, 0.5 * (w[pid] + wh[pid])).sum() * dt)
-            tot.drum_work += float(np.einsum("ij,ij->i", fp, vw).sum() * dt)
+        tot.e_normal += float(den.sum())
+        tot.e_tangential += float(det.sum())
+        tot.e_rolling -= float(np.einsum("ij,ij->i", mr, wrel + whi - wj2).sum() * (0.5 * dt))
+        if nW:
+            tot.drum_work += float(np.einsum("ij,ij->i", fw, vw).sum() * dt)
         self.f, self.tq = f, tq
 
     # ------------------------------------------------------------------ stepping
