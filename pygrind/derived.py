@@ -147,11 +147,16 @@ class Derived:
         return np.concatenate([[self.ball_mass], self.rock_masses])
 
 
-def contact_table(cfg: MillConfig) -> ContactTable:
-    """Eq. (2.41)-(2.46) per type pair; ball/rock/wall types as in the module docstring."""
+def contact_table(cfg: MillConfig, rock_sizes_m=None, ball_diameter_m: float | None = None) -> ContactTable:
+    """Eq. (2.41)-(2.46) per type pair; ball/rock/wall types as in the module docstring.
+
+    rock_sizes_m (one diameter per rock type, m) and ball_diameter_m override the feed split and
+    the configured ball size (a regenerated population, pygrind.grind); None keeps the config's."""
     b, r, c = cfg.balls, cfg.rock, cfg.contact
-    sizes = feed_sizes_m(r.top_size_mm * 1e-3, r.n_sizes)
-    diam = np.concatenate([[b.diameter_mm * 1e-3], sizes])
+    sizes = feed_sizes_m(r.top_size_mm * 1e-3, r.n_sizes) if rock_sizes_m is None else \
+        np.asarray(rock_sizes_m, float)
+    d_ball = b.diameter_mm * 1e-3 if ball_diameter_m is None else float(ball_diameter_m)
+    diam = np.concatenate([[d_ball], sizes])
     rho = np.concatenate([[b.density_g_cm3 * 1e3], np.full(len(sizes), r.density_g_cm3 * 1e3)])
     mass = sphere_mass(diam, rho)
     E = np.concatenate([[b.youngs_modulus_MPa * 1e6], np.full(len(sizes), r.youngs_modulus_MPa * 1e6), [
@@ -201,7 +206,30 @@ def time_step(table: ContactTable, fraction: float = 1.0 / 30.0) -> float:
     return float(fraction * d)
 
 
-def derive(cfg: MillConfig) -> Derived:
+def check_population(population) -> list[tuple[float, int, bool]]:
+    """Validate an explicit particle population: one (diameter_m, count, is_ball) per atom type.
+
+    The first entry must be the balls (type 1), every other entry a rock type (types 2.., any order
+    the caller chose, usually largest first); diameters > 0, counts >= 1 (drop empty types)."""
+    pop = [(float(d), int(n), bool(b)) for d, n, b in population]
+    if len(pop) < 2:
+        raise ValueError(f"population has {len(pop)} entries; allowed >= 2 (balls first, then rock types)")
+    for k, (d, n, b) in enumerate(pop):
+        if b != (k == 0):
+            raise ValueError(f"population[{k}].is_ball = {b}; allowed: True for entry 0 only (type 1 = balls)")
+        if not (d > 0 and math.isfinite(d)):
+            raise ValueError(f"population[{k}].diameter_m = {d!r}; allowed (0, inf) m")
+        if n < 1:
+            raise ValueError(f"population[{k}].count = {n}; allowed >= 1 (leave empty types out)")
+    return pop
+
+
+def derive(cfg: MillConfig, population=None) -> Derived:
+    """SI quantities of a condition. population (optional): list of (diameter_m, count, is_ball) per
+    atom type (see check_population) overriding the ball count and the feed split, so that each
+    size class of a regenerated charge is its own atom type with exact per-pair constants."""
+    if population is not None:
+        return _derive_population(cfg, check_population(population))
     m, b, r, p = cfg.mill, cfg.balls, cfg.rock, cfg.packing
     D, L, d = m.diameter_mm * 1e-3, m.length_mm * 1e-3, b.diameter_mm * 1e-3
     rho_b, rho_r = b.density_g_cm3 * 1e3, r.density_g_cm3 * 1e3
@@ -218,3 +246,22 @@ def derive(cfg: MillConfig) -> Derived:
                    critical_rpm=crit, rpm=rpm, omega=rpm * 2 * math.pi / 60, period=60.0 / rpm,
                    contacts=table, dt=time_step(table, cfg.sim.dt_fraction),
                    type_ball=1, type_wall=table.n_types, rock_types=np.arange(2, 2 + r.n_sizes))
+
+
+def _derive_population(cfg: MillConfig, pop: list[tuple[float, int, bool]]) -> Derived:
+    """derive() for an explicit population: types 1 (balls), 2.. (rocks) in the order given."""
+    m, b, r = cfg.mill, cfg.balls, cfg.rock
+    D, L = m.diameter_mm * 1e-3, m.length_mm * 1e-3
+    d_ball, n_balls = pop[0][0], pop[0][1]
+    rho_b, rho_r = b.density_g_cm3 * 1e3, r.density_g_cm3 * 1e3
+    sizes = np.array([p[0] for p in pop[1:]], float)
+    counts = np.array([p[1] for p in pop[1:]], int)
+    crit = critical_speed_rpm(D, d_ball)
+    rpm = m.speed_fraction * crit
+    table = contact_table(cfg, rock_sizes_m=sizes, ball_diameter_m=d_ball)
+    return Derived(D=D, L=L, d_ball=d_ball, rho_ball=rho_b, rho_rock=rho_r, n_balls=n_balls,
+                   rock_sizes=sizes, rock_counts=counts,
+                   rock_mass_total=float((counts * sphere_mass(sizes, rho_r)).sum()),
+                   critical_rpm=crit, rpm=rpm, omega=rpm * 2 * math.pi / 60, period=60.0 / rpm,
+                   contacts=table, dt=time_step(table, cfg.sim.dt_fraction),
+                   type_ball=1, type_wall=table.n_types, rock_types=np.arange(2, 2 + len(sizes)))

@@ -52,8 +52,14 @@ def _energy_lines_fn(cfg: MillConfig):
     return contact_dump_lines
 
 
-def prepare_run(cfg: MillConfig, run_dir: str | Path) -> Deck:
-    """Write config.toml, the meshes and both decks into run_dir (created); return the Deck."""
+POPULATION_FILE = "population.json"
+
+
+def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None) -> Deck:
+    """Write config.toml, the meshes and both decks into run_dir (created); return the Deck.
+
+    population (optional): list of (diameter_m, count, is_ball) per atom type overriding the feed
+    split (pygrind.derived.derive); it is written to run_dir/population.json as well."""
     cfg.validate()
     run_dir = Path(run_dir)
     for sub in ("meshes", "post", "figures"):
@@ -64,9 +70,23 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path) -> Deck:
     lm = lifter_mesh(cfg)
     if lm is not None:
         write_stl(lm, run_dir / "meshes" / "lifters.stl")
-    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), has_lifters=lm is not None)
+    derived = None
+    if population is not None:
+        derived = derive(cfg, population=population)
+        (run_dir / POPULATION_FILE).write_text(json.dumps(
+            {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
+                       for k, (dm, n, b) in enumerate(population)]}, indent=1))
+    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters=lm is not None)
     deck.write(run_dir)
     return deck
+
+
+def load_population(run_dir: str | Path):
+    """The explicit population of a run folder (list of (diameter_m, count, is_ball)), or None."""
+    p = Path(run_dir) / POPULATION_FILE
+    if not p.exists():
+        return None
+    return [(t["diameter_m"], t["count"], t["is_ball"]) for t in json.loads(p.read_text())["types"]]
 
 
 def launcher_command(cfg: MillConfig, deck_name: str, log_name: str) -> list[str]:
@@ -167,7 +187,7 @@ def _terminate(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
         proc.wait()
 
 
-def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
+def _start_extractor(run_dir: Path, deck: Deck, module: str = "pygrind.energy.extract") -> subprocess.Popen | None:
     if not deck.energy:
         return None
     for rel in deck.energy.get("fifos", []):
@@ -177,7 +197,7 @@ def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
             p.unlink()
         os.mkfifo(p)
     log = open(run_dir / "extract.log", "w")
-    return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(run_dir)], cwd=run_dir,
+    return subprocess.Popen([sys.executable, "-m", module, str(run_dir)], cwd=run_dir,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
@@ -198,10 +218,13 @@ def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, 
         return proc.returncode
 
 
-def run_condition(cfg: MillConfig, out_dir: str | Path | None = None) -> RunResult:
+def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None) -> RunResult:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
 
     Returns the RunResult; the run folder holds everything even if a stage fails.
+    population (optional): explicit (diameter_m, count, is_ball) per atom type, see prepare_run; the
+    extractor then runs as `python -m pygrind.grind.extract`, which derives the contact law of that
+    population (summary.json's expected counts stay those of the config's feed).
     """
     from .results import collect
 
@@ -209,15 +232,16 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None) -> RunResu
     if (run_dir / "summary.json").exists() and \
             json.loads((run_dir / "summary.json").read_text()).get("status") == "complete":
         raise UserError(f"{run_dir} already holds a finished run; choose another --out")
-    deck = prepare_run(cfg, run_dir)
-    d = derive(cfg)
+    deck = prepare_run(cfg, run_dir, population=population)
+    d = derive(cfg, population=population)
     walls: dict[str, float] = {}
     status = "failed"
     extractor = None
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle")
-        extractor = _start_extractor(run_dir, deck)
+        extractor = _start_extractor(run_dir, deck) if population is None else \
+            _start_extractor(run_dir, deck, module="pygrind.grind.extract")
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate")
         status = "complete"

@@ -1,0 +1,423 @@
+"""Cycle manager of the in-DEM grinding simulation (Lee 2022, §3.3, §3.4.1, Fig. 3.5).
+
+GRIND_DIR layout::
+
+    state.json                 atomic (tmp + rename) after every completed cycle: settings, config,
+                               population, ledgers, top-size curve, per-cycle records
+    cycle_NNN/population.json  the cycle's input population (balls + rocks with their E_0, E_b)
+    cycle_NNN/seg_K/           one LIGGGHTS run (settle + rotate, energy.h5) of that population
+    cycle_NNN/cycle.json       the cycle's outcome (written after the regeneration)
+    summary.json, figures/     refreshed after every cycle
+
+One cycle: fresh settle + rotate run of the current population with energy extraction; the
+stabilised collisions are replayed with the seeded per-collision rule (:mod:`pygrind.grind.decide`)
+and the cycle ends when the unbroken top-size mass reaches ``cycle_fraction`` of its value at the
+cycle's start (or the final level ``until`` of the initial top mass, whichever is higher).  If the
+segment's recording window ends first, another segment of the same population runs (fresh settle +
+stabilisation, the broken rocks still in it as whole particles, exactly as in one long run of the
+thesis) and the grinding time continues; up to ``max_segments`` per cycle, then the cycle ends with
+what broke.  Then broken rocks are replaced by their progeny (:mod:`pygrind.grind.population`).
+
+Grinding time counts only recorded (post-stabilisation) time.  The recording window of the first
+segment is ``sim.record_time_s``; later ones are planned from the rate seen so far
+(``record_margin`` x the expected time to the target, clipped to [min_record_s, max_record_s]).
+
+Resume: a killed grind restarts from state.json (its last completed cycle); inside the cycle,
+segments whose run folder holds a complete energy.h5 are reused (their breakage is recomputed,
+bit-identically, from the seeded rule), an incomplete one is moved aside and rerun.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..breakage.histories import Histories
+from ..breakage.params import BreakageParameterError, Material
+from ..breakage.progeny import X_MIN_MM
+from ..breakage.rate import S_eq320, first_order_fit, survival_collision, survival_no_weakening, time_grid_s
+from ..config import MillConfig, dump_toml, from_dict
+from ..energy.store import EnergyData, load_energy
+from ..errors import EngineError, UserError
+from .decide import SegmentEvents, decide_segment
+from .population import Population, feed_population, regenerate
+
+STATE_FILE = "state.json"
+FORMAT = "pygrind-grind-1"
+SECONDS_PER_MIN = 60.0
+
+
+def _require(name, value, ok, allowed):
+    if not ok:
+        raise BreakageParameterError(f"{name} = {value!r} is out of range; allowed {allowed}")
+
+
+@dataclass
+class GrindSettings:
+    """Control of a grind (interface units: mm, s)."""
+    until: float = 0.1               # stop when the top size holds this fraction of its initial mass
+    cycle_fraction: float = 0.7      # end a cycle when the top mass falls to this fraction of its start
+    seed: int = 1                    # breakage random numbers (per cycle and segment)
+    x_min_mm: float = X_MIN_MM       # progeny finer than this leave the DEM (1.72 mm, §3.3.2)
+    progeny_family: str = "rosin_rammler"
+    max_segments: int = 4            # DEM segments per cycle before the cycle is ended anyway
+    max_cycles: int = 60
+    record_margin: float = 1.5
+    min_record_s: float = 0.2
+    max_record_s: float = 60.0
+    material: Material = field(default_factory=Material)
+
+    def __post_init__(self):
+        if isinstance(self.material, dict):
+            self.material = Material(**self.material)
+        _require("until", self.until, 0 < self.until < 1, "(0, 1)")
+        _require("cycle_fraction", self.cycle_fraction, 0 < self.cycle_fraction < 1, "(0, 1)")
+        _require("seed", self.seed, isinstance(self.seed, int) and 0 <= self.seed < 2**63, "[0, 2^63)")
+        _require("x_min_mm", self.x_min_mm, self.x_min_mm > 0 and math.isfinite(self.x_min_mm), "(0, inf) mm")
+        _require("progeny_family", self.progeny_family, self.progeny_family in ("rosin_rammler", "beta"),
+                 "'rosin_rammler' or 'beta'")
+        _require("max_segments", self.max_segments, self.max_segments >= 1, "[1, inf)")
+        _require("max_cycles", self.max_cycles, self.max_cycles >= 1, "[1, inf)")
+        _require("record_margin", self.record_margin, self.record_margin >= 1, "[1, inf)")
+        _require("min_record_s", self.min_record_s, self.min_record_s > 0, "(0, inf) s")
+        _require("max_record_s", self.max_record_s, self.max_record_s >= self.min_record_s,
+                 f"[min_record_s = {self.min_record_s}, inf) s")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["material"] = self.material.to_dict()
+        return d
+
+
+# ------------------------------------------------------------------------------------------ engine
+Engine = Callable[[MillConfig, list, Path], Path]
+
+
+def liggghts_segment(cfg: MillConfig, population: list, run_dir: Path) -> Path:
+    """One settle + rotate LIGGGHTS run of an explicit population with energy extraction; returns
+    run_dir (holding a complete energy.h5)."""
+    from ..engine.runner import run_condition
+    run_condition(cfg, run_dir, population=population)
+    load_energy(run_dir, require_complete=True)
+    return run_dir
+
+
+def _segment_complete(run_dir: Path) -> bool:
+    try:
+        return bool(load_energy(run_dir).attrs.get("complete", False))
+    except Exception:   # noqa: BLE001 - missing, half-written or unreadable: rerun
+        return False
+
+
+def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
+    """Map the run's particles to the population's rocks (type 2 + species j <-> rocks of species j
+    in population order, ids ascending) and keep the stabilised events inside the window."""
+    d_sp, n_sp, inv = pop.species()
+    parts = data.particles
+    ptype = parts["type"].to_numpy(int)
+    pid = parts["id"].to_numpy(np.int64)
+    ids = np.empty(pop.n_rocks, np.int64)
+    for j in range(len(d_sp)):
+        t = j + 2
+        got = np.sort(pid[ptype == t])
+        if len(got) != n_sp[j]:
+            raise EngineError(f"{data.path}: LIGGGHTS holds {len(got)} particles of type {t} "
+                              f"({d_sp[j] * 1e3:.4g} mm), the population {n_sp[j]}; insertion failed "
+                              f"(too little free space in the drum?)")
+        dd = parts["diameter_m"].to_numpy(float)[ptype == t]
+        if len(dd) and np.max(np.abs(dd / d_sp[j] - 1)) > 1e-6:
+            raise EngineError(f"{data.path}: type {t} has diameter {dd[0]} m, the population {d_sp[j]} m")
+        ids[np.flatnonzero(inv == j)] = got
+    order = np.argsort(ids)
+    t0, t1 = float(data.attrs["t_record_start_s"]), float(data.attrs["t_record_end_s"])
+    if not t1 > t0:
+        raise EngineError(f"{data.path}: recording window [{t0}, {t1}] s is empty")
+    ev = data.recorded()
+    t = ev["t_start_s"].to_numpy(float)
+    e = ev["energy_J_per_kg"].to_numpy(float)
+    p = ev["particle_id"].to_numpy(np.int64)
+    pos = np.clip(np.searchsorted(ids[order], p), 0, len(ids) - 1)
+    ok = (ids[order][pos] == p) & (t >= t0) & (t < t1) & np.isfinite(e) & (e > 0)
+    return SegmentEvents(order[pos[ok]], t[ok] - t0, e[ok], t1 - t0)
+
+
+# ------------------------------------------------------------------------------------------ S
+def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: float | None = None) -> dict:
+    """S of the top size from the first segment's basic energy data (§3.4.3-3.4.4), in 1/min:
+
+    * S_eq320: Eq. (3.20), -ln E_S(1 min) with each rock's window load extrapolated;
+    * S_slope: first-order slope of E_S(t) down to 10 % (cyclically repeated window), the number the
+      grind's slope is compared with (with weakening: the per-collision walk, S_slope_weak);
+    * S_window: -ln E_S(t_w) / t_w at the first cycle's own duration t_w (no extrapolation).
+
+    All use the expected survival exp(-sum (E_k - E_0)^+ / E_b) of each rock's recorded history,
+    i.e. the expectation of the seeded per-collision rule on that history."""
+    top = np.flatnonzero(pop.size_class == 0)
+    new = -np.ones(pop.n_rocks, int)
+    new[top] = np.arange(len(top))
+    keep = new[ev.rock] >= 0
+    r, tau, E = new[ev.rock[keep]], ev.tau_s[keep], ev.E[keep]
+    o = np.lexsort((tau, r))
+    h = Histories(np.arange(len(top)), pop.diameter_m[top] * 1e3, pop.mass_kg[top], np.zeros(len(top), int),
+                  pop.top_mm, ev.T_s, r[o], tau[o], E[o], "grind cycle 1")
+    nomat = mat.replace(gamma_D=None)
+    t = time_grid_s(h, nomat, w_end=0.05)
+    out = {"S_eq320_per_min": S_eq320(h, nomat), "S_slope_per_min": first_order_fit(t, survival_no_weakening(h, nomat, t)),
+           "n_top_rocks": int(len(top)), "n_top_events": int(len(E)), "T_rec_s": ev.T_s}
+    out["S_compare_per_min"] = out["S_slope_per_min"]
+    if t_window_s and t_window_s > 0:
+        es = float(survival_no_weakening(h, nomat, [t_window_s])[0]) if not mat.weakening else \
+            float(survival_collision(h, mat, [0.0, t_window_s])[-1])
+        out["S_window_per_min"] = -math.log(es) / t_window_s * SECONDS_PER_MIN if es > 0 else None
+        out["t_window_s"] = t_window_s
+    if mat.weakening:
+        out["S_slope_weak_per_min"] = first_order_fit(t, survival_collision(h, mat, t))
+        out["S_compare_per_min"] = out["S_slope_weak_per_min"]
+    return out
+
+
+# ------------------------------------------------------------------------------------------ state
+def _atomic_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def _segment_seed(base: int, cycle: int, seg: int) -> int:
+    return int((base * 7919 + cycle * 104729 + seg * 1299709) % (2**31 - 2)) + 1
+
+
+def _plan_record(state: dict, cfg: MillConfig, s: GrindSettings, top_now: float, target: float) -> float:
+    """Recording window of the next segment (s), from the rate seen so far (module docstring)."""
+    t = state["t_grind_s"]
+    top0 = state["top0_kg"]
+    if t <= 0 or top_now >= top0:
+        return float(np.clip(cfg.sim.record_time_s if t <= 0 else 2 * state.get("last_record_s", 1.0),
+                             s.min_record_s, s.max_record_s))
+    rate = math.log(top0 / top_now) / t
+    need = math.log(top_now / target) / rate
+    return float(np.clip(s.record_margin * need, s.min_record_s, s.max_record_s))
+
+
+def _new_state(cfg: MillConfig, s: GrindSettings) -> dict:
+    pop = feed_population(cfg, s.material, s.x_min_mm)
+    return {"format": FORMAT, "settings": s.to_dict(), "config_toml": dump_toml(cfg, comments=False),
+            "status": "running", "cycles_done": 0, "t_grind_s": 0.0, "top0_kg": pop.top_mass_kg(),
+            "n_eff_top": _n_eff(pop.mass_kg[pop.size_class == 0]),
+            "population": pop.to_dict(), "curve": {"t_s": [0.0], "top_kg": [pop.top_mass_kg()]},
+            "cycles": [], "basic": None, "psd": [{"cycle": 0, "t_s": 0.0, **pop.psd()}]}
+
+
+def _n_eff(m: np.ndarray) -> float:
+    """Effective number of rocks of a mass-weighted fraction: (sum m)^2 / sum m^2."""
+    return float(m.sum() ** 2 / (m ** 2).sum()) if len(m) else 0.0
+
+
+def load_state(grind_dir: Path) -> dict | None:
+    p = Path(grind_dir) / STATE_FILE
+    if not p.exists():
+        return None
+    st = json.loads(p.read_text())
+    if st.get("format") != FORMAT:
+        raise UserError(f"{p}: not a pygrind grind state (format {st.get('format')!r})")
+    return st
+
+
+def _check_same(state: dict, cfg: MillConfig, s: GrindSettings, grind_dir: Path) -> None:
+    if state["settings"] != json.loads(json.dumps(s.to_dict())):
+        diff = [k for k in s.to_dict() if state["settings"].get(k) != json.loads(json.dumps(s.to_dict()))[k]]
+        raise UserError(f"{grind_dir} holds a grind with other settings ({', '.join(diff)}); resume it with "
+                        f"the same options or choose another --out")
+    if state["config_toml"] != dump_toml(cfg, comments=False):
+        raise UserError(f"{grind_dir} holds a grind of another condition (config differs); resume it with "
+                        f"the same CONFIG/--set or choose another --out")
+
+
+# ------------------------------------------------------------------------------------------ driver
+def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | None = None,
+              engine: Engine = liggghts_segment, log: Callable[[str], None] | None = None,
+              stop_after_cycles: int | None = None, figures: bool = True) -> dict:
+    """Run (or resume) the cycles until the top size holds `until` of its initial mass; returns the
+    final state dict. stop_after_cycles ends early (for staged runs); resuming continues.
+    summary.json is refreshed after every cycle, the figures when the call ends."""
+    s = settings or GrindSettings()
+    if cfg.energy.mode == "off":
+        raise UserError("energy.mode = 'off': grinding needs the collision energies; allowed 'default', 'reference'")
+    grind_dir = Path(grind_dir)
+    grind_dir.mkdir(parents=True, exist_ok=True)
+    log = log or (lambda m: None)
+    state = load_state(grind_dir)
+    if state is None:
+        state = _new_state(cfg, s)
+        _atomic_json(grind_dir / STATE_FILE, state)
+    else:
+        _check_same(state, cfg, s, grind_dir)
+        log(f"resuming {grind_dir} after cycle {state['cycles_done']}")
+    mat = s.material
+    done_now = 0
+    while state["status"] != "complete":
+        if stop_after_cycles is not None and done_now >= stop_after_cycles:
+            break
+        state = _run_cycle(state, cfg, s, mat, grind_dir, engine, log)
+        done_now += 1
+        _atomic_json(grind_dir / STATE_FILE, state)
+        write_summary(grind_dir, state, figures=False)
+    write_summary(grind_dir, state, figures=figures)
+    return state
+
+
+def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, grind_dir: Path,
+               engine: Engine, log) -> dict:
+    c = state["cycles_done"] + 1
+    cdir = grind_dir / f"cycle_{c:03d}"
+    cdir.mkdir(exist_ok=True)
+    pop = Population.from_dict(state["population"])
+    _atomic_json(cdir / "population.json", {"deck_population": pop.deck_population(), **pop.to_dict()})
+    top0 = state["top0_kg"]
+    top_start = pop.top_mass_kg()
+    target = max(s.cycle_fraction * top_start, s.until * top0)
+    mass = pop.mass_kg
+    is_top = pop.size_class == 0
+    alive = np.ones(pop.n_rocks, bool)
+    E0, Eb = pop.E0.copy(), pop.Eb.copy()
+    t10 = np.full(pop.n_rocks, np.nan)
+    t_cycle = 0.0
+    curve_t, curve_m = [], []
+    segs = []
+    t_wall = time.perf_counter()
+    outcome = None
+    basic = state["basic"]
+    for k in range(1, s.max_segments + 1):
+        top_now = float(mass[alive & is_top].sum())
+        rec = _plan_record({**state, "t_grind_s": state["t_grind_s"] + t_cycle}, cfg, s, top_now, target)
+        seed = _segment_seed(cfg.sim.seed + s.seed, c, k)
+        scfg = cfg.replace(sim={"record_time_s": rec, "seed": seed}, run={"progress": cfg.run.progress})
+        sdir = cdir / f"seg_{k}"
+        if not _segment_complete(sdir):
+            if sdir.exists():
+                aside = cdir / f"seg_{k}.incomplete-{time.strftime('%Y%m%d-%H%M%S')}"
+                shutil.move(str(sdir), str(aside))
+                log(f"cycle {c} segment {k}: incomplete run moved to {aside.name}, rerunning")
+            log(f"cycle {c} segment {k}: {pop.n_rocks} rocks, record {rec:.3g} s")
+            engine(scfg, pop.deck_population(), sdir)
+        data = load_energy(sdir, require_complete=True)
+        ev = segment_events(data, pop)
+        u = np.random.default_rng([s.seed, c, k]).random(ev.n)
+        outcome = decide_segment(alive, E0, Eb, mass, is_top, ev, u, mat, target)
+        if c == 1 and k == 1:
+            basic = basic_rate(pop, ev, mat, outcome.t_end_s)
+        w = outcome.walk
+        newly = np.isfinite(w.t_break_s)
+        t10[newly] = w.t10[newly]
+        alive &= ~newly
+        E0, Eb = w.E0, w.Eb
+        curve_t += (state["t_grind_s"] + t_cycle + outcome.top_t_s).tolist()
+        curve_m += outcome.top_mass_kg.tolist()
+        segs.append({"dir": sdir.name, "record_time_s": rec, "T_s": ev.T_s, "seed_liggghts": seed,
+                     "n_events": ev.n, "n_effective": w.n_effective, "broken": int(newly.sum()),
+                     "reached": outcome.reached, "t_used_s": outcome.t_end_s,
+                     "dem_mass_rel_diff": _dem_mass_check(data, pop)})
+        t_cycle += outcome.t_end_s
+        state = {**state, "last_record_s": rec}
+        if outcome.reached:
+            break
+    broken = ~alive
+    pop_state = Population.from_dict(pop.to_dict())
+    pop_state.E0, pop_state.Eb = E0, Eb
+    new_pop, regen = regenerate(pop_state, broken, t10, mat, s.progeny_family)
+    t_end = state["t_grind_s"] + t_cycle
+    top_end = new_pop.top_mass_kg()
+    rec_c = {"cycle": c, "t_start_s": state["t_grind_s"], "t_end_s": t_end, "top_start_kg": top_start,
+             "top_end_kg": top_end, "target_kg": target, "w_top": top_end / top0,
+             "reached": bool(outcome.reached), "segments": segs, "n_rocks_before": pop.n_rocks,
+             "n_rocks_after": new_pop.n_rocks, "regeneration": regen.to_dict(),
+             "broken_by_class": np.bincount(pop.size_class[broken], minlength=pop.n_classes).tolist(),
+             "mean_t10": float(np.nanmean(t10[broken])) if broken.any() else None,
+             "S_cycle_per_min": (math.log(top_start / top_end) / t_cycle * SECONDS_PER_MIN
+                                 if t_cycle > 0 and top_end > 0 else None),
+             "n_top_broken": int((broken & is_top).sum()), "wall_s": time.perf_counter() - t_wall}
+    _atomic_json(cdir / "cycle.json", rec_c)
+    log(f"cycle {c}: t = {t_end:.3f} s, top {top_end / top0:.3f} of initial, {regen.n_broken} broken, "
+        f"{new_pop.n_rocks} rocks, fines {new_pop.fines_kg / new_pop.charge_kg:.3f}, mass error {regen.mass_error:.1e}")
+    done = top_end <= s.until * top0 * (1 + 1e-12) or c >= s.max_cycles
+    return {**state, "cycles_done": c, "t_grind_s": t_end, "population": new_pop.to_dict(),
+            "curve": {"t_s": state["curve"]["t_s"] + curve_t, "top_kg": state["curve"]["top_kg"] + curve_m},
+            "cycles": state["cycles"] + [rec_c], "basic": basic,
+            "psd": state["psd"] + [{"cycle": c, "t_s": t_end, **new_pop.psd()}],
+            "status": "complete" if done else "running"}
+
+
+def _dem_mass_check(data: EnergyData, pop: Population) -> float:
+    """Relative difference of the rock mass LIGGGHTS holds (from its dump) and the ledger's."""
+    p = data.particles
+    m = float(p["mass_kg"].to_numpy(float)[p["kind"].to_numpy() == 0].sum())
+    led = float(pop.mass_kg.sum())
+    return (m - led) / led if led > 0 else 0.0
+
+
+# ------------------------------------------------------------------------------------------ report
+def first_order_analysis(state: dict) -> dict:
+    """Slope of ln(w_top) vs grinding time (through the origin, points up to w = 0.1, Eq. 2.2) and its
+    comparison with S from the first cycle's basic energy data; straightness as the largest deviation
+    of the cycle-end points from the line in units of the binomial scatter sqrt((1-w)/(N_eff w))."""
+    t = np.asarray(state["curve"]["t_s"], float)
+    m = np.asarray(state["curve"]["top_kg"], float)
+    top0 = state["top0_kg"]
+    w = m / top0
+    out: dict = {"n_points": int(len(t))}
+    if len(t) < 2 or not np.any(t > 0):
+        return out
+    S = first_order_fit(t, w, w_floor=0.1)
+    out["S_grind_per_min"] = S
+    cyc = state["cycles"]
+    n_eff = float(state["n_eff_top"])
+    out["n_eff_top"] = n_eff
+    tw = np.array([c["t_end_s"] for c in cyc]) / SECONDS_PER_MIN
+    ww = np.array([c["w_top"] for c in cyc])
+    ok = ww > 0
+    if n_eff and ok.any():
+        sig = np.sqrt((1 - ww[ok]) / (n_eff * ww[ok]))
+        z = (np.log(ww[ok]) + S * tw[ok]) / np.where(sig > 0, sig, np.inf)
+        out["max_abs_z_cycle_ends"] = float(np.max(np.abs(z)))
+    b = state.get("basic") or {}
+    if b.get("S_compare_per_min"):
+        out["S_basic_per_min"] = b["S_compare_per_min"]
+        out["S_ratio_grind_over_basic"] = S / b["S_compare_per_min"]
+    out["top_mass_initial_kg"] = top0
+    return out
+
+
+def write_summary(grind_dir: Path, state: dict, figures: bool = True) -> dict:
+    """summary.json (+ figures) of a grind folder from its state."""
+    pop = Population.from_dict(state["population"])
+    fo = first_order_analysis(state)
+    summary = {"status": state["status"], "cycles_done": state["cycles_done"], "t_grind_s": state["t_grind_s"],
+               "w_top": pop.top_mass_kg() / state["top0_kg"], "settings": state["settings"],
+               "first_order": fo, "basic_energy_data": state["basic"],
+               "mass_balance": {"charge_kg": pop.charge_kg, "dem_rock_kg": float(pop.mass_kg.sum()),
+                                "pending_kg": float(pop.pending_kg.sum()), "fines_kg": pop.fines_kg,
+                                "max_abs_rel_error": max([abs(c["regeneration"]["mass_error"])
+                                                          for c in state["cycles"]] or [0.0])},
+               "cycles": [{k: v for k, v in c.items()} for c in state["cycles"]],
+               "psd_after_cycle": state["psd"]}
+    if figures:
+        try:
+            from .plots import make_figures
+            summary["figures"] = make_figures(grind_dir, state, fo)
+        except Exception as e:  # noqa: BLE001 - a figure must never lose the summary
+            summary["figures_error"] = repr(e)
+    _atomic_json(Path(grind_dir) / "summary.json", summary)
+    return summary
+
+
+def config_of_state(state: dict) -> MillConfig:
+    import tomllib
+    return from_dict(tomllib.loads(state["config_toml"]))

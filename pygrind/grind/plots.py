@@ -1,0 +1,97 @@
+"""Figures of a grind folder: first-order plot of the top size (Figs. 3.8/3.9), size distribution in
+the mill after each cycle, and charge snapshots coloured by particle radius (Fig. 3.6 style)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(grind_dir) / "figures"
+    out_dir.mkdir(exist_ok=True)
+    files = []
+    t = np.asarray(state["curve"]["t_s"], float) / 60.0
+    w = np.asarray(state["curve"]["top_kg"], float) / state["top0_kg"]
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.step(t, w, where="post", lw=1.0, label="top size, per break")
+    ce_t = [0.0] + [c["t_end_s"] / 60 for c in state["cycles"]]
+    ce_w = [1.0] + [c["w_top"] for c in state["cycles"]]
+    ax.plot(ce_t, ce_w, "o", ms=4, label="end of cycle (regeneration)")
+    tt = np.linspace(0, max(t.max(), 1e-9) * 1.05, 50)
+    if "S_grind_per_min" in fo:
+        ax.plot(tt, np.exp(-fo["S_grind_per_min"] * tt), "k--", lw=0.8,
+                label=f"fit: S = {fo['S_grind_per_min']:.3g} /min")
+    if "S_basic_per_min" in fo:
+        ax.plot(tt, np.exp(-fo["S_basic_per_min"] * tt), "r:", lw=1.0,
+                label=f"basic energy data (cycle 1): S = {fo['S_basic_per_min']:.3g} /min")
+    ax.set_yscale("log")
+    ax.set_xlabel("grinding time (min)")
+    ax.set_ylabel("w1(t) / w1(0)")
+    ax.set_title("First-order plot of the top size (Eq. 2.2)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = out_dir / "first_order.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    files.append(str(p.relative_to(grind_dir)))
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for rec in state["psd"]:
+        s = np.asarray(rec["sieves_mm"])
+        ax.semilogx(s, rec["passing_fraction"], "o-", ms=3,
+                    label=f"after cycle {rec['cycle']} (t = {rec['t_s']:.2f} s)")
+    ax.set_xlabel("sieve size (mm)")
+    ax.set_ylabel("cumulative mass fraction passing (of the charge)")
+    ax.set_title("Size distribution in the mill (fines below x_min included)")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    p = out_dir / "size_distribution.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    files.append(str(p.relative_to(grind_dir)))
+
+    snaps = _last_frames(Path(grind_dir), state)
+    if snaps:
+        n = len(snaps)
+        cols = min(4, n)
+        rows = (n + cols - 1) // cols
+        fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3 * rows), squeeze=False)
+        rmax = max(float(df["radius"].max()) for _, _, df in snaps)
+        for ax, (c, wtop, df) in zip(axes.flat, snaps):
+            o = np.argsort(df["y"].to_numpy())
+            sc = ax.scatter(df["x"].to_numpy()[o], df["z"].to_numpy()[o], c=df["radius"].to_numpy()[o] * 1e3,
+                            s=(df["radius"].to_numpy()[o] / rmax) ** 2 * 40, cmap="jet", vmin=0, vmax=rmax * 1e3)
+            ax.set_aspect("equal")
+            ax.set_title(f"cycle {c}: top {wtop:.0%}, {len(df)} particles", fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        for ax in list(axes.flat)[n:]:
+            ax.axis("off")
+        fig.colorbar(sc, ax=axes, shrink=0.6, label="radius (mm)")
+        p = out_dir / "snapshots.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(str(p.relative_to(grind_dir)))
+    return files
+
+
+def _last_frames(grind_dir: Path, state: dict):
+    from ..engine.results import read_snapshots
+    out = []
+    w_start = 1.0
+    for rec in state["cycles"]:
+        seg = rec["segments"][-1]["dir"]
+        f = grind_dir / f"cycle_{rec['cycle']:03d}" / seg / "post" / "particles.dump"
+        if f.exists():
+            last = None
+            for _, df in read_snapshots(f):
+                last = df
+            if last is not None:
+                out.append((rec["cycle"], w_start, last))
+        w_start = rec["w_top"]
+    return out
