@@ -61,6 +61,12 @@ def test_energy_balance_in_turning_drum():
     e1 = eng.half_step_kinetic_energy() + eng.potential_energy() + stored
     sinks = tot.e_normal + tot.e_tangential + tot.e_rolling
     assert e1 - e0 == pytest.approx(tot.drum_work - sinks, abs=0.02 * (sinks + abs(tot.drum_work)))
+    # every joule of dashpot and tangential work belongs to exactly one contact episode
+    eng.flush_active()
+    ep = eng.pop_episodes()
+    assert ep["e_n"].sum() == pytest.approx(tot.e_normal, rel=1e-9)
+    assert ep["e_t"].sum() == pytest.approx(tot.e_tangential, rel=1e-9)
+    assert np.all(ep["t_end"] >= ep["t_start"]) and ep["open_at_end"].any()
 
 
 @pytest.fixture(scope="module")
