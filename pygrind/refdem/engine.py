@@ -28,8 +28,9 @@ closes.
 
 Neighbours: a Verlet list from scipy.spatial.cKDTree with a skin, rebuilt when a particle has moved more
 than skin/2; contact state (shear history and episode accumulators) is keyed by the pair and carried
-across rebuilds.  Wall contacts are found every step against the analytic drum (:mod:`.walls`) and keyed
-by (particle, surface).
+across rebuilds.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among the
+particles within a skin of a drum surface at the last rebuild, and keyed by (particle, surface).  Pair and
+wall contacts go through the contact law in one vectorised pass.
 """
 from __future__ import annotations
 
