@@ -239,3 +239,25 @@ def test_settings_and_cli(tmp_path, capsys):
     with pytest.raises(UserError, match="--report"):
         a.report = True
         a.func(a)
+
+
+def test_segment_energy_accepts_last_frame_within_one_dump_interval(tmp_path):
+    from pygrind.energy.store import EnergyWriter
+    from pygrind.errors import EngineError
+    from pygrind.grind.cycle import load_segment_energy
+    parts = {"id": [1], "type": [2], "kind": [0], "size_class": [0], "diameter_m": [0.009], "mass_kg": [1e-3]}
+    dt, every = 1e-5, 10
+    for name, short_steps, status, ok in (("a", 9, "complete", True), ("b", 12, "complete", False),
+                                          ("c", 3, "interrupted", False)):
+        d = tmp_path / name
+        d.mkdir()
+        w = EnergyWriter(d / "energy.h5", parts, {"t_record_start_s": 0.5, "truncated_frames": 0})
+        w.close(complete=False, t_record_end_s=1.0 - short_steps * dt)
+        (d / "deck_columns.json").write_text(json.dumps({"energy": {"every": every, "dt_s": dt,
+                                                                    "t_record_end_s": 1.0}}))
+        (d / "summary.json").write_text(json.dumps({"status": status}))
+        if ok:
+            assert load_segment_energy(d).attrs["t_record_end_s"] == pytest.approx(1.0 - 9 * dt)
+        else:
+            with pytest.raises(EngineError, match="interrupted"):
+                load_segment_energy(d)

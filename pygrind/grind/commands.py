@@ -80,3 +80,23 @@ def register(subparsers) -> None:
     p.add_argument("--no-progress", action="store_true", help="no LIGGGHTS progress bars")
     _add_material_args(p)
     p.set_defaults(func=cmd_grind)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m pygrind.grind.commands grind ...`: the grind command on its own (same error
+    handling as `pygrind`), usable before the module is listed in pygrind.cli.COMMAND_MODULES."""
+    import argparse
+
+    from .. import cli
+    ap = argparse.ArgumentParser(prog="pygrind")
+    register(ap.add_subparsers(dest="command", metavar="COMMAND"))
+    saved = cli.build_parser
+    cli.build_parser = lambda: ap
+    try:
+        return cli.main(argv)
+    finally:
+        cli.build_parser = saved
+
+
+if __name__ == "__main__":
+    sys.exit(main())

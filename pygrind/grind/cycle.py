@@ -106,13 +106,37 @@ def liggghts_segment(cfg: MillConfig, population: list, run_dir: Path) -> Path:
     run_dir (holding a complete energy.h5)."""
     from ..engine.runner import run_condition
     run_condition(cfg, run_dir, population=population)
-    load_energy(run_dir, require_complete=True)
+    load_segment_energy(run_dir)
     return run_dir
+
+
+def load_segment_energy(run_dir: Path) -> EnergyData:
+    """energy.h5 of a finished segment. Besides complete = True, a file is accepted whose run
+    finished (summary.json status complete), with no truncated frame, and whose last contact frame
+    is within one dump interval of the run's end: the rotate stage's step count need not be a
+    multiple of the dump interval, so the last frame can fall short of the end by < `every` steps."""
+    run_dir = Path(run_dir)
+    e = load_energy(run_dir)
+    if e.attrs.get("complete", False):
+        return e
+    try:
+        spec = json.loads((run_dir / "deck_columns.json").read_text())["energy"]
+        status = json.loads((run_dir / "summary.json").read_text()).get("status")
+        short = float(spec["t_record_end_s"]) - float(e.attrs["t_record_end_s"])
+        ok = (status == "complete" and int(e.attrs.get("truncated_frames", 1)) == 0 and
+              short <= (int(spec["every"]) + 0.5) * float(spec["dt_s"]))
+    except (OSError, KeyError, ValueError) as err:
+        raise EngineError(f"{run_dir}: energy.h5 is incomplete and the run folder cannot show why ({err})") from None
+    if not ok:
+        raise EngineError(f"{run_dir}: energy.h5 is from an interrupted run or extraction (complete = False, "
+                          f"run status {status!r}, recording ends {short:.3g} s early); see extract.log")
+    return e
 
 
 def _segment_complete(run_dir: Path) -> bool:
     try:
-        return bool(load_energy(run_dir).attrs.get("complete", False))
+        load_segment_energy(run_dir)
+        return True
     except Exception:   # noqa: BLE001 - missing, half-written or unreadable: rerun
         return False
 
@@ -159,7 +183,15 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
     * S_window: -ln E_S(t_w) / t_w at the first cycle's own duration t_w (no extrapolation).
 
     All use the expected survival exp(-sum (E_k - E_0)^+ / E_b) of each rock's recorded history,
-    i.e. the expectation of the seeded per-collision rule on that history."""
+    i.e. the expectation of the seeded per-collision rule on that history.
+
+    S_compare (the number the grind's slope is checked against) is S_window when the first cycle's
+    duration is known, else S_slope.  Reason: every cycle is a fresh DEM run, so a rock's collision
+    history is redrawn each cycle, while S_slope and Eq. (3.20) extrapolate each rock's one
+    recorded window; when a window holds few effective collisions per rock (short windows,
+    accelerated breakage) that extrapolation keeps the rocks that happened to get none as a
+    never-breaking plateau and underestimates the rate of the regenerated process.  With long
+    windows and small P_B per collision the three agree."""
     top = np.flatnonzero(pop.size_class == 0)
     new = -np.ones(pop.n_rocks, int)
     new[top] = np.arange(len(top))
@@ -181,6 +213,8 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
     if mat.weakening:
         out["S_slope_weak_per_min"] = first_order_fit(t, survival_collision(h, mat, t))
         out["S_compare_per_min"] = out["S_slope_weak_per_min"]
+    if out.get("S_window_per_min"):
+        out["S_compare_per_min"] = out["S_window_per_min"]
     return out
 
 
@@ -308,7 +342,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
                 log(f"cycle {c} segment {k}: incomplete run moved to {aside.name}, rerunning")
             log(f"cycle {c} segment {k}: {pop.n_rocks} rocks, record {rec:.3g} s")
             engine(scfg, pop.deck_population(), sdir)
-        data = load_energy(sdir, require_complete=True)
+        data = load_segment_energy(sdir)
         ev = segment_events(data, pop)
         u = np.random.default_rng([s.seed, c, k]).random(ev.n)
         outcome = decide_segment(alive, E0, Eb, mass, is_top, ev, u, mat, target)
@@ -356,7 +390,8 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
 
 
 def _dem_mass_check(data: EnergyData, pop: Population) -> float:
-    """Relative difference of the rock mass LIGGGHTS holds (from its dump) and the ledger's."""
+    """Relative difference of the rock mass LIGGGHTS holds (from its dump, 6 significant digits per
+    particle) and the ledger's."""
     p = data.particles
     m = float(p["mass_kg"].to_numpy(float)[p["kind"].to_numpy() == 0].sum())
     led = float(pop.mass_kg.sum())
