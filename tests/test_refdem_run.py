@@ -244,3 +244,11 @@ def test_particle_outside_drum_is_an_engine_error():
     p.x[3] = [0.0, 0.015, -0.05]
     with pytest.raises(EngineError, match="id 4"):
         check_inside(p, g, 0.1)
+
+
+def test_run_metrics_bundle(run_dir):
+    m = metrics.run_metrics(run_dir)
+    assert metrics.run_config(run_dir) == TINY
+    assert m["power_W"] == pytest.approx(metrics.mean_power_W(run_dir))
+    assert m["rate_per_rock_per_s"] == pytest.approx(metrics.collision_stats(run_dir)["rate_per_rock_per_s"])
+    assert set(m) >= {"ball_speed_m_s", "rock_speed_m_s", "shoulder_deg", "toe_deg", "n_above_3_J_per_kg"}

@@ -159,3 +159,36 @@ def collision_stats(run_dir: str | Path, thresholds=THRESHOLDS_J_PER_KG) -> dict
     for th in thresholds:
         out[f"n_above_{th:g}_J_per_kg"] = float((e > th).sum())
     return out
+
+
+def run_config(run_dir: str | Path):
+    """The MillConfig of a run folder: energy.h5's config_toml attr, else config.toml in the folder."""
+    import tomllib
+
+    from ..config import from_dict
+    run_dir = Path(run_dir)
+    try:
+        text = load_energy(run_dir).attrs["config_toml"]
+    except Exception:
+        p = run_dir / "config.toml"
+        if not p.exists():
+            raise FileNotFoundError(f"{run_dir}: neither energy.h5 (config_toml) nor config.toml found")
+        text = p.read_text()
+    return from_dict(tomllib.loads(text))
+
+
+def run_metrics(run_dir: str | Path) -> dict[str, float]:
+    """All cross-check metrics of one run folder (either engine), after stabilization.
+
+    Keys: power_W, ball_speed_m_s, rock_speed_m_s, shoulder_deg, toe_deg, rate_per_rock_per_s,
+    n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG.
+    """
+    from ..derived import derive
+    cfg = run_config(run_dir)
+    d = derive(cfg)
+    vb, vr = mean_speeds_m_s(run_dir)
+    ang = charge_angles(run_dir, d.D / 2, d.d_ball, d.dt)
+    out = {"power_W": mean_power_W(run_dir), "ball_speed_m_s": vb, "rock_speed_m_s": vr,
+           "shoulder_deg": ang.shoulder_deg, "toe_deg": ang.toe_deg}
+    out.update(collision_stats(run_dir))
+    return out
