@@ -92,6 +92,7 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "first_step": settle, "last_step": settle + rotate,
         "t_stabilization_s": t_stab, "t_record_end_s": (settle + rotate) * dt,
         "samples_per_contact": cfg.energy.samples_per_contact,
+        "fifos": list(files.values()) if fifo else [],
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

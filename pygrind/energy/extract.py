@@ -42,7 +42,7 @@ from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
 from ..engine.dumpfiles import LocalStreamParser, ParseReport, read_custom
 from ..errors import UserError
-from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, \
+from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, hermite_peak, \
     tangential_state
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, sort_events
 
@@ -185,7 +185,7 @@ class ContactTracker:
         if not data:
             return None
         counts = np.array([len(f.data) for f in frames])
-        G = np.array([(f.step - self.first_step) // self.every for f in frames], np.int64)
+        G = np.array([f.step // self.every for f in frames], np.int64)   # frame number (t = G every dt)
         A = np.concatenate(data)
         g = np.repeat(G, counts)
         tb = self.p.type_by_id
@@ -222,7 +222,7 @@ class ContactTracker:
         if not frames:
             return None
         self.n_frames += len(frames)
-        G_last = (frames[-1].step - self.first_step) // self.every
+        G_last = frames[-1].step // self.every
         rows = self._rows(frames)
         n_new = 0 if rows is None else len(rows["key"])
         self.n_rows += n_new
@@ -367,8 +367,11 @@ class ContactTracker:
             e_n += np.bincount(seg, sec_energy, nseg)
         dmax = np.full(nseg, -np.inf)
         np.maximum.at(dmax, seg, delta)
+        pk = ii[(u[ii - 1] > 0) & (u[ii] <= 0)] if len(ii) else ii
+        if len(pk):     # the peak between samples (cubic Hermite of the sampled δ, dδ/dt)
+            np.maximum.at(dmax, seg[pk], hermite_peak(delta[pk - 1], u[pk - 1], delta[pk], u[pk], self.h))
         seg_unanch = np.bincount(seg, unanch & ~carried, nseg) > 0
-        t_row = (g * self.every + self.first_step) * self.dt
+        t_row = g * self.every * self.dt
         # ---- starts: carried episodes continue; new ones are extrapolated back to the touch
         t_start = np.empty(nseg)
         v_imp = np.empty(nseg)
@@ -436,7 +439,7 @@ class ContactTracker:
         o = self.open
         if not len(o["key"]):
             return None
-        t_end = (o["g"] * self.every + self.first_step) * self.dt
+        t_end = o["g"] * self.every * self.dt
         self.open = _empty_state()
         self.n_unanchored += int(o["unanch"].sum())
         return Episodes(o["ida"], o["idb"], o["t_start"], t_end, o["e_n"], o["e_t"], o["v_imp"], o["dmax"],

@@ -35,7 +35,7 @@ class Impact:
     speed_m_s: float = 1.0           # relative approach speed
     angle_deg: float = 0.0           # angle between relative velocity and the line of centres
     rock_type: int = 2               # atom type of the rock (2 = top size)
-    every: int = 1                   # dump every N steps (1 = reference)
+    every: int | None = None         # dump every N steps; None = the default mode's (energy.dumps.sample_every)
 
     def __post_init__(self):
         if self.partner not in ("rock", "ball", "wall"):
@@ -44,6 +44,8 @@ class Impact:
             raise ValueError(f"speed_m_s = {self.speed_m_s}; allowed (0, 100]")
         if not 0 <= self.angle_deg < 90:
             raise ValueError(f"angle_deg = {self.angle_deg}; allowed [0, 90)")
+        if self.every is not None and self.every < 1:
+            raise ValueError(f"every = {self.every}; allowed >= 1 or None")
 
 
 def _wall_stl(path: Path, half: float) -> None:
@@ -162,3 +164,54 @@ def read_snapshot(path: str | Path) -> dict[str, np.ndarray]:
     if not frames:
         raise EngineError(f"{path}: no complete frame")
     return frames[-1].columns
+
+
+@dataclass
+class ImpactResult:
+    """Outcome of one binary impact: the extracted events and the exact reference from kinetics."""
+    events: dict                 # energy.h5 event columns (pygrind.energy.extract.allocate)
+    ke_lost_J: float             # translational + rotational kinetic energy lost (exact dissipation)
+    m_star_kg: float
+    restitution_nominal: float   # e of the type pair (config)
+    restitution_measured: float  # rebound / approach normal speed from the final velocities
+    v_normal_m_s: float          # normal approach speed
+    every: int
+    stats: dict
+
+    @property
+    def e_normal_J(self) -> float:
+        return float(self.events["e_normal_J"][0])
+
+    @property
+    def e_tangential_J(self) -> float:
+        return float(self.events["e_tangential_J"][0])
+
+    def normal_reference_J(self, measured: bool = True) -> float:
+        """½ m* v_n² (1 - e²), with the measured (default) or nominal restitution."""
+        e = self.restitution_measured if measured else self.restitution_nominal
+        return 0.5 * self.m_star_kg * self.v_normal_m_s ** 2 * (1 - e ** 2)
+
+
+def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: Derived | None = None) -> ImpactResult:
+    """Write, run (1 rank) and extract one binary impact; the contact dumps are plain files here."""
+    from .extract import Particles, extract_streams
+    d = derived or derive(cfg)
+    run_dir = Path(run_dir)
+    e = write_impact_deck(cfg, imp, run_dir, derived=d)
+    run_liggghts(run_dir)
+    parts = Particles.from_dump(run_dir / "post" / "initial.dump")
+    spec = dict(e["spec"])
+    res = extract_streams({r: run_dir / f for r, f in e["files"].items()}, spec, cfg, parts, None, d)
+    ini, fin = read_snapshot(run_dir / "post" / "initial.dump"), read_snapshot(run_dir / "post" / "final.dump")
+    m, r = ini["mass"], ini["radius"]
+    ke0 = 0.5 * (m * (ini["vx"] ** 2 + ini["vy"] ** 2 + ini["vz"] ** 2)).sum()
+    ke1 = 0.5 * (m * (fin["vx"] ** 2 + fin["vy"] ** 2 + fin["vz"] ** 2)).sum() + \
+        0.5 * (0.4 * m * r ** 2 * (fin["omegax"] ** 2 + fin["omegay"] ** 2 + fin["omegaz"] ** 2)).sum()
+    ti = imp.rock_type
+    tj = {"rock": imp.rock_type, "ball": 1, "wall": d.contacts.n_types}[imp.partner]
+    # normal rebound: relative z velocity of atom 1 w.r.t. atom 2 (or the wall), before and after
+    vz0 = ini["vz"][0] - (0.0 if imp.partner == "wall" else ini["vz"][1])
+    vz1 = fin["vz"][0] - (0.0 if imp.partner == "wall" else fin["vz"][1])
+    return ImpactResult(res.events, float(ke0 - ke1), float(d.contacts.m_star[ti - 1, tj - 1]),
+                        float(d.contacts.restitution[ti - 1, tj - 1]), float(abs(vz1 / vz0)),
+                        imp.speed_m_s * math.cos(math.radians(imp.angle_deg)), int(spec["every"]), res.stats)

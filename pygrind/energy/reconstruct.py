@@ -323,3 +323,24 @@ def free_work(x, v, m, k, c, tau, backward: bool):
     vel = e * (A * (dC - a * C) + B * (dS - a * S))
     return (c[:, :, 0] * ((vel ** 2).sum(axis=2) * _GL_W[None, :]).sum(axis=1, keepdims=True) * 0.5
             * tau[:, :, 0])[:, 0]
+
+
+def hermite_peak(d_a, u_a, d_b, u_b, h):
+    """Largest δ on [t_a, t_a + h] of the cubic Hermite interpolant of (δ, dδ/dt) at both ends (m);
+    the peak overlap between samples where the approach speed changes sign."""
+    d_a, u_a, d_b, u_b = (np.asarray(x, float) for x in (d_a, u_a, d_b, u_b))
+    # δ(s) = c0 + c1 s + c2 s² + c3 s³, s in [0, 1]
+    c0, c1 = d_a, u_a * h
+    c2 = 3 * (d_b - d_a) - (2 * u_a + u_b) * h
+    c3 = 2 * (d_a - d_b) + (u_a + u_b) * h
+    A, B, C = 3 * c3, 2 * c2, c1
+    disc = np.maximum(B * B - 4 * A * C, 0.0)
+    sq = np.sqrt(disc)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(np.abs(A) > 1e-300, (-B + sq) / (2 * A), -C / np.where(B == 0, np.inf, B))
+        r2 = np.where(np.abs(A) > 1e-300, (-B - sq) / (2 * A), -1.0)
+    best = np.maximum(d_a, d_b)
+    for r in (r1, r2):
+        r = np.where(np.isfinite(r) & (r > 0) & (r < 1), r, 0.0)
+        best = np.maximum(best, c0 + c1 * r + c2 * r ** 2 + c3 * r ** 3)
+    return best

@@ -151,7 +151,7 @@ class LocalStreamParser:
                     cnt = b.count(b"\n", rs)
                     if cnt < n:
                         break
-                    re = len(b) if cnt == n else _nth_newline(b, rs, n) + 1
+                    re = _nth_newline(b, rs, n) + 1   # (a partial next header may follow)
             metas.append((step, n, rs, re))
             if n:
                 blocks.append(b[rs:re])

@@ -1,0 +1,113 @@
+"""Acceptance: binary impacts in real LIGGGHTS, extracted in the default (sampled) mode.
+
+A free binary collision removes exactly the energy its contact dissipates; for a normal impact that is
+½ m* v² (1 - e²) with e the run's own rebound ratio (LIGGGHTS' velocity Verlet at dt = T_min/30 does
+not give exactly the nominal e, so both are checked: measured within 2 %, nominal within 2.5 %).
+"""
+import numpy as np
+import pytest
+
+from pygrind.config import MillConfig
+from pygrind.derived import derive
+from pygrind.energy.dumps import sample_every
+from pygrind.energy.impact import Impact, run_impact
+from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL
+
+pytestmark = pytest.mark.liggghts
+
+CFG = MillConfig()
+D = derive(CFG)
+EVERY = sample_every(CFG, D, D.dt)
+
+
+@pytest.fixture(scope="module")
+def normal_runs(tmp_path_factory):
+    from conftest import require_liggghts
+    require_liggghts()
+    out = {}
+    for partner in ("rock", "ball", "wall"):
+        for v in (0.5, 1.0, 2.0, 4.0):
+            out[partner, v] = run_impact(CFG, Impact(partner=partner, speed_m_s=v),
+                                         tmp_path_factory.mktemp(f"{partner}{v}"), D)
+    return out
+
+
+def test_default_mode_samples_sparsely():
+    # samples_per_contact = 6 per shortest contact of 30 steps: a frame every 5 steps
+    assert EVERY == int(np.floor(30 / CFG.energy.samples_per_contact + 1e-9)) and EVERY > 1
+
+
+@pytest.mark.parametrize("partner", ["rock", "ball", "wall"])
+@pytest.mark.parametrize("v", [0.5, 1.0, 2.0, 4.0])
+def test_normal_impact_energy(normal_runs, partner, v):
+    r = normal_runs[partner, v]
+    assert r.every == EVERY
+    ev = r.events
+    n_rows = {"rock": 2, "ball": 1, "wall": 1}[partner]
+    assert len(ev["particle_id"]) == n_rows
+    e_n = r.e_normal_J
+    # the dissipated energy of the run itself (kinetic energy lost) and ½ m* v² (1 - e²)
+    assert abs(e_n / r.ke_lost_J - 1) < 0.005
+    assert abs(e_n / r.normal_reference_J(measured=True) - 1) < 0.02
+    assert abs(e_n / r.normal_reference_J(measured=False) - 1) < 0.025
+    # head-on: no tangential work
+    assert r.e_tangential_J < 1e-9 * e_n
+    # impact speed and peak overlap of the damped linear oscillator
+    assert ev["v_impact_m_s"][0] == pytest.approx(v, rel=2e-3)
+    ct = D.contacts
+    tj = {"rock": 2, "ball": 1, "wall": ct.n_types}[partner]
+    m, kn, cn = ct.m_star[1, tj - 1], ct.kn[1, tj - 1], ct.cn[1, tj - 1]
+    a, w = cn / (2 * m), np.sqrt(kn / m - (cn / (2 * m)) ** 2)
+    t_pk = np.arctan(w / a) / w
+    d_pk = v / w * np.exp(-a * t_pk) * np.sin(w * t_pk)
+    # (LIGGGHTS' own every-step peak is 1.6 % below the continuous one: the damping kick of the
+    # first contact step; the sampled reconstruction must stay within 2.5 %)
+    assert ev["delta_max_m"][0] == pytest.approx(d_pk, rel=0.025)
+    assert ev["t_end_s"][0] - ev["t_start_s"][0] == pytest.approx(np.pi / w, rel=0.02)
+
+
+def test_allocation_section_3_3(normal_runs):
+    rr = normal_runs["rock", 1.0].events
+    assert sorted(rr["particle_id"]) == [1, 2] and np.all(rr["share"] == 0.5)
+    assert np.all(rr["partner_kind"] == KIND_ROCK)
+    assert rr["energy_J"].sum() == pytest.approx(rr["e_normal_J"][0] + rr["e_tangential_J"][0])
+    br = normal_runs["ball", 1.0].events
+    assert br["share"][0] == CFG.energy.ball_share_rock == 0.9 and br["partner_kind"][0] == KIND_BALL
+    rock = 1                                    # the rock is atom 1, the ball atom 2
+    assert br["particle_id"][0] == rock and br["partner_id"][0] == 2
+    wr = normal_runs["wall", 1.0].events
+    assert wr["partner_kind"][0] == KIND_WALL and wr["partner_id"][0] == -1
+    assert wr["share"][0] == CFG.energy.wall_share_rock
+    m_rock = D.rock_masses[0]
+    for ev in (rr, br, wr):
+        np.testing.assert_allclose(ev["energy_J_per_kg"], ev["energy_J"] / m_rock, rtol=1e-4)
+
+
+def test_energy_scales_with_v_squared(normal_runs):
+    for partner in ("rock", "ball", "wall"):
+        e = np.array([normal_runs[partner, v].e_normal_J for v in (0.5, 1.0, 2.0, 4.0)])
+        np.testing.assert_allclose(e / e[1], np.array([0.25, 1, 4, 16]), rtol=5e-3)
+
+
+def test_default_matches_every_step_reference(tmp_path, liggghts):
+    for partner in ("rock", "wall"):
+        ref = run_impact(CFG, Impact(partner=partner, speed_m_s=2.0, every=1), tmp_path / f"{partner}r", D)
+        dfl = run_impact(CFG, Impact(partner=partner, speed_m_s=2.0), tmp_path / f"{partner}d", D)
+        assert ref.every == 1 and dfl.every == EVERY
+        assert dfl.e_normal_J == pytest.approx(ref.e_normal_J, rel=3e-3)
+        assert dfl.events["t_start_s"][0] == pytest.approx(ref.events["t_start_s"][0], abs=0.5 * D.dt)
+
+
+def test_oblique_impact_shows_friction_work(tmp_path, liggghts):
+    # without rolling friction (not part of Eq. 3.4 and not in the dumps) the tangential work
+    # accounts for the rest of the kinetic energy lost
+    cfg = CFG.replace(contact={"rolling_friction": 0.0})
+    d = derive(cfg)
+    ref = run_impact(cfg, Impact(partner="wall", speed_m_s=1.0, angle_deg=30, every=1), tmp_path / "r", d)
+    dfl = run_impact(cfg, Impact(partner="wall", speed_m_s=1.0, angle_deg=30), tmp_path / "d", d)
+    for r in (ref, dfl):
+        assert r.e_tangential_J > 0.05 * r.e_normal_J
+        # the normal part is that of a head-on impact at v cos(30 deg)
+        assert r.e_normal_J == pytest.approx(r.normal_reference_J(measured=False), rel=0.03)
+        assert (r.e_normal_J + r.e_tangential_J) / r.ke_lost_J == pytest.approx(1.0, abs=0.03)
+    assert dfl.e_tangential_J == pytest.approx(ref.e_tangential_J, rel=0.06)
