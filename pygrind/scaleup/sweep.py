@@ -494,12 +494,52 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
 
 
 # ----------------------------------------------------------------------------- running
-def _set_pdeathsig():  # pragma: no cover - runs in the child
-    """The point's `pygrind run` gets SIGINT (-> status 'interrupted') if the sweep process dies."""
+def _child_setup():  # pragma: no cover - runs in the child between fork and exec
+    """Default SIGINT in the point's `pygrind run` (a sweep started in the background by a shell
+    inherits SIGINT ignored, and Python then never raises KeyboardInterrupt), and SIGINT to it if
+    the sweep process dies (PR_SET_PDEATHSIG), so its runner stops LIGGGHTS and writes 'interrupted'."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGINT)   # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+
+
+def _descendants(pid: int) -> list[int]:
+    """All processes below pid (Linux /proc), e.g. the LIGGGHTS and extractor sessions of a runner."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        ppid = int(stat[stat.rindex(")") + 2:].split()[1])
+        children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def _start_time(pid: int) -> str | None:
+    """Kernel start time of pid (field 22 of /proc/PID/stat): tells a process from a reused pid."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat[stat.rindex(")") + 2:].split()[19]
+
+
+def _kill_if_same(pid: int, start: str | None) -> None:
+    if start is not None and _start_time(pid) == start:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def point_command(cond_toml: Path, point_dir: Path, python: str = sys.executable,
@@ -576,17 +616,20 @@ def _start(p: Point, sd: Path, python: str, launcher: str | None) -> tuple[subpr
     log = open(pdir / "sweep-point.log", "w")
     cmd = point_command((sd / "conditions" / f"{p.name}.toml").resolve(), pdir.resolve(), python, launcher)
     proc = subprocess.Popen(cmd, cwd=sd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True, preexec_fn=_set_pdeathsig)
+                            start_new_session=True, preexec_fn=_child_setup)
     _atomic_write(pdir / LOCK, json.dumps({"pid": proc.pid, "host": socket.gethostname(),
                                            "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                            "command": cmd}))
     return proc, log
 
 
-def _stop(jobs: list[_Job], grace_s: float = 60.0) -> None:
-    """SIGINT each point (its runner stops LIGGGHTS and writes status 'interrupted'), then SIGKILL."""
+def _stop(jobs: list[_Job], grace_s: float = 120.0) -> None:
+    """SIGINT each point (its runner stops LIGGGHTS and writes status 'interrupted'); whatever of a
+    point (runner, LIGGGHTS, extractor) is still alive after grace_s gets SIGKILL."""
+    tree = {}
     for j in jobs:
         if j.proc.poll() is None:
+            tree[j.proc.pid] = [(p, _start_time(p)) for p in _descendants(j.proc.pid)]
             try:
                 os.kill(j.proc.pid, signal.SIGINT)
             except ProcessLookupError:
@@ -596,11 +639,11 @@ def _stop(jobs: list[_Job], grace_s: float = 60.0) -> None:
         try:
             j.proc.wait(timeout=max(0.1, grace_s - (time.monotonic() - t0)))
         except subprocess.TimeoutExpired:
-            try:
-                os.killpg(j.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+            for pid in [j.proc.pid] + _descendants(j.proc.pid):
+                _kill_if_same(pid, _start_time(pid))
             j.proc.wait()
+        for pid, start in tree.get(j.proc.pid, []):      # orphans left by a killed runner
+            _kill_if_same(pid, start)
 
 
 def _last_error(pdir: Path) -> str | None:
