@@ -196,6 +196,11 @@ def test_grind_cycles_first_order_slope_and_mass_balance(tmp_path):
     tol = 4 * math.sqrt(1 / (0.9 * n)) + 0.02
     assert fo["S_grind_per_min"] == pytest.approx(S_exact, rel=tol)
     assert fo["max_abs_z_cycle_ends"] < 4
+    # S from the first cycle's basic energy data (expected survival over cycle 1's own window)
+    b = s["basic_energy_data"]
+    assert b["S_compare_per_min"] == b["S_window_per_min"]
+    assert b["S_window_per_min"] == pytest.approx(S_exact, rel=tol)
+    assert fo["S_ratio_grind_over_basic"] == pytest.approx(1.0, abs=2 * tol)
     assert s["psd_after_cycle"][-1]["fines_fraction"] > 0
 
 
