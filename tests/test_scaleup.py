@@ -274,6 +274,9 @@ def test_analysis_outputs_report_figures_and_energy_distribution(tmp_path):
     assert (t[t["J"] == 0.4]["rel_S"] < 1).all()
     # across lifters the 12 mm reference point is the global reference
     assert np.allclose(t[t["point"] == "J0.2_lift12"]["rel_S_global"], 1.0)
+    a = t[t["point"] == "J0.4_lift8"].set_index(["xE0", "Eb"])
+    b = t[t["point"] == "J0.2_lift12"].set_index(["xE0", "Eb"])
+    np.testing.assert_allclose(a["rel_S_global"], a["S_per_min"] / b["S_per_min"], rtol=1e-12)
     rep = res.report()
     assert "lifter 8 mm" in rep and "J0.3_lift12" in rep and "Austin" in rep
     # energy distribution: frequency * rocks * T_rec counts every recorded event inside the bins

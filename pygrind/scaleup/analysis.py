@@ -186,8 +186,26 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
     return pd.DataFrame(rows)
 
 
+def global_references(points: list[PointData], reference_lifter_mm: float | None) -> dict[str, str]:
+    """Point -> the reference point of the reference lifter height with the same other overrides."""
+    from .sweep import LIFTER_KEY
+    if reference_lifter_mm is None:
+        return {}
+    by_over = {json.dumps({k: v for k, v in q.overrides.items() if k != LIFTER_KEY}, sort_keys=True): q.name
+               for q in points if q.lifter_mm == reference_lifter_mm}
+    refs = {q.name: q for q in points}
+    out = {}
+    for p in points:
+        r = refs.get(p.reference)
+        if r is not None:
+            key = json.dumps({k: v for k, v in r.overrides.items() if k != LIFTER_KEY}, sort_keys=True)
+            if key in by_over:
+                out[p.name] = by_over[key]
+    return out
+
+
 def relative_table(rates: pd.DataFrame, conditions: dict[str, Condition], c: float,
-                   reference_lifter_mm: float | None) -> pd.DataFrame:
+                   global_refs: dict[str, str] | None = None) -> pd.DataFrame:
     """Add S_ref, rel_S (per lifter), austin_rel (Eqs. 3.26-3.28 / reference) and the global columns."""
     t = rates.copy()
     key = t.set_index(["point", "xE0", "Eb"])["S_per_min"]
@@ -198,13 +216,7 @@ def relative_table(rates: pd.DataFrame, conditions: dict[str, Condition], c: flo
     fac = {n: austin_factor(cnd, c) for n, cnd in conditions.items()}
     t["austin_rel"] = [fac[p] / fac[r] if r in fac else np.nan for p, r in zip(t["point"], t["reference"])]
     # across lifters: the reference point of the reference lifter with the same other values
-    gref = {}
-    if reference_lifter_mm is not None:
-        per = t.drop_duplicates("point").set_index("point")
-        refs = per[per["lifter_mm"] == reference_lifter_mm]["reference"].unique()
-        if len(refs):
-            gref_name = refs[0]
-            gref = {p: gref_name for p in per.index}
+    gref = global_refs or {}
     g_S = np.array([key.get((gref.get(p), x, e), np.nan) for p, x, e in zip(t["point"], t["xE0"], t["Eb"])])
     with np.errstate(divide="ignore", invalid="ignore"):
         t["rel_S_global"] = np.where(g_S > 0, t["S_per_min"] / g_S, np.nan)
@@ -260,7 +272,7 @@ def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: flo
     ref_lift = ref_lift if ref_lift in lifts else (sorted(lifts)[len(lifts) // 2] if lifts else None)
     rates = point_rates(points, mats, gamma_D)
     conds = {p.name: p.condition for p in points}
-    table = relative_table(rates, conds, cval, ref_lift)
+    table = relative_table(rates, conds, cval, global_references(points, ref_lift))
     key = doc.get("vary_keys", [None])[0] if doc.get("vary_keys") else None
     table["x"] = [_x_of(p_over, conds[n], key) for n, p_over in
                   zip(table["point"], [next(q.overrides for q in points if q.name == n) for n in table["point"]])]

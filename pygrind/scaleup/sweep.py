@@ -211,7 +211,10 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         raise ConfigError("sweep: give either [vary] or points = [...], not both")
     lifters = data.get("lifters")
     if lifters is not None:
-        lifters = [float(x) for x in _number_list("lifters", lifters)]
+        lifters = _number_list("lifters", lifters)
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in lifters):
+            raise ConfigError(f"lifters = {lifters!r}: expected lifter heights in mm (numbers)")
+        lifters = [float(x) for x in lifters]
     if "vary" in data:
         vary = data["vary"]
         if not isinstance(vary, dict) or not vary:
@@ -466,11 +469,11 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
         pts = []
         for p in spec.points:
             pd_ = sd / "points" / p.name
+            mismatch = None
             try:
                 st = point_status(pd_, p.cfg)
             except UserError as e:
-                st = "mismatch"
-                (extra := extra or {}).setdefault(p.name, {})["error"] = str(e)
+                st, mismatch = "mismatch", str(e)
             s = _read_json(pd_ / "summary.json") or {}
             row = {"name": p.name, "dir": f"points/{p.name}", "condition": f"conditions/{p.name}.toml",
                    "overrides": p.overrides, "lifter_mm": p.lifter_mm, "reference": p.reference,
@@ -481,6 +484,8 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
                 if k in prev and st != COMPLETE:
                     row[k] = prev[k]
             row.update((extra or {}).get(p.name, {}))
+            if mismatch:
+                row["error"] = mismatch
             if st == COMPLETE:
                 row.pop("error", None)
             pts.append(row)
