@@ -315,3 +315,17 @@ def test_cli_scaleup_and_list(tmp_path, capsys):
     assert "phi0.5_lift16" in capsys.readouterr().out
     with pytest.raises(Exception, match="xE0"):
         material_grid([-1.0], [8.1])
+
+
+def test_status_file_keeps_points_of_other_specs_of_the_same_folder(tmp_path):
+    """Two sweeps (e.g. one lifter each) sharing a folder: neither drops the other's points from sweep.json."""
+    a = parse_sweep({"name": "s", "vary": {"balls.filling_J": [0.2, 0.3]}, "lifters": [12]})
+    b = parse_sweep({"name": "s", "vary": {"balls.filling_J": [0.2, 0.3]}, "lifters": [8]})
+    sd = prepare_sweep_dir(a, tmp_path / "sw")
+    prepare_sweep_dir(b, sd)
+    _fake_complete(sd / "points" / "J0.2_lift12", a.points[0].cfg, SyntheticSpec(rocks_per_size=2))
+    write_status(a, sd)
+    doc = write_status(b, sd)
+    st = {p["name"]: p["status"] for p in doc["points"]}
+    assert st == {"J0.2_lift8": "missing", "J0.3_lift8": "missing", "J0.2_lift12": "complete",
+                  "J0.3_lift12": "missing"}

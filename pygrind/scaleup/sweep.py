@@ -489,6 +489,14 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
             if st == COMPLETE:
                 row.pop("error", None)
             pts.append(row)
+        names = {p.name for p in spec.points}
+        for name, prev in old_pts.items():     # points of another spec of the same folder (kept)
+            if name not in names:
+                try:
+                    prev = {**prev, "status": point_status(sd / prev.get("dir", f"points/{name}"))}
+                except UserError:
+                    pass
+                pts.append(prev)
         counts: dict[str, int] = {}
         for r in pts:
             counts[r["status"]] = counts.get(r["status"], 0) + 1
