@@ -197,7 +197,8 @@ def _start_extractor(run_dir: Path, deck: Deck, module: str = "pygrind.energy.ex
             p.unlink()
         os.mkfifo(p)
     log = open(run_dir / "extract.log", "w")
-    return subprocess.Popen([sys.executable, "-m", module, str(run_dir)], cwd=run_dir,
+    # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
+    return subprocess.Popen([sys.executable, "-m", module, str(Path(run_dir).resolve())], cwd=run_dir,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 

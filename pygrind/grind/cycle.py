@@ -285,7 +285,7 @@ def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | 
     s = settings or GrindSettings()
     if cfg.energy.mode == "off":
         raise UserError("energy.mode = 'off': grinding needs the collision energies; allowed 'default', 'reference'")
-    grind_dir = Path(grind_dir)
+    grind_dir = Path(grind_dir).resolve()
     grind_dir.mkdir(parents=True, exist_ok=True)
     log = log or (lambda m: None)
     state = load_state(grind_dir)
