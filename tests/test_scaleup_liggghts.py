@@ -1,6 +1,6 @@
 """Sweeps with the real LIGGGHTS engine (issue 7): a tiny J sweep end to end, and kill-and-resume.
 
-Tiny points: coarse feed (9.44 mm), settle 0.15 s, stabilization 0.1 s, record 0.2 s, one rank each,
+Tiny points: coarse feed (9.44 mm), settle 0.15 s, stabilization 0.05 s, record 0.15 s, one rank each,
 two at a time.  Never skipped: a missing engine fails with an install hint (conftest.require_liggghts).
 """
 from __future__ import annotations
@@ -30,8 +30,8 @@ procs_per_point = 1
 top_size_mm = 9.44
 [base.sim]
 settle_time_s = 0.15
-stabilization_time_s = 0.1
-record_time_s = 0.2
+stabilization_time_s = 0.05
+record_time_s = 0.15
 snapshot_interval_s = 0.1
 thermo_interval_s = 0.01
 [base.energy]
