@@ -27,30 +27,14 @@ SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
 def read_snapshots(path: str | Path) -> Iterator[tuple[int, pd.DataFrame]]:
     """Frames of a `dump custom` file as (timestep, DataFrame with the ITEM: ATOMS columns).
 
-    A truncated last frame is skipped.
-    """
-    with open(path) as f:
-        while True:
-            line = f.readline()
-            if not line:
-                return
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            step = int(f.readline())
-            f.readline()
-            n = int(f.readline())
-            for _ in range(4):
-                f.readline()
-            cols = f.readline().split()[2:]
-            rows = [f.readline() for _ in range(n)]
-            if len(rows) < n or not rows or not rows[-1].endswith("\n"):
-                return
-            arr = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(cols)))
-            df = pd.DataFrame(arr, columns=cols)
-            for c in ("id", "type"):
-                if c in df:
-                    df[c] = df[c].astype("int64")
-            yield step, df
+    A truncated last frame is skipped (see pygrind.engine.dumpfiles.read_custom)."""
+    from .dumpfiles import read_custom
+    for fr in read_custom(path):
+        df = pd.DataFrame(fr.columns)
+        for c in ("id", "type"):
+            if c in df:
+                df[c] = df[c].astype("int64")
+        yield fr.step, df
 
 
 def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> pd.DataFrame:
