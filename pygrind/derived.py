@@ -224,32 +224,24 @@ def check_population(population) -> list[tuple[float, int, bool]]:
     return pop
 
 
+def default_population(cfg: MillConfig) -> list[tuple[float, int, bool]]:
+    """The configured charge as (diameter_m, count, is_ball) per atom type: balls from J, then the
+    feed sizes (§3.1) with equal masses from U."""
+    m, b, r, p = cfg.mill, cfg.balls, cfg.rock, cfg.packing
+    D, L, d = m.diameter_mm * 1e-3, m.length_mm * 1e-3, b.diameter_mm * 1e-3
+    rho_r = r.density_g_cm3 * 1e3
+    sizes = feed_sizes_m(r.top_size_mm * 1e-3, r.n_sizes)
+    mass_r = rock_mass_kg(r.filling_U, b.filling_J, D, L, rho_r, p.ball_bed_porosity, p.powder_bed_porosity)
+    counts = rock_counts(mass_r, sizes, rho_r)
+    return [(d, ball_count(b.filling_J, D, L, d, p.ball_bed_porosity), True)] + \
+        [(float(x), int(n), False) for x, n in zip(sizes, counts)]
+
+
 def derive(cfg: MillConfig, population=None) -> Derived:
     """SI quantities of a condition. population (optional): list of (diameter_m, count, is_ball) per
     atom type (see check_population) overriding the ball count and the feed split, so that each
     size class of a regenerated charge is its own atom type with exact per-pair constants."""
-    if population is not None:
-        return _derive_population(cfg, check_population(population))
-    m, b, r, p = cfg.mill, cfg.balls, cfg.rock, cfg.packing
-    D, L, d = m.diameter_mm * 1e-3, m.length_mm * 1e-3, b.diameter_mm * 1e-3
-    rho_b, rho_r = b.density_g_cm3 * 1e3, r.density_g_cm3 * 1e3
-    sizes = feed_sizes_m(r.top_size_mm * 1e-3, r.n_sizes)
-    mass_r = rock_mass_kg(r.filling_U, b.filling_J, D, L, rho_r, p.ball_bed_porosity, p.powder_bed_porosity)
-    counts = rock_counts(mass_r, sizes, rho_r)
-    crit = critical_speed_rpm(D, d)
-    rpm = m.speed_fraction * crit
-    table = contact_table(cfg)
-    return Derived(D=D, L=L, d_ball=d, rho_ball=rho_b, rho_rock=rho_r,
-                   n_balls=ball_count(b.filling_J, D, L, d, p.ball_bed_porosity),
-                   rock_sizes=sizes, rock_counts=counts,
-                   rock_mass_total=float((counts * sphere_mass(sizes, rho_r)).sum()),
-                   critical_rpm=crit, rpm=rpm, omega=rpm * 2 * math.pi / 60, period=60.0 / rpm,
-                   contacts=table, dt=time_step(table, cfg.sim.dt_fraction),
-                   type_ball=1, type_wall=table.n_types, rock_types=np.arange(2, 2 + r.n_sizes))
-
-
-def _derive_population(cfg: MillConfig, pop: list[tuple[float, int, bool]]) -> Derived:
-    """derive() for an explicit population: types 1 (balls), 2.. (rocks) in the order given."""
+    pop = default_population(cfg) if population is None else check_population(population)
     m, b, r = cfg.mill, cfg.balls, cfg.rock
     D, L = m.diameter_mm * 1e-3, m.length_mm * 1e-3
     d_ball, n_balls = pop[0][0], pop[0][1]
