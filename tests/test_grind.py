@@ -266,3 +266,23 @@ def test_segment_energy_accepts_last_frame_within_one_dump_interval(tmp_path):
         else:
             with pytest.raises(EngineError, match="interrupted"):
                 load_segment_energy(d)
+
+
+def test_segment_events_maps_types_and_detects_missing_particles(tmp_path):
+    from pygrind.energy.store import load_energy
+    from pygrind.errors import EngineError
+    from pygrind.grind.cycle import segment_events
+    cfg = small_cfg()
+    pop = feed_population(cfg, MAT)
+    SyntheticEngine()(cfg, pop.deck_population(), tmp_path / "r")
+    data = load_energy(tmp_path / "r")
+    ev = segment_events(data, pop)
+    # every recorded event lands on the rock with the diameter LIGGGHTS gave its particle
+    rec = data.recorded()
+    d_by_id = dict(zip(data.particles["id"], data.particles["diameter_m"]))
+    assert ev.n == len(rec)
+    assert np.allclose(pop.diameter_m[ev.rock], [d_by_id[i] for i in rec["particle_id"]])
+    short = pop.copy()
+    short.diameter_m, short.E0, short.Eb = short.diameter_m[1:], short.E0[1:], short.Eb[1:]
+    with pytest.raises(EngineError, match="insertion failed"):
+        segment_events(data, short)

@@ -157,7 +157,7 @@ def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
                               f"({d_sp[j] * 1e3:.4g} mm), the population {n_sp[j]}; insertion failed "
                               f"(too little free space in the drum?)")
         dd = parts["diameter_m"].to_numpy(float)[ptype == t]
-        if len(dd) and np.max(np.abs(dd / d_sp[j] - 1)) > 1e-6:
+        if len(dd) and np.max(np.abs(dd / d_sp[j] - 1)) > 1e-5:     # the dump prints 6 digits (%g)
             raise EngineError(f"{data.path}: type {t} has diameter {dd[0]} m, the population {d_sp[j]} m")
         ids[np.flatnonzero(inv == j)] = got
     order = np.argsort(ids)
