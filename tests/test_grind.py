@@ -244,6 +244,16 @@ def test_settings_and_cli(tmp_path, capsys):
     with pytest.raises(UserError, match="--report"):
         a.report = True
         a.func(a)
+    # --report --compare on two finished (synthetic) grinds: 70 % and 80 % cycles
+    for name, f in (("g70", 0.7), ("g80", 0.8)):
+        run_grind(small_cfg(), tmp_path / name, _settings(until=0.4, cycle_fraction=f), engine=SyntheticEngine(),
+                  figures=False)
+    a = ap.parse_args(["grind", "--report", "--out", str(tmp_path / "g70"), "--compare", str(tmp_path / "g80")])
+    assert a.func(a) == 0
+    assert (tmp_path / "g70" / "figures" / "first_order_compare.png").exists()
+    assert "first-order slope" in capsys.readouterr().out
+    st80 = load_state(tmp_path / "g80")
+    assert st80["cycles_done"] > load_state(tmp_path / "g70")["cycles_done"]   # shorter cycles, more of them
 
 
 def test_segment_energy_accepts_last_frame_within_one_dump_interval(tmp_path):

@@ -29,6 +29,15 @@ def cmd_grind(a) -> int:
             raise UserError(f"--report needs --out pointing at a grind folder with state.json (got {a.out})")
         s = write_summary(out, load_state(out))
         _print(out, s)
+        if a.compare:
+            from .plots import compare_first_order
+            states = {out.name: load_state(out)}
+            for other in a.compare:
+                st = load_state(Path(other))
+                if st is None:
+                    raise UserError(f"--compare {other}: no state.json there (not a grind folder)")
+                states[Path(other).name] = st
+            print(f"comparison: {compare_first_order(states, out / 'figures' / 'first_order_compare.png')}")
         return 0
     cfg = load_config(a.config, a.set)
     if a.no_progress:
@@ -77,6 +86,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-cycles", type=int, default=60, help="safety limit on the number of cycles")
     p.add_argument("--stop-after", type=int, default=None, help="stop after this many cycles (resume later)")
     p.add_argument("--report", action="store_true", help="only rewrite summary.json and figures of --out")
+    p.add_argument("--compare", nargs="+", metavar="GRIND_DIR", default=None,
+                   help="with --report: also plot these grinds' first-order curves with --out's "
+                        "(figures/first_order_compare.png, Fig. 3.9 style: 70 %% vs 80 %% cycles, M)")
     p.add_argument("--no-progress", action="store_true", help="no LIGGGHTS progress bars")
     _add_material_args(p)
     p.set_defaults(func=cmd_grind)

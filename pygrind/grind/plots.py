@@ -95,3 +95,32 @@ def _last_frames(grind_dir: Path, state: dict):
                 out.append((rec["cycle"], w_start, last))
         w_start = rec["w_top"]
     return out
+
+
+def compare_first_order(states: dict, out_png: Path) -> str:
+    """Fig. 3.9 style: the top-size first-order curves of several grinds (label -> state) on one plot,
+    each with its fitted slope."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .cycle import first_order_analysis
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for label, st in states.items():
+        t = np.asarray(st["curve"]["t_s"], float) / 60.0
+        w = np.asarray(st["curve"]["top_kg"], float) / st["top0_kg"]
+        fo = first_order_analysis(st)
+        s = st["settings"]
+        ax.step(t, w, where="post", lw=1.0,
+                label=f"{label}: cycle {s['cycle_fraction']:.0%}, M = {s['material']['M']:g}, "
+                      f"S = {fo.get('S_grind_per_min', float('nan')):.3g} /min")
+    ax.set_yscale("log")
+    ax.set_xlabel("grinding time (min)")
+    ax.set_ylabel("w1(t) / w1(0)")
+    ax.set_title("First-order plot for several regeneration settings")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    Path(out_png).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+    return str(out_png)
