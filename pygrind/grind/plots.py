@@ -43,8 +43,8 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for rec in state["psd"]:
         s = np.asarray(rec["sieves_mm"])
-        ax.semilogx(s, rec["passing_fraction"], "o-", ms=3,
-                    label=f"after cycle {rec['cycle']} (t = {rec['t_s']:.2f} s)")
+        lab = "feed" if rec["cycle"] == 0 else f"after cycle {rec['cycle']} (t = {rec['t_s']:.2f} s)"
+        ax.semilogx(s, rec["passing_fraction"], "o-", ms=3, label=lab)
     ax.set_xlabel("sieve size (mm)")
     ax.set_ylabel("cumulative mass fraction passing (of the charge)")
     ax.set_title("Size distribution in the mill (fines below x_min included)")
@@ -62,12 +62,18 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
         rows = (n + cols - 1) // cols
         fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3 * rows), squeeze=False)
         rmax = max(float(df["radius"].max()) for _, _, df in snaps)
+        from ..config import from_dict
+        import tomllib
+        R = from_dict(tomllib.loads(state["config_toml"])).mill.diameter_mm * 1e-3 / 2
         for ax, (c, wtop, df) in zip(axes.flat, snaps):
+            ax.add_patch(plt.Circle((0.0, 0.0), R, fill=False, lw=0.8, color="0.4"))
+            ax.set_xlim(-1.05 * R, 1.05 * R)
+            ax.set_ylim(-1.05 * R, 1.05 * R)
             o = np.argsort(df["y"].to_numpy())
             sc = ax.scatter(df["x"].to_numpy()[o], df["z"].to_numpy()[o], c=df["radius"].to_numpy()[o] * 1e3,
                             s=(df["radius"].to_numpy()[o] / rmax) ** 2 * 40, cmap="jet", vmin=0, vmax=rmax * 1e3)
             ax.set_aspect("equal")
-            ax.set_title(f"cycle {c}: top {wtop:.0%}, {len(df)} particles", fontsize=8)
+            ax.set_title(f"cycle {c}: top {wtop:.0%}, {len(df)} part.", fontsize=7)
             ax.set_xticks([])
             ax.set_yticks([])
         for ax in list(axes.flat)[n:]:
