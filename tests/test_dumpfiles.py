@@ -1,8 +1,8 @@
 """Parsers of LIGGGHTS dump local / dump custom text, on small dumps from real LIGGGHTS 3.8 runs.
 
 Fixtures (tests/fixtures/liggghts_impact/, made with pygrind.energy.impact, deck rock30_in.impact):
-two 6.675 mm rocks, 1 m/s relative speed at 30 deg, pair/gran/local every step (13 columns), and a
-rock hitting a flat mesh at 30 deg, wall/gran/local every 5 steps.
+two 6.675 mm rocks, 1 m/s relative speed at 30 deg, pair/gran/local every step (12 columns), and a
+rock hitting a flat mesh at 30 deg, wall/gran/local every 5 steps (wall30_every5_in.impact).
 """
 from pathlib import Path
 
@@ -19,7 +19,7 @@ WALL = FIX / "wall30_every5_wall.dump"
 
 
 def test_pair_dump_frames_and_columns():
-    frames, rep = read_local(PAIR, 13)
+    frames, rep = read_local(PAIR, 12)
     assert rep.truncated_frames == 0 and rep.n_frames == len(frames)
     steps = np.array([f.step for f in frames])
     assert steps[0] == 0 and np.all(np.diff(steps) == 1)          # every step
@@ -28,12 +28,12 @@ def test_pair_dump_frames_and_columns():
     cs = np.array([f.step for f in rows])
     assert np.all(np.diff(cs) == 1)
     data = np.concatenate([f.data for f in rows])
-    assert data.shape[1] == 13 == len(PAIR_COLUMNS)
+    assert data.shape[1] == 12 == len(PAIR_COLUMNS)
     assert set(map(tuple, data[:, :2].astype(int))) == {(1, 2)}
-    assert np.all(data[:, 12] > 0)                                  # delta: only overlapping contacts
-    assert data[:, 12].max() < 0.05 * 6.675e-3                      # a few % of the radius
+    assert np.all(data[:, 11] > 0)                                  # delta: only overlapping contacts
+    assert data[:, 11].max() < 0.05 * 6.675e-3                      # a few % of the radius
     # normal force along the line of centres (mostly z here), tangential force perpendicular to it
-    fn, ft = data[:, 3:6], data[:, 6:9]
+    fn, ft = data[:, 2:5], data[:, 5:8]
     assert np.all(np.abs((fn * ft).sum(axis=1)) <= 1e-4 * np.linalg.norm(fn, axis=1) * np.linalg.norm(ft, axis=1)
                   + 1e-12)
     assert rep.n_rows == len(data)
@@ -41,20 +41,20 @@ def test_pair_dump_frames_and_columns():
 
 def test_wall_dump_ids_every5():
     frames, rep = read_local(WALL)          # width from the header
-    assert rep.n_frames == len(frames) and frames[0].data.shape[1] == 13 == len(WALL_COLUMNS)
+    assert rep.n_frames == len(frames) and frames[0].data.shape[1] == 12 == len(WALL_COLUMNS)
     steps = np.array([f.step for f in frames])
     assert np.all(steps % 5 == 0) and np.all(np.diff(steps) == 5)
     data = np.concatenate([f.data for f in frames if len(f.data)])
     assert np.all(data[:, 0] == 0)                  # mesh id 0
-    assert np.all(data[:, 2] == 1)                  # particle id 1
-    assert np.all((data[:, 1] >= 0) & (data[:, 1] < 32))   # 32 triangles in the plate
+    assert np.all(data[:, 1] == 1)                  # particle id 1
+    assert np.all(data[:, 11] > 0)
 
 
 def test_streaming_chunks_match_whole_file():
     raw = PAIR.read_bytes()
-    ref, _ = parse_local_text(raw, 13)
+    ref, _ = parse_local_text(raw, 12)
     rng = np.random.default_rng(1)
-    p = LocalStreamParser("chunks", 13)
+    p = LocalStreamParser("chunks", 12)
     got = []
     pos = 0
     while pos < len(raw):
@@ -71,7 +71,7 @@ def test_streaming_chunks_match_whole_file():
 @pytest.mark.parametrize("cut", [17, 120, -3])
 def test_truncated_last_frame_is_reported_not_raised(cut, tmp_path):
     raw = PAIR.read_bytes()
-    frames_all, _ = read_local(PAIR, 13)
+    frames_all, _ = read_local(PAIR, 12)
     # cut inside the last non-empty frame's rows
     last = max(i for i, f in enumerate(frames_all) if len(f.data))
     marker = f"ITEM: TIMESTEP\n{frames_all[last].step}\n".encode()
@@ -80,7 +80,7 @@ def test_truncated_last_frame_is_reported_not_raised(cut, tmp_path):
     pos = body_end + cut if cut < 0 else start + cut
     p = tmp_path / "cut.dump"
     p.write_bytes(raw[:pos])
-    frames, rep = read_local(p, 13)
+    frames, rep = read_local(p, 12)
     assert rep.truncated_frames == 1
     assert len(frames) == last                      # every complete frame before it is kept
     assert rep.last_step == frames_all[last - 1].step
@@ -89,17 +89,17 @@ def test_truncated_last_frame_is_reported_not_raised(cut, tmp_path):
 
 def test_malformed_row_names_file_and_line(tmp_path):
     lines = PAIR.read_text().splitlines(keepends=True)
-    k = next(i for i, ln in enumerate(lines) if ln.startswith("1 2 0"))
-    bad = lines[:k] + ["1 2 0 oops 0 0 0 0 0 0 0 0 0\n"] + lines[k + 1:]
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("1 2 "))
+    bad = lines[:k] + ["1 2 oops 0 0 0 0 0 0 0 0 0\n"] + lines[k + 1:]
     p = tmp_path / "bad.dump"
     p.write_text("".join(bad))
     with pytest.raises(DumpFormatError) as e:
-        read_local(p, 13)
+        read_local(p, 12)
     assert str(p) in str(e.value) and f"line {k + 1}" in str(e.value)
 
 
 def test_wrong_width_and_bad_header(tmp_path):
-    with pytest.raises(DumpFormatError, match="header lists 13 columns, expected 7"):
+    with pytest.raises(DumpFormatError, match="header lists 12 columns, expected 7"):
         read_local(PAIR, 7)
     p = tmp_path / "hdr.dump"
     p.write_text(PAIR.read_text().replace("ITEM: NUMBER OF ENTRIES", "ITEM: NUMBER OF THINGS", 1))
@@ -129,6 +129,6 @@ def test_iter_local_on_binary_stream():
     rep_holder = type("R", (), {})()
     from pygrind.engine.dumpfiles import ParseReport
     rep = ParseReport("x")
-    frames = list(iter_local(io.BytesIO(PAIR.read_bytes()), 13, rep, chunk_bytes=333))
+    frames = list(iter_local(io.BytesIO(PAIR.read_bytes()), 12, rep, chunk_bytes=333))
     assert rep.n_frames == len(frames) > 100
     del rep_holder

@@ -1,9 +1,13 @@
 """Deck lines for the contact dumps the energy extraction reads, and their column map.
 
-Two computes, `pair/gran/local` and `wall/gran/local`, each with the keywords
-``id force_normal force_tangential history delta``. LIGGGHTS writes them in a fixed order whatever
+Two computes, `pair/gran/local` (group all) and `wall/gran/local` (group of the rock types only:
+ball-wall contacts are not needed and would cost text), each with the keywords
+``id force_normal force_tangential history delta``. LIGGGHTS fills them in a fixed order whatever
 order is listed (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1),
-13 columns. The history of `tangential history` is the shear displacement vector (3 values, m).
+13 values; the dumps write 12 of them, leaving out the pair's periodic flag and the wall's triangle
+index: [id_a, id_b, fn(3), ft(3), shear(3), delta] with id_a, id_b = the two atom ids (pair) or the
+mesh index and the atom id (wall). The history of `tangential history` is the shear displacement
+vector (3 values, m).
 
 From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
 :mod:`pygrind.derived`) the extractor recovers, at each sample,
@@ -34,7 +38,6 @@ HISTORY_WIDTH = 3  # shearx sheary shearz of tangential history (rolling_frictio
 
 PAIR_COLUMNS = {
     "id1": "atom id of particle i (-)", "id2": "atom id of particle j (-)",
-    "periodic": "1 if the contact crosses a periodic boundary (-)",
     "fnx": "normal contact force on i, x (N), along the line of centres",
     "fny": "normal contact force on i, y (N)", "fnz": "normal contact force on i, z (N)",
     "ftx": "tangential contact force on i, x (N)", "fty": "tangential contact force on i, y (N)",
@@ -44,10 +47,14 @@ PAIR_COLUMNS = {
 }
 WALL_COLUMNS = {
     "mesh": "mesh index in fix wall/gran (-): 0 shell + end caps, 1 lifters",
-    "tri": "triangle index in the mesh file (-)", "id": "atom id of the particle (-)",
-    **{k: v.replace("on i", "on the particle") for k, v in list(PAIR_COLUMNS.items())[3:12]},
+    "id": "atom id of the particle (-)",
+    **{k: v.replace("on i", "on the particle") for k, v in list(PAIR_COLUMNS.items())[2:11]},
     "delta": "normal overlap radius - distance to the wall (m)",
 }
+#: compute columns (1-based c_ID[k]) written by the dumps, in dump order
+PAIR_DUMP_INDICES = [1, 2] + list(range(4, 14))
+WALL_DUMP_INDICES = [1, 3] + list(range(4, 14))
+N_DUMP_COLUMNS = 12
 
 
 def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
@@ -72,14 +79,16 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
     ext = ".fifo" if fifo else ".dump"
     files = {"contacts_pair": f"{prefix}contacts_pair{ext}"}
     compute_lines = [f"compute {PAIR_COMPUTE} all pair/gran/local {KEYWORDS}"]
-    ncol = 3 + 3 + 3 + HISTORY_WIDTH + 1
-    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in range(1, ncol + 1))
+    ncol = N_DUMP_COLUMNS
+    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in PAIR_DUMP_INDICES)
     dump_lines = [f"dump dcpair all local {ev} {files['contacts_pair']} {cols_p}"]
     columns = {"contacts_pair": PAIR_COLUMNS}
     if wall:
         files["contacts_wall"] = f"{prefix}contacts_wall{ext}"
-        compute_lines.append(f"compute {WALL_COMPUTE} all wall/gran/local {KEYWORDS}")
-        cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in range(1, ncol + 1))
+        rock_types = [int(t) for t in derived.rock_types] or [2]
+        compute_lines += [f"group en_rocks type {min(rock_types)}:{max(rock_types)}",
+                          f"compute {WALL_COMPUTE} en_rocks wall/gran/local {KEYWORDS}"]
+        cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in WALL_DUMP_INDICES)
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
     settle = int(steps.get("settle", 0))

@@ -189,9 +189,10 @@ class ContactTracker:
         A = np.concatenate(data)
         g = np.repeat(G, counts)
         tb = self.p.type_by_id
-        fn, ft, sh, delta = A[:, 3:6], A[:, 6:9], A[:, 9:12], A[:, 12]
+        # dump layout (pygrind.energy.dumps): id_a id_b fn(3) ft(3) shear(3) delta
+        fn, ft, sh, delta = A[:, 2:5], A[:, 5:8], A[:, 8:11], A[:, 11]
         if self.wall:
-            pid = A[:, 2].astype(np.int64)
+            pid = A[:, 1].astype(np.int64)
             mesh = A[:, 0].astype(np.int64)
             if pid.max(initial=0) >= len(tb):
                 raise ExtractError(f"{self.role}: particle id {pid.max()} not in initial.dump")
@@ -521,8 +522,8 @@ class EventBuffer:
     def flush(self, t_safe: float, force: bool = False) -> None:
         if not self.parts:
             return
-        if not force and self.n < 20_000 and np.isfinite(t_safe):
-            return
+        if not force and self.n < min(20_000, self.max_rows // 4) and np.isfinite(t_safe):
+            return      # write in batches (HDF5 appends cost per call)
         allr = sort_events({c: np.concatenate([p[c] for p in self.parts]) for c in self.parts[0]})
         if force or self.n > self.max_rows:
             k = len(allr["t_start_s"])
@@ -570,7 +571,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     d = derived or derive(cfg)
     every, dt = int(spec["every"]), float(spec["dt_s"])
     first = int(spec.get("first_step", 0))
-    ncol = int(spec.get("n_columns", 13))
+    ncol = int(spec.get("n_columns", 12))
     laws = LawTable.build(d, dt, every)
     t_stab = float(spec["t_stabilization_s"])
     trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall) for r in paths}
@@ -619,8 +620,9 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     last_step = min(last_steps) if last_steps else None
     expected = spec.get("last_step")
     truncated = sum(rep.truncated_frames for rep in reports.values())
-    complete = (not errors and expected is not None and last_step is not None and last_step >= int(expected)
-                and truncated == 0)
+    # the last frame is the last multiple of `every` up to the run's last step
+    complete = (not errors and expected is not None and last_step is not None
+                and last_step > int(expected) - every and truncated == 0)
     stats = {"cpu_parse_s": parse_s, "cpu_track_s": track_s, "cpu_total_s": time.process_time() - t0,
              "rows": {r: tr.n_rows for r, tr in trackers.items()},
              "unanchored_slip_contacts": sum(tr.n_unanchored for tr in trackers.values()),

@@ -116,7 +116,6 @@ def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, n_steps
         _wall_stl(run_dir / "wall.stl", 0.9 * L)
         lines += [f"fix wallmesh all mesh/surface file wall.stl type {tw}",
                   f"fix walls all wall/gran {WALL_MODEL} mesh n_meshes 1 meshes wallmesh {WALL_MODEL_KEYWORDS}"]
-    lines += e["compute_lines"]
     lines += [f"create_atoms {ti} single 0 0 {zi:.10g} units box",
               f"set atom 1 diameter {2 * ri:.10g} density {rho[ti - 1]:.8g}"]
     if imp.partner != "wall":
@@ -129,6 +128,7 @@ def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, n_steps
     lines += ["group a1 id 1", f"velocity a1 set {vi[0]:.10g} {vi[1]:.10g} {vi[2]:.10g} units box"]
     if imp.partner != "wall":
         lines += ["group a2 id 2", f"velocity a2 set {vj[0]:.10g} {vj[1]:.10g} {vj[2]:.10g} units box"]
+    lines += e["compute_lines"]   # after the atoms: the wall compute's group is static
     lines += ["fix integr all nve/sphere",
               "write_dump all custom post/initial.dump id type radius mass x y z vx vy vz modify sort id",
               *e["dump_lines"],

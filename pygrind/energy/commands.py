@@ -1,0 +1,109 @@
+"""CLI: `pygrind energy RUN_DIR` prints the collision-energy summary of a run and writes its figures
+into RUN_DIR/figures/ (energy_spectrum.png as Fig. 3.7, particle_mean_energy.png as Fig. 3.17).
+
+Register with `pygrind.energy.commands.register(subparsers)`.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from .analysis import energy_spectrum, log_edges, particle_mean_energy, summary
+from .store import EnergyDataError, load_energy
+
+
+def plot_spectrum(data, path: Path, size_class: int = 0) -> Path:
+    """Fig. 3.7 style: collision frequency per particle per second vs mass-specific energy, log-log."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sp = energy_spectrum(data, size_class)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ok = sp.counts > 0
+    ax.loglog(sp.centers_J_per_kg[ok], sp.frequency_per_particle_s[ok], "o-", ms=3)
+    d = data.rocks()
+    dia = d["diameter_m"].to_numpy()[d["size_class"].to_numpy() == size_class][0] * 1e3
+    ax.set_xlabel("mass-specific collision energy (J/kg)")
+    ax.set_ylabel("collisions per particle per second in bin (1/s)")
+    ax.set_title(f"collision energy spectrum, size class {size_class} ({dia:.3g} mm)")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_mean_energy(data, path: Path) -> Path:
+    """Fig. 3.17 style: number of rocks per (log) class of their average collision energy."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pm = particle_mean_energy(data)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    m = pm["mean_J_per_kg"].to_numpy()
+    m = m[np.isfinite(m) & (m > 0)]
+    if len(m):
+        edges = log_edges(m.min(), m.max(), 10)
+        for sc in sorted(pm["size_class"].unique()):
+            v = pm["mean_J_per_kg"].to_numpy()[pm["size_class"].to_numpy() == sc]
+            v = v[np.isfinite(v) & (v > 0)]
+            ax.hist(v, bins=edges, histtype="step", label=f"size class {sc}")
+        ax.set_xscale("log")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("average collision energy of a rock (J/kg)")
+    ax.set_ylabel("number of rocks")
+    ax.set_title("per-particle average collision energy")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"{s['file']}: mode {s['mode']}, sample every {s['sample_every_steps']} steps, "
+             f"complete = {s['complete']}, truncated frames {s['truncated_frames']}, "
+             f"contacts open at the end {s['open_at_end']}",
+             f"record window {s['record_window_s'][0]:.4g} - {s['record_window_s'][1]:.4g} s: "
+             f"{s['n_events_recorded']} of {s['n_events_total']} events, {s['n_rocks']} rocks, "
+             f"{s['events_per_rock_per_s']:.4g} events per rock per second",
+             f"{'partner':8s} {'events':>10s} {'/rock/s':>10s} {'total J':>10s} "
+             f"{'p10':>10s} {'p50':>10s} {'p90':>10s} {'p99':>10s}  (J/kg)"]
+    for k, d in s["by_partner"].items():
+        pc = [f"{d.get(f'p{p}_J_per_kg', float('nan')):10.3g}" for p in (10, 50, 90, 99)]
+        lines.append(f"{k:8s} {d['n_events']:10d} {d['events_per_rock_per_s']:10.4g} {d['total_J']:10.4g} "
+                     + " ".join(pc))
+    return "\n".join(lines)
+
+
+def cmd_energy(args) -> int:
+    run_dir = Path(args.run_dir)
+    try:
+        data = load_energy(run_dir)
+    except EnergyDataError as e:
+        raise UserError(str(e)) from None
+    s = summary(data)
+    print(format_summary(s))
+    if not args.no_figures:
+        fig_dir = (run_dir if run_dir.is_dir() else run_dir.parent) / "figures"
+        fig_dir.mkdir(exist_ok=True)
+        made = []
+        if s["n_events_recorded"]:
+            made.append(plot_spectrum(data, fig_dir / "energy_spectrum.png", args.size_class))
+            made.append(plot_mean_energy(data, fig_dir / "particle_mean_energy.png"))
+        (fig_dir / "energy_summary.json").write_text(json.dumps(s, indent=2))
+        for p in made:
+            print(f"wrote {p}")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("energy", help="collision-energy summary and figures of a run (energy.h5)",
+                              description="Summary of RUN_DIR/energy.h5 (events, rate per rock, energy "
+                                          "percentiles per partner kind) and figures in RUN_DIR/figures/.")
+    p.add_argument("run_dir", help="run folder (or an energy.h5 file)")
+    p.add_argument("--size-class", type=int, default=0, help="size class of the spectrum (0 = top size)")
+    p.add_argument("--no-figures", action="store_true", help="print the summary only")
+    p.set_defaults(func=cmd_energy)
