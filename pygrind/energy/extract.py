@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import sys
 import threading
@@ -46,7 +47,7 @@ from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interv
     tangential_state
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, sort_events
 
-READ_BYTES = 1 << 20
+READ_BYTES = 1 << 21
 
 
 class ExtractError(UserError):
@@ -178,6 +179,7 @@ class ContactTracker:
         self.n_rows = 0
         self.n_unanchored = 0
         self.n_secondary = 0
+        self.max_open = 0
 
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames) -> dict | None:
@@ -425,6 +427,7 @@ class ContactTracker:
             "e_t": e_t[op], "v_imp": v_imp[op], "dmax": dmax[op], "unanch": seg_unanch[op],
         }
         self.last_g = G_last
+        self.max_open = max(self.max_open, len(self.open["key"]))
         if not ended.any():
             return None
         self.n_unanchored += int(seg_unanch[ended].sum())
@@ -551,14 +554,50 @@ class ExtractResult:
     events: dict | None = None       # in-memory result (writer None)
 
 
-def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
+def _rss_mb() -> float:
     try:
-        with open(path, "rb", buffering=0) as f:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError):
+        return float("nan")
+
+
+def _peak_rss_mb() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
+    """Read one dump (file or FIFO) into the queue in pieces of about READ_BYTES.
+
+    A FIFO read returns at most the pipe's content (64 kB, one or two frames); the pieces are
+    gathered to READ_BYTES so that the vectorised tracker sees batches of many frames (its cost is
+    per batch, not per row). The pipe is enlarged to 1 MB where Linux allows it, so LIGGGHTS blocks
+    less while the extractor works.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            import fcntl
+            if hasattr(fcntl, "F_SETPIPE_SZ"):
+                try:
+                    fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, 1 << 20)
+                except OSError:
+                    pass
             while not stop.is_set():
-                b = f.read(READ_BYTES)
-                if not b:
+                parts, n = [], 0
+                while n < READ_BYTES:
+                    b = os.read(fd, READ_BYTES - n)
+                    if not b:
+                        break
+                    parts.append(b)
+                    n += len(b)
+                if parts:
+                    q.put((role, b"".join(parts)))
+                if n < READ_BYTES:       # EOF
                     break
-                q.put((role, b))
+        finally:
+            os.close(fd)
     except OSError as e:
         q.put((role, e))
     q.put((role, None))
@@ -587,6 +626,8 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     t0 = time.process_time()
     parse_s = track_s = 0.0
     errors = []
+    rss_trace = []          # (frames read, resident memory MB): shows that memory does not grow
+    n_chunks = 0
     try:
         while len(done) < len(paths):
             role, b = q.get()
@@ -607,6 +648,9 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
             safe = min(min(frontier.values()), min(tr.min_open_start() for tr in trackers.values()))
             buf.flush(safe)
             track_s += time.process_time() - c1
+            n_chunks += 1
+            if n_chunks & (n_chunks - 1) == 0:       # at 1, 2, 4, 8, ... chunks
+                rss_trace.append((sum(tr.n_frames for tr in trackers.values()), _rss_mb()))
             parse_s += c1 - c0
     finally:
         stop.set()
@@ -627,7 +671,8 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
              "rows": {r: tr.n_rows for r, tr in trackers.items()},
              "unanchored_slip_contacts": sum(tr.n_unanchored for tr in trackers.values()),
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
-             "resorted": buf.out_of_order, "errors": errors,
+             "resorted": buf.out_of_order, "errors": errors, "rss_trace_mb": rss_trace,
+             "peak_rss_mb": _peak_rss_mb(), "open_contacts_max": max(tr.max_open for tr in trackers.values()),
              "messages": [m for rep in reports.values() for m in rep.messages]}
     events = None
     if writer is None:
@@ -678,6 +723,8 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
                    float(spec["t_record_end_s"]), n_frames=int(max(res.n_frames.values(), default=0)),
                    truncated_frames=int(res.truncated_frames),
                    unanchored_slip_contacts=int(res.stats["unanchored_slip_contacts"]),
+                   extract_peak_rss_mb=float(res.stats["peak_rss_mb"]),
+                   extract_cpu_s=float(res.stats["cpu_total_s"]),
                    extract_stats=json.dumps({k: v for k, v in res.stats.items()}, default=str))
     res.path = path
     return res

@@ -1,0 +1,93 @@
+#!/usr/bin/env python
+"""Cost of the collision-energy extraction: the same condition run with energy.mode = off and with
+the extraction (default mode), in one invocation, alternating, repeated.
+
+Prints per run the wall time of the rotate stage (the only stage with contact dumps), the CPU time
+of LIGGGHTS and of the extractor (user + sys of the children), the extractor's peak memory and its
+resident memory at 1, 2, 4, 8 ... chunks read (it must not grow with run length), and the
+wall-time ratio with/without extraction. The machine may be shared: compare ratios from the same
+invocation, and the CPU times, which contention inflates less.
+
+    python scripts/bench_energy.py                 # default condition (thesis base case)
+    python scripts/bench_energy.py --quick         # short stages (settle 0.3 s, 0.1 + 0.4 s rotation)
+    python scripts/bench_energy.py --set energy.samples_per_contact=3 --repeat 2
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def one_run(cfg, out: Path) -> dict:
+    from pygrind.engine.runner import run_condition
+    c0, t0 = _children_cpu(), time.perf_counter()
+    res = run_condition(cfg, out)
+    wall = time.perf_counter() - t0
+    row = {"mode": cfg.energy.mode, "wall_total_s": wall, "children_cpu_s": _children_cpu() - c0,
+           "wall_stage_s": dict(res.wall_time_s)}
+    h5 = out / "energy.h5"
+    if h5.exists():
+        import h5py
+        with h5py.File(h5, "r") as f:
+            a = dict(f.attrs)
+            row.update(n_events=int(a.get("n_events", 0)), every=int(a["sample_every_steps"]),
+                       extract_cpu_s=float(a.get("extract_cpu_s", float("nan"))),
+                       extract_peak_rss_mb=float(a.get("extract_peak_rss_mb", float("nan"))),
+                       complete=bool(a["complete"]))
+            st = json.loads(a.get("extract_stats", "{}"))
+            row["rss_trace_mb"] = st.get("rss_trace_mb")
+            row["open_contacts_max"] = st.get("open_contacts_max")
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                    help="config override (repeatable), as in `pygrind run --set`")
+    ap.add_argument("--config", help="TOML condition (default: thesis base case)")
+    ap.add_argument("--quick", action="store_true", help="short stages: settle 0.3 s, rotation 0.1 + 0.4 s")
+    ap.add_argument("--repeat", type=int, default=1, help="pairs of runs (off, default) to make")
+    ap.add_argument("--out", help="folder for the run folders (default: a temporary folder)")
+    a = ap.parse_args(argv)
+    from pygrind.config import load_config
+    ov = list(a.set)
+    if a.quick:
+        ov = ["sim.settle_time_s=0.3", "sim.stabilization_time_s=0.1", "sim.record_time_s=0.4"] + ov
+    ov.append("run.progress=false")
+    base = load_config(a.config, overrides=ov)
+    root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench_energy_"))
+    rows = []
+    for k in range(a.repeat):
+        for mode in ("off", "default"):
+            cfg = base.replace(energy={"mode": mode})
+            r = one_run(cfg, root / f"{mode}{k}")
+            rows.append(r)
+            st = r["wall_stage_s"]
+            print(f"[{k}] mode={mode:8s} rotate wall {st.get('rotate', float('nan')):8.2f} s  "
+                  f"settle {st.get('settle', float('nan')):7.2f} s  children CPU {r['children_cpu_s']:8.2f} s"
+                  + (f"  every {r['every']}  events {r['n_events']}  extractor CPU {r['extract_cpu_s']:.2f} s  "
+                     f"peak RSS {r['extract_peak_rss_mb']:.0f} MB  RSS trace {r['rss_trace_mb']}"
+                     if "every" in r else ""), flush=True)
+    for k in range(a.repeat):
+        off, on = rows[2 * k], rows[2 * k + 1]
+        w_off = off["wall_stage_s"]["rotate"]
+        w_on = on["wall_stage_s"]["rotate"] + on["wall_stage_s"].get("extract_after_engine", 0.0)
+        print(f"[{k}] wall-time ratio (rotate stage, with / without extraction): {w_on / w_off:.3f}   "
+              f"CPU ratio (all children): {on['children_cpu_s'] / max(off['children_cpu_s'], 1e-9):.3f}")
+    (root / "bench_energy.json").write_text(json.dumps(rows, indent=2, default=str))
+    print(f"runs in {root}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

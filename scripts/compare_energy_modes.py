@@ -1,0 +1,127 @@
+#!/usr/bin/env python
+"""Mill acceptance of issue 3: default (sampled) mode against the every-step reference.
+
+Takes a run folder whose contact dumps are plain files written every step (reference mode, e.g. made
+by `--make` below from a settled run), extracts it as the reference, cuts the frames of the default
+sampling out of the same files (`pygrind.energy.compare.subsample_dump`; dumping does not change the
+trajectory) and extracts those: both see the same collisions. Prints the total dissipated energy per
+rock over the window and the top-size spectrum above 0.01 J/kg bin by bin (bins with >= 100 events).
+
+    python scripts/compare_energy_modes.py --make SETTLED_RUN_DIR OUT_DIR --steps 20000
+    python scripts/compare_energy_modes.py OUT_DIR [--every 5 10 15]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
+    """Copy a settled run folder (config.toml, meshes, rotate.in, post/settled.restart,
+    post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files."""
+    from pygrind.config import load_config
+    from pygrind.derived import derive
+    from pygrind.energy.dumps import contact_dump_lines
+    shutil.rmtree(dst, ignore_errors=True)
+    (dst / "post").mkdir(parents=True)
+    for f in ("config.toml", "rotate.in"):
+        shutil.copy(src / f, dst / f)
+    shutil.copytree(src / "meshes", dst / "meshes")
+    for f in ("initial.dump", "settled.restart"):
+        shutil.copy(src / "post" / f, dst / "post" / f)
+    cfg = load_config(dst / "config.toml")
+    d = derive(cfg)
+    dc = json.loads((src / "deck_columns.json").read_text())
+    e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=1, fifo=False)
+    e["spec"]["last_step"] = dc["steps"]["settle"] + steps
+    e["spec"]["mode"] = "reference"
+    out = []
+    for ln in (dst / "rotate.in").read_text().splitlines():
+        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
+            continue
+        if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
+            out += e["compute_lines"]
+        if re.match(r"^run\s", ln):
+            out += e["dump_lines"]
+            ln = f"run {steps}"
+        out.append(ln)
+    (dst / "rotate.in").write_text("\n".join(out) + "\n")
+    dc["energy"] = e["spec"]
+    (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
+    t = time.perf_counter()
+    subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in",
+                    "-log", "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
+    print(f"reference run: {steps} steps in {time.perf_counter() - t:.1f} s")
+
+
+def extract(rd: Path, every: int, spec: dict, cfg, d, parts):
+    from pygrind.energy.compare import subsample_dump
+    from pygrind.energy.extract import extract_streams
+    files = {r: rd / p for r, p in spec["files"].items()}
+    if every > 1:
+        sub = {}
+        for r, p in files.items():
+            q = p.with_name(p.stem + f".every{every}.dump")
+            if not q.exists():
+                subsample_dump(p, q, every)
+            sub[r] = q
+        files = sub
+    s = dict(spec, every=every, mode="default" if every > 1 else "reference")
+    c = time.process_time()
+    res = extract_streams(files, s, cfg, parts, None, d)
+    return res, time.process_time() - c
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir", nargs="+")
+    ap.add_argument("--make", action="store_true", help="run_dir = SETTLED_RUN_DIR OUT_DIR: make the reference")
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--every", type=int, nargs="*", help="sample intervals to test (default: the config's)")
+    ap.add_argument("--t-from", type=float, default=None, help="window start (s); default first frame + 20 steps")
+    a = ap.parse_args(argv)
+    if a.make:
+        make_reference(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps)
+        rd = Path(a.run_dir[1])
+    else:
+        rd = Path(a.run_dir[0])
+    from pygrind.config import load_config
+    from pygrind.derived import derive
+    from pygrind.energy.compare import compare_events
+    from pygrind.energy.dumps import sample_every
+    from pygrind.energy.extract import Particles
+    cfg = load_config(rd / "config.toml")
+    d = derive(cfg)
+    spec = json.loads((rd / "deck_columns.json").read_text())["energy"]
+    parts = Particles.from_dump(rd / "post" / "initial.dump")
+    ref, cpu_ref = extract(rd, 1, spec, cfg, d, parts)
+    print(f"reference: {len(ref.events['particle_id'])} events, extractor CPU {cpu_ref:.1f} s, rows {ref.stats['rows']}")
+    first = spec["first_step"] * d.dt
+    t0 = a.t_from if a.t_from is not None else first + 20 * d.dt
+    t1 = ref.last_step * d.dt - 40 * d.dt     # events cut by the end of the window are excluded
+    top = parts.id[parts.type == 2]
+    for k in a.every or [sample_every(cfg, d, d.dt)]:
+        res, cpu = extract(rd, k, spec, cfg, d, parts)
+        c = compare_events(ref.events, res.events, top, t0, t1)
+        print(f"every {k:3d}: extractor CPU {cpu:6.2f} s ({cpu / cpu_ref:.2f} of reference)  events "
+              f"{len(res.events['particle_id'])}  total energy ratio {c['total_ratio']:.4f}  per-rock |dev| "
+              f"median {c['per_rock_abs_dev_median']:.4f}, p90 {c['per_rock_abs_dev_p90']:.4f}, within 5 %: "
+              f"{100 * c['per_rock_within_5pct']:.1f} % of {c['n_rocks']} rocks; spectrum (top size, > 0.01 J/kg, "
+              f"bins >= 100 events): {c['spectrum_bins_checked']} bins, max |dev| {c['spectrum_max_abs_dev']:.4f} "
+              f"({c['n_events_ref']} / {c['n_events_test']} events)")
+        bins = np.array(c["spectrum_ref"])
+        print("   ref bins  ", bins.tolist())
+        print("   test bins ", c["spectrum_test"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
