@@ -329,3 +329,14 @@ def test_status_file_keeps_points_of_other_specs_of_the_same_folder(tmp_path):
     st = {p["name"]: p["status"] for p in doc["points"]}
     assert st == {"J0.2_lift8": "missing", "J0.3_lift8": "missing", "J0.2_lift12": "complete",
                   "J0.3_lift12": "missing"}
+
+
+def test_broken_energy_data_is_skipped_with_the_reason(tmp_path):
+    import h5py
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    with h5py.File(sd / "points" / "J0.3" / "energy.h5", "r+") as f:
+        e = f["events"]["energy_J_per_kg"]
+        e[5] = 3e11                                   # far above any collision a mill can make
+    res = analyse_sweep(sd, figures=False)
+    assert "J0.3" in res.skipped and "plausible bound" in res.skipped["J0.3"]
+    assert set(res.table["point"]) == {"J0.2", "J0.4"}

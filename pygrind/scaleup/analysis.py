@@ -85,6 +85,32 @@ def effective_energy_rate(h: Histories, E0_J_per_kg: float) -> float:
     return float(np.maximum(h.ev_E - E0_J_per_kg, 0.0).sum() / (h.n_rocks * h.T_rec_s))
 
 
+def plausible_energy_bound_J_per_kg(cfg) -> float:
+    """A generous upper bound of the energy one rock can receive in one collision (J/kg).
+
+    The fastest body in the mill moves at most at the shell speed omega R plus free fall over D,
+    v = omega R + sqrt(2 g D); a ball of mass m_b hitting a rock of mass m_r can give it at most
+    (1/2) m_b v^2 / m_r, a rock-rock or rock-wall contact (1/2) v^2 per kg.  Ten times the larger
+    of the two: an event above it means broken energy data, not a hard collision."""
+    from ..derived import G_ACC, derive
+    d = derive(cfg)
+    R = d.D / 2.0
+    v = d.omega * R + math.sqrt(2 * G_ACC * d.D)
+    m_rock = float(np.min(d.rock_masses))
+    return 10.0 * 0.5 * v * v * (1.0 + d.ball_mass / m_rock)
+
+
+def check_energies(h: Histories, bound_J_per_kg: float) -> str | None:
+    """None if every recorded energy is finite and below the bound, else what is wrong."""
+    E = h.ev_E
+    bad = ~np.isfinite(E) | (E > bound_J_per_kg)
+    if bad.any():
+        return (f"{int(bad.sum())} of {len(E)} recorded energies are not finite or above the plausible "
+                f"bound {bound_J_per_kg:.3g} J/kg (max {np.nanmax(np.where(np.isfinite(E), E, np.nan)):.3g}, "
+                f"{int((~np.isfinite(E)).sum())} not finite): broken energy data in {h.source}")
+    return None
+
+
 @dataclass
 class PointData:
     name: str
@@ -159,6 +185,10 @@ def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str,
             skipped[p["name"]] = str(e)
             continue
         top = int(h.size_class.min())
+        why = check_energies(h, plausible_energy_bound_J_per_kg(cfg))
+        if why:
+            skipped[p["name"]] = why
+            continue
         pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
                              Condition.from_config(cfg), h.of_class(top)))
     return pts, skipped
