@@ -336,7 +336,7 @@ def test_broken_energy_data_is_skipped_with_the_reason(tmp_path):
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
     with h5py.File(sd / "points" / "J0.3" / "energy.h5", "r+") as f:
         e = f["events"]["energy_J_per_kg"]
-        e[5] = 3e11                                   # far above any collision a mill can make
+        e[e.shape[0] - 1] = 3e11                      # a recorded event far above any mill collision
     res = analyse_sweep(sd, figures=False)
     assert "J0.3" in res.skipped and "plausible bound" in res.skipped["J0.3"]
     assert set(res.table["point"]) == {"J0.2", "J0.4"}
