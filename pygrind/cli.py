@@ -12,6 +12,7 @@ COMMAND_MODULES = [
     "pygrind.engine.commands",      # run, config
     "pygrind.breakage.commands",    # rate, replay
     "pygrind.kinetics.commands",    # kinetics, liberate
+    "pygrind.refdem.commands",      # refdem
 ]
 
 

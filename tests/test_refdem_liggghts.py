@@ -4,7 +4,7 @@ Each case runs LIGGGHTS (hooke/stiffness + tangential history + rolling cdt, abs
 property tables pygrind's deck writes) and the reference DEM for the same number of steps of the same dt,
 and compares the final positions, velocities and spins.  Covers normal spring-dashpot, the tangential
 spring with Coulomb sliding, CDT rolling friction and the wall branch (a primitive plane in LIGGGHTS,
-the analytic drum's end cap y = 0 here).  Skipped where LIGGGHTS is not installed.
+the analytic drum's end cap y = 0 here).  Never skipped: a missing engine fails with an install hint.
 """
 import math
 import shutil
@@ -20,8 +20,15 @@ from pygrind.geometry import DrumGeometry
 from pygrind.refdem.engine import Particles, RefDEM
 from pygrind.refdem.walls import AnalyticDrum
 
+from conftest import require_liggghts
+
 LIGGGHTS = shutil.which("liggghts")
-pytestmark = pytest.mark.skipif(LIGGGHTS is None, reason="liggghts not installed")
+pytestmark = pytest.mark.liggghts
+
+
+@pytest.fixture(autouse=True)
+def _engine():
+    require_liggghts()
 
 CFG = MillConfig()
 N_STEPS = 600
