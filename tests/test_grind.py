@@ -292,7 +292,21 @@ def test_segment_events_maps_types_and_detects_missing_particles(tmp_path):
     d_by_id = dict(zip(data.particles["id"], data.particles["diameter_m"]))
     assert ev.n == len(rec)
     assert np.allclose(pop.diameter_m[ev.rock], [d_by_id[i] for i in rec["particle_id"]])
+    assert ev.n_missing == 0
     short = pop.copy()
     short.diameter_m, short.E0, short.Eb = short.diameter_m[1:], short.E0[1:], short.Eb[1:]
-    with pytest.raises(EngineError, match="insertion failed"):
+    with pytest.raises(EngineError, match="not this population's run"):
         segment_events(data, short)
+    # one rock more than the DEM holds (a particle lost through the wall): kept, but without collisions
+    extra = pop.copy()
+    for k in ("diameter_m", "E0", "Eb"):
+        setattr(extra, k, np.append(getattr(extra, k), getattr(extra, k)[-1]))
+    ev2 = segment_events(data, extra)
+    assert ev2.n_missing == 1 and ev2.n == ev.n
+    hit = np.bincount(ev2.rock, minlength=extra.n_rocks)
+    assert (hit == 0).sum() >= 1
+    many = pop.copy()
+    for k in ("diameter_m", "E0", "Eb"):
+        setattr(many, k, np.append(getattr(many, k), np.repeat(getattr(many, k)[-1], 5)))
+    with pytest.raises(EngineError, match="missing from the settled charge"):
+        segment_events(data, many)

@@ -141,25 +141,38 @@ def _segment_complete(run_dir: Path) -> bool:
         return False
 
 
+MAX_MISSING_FRACTION = 0.01
+
+
 def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
     """Map the run's particles to the population's rocks (type 2 + species j <-> rocks of species j
-    in population order, ids ascending) and keep the stabilised events inside the window."""
+    in population order, ids ascending) and keep the stabilised events inside the window.
+
+    A particle LIGGGHTS lost before the settled state was dumped (it leaked through the wall mesh:
+    the deck ignores lost atoms) is missing from the run: its rock stays in the population and the
+    mass ledger, but receives no collision in this segment (n_missing counts them; more than
+    max(2, 1 %) of the rocks missing is an error)."""
     d_sp, n_sp, inv = pop.species()
     parts = data.particles
     ptype = parts["type"].to_numpy(int)
     pid = parts["id"].to_numpy(np.int64)
-    ids = np.empty(pop.n_rocks, np.int64)
+    ids = np.full(pop.n_rocks, -1, np.int64)
+    missing = 0
     for j in range(len(d_sp)):
         t = j + 2
         got = np.sort(pid[ptype == t])
-        if len(got) != n_sp[j]:
+        if len(got) > n_sp[j]:
             raise EngineError(f"{data.path}: LIGGGHTS holds {len(got)} particles of type {t} "
-                              f"({d_sp[j] * 1e3:.4g} mm), the population {n_sp[j]}; insertion failed "
-                              f"(too little free space in the drum?)")
+                              f"({d_sp[j] * 1e3:.4g} mm), the population only {n_sp[j]}: not this population's run")
         dd = parts["diameter_m"].to_numpy(float)[ptype == t]
         if len(dd) and np.max(np.abs(dd / d_sp[j] - 1)) > 1e-5:     # the dump prints 6 digits (%g)
             raise EngineError(f"{data.path}: type {t} has diameter {dd[0]} m, the population {d_sp[j]} m")
-        ids[np.flatnonzero(inv == j)] = got
+        ids[np.flatnonzero(inv == j)[:len(got)]] = got
+        missing += int(n_sp[j] - len(got))
+    if missing > max(2, MAX_MISSING_FRACTION * pop.n_rocks):
+        raise EngineError(f"{data.path}: {missing} of {pop.n_rocks} rocks are missing from the settled charge; "
+                          f"insertion failed or particles were lost (allowed at most "
+                          f"{max(2, int(MAX_MISSING_FRACTION * pop.n_rocks))})")
     order = np.argsort(ids)
     t0, t1 = float(data.attrs["t_record_start_s"]), float(data.attrs["t_record_end_s"])
     if not t1 > t0:
@@ -169,8 +182,8 @@ def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
     e = ev["energy_J_per_kg"].to_numpy(float)
     p = ev["particle_id"].to_numpy(np.int64)
     pos = np.clip(np.searchsorted(ids[order], p), 0, len(ids) - 1)
-    ok = (ids[order][pos] == p) & (t >= t0) & (t < t1) & np.isfinite(e) & (e > 0)
-    return SegmentEvents(order[pos[ok]], t[ok] - t0, e[ok], t1 - t0)
+    ok = (ids[order][pos] == p) & (p >= 0) & (t >= t0) & (t < t1) & np.isfinite(e) & (e > 0)
+    return SegmentEvents(order[pos[ok]], t[ok] - t0, e[ok], t1 - t0, missing)
 
 
 # ------------------------------------------------------------------------------------------ S
@@ -357,6 +370,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
         curve_m += outcome.top_mass_kg.tolist()
         segs.append({"dir": sdir.name, "record_time_s": rec, "T_s": ev.T_s, "seed_liggghts": seed,
                      "n_events": ev.n, "n_effective": w.n_effective, "broken": int(newly.sum()),
+                     "n_missing_in_dem": ev.n_missing,
                      "reached": outcome.reached, "t_used_s": outcome.t_end_s,
                      "dem_mass_rel_diff": _dem_mass_check(data, pop)})
         t_cycle += outcome.t_end_s

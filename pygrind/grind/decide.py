@@ -37,6 +37,7 @@ class SegmentEvents:
     tau_s: np.ndarray       # time since the recording start (s)
     E: np.ndarray           # mass-specific energy received (J/kg)
     T_s: float              # length of the recording window (s)
+    n_missing: int = 0      # rocks of the population absent from the run (lost by the DEM)
 
     @property
     def n(self) -> int:
