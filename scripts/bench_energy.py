@@ -11,6 +11,7 @@ invocation, and the CPU times, which contention inflates less.
     python scripts/bench_energy.py                 # default condition (thesis base case)
     python scripts/bench_energy.py --quick         # short stages (settle 0.3 s, 0.1 + 0.4 s rotation)
     python scripts/bench_energy.py --set energy.samples_per_contact=3 --repeat 2
+    python scripts/bench_energy.py --from-settled RUN_DIR --steps 20000 --repeat 2   # rotate stage only
 """
 from __future__ import annotations
 
@@ -50,6 +51,70 @@ def one_run(cfg, out: Path) -> dict:
     return row
 
 
+def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int) -> dict:
+    """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
+    contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
+    import os
+    import re
+    import shutil
+    import subprocess
+    from pygrind.config import load_config
+    from pygrind.derived import derive
+    from pygrind.energy.dumps import contact_dump_lines
+    dst = root / f"rot_{mode}{k}"
+    shutil.rmtree(dst, ignore_errors=True)
+    (dst / "post").mkdir(parents=True)
+    for f in ("config.toml", "rotate.in"):
+        shutil.copy(src / f, dst / f)
+    shutil.copytree(src / "meshes", dst / "meshes")
+    for f in ("initial.dump", "settled.restart"):
+        shutil.copy(src / "post" / f, dst / "post" / f)
+    cfg = load_config(dst / "config.toml")
+    d = derive(cfg)
+    dc = json.loads((src / "deck_columns.json").read_text())
+    e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], fifo=True)
+    e["spec"]["last_step"] = dc["steps"]["settle"] + steps
+    out = []
+    for ln in (dst / "rotate.in").read_text().splitlines():
+        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks)", ln):
+            continue
+        if mode == "default" and ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
+            out += e["compute_lines"]
+        if re.match(r"^run\s", ln):
+            if mode == "default":
+                out += e["dump_lines"]
+            ln = f"run {steps}"
+        out.append(ln)
+    (dst / "rotate.in").write_text("\n".join(out) + "\n")
+    dc["energy"] = e["spec"] if mode == "default" else {}
+    (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
+    ex = None
+    if mode == "default":
+        for rel in e["spec"]["fifos"]:
+            os.mkfifo(dst / rel)
+        ex = subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(dst)], cwd=dst,
+                              stdout=open(dst / "extract.log", "w"), stderr=subprocess.STDOUT)
+    c0, t0 = _children_cpu(), time.perf_counter()
+    subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in", "-log",
+                    "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
+    w_engine = time.perf_counter() - t0
+    if ex is not None:
+        ex.wait()
+    row = {"mode": mode, "wall_total_s": time.perf_counter() - t0, "children_cpu_s": _children_cpu() - c0,
+           "wall_stage_s": {"rotate": w_engine, "extract_after_engine": time.perf_counter() - t0 - w_engine}}
+    if ex is not None:
+        import h5py
+        with h5py.File(dst / "energy.h5", "r") as f:
+            a = dict(f.attrs)
+        st = json.loads(a.get("extract_stats", "{}"))
+        row.update(n_events=int(a.get("n_events", 0)), every=int(a["sample_every_steps"]),
+                   extract_cpu_s=float(a.get("extract_cpu_s", float("nan"))),
+                   extract_peak_rss_mb=float(a.get("extract_peak_rss_mb", float("nan"))),
+                   complete=bool(a["complete"]), rss_trace_mb=st.get("rss_trace_mb"),
+                   open_contacts_max=st.get("open_contacts_max"))
+    return row
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -58,6 +123,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="short stages: settle 0.3 s, rotation 0.1 + 0.4 s")
     ap.add_argument("--repeat", type=int, default=1, help="pairs of runs (off, default) to make")
     ap.add_argument("--out", help="folder for the run folders (default: a temporary folder)")
+    ap.add_argument("--from-settled", metavar="RUN_DIR",
+                    help="time the rotate stage only, from this settled run folder's restart (both modes "
+                         "start from the same state; --steps rotation steps)")
+    ap.add_argument("--steps", type=int, default=20000, help="rotation steps with --from-settled")
+    ap.add_argument("--np", type=int, default=2, help="MPI ranks with --from-settled")
     a = ap.parse_args(argv)
     from pygrind.config import load_config
     ov = list(a.set)
@@ -69,8 +139,11 @@ def main(argv=None) -> int:
     rows = []
     for k in range(a.repeat):
         for mode in ("off", "default"):
-            cfg = base.replace(energy={"mode": mode})
-            r = one_run(cfg, root / f"{mode}{k}")
+            if a.from_settled:
+                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, a.np)
+            else:
+                cfg = base.replace(energy={"mode": mode})
+                r = one_run(cfg, root / f"{mode}{k}")
             rows.append(r)
             st = r["wall_stage_s"]
             print(f"[{k}] mode={mode:8s} rotate wall {st.get('rotate', float('nan')):8.2f} s  "

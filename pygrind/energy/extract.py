@@ -267,8 +267,8 @@ class ContactTracker:
                 law = R["li"][sec_rows]
                 fnm = np.linalg.norm(R["fn"][sec_rows], axis=1)
                 u_s = (fnm - L.kn[law] * R["delta"][sec_rows]) / L.cn[law]
-                _, _, pv, _ = tangential_state(fnm, fnm, R["ft"][sec_rows], R["sh"][sec_rows], L.kt[law],
-                                               L.ct[law], L.mu[law])
+                _, _, pv, _, _ = tangential_state(fnm, fnm, R["ft"][sec_rows], R["sh"][sec_rows], L.kt[law],
+                                                  L.ct[law], L.mu[law], self.dt)
                 e_sec = (L.cn[law] * u_s ** 2 + pv) * self.h
                 self.n_secondary += len(sec_rows)
                 # primary row index for each group
@@ -322,8 +322,7 @@ class ContactTracker:
         # ---- tangential state per row and work per interval
         w_half = half_step_speed(delta, u, kn, cn, L.m_star[li], self.dt)
         Fn_dyn = kn * delta + cn * w_half
-        slip, known, pvisc, vt = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu)
-        ffric = np.where(slip, mu * np.abs(Fn_dyn), 0.0)
+        slip, known, pvisc, vt, ffric = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu, self.dt)
         if carried.any():
             cm = cmap[carried]
             slip[carried] = o["slip"][cm]

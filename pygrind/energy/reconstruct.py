@@ -35,6 +35,7 @@ import numpy as np
 #: tangential effective mass of two solid spheres (or a sphere and a wall), m_t = M_T_FACTOR * m*
 M_T_FACTOR = 2.0 / 7.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
+_GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)   # partial intervals (< one sample interval)
 
 
 @dataclass(frozen=True)
@@ -181,15 +182,20 @@ def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
     return tau, vt[:, 0], int_u2
 
 
-def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4):
-    """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown)).
+def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, dt: float = 0.0, tol: float = 2e-4,
+                     band: float = 0.05):
+    """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown), friction
+    force (N, the spring force k_t|s| where sliding, else 0)).
 
-    The dump re-evaluates the contact at the end of the step (full-step velocities, shear history not
-    updated), while the step itself used F_n,dyn (half-step velocity, `half_step_speed`). LIGGGHTS
-    slid in the step iff the history was clipped to k_t|s| = mu|F_n,dyn| (within the dump's 6 digits);
-    the dumped F_t then either took the stick branch, F_t = -k_t s - C_t v_t, which gives
-    v_t = -(F_t + k_t s)/C_t exactly, or the slip branch (|F_t + k_t s| = 0), which hides v_t.
-    The viscous power |F_t + k_t s|²/C_t counts only in stick steps.
+    The dump re-evaluates the contact at the end of the step (full-step velocities, history not
+    updated), while the step used F_n,dyn (half-step velocity, `half_step_speed`). LIGGGHTS slid in
+    the step iff it clipped the spring to k_t|s| = mu|F_n,dyn|, F_t = -k_t s (no viscous term). The
+    dumped F_t took either the stick branch, F_t = -k_t s - C_t v_t, which gives v_t exactly, or the
+    slip branch (|F_t| = mu|F_n| of the dump), which hides v_t. F_n,dyn is only estimated (binary
+    contact) and in a packed bed neighbours change it by a few %, so a sample counts as sliding when
+    k_t|s| is within max(`band`, k_t |v_t| dt / mu|F_n|) of the limit: one step of the spring's
+    increment, so the contact clipped in this step or does in the next. Viscous power
+    |F_t + k_t s|²/C_t counts only in stick.
     """
     ft = np.asarray(ft)
     shear = np.asarray(shear)
@@ -198,14 +204,19 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4):
     r = ft + (kt[:, None] if kt.ndim else kt) * shear
     rmag = np.sqrt((r ** 2).sum(axis=1))
     ks = kt * np.sqrt((shear ** 2).sum(axis=1))
+    fmag = np.sqrt((ft ** 2).sum(axis=1))
     lim_dyn = np.asarray(mu) * np.abs(fn_dyn)
     lim_re = np.asarray(mu) * np.abs(fn_dump)
-    slip = (ks >= lim_dyn * (1 - tol)) & (ks > 0)
-    re_slip = (ks > lim_re * (1 + tol)) | ((ks > 0) & (rmag <= tol * ks))
+    # slip branch of the re-evaluation: |F_t| = mu |F_n,dump| with the spring over the limit
+    re_slip = (ks > lim_re * (1 - tol)) & (np.abs(fmag - lim_re) <= tol * np.maximum(lim_re, 1e-300))
     known = ~re_slip
     vt = np.where(known, rmag / ct, np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step_frac = np.where(known & (lim_dyn > 0), kt * np.nan_to_num(vt) * dt / lim_dyn, 0.0)
+    slip = (ks > 0) & (re_slip | (ks >= lim_dyn * (1 - np.maximum(band, step_frac))))
     p_visc = np.where(slip | ~known, 0.0, rmag ** 2 / ct)
-    return slip, known, p_visc, vt
+    f_fric = np.where(slip, ks, 0.0)
+    return slip, known, p_visc, vt, f_fric
 
 
 def fill_slip_speeds(seg_start: np.ndarray, slip: np.ndarray, vt: np.ndarray, impulse: np.ndarray,
@@ -306,7 +317,7 @@ def free_work(x, v, m, k, c, tau, backward: bool):
         x, v = x[:, None], v[:, None]
     m, k, c, tau = (np.asarray(q, float)[:, None, None] for q in (m, k, c, tau))
     sg = -1.0 if backward else 1.0
-    t = sg * tau * (0.5 * (_GL_X + 1))[None, :, None]          # (n, q, 1)
+    t = sg * tau * (0.5 * (_GL8_X + 1))[None, :, None]          # (n, q, 1)
     a = c / (2 * m)
     w2 = k / m - a ** 2
     wo = np.sqrt(np.abs(w2))
@@ -321,7 +332,7 @@ def free_work(x, v, m, k, c, tau, backward: bool):
     A = x0
     B = (v0 + a * x0) / wo
     vel = e * (A * (dC - a * C) + B * (dS - a * S))
-    return (c[:, :, 0] * ((vel ** 2).sum(axis=2) * _GL_W[None, :]).sum(axis=1, keepdims=True) * 0.5
+    return (c[:, :, 0] * ((vel ** 2).sum(axis=2) * _GL8_W[None, :]).sum(axis=1, keepdims=True) * 0.5
             * tau[:, :, 0])[:, 0]
 
 
