@@ -439,6 +439,8 @@ def first_order_analysis(state: dict) -> dict:
     b = state.get("basic") or {}
     if b.get("S_compare_per_min"):
         out["S_basic_per_min"] = b["S_compare_per_min"]
+        out["S_basic_kind"] = ("S_window" if b.get("S_window_per_min") == b["S_compare_per_min"] else
+                               "S_slope_weak" if "S_slope_weak_per_min" in b else "S_slope")
         out["S_ratio_grind_over_basic"] = S / b["S_compare_per_min"]
     out["top_mass_initial_kg"] = top0
     return out

@@ -28,7 +28,8 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
                 label=f"fit: S = {fo['S_grind_per_min']:.3g} /min")
     if "S_basic_per_min" in fo:
         ax.plot(tt, np.exp(-fo["S_basic_per_min"] * tt), "r:", lw=1.0,
-                label=f"basic energy data (cycle 1): S = {fo['S_basic_per_min']:.3g} /min")
+                label=f"cycle-1 basic energy data ({fo.get('S_basic_kind', 'S')}): "
+                      f"S = {fo['S_basic_per_min']:.3g} /min")
     ax.set_yscale("log")
     ax.set_xlabel("grinding time (min)")
     ax.set_ylabel("w1(t) / w1(0)")
