@@ -13,6 +13,7 @@ COMMAND_MODULES = [
     "pygrind.breakage.commands",    # rate, replay
     "pygrind.kinetics.commands",    # kinetics, liberate
     "pygrind.refdem.commands",      # refdem
+    "pygrind.refdem.crosscheck",    # crosscheck
 ]
 
 

@@ -1,0 +1,137 @@
+"""`pygrind crosscheck`: the same small mill in LIGGGHTS and in the reduced numpy DEM, side by side.
+
+Both runs write the common run-folder outputs (series.csv, post/particles.dump, energy.h5), so every
+metric comes from the same functions (`pygrind.refdem.metrics.run_metrics`) and S from the same
+breakage code (`pygrind.breakage`, Eq. 3.20, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no
+weakening). The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
+
+The default condition is chosen so the numpy DEM finishes in a few minutes: the base mill with a
+coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s stabilization, 1 s recording.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..config import MillConfig, load_config
+
+#: overrides that make the base mill a small, quick cross-check condition
+QUICK = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
+         "sim.stabilization_time_s=1.0", "sim.record_time_s=1.0", "sim.snapshot_interval_s=0.05",
+         "run.n_procs=1"]
+
+ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder angle (deg)"),
+        ("toe_deg", "charge toe angle (deg)"), ("ball_speed_m_s", "mean ball speed (m/s)"),
+        ("rock_speed_m_s", "mean rock speed (m/s)"), ("rate_per_rock_per_s", "collisions per rock per s"),
+        ("n_above_0.1_J_per_kg", "collisions > 0.1 J/kg"), ("n_above_1_J_per_kg", "collisions > 1 J/kg"),
+        ("n_above_3_J_per_kg", "collisions > 3 J/kg"), ("S_per_min", "S of the top size class (1/min)")]
+
+
+def crosscheck_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:
+    return load_config(path, QUICK + list(overrides or []))
+
+
+def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
+    """S (1/min) of the top size class by Eq. (3.20) for the base material."""
+    from ..breakage.histories import load_histories
+    from ..breakage.params import Material
+    from ..breakage.rate import S_eq320
+    h = load_histories(run_dir)
+    return float(S_eq320(h.of_class(0), Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)))
+
+
+def compare(liggghts_dir: Path, numpy_dir: Path) -> dict:
+    from .metrics import run_metrics
+    a, b = run_metrics(liggghts_dir), run_metrics(numpy_dir)
+    a["S_per_min"], b["S_per_min"] = top_class_S(liggghts_dir), top_class_S(numpy_dir)
+    rows = []
+    for key, label in ROWS:
+        la, nb = a.get(key, math.nan), b.get(key, math.nan)
+        ratio = la / nb if nb not in (0, 0.0) and np.isfinite(nb) else math.nan
+        rows.append({"metric": key, "label": label, "liggghts": la, "numpy": nb, "ratio": ratio,
+                     "within_0.85_1.15": bool(0.85 <= ratio <= 1.15) if np.isfinite(ratio) else False})
+    return {"rows": rows, "liggghts_dir": str(liggghts_dir), "numpy_dir": str(numpy_dir)}
+
+
+def format_table(result: dict) -> str:
+    lines = [f"{'metric':<32} {'LIGGGHTS':>12} {'numpy DEM':>12} {'ratio':>7}"]
+    for r in result["rows"]:
+        flag = "" if r["within_0.85_1.15"] else "  <- outside 0.85-1.15"
+        lines.append(f"{r['label']:<32} {r['liggghts']:12.4g} {r['numpy']:12.4g} {r['ratio']:7.3f}{flag}")
+    return "\n".join(lines)
+
+
+def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from ..energy.analysis import energy_spectrum, log_edges
+    from ..energy.store import load_energy
+    edges = log_edges(1e-3, 30.0, 8)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for d, label in ((liggghts_dir, "LIGGGHTS (reconstructed)"), (numpy_dir, "numpy DEM (exact)")):
+        sp = energy_spectrum(load_energy(d), 0, edges=edges)
+        ok = sp.counts > 0
+        ax.loglog(sp.centers_J_per_kg[ok], sp.frequency_per_particle_s[ok], "o-", ms=3, label=label)
+    ax.set_xlabel("collision energy (J/kg)")
+    ax.set_ylabel("collisions per particle per s")
+    ax.set_title("Top size class collision energy spectra (cf. Fig. 3.7)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) -> dict:
+    """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare."""
+    from ..engine.runner import run_condition
+    from .run import run_refdem
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = cfg.replace(run={"progress": progress})
+    lig, nump = out / "liggghts", out / "numpy"
+    if not _complete(lig):
+        run_condition(cfg, lig)
+    if not _complete(nump):
+        run_refdem(cfg, nump, progress=progress)
+    res = compare(lig, nump)
+    res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
+    tmp = out / "crosscheck.json.part"
+    tmp.write_text(json.dumps(res, indent=2, default=float))
+    tmp.replace(out / "crosscheck.json")
+    (out / "crosscheck.txt").write_text(format_table(res) + "\n")
+    return res
+
+
+def _complete(run_dir: Path) -> bool:
+    p = run_dir / "summary.json"
+    if not p.exists():
+        return False
+    try:
+        s = json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return False
+    return s.get("status", "complete") == "complete" and (run_dir / "energy.h5").exists()
+
+
+def cmd_crosscheck(args) -> int:
+    cfg = crosscheck_config(args.config, args.set)
+    res = run_crosscheck(cfg, args.out, progress=not args.no_progress)
+    print(format_table(res))
+    print(f"wrote {Path(args.out) / 'crosscheck.json'}, {res['figure']}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("crosscheck", help="run LIGGGHTS and the numpy reference DEM on a small condition "
+                       "and compare power, charge angles, speeds, collision statistics and S")
+    p.add_argument("config", nargs="?", help="condition TOML (default: base mill with a coarse feed)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a field after the quick cross-check defaults")
+    p.add_argument("--out", default="runs/crosscheck", help="folder for both runs and the table")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_crosscheck)
