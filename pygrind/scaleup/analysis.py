@@ -293,11 +293,14 @@ def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: flo
         raise UserError(f"{sd}: no complete point with collision energies to analyse"
                         + (f" ({'; '.join(f'{k}: {v}' for k, v in skipped.items())})" if skipped else ""))
     names = {p.name for p in points}
-    for p in points:
-        if p.reference not in names:
-            skipped_ref = skipped.get(p.reference, "not in the sweep")
-            raise UserError(f"reference point {p.reference} of {p.name} cannot be analysed ({skipped_ref}); "
-                            f"finish it (`pygrind sweep` resumes) or choose another [reference]")
+    for p in [q for q in points if q.reference not in names]:
+        skipped[p.name] = (f"reference point {p.reference} of {p.name} cannot be analysed "
+                           f"({skipped.get(p.reference, 'not in the sweep')}); finish it (`pygrind sweep` "
+                           f"resumes) or choose another [reference]")
+    points = [q for q in points if q.reference in names]
+    if not points:
+        raise UserError(f"{sd}: no point with an analysable reference point: "
+                        + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
     lifts = {p.lifter_mm for p in points}
     ref_lift = ref_lift if ref_lift in lifts else (sorted(lifts)[len(lifts) // 2] if lifts else None)
     rates = point_rates(points, mats, gamma_D)
