@@ -51,7 +51,7 @@ def one_run(cfg, out: Path) -> dict:
     return row
 
 
-def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int) -> dict:
+def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int, every: int | None = None) -> dict:
     """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
     import os
@@ -72,7 +72,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     cfg = load_config(dst / "config.toml")
     d = derive(cfg)
     dc = json.loads((src / "deck_columns.json").read_text())
-    e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], fifo=True)
+    e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
     out = []
     for ln in (dst / "rotate.in").read_text().splitlines():
@@ -128,6 +128,8 @@ def main(argv=None) -> int:
                          "start from the same state; --steps rotation steps)")
     ap.add_argument("--steps", type=int, default=20000, help="rotation steps with --from-settled")
     ap.add_argument("--np", type=int, default=2, help="MPI ranks with --from-settled")
+    ap.add_argument("--every", type=int, default=None, help="dump interval with --from-settled (default: "
+                    "the config's energy.samples_per_contact)")
     a = ap.parse_args(argv)
     from pygrind.config import load_config
     ov = list(a.set)
@@ -140,7 +142,7 @@ def main(argv=None) -> int:
     for k in range(a.repeat):
         for mode in ("off", "default"):
             if a.from_settled:
-                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, a.np)
+                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, a.np, a.every)
             else:
                 cfg = base.replace(energy={"mode": mode})
                 r = one_run(cfg, root / f"{mode}{k}")

@@ -23,6 +23,13 @@ duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-d
 π/ω_d ≥ T_min whatever the impact speed, so every contact is sampled at least n_s - 1 times; the
 motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
 Reference mode dumps every step.
+
+Cost (measured on the 200 x 160 mm base case, ~440 contact rows per frame, scripts/bench_energy.py
+--from-settled, 1 rank, shared machine): LIGGGHTS spends about 0.3 us formatting each dumped number
+(%g), the extractor about 3 us per row (pandas C reader + vectorised tracker). Rotate-stage wall time
+with / without extraction: 2.9x at every 5 steps (samples_per_contact = 6), 2.2x at every 10 (3),
+1.8x at every 15 (2). The normal damping work is insensitive to the interval (reconstruction with the
+law), the tangential estimate of sliding contacts is what degrades.
 """
 from __future__ import annotations
 
