@@ -41,7 +41,7 @@ import numpy as np
 
 from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
-from ..engine.dumpfiles import LocalStreamParser, ParseReport, read_custom
+from ..engine.dumpfiles import DumpFormatError, LocalStreamParser, read_custom
 from ..errors import UserError
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, hermite_peak, \
     tangential_state
@@ -746,7 +746,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     try:
         res = extract_run(a.run_dir)
-    except UserError as e:
+    except (UserError, DumpFormatError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{res.path}: {res.n_events} events, frames {res.n_frames}, complete={res.complete}, "
