@@ -359,9 +359,9 @@ class ContactTracker:
                                          R["sh"][sk, c], vvec[sk, c]) for c in range(3))
                 ok = (eq >= 0) & (eq <= 2 * np.maximum(p_tan[sk], p_tan[sk - 1]) * self.h)
                 et_int[sk[ok]] = eq[ok]
-            # LIGGGHTS clips the spring to mu|F_n| in slip steps: the spring energy given up then is
-            # dissipated (it is the friction loss of an unloading contact)
-            et_int[ii] += np.where(slip_eff[ii], np.maximum(U[ii - 1] - U[ii], 0.0), 0.0)
+            # while sliding the spring sits at the Coulomb limit, D = mu|F_n||v_t| dt - dU: the energy
+            # the clipped spring gives up as F_n falls is dissipated, what it takes up as F_n grows is not
+            et_int[ii] += np.where(slip_eff[ii], U[ii - 1] - U[ii], 0.0)
         # ---- per-episode sums
         e_n = np.bincount(seg, e_int, nseg)
         e_t = np.bincount(seg, et_int, nseg)
