@@ -201,6 +201,9 @@ def test_grind_cycles_first_order_slope_and_mass_balance(tmp_path):
     assert b["S_compare_per_min"] == b["S_window_per_min"]
     assert b["S_window_per_min"] == pytest.approx(S_exact, rel=tol)
     assert fo["S_ratio_grind_over_basic"] == pytest.approx(1.0, abs=2 * tol)
+    # every cycle's own energy data expects the same rate (the synthetic engine is stationary)
+    for c in s["cycles"][:-1]:
+        assert c["S_expected_seg1_per_min"] == pytest.approx(S_exact, rel=4 / math.sqrt(c["n_rocks_before"] * 0.3) + 0.05)
     assert s["psd_after_cycle"][-1]["fines_fraction"] > 0
 
 

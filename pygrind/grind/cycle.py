@@ -22,6 +22,12 @@ Grinding time counts only recorded (post-stabilisation) time.  The recording win
 segment is ``sim.record_time_s``; later ones are planned from the rate seen so far
 (``record_margin`` x the expected time to the target, clipped to [min_record_s, max_record_s]).
 
+Rates reported (1/min): the grind's first-order slope (``first_order_analysis``), S from the first
+cycle's basic energy data (``basic_rate``: Eq. 3.20, S_slope, S_window), and per cycle the seeded
+rate ln(top_start/top_end)/duration and the expected rate of that cycle's own energy data
+(``S_expected_seg1_per_min``), which shows whether the machine-side rate stays constant as the
+size distribution in the mill changes.
+
 Resume: a killed grind restarts from state.json (its last completed cycle); inside the cycle,
 segments whose run folder holds a complete energy.h5 are reused (their breakage is recomputed,
 bit-identically, from the seeded rule), an incomplete one is moved aside and rerun.
@@ -359,8 +365,11 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
         ev = segment_events(data, pop)
         u = np.random.default_rng([s.seed, c, k]).random(ev.n)
         outcome = decide_segment(alive, E0, Eb, mass, is_top, ev, u, mat, target)
-        if c == 1 and k == 1:
-            basic = basic_rate(pop, ev, mat, outcome.t_end_s)
+        if k == 1:      # expected top-size rate of this cycle's own energy data over the time used
+            b_c = basic_rate(pop, ev, mat, outcome.t_end_s)
+            s_expected = b_c.get("S_window_per_min")
+            if c == 1:
+                basic = b_c
         w = outcome.walk
         newly = np.isfinite(w.t_break_s)
         t10[newly] = w.t10[newly]
@@ -391,6 +400,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
              "mean_t10": float(np.nanmean(t10[broken])) if broken.any() else None,
              "S_cycle_per_min": (math.log(top_start / top_end) / t_cycle * SECONDS_PER_MIN
                                  if t_cycle > 0 and top_end > 0 else None),
+             "S_expected_seg1_per_min": s_expected,
              "n_top_broken": int((broken & is_top).sum()), "wall_s": time.perf_counter() - t_wall}
     _atomic_json(cdir / "cycle.json", rec_c)
     log(f"cycle {c}: t = {t_end:.3f} s, top {top_end / top0:.3f} of initial, {regen.n_broken} broken, "
