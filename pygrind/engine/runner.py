@@ -144,7 +144,8 @@ def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str,
     in_thermo = False
     with open(screen_path, "w") as screen:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True, bufsize=1, env=_engine_env(), start_new_session=True)
+                                text=True, errors="replace", bufsize=1, env=_engine_env(),
+                                start_new_session=True)   # LIGGGHTS can print non-UTF-8 bytes on errors
         try:
             for line in proc.stdout:
                 screen.write(line)
