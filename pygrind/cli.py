@@ -14,6 +14,7 @@ COMMAND_MODULES = [
     "pygrind.kinetics.commands",    # kinetics, liberate
     "pygrind.refdem.commands",      # refdem
     "pygrind.refdem.crosscheck",    # crosscheck
+    "pygrind.grind.commands",       # grind
 ]
 
 

@@ -71,3 +71,17 @@ def test_cli_config_defaults(capsys):
     assert main(["config", "--defaults"]) == 0
     out = capsys.readouterr().out
     assert "speed_fraction = 0.7" in out and "filling_J = 0.2" in out
+
+
+def test_engine_stopped_when_extractor_dies(tmp_path, liggghts):
+    """LIGGGHTS would block forever on a FIFO nobody reads: a dead extractor stops the engine."""
+    import subprocess
+    import sys
+    from pygrind.engine import runner
+    cfg = tiny_config(sim={"settle_time_s": 2.0})
+    deck = runner.prepare_run(cfg, tmp_path / "w")
+    dead = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"])
+    with pytest.raises(EngineError, match="extractor exited"):
+        runner.execute_stage(cfg, tmp_path / "w", "settle.in", "log.settle", deck.steps["settle"], 0,
+                             1e-5, "settle", companion=dead)
+    assert (tmp_path / "w" / "log.settle").exists()

@@ -16,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,11 +132,24 @@ class _Progress:
             self.bar.close()
 
 
+def _watch(companion: subprocess.Popen, engine: subprocess.Popen, died: threading.Event,
+           poll_s: float = 0.5) -> None:
+    """Stop the engine if its companion (the energy extractor reading its FIFOs) exits first:
+    LIGGGHTS would otherwise block forever writing to a FIFO nobody reads."""
+    while engine.poll() is None:
+        if companion.poll() is not None:
+            died.set()
+            _terminate(engine)
+            return
+        time.sleep(poll_s)
+
+
 def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str, n_steps: int,
-                  step0: int, dt: float, desc: str) -> float:
+                  step0: int, dt: float, desc: str, companion: subprocess.Popen | None = None) -> float:
     """Run one deck; stream its screen output to `<log>.screen`; return wall time (s).
 
-    Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails.
+    Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails, or if the
+    `companion` process (the energy extractor) exits while the engine still runs.
     """
     cmd = launcher_command(cfg, deck_name, log_name)
     screen_path = run_dir / (log_name + ".screen")
@@ -146,6 +160,9 @@ def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str,
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, errors="replace", bufsize=1, env=_engine_env(),
                                 start_new_session=True)   # LIGGGHTS can print non-UTF-8 bytes on errors
+        died = threading.Event()
+        if companion is not None:
+            threading.Thread(target=_watch, args=(companion, proc, died), daemon=True).start()
         try:
             for line in proc.stdout:
                 screen.write(line)
@@ -165,6 +182,9 @@ def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str,
         finally:
             prog.close()
     wall = time.perf_counter() - t0
+    if died.is_set():
+        raise EngineError(f"the energy extractor exited (code {companion.returncode}) while LIGGGHTS ran "
+                          f"{deck_name}; LIGGGHTS was stopped. See {run_dir / 'extract.log'}")
     if rc != 0:
         text = screen_path.read_text(errors="replace")
         log = run_dir / log_name
@@ -245,7 +265,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         extractor = _start_extractor(run_dir, deck) if population is None else \
             _start_extractor(run_dir, deck, module="pygrind.grind.extract")
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
-                                        deck.steps["settle"], d.dt, "rotate")
+                                        deck.steps["settle"], d.dt, "rotate", companion=extractor)
         status = "complete"
     except KeyboardInterrupt:
         status = "interrupted"
