@@ -115,3 +115,10 @@ def test_unknown_toml_key_is_an_error(tmp_path):
     p.write_text("[mill]\ndiameter_mm = 300\nspeed = 0.7\n")
     with pytest.raises(ConfigError, match="unknown key mill.speed"):
         load_config(p)
+
+
+def test_size_class_of_feed_and_fragments():
+    from pygrind.energy.store import size_class_of
+    top = 6.675e-3
+    assert (size_class_of(feed_sizes_m(top, 5), top) == 0).all()  # the five feed sizes: one sqrt(2) class
+    assert size_class_of([top / 2 ** 0.5 * 0.99, top / 2 * 0.99, top / 2 ** 1.5 * 0.99], top).tolist() == [1, 2, 3]

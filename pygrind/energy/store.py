@@ -32,6 +32,7 @@ half-written file; an interrupted run closes the partial file with ``complete = 
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +64,15 @@ UNITS: dict[str, str] = {
 }
 KIND_ROCK, KIND_BALL, KIND_WALL = 0, 1, 2
 ENERGY_FILE = "energy.h5"
+
+
+def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:
+    """sqrt(2) size class of each diameter counted down from the feed top size (0 = top class).
+
+    Class c holds top / sqrt(2)^(c+1) < d <= top / sqrt(2)^c; the five feed sizes of §3.1
+    (top * 2^(-0.1 k), k = 0..4) all fall in class 0."""
+    d = np.asarray(diameter_m, float)
+    return np.maximum(0, np.floor(np.log(top_size_m / d) / np.log(math.sqrt(2)) + 1e-9)).astype(np.int32)
 
 
 class EnergyDataError(RuntimeError):

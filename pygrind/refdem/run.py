@@ -31,7 +31,7 @@ import pandas as pd
 
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
-from ..energy.store import ENERGY_FILE, EnergyWriter
+from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate
@@ -146,11 +146,12 @@ def check_inside(p: Particles, g: DrumGeometry, t_s: float) -> None:
                           f"for the contact stiffness (sim.dt_fraction)")
 
 
-def particle_table(p: Particles) -> dict[str, np.ndarray]:
-    """energy.h5 /particles columns."""
+def particle_table(p: Particles, top_size_m: float) -> dict[str, np.ndarray]:
+    """energy.h5 /particles columns; size_class is the sqrt(2) class below the feed top size."""
     ball = p.ptype == 1
     return {"id": np.arange(1, p.n + 1), "type": p.ptype, "kind": ball.astype(np.int8),
-            "size_class": np.where(ball, -1, p.ptype - 2), "diameter_m": 2 * p.radius, "mass_kg": p.mass}
+            "size_class": np.where(ball, -1, size_class_of(2 * p.radius, top_size_m)),
+            "diameter_m": 2 * p.radius, "mass_kg": p.mass}
 
 
 def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = None,
@@ -176,7 +177,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
              "notes": "reference numpy DEM: exact per-contact dissipation (dashpot and tangential work "
                       "with central velocities every step), analytic drum"}
     # energy.mode = "off": no energy.h5, as in the LIGGGHTS runs; any other mode is exact here
-    writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p), attrs) if cfg.energy.mode != "off" else None
+    writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p, cfg.rock.top_size_mm * 1e-3), attrs) if cfg.energy.mode != "off" else None
     buf = EventBuffer(writer)
     n_steps = sch.n_steps if max_steps is None else min(sch.n_steps, int(max_steps))
     show = cfg.run.progress if progress is None else progress
