@@ -180,6 +180,7 @@ class ContactTracker:
         self.n_unanchored = 0
         self.n_secondary = 0
         self.max_open = 0
+        self.n_fallback = 0
 
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames) -> dict | None:
@@ -294,19 +295,27 @@ class ContactTracker:
         kn, cn, kt, ctan, mu = L.kn[li], L.cn[li], L.kt[li], L.ct[li], L.mu[li]
         fnv = R["fn"]
         fnm = np.sqrt((fnv ** 2).sum(axis=1))
-        # sign of the normal force: +1 (repulsive) at a contact's first sample, flips when the
-        # force vector reverses between samples (the normal turns far less than 90 deg in h)
-        dot = np.zeros(n)
-        dot[1:] = (fnv[1:] * fnv[:-1]).sum(axis=1)
-        flip = (~start) & (dot < 0)
-        s0 = np.ones(nseg)
-        cs = carried[starts]
-        s0[cs] = o["sign"][cmap[starts[cs]]]
-        par = np.cumsum(flip)
-        par = par - par[starts][seg]
-        sign = s0[seg] * np.where(par % 2 == 1, -1.0, 1.0)
-        Fn = sign * fnm
+        # sign of the normal force: the dump's force vector is the projection on the line of centres,
+        # its sign is lost. Of the two candidates u = (±|F_n| - kn δ)/C_n take the one closer to
+        # the finite-difference rate of δ within the episode (central where possible); they differ
+        # by 2|F_n|/C_n, far more than the difference error unless |F_n| ~ 0, where either is right.
+        # (Following the vector's direction instead fails: it can reverse at the first frame of a
+        # restarted run while the force stays repulsive.)
         delta = R["delta"]
+        t_rows = g * (self.every * self.dt)
+        has_prev = ~start
+        has_next = np.zeros(n, bool)
+        has_next[:-1] = ~start[1:]
+        ip = np.where(has_prev, np.arange(n) - 1, np.arange(n))
+        inx = np.where(has_next, np.arange(n) + 1, np.arange(n))
+        span = t_rows[inx] - t_rows[ip]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v_fd = np.where(span > 0, (delta[inx] - delta[ip]) / span, np.nan)
+        u_pos = (fnm - kn * delta) / cn
+        u_neg = (-fnm - kn * delta) / cn
+        sign = np.where(np.isfinite(v_fd) & (np.abs(u_neg - v_fd) < np.abs(u_pos - v_fd)), -1.0, 1.0)
+        cs = carried[starts]                 # episodes continuing from the previous batch
+        Fn = sign * fnm
         u = (Fn - kn * delta) / cn
         # carried rows keep their exact state (u, sign were computed when they were new)
         if carried.any():
@@ -319,6 +328,15 @@ class ContactTracker:
         e_int = np.zeros(n)
         if len(ii):
             e_int[ii] = interval_energy(L.Q[li[ii]], cn[ii], delta[ii - 1], u[ii - 1], delta[ii], u[ii])
+            # data the law cannot join (a wall contact moving to another triangle, a sudden load):
+            # fall back to the trapezoid of C_n u² when the fit is negative or exceeds 1.5 x the
+            # largest end power times h
+            cap = 1.5 * cn[ii] * self.h * np.maximum(u[ii - 1] ** 2, u[ii] ** 2) + 1e-30
+            bad = ~((e_int[ii] >= 0) & (e_int[ii] <= cap))
+            if bad.any():
+                jb = ii[bad]
+                e_int[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
+                self.n_fallback += int(bad.sum())
         # ---- tangential state per row and work per interval
         w_half = half_step_speed(delta, u, kn, cn, L.m_star[li], self.dt)
         Fn_dyn = kn * delta + cn * w_half
@@ -362,6 +380,7 @@ class ContactTracker:
             # while sliding the spring sits at the Coulomb limit, D = mu|F_n||v_t| dt - dU: the energy
             # the clipped spring gives up as F_n falls is dissipated, what it takes up as F_n grows is not
             et_int[ii] += np.where(slip_eff[ii], U[ii - 1] - U[ii], 0.0)
+            np.maximum(et_int, 0.0, out=et_int)      # a step never dissipates negative energy
         # ---- per-episode sums
         e_n = np.bincount(seg, e_int, nseg)
         e_t = np.bincount(seg, et_int, nseg)
@@ -414,6 +433,7 @@ class ContactTracker:
             e_t[ended] += np.where(st1, free_work(R["sh"][re_], vvec[re_], M_T_FACTOR * L.m_star[li[re_]],
                                                   kt[re_], ctan[re_], tau, backward=False),
                                    0.5 * p_tan[re_] * tau) + U[re_]
+        np.maximum(e_n, 0.0, out=e_n)
         # ---- new open state: last row of every episode that did not end
         op = ~ended
         ro = r1[op]
@@ -669,6 +689,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     stats = {"cpu_parse_s": parse_s, "cpu_track_s": track_s, "cpu_total_s": time.process_time() - t0,
              "rows": {r: tr.n_rows for r, tr in trackers.items()},
              "unanchored_slip_contacts": sum(tr.n_unanchored for tr in trackers.values()),
+             "normal_fit_fallbacks": sum(tr.n_fallback for tr in trackers.values()),
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
              "resorted": buf.out_of_order, "errors": errors, "rss_trace_mb": rss_trace,
              "peak_rss_mb": _peak_rss_mb(), "open_contacts_max": max(tr.max_open for tr in trackers.values()),

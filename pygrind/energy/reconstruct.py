@@ -102,7 +102,9 @@ def interval_form(law: Law, h: float) -> np.ndarray:
 def interval_form_discrete(law: Law, dt: float, k: int) -> np.ndarray:
     """Q (4x4) with sum_{steps n in (a, b]} w_n (w_n + w_{n+1})/2 dt = dᵀ Q d over an interval of k
     steps (h = k dt), w_n = u(t_n - dt/2) of the reconstructed δ(t): LIGGGHTS' own discrete damping
-    work (see `discrete_end`) of the unsampled steps, evaluated on the law-based reconstruction."""
+    work (see `discrete_end`) of the unsampled steps, evaluated on the law-based reconstruction.
+    Q is not positive definite (w_n w_{n+1} < 0 is possible): for data the law cannot join the
+    caller falls back to the trapezoid (pygrind.energy.extract)."""
     h = k * dt
     a, w, w2 = law.a, law.omega_d, law.w2
     f0, d0 = _basis(np.array([0.0]), a, w, h, w2)
