@@ -10,6 +10,7 @@ import sys
 
 COMMAND_MODULES = [
     "pygrind.engine.commands",      # run, config
+    "pygrind.energy.commands",      # energy
     "pygrind.breakage.commands",    # rate, replay
     "pygrind.kinetics.commands",    # kinetics, liberate
     "pygrind.refdem.commands",      # refdem

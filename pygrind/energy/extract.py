@@ -45,7 +45,7 @@ from ..engine.dumpfiles import DumpFormatError, LocalStreamParser, read_custom
 from ..errors import UserError
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, hermite_peak, \
     tangential_state
-from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, sort_events
+from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, size_class_of, sort_events
 
 READ_BYTES = 1 << 21
 
@@ -88,12 +88,12 @@ class Particles:
         mb[ids] = c["mass"][order]
         return cls(ids, typ, c["radius"][order], c["mass"][order], tb, mb)
 
-    def table(self, type_ball: int = 1) -> dict[str, np.ndarray]:
-        """Rows of /particles (store.PARTICLE_COLUMNS)."""
+    def table(self, top_size_m: float, type_ball: int = 1) -> dict[str, np.ndarray]:
+        """Rows of /particles (store.PARTICLE_COLUMNS); size_class is the sqrt(2) class below the top size."""
         ball = self.type == type_ball
         return {"id": self.id, "type": self.type, "kind": np.where(ball, KIND_BALL, KIND_ROCK),
-                "size_class": np.where(ball, -1, self.type - 2), "diameter_m": 2 * self.radius_m,
-                "mass_kg": self.mass_kg}
+                "size_class": np.where(ball, -1, size_class_of(2 * self.radius_m, top_size_m)),
+                "diameter_m": 2 * self.radius_m, "mass_kg": self.mass_kg}
 
 
 @dataclass
@@ -720,7 +720,8 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
     for r, p in paths.items():
         if not p.exists():
             raise ExtractError(f"contact dump {p} ({r}) does not exist")
-    d = derive(cfg)
+    from ..engine.runner import load_population
+    d = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
     init = run_dir / "post" / "initial.dump"
     parts = _wait_initial(init, paths)
     attrs = {"engine": "liggghts", "mode": spec.get("mode", cfg.energy.mode), "config_toml": dump_toml(cfg),
@@ -729,7 +730,7 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
              "sample_every_steps": int(spec["every"]),
              "notes": ("events from LIGGGHTS contact dumps, reconstructed with the linear spring-dashpot law "
                        "(pygrind.energy.reconstruct); open_at_end marks contacts closed at the last frame")}
-    w = EnergyWriter(run_dir / "energy.h5", parts.table(d.type_ball), attrs)
+    w = EnergyWriter(run_dir / "energy.h5", parts.table(cfg.rock.top_size_mm * 1e-3, d.type_ball), attrs)
     try:
         res = extract_streams(paths, spec, cfg, parts, w, d, progress)
     except BaseException:

@@ -208,7 +208,7 @@ def _terminate(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
         proc.wait()
 
 
-def _start_extractor(run_dir: Path, deck: Deck, module: str = "pygrind.energy.extract") -> subprocess.Popen | None:
+def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
     if not deck.energy:
         return None
     for rel in deck.energy.get("fifos", []):
@@ -219,7 +219,7 @@ def _start_extractor(run_dir: Path, deck: Deck, module: str = "pygrind.energy.ex
         os.mkfifo(p)
     log = open(run_dir / "extract.log", "w")
     # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
-    return subprocess.Popen([sys.executable, "-m", module, str(Path(run_dir).resolve())], cwd=run_dir,
+    return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(Path(run_dir).resolve())], cwd=run_dir,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
@@ -245,8 +245,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
 
     Returns the RunResult; the run folder holds everything even if a stage fails.
     population (optional): explicit (diameter_m, count, is_ball) per atom type, see prepare_run; the
-    extractor then runs as `python -m pygrind.grind.extract`, which derives the contact law of that
-    population (summary.json's expected counts stay those of the config's feed).
+    extractor reads it back from population.json for the contact law.
     """
     from .results import collect
 
@@ -262,8 +261,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle")
-        extractor = _start_extractor(run_dir, deck) if population is None else \
-            _start_extractor(run_dir, deck, module="pygrind.grind.extract")
+        extractor = _start_extractor(run_dir, deck)
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate", companion=extractor)
         status = "complete"
