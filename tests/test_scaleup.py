@@ -340,3 +340,18 @@ def test_broken_energy_data_is_skipped_with_the_reason(tmp_path):
     res = analyse_sweep(sd, figures=False)
     assert "J0.3" in res.skipped and "plausible bound" in res.skipped["J0.3"]
     assert set(res.table["point"]) == {"J0.2", "J0.4"}
+
+
+def test_top_class_by_diameter_not_by_stored_label(tmp_path):
+    """Labelling each of the five feed sizes as its own class must not change S of the top sqrt(2) class."""
+    import h5py
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    before = analyse_sweep(sd, figures=False).table.set_index(["point", "xE0", "Eb"])
+    with h5py.File(sd / "points" / "J0.3" / "energy.h5", "r+") as f:
+        d = f["particles"]["diameter_m"][...]
+        kind = f["particles"]["kind"][...]
+        sizes = np.unique(d[kind == 0])[::-1]
+        f["particles"]["size_class"][...] = np.where(kind == 0, np.searchsorted(-sizes, -d), -1)
+    after = analyse_sweep(sd, figures=False).table.set_index(["point", "xE0", "Eb"])
+    assert (after["n_rocks"] == 5 * 30).all()
+    np.testing.assert_allclose(after["S_per_min"], before["S_per_min"], rtol=1e-12)

@@ -168,6 +168,17 @@ class ScaleupResult:
         return "\n".join(lines)
 
 
+def top_class(h: Histories) -> Histories:
+    """The rocks of the top sqrt(2) size class, (top / sqrt 2, top] by diameter (§3.1: the feed's
+    sizes top * 2^(-0.1 k) all lie in it).  Chosen by diameter, not by the stored size_class label,
+    so S means the same whatever labelling the energy extraction used."""
+    top = float(h.top_size_mm)
+    idx = np.flatnonzero((h.diameter_mm > top / math.sqrt(2.0) * (1 + 1e-9)) & (h.diameter_mm <= top * (1 + 1e-9)))
+    if len(idx) == 0:
+        raise UserError(f"{h.source}: no rock in the top size class ({top / math.sqrt(2):.4g}, {top:.4g}] mm")
+    return h.select(idx)
+
+
 def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str, str]]:
     pts, skipped = [], {}
     for p in doc["points"]:
@@ -184,13 +195,12 @@ def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str,
         except UserError as e:
             skipped[p["name"]] = str(e)
             continue
-        top = int(h.size_class.min())
         why = check_energies(h, plausible_energy_bound_J_per_kg(cfg))
         if why:
             skipped[p["name"]] = why
             continue
         pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
-                             Condition.from_config(cfg), h.of_class(top)))
+                             Condition.from_config(cfg), top_class(h)))
     return pts, skipped
 
 
@@ -209,8 +219,8 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
                  "eff_energy_rate_J_per_kg_s": effective_energy_rate(p.hist, m.xE0_Jmm_per_kg /
                                                                      float(p.hist.class_size_mm(0)))}
             if gamma_D is not None:
-                cr = class_rates(p.hist, m.material(gamma_D), classes=[int(p.hist.size_class.min())],
-                                 weakening_methods=("collision",))[0]
+                hist = dataclasses.replace(p.hist, size_class=np.zeros(p.hist.n_rocks, int))
+                cr = class_rates(hist, m.material(gamma_D), classes=[0], weakening_methods=("collision",))[0]
                 r["S_weak_per_min"] = cr.S_slope_weak
             rows.append(r)
     return pd.DataFrame(rows)
