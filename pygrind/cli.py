@@ -28,10 +28,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
+             interrupted: str = "interrupted; everything written so far is kept") -> int:
+    """Parse argv, run the chosen command; user errors become one-line messages and exit codes
+    (2 configuration, 1 other error, 130 interrupted). Shared by stand-alone entry points."""
     from .config import ConfigError
     from .errors import UserError
-    parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
@@ -42,11 +44,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pygrind: configuration error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("pygrind: interrupted; everything written so far is kept", file=sys.stderr)
+        print(f"pygrind: {interrupted}", file=sys.stderr)
         return 130
     except UserError as e:
         print(f"pygrind: error: {e}", file=sys.stderr)
         return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return dispatch(build_parser(), argv)
 
 
 if __name__ == "__main__":
