@@ -35,20 +35,21 @@ def cmd_run(args) -> int:
     return 0 if s["status"] == "complete" else 1
 
 
-def _add_config_args(p):
-    p.add_argument("config", nargs="?", help="operating condition TOML (default: the thesis base case)")
+def add_config_args(p, help_config: str = "operating condition TOML (default: the thesis base case)"):
+    """The CONFIG positional and repeatable --set overrides every condition-taking command shares."""
+    p.add_argument("config", nargs="?", help=help_config)
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one field, e.g. --set mill.speed_fraction=0.5 (repeatable)")
 
 
 def register(sub) -> None:
     p = sub.add_parser("run", help="run the DEM (LIGGGHTS) on one operating condition")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-TIMESTAMP)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("config", help="print the resolved configuration as commented TOML")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--defaults", action="store_true", help="print the built-in defaults (thesis base case)")
     p.set_defaults(func=cmd_config)

@@ -68,9 +68,8 @@ def _print(out: Path, s: dict) -> None:
 def register(subparsers) -> None:
     p = subparsers.add_parser("grind", help="grinding in the DEM: breakage per collision, progeny regenerated "
                                             "in cycles of LIGGGHTS runs (resumable)")
-    p.add_argument("config", nargs="?", help="operating condition TOML (default: the thesis base case)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config field (repeatable)")
+    from ..engine.commands import add_config_args
+    add_config_args(p)
     p.add_argument("--out", help="grind folder (default runs/grind-NAME); the same folder resumes")
     p.add_argument("--until", type=float, default=0.1,
                    help="stop when the top size holds this fraction of its initial mass (0, 1); default 0.1")

@@ -32,9 +32,8 @@ def cmd_refdem(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("refdem", help="run the reduced pure-numpy reference DEM on one condition")
-    p.add_argument("config", nargs="?", help="operating condition TOML (default: the thesis base case)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one field, e.g. --set sim.record_time_s=1 (repeatable)")
+    from ..engine.commands import add_config_args
+    add_config_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-refdem-TIMESTAMP)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

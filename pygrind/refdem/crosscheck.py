@@ -129,9 +129,8 @@ def cmd_crosscheck(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("crosscheck", help="run LIGGGHTS and the numpy reference DEM on a small condition "
                        "and compare power, charge angles, speeds, collision statistics and S")
-    p.add_argument("config", nargs="?", help="condition TOML (default: base mill with a coarse feed)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a field after the quick cross-check defaults")
+    from ..engine.commands import add_config_args
+    add_config_args(p, "condition TOML (default: base mill with a coarse feed; --set applies after)")
     p.add_argument("--out", default="runs/crosscheck", help="folder for both runs and the table")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_crosscheck)
