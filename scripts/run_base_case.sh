@@ -13,7 +13,7 @@ shift || true
 # energy.samples_per_contact=3 dumps contacts every 10 steps instead of 5: about 2x instead of 2.9x
 # the plain run time (scripts/bench_energy.py), normal damping work unchanged, sliding friction coarser.
 "$PY" -m pygrind run --out "$OUT" \
-  --set sim.stabilization_time_s=2.0 --set sim.record_time_s=2.5 --set energy.samples_per_contact=3 "$@"
+  --set sim.stabilization_time_s=2.0 --set sim.record_time_s=2.0 --set energy.samples_per_contact=3 "$@"
 "$PY" -m pygrind energy "$OUT"
 "$PY" -m pygrind rate "$OUT" --xE0 2 --Eb 8.1
 echo "results: $OUT (summary.json, energy.h5, figures/, analysis/)"

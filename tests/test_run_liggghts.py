@@ -85,3 +85,33 @@ def test_engine_stopped_when_extractor_dies(tmp_path, liggghts):
         runner.execute_stage(cfg, tmp_path / "w", "settle.in", "log.settle", deck.steps["settle"], 0,
                              1e-5, "settle", companion=dead)
     assert (tmp_path / "w" / "log.settle").exists()
+
+
+def test_sigterm_keeps_everything(tmp_path, liggghts):
+    """A killed run (SIGTERM) stops LIGGGHTS, closes energy.h5 as incomplete and says so in summary.json."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "pygrind", "run", "--no-progress", "--out", str(out),
+           "--set", "rock.top_size_mm=9.44", "--set", "run.n_procs=1", "--set", "sim.settle_time_s=0.1",
+           "--set", "sim.stabilization_time_s=0.0", "--set", "sim.record_time_s=5.0"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "log.rotate").exists():
+        time.sleep(0.5)
+    time.sleep(4)
+    p.send_signal(signal.SIGTERM)
+    p.wait(timeout=120)
+    assert p.returncode == 130
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted"
+    with h5py.File(out / "energy.h5") as f:
+        assert not f.attrs["complete"] and f["events"]["particle_id"].shape[0] > 0
+    assert not (out / "energy.h5.part").exists()
+    assert (out / "rotate.in").exists() and (out / "log.rotate").exists()
+    left = subprocess.run(["pgrep", "-f", f"{out}"], capture_output=True, text=True).stdout.split()
+    assert left == []

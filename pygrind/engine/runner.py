@@ -240,6 +240,22 @@ def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, 
         return proc.returncode
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler, `kill`, a sweep stopping its points) handled like Ctrl-C: the engine is
+    stopped, the extractor closes energy.h5 with complete = False, summary.json says 'interrupted'."""
+
+
+def _sigterm_as_interrupt():
+    """Install a SIGTERM handler raising Terminated (main thread only); returns the old handler."""
+    import threading as _t
+    if _t.current_thread() is not _t.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise Terminated()
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None) -> RunResult:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
 
@@ -258,6 +274,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     walls: dict[str, float] = {}
     status = "failed"
     extractor = None
+    old_handler = _sigterm_as_interrupt()
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle")
@@ -274,4 +291,6 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
         result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc)
+        if old_handler is not None:
+            signal.signal(signal.SIGTERM, old_handler)
     return result
