@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "pygrind.refdem.commands",      # refdem
     "pygrind.refdem.crosscheck",    # crosscheck
     "pygrind.grind.commands",       # grind
+    "pygrind.scaleup.commands",     # sweep, scaleup
 ]
 
 
