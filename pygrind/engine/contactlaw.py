@@ -29,7 +29,6 @@ def _matrix(name: str, m: np.ndarray) -> str:
 
 def property_lines(t: ContactTable, youngs: np.ndarray, poisson: np.ndarray) -> list[str]:
     """fix property/global lines. youngs/poisson per type (needed by LIGGGHTS' checks only)."""
-    n = t.n_types
     return [
         f"fix m_E all property/global youngsModulus peratomtype {' '.join(f'{v:.6g}' for v in youngs)}",
         f"fix m_nu all property/global poissonsRatio peratomtype {' '.join(f'{v:.6g}' for v in poisson)}",

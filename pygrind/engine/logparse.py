@@ -1,7 +1,6 @@
 """Pure parsers for LIGGGHTS screen/log text (no engine needed): thermo tables, errors, version."""
 from __future__ import annotations
 
-import io
 import re
 from pathlib import Path
 

@@ -25,7 +25,7 @@ from ..config import MillConfig, dump_toml
 from ..derived import derive
 from ..errors import EngineError, UserError
 from .deck import Deck, build_deck
-from .logparse import find_error, is_thermo_header, liggghts_version
+from .logparse import find_error, is_thermo_header
 from .mesh import drum_mesh, lifter_mesh, shell_mesh, write_stl
 
 INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "

@@ -271,7 +271,7 @@ class RefDEM:
 
     # ------------------------------------------------------------------ forces
     def _forces(self) -> None:
-        p, tb, dt, t = self.p, self.table, self.dt, self.t
+        p, dt, t = self.p, self.dt, self.t
         x, v, w, rad = p.x, p.v, p.w, p.radius
         n = p.n
         f = np.zeros((n, 3))

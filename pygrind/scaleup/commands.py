@@ -81,26 +81,10 @@ def register(sub) -> None:
 
 def main(argv=None) -> int:
     """Stand-alone entry (cluster jobs): the same error handling as `pygrind`."""
-    from ..config import ConfigError
-    from ..errors import UserError
+    from ..cli import dispatch
     ap = argparse.ArgumentParser(prog="pygrind")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    register(sub)
-    a = ap.parse_args(argv)
-    if not getattr(a, "func", None):
-        ap.print_help()
-        return 2
-    try:
-        return int(a.func(a) or 0)
-    except ConfigError as e:
-        print(f"pygrind: configuration error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("pygrind: interrupted; finished points are kept, unfinished ones re-run next time", file=sys.stderr)
-        return 130
-    except UserError as e:
-        print(f"pygrind: error: {e}", file=sys.stderr)
-        return 1
+    register(ap.add_subparsers(dest="command", metavar="COMMAND"))
+    return dispatch(ap, argv, interrupted="interrupted; finished points are kept, unfinished ones re-run next time")
 
 
 if __name__ == "__main__":

@@ -806,7 +806,7 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
     (jd / "points.txt").write_text("".join(f"{i}\t{p.name}\n" for i, p in enumerate(spec.points)))
     n = len(spec.points)
     throttle = spec.cluster.get("max_parallel", 0)
-    sb = [f"#!/bin/bash",
+    sb = ["#!/bin/bash",
           f"# pygrind sweep {spec.name}: one array task per point ({n} points); submit with: sbatch {jd / 'sweep_array.sbatch'}",
           f"#SBATCH --job-name=pg-{spec.name}"[:60],
           f"#SBATCH --array=0-{n - 1}" + (f"%{throttle}" if throttle else ""),
