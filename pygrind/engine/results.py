@@ -149,7 +149,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
         ax.set_ylim(-1.05 * g.radius_m, 1.05 * g.radius_m)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
-        ax.set_title(f"Charge at t = {t:.2f} s, coloured by radius (cf. Fig. 3.2/3.6)", fontsize=9)
+        ax.set_title(f"Charge at t = {t:.2f} s by radius (cf. Figs. 3.2, 3.6)", fontsize=9)
         fig.tight_layout()
         fig.savefig(fdir / "charge_snapshot.png", dpi=120)
         plt.close(fig)
