@@ -252,19 +252,7 @@ def iter_local(src, n_columns: int | None = None, report: ParseReport | None = N
     """Frames of a `dump local` file/stream, in order. A truncated last frame is skipped and noted
     in `report` (pass a ParseReport to receive it)."""
     f, name, own = _open(src)
-    p = LocalStreamParser(name, n_columns)
-    try:
-        while True:
-            data = f.read(chunk_bytes)
-            yield from p.feed(data)
-            if not data:
-                break
-    finally:
-        rep = p.close()
-        if report is not None:
-            report.__dict__.update(rep.__dict__)
-        if own:
-            f.close()
+    yield from _frames(f, own, LocalStreamParser(name, n_columns), chunk_bytes, report)
 
 
 def read_local(src, n_columns: int | None = None) -> tuple[list[LocalFrame], ParseReport]:
@@ -278,12 +266,17 @@ def read_custom(src, report: ParseReport | None = None) -> Iterator[CustomFrame]
     """Frames of a `dump custom` / `write_dump custom` file; columns named by the ATOMS header."""
     f, name, own = _open(src)
     p = LocalStreamParser(name, None, kind="custom")
+    for fr in _frames(f, own, p, CHUNK_BYTES, report):
+        yield CustomFrame(fr.step, {c: fr.data[:, k] for k, c in enumerate(p.header_names)})
+
+
+def _frames(f: BinaryIO, own: bool, p: "LocalStreamParser", chunk_bytes: int,
+            report: ParseReport | None) -> Iterator[LocalFrame]:
+    """Feed a file to a stream parser chunk by chunk; fill `report` and close the file at the end."""
     try:
         while True:
-            data = f.read(CHUNK_BYTES)
-            for fr in p.feed(data):
-                names = p.header_names
-                yield CustomFrame(fr.step, {c: fr.data[:, k] for k, c in enumerate(names)})
+            data = f.read(chunk_bytes)
+            yield from p.feed(data)
             if not data:
                 break
     finally:
