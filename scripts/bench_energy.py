@@ -56,22 +56,11 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
     import os
     import re
-    import shutil
     import subprocess
-    from pygrind.config import load_config
-    from pygrind.derived import derive
+    from pygrind.energy.compare import copy_settled_run
     from pygrind.energy.dumps import contact_dump_lines
     dst = root / f"rot_{mode}{k}"
-    shutil.rmtree(dst, ignore_errors=True)
-    (dst / "post").mkdir(parents=True)
-    for f in ("config.toml", "rotate.in"):
-        shutil.copy(src / f, dst / f)
-    shutil.copytree(src / "meshes", dst / "meshes")
-    for f in ("initial.dump", "settled.restart"):
-        shutil.copy(src / "post" / f, dst / "post" / f)
-    cfg = load_config(dst / "config.toml")
-    d = derive(cfg)
-    dc = json.loads((src / "deck_columns.json").read_text())
+    cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
     out = []

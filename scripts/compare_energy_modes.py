@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -27,19 +26,9 @@ import numpy as np
 def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
     """Copy a settled run folder (config.toml, meshes, rotate.in, post/settled.restart,
     post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files."""
-    from pygrind.config import load_config
-    from pygrind.derived import derive
+    from pygrind.energy.compare import copy_settled_run
     from pygrind.energy.dumps import contact_dump_lines
-    shutil.rmtree(dst, ignore_errors=True)
-    (dst / "post").mkdir(parents=True)
-    for f in ("config.toml", "rotate.in"):
-        shutil.copy(src / f, dst / f)
-    shutil.copytree(src / "meshes", dst / "meshes")
-    for f in ("initial.dump", "settled.restart"):
-        shutil.copy(src / "post" / f, dst / "post" / f)
-    cfg = load_config(dst / "config.toml")
-    d = derive(cfg)
-    dc = json.loads((src / "deck_columns.json").read_text())
+    cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=1, fifo=False)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
     e["spec"]["mode"] = "reference"

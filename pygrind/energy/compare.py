@@ -15,6 +15,26 @@ import numpy as np
 _TS = b"ITEM: TIMESTEP\n"
 
 
+def copy_settled_run(src: str | Path, dst: str | Path):
+    """Copy what the rotate stage needs from a settled run folder (config.toml, rotate.in, meshes,
+    post/initial.dump, post/settled.restart) into a fresh dst; return (cfg, derived, deck_columns)."""
+    import json
+    import shutil
+
+    from ..config import load_config
+    from ..derived import derive
+    src, dst = Path(src), Path(dst)
+    shutil.rmtree(dst, ignore_errors=True)
+    (dst / "post").mkdir(parents=True)
+    for f in ("config.toml", "rotate.in"):
+        shutil.copy(src / f, dst / f)
+    shutil.copytree(src / "meshes", dst / "meshes")
+    for f in ("initial.dump", "settled.restart"):
+        shutil.copy(src / "post" / f, dst / "post" / f)
+    cfg = load_config(dst / "config.toml")
+    return cfg, derive(cfg), json.loads((src / "deck_columns.json").read_text())
+
+
 def subsample_dump(src: str | Path, dst: str | Path, every: int, chunk: int = 1 << 24) -> int:
     """Write the frames of `src` whose step is a multiple of `every` to `dst`; returns frames kept."""
     kept = 0
