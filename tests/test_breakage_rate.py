@@ -271,3 +271,30 @@ def test_cli_rate_and_replay(tmp_path, capsys):
             a.func(a)
     with pytest.raises(BreakageParameterError):
         commands.material_from_args(_parser().parse_args(["rate", str(run), "--Eb", "-3"]))
+
+
+def test_energy_basis_normal_uses_the_normal_damping_share(tmp_path):
+    """--energy-basis normal: each event's J/kg scaled by e_normal / (e_normal + e_tangential)."""
+    import numpy as np
+    from pygrind.breakage.histories import load_histories
+    from pygrind.energy.store import write_energy
+    n = 6
+    parts = {"id": np.arange(1, 4), "type": [2, 2, 2], "kind": [0, 0, 0], "size_class": [0, 0, 0],
+             "diameter_m": [6e-3] * 3, "mass_kg": [4e-4] * 3}
+    en = np.array([1.0, 2.0, 0.5, 0.0, 3.0, 1.0]) * 1e-4
+    et = np.array([1.0, 0.0, 1.5, 0.0, 1.0, 3.0]) * 1e-4
+    share = np.full(n, 0.5)
+    ev = {"particle_id": np.array([1, 1, 2, 2, 3, 3]), "partner_id": np.full(n, -1), "partner_kind": np.full(n, 2),
+          "t_start_s": np.linspace(1.1, 1.9, n), "t_end_s": np.linspace(1.1, 1.9, n) + 1e-3,
+          "e_normal_J": en, "e_tangential_J": et, "share": share, "energy_J": share * (en + et),
+          "energy_J_per_kg": share * (en + et) / 4e-4, "v_impact_m_s": np.ones(n), "delta_max_m": np.ones(n) * 1e-5,
+          "stabilized": np.ones(n, bool)}
+    write_energy(tmp_path / "energy.h5", parts, ev, {"t_record_start_s": 1.0, "t_record_end_s": 2.0,
+                                                      "config_toml": ""})
+    tot, nor = load_histories(tmp_path, "total"), load_histories(tmp_path, "normal")
+    expect = share * en / 4e-4
+    kept = (en + et) > 0
+    assert np.allclose(np.sort(nor.ev_E), np.sort(expect[kept]))
+    assert np.allclose(np.sort(tot.ev_E), np.sort((share * (en + et) / 4e-4)[kept]))
+    with pytest.raises(Exception, match="allowed: total, normal"):
+        load_histories(tmp_path, "kinetic")

@@ -30,6 +30,9 @@ def _add_material_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--emin", type=float, default=0.1, help="ignore events below this energy, J/kg (§3.4.4)")
     g.add_argument("--size-basis", choices=("particle", "class"), default="particle",
                    help="x in E_0 = xE0/x and E_b(x): each rock's diameter or its class's upper sieve")
+    g.add_argument("--energy-basis", choices=("total", "normal"), default="total",
+                   help="collision energy: normal damping + tangential dissipation (default), or the "
+                        "normal damping work of Eq. (3.4) alone")
 
 
 def material_from_args(a) -> Material:
@@ -91,12 +94,12 @@ def _plots(rates, out: Path) -> list[str]:
 def cmd_rate(a) -> int:
     from .rate import class_rates
     mat = material_from_args(a)
-    h = load_histories(a.run_dir)
+    h = load_histories(a.run_dir, a.energy_basis)
     classes = None if a.size_class is None else [a.size_class]
     rates = class_rates(h, mat, classes=classes, size_basis=a.size_basis)
     out = _analysis_dir(a.run_dir)
     files = _plots(rates, out)
-    result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis,
+    result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis, "energy_basis": a.energy_basis,
               "T_rec_s": h.T_rec_s, "units": {"S": "1/min", "size_mm": "mm"},
               "classes": [r.summary() for r in rates], "figures": files,
               "curves": [{"size_class": r.size_class, "t_min": (r.t_s / 60).tolist(), "E_S": r.E_S.tolist(),
@@ -124,7 +127,7 @@ def cmd_replay(a) -> int:
     from .rate import time_grid_s
     from .replay import replay, weakening_measure
     mat = material_from_args(a)
-    h = load_histories(a.run_dir).of_class(a.size_class)
+    h = load_histories(a.run_dir, a.energy_basis).of_class(a.size_class)
     t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)
     res = replay(h, mat, t, a.seed, a.size_basis)
     from .rate import survival_collision

@@ -84,7 +84,15 @@ def _top_size_mm(attrs: dict, rock_d_mm: np.ndarray) -> float:
         return float(rock_d_mm.max()) if len(rock_d_mm) else float("nan")
 
 
-def histories_from_energy(data: EnergyData) -> Histories:
+ENERGY_BASES = ("total", "normal")
+
+
+def histories_from_energy(data: EnergyData, basis: str = "total") -> Histories:
+    """Per-rock histories of the recorded events. basis 'total': normal damping plus tangential
+    dissipation (as stored); 'normal': the normal damping work of Eq. (3.4) alone, the receiving rock's
+    share of e_normal_J (sensitivity to the tangential reconstruction)."""
+    if basis not in ENERGY_BASES:
+        raise UserError(f"energy basis = {basis!r}; allowed: {', '.join(ENERGY_BASES)}")
     parts = data.particles
     rocks = parts[parts["kind"].to_numpy() == KIND_ROCK]
     if len(rocks) == 0:
@@ -100,6 +108,10 @@ def histories_from_energy(data: EnergyData) -> Histories:
     ev = data.recorded()
     t = ev["t_start_s"].to_numpy(float)
     e = ev["energy_J_per_kg"].to_numpy(float)
+    if basis == "normal":
+        en, et = ev["e_normal_J"].to_numpy(float), ev["e_tangential_J"].to_numpy(float)
+        tot = en + et
+        e = np.where(tot > 0, e * en / np.where(tot > 0, tot, 1.0), 0.0)
     order_ids = np.argsort(pid)
     pos = np.searchsorted(pid[order_ids], ev["particle_id"].to_numpy(np.int64))
     pos = np.clip(pos, 0, len(pid) - 1)
@@ -113,7 +125,7 @@ def histories_from_energy(data: EnergyData) -> Histories:
                      str(data.path))
 
 
-def load_histories(run_dir: str | Path) -> Histories:
+def load_histories(run_dir: str | Path, basis: str = "total") -> Histories:
     """Histories of a run folder (or energy.h5 path); a UserError naming the path if there is none."""
     p = Path(run_dir)
     if not p.exists():
@@ -122,6 +134,6 @@ def load_histories(run_dir: str | Path) -> Histories:
         raise UserError(f"{p / 'energy.h5'} does not exist: no collision-energy data in this run folder "
                         f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
     try:
-        return histories_from_energy(load_energy(run_dir))
+        return histories_from_energy(load_energy(run_dir), basis)
     except EnergyDataError as e:
         raise UserError(str(e)) from None
