@@ -1,0 +1,184 @@
+"""Tangential dissipation of long-lasting contacts in real LIGGGHTS: sliding vs. stick near the limit.
+
+Diagnosis of the tangential overcount seen in mill runs (tangential share 45-63 %, e_t/e_n ~ 3-15 for
+slow rock-wall and rock-rock contacts). One top-size rock (type 2) rests under gravity on the flat
+wall mesh of pygrind.energy.impact (same contact-law lines as the mill), translation only (`fix nve`,
+no rotation), held in y.
+
+* Steady slide: the wall moves at v (`move/mesh linear`), the rock is held in x (`setforce`), so it
+  slides for ~60 contact durations at relative speed v under N = m g: the friction work is mu N v t,
+  and LIGGGHTS' own wall work (the force setforce removes, times v) agrees to 1e-8. The extractor
+  gets this right (< 1 %, every 1, 5, 10 steps): the friction-force x speed product, the spring
+  release term and the moving-wall frame are fine.
+* Stick near the Coulomb limit: a tangential load of 0.90 (0.93) mu m g is ramped in over 1000 steps
+  and the wall wiggles by 32 nm (period 2 ms), so the contact stays in stick all the time
+  (k_t|s| <= 0.971 mu|F_n| at every step for 0.90) with a small oscillating v_t. The exact dissipation
+  is the viscous work sum C_t |v_t|^2 dt of the every-step dump (stick branch: v_t exact). The
+  extractor reports 1.6-1.7x (0.90) and 5.3-5.6x (0.93) that, in reference mode as well: the slip
+  band of `tangential_state` (k_t|s| >= (1 - 0.05) mu|F_n,dyn| counts as sliding) classifies these
+  stick rows as sliding and charges the friction power |k_t s| |v_t| ~ mu|F_n||v_t| instead of
+  C_t v_t^2; for slow contacts mu|F_n| / (C_t |v_t|) >> 1 (here ~35). With band = 0 the same
+  dumps give 0.99-1.02 x exact. Narrowing the band is not obviously safe in a packed bed (the
+  binary estimate of F_n,dyn is ~2 % off for resting contacts, which would then hide true slip), so
+  the extractor is unchanged and the expected physics is an xfail(strict=True) below.
+"""
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from pygrind.config import MillConfig
+from pygrind.derived import derive
+from pygrind.energy import extract as X
+from pygrind.energy import reconstruct as RC
+from pygrind.energy.impact import Impact, run_liggghts, write_impact_deck
+
+pytestmark = pytest.mark.liggghts
+
+CFG = MillConfig()
+D = derive(CFG)
+TW = D.contacts.n_types
+KT, CT, MU, KN = (float(getattr(D.contacts, k)[1, TW - 1]) for k in ("kt", "ct", "friction", "kn"))
+R_ROCK = float(D.type_diameter()[1] / 2)
+M_ROCK = float(D.type_mass()[1])
+G = 9.81
+
+
+def _deck(run_dir, every, n_steps, extra):
+    """The impact deck of a wall contact, turned into a resting rock with `extra` fixes."""
+    e = write_impact_deck(CFG, Impact(partner="wall", speed_m_s=0.1, every=every), run_dir, n_steps=n_steps,
+                          derived=D)
+    d0 = M_ROCK * G / KN           # static overlap under gravity
+    out = []
+    for ln in (run_dir / "in.impact").read_text().splitlines():
+        if ln.startswith("create_atoms 2 single"):      # inside one triangle, at rest on the plate
+            ln = f"create_atoms 2 single 0.03 0.01 {R_ROCK - d0:.12g} units box"
+        elif ln.startswith("velocity a1 set"):
+            ln = "velocity a1 set 0 0 0 units box"
+        elif ln.startswith("fix integr"):
+            out += ["fix grav all gravity 9.81 vector 0 0 -1", *extra, "fix integr all nve",
+                    "thermo 1", "thermo_style custom step f_hold[1] f_hold[2] f_hold[3]", "thermo_modify norm no"]
+            continue
+        out.append(ln)
+    (run_dir / "in.impact").write_text("\n".join(out) + "\n")
+    run_liggghts(run_dir, timeout_s=120)
+    return e
+
+
+def _extract(run_dir, e, band=None, monkeypatch=None):
+    if band is not None:
+        monkeypatch.setattr(X, "tangential_state", functools.partial(RC.tangential_state, band=band))
+    parts = X.Particles.from_dump(run_dir / "post" / "initial.dump")
+    res = X.extract_streams({k: run_dir / f for k, f in e["files"].items()}, dict(e["spec"]), CFG, parts, None, D)
+    if band is not None:
+        monkeypatch.setattr(X, "tangential_state", RC.tangential_state)
+    assert len(res.events["e_tangential_J"]) == 1          # one uninterrupted wall contact
+    return float(res.events["e_tangential_J"][0]), float(res.events["e_normal_J"][0])
+
+
+def _local_rows(path):
+    rows = []
+    for ln in path.read_text().splitlines():
+        p = ln.split()
+        if len(p) == 12 and not ln.startswith("ITEM"):
+            rows.append([float(x) for x in p])
+    return np.array(rows)
+
+
+def _thermo_hold_x(log):
+    out = {}
+    for ln in log.read_text().splitlines():
+        p = ln.split()
+        if len(p) == 4 and p[0].isdigit():
+            try:
+                out[int(p[0])] = float(p[1])
+            except ValueError:
+                pass
+    return np.array([out[k] for k in sorted(out)])
+
+
+V_WALL, N_SLIDE = 0.5, 4000
+
+
+@pytest.fixture(scope="module")
+def slide_runs(tmp_path_factory):
+    from conftest import require_liggghts
+    require_liggghts()
+    out = {}
+    for every in (1, 5, 10):
+        rd = tmp_path_factory.mktemp(f"slide{every}")
+        e = _deck(rd, every, N_SLIDE, [f"fix mv all move/mesh mesh wallmesh linear {V_WALL} 0 0",
+                                       "fix hold a1 setforce 0.0 0.0 NULL"])
+        out[every] = (rd, e)
+    return out
+
+
+@pytest.mark.parametrize("every", [1, 5, 10])
+def test_steady_slide_friction_work(slide_runs, every):
+    rd, e = slide_runs[every]
+    exact = MU * M_ROCK * G * V_WALL * N_SLIDE * D.dt           # mu N v t
+    fx = _thermo_hold_x(rd / "log.liggghts")                    # x force removed from the rock, per step
+    w_wall = fx[1:].sum() * V_WALL * D.dt                       # work of the wall (rock at rest in x)
+    assert w_wall == pytest.approx(exact, rel=1e-6)
+    e_t, e_n = _extract(rd, e)
+    assert e_t == pytest.approx(w_wall, rel=0.01)
+    assert e_n < 1e-5 * e_t
+
+
+LOADS = (0.90, 0.93)
+N_STICK = 3000
+
+
+@pytest.fixture(scope="module")
+def stick_runs(tmp_path_factory):
+    from conftest import require_liggghts
+    require_liggghts()
+    out = {}
+    for load in LOADS:
+        F = load * MU * M_ROCK * G
+        for every in (1, 5):
+            rd = tmp_path_factory.mktemp(f"stick{load}_{every}")
+            e = _deck(rd, every, N_STICK, [
+                f"variable fx equal {F:.10g}*(step<1000)*step/1000+{F:.10g}*(step>=1000)",
+                "fix af a1 addforce v_fx 0 0", "fix hold a1 setforce NULL 0.0 NULL",
+                "fix mv all move/mesh mesh wallmesh wiggle amplitude 3.2e-8 0 0 period 2e-3"])
+            out[load, every] = (rd, e)
+        # exact: the every-step dump, all rows in stick -> sum C_t |v_t|^2 dt
+        A = _local_rows(out[load, 1][0] / "post" / "contacts_wall.dump")
+        fn = np.linalg.norm(A[:, 2:5], axis=1)
+        ft, sh = A[:, 5:8], A[:, 8:11]
+        v = np.linalg.norm(ft + KT * sh, axis=1) / CT
+        out[load, "exact"] = float((CT * v ** 2).sum() * D.dt)
+        out[load, "ratio_max"] = float((KT * np.linalg.norm(sh, axis=1) / (MU * fn)).max())
+        out[load, "fric_power_sum"] = float((MU * fn * v).sum() * D.dt)
+    return out
+
+
+def test_stick_near_limit_is_stick(stick_runs):
+    # the 0.90 case never comes within 2.5 % of the Coulomb limit: stick at every step
+    assert stick_runs[0.90, "ratio_max"] < 0.975
+    # and mu|F_n||v_t| would be ~35 x the true (viscous) dissipation of these slow contacts
+    assert stick_runs[0.90, "fric_power_sum"] > 20 * stick_runs[0.90, "exact"]
+
+
+@pytest.mark.parametrize("load", LOADS)
+@pytest.mark.parametrize("every", [1, 5])
+def test_stick_near_limit_cause_is_slip_band(stick_runs, load, every, monkeypatch):
+    """The cause: the 5 % slip band. Current behaviour (documented): overcount > 1.4x; the same dumps
+    with band = 0 match the exact viscous work within 5 %."""
+    rd, e = stick_runs[load, every]
+    exact = stick_runs[load, "exact"]
+    e_t, _ = _extract(rd, e)
+    assert e_t > 1.4 * exact                     # the overcount (1.6-1.7x at 0.90, 5.3-5.6x at 0.93)
+    e_t0, _ = _extract(rd, e, band=0.0, monkeypatch=monkeypatch)
+    assert e_t0 == pytest.approx(exact, rel=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="slip band of tangential_state counts stick contacts within 5 % of "
+                   "the Coulomb limit as sliding (friction power mu|F_n||v_t| instead of C_t v_t^2)")
+@pytest.mark.parametrize("load", LOADS)
+def test_stick_near_limit_expected_physics(stick_runs, load):
+    rd, e = stick_runs[load, 5]
+    e_t, _ = _extract(rd, e)
+    assert e_t == pytest.approx(stick_runs[load, "exact"], rel=0.1)
