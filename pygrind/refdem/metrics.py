@@ -67,24 +67,10 @@ def mean_speeds_m_s(run_dir: str | Path, t_start_s: float | None = None) -> tupl
 
 
 def read_dump(path: str | Path):
-    """Yield (timestep, DataFrame) per frame of a LIGGGHTS `dump custom` text file (columns by name)."""
-    with open(path) as fh:
-        while True:
-            line = fh.readline()
-            if not line:
-                return
-            if not line.startswith("ITEM: TIMESTEP"):
-                continue
-            step = int(fh.readline())
-            fh.readline()
-            n = int(fh.readline())
-            fh.readline()
-            for _ in range(3):
-                fh.readline()
-            cols = fh.readline().split()[2:]
-            rows = [fh.readline() for _ in range(n)]
-            data = np.loadtxt(rows, ndmin=2) if n else np.zeros((0, len(cols)))
-            yield step, pd.DataFrame(data, columns=cols)
+    """Yield (timestep, DataFrame) per frame of a LIGGGHTS `dump custom` text file (columns by name);
+    the run folder's shared snapshot reader (a truncated last frame is skipped)."""
+    from ..engine.results import read_snapshots
+    yield from read_snapshots(path)
 
 
 def charge_angles_deg(frame: pd.DataFrame, radius_m: float, ball_diameter_m: float, bin_deg: float = 10.0,
