@@ -17,6 +17,9 @@ import numpy as np
 
 from .config import MillConfig
 
+#: gravitational acceleration of every deck and of the reference DEM (m/s², -z)
+GRAVITY_M_S2 = (0.0, 0.0, -9.81)
+
 
 @dataclass(frozen=True)
 class DrumGeometry:

@@ -1,28 +1,23 @@
 """Tangential dissipation of long-lasting contacts in real LIGGGHTS: sliding vs. stick near the limit.
 
-Diagnosis of the tangential overcount seen in mill runs (tangential share 45-63 %, e_t/e_n ~ 3-15 for
-slow rock-wall and rock-rock contacts). One top-size rock (type 2) rests under gravity on the flat
-wall mesh of pygrind.energy.impact (same contact-law lines as the mill), translation only (`fix nve`,
-no rotation), held in y.
+One top-size rock (type 2) rests under gravity on the flat wall mesh of pygrind.energy.impact (same
+contact-law lines as the mill), translation only (`fix nve`, no rotation), held in y.
 
 * Steady slide: the wall moves at v (`move/mesh linear`), the rock is held in x (`setforce`), so it
   slides for ~60 contact durations at relative speed v under N = m g: the friction work is mu N v t,
-  and LIGGGHTS' own wall work (the force setforce removes, times v) agrees to 1e-8. The extractor
-  gets this right (< 1 %, every 1, 5, 10 steps): the friction-force x speed product, the spring
-  release term and the moving-wall frame are fine.
+  and LIGGGHTS' own wall work (the force setforce removes, times v) agrees to 1e-8.
 * Stick near the Coulomb limit: a tangential load of 0.90 (0.93) mu m g is ramped in over 1000 steps
-  and the wall wiggles by 32 nm (period 2 ms), so the contact stays in stick all the time
-  (k_t|s| <= 0.971 mu|F_n| at every step for 0.90) with a small oscillating v_t. The exact dissipation
-  is the viscous work sum C_t |v_t|^2 dt of the every-step dump (stick branch: v_t exact). The
-  extractor reports 1.6-1.7x (0.90) and 5.3-5.6x (0.93) that, in reference mode as well: the slip
-  band of `tangential_state` (k_t|s| >= (1 - 0.05) mu|F_n,dyn| counts as sliding) classifies these
-  stick rows as sliding and charges the friction power |k_t s| |v_t| ~ mu|F_n||v_t| instead of
-  C_t v_t^2; for slow contacts mu|F_n| / (C_t |v_t|) >> 1 (here ~35). With band = 0 the same
-  dumps give 0.99-1.02 x exact. Narrowing the band is not obviously safe in a packed bed (the
-  binary estimate of F_n,dyn is ~2 % off for resting contacts, which would then hide true slip), so
-  the extractor is unchanged and the expected physics is an xfail(strict=True) below.
+  and the wall wiggles by 32 nm (period 2 ms), so the contact stays (almost) in stick with a small
+  oscillating v_t. The exact dissipation is the viscous work sum C_t |v_t|^2 dt of the every-step
+  dump (stick branch: v_t exact); mu|F_n||v_t| would be ~35 x that.
+
+Slip vs stick is decided by k_t|s| = mu|F_n,dyn| (LIGGGHTS clipped the spring in the step) with
+F_n,dyn the normal force at the step's half-step velocities. These tests pin the two things that
+make that decision sharp: the in-step force from the particles' accelerations summed from the dumps
+(`extract.frame_accelerations`) is exact to the dump's 6 digits, where the binary-contact estimate is
+~2 % off for a resting contact (which is why a 5 % slip band was once needed, and charged near-limit
+stick contacts the friction power: 1.6-5.6 x overcount here).
 """
-import functools
 import math
 
 import numpy as np
@@ -63,16 +58,13 @@ def _deck(run_dir, every, n_steps, extra):
         out.append(ln)
     (run_dir / "in.impact").write_text("\n".join(out) + "\n")
     run_liggghts(run_dir, timeout_s=120)
+    e["spec"]["gravity_m_s2"] = [0.0, 0.0, -G]     # the deck's `fix grav` (the extractor's accelerations)
     return e
 
 
-def _extract(run_dir, e, band=None, monkeypatch=None):
-    if band is not None:
-        monkeypatch.setattr(X, "tangential_state", functools.partial(RC.tangential_state, band=band))
+def _extract(run_dir, e):
     parts = X.Particles.from_dump(run_dir / "post" / "initial.dump")
     res = X.extract_streams({k: run_dir / f for k, f in e["files"].items()}, dict(e["spec"]), CFG, parts, None, D)
-    if band is not None:
-        monkeypatch.setattr(X, "tangential_state", RC.tangential_state)
     assert len(res.events["e_tangential_J"]) == 1          # one uninterrupted wall contact
     return float(res.events["e_tangential_J"][0]), float(res.events["e_normal_J"][0])
 
@@ -164,21 +156,42 @@ def test_stick_near_limit_is_stick(stick_runs):
 
 @pytest.mark.parametrize("load", LOADS)
 @pytest.mark.parametrize("every", [1, 5])
-def test_stick_near_limit_cause_is_slip_band(stick_runs, load, every, monkeypatch):
-    """The cause: the 5 % slip band. Current behaviour (documented): overcount > 1.4x; the same dumps
-    with band = 0 match the exact viscous work within 5 %."""
+def test_stick_near_limit_viscous_work(stick_runs, load, every):
+    """Near-limit stick is charged the viscous C_t v_t^2, not the friction power (which is ~35x more).
+
+    Measured: 0.98-1.00 x exact every step, 0.94-0.95 x every 5 steps. The deficit is the slip test
+    of the interval: the dumped v_t is the end-of-step one, while the spring integrated the
+    half-step one, and with this wiggling wall (v_t ~ 1e-5 m/s, wall acceleration ~0.3 m/s^2) the
+    difference is a few % of the path, sometimes above extract.SLIP_DEAD_ZONE."""
     rd, e = stick_runs[load, every]
-    exact = stick_runs[load, "exact"]
     e_t, _ = _extract(rd, e)
-    assert e_t > 1.4 * exact                     # the overcount (1.6-1.7x at 0.90, 5.3-5.6x at 0.93)
-    e_t0, _ = _extract(rd, e, band=0.0, monkeypatch=monkeypatch)
-    assert e_t0 == pytest.approx(exact, rel=0.05)
+    assert e_t == pytest.approx(stick_runs[load, "exact"], rel=0.03 if every == 1 else 0.07, abs=0)
 
 
-@pytest.mark.xfail(strict=True, reason="slip band of tangential_state counts stick contacts within 5 % of "
-                   "the Coulomb limit as sliding (friction power mu|F_n||v_t| instead of C_t v_t^2)")
-@pytest.mark.parametrize("load", LOADS)
-def test_stick_near_limit_expected_physics(stick_runs, load):
-    rd, e = stick_runs[load, 5]
-    e_t, _ = _extract(rd, e)
-    assert e_t == pytest.approx(stick_runs[load, "exact"], rel=0.1)
+def _limit_ratios(rd, e, monkeypatch, accelerations=True):
+    """k_t|s| / (mu |F_n,dyn|) of every row the extractor classifies."""
+    seen = []
+    orig = RC.tangential_state
+
+    def spy(fn_dump, fn_dyn, ft, shear, kt, ct, mu, **kw):
+        seen.append(np.asarray(kt) * np.linalg.norm(shear, axis=1) / (np.asarray(mu) * np.abs(fn_dyn)))
+        return orig(fn_dump, fn_dyn, ft, shear, kt, ct, mu, **kw)
+
+    monkeypatch.setattr(X, "tangential_state", spy)
+    spec = dict(e["spec"])
+    if not accelerations:
+        spec.pop("gravity_m_s2")
+    parts = X.Particles.from_dump(rd / "post" / "initial.dump")
+    X.extract_streams({k: rd / f for k, f in e["files"].items()}, spec, CFG, parts, None, D)
+    return np.concatenate(seen)
+
+
+@pytest.mark.parametrize("every", [1, 5])
+def test_in_step_normal_force_exact_while_sliding(slide_runs, every, monkeypatch):
+    """Sliding rows sit exactly on the Coulomb limit of the reconstructed in-step normal force."""
+    rd, e = slide_runs[every]
+    r = _limit_ratios(rd, e, monkeypatch)[1:]   # row 0: step 0, the spring not yet stretched
+    assert len(r) == N_SLIDE // every
+    assert np.abs(r - 1).max() < 1e-5            # dump precision (%g, 6 digits)
+    rb = _limit_ratios(rd, e, monkeypatch, accelerations=False)[1:]
+    assert np.median(np.abs(rb - 1)) > 0.01      # the binary estimate misses the resting load

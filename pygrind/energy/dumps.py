@@ -1,7 +1,9 @@
 """Deck lines for the contact dumps the energy extraction reads, and their column map.
 
-Two computes, `pair/gran/local` (group all) and `wall/gran/local` (group of the rock types only:
-ball-wall contacts are not needed and would cost text), each with the keywords
+Two computes, `pair/gran/local` and `wall/gran/local`, both of group all (ball-ball and ball-wall
+contacts carry no rock energy, but the extractor sums every contact force on every particle to get
+its acceleration at the sampled step, see `pygrind.energy.extract.frame_accelerations`), each with
+the keywords
 ``id force_normal force_tangential history delta``. LIGGGHTS fills them in a fixed order whatever
 order is listed (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1),
 13 values; the dumps write 12 of them, leaving out the pair's periodic flag and the wall's triangle
@@ -37,6 +39,7 @@ import math
 
 from ..config import MillConfig
 from ..derived import Derived
+from ..geometry import GRAVITY_M_S2
 
 PAIR_COMPUTE = "cpgl"
 WALL_COMPUTE = "cwgl"
@@ -73,12 +76,14 @@ def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
 
 
 def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict, every: int | None = None,
-                       fifo: bool = True, wall: bool = True, prefix: str = "post/") -> dict:
+                       fifo: bool = True, wall: bool = True, prefix: str = "post/",
+                       gravity_m_s2=GRAVITY_M_S2) -> dict:
     """Compute and dump lines for the rotate deck (see module docstring), plus the extractor spec.
 
     Returns dict(compute_lines, dump_lines, files, columns, spec). `files` are relative to the run
     folder; with fifo=True the runner creates them as FIFOs (os.mkfifo) before starting LIGGGHTS.
-    `steps` = stage step counts {settle, rotate} (pygrind.engine.deck.stage_steps).
+    `steps` = stage step counts {settle, rotate} (pygrind.engine.deck.stage_steps); `gravity_m_s2` is
+    the deck's gravity vector (recorded for the extractor's particle accelerations).
     """
     ev = sample_every(cfg, derived, dt) if every is None else int(every)
     if ev < 1:
@@ -92,9 +97,7 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
     columns = {"contacts_pair": PAIR_COLUMNS}
     if wall:
         files["contacts_wall"] = f"{prefix}contacts_wall{ext}"
-        rock_types = [int(t) for t in derived.rock_types] or [2]
-        compute_lines += [f"group en_rocks type {min(rock_types)}:{max(rock_types)}",
-                          f"compute {WALL_COMPUTE} en_rocks wall/gran/local {KEYWORDS}"]
+        compute_lines += [f"compute {WALL_COMPUTE} all wall/gran/local {KEYWORDS}"]
         cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in WALL_DUMP_INDICES)
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
@@ -109,6 +112,7 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "t_stabilization_s": t_stab, "t_record_end_s": (settle + rotate) * dt,
         "samples_per_contact": cfg.energy.samples_per_contact,
         "fifos": list(files.values()) if fifo else [],
+        "gravity_m_s2": list(gravity_m_s2),
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

@@ -130,7 +130,7 @@ class LawTable:
 # contact tracker (one per dump: pair or wall)
 # ----------------------------------------------------------------------------------------------
 
-_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "delta", "u", "sign", "slip", "vt", "pvisc",
+_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "delta", "u", "sign", "slip", "vt", "vv", "pvisc",
           "ffric", "J", "t_start", "e_n", "e_t", "v_imp", "dmax", "unanch")
 
 
@@ -149,11 +149,89 @@ class Episodes:
     unanchored: np.ndarray
 
 
+#: slip below this fraction of the tangential path of a sample interval counts as the trapezoid's
+#: error (tests/test_energy_sliding.py: 0.1-0.5 change a near-limit stick contact's work by 2 %)
+SLIP_DEAD_ZONE = 0.25
+
+_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "delta")
+
+
+def frame_accelerations(frames_by_role: dict, mass_by_id: np.ndarray, gravity_m_s2) -> tuple:
+    """Acceleration of every particle at the sampled steps, from the contact dumps themselves (m/s²).
+
+    Every contact of every particle is in the two dumps (both computes are of group all), so the
+    net force on particle i at a sampled step is the sum of its contact forces (fn + ft; on id1 of a
+    pair row, minus that on id2; on the particle of a wall row) plus m_i g: rolling friction adds
+    torque only. These are the forces re-evaluated with the full-step velocities; the integrator's
+    differ by the damping change over half a step (a second-order effect, ~(C dt / 2m)^2).
+    `frames_by_role` = {role: frames of the same steps}; returns (steps (k,), acc (k, n_ids, 3)).
+    """
+    steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
+    n_ids = len(mass_by_id)
+    F = np.zeros((len(steps), n_ids, 3))
+    flat = F.reshape(-1, 3)
+    for role, frames in frames_by_role.items():
+        data = [f.data for f in frames if len(f.data)]
+        if not data:
+            continue
+        A = np.concatenate(data)
+        fi = np.repeat(np.searchsorted(steps, [f.step for f in frames if len(f.data)]), [len(d) for d in data])
+        f = A[:, 2:5] + A[:, 5:8]
+        if role == "contacts_wall":
+            on = [(A[:, 1].astype(np.int64), 1.0)]
+        else:
+            on = [(A[:, 0].astype(np.int64), 1.0), (A[:, 1].astype(np.int64), -1.0)]
+        for ids, sg in on:
+            if ids.max(initial=0) >= n_ids:
+                raise ExtractError(f"{role}: atom id {ids.max()} not in initial.dump")
+            b = fi * n_ids + ids
+            for c in range(3):
+                flat[:, c] += np.bincount(b, sg * f[:, c], len(flat))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        acc = np.where(mass_by_id[None, :, None] > 0, F / mass_by_id[None, :, None], 0.0)
+    acc += np.asarray(gravity_m_s2, float)[None, None, :]
+    return steps, acc
+
+
+def relative_acceleration(acc, row_steps, ida, idb) -> np.ndarray:
+    """a_a - a_b per row (m/s², idb = -1: a wall, taken at rest); zeros without `acc`."""
+    if acc is None:
+        return np.zeros((len(ida), 3))
+    steps, A = acc
+    fi = np.searchsorted(steps, row_steps)
+    if len(fi) and (fi.max() >= len(steps) or np.any(steps[fi] != row_steps)):
+        raise ExtractError("contact rows at a step without particle accelerations")
+    ra = A[fi, ida]
+    wall = idb < 0
+    ra[~wall] -= A[fi[~wall], idb[~wall]]
+    return ra
+
+
+def in_step_speed(u, fn_signed, fn_vec, ra, delta, kn, cn, m_star, dt):
+    """w = approach speed at the step's half-step velocities (the one LIGGGHTS' damping used, m/s).
+
+    Velocity Verlet evaluates the forces with v_{n+1/2} = v_{n+1} - dt a_{n+1} / 2, so with the
+    line-of-centres unit vector e (from particle a to b; the force on a is -F_n e) and the relative
+    acceleration ra = a_a - a_b at the step, w = u - dt (ra . e) / 2. ra is summed from the dumped
+    (full-step) forces; correcting this contact's own damping term gives the factor 1 / (1 - C_n dt / 2m*),
+    which makes it the exact binary result (`reconstruct.half_step_speed`) when this is the only
+    force. Rows without `ra` (all zero) or with F_n = 0 take the binary estimate.
+    """
+    binary = half_step_speed(delta, u, kn, cn, m_star, dt)
+    have = np.any(ra != 0, axis=1) & (fn_signed != 0)
+    if not have.any():
+        return binary
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = -fn_vec / np.where(have, fn_signed, 1.0)[:, None]
+    w = u - 0.5 * dt * (ra * e).sum(axis=1) / (1 - cn * dt / (2 * m_star))
+    return np.where(have, w, binary)
+
+
 def _empty_state():
     z = np.zeros(0)
     zi = np.zeros(0, np.int64)
     return {"key": zi, "ida": zi, "idb": zi, "li": zi, "g": zi, "fn": np.zeros((0, 3)), "ft": np.zeros((0, 3)),
-            "sh": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z,
+            "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
             "pvisc": z, "ffric": z, "J": z, "t_start": z, "e_n": z, "e_t": z, "v_imp": z, "dmax": z,
             "unanch": np.zeros(0, bool)}
 
@@ -183,7 +261,7 @@ class ContactTracker:
         self.n_fallback = 0
 
     # -- rows of a batch -> canonical per-row arrays
-    def _rows(self, frames) -> dict | None:
+    def _rows(self, frames, acc=None) -> dict | None:
         data = [f.data for f in frames if len(f.data)]
         if not data:
             return None
@@ -217,17 +295,23 @@ class ContactTracker:
             keep = ~((ta == self.type_ball) & (tb_ == self.type_ball))
             key = ida * (1 << 31) + idb
             li = (ta - 1) * self.laws.n + (tb_ - 1)
-        r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "delta": delta}
+        ra = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb)
+        r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "ra": ra,
+             "delta": delta}
         r = {k: v[keep] for k, v in r.items()}
         return r
 
-    def feed(self, frames) -> Episodes | None:
-        """Process a batch of consecutive frames; returns the episodes that ended in it."""
+    def feed(self, frames, acc=None) -> Episodes | None:
+        """Process a batch of consecutive frames; returns the episodes that ended in it.
+
+        `acc` = (steps, accelerations (k, n_ids, 3)) of every particle at these frames' steps
+        (`frame_accelerations`); without it the in-step normal force is the binary-contact estimate.
+        """
         if not frames:
             return None
         self.n_frames += len(frames)
         G_last = frames[-1].step // self.every
-        rows = self._rows(frames)
+        rows = self._rows(frames, acc)
         n_new = 0 if rows is None else len(rows["key"])
         self.n_rows += n_new
         o = self.open
@@ -238,10 +322,9 @@ class ContactTracker:
         L = self.laws
         # ---- assemble carried rows + new rows
         if rows is None:
-            rows = {k: v[:0] for k, v in o.items() if k in ("key", "ida", "idb", "li", "g", "fn", "ft", "sh",
-                                                            "delta")}
+            rows = {k: v[:0] for k, v in o.items() if k in _ROW_KEYS}
         carried = np.concatenate([np.ones(no, bool), np.zeros(n_new, bool)])
-        R = {k: np.concatenate([o[k], rows[k]]) for k in ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "delta")}
+        R = {k: np.concatenate([o[k], rows[k]]) for k in _ROW_KEYS}
         order = np.lexsort((R["g"], R["key"]))
         R = {k: v[order] for k, v in R.items()}
         carried = carried[order]
@@ -269,7 +352,7 @@ class ContactTracker:
                 fnm = np.linalg.norm(R["fn"][sec_rows], axis=1)
                 u_s = (fnm - L.kn[law] * R["delta"][sec_rows]) / L.cn[law]
                 _, _, pv, _, _ = tangential_state(fnm, fnm, R["ft"][sec_rows], R["sh"][sec_rows], L.kt[law],
-                                                  L.ct[law], L.mu[law], self.dt)
+                                                  L.ct[law], L.mu[law])
                 e_sec = (L.cn[law] * u_s ** 2 + pv) * self.h
                 self.n_secondary += len(sec_rows)
                 # primary row index for each group
@@ -338,9 +421,8 @@ class ContactTracker:
                 e_int[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
                 self.n_fallback += int(bad.sum())
         # ---- tangential state per row and work per interval
-        w_half = half_step_speed(delta, u, kn, cn, L.m_star[li], self.dt)
-        Fn_dyn = kn * delta + cn * w_half
-        slip, known, pvisc, vt, ffric = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu, self.dt)
+        Fn_dyn = kn * delta + cn * in_step_speed(u, Fn, fnv, R["ra"], delta, kn, cn, L.m_star[li], self.dt)
+        slip, known, pvisc, vt, ffric = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu)
         if carried.any():
             cm = cmap[carried]
             slip[carried] = o["slip"][cm]
@@ -364,23 +446,60 @@ class ContactTracker:
         U = 0.5 * kt * (R["sh"] ** 2).sum(axis=1)              # tangential spring energy (J)
         et_int = np.zeros(n)
         vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
+        # relative tangential velocity vector per row: exact where the dump took the stick branch, else
+        # the carried speed along the spring (a sliding spring is stretched along the slip)
+        shm = np.sqrt((R["sh"] ** 2).sum(axis=1))
+        vv = np.where(known[:, None], vvec, (speed / np.maximum(shm, 1e-300))[:, None] * R["sh"])
+        if carried.any():
+            vv[carried] = o["vv"][cmap[carried]]
         stick_ok = ~slip_eff & known & ~carried
         if len(ii):
-            et_int[ii] = 0.5 * (p_tan[ii] + p_tan[ii - 1]) * self.h
-            # stick at both ends: the tangential motion is the law's damped oscillator, like delta(t)
-            # (guard: both ends well inside the Coulomb cone, repulsive, so no slip clipped the spring
-            # in between; and the estimate no larger than twice the end powers' rectangle)
-            far = stick_ok & (kt * np.sqrt((R["sh"] ** 2).sum(axis=1)) < 0.7 * mu * Fn_dyn)
-            sk = ii[far[ii] & far[ii - 1]]
+            # Slip over each interval from the spring's own bookkeeping, not from the Coulomb test of
+            # its end samples (which the estimate of F_n,dyn can blur in a dense flow): in stick the
+            # spring takes up all relative motion, s_b = P_b(s_a + ∫v_t dt); what it did not take up
+            # is the slip, slipvec = P_b(s_a + ∫v_t dt) - s_b, ∫v_t dt by the trapezoid, P_b the
+            # projection on the tangent plane at b (LIGGGHTS projects the history every step).
+            h = self.h
+            a_, b_ = ii - 1, ii
+            with np.errstate(divide="ignore", invalid="ignore"):
+                e_b = np.where((np.abs(Fn[b_]) > 0)[:, None], -fnv[b_] / Fn[b_][:, None], 0.0)
+            sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_])
+            sp -= (sp * e_b).sum(axis=1)[:, None] * e_b
+            slipvec = sp - R["sh"][b_]
+            slipm = np.sqrt((slipvec ** 2).sum(axis=1))
+            vmag = np.sqrt((vv ** 2).sum(axis=1))
+            path = 0.5 * h * (vmag[a_] + vmag[b_])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = np.where(path > 0, np.clip(slipm / path, 0.0, 1.0), 0.0)
+            # below SLIP_DEAD_ZONE of the path the mismatch is the trapezoid's own error (a stick
+            # contact's v_t turns within an impact; the dumped v_t is the end-of-step one, the spring
+            # integrated the half-step one): stick. Above it the stuck fraction falls to 0 at frac = 1.
+            z = SLIP_DEAD_ZONE
+            slid = (frac >= z) | slip_eff[a_] | slip_eff[b_]
+            f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
+            # viscous work C_t v_t² over the stuck part of the interval
+            pvv = ctan * vmag ** 2
+            et_int[ii] = f_stick * 0.5 * (pvv[a_] + pvv[b_]) * h
+            # stick at both ends and no slip: the tangential motion is the law's damped oscillator,
+            # like delta(t) (guard: both ends well inside the Coulomb cone; the estimate no larger than
+            # twice the end powers' rectangle)
+            far = stick_ok & (kt * np.sqrt((R["sh"] ** 2).sum(axis=1)) < 0.7 * mu * np.abs(Fn_dyn))
+            m_sk = far[a_] & far[b_] & ~slid
+            sk = ii[m_sk]
             if len(sk):
                 eq = sum(interval_energy(L.Qt[li[sk]], ctan[sk], R["sh"][sk - 1, c], vvec[sk - 1, c],
                                          R["sh"][sk, c], vvec[sk, c]) for c in range(3))
-                ok = (eq >= 0) & (eq <= 2 * np.maximum(p_tan[sk], p_tan[sk - 1]) * self.h)
+                ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * h)
                 et_int[sk[ok]] = eq[ok]
-            # while sliding the spring sits at the Coulomb limit, D = mu|F_n||v_t| dt - dU: the energy
-            # the clipped spring gives up as F_n falls is dissipated, what it takes up as F_n grows is not
-            et_int[ii] += np.where(slip_eff[ii], U[ii - 1] - U[ii], 0.0)
-            np.maximum(et_int, 0.0, out=et_int)      # a step never dissipates negative energy
+            # where it slid: the work of the spring force on the relative motion minus the change of
+            # its energy, -∫F_s.v_t dt - ΔU = k_t s̄ . slipvec, the friction force times the slip. It
+            # covers a steady slide (mu|F_n||v_t| h), a contact that only just reaches the limit (the
+            # overshoot, not |v_t| h) and the energy a clipped spring gives up as F_n falls.
+            sl = np.nonzero(slid)[0]
+            sbar = 0.5 * (R["sh"][a_[sl]] + R["sh"][b_[sl]])
+            et_int[ii[sl]] += kt[ii[sl]] * (sbar * slipvec[sl]).sum(axis=1)
+            # (no clipping per interval: the slip term of a stick interval is zero-mean noise; the
+            # episode's sum is clipped below)
         # ---- per-episode sums
         e_n = np.bincount(seg, e_int, nseg)
         e_t = np.bincount(seg, et_int, nseg)
@@ -434,14 +553,15 @@ class ContactTracker:
                                                   kt[re_], ctan[re_], tau, backward=False),
                                    0.5 * p_tan[re_] * tau) + U[re_]
         np.maximum(e_n, 0.0, out=e_n)
+        np.maximum(e_t, 0.0, out=e_t)
         # ---- new open state: last row of every episode that did not end
         op = ~ended
         ro = r1[op]
         self.open = {
             "key": key[ro], "ida": R["ida"][ro], "idb": R["idb"][ro], "li": li[ro], "g": g[ro],
-            "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "delta": delta[ro], "u": u[ro],
+            "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "ra": R["ra"][ro], "delta": delta[ro], "u": u[ro],
             "sign": sign[ro], "slip": slip_eff[ro],
-            "vt": np.where(unanch[ro], np.nan, speed[ro]),
+            "vt": np.where(unanch[ro], np.nan, speed[ro]), "vv": vv[ro],
             "pvisc": pvisc[ro], "ffric": ffric[ro], "J": J[ro], "t_start": t_start[op], "e_n": e_n[op],
             "e_t": e_t[op], "v_imp": v_imp[op], "dmax": dmax[op], "unanch": seg_unanch[op],
         }
@@ -622,6 +742,32 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
     q.put((role, None))
 
 
+class FrameAligner:
+    """Holds parsed frames per dump until every dump has reached their step (the dumps are read by
+    separate threads and arrive at different paces); a dump that has ended holds nothing back."""
+
+    def __init__(self, roles):
+        self.pending = {r: [] for r in roles}
+        self.last = {r: -1 for r in roles}
+
+    def add(self, role, frames):
+        if frames:
+            self.pending[role].extend(frames)
+            self.last[role] = frames[-1].step
+
+    def ready(self, done) -> dict:
+        """{role: frames with step <= the slowest unfinished dump's last step}, removed from pending."""
+        open_ = [self.last[r] for r in self.pending if r not in done]
+        limit = min(open_) if open_ else np.inf
+        out = {}
+        for r, fr in self.pending.items():
+            k = 0
+            while k < len(fr) and fr[k].step <= limit:
+                k += 1
+            out[r], self.pending[r] = fr[:k], fr[k:]
+        return out
+
+
 def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: Particles,
                     writer: EnergyWriter | None, derived: Derived | None = None,
                     progress: bool = False) -> ExtractResult:
@@ -642,6 +788,25 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         t.start()
     done = set()
     frontier = {r: -np.inf for r in paths}
+    aligner = FrameAligner(list(paths))
+    # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
+    # ball-wall forces: their in-step normal force stays the binary estimate
+    gravity = spec.get("gravity_m_s2")
+
+    def release(batch):
+        """Feed frames present in every dump to the trackers, with the particles' accelerations."""
+        if not any(batch.values()):
+            return
+        acc = None if gravity is None else frame_accelerations(batch, parts.mass_by_id, gravity)
+        for r, frames in batch.items():
+            ep = trackers[r].feed(frames, acc)
+            if ep is not None:
+                buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
+            if frames:
+                frontier[r] = frames[-1].step * dt
+        safe = min(min(frontier.values()), min(tr.min_open_start() for tr in trackers.values()))
+        buf.flush(safe)
+
     t0 = time.process_time()
     parse_s = track_s = 0.0
     errors = []
@@ -659,13 +824,8 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
             c0 = time.process_time()
             frames = parsers[role].feed(b)
             c1 = time.process_time()
-            ep = trackers[role].feed(frames)
-            if ep is not None:
-                buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
-            if frames:
-                frontier[role] = (frames[-1].step) * dt
-            safe = min(min(frontier.values()), min(tr.min_open_start() for tr in trackers.values()))
-            buf.flush(safe)
+            aligner.add(role, frames)
+            release(aligner.ready(done))
             track_s += time.process_time() - c1
             n_chunks += 1
             if n_chunks & (n_chunks - 1) == 0:       # at 1, 2, 4, 8, ... chunks
@@ -673,6 +833,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
             parse_s += c1 - c0
     finally:
         stop.set()
+    release(aligner.ready(set(paths)))
     reports = {r: p.close() for r, p in parsers.items()}
     for r, tr in trackers.items():
         ep = tr.close()

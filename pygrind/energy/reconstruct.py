@@ -18,12 +18,16 @@ touch time, the impact speed u(t_touch) and the damping work of the partial inte
 
 Tangential direction (`tangential_model_history.h`): stick while k_t |s| <= mu |F_n|, with
 F_t = -k_t s - C_t v_t, so v_t = -(F_t + k_t s)/C_t and the viscous power is |F_t + k_t s|²/C_t;
-slip when k_t|s| reaches mu|F_n| (LIGGGHTS then resets s = -F_t/k_t and drops the viscous term):
-friction power mu |F_n| |v_t| ("when slipping occurs ... the friction force is used", §3.3). The dump
-cannot give |v_t| while slipping (s is reset), so it is carried from the nearest stick sample of
-the same contact with the sliding deceleration d|v_t|/dt = -mu|F_n| / m_t, m_t = (2/7) m* for solid
-spheres (rotation included). A contact that slips at every sample has no anchor and its friction
-work is reported as 0 (counted in the run's attrs).
+slip when k_t|s| reaches mu|F_n| (LIGGGHTS then resets s = -F_t/k_t and drops the viscous term).
+A sample slid in its step iff k_t|s| = mu|F_n,dyn| (to the dump's 6 digits), F_n,dyn being the
+normal force at the step's half-step velocities, reconstructed from the particles' accelerations
+(`pygrind.energy.extract.in_step_speed`). Over a sample interval with a slip at either end the
+dissipation is the work of the spring force on the relative motion minus the change of the spring
+energy, k_t s̄ . (s_a + ∫v_t dt - s_b): friction force times slip ("when slipping occurs ... the
+friction force is used", §3.3). While slipping the dump may hide v_t (s is reset): its magnitude is
+carried from the nearest stick sample of the same contact with the sliding deceleration
+d|v_t|/dt = -mu|F_n| / m_t, m_t = (2/7) m* for solid spheres (rotation included). A contact that
+slips at every sample has no anchor and its friction work is reported as 0 (counted in the run's attrs).
 """
 from __future__ import annotations
 
@@ -184,20 +188,20 @@ def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
     return tau, vt[:, 0], int_u2
 
 
-def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, dt: float = 0.0, tol: float = 2e-4,
-                     band: float = 0.05):
+def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, band: float = 2e-3):
     """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown), friction
     force (N, the spring force k_t|s| where sliding, else 0)).
 
     The dump re-evaluates the contact at the end of the step (full-step velocities, history not
-    updated), while the step used F_n,dyn (half-step velocity, `half_step_speed`). LIGGGHTS slid in
-    the step iff it clipped the spring to k_t|s| = mu|F_n,dyn|, F_t = -k_t s (no viscous term). The
-    dumped F_t took either the stick branch, F_t = -k_t s - C_t v_t, which gives v_t exactly, or the
-    slip branch (|F_t| = mu|F_n| of the dump), which hides v_t. F_n,dyn is only estimated (binary
-    contact) and in a packed bed neighbours change it by a few %, so a sample counts as sliding when
-    k_t|s| is within max(`band`, k_t |v_t| dt / mu|F_n|) of the limit: one step of the spring's
-    increment, so the contact clipped in this step or does in the next. Viscous power
-    |F_t + k_t s|²/C_t counts only in stick.
+    updated), while the step used F_n,dyn (half-step velocities). LIGGGHTS slid in the step iff it
+    clipped the spring to k_t|s| = mu|F_n,dyn|, F_t = -k_t s (no viscous term); in stick
+    k_t|s| < mu|F_n,dyn|. The dumped F_t took either the stick branch, F_t = -k_t s - C_t v_t,
+    which gives v_t exactly, or the slip branch (|F_t| = mu|F_n| of the dump), which hides v_t. A
+    sample counts as sliding when k_t|s| >= (1 - `band`) mu|F_n,dyn|: `band` covers the dump's
+    rounding and the second-order error of F_n,dyn (exact to 1e-6 in tests/test_energy_sliding.py).
+    With the binary-contact F_n,dyn of `half_step_speed` (no accelerations), ~2 % off for resting
+    contacts, no band is right: a wide one charges near-limit stick the friction power (up to 5x the
+    viscous work), a narrow one hides slip. Viscous power |F_t + k_t s|²/C_t counts only in stick.
     """
     ft = np.asarray(ft)
     shear = np.asarray(shear)
@@ -213,9 +217,7 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, dt: float = 0.0, to
     re_slip = (ks > lim_re * (1 - tol)) & (np.abs(fmag - lim_re) <= tol * np.maximum(lim_re, 1e-300))
     known = ~re_slip
     vt = np.where(known, rmag / ct, np.nan)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        step_frac = np.where(known & (lim_dyn > 0), kt * np.nan_to_num(vt) * dt / lim_dyn, 0.0)
-    slip = (ks > 0) & (re_slip | (ks >= lim_dyn * (1 - np.maximum(band, step_frac))))
+    slip = (ks > 0) & (re_slip | (ks >= lim_dyn * (1 - band)))
     p_visc = np.where(slip | ~known, 0.0, rmag ** 2 / ct)
     f_fric = np.where(slip, ks, 0.0)
     return slip, known, p_visc, vt, f_fric

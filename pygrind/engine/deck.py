@@ -18,7 +18,7 @@ import numpy as np
 
 from ..config import MillConfig
 from ..derived import Derived, derive
-from ..geometry import DrumGeometry
+from ..geometry import GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "liggghts_inputs"
@@ -35,6 +35,13 @@ THERMO_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total k
                   "f_lifters[5]": "torque of the particles on the lifters about the y axis (N m)"}
 
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
+
+
+def gravity_line(gravity_m_s2=GRAVITY_M_S2) -> str:
+    """`fix gravity` for the acceleration vector (m/s²); the extractor's spec records the same vector."""
+    g = np.asarray(gravity_m_s2, float)
+    mag = float(np.linalg.norm(g))
+    return f"fix             gravi all gravity {mag:.6g} vector {' '.join(f'{c / mag:.6g}' for c in g)}"
 
 
 def _safe_path(p: str | Path) -> str:
@@ -171,7 +178,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         "# contact law (§2.2): linear spring-dashpot, kn = 0.094 E* R* (Eq. 2.41), C_n from e (Eq. 2.44)",
         *property_lines(ct, np.array(youngs), np.array(poisson)),
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
-        "fix             gravi all gravity 9.81 vector 0.0 0.0 -1.0"])
+        gravity_line()])
     subs = dict(
         name=cfg.name, last_rock_type=last_rock, wall_type=n_types, n_types=n_types,
         processors=_processor_grid(cfg.run.n_procs),

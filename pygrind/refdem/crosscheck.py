@@ -27,7 +27,11 @@ ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder an
         ("toe_deg", "charge toe angle (deg)"), ("ball_speed_m_s", "mean ball speed (m/s)"),
         ("rock_speed_m_s", "mean rock speed (m/s)"), ("rate_per_rock_per_s", "collisions per rock per s"),
         ("n_above_0.1_J_per_kg", "collisions > 0.1 J/kg"), ("n_above_1_J_per_kg", "collisions > 1 J/kg"),
-        ("n_above_3_J_per_kg", "collisions > 3 J/kg"), ("S_per_min", "S of the top size class (1/min)")]
+        ("n_above_3_J_per_kg", "collisions > 3 J/kg"),
+        ("tangential_share_rock", "tangential share, rock-rock"),
+        ("tangential_share_ball", "tangential share, ball-rock"),
+        ("tangential_share_wall", "tangential share, rock-wall"),
+        ("S_per_min", "S of the top size class (1/min)")]
 
 
 def crosscheck_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:

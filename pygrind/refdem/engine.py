@@ -41,10 +41,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..derived import ContactTable
+from ..geometry import GRAVITY_M_S2
 from .contact import cross3, normal_force, relative_velocity, rolling_torque_cdt, tangential_force
 from .walls import AnalyticDrum
 
-G_VEC = np.array([0.0, 0.0, -9.81])
+G_VEC = np.array(GRAVITY_M_S2)
 
 EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max", "open_at_end")
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..energy.store import load_energy
+from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, load_energy
 
 THRESHOLDS_J_PER_KG = (0.1, 1.0, 3.0)
 
@@ -144,6 +144,12 @@ def collision_stats(run_dir: str | Path, thresholds=THRESHOLDS_J_PER_KG) -> dict
     e = ev["energy_J_per_kg"].to_numpy()
     for th in thresholds:
         out[f"n_above_{th:g}_J_per_kg"] = float((e > th).sum())
+    # share of the tangential work (viscous + friction) per partner kind: the part of the LIGGGHTS
+    # reconstruction (stick/slip from dumps) that the exact per-step numpy DEM checks most directly
+    for kind, name in ((KIND_ROCK, "rock"), (KIND_BALL, "ball"), (KIND_WALL, "wall")):
+        m = (ev["partner_kind"] == kind).to_numpy()
+        en, et = ev["e_normal_J"].to_numpy()[m].sum(), ev["e_tangential_J"].to_numpy()[m].sum()
+        out[f"tangential_share_{name}"] = float(et / (en + et)) if en + et > 0 else math.nan
     return out
 
 
@@ -167,7 +173,7 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     """All cross-check metrics of one run folder (either engine), after stabilization.
 
     Keys: power_W, ball_speed_m_s, rock_speed_m_s, shoulder_deg, toe_deg, rate_per_rock_per_s,
-    n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG.
+    n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG, tangential_share_{rock,ball,wall}.
     """
     from ..derived import derive
     cfg = run_config(run_dir)
