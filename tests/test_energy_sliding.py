@@ -6,10 +6,12 @@ contact-law lines as the mill), translation only (`fix nve`, no rotation), held 
 * Steady slide: the wall moves at v (`move/mesh linear`), the rock is held in x (`setforce`), so it
   slides for ~60 contact durations at relative speed v under N = m g: the friction work is mu N v t,
   and LIGGGHTS' own wall work (the force setforce removes, times v) agrees to 1e-8.
-* Stick near the Coulomb limit: a tangential load of 0.90 (0.93) mu m g is ramped in over 1000 steps
-  and the wall wiggles by 32 nm (period 2 ms), so the contact stays (almost) in stick with a small
-  oscillating v_t. The exact dissipation is the viscous work sum C_t |v_t|^2 dt of the every-step
-  dump (stick branch: v_t exact); mu|F_n||v_t| would be ~35 x that.
+* Stick near the Coulomb limit: a tangential load of 0.90 (0.95) mu m g is ramped in over 1000 steps,
+  plus an oscillating 0.02 mu m g (period 2 ms), so the contact stays in stick (k_t|s| <= 0.92
+  (0.97) mu|F_n| at every step) with a small oscillating v_t. The exact dissipation is the viscous
+  work sum C_t |v_t|^2 dt of the every-step dump (stick branch: v_t exact); mu|F_n||v_t| would be
+  ~70 x that. (The wall stays still: a wiggling wall's velocity enters the dumped v_t at another
+  time than the spring's update, an offset of the order of v_t itself at these tiny speeds.)
 
 Slip vs stick is decided by k_t|s| = mu|F_n,dyn| (LIGGGHTS clipped the spring in the step) with
 F_n,dyn the normal force at the step's half-step velocities. These tests pin the two things that
@@ -118,7 +120,7 @@ def test_steady_slide_friction_work(slide_runs, every):
     assert e_n < 1e-5 * e_t
 
 
-LOADS = (0.90, 0.93)
+LOADS = (0.90, 0.95)
 N_STICK = 3000
 
 
@@ -131,10 +133,11 @@ def stick_runs(tmp_path_factory):
         F = load * MU * M_ROCK * G
         for every in (1, 5):
             rd = tmp_path_factory.mktemp(f"stick{load}_{every}")
+            A = 0.02 * MU * M_ROCK * G
             e = _deck(rd, every, N_STICK, [
-                f"variable fx equal {F:.10g}*(step<1000)*step/1000+{F:.10g}*(step>=1000)",
-                "fix af a1 addforce v_fx 0 0", "fix hold a1 setforce NULL 0.0 NULL",
-                "fix mv all move/mesh mesh wallmesh wiggle amplitude 3.2e-8 0 0 period 2e-3"])
+                f"variable fx equal {F:.10g}*(step<1000)*step/1000+{F:.10g}*(step>=1000)"
+                f"+{A:.10g}*sin(2*PI*step/400)",
+                "fix af a1 addforce v_fx 0 0", "fix hold a1 setforce NULL 0.0 NULL"])
             out[load, every] = (rd, e)
         # exact: the every-step dump, all rows in stick -> sum C_t |v_t|^2 dt
         A = _local_rows(out[load, 1][0] / "post" / "contacts_wall.dump")
@@ -148,24 +151,22 @@ def stick_runs(tmp_path_factory):
 
 
 def test_stick_near_limit_is_stick(stick_runs):
-    # the 0.90 case never comes within 2.5 % of the Coulomb limit: stick at every step
-    assert stick_runs[0.90, "ratio_max"] < 0.975
-    # and mu|F_n||v_t| would be ~35 x the true (viscous) dissipation of these slow contacts
-    assert stick_runs[0.90, "fric_power_sum"] > 20 * stick_runs[0.90, "exact"]
+    # both loads stay inside the Coulomb cone at every step (pure stick), the 0.95 case within 3 %
+    assert stick_runs[0.90, "ratio_max"] < 0.95
+    assert 0.95 < stick_runs[0.95, "ratio_max"] < 0.99
+    # and mu|F_n||v_t| would be far more than the true (viscous) dissipation of these slow contacts
+    for load in LOADS:
+        assert stick_runs[load, "fric_power_sum"] > 20 * stick_runs[load, "exact"]
 
 
 @pytest.mark.parametrize("load", LOADS)
 @pytest.mark.parametrize("every", [1, 5])
 def test_stick_near_limit_viscous_work(stick_runs, load, every):
-    """Near-limit stick is charged the viscous C_t v_t^2, not the friction power (which is ~35x more).
-
-    Measured: 0.98-1.00 x exact every step, 0.94-0.95 x every 5 steps. The deficit is the slip test
-    of the interval: the dumped v_t is the end-of-step one, while the spring integrated the
-    half-step one, and with this wiggling wall (v_t ~ 1e-5 m/s, wall acceleration ~0.3 m/s^2) the
-    difference is a few % of the path, sometimes above extract.SLIP_DEAD_ZONE."""
+    """Near-limit stick is charged the viscous C_t v_t^2 (measured 1.000-1.001 x exact), not the
+    friction power (the former 5 % slip band charged 1.6-5.6 x)."""
     rd, e = stick_runs[load, every]
     e_t, _ = _extract(rd, e)
-    assert e_t == pytest.approx(stick_runs[load, "exact"], rel=0.03 if every == 1 else 0.07, abs=0)
+    assert e_t == pytest.approx(stick_runs[load, "exact"], rel=0.01, abs=0)
 
 
 def _limit_ratios(rd, e, monkeypatch, accelerations=True):

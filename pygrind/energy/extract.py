@@ -149,9 +149,10 @@ class Episodes:
     unanchored: np.ndarray
 
 
-#: slip below this fraction of the tangential path of a sample interval counts as the trapezoid's
-#: error (tests/test_energy_sliding.py: 0.1-0.5 change a near-limit stick contact's work by 2 %)
-SLIP_DEAD_ZONE = 0.25
+#: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
+#: interval's tangential path counts as the trapezoid's error for an oscillation at the contact's
+#: own frequency omega_d (3x its relative error (h omega)^2/12), capped at 0.5
+SLIP_DEAD_ZONE = 0.05
 
 _ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "delta")
 
@@ -471,10 +472,9 @@ class ContactTracker:
             path = 0.5 * h * (vmag[a_] + vmag[b_])
             with np.errstate(divide="ignore", invalid="ignore"):
                 frac = np.where(path > 0, np.clip(slipm / path, 0.0, 1.0), 0.0)
-            # below SLIP_DEAD_ZONE of the path the mismatch is the trapezoid's own error (a stick
-            # contact's v_t turns within an impact; the dumped v_t is the end-of-step one, the spring
-            # integrated the half-step one): stick. Above it the stuck fraction falls to 0 at frac = 1.
-            z = SLIP_DEAD_ZONE
+            # below the dead zone z the mismatch is the trapezoid's own error (a stick contact's v_t
+            # turns within an impact): stick. Above it the stuck fraction falls to 0 at frac = 1.
+            z = np.clip((h * L.w[li[ii]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
             slid = (frac >= z) | slip_eff[a_] | slip_eff[b_]
             f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
             # viscous work C_t v_t² over the stuck part of the interval
