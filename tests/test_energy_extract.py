@@ -18,7 +18,7 @@ from pygrind.energy.analysis import energy_spectrum, particle_mean_energy, summa
 from pygrind.energy.commands import register
 from pygrind.energy.dumps import contact_dump_lines
 from pygrind.energy.extract import EventBuffer, Particles, extract_run, extract_streams
-from pygrind.energy.reconstruct import (Law, discrete_end, free_work, hermite_peak, interval_energy,
+from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interval_energy, spring_steps,
                                         interval_form, interval_form_discrete)
 from pygrind.energy.store import load_energy
 
@@ -130,25 +130,39 @@ def test_discrete_form_and_ends_reproduce_leapfrog(pair, k):
     assert (e + eb[0] + ef[0]) == pytest.approx(ke_lost, rel=3e-3)
 
 
-def test_free_work_and_hermite_peak():
-    m, k, c = 1e-3, 1e4, 0.5
-    a, w = c / (2 * m), np.sqrt(k / m - (c / (2 * m)) ** 2)
-    tau = 0.3 * np.pi / w
-    t = np.linspace(0, tau, 20001)
-    x = np.exp(-a * t) * np.sin(w * t)
-    v = np.exp(-a * t) * (w * np.cos(w * t) - a * np.sin(w * t))
-    exact = c * np.trapezoid(v ** 2, t)
-    got = free_work(np.array([[x[-1], 0, 0]]), np.array([[v[-1], 0, 0]]), np.array([m]), np.array([k]),
-                    np.array([c]), np.array([tau]), backward=True)[0]
-    assert got == pytest.approx(exact, rel=1e-5)
-    # overdamped branch (tangential stick motion can be): compare with a fine ODE integration
-    c2 = 20.0
-    a2, wo = c2 / (2 * m), np.sqrt((c2 / (2 * m)) ** 2 - k / m)
-    x2 = np.exp(-a2 * t) * np.sinh(wo * t)
-    v2 = np.exp(-a2 * t) * (wo * np.cosh(wo * t) - a2 * np.sinh(wo * t))
-    got2 = free_work(np.array([x2[:1]]), np.array([v2[:1]]), np.array([m]), np.array([k]), np.array([c2]),
-                     np.array([tau]), backward=False)[0]
-    assert got2 == pytest.approx(c2 * np.trapezoid(v2 ** 2, t), rel=1e-4)
+def _verlet_spring(x0, w0, m, k, c, dt, n):
+    """Reference: LIGGGHTS' velocity Verlet on m x'' = -k x - c w, as a plain loop. At step i the
+    force uses the position x_i and the half-step velocity w_i; the dumped full-step velocity is
+    v_i = w_i + dt F_i / 2m; the damping force of step i works over the drift (w_i + w_{i+1}) dt / 2.
+    Returns the samples (x_i, v_i) and each step's damping work."""
+    xs, vs, D = [], [], []
+    x, w = x0, w0
+    for _ in range(n):
+        F = -k * x - c * w
+        w_next = w + dt * F / m
+        xs.append(x)
+        vs.append(w + 0.5 * dt * F / m)
+        D.append(c * w * 0.5 * (w + w_next) * dt)
+        w = w_next
+        x = x + dt * w
+    return np.array(xs), np.array(vs), np.array(D)
+
+
+@pytest.mark.parametrize("c", [0.5, 20.0])          # under- and overdamped (tangential stick can be)
+def test_spring_steps_and_hermite_peak(c):
+    m, k, dt = 1e-3, 1e4, 1e-5
+    xs, vs, D = _verlet_spring(0.0, 0.7, m, k, c, dt, 40)      # touch at step 0: x = 0
+    j, n = 12, 9
+    # forward from sample j over n steps: the work of steps j+1 .. j+n and the state there
+    E, x_end = spring_steps(np.array([[xs[j], 0, 0]]), np.array([[vs[j], 0, 0]]), np.array([k]), np.array([c]),
+                            np.array([m]), dt, np.array([n]), backward=False)
+    assert E[0] == pytest.approx(D[j + 1:j + n + 1].sum(), rel=1e-9)
+    assert x_end[0, 0] == pytest.approx(xs[j + n], rel=1e-9)
+    # backward from sample j over j steps: the work of steps 0 .. j-1, back to x = 0 at the touch
+    Eb, x0 = spring_steps(np.array([[xs[j], 0, 0]]), np.array([[vs[j], 0, 0]]), np.array([k]), np.array([c]),
+                          np.array([m]), dt, np.array([j]), backward=True)
+    assert Eb[0] == pytest.approx(D[:j].sum(), rel=1e-9)
+    assert abs(x0[0, 0] - xs[0]) < 1e-9 * abs(xs[j])
     # peak of a parabola-like arc between two samples
     h = 1.0
     pk = hermite_peak(np.array([0.0]), np.array([1.0]), np.array([0.0]), np.array([-1.0]), h)

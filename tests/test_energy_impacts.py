@@ -111,3 +111,37 @@ def test_oblique_impact_shows_friction_work(tmp_path, liggghts):
         assert r.e_normal_J == pytest.approx(r.normal_reference_J(measured=False), rel=0.03)
         assert (r.e_normal_J + r.e_tangential_J) / r.ke_lost_J == pytest.approx(1.0, abs=0.03)
     assert dfl.e_tangential_J == pytest.approx(ref.e_tangential_J, rel=0.06)
+
+
+OBLIQUE_CFG = CFG.replace(contact={"rolling_friction": 0.0})
+OBLIQUE_D = derive(OBLIQUE_CFG)
+
+
+@pytest.fixture(scope="module")
+def oblique_runs(tmp_path_factory):
+    from conftest import require_liggghts
+    require_liggghts()
+    out = {}
+    for partner in ("rock", "ball", "wall"):
+        for ang in (20, 45, 70):
+            for every in (EVERY, 2 * EVERY):
+                out[partner, ang, every] = run_impact(
+                    OBLIQUE_CFG, Impact(partner=partner, speed_m_s=1.0, angle_deg=ang, every=every),
+                    tmp_path_factory.mktemp(f"obl_{partner}{ang}_{every}"), OBLIQUE_D)
+    return out
+
+
+@pytest.mark.parametrize("partner", ["rock", "ball", "wall"])
+@pytest.mark.parametrize("ang", [20, 45, 70])
+def test_oblique_impact_energy_balance(oblique_runs, partner, ang):
+    """Normal plus tangential work = the kinetic energy (translation + rotation) the impact removed.
+
+    From mostly sticking (20 deg: tangential ~5 % of the loss) to sliding over most of the contact
+    (70 deg: ~75 %). Without rolling friction nothing else dissipates. Measured: every 5 steps
+    (samples_per_contact = 6) within 2.1 %, every 10 (3, the main job) within 5.4 %."""
+    for every, tol in ((EVERY, 0.03), (2 * EVERY, 0.065)):
+        r = oblique_runs[partner, ang, every]
+        assert r.every == every
+        assert (r.e_normal_J + r.e_tangential_J) / r.ke_lost_J == pytest.approx(1.0, abs=tol)
+    # the tangential share grows with the angle
+    assert oblique_runs[partner, 70, EVERY].e_tangential_J > 0.5 * oblique_runs[partner, 70, EVERY].ke_lost_J

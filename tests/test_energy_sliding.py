@@ -61,6 +61,7 @@ def _deck(run_dir, every, n_steps, extra):
     (run_dir / "in.impact").write_text("\n".join(out) + "\n")
     run_liggghts(run_dir, timeout_s=120)
     e["spec"]["gravity_m_s2"] = [0.0, 0.0, -G]     # the deck's `fix grav` (the extractor's accelerations)
+    e["spec"]["rotation"] = False                   # and its `fix nve`
     return e
 
 
@@ -138,6 +139,9 @@ def stick_runs(tmp_path_factory):
                 f"variable fx equal {F:.10g}*(step<1000)*step/1000+{F:.10g}*(step>=1000)"
                 f"+{A:.10g}*sin(2*PI*step/400)",
                 "fix af a1 addforce v_fx 0 0", "fix hold a1 setforce NULL 0.0 NULL"])
+            # addforce and setforce are not contacts: the particle accelerations cannot be summed
+            # from the dumps, so the extractor takes them from the sampled velocities
+            e["spec"].pop("gravity_m_s2")
             out[load, every] = (rd, e)
         # exact: the every-step dump, all rows in stick -> sum C_t |v_t|^2 dt
         A = _local_rows(out[load, 1][0] / "post" / "contacts_wall.dump")

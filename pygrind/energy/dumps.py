@@ -17,7 +17,9 @@ From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, m
     `normal_model_hooke_stiffness.h` with absolute damping), so the normal damping power C_n u²
     of Eq. (3.4) is exact at every sample, without velocities or positions in the dump;
   * the tangential state: stick (|kt s| < mu |F_n|, F_t = -kt s - C_t v_t, so v_t is exact) or
-    slip (F_t = mu |F_n|, no viscous term), see `tangential_model_history.h`.
+    slip (F_t = mu |F_n|, no viscous term), see `tangential_model_history.h`; F_n there is the
+    normal force at the step's half-step velocities, reconstructed from the particles' accelerations
+    that the two dumps give when summed (`pygrind.energy.extract.frame_accelerations`).
 
 Sampling (cfg.energy.samples_per_contact = n_s): the dump is written every
 ``every = max(1, floor(T_min / (n_s dt)))`` steps, where T_min is the shortest undamped contact
@@ -26,12 +28,12 @@ duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-d
 motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
 Reference mode dumps every step.
 
-Cost (measured on the 200 x 160 mm base case, ~440 contact rows per frame, scripts/bench_energy.py
---from-settled, 1 rank, shared machine): LIGGGHTS spends about 0.3 us formatting each dumped number
-(%g), the extractor about 3 us per row (pandas C reader + vectorised tracker). Rotate-stage wall time
-with / without extraction: 2.9x at every 5 steps (samples_per_contact = 6), 2.2x at every 10 (3),
-1.8x at every 15 (2). The normal damping work is insensitive to the interval (reconstruction with the
-law), the tangential estimate of sliding contacts is what degrades.
+Cost (scripts/bench_energy.py --from-settled, base case, 20000 rotation steps from the settled bed,
+2 ranks): LIGGGHTS spends about 0.5 us of wall time formatting each dumped number (%g) on rank 0,
+the extractor about 3 us per row (pandas C reader + vectorised tracker). Rotate-stage wall time with /
+without extraction: 2.3-2.8x at every 10 steps (samples_per_contact = 3, the main job), ~3x at every
+5 (6, the default). The normal damping work is insensitive to the interval (reconstruction with the
+law); the tangential work per contact is what degrades (totals within 4 %, scripts/compare_energy_modes.py).
 """
 from __future__ import annotations
 

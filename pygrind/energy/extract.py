@@ -43,7 +43,7 @@ from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
 from ..engine.dumpfiles import DumpFormatError, LocalStreamParser, read_custom
 from ..errors import UserError
-from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, free_work, hermite_peak, \
+from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, hermite_peak, spring_steps, \
     tangential_state
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, size_class_of, sort_events
 
@@ -67,6 +67,7 @@ class Particles:
     mass_kg: np.ndarray
     type_by_id: np.ndarray
     mass_by_id: np.ndarray
+    radius_by_id: np.ndarray
 
     @classmethod
     def from_dump(cls, path: str | Path) -> "Particles":
@@ -86,7 +87,9 @@ class Particles:
         mb = np.zeros(n)
         tb[ids] = typ
         mb[ids] = c["mass"][order]
-        return cls(ids, typ, c["radius"][order], c["mass"][order], tb, mb)
+        rb = np.zeros(n)
+        rb[ids] = c["radius"][order]
+        return cls(ids, typ, c["radius"][order], c["mass"][order], tb, mb, rb)
 
     def table(self, top_size_m: float, type_ball: int = 1) -> dict[str, np.ndarray]:
         """Rows of /particles (store.PARTICLE_COLUMNS); size_class is the sqrt(2) class below the top size."""
@@ -130,7 +133,7 @@ class LawTable:
 # contact tracker (one per dump: pair or wall)
 # ----------------------------------------------------------------------------------------------
 
-_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "delta", "u", "sign", "slip", "vt", "vv", "pvisc",
+_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta", "u", "sign", "slip", "vt", "vv", "pvisc",
           "ffric", "J", "t_start", "e_n", "e_t", "v_imp", "dmax", "unanch")
 
 
@@ -154,58 +157,93 @@ class Episodes:
 #: own frequency omega_d (3x its relative error (h omega)^2/12), capped at 0.5
 SLIP_DEAD_ZONE = 0.05
 
-_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "delta")
+_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta")
 
 
-def frame_accelerations(frames_by_role: dict, mass_by_id: np.ndarray, gravity_m_s2) -> tuple:
-    """Acceleration of every particle at the sampled steps, from the contact dumps themselves (m/s²).
+#: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
+#: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
+APPLIED_SLIP_BAND = 0.03
+
+
+def frame_accelerations(frames_by_role: dict, parts: "Particles", laws: "LawTable", gravity_m_s2,
+                        type_wall: int, rotation: bool = True) -> tuple:
+    """Linear and angular acceleration of every particle at the sampled steps, from the contact
+    dumps themselves (m/s², rad/s²).
 
     Every contact of every particle is in the two dumps (both computes are of group all), so the
-    net force on particle i at a sampled step is the sum of its contact forces (fn + ft; on id1 of a
-    pair row, minus that on id2; on the particle of a wall row) plus m_i g: rolling friction adds
-    torque only. These are the forces re-evaluated with the full-step velocities; the integrator's
-    differ by the damping change over half a step (a second-order effect, ~(C dt / 2m)^2).
-    `frames_by_role` = {role: frames of the same steps}; returns (steps (k,), acc (k, n_ids, 3)).
+    net force on particle i at a sampled step is the sum of its contact forces (on id1 of a pair
+    row, minus that on id2; on the particle of a wall row) plus m_i g, and the torque the sum of
+    R_i e x F_t (e the unit vector from the centre to the contact point, -fn/|fn|; solid sphere
+    I = 2/5 m R²). The dump re-evaluates each contact at the end of the step, which for a contact
+    that slid in the step adds a viscous term LIGGGHTS did not apply: there the applied tangential
+    force is the clipped spring -k_t s (rows with k_t|s| >= (1 - APPLIED_SLIP_BAND) mu|F_n|).
+    Not in the dumps: the rolling-friction torque (mu_r R* F_n against up to R mu F_n of the
+    tangential force) and the damping change over half a step (second order, ~(C dt / 2m)^2).
+    `rotation=False` for decks integrated with `fix nve` (no rotation): alpha = 0.
+    Returns (steps (k,), acc (k, n_ids, 3), alpha (k, n_ids, 3)).
     """
     steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
-    n_ids = len(mass_by_id)
-    F = np.zeros((len(steps), n_ids, 3))
-    flat = F.reshape(-1, 3)
+    n_ids = len(parts.mass_by_id)
+    nb = len(steps) * n_ids
+    F = np.zeros((nb, 3))
+    T = np.zeros((nb, 3))
+    tb, rb = parts.type_by_id, parts.radius_by_id
     for role, frames in frames_by_role.items():
         data = [f.data for f in frames if len(f.data)]
         if not data:
             continue
         A = np.concatenate(data)
         fi = np.repeat(np.searchsorted(steps, [f.step for f in frames if len(f.data)]), [len(d) for d in data])
-        f = A[:, 2:5] + A[:, 5:8]
-        if role == "contacts_wall":
-            on = [(A[:, 1].astype(np.int64), 1.0)]
-        else:
-            on = [(A[:, 0].astype(np.int64), 1.0), (A[:, 1].astype(np.int64), -1.0)]
+        wall = role == "contacts_wall"
+        ia = A[:, 1 if wall else 0].astype(np.int64)
+        ib = None if wall else A[:, 1].astype(np.int64)
+        if max(ia.max(initial=0), 0 if ib is None else ib.max(initial=0)) >= n_ids:
+            raise ExtractError(f"{role}: atom id not in initial.dump")
+        li = (tb[ia] - 1) * laws.n + ((type_wall - 1) if wall else (tb[ib] - 1))
+        fn, ft, sh = A[:, 2:5], A[:, 5:8], A[:, 8:11]
+        fnm = np.sqrt((fn ** 2).sum(axis=1))
+        ks = laws.kt[li] * np.sqrt((sh ** 2).sum(axis=1))
+        slid = ks >= (1 - APPLIED_SLIP_BAND) * laws.mu[li] * fnm
+        ft = np.where(slid[:, None], -laws.kt[li][:, None] * sh, ft)
+        f = fn + ft
+        e = -fn / np.where(fnm > 0, fnm, 1.0)[:, None]
+        ext = np.cross(e, ft)           # torque per unit lever arm; the same for both particles of a
+        #                                 pair (lever -R_j e, force -ft on j)
+        on = [(ia, 1.0)] if wall else [(ia, 1.0), (ib, -1.0)]
         for ids, sg in on:
-            if ids.max(initial=0) >= n_ids:
-                raise ExtractError(f"{role}: atom id {ids.max()} not in initial.dump")
             b = fi * n_ids + ids
             for c in range(3):
-                flat[:, c] += np.bincount(b, sg * f[:, c], len(flat))
+                F[:, c] += np.bincount(b, sg * f[:, c], nb)
+                if rotation:
+                    T[:, c] += np.bincount(b, rb[ids] * ext[:, c], nb)
+    F = F.reshape(len(steps), n_ids, 3)
+    T = T.reshape(len(steps), n_ids, 3)
+    m = parts.mass_by_id
+    inertia = 0.4 * m * rb ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        acc = np.where(mass_by_id[None, :, None] > 0, F / mass_by_id[None, :, None], 0.0)
+        acc = np.where(m[None, :, None] > 0, F / m[None, :, None], 0.0)
+        alpha = np.where(inertia[None, :, None] > 0, T / inertia[None, :, None], 0.0)
     acc += np.asarray(gravity_m_s2, float)[None, None, :]
-    return steps, acc
+    return steps, acc, alpha
 
 
-def relative_acceleration(acc, row_steps, ida, idb) -> np.ndarray:
-    """a_a - a_b per row (m/s², idb = -1: a wall, taken at rest); zeros without `acc`."""
+def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: a_a - a_b (m/s²) and R_a alpha_a + R_b alpha_b (m/s²; the rotational part of the
+    contact point's relative acceleration is that x e); idb = -1 is a wall, taken at rest. Zeros
+    without `acc`."""
+    z = np.zeros((len(ida), 3))
     if acc is None:
-        return np.zeros((len(ida), 3))
-    steps, A = acc
+        return z, z.copy()
+    steps, A, alpha = acc
     fi = np.searchsorted(steps, row_steps)
     if len(fi) and (fi.max() >= len(steps) or np.any(steps[fi] != row_steps)):
         raise ExtractError("contact rows at a step without particle accelerations")
-    ra = A[fi, ida]
     wall = idb < 0
+    ra = A[fi, ida]
     ra[~wall] -= A[fi[~wall], idb[~wall]]
-    return ra
+    rw = radius_by_id[ida][:, None] * alpha[fi, ida]
+    rw[~wall] += radius_by_id[idb[~wall]][:, None] * alpha[fi[~wall], idb[~wall]]
+    return ra, rw
 
 
 def in_step_speed(u, fn_signed, fn_vec, ra, delta, kn, cn, m_star, dt):
@@ -232,7 +270,7 @@ def _empty_state():
     z = np.zeros(0)
     zi = np.zeros(0, np.int64)
     return {"key": zi, "ida": zi, "idb": zi, "li": zi, "g": zi, "fn": np.zeros((0, 3)), "ft": np.zeros((0, 3)),
-            "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
+            "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "rw": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
             "pvisc": z, "ffric": z, "J": z, "t_start": z, "e_n": z, "e_t": z, "v_imp": z, "dmax": z,
             "unanch": np.zeros(0, bool)}
 
@@ -296,16 +334,17 @@ class ContactTracker:
             keep = ~((ta == self.type_ball) & (tb_ == self.type_ball))
             key = ida * (1 << 31) + idb
             li = (ta - 1) * self.laws.n + (tb_ - 1)
-        ra = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb)
+        ra, rw = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb,
+                                       self.p.radius_by_id)
         r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "ra": ra,
-             "delta": delta}
+             "rw": rw, "delta": delta}
         r = {k: v[keep] for k, v in r.items()}
         return r
 
     def feed(self, frames, acc=None) -> Episodes | None:
         """Process a batch of consecutive frames; returns the episodes that ended in it.
 
-        `acc` = (steps, accelerations (k, n_ids, 3)) of every particle at these frames' steps
+        `acc` = (steps, accelerations, angular accelerations (k, n_ids, 3)) of every particle at these
         (`frame_accelerations`); without it the in-step normal force is the binary-contact estimate.
         """
         if not frames:
@@ -442,18 +481,44 @@ class ContactTracker:
         vt_known = np.where(np.isnan(vt), 0.0, vt)
         slip_eff = slip
         anchor = ~np.isnan(vt)
-        speed, unanch = fill_slip_speeds(start, ~anchor, vt_known, J, m_t)
+        speed, unanch, anchor_row = fill_slip_speeds(start, ~anchor, vt_known, J, m_t)
         p_tan = np.where(slip_eff, ffric * speed, pvisc)      # tangential dissipation power (W)
         U = 0.5 * kt * (R["sh"] ** 2).sum(axis=1)              # tangential spring energy (J)
         et_int = np.zeros(n)
         vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
         # relative tangential velocity vector per row: exact where the dump took the stick branch, else
-        # the carried speed along the spring (a sliding spring is stretched along the slip)
+        # the carried speed in the direction of the anchoring row's velocity (the spring's direction
+        # when there is none: a sliding spring is stretched along the slip)
+        if carried.any():
+            vvec[carried] = o["vv"][cmap[carried]]       # carried rows: their stored velocity
         shm = np.sqrt((R["sh"] ** 2).sum(axis=1))
-        vv = np.where(known[:, None], vvec, (speed / np.maximum(shm, 1e-300))[:, None] * R["sh"])
+        dirn = R["sh"] / np.maximum(shm, 1e-300)[:, None]
+        ar = np.maximum(anchor_row, 0)
+        va = vvec[ar]
+        vam = np.sqrt((va ** 2).sum(axis=1))
+        use_anchor = (anchor_row >= 0) & (vam > 0)
+        dirn = np.where(use_anchor[:, None], va / np.maximum(vam, 1e-300)[:, None], dirn)
+        vv = np.where(known[:, None], vvec, speed[:, None] * dirn)
         if carried.any():
             vv[carried] = o["vv"][cmap[carried]]
         stick_ok = ~slip_eff & known & ~carried
+        vmag = np.sqrt((vv ** 2).sum(axis=1))
+        # viscous power at LIGGGHTS' discrete rate C_t w_n . v_n: the damping force uses the half-step
+        # velocity w_n and acts over the drift (w_n + w_{n+1}) / 2 = v_n; ~8 % above C_t v_n² in an
+        # impact
+        # relative tangential acceleration of the contact point at each sample, from the particles'
+        # accelerations (translation and rotation, `frame_accelerations`)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e_all = np.where((Fn != 0)[:, None], -fnv / np.where(Fn != 0, Fn, 1.0)[:, None], 0.0)
+        if acc is not None:
+            ac = R["ra"] + np.cross(R["rw"], e_all)
+            ac -= (ac * e_all).sum(axis=1)[:, None] * e_all
+        else:   # (dumps without the accelerations: finite differences of the sampled velocities)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ac = np.where((span > 0)[:, None], (vv[inx] - vv[ip]) / np.where(span > 0, span, 1.0)[:, None], 0.0)
+        # half-step velocity w = v - dt a / 2, this contact's own damping change solved for
+        w_half = vv - (0.5 * self.dt / (1 - 0.5 * self.dt * ctan / m_t))[:, None] * ac
+        pvv = ctan * (w_half * vv).sum(axis=1)
         if len(ii):
             # Slip over each interval from the spring's own bookkeeping, not from the Coulomb test of
             # its end samples (which the estimate of F_n,dyn can blur in a dense flow): in stick the
@@ -464,11 +529,12 @@ class ContactTracker:
             a_, b_ = ii - 1, ii
             with np.errstate(divide="ignore", invalid="ignore"):
                 e_b = np.where((np.abs(Fn[b_]) > 0)[:, None], -fnv[b_] / Fn[b_][:, None], 0.0)
-            sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_])
+            # (cubic Hermite with the contact point's relative acceleration: the trapezoid alone is
+            # off by ~20 % of the path over a strongly damped interval)
+            sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_]) + (h * h / 12.0) * (ac[a_] - ac[b_])
             sp -= (sp * e_b).sum(axis=1)[:, None] * e_b
             slipvec = sp - R["sh"][b_]
             slipm = np.sqrt((slipvec ** 2).sum(axis=1))
-            vmag = np.sqrt((vv ** 2).sum(axis=1))
             path = 0.5 * h * (vmag[a_] + vmag[b_])
             with np.errstate(divide="ignore", invalid="ignore"):
                 frac = np.where(path > 0, np.clip(slipm / path, 0.0, 1.0), 0.0)
@@ -477,14 +543,12 @@ class ContactTracker:
             z = np.clip((h * L.w[li[ii]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
             slid = (frac >= z) | slip_eff[a_] | slip_eff[b_]
             f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
-            # viscous work C_t v_t² over the stuck part of the interval
-            pvv = ctan * vmag ** 2
-            et_int[ii] = f_stick * 0.5 * (pvv[a_] + pvv[b_]) * h
-            # stick at both ends and no slip: the tangential motion is the law's damped oscillator,
-            # like delta(t) (guard: both ends well inside the Coulomb cone; the estimate no larger than
-            # twice the end powers' rectangle)
-            far = stick_ok & (kt * np.sqrt((R["sh"] ** 2).sum(axis=1)) < 0.7 * mu * np.abs(Fn_dyn))
-            m_sk = far[a_] & far[b_] & ~slid
+            # the steps a+1 .. b of the interval: the trapezoid shifted by half a step
+            et_int[ii] = f_stick * (0.5 * (pvv[a_] + pvv[b_]) * h + 0.5 * (pvv[b_] - pvv[a_]) * self.dt)
+            # stick at both ends and no slip in between (the spring took up the motion): the
+            # tangential motion is the law's damped oscillator, like delta(t) (guard: the estimate no
+            # larger than twice the end powers' rectangle)
+            m_sk = stick_ok[a_] & stick_ok[b_] & ~slid
             sk = ii[m_sk]
             if len(sk):
                 eq = sum(interval_energy(L.Qt[li[sk]], ctan[sk], R["sh"][sk - 1, c], vvec[sk - 1, c],
@@ -528,30 +592,42 @@ class ContactTracker:
             r0 = starts[ns]
             # discrete leapfrog back to the touch (LIGGGHTS' own steps, see reconstruct.discrete_end)
             # plus the first sample's own step
-            _, ed, w_touch, tau = discrete_end(delta[r0], u[r0], kn[r0], cn[r0], L.m_star[li[r0]], self.dt,
-                                               self.every + 1, backward=True)
+            nb, ed, w_touch, tau = discrete_end(delta[r0], u[r0], kn[r0], cn[r0], L.m_star[li[r0]], self.dt,
+                                                self.every + 1, backward=True)
+            # contacts present in the stream's first frame began before the recording: nothing to
+            # extrapolate (a resting contact would otherwise be run back as a free oscillator)
+            pre = g[r0] * self.every <= self.first_step
+            nb = np.where(pre, 0, nb)
+            ed = np.where(pre, 0.0, ed)
+            tau = np.where(pre, 0.0, tau)
             t_start[ns] = t_row[r0] - tau
             v_imp[ns] = np.maximum(w_touch, 0.0)
-            e_n[ns] += ed + step_dissipation(delta[r0], u[r0], kn[r0], cn[r0], L.m_star[li[r0]], self.dt)
-            # tangential power of the first sample over the partial interval
+            e_n[ns] += ed + np.where(pre, 0.0, step_dissipation(delta[r0], u[r0], kn[r0], cn[r0],
+                                                                L.m_star[li[r0]], self.dt))
+            # tangential work of the contact steps before the first sample and of its own step, in
+            # LIGGGHTS' steps like the normal part (the intervals count the steps after each sample):
+            # in stick the free tangential oscillator back over those steps plus the own step at the
+            # discrete power C_t w.v; sliding, the friction power rising from 0 at the touch
             st0 = stick_ok[r0]
-            e_t[ns] += np.where(st0, free_work(R["sh"][r0], vvec[r0], M_T_FACTOR * L.m_star[li[r0]], kt[r0],
-                                               ctan[r0], tau, backward=True), 0.5 * p_tan[r0] * tau)
+            own = np.where(pre, 0.0, np.where(st0, pvv[r0], p_tan[r0]) * self.dt)
+            before, _ = spring_steps(R["sh"][r0], vvec[r0], kt[r0], ctan[r0], m_t[r0], self.dt, nb, backward=True)
+            e_t[ns] += own + np.where(st0, before, 0.5 * p_tan[r0] * nb * self.dt)
         # ---- ends: episodes whose last row is before this batch's last frame ended in it
         r1 = ends
         ended = g[r1] < G_last
         t_end = t_row[r1].copy()
         if ended.any():
             re_ = r1[ended]
-            _, ed, _, tau = discrete_end(delta[re_], u[re_], kn[re_], cn[re_], L.m_star[li[re_]], self.dt,
-                                         self.every + 1, backward=False)
+            na, ed, _, tau = discrete_end(delta[re_], u[re_], kn[re_], cn[re_], L.m_star[li[re_]], self.dt,
+                                          self.every + 1, backward=False)
             t_end[ended] += tau
             e_n[ended] += ed
             # ... and the spring energy left when the contact opens is lost with the history
             st1 = stick_ok[re_]
-            e_t[ended] += np.where(st1, free_work(R["sh"][re_], vvec[re_], M_T_FACTOR * L.m_star[li[re_]],
-                                                  kt[re_], ctan[re_], tau, backward=False),
-                                   0.5 * p_tan[re_] * tau) + U[re_]
+            after, s_end = spring_steps(R["sh"][re_], vvec[re_], kt[re_], ctan[re_], m_t[re_], self.dt, na,
+                                        backward=False)
+            U_end = 0.5 * kt[re_] * (s_end ** 2).sum(axis=1)
+            e_t[ended] += np.where(st1, after + U_end, 0.5 * p_tan[re_] * na * self.dt + U[re_])
         np.maximum(e_n, 0.0, out=e_n)
         np.maximum(e_t, 0.0, out=e_t)
         # ---- new open state: last row of every episode that did not end
@@ -559,7 +635,7 @@ class ContactTracker:
         ro = r1[op]
         self.open = {
             "key": key[ro], "ida": R["ida"][ro], "idb": R["idb"][ro], "li": li[ro], "g": g[ro],
-            "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "ra": R["ra"][ro], "delta": delta[ro], "u": u[ro],
+            "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "ra": R["ra"][ro], "rw": R["rw"][ro], "delta": delta[ro], "u": u[ro],
             "sign": sign[ro], "slip": slip_eff[ro],
             "vt": np.where(unanch[ro], np.nan, speed[ro]), "vv": vv[ro],
             "pvisc": pvisc[ro], "ffric": ffric[ro], "J": J[ro], "t_start": t_start[op], "e_n": e_n[op],
@@ -797,7 +873,8 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         """Feed frames present in every dump to the trackers, with the particles' accelerations."""
         if not any(batch.values()):
             return
-        acc = None if gravity is None else frame_accelerations(batch, parts.mass_by_id, gravity)
+        acc = None if gravity is None else frame_accelerations(batch, parts, laws, gravity, d.type_wall,
+                                                               bool(spec.get("rotation", True)))
         for r, frames in batch.items():
             ep = trackers[r].feed(frames, acc)
             if ep is not None:

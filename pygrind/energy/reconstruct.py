@@ -231,7 +231,8 @@ def fill_slip_speeds(seg_start: np.ndarray, slip: np.ndarray, vt: np.ndarray, im
     cumulative friction impulse mu|F_n| dt of the contact up to each row (N s). Sliding decelerates
     the tangential relative motion, d|v_t|/dt = -mu|F_n|/m_t: forward from the previous stick row
     v = max(0, v_prev - (J - J_prev)/m_t), else backward from the next one v = v_next + (J_next - J)/m_t.
-    Returns (speed per row, unanchored flag per row: no stick row in its contact).
+    Returns (speed per row, unanchored flag per row: no stick row in its contact, index of the
+    anchoring stick row per row (itself for stick rows, -1 when unanchored)).
     """
     n = len(slip)
     idx = np.arange(n)
@@ -248,7 +249,8 @@ def fill_slip_speeds(seg_start: np.ndarray, slip: np.ndarray, vt: np.ndarray, im
     bwd = vt[nc] + (impulse[nc] - impulse) / m_t
     out = np.where(stick, vt, np.where(prev_ok, fwd, np.where(nxt_ok, bwd, 0.0)))
     unanchored = slip & ~prev_ok & ~nxt_ok
-    return out, unanchored
+    anchor = np.where(stick, idx, np.where(prev_ok, pc, np.where(nxt_ok, nc, -1)))
+    return out, unanchored, anchor
 
 
 def half_step_speed(delta, u, kn, cn, m_star, dt):
@@ -311,33 +313,40 @@ def discrete_end(delta, u, kn, cn, m_star, dt, max_steps: int, backward: bool):
     return nsteps, E, w_k1, (nsteps + frac) * dt
 
 
-def free_work(x, v, m, k, c, tau, backward: bool):
-    """∫ c v² dt of the free oscillator m x'' + c x' + k x = 0 over tau from a sample (x, v), going
-    backward or forward in time; vectorised over rows (m, k, c, tau per row; x, v may be (n, 3)
-    vectors, summed over components). Used for the tangential stick motion before the first and
-    after the last sample (m = m_t, k = k_t, c = C_t)."""
-    x, v = np.asarray(x, float), np.asarray(v, float)
-    if x.ndim == 1:
-        x, v = x[:, None], v[:, None]
-    m, k, c, tau = (np.asarray(q, float)[:, None, None] for q in (m, k, c, tau))
-    sg = -1.0 if backward else 1.0
-    t = sg * tau * (0.5 * (_GL8_X + 1))[None, :, None]          # (n, q, 1)
-    a = c / (2 * m)
-    w2 = k / m - a ** 2
-    wo = np.sqrt(np.abs(w2))
-    wo = np.where(wo < 1e-12, 1e-12, wo)
-    x0, v0 = x[:, None, :], v[:, None, :]
-    e = np.exp(-a * t)
-    under = w2 > 0
-    C = np.where(under, np.cos(wo * t), np.cosh(wo * t))
-    S = np.where(under, np.sin(wo * t), np.sinh(wo * t))
-    dC = np.where(under, -wo * np.sin(wo * t), wo * np.sinh(wo * t))
-    dS = wo * C
-    A = x0
-    B = (v0 + a * x0) / wo
-    vel = e * (A * (dC - a * C) + B * (dS - a * S))
-    return (c[:, :, 0] * ((vel ** 2).sum(axis=2) * _GL8_W[None, :]).sum(axis=1, keepdims=True) * 0.5
-            * tau[:, :, 0])[:, 0]
+def spring_steps(x, v, k, c, m, dt, nsteps, backward: bool):
+    """LIGGGHTS' own leapfrog steps of a free linear spring-dashpot m x'' = -k x - c x' from a dumped
+    full-step sample (x, v), vectors (n, 3), over `nsteps` steps per row (backward: the steps before
+    the sample; forward: the steps after it). Used for the tangential spring of a stick contact
+    between its touch and first sample and between its last sample and separation (m = m_t,
+    k = k_t, c = C_t), as `discrete_end` is for the normal direction.
+
+    Half-step speed w_n = (v_n + dt k x_n / 2m) / (1 - c dt / 2m); backward
+    x_{n-1} = x_n - dt w_n, w_{n-1} = (w_n + dt k x_{n-1} / m) / (1 - c dt / m); forward
+    w_{n+1} = w_n - dt (k x_n + c w_n) / m, x_{n+1} = x_n + dt w_{n+1}. Step n dissipates
+    c w_n . (w_n + w_{n+1}) / 2 dt. Returns (energy (J) of those steps, x at the far end (m)).
+    """
+    x, v = np.array(x, float, ndmin=2), np.array(v, float, ndmin=2)
+    k, c, m = (np.asarray(q, float)[:, None] for q in (k, c, m))
+    nsteps = np.asarray(nsteps, np.int64)
+    w = (v + dt * k * x / (2 * m)) / (1 - c * dt / (2 * m))
+    E = np.zeros(len(x))
+    xk, wk = x.copy(), w.copy()
+    for step in range(int(nsteps.max(initial=0))):
+        on = (step < nsteps)[:, None]
+        if backward:
+            xp = xk - dt * wk
+            wp = (wk + dt * k * xp / m) / (1 - c * dt / m)
+            e = (c * wp * 0.5 * (wp + wk)).sum(axis=1) * dt
+        else:
+            wn = wk - dt * (k * xk + c * wk) / m
+            xp = xk + dt * wn
+            wn2 = wn - dt * (k * xp + c * wn) / m
+            e = (c * wn * 0.5 * (wn + wn2)).sum(axis=1) * dt
+            wp = wn
+        E += np.where(on[:, 0], e, 0.0)
+        xk = np.where(on, xp, xk)
+        wk = np.where(on, wp, wk)
+    return E, xk
 
 
 def hermite_peak(d_a, u_a, d_b, u_b, h):
