@@ -6,7 +6,10 @@ breakage code (`pygrind.breakage`, Eq. 3.20, base material xE0 = 2 J mm/kg, E_b 
 weakening). The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
 
 The default condition is chosen so the numpy DEM finishes in a few minutes: the base mill with a
-coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s stabilization, 1 s recording.
+coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s stabilization, 1 s recording. Both
+engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump.
+(Settled on its own, the numpy lattice insertion left rocks above the balls: 15 % of rocks next to a
+ball against 19 % over the recording, and ball-rock collisions 1.4x fewer.)
 """
 from __future__ import annotations
 
@@ -25,7 +28,8 @@ QUICK = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.sett
 
 ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder angle (deg)"),
         ("toe_deg", "charge toe angle (deg)"), ("ball_speed_m_s", "mean ball speed (m/s)"),
-        ("rock_speed_m_s", "mean rock speed (m/s)"), ("rate_per_rock_per_s", "collisions per rock per s"),
+        ("rock_speed_m_s", "mean rock speed (m/s)"), ("rocks_next_to_balls", "rocks next to a ball (-)"),
+        ("rate_per_rock_per_s", "collisions per rock per s"),
         ("n_above_0.1_J_per_kg", "collisions > 0.1 J/kg"), ("n_above_1_J_per_kg", "collisions > 1 J/kg"),
         ("n_above_3_J_per_kg", "collisions > 3 J/kg"),
         ("tangential_share_rock", "tangential share, rock-rock"),
@@ -93,7 +97,7 @@ def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
 def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) -> dict:
     """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare."""
     from ..engine.runner import run_condition
-    from .run import run_refdem
+    from .run import particles_from_dump, run_refdem
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg.replace(run={"progress": progress})
@@ -101,7 +105,9 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) 
     if not _complete(lig):
         run_condition(cfg, lig)
     if not _complete(nump):
-        run_refdem(cfg, nump, progress=progress)
+        # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
+        # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
+        run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
     res = compare(lig, nump)
     res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
     tmp = out / "crosscheck.json.part"

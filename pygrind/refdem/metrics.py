@@ -129,6 +129,27 @@ def charge_angles(run_dir: str | Path, radius_m: float, ball_diameter_m: float, 
     return ChargeAngles(float(np.mean(sh)), float(np.mean(to)), len(sh))
 
 
+def rocks_next_to_balls(run_dir: str | Path, dt_s: float, t_start_s: float | None = None,
+                        gap: float = 0.05) -> float:
+    """Fraction of rocks within (1 + gap) (R_ball + r_rock) of a ball centre, averaged over the
+    snapshots at or after t_start (default record start): how well rocks and balls are mixed, which
+    sets the share of ball-rock collisions (the energetic ones)."""
+    from scipy.spatial import cKDTree
+    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
+    fr_ = []
+    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
+        if step * dt_s + 0.5 * dt_s < t0:
+            continue
+        x = fr[["x", "y", "z"]].to_numpy()
+        ball = (fr["type"] == 1).to_numpy()
+        r = fr["radius"].to_numpy()
+        if not ball.any() or ball.all():
+            continue
+        d, k = cKDTree(x[ball]).query(x[~ball])
+        fr_.append(float((d < (1 + gap) * (r[ball][k] + r[~ball])).mean()))
+    return float(np.mean(fr_)) if fr_ else math.nan
+
+
 def collision_stats(run_dir: str | Path, thresholds=THRESHOLDS_J_PER_KG) -> dict[str, float]:
     """Recorded (stabilized) events: rate per rock per second and counts above energy thresholds (J/kg).
 
@@ -173,7 +194,8 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     """All cross-check metrics of one run folder (either engine), after stabilization.
 
     Keys: power_W, ball_speed_m_s, rock_speed_m_s, shoulder_deg, toe_deg, rate_per_rock_per_s,
-    n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG, tangential_share_{rock,ball,wall}.
+    n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG, tangential_share_{rock,ball,wall},
+    rocks_next_to_balls.
     """
     from ..derived import derive
     cfg = run_config(run_dir)
@@ -181,6 +203,7 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     vb, vr = mean_speeds_m_s(run_dir)
     ang = charge_angles(run_dir, d.D / 2, d.d_ball, d.dt)
     out = {"power_W": mean_power_W(run_dir), "ball_speed_m_s": vb, "rock_speed_m_s": vr,
-           "shoulder_deg": ang.shoulder_deg, "toe_deg": ang.toe_deg}
+           "shoulder_deg": ang.shoulder_deg, "toe_deg": ang.toe_deg,
+           "rocks_next_to_balls": rocks_next_to_balls(run_dir, d.dt)}
     out.update(collision_stats(run_dir))
     return out

@@ -116,13 +116,28 @@ def drum_motion_fn(t_settle_s: float, omega_rad_s: float):
     return motion
 
 
-def build_engine(cfg: MillConfig, d: Derived | None = None, particles: Particles | None = None) -> RefDEM:
+def build_engine(cfg: MillConfig, d: Derived | None = None, particles: Particles | None = None,
+                 t0_s: float = 0.0) -> RefDEM:
     d = d or derive(cfg)
     g = DrumGeometry.from_config(cfg)
     p = particles or insert_particles(cfg, d)
     return RefDEM(p, d.contacts, d.dt, drum=AnalyticDrum(g),
                   drum_motion=drum_motion_fn(cfg.sim.settle_time_s, d.omega), gravity=G_VEC,
-                  skin_m=0.5 * d.rock_sizes.min())
+                  skin_m=0.5 * d.rock_sizes.min(), t0_s=t0_s)
+
+
+def particles_from_dump(path: str | Path) -> Particles:
+    """The state of a LIGGGHTS `dump custom` snapshot (last frame; id type radius mass x y z vx vy vz,
+    angular velocities zero) as reference-DEM particles, in id order: e.g. the settled bed that a
+    LIGGGHTS run hands to its rotation stage (post/initial.dump)."""
+    from ..engine.dumpfiles import read_custom
+    frames = list(read_custom(path))
+    if not frames:
+        raise UserError(f"{path}: no complete frame")
+    c = frames[-1].columns
+    o = np.argsort(c["id"])
+    return Particles.make(np.c_[c["x"], c["y"], c["z"]][o], c["radius"][o], c["mass"][o],
+                          c["type"][o].astype(int), v=np.c_[c["vx"], c["vy"], c["vz"]][o])
 
 
 def write_dump_frame(fh, step: int, p: Particles, bounds: np.ndarray) -> None:
@@ -155,18 +170,22 @@ def particle_table(p: Particles, top_size_m: float) -> dict[str, np.ndarray]:
 
 
 def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = None,
-               max_steps: int | None = None) -> dict:
+               max_steps: int | None = None, settled: Particles | None = None) -> dict:
     """Run the staged reference DEM of cfg into run_dir; returns the summary dict.
 
     max_steps (optional) stops early (the outputs then cover what was simulated; energy.h5 is still
-    complete for that span, t_record_end_s = the time reached).
+    complete for that span, t_record_end_s = the time reached). `settled` (optional) is a settled
+    bed to start the rotation from at t = settle_time_s (e.g. the LIGGGHTS run's, `particles_from_dump`),
+    instead of inserting and settling here: both engines then turn the same bed.
     """
     cfg.validate()
     d = derive(cfg)
     sch = Schedule.from_config(cfg, d)
     run_dir = Path(run_dir)
     (run_dir / "post").mkdir(parents=True, exist_ok=True)
-    eng = build_engine(cfg, d)
+    t0 = sch.t_settle_s if settled is not None else 0.0
+    k0 = int(round(t0 / d.dt))
+    eng = build_engine(cfg, d, particles=settled, t0_s=k0 * d.dt)
     p = eng.p
     g = eng.drum.g
     is_ball = p.ptype == 1
@@ -179,7 +198,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     # energy.mode = "off": no energy.h5, as in the LIGGGHTS runs; any other mode is exact here
     writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p, cfg.rock.top_size_mm * 1e-3), attrs) if cfg.energy.mode != "off" else None
     buf = EventBuffer(writer)
-    n_steps = sch.n_steps if max_steps is None else min(sch.n_steps, int(max_steps))
+    n_steps = sch.n_steps - k0 if max_steps is None else min(sch.n_steps - k0, int(max_steps))
     show = cfg.run.progress if progress is None else progress
     bar = None
     if show:
@@ -191,7 +210,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     complete = False
     try:
         with open(run_dir / "post" / "particles.dump", "w") as dump:
-            write_dump_frame(dump, 0, p, bounds)
+            write_dump_frame(dump, k0, p, bounds)
             for k in range(1, n_steps + 1):
                 eng.step()
                 torque_acc += eng.torque_drum
@@ -211,7 +230,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                     if bar is not None:
                         bar.update(sch.thermo_every)
                 if k % sch.snap_every == 0:
-                    write_dump_frame(dump, k, p, bounds)
+                    write_dump_frame(dump, k0 + k, p, bounds)
         eng.flush_active()
         buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
                          cfg.energy.wall_share_rock, sch.t_record_start_s))
@@ -240,6 +259,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                             "record": cfg.sim.record_time_s, "energies_counted_from": sch.t_record_start_s},
             "dt_s": d.dt, "n_steps": eng.nstep,
             "geometry": "analytic drum (circle R, planes y=0 and y=L, trapezoid lifter prisms)",
+            "initial_state": "given settled bed, rotation from t_settle" if settled is not None else
+                             "inserted on a lattice and settled here",
             "shell_facet_deviation_m": shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3),
             "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
             "wall_time_s": {"run": wall}, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
