@@ -51,8 +51,12 @@ class Mill:
     lifter_half_angle_deg: float = _f(1.8, "half-angle spanned by the lifter base at the shell (deg), Fig. 3.1",
                                       0.0, 20.0, True)
     lifter_top_ratio: float = _f(0.8, "lifter top width / base width (-), Fig. 3.1", 0.0, 1.0, True)
-    mesh_max_edge_mm: float = _f(24.0, "longest triangle edge along the shell circumference and the lifter "
-                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle",
+    mesh_max_edge_mm: float = _f(8.0, "longest triangle edge along the shell circumference and the lifter "
+                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle. "
+                                 "The still shell carries a surface velocity, so the charge slides over "
+                                 "its facet corners: 24 mm facets (14 deg corners at R = 100 mm) lowered "
+                                 "the shoulder by 8 deg and moved the collision statistics 10-30 % from "
+                                 "the numpy DEM's analytic circle, 8 mm matched it (pygrind crosscheck)",
                                  1.0, 100.0)
     mesh_cap_edge_mm: float = _f(40.0, "target triangle edge inside the end caps (mm); LIGGGHTS' wall cost "
                                  "grows with the triangle count", 1.0, 200.0)

@@ -52,7 +52,12 @@ def test_engine_meshes():
     r = np.hypot(s.vertices[:, 0], s.vertices[:, 2])
     assert r.max() == pytest.approx(0.1)
     assert mesh_quality(s)["min_angle_deg"] > 3 and mesh_quality(l)["min_angle_deg"] > 3
-    assert len(s.faces) + len(l.faces) < 1000  # the wall cost grows with the triangle count
+    # the moving triangles are the wall cost (the shell stands still): the lifters keep a coarse profile
+    assert len(l.faces) <= 200
+    # the still shell is fine enough that the charge does not ride over facet corners (< 0.1 mm flats)
+    rim = s.vertices[r > 0.1 - 1e-9]
+    n_facets = len(np.unique(np.round(np.arctan2(rim[:, 2], rim[:, 0]), 9)))
+    assert 0.1 * (1 - math.cos(math.pi / n_facets)) < 1e-4
     # lifter faces reach from the shell to 12 mm inward
     rl = np.hypot(l.vertices[:, 0], l.vertices[:, 2])
     g = DrumGeometry.from_config(cfg)

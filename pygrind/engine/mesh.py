@@ -230,6 +230,10 @@ def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     return _closed_prism(circle, g.length_m, _n_axial(cfg, g), cap2d, cap_t)
 
 
+#: longest edge of the lifter profile (m), whatever mill.mesh_max_edge_mm (see lifter_mesh)
+LIFTER_PROFILE_EDGE_M = 0.024
+
+
 def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
     """Engine mesh 2: the lifters' exposed faces (two sides and the top), rotated by `move/mesh`.
 
@@ -240,7 +244,9 @@ def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
         return None
     nz = _n_axial(cfg, g)
-    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    # the lifter faces are planes: finer edges add moving triangles (cost) and no geometry, so the
+    # profile keeps edges up to LIFTER_PROFILE_EDGE_M even when the shell facets are finer
+    h = max(cfg.mill.mesh_max_edge_mm * 1e-3, LIFTER_PROFILE_EDGE_M)
     vl, fl, nv = [], [], 0
     for p in g.lifter_polygons():
         b0, t0, t1, b1 = p
