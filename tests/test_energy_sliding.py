@@ -65,9 +65,13 @@ def _deck(run_dir, every, n_steps, extra):
     return e
 
 
-def _extract(run_dir, e):
+def _run_extractor(run_dir, e, spec):
     parts = X.Particles.from_dump(run_dir / "post" / "initial.dump")
-    res = X.extract_streams({k: run_dir / f for k, f in e["files"].items()}, dict(e["spec"]), CFG, parts, None, D)
+    return X.extract_streams({k: run_dir / f for k, f in e["files"].items()}, spec, CFG, parts, None, D)
+
+
+def _extract(run_dir, e):
+    res = _run_extractor(run_dir, e, dict(e["spec"]))
     assert len(res.events["e_tangential_J"]) == 1          # one uninterrupted wall contact
     return float(res.events["e_tangential_J"][0]), float(res.events["e_normal_J"][0])
 
@@ -186,8 +190,7 @@ def _limit_ratios(rd, e, monkeypatch, accelerations=True):
     spec = dict(e["spec"])
     if not accelerations:
         spec.pop("gravity_m_s2")
-    parts = X.Particles.from_dump(rd / "post" / "initial.dump")
-    X.extract_streams({k: rd / f for k, f in e["files"].items()}, spec, CFG, parts, None, D)
+    _run_extractor(rd, e, spec)
     return np.concatenate(seen)
 
 

@@ -133,10 +133,6 @@ class LawTable:
 # contact tracker (one per dump: pair or wall)
 # ----------------------------------------------------------------------------------------------
 
-_STATE = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta", "u", "sign", "slip", "vt", "vv", "pvisc",
-          "ffric", "J", "t_start", "e_n", "e_t", "v_imp", "dmax", "unanch")
-
-
 @dataclass
 class Episodes:
     """Completed contact episodes (raw, before allocation)."""
@@ -246,7 +242,7 @@ def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.nd
     return ra, rw
 
 
-def in_step_speed(u, fn_signed, fn_vec, ra, delta, kn, cn, m_star, dt):
+def in_step_speed(u, e, ra, delta, kn, cn, m_star, dt):
     """w = approach speed at the step's half-step velocities (the one LIGGGHTS' damping used, m/s).
 
     Velocity Verlet evaluates the forces with v_{n+1/2} = v_{n+1} - dt a_{n+1} / 2, so with the
@@ -254,16 +250,11 @@ def in_step_speed(u, fn_signed, fn_vec, ra, delta, kn, cn, m_star, dt):
     acceleration ra = a_a - a_b at the step, w = u - dt (ra . e) / 2. ra is summed from the dumped
     (full-step) forces; correcting this contact's own damping term gives the factor 1 / (1 - C_n dt / 2m*),
     which makes it the exact binary result (`reconstruct.half_step_speed`) when this is the only
-    force. Rows without `ra` (all zero) or with F_n = 0 take the binary estimate.
+    force. Rows without a direction (F_n = 0, e = 0) take the binary estimate.
     """
     binary = half_step_speed(delta, u, kn, cn, m_star, dt)
-    have = np.any(ra != 0, axis=1) & (fn_signed != 0)
-    if not have.any():
-        return binary
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = -fn_vec / np.where(have, fn_signed, 1.0)[:, None]
     w = u - 0.5 * dt * (ra * e).sum(axis=1) / (1 - cn * dt / (2 * m_star))
-    return np.where(have, w, binary)
+    return np.where(np.any(e != 0, axis=1), w, binary)
 
 
 def _empty_state():
@@ -461,7 +452,12 @@ class ContactTracker:
                 e_int[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
                 self.n_fallback += int(bad.sum())
         # ---- tangential state per row and work per interval
-        Fn_dyn = kn * delta + cn * in_step_speed(u, Fn, fnv, R["ra"], delta, kn, cn, L.m_star[li], self.dt)
+        # line-of-centres unit vector (from a to b; the normal force on a is -F_n e), 0 where F_n = 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e_all = np.where((Fn != 0)[:, None], -fnv / np.where(Fn != 0, Fn, 1.0)[:, None], 0.0)
+        w_n = (half_step_speed(delta, u, kn, cn, L.m_star[li], self.dt) if acc is None else
+               in_step_speed(u, e_all, R["ra"], delta, kn, cn, L.m_star[li], self.dt))
+        Fn_dyn = kn * delta + cn * w_n
         slip, known, pvisc, vt, ffric = tangential_state(Fn, Fn_dyn, R["ft"], R["sh"], kt, ctan, mu)
         if carried.any():
             cm = cmap[carried]
@@ -503,34 +499,30 @@ class ContactTracker:
             vv[carried] = o["vv"][cmap[carried]]
         stick_ok = ~slip_eff & known & ~carried
         vmag = np.sqrt((vv ** 2).sum(axis=1))
-        # viscous power at LIGGGHTS' discrete rate C_t w_n . v_n: the damping force uses the half-step
-        # velocity w_n and acts over the drift (w_n + w_{n+1}) / 2 = v_n; ~8 % above C_t v_n² in an
-        # impact
         # relative tangential acceleration of the contact point at each sample, from the particles'
         # accelerations (translation and rotation, `frame_accelerations`)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            e_all = np.where((Fn != 0)[:, None], -fnv / np.where(Fn != 0, Fn, 1.0)[:, None], 0.0)
         if acc is not None:
             ac = R["ra"] + np.cross(R["rw"], e_all)
             ac -= (ac * e_all).sum(axis=1)[:, None] * e_all
         else:   # (dumps without the accelerations: finite differences of the sampled velocities)
             with np.errstate(divide="ignore", invalid="ignore"):
                 ac = np.where((span > 0)[:, None], (vv[inx] - vv[ip]) / np.where(span > 0, span, 1.0)[:, None], 0.0)
-        # half-step velocity w = v - dt a / 2, this contact's own damping change solved for
+        # viscous power at LIGGGHTS' discrete rate C_t w_n . v_n: the damping force uses the half-step
+        # velocity w_n = v_n - dt a_n / 2 (this contact's own damping change solved for) and acts over
+        # the drift (w_n + w_{n+1}) / 2 = v_n; ~8 % above C_t v_n² in an impact
         w_half = vv - (0.5 * self.dt / (1 - 0.5 * self.dt * ctan / m_t))[:, None] * ac
         pvv = ctan * (w_half * vv).sum(axis=1)
         if len(ii):
             # Slip over each interval from the spring's own bookkeeping, not from the Coulomb test of
             # its end samples (which the estimate of F_n,dyn can blur in a dense flow): in stick the
             # spring takes up all relative motion, s_b = P_b(s_a + ∫v_t dt); what it did not take up
-            # is the slip, slipvec = P_b(s_a + ∫v_t dt) - s_b, ∫v_t dt by the trapezoid, P_b the
-            # projection on the tangent plane at b (LIGGGHTS projects the history every step).
+            # is the slip, slipvec = P_b(s_a + ∫v_t dt) - s_b, P_b the projection on the tangent
+            # plane at b (LIGGGHTS projects the history every step); ∫v_t dt by the cubic Hermite rule
+            # with the contact point's relative acceleration (the trapezoid alone is off by ~20 % of
+            # the path over a strongly damped interval).
             h = self.h
             a_, b_ = ii - 1, ii
-            with np.errstate(divide="ignore", invalid="ignore"):
-                e_b = np.where((np.abs(Fn[b_]) > 0)[:, None], -fnv[b_] / Fn[b_][:, None], 0.0)
-            # (cubic Hermite with the contact point's relative acceleration: the trapezoid alone is
-            # off by ~20 % of the path over a strongly damped interval)
+            e_b = e_all[b_]
             sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_]) + (h * h / 12.0) * (ac[a_] - ac[b_])
             sp -= (sp * e_b).sum(axis=1)[:, None] * e_b
             slipvec = sp - R["sh"][b_]

@@ -15,6 +15,15 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     out_dir = Path(grind_dir) / "figures"
     out_dir.mkdir(exist_ok=True)
     files = []
+
+    def save(fig, name, dpi=120, tight=True):
+        if tight:
+            fig.tight_layout()
+        p = out_dir / name
+        fig.savefig(p, dpi=dpi)
+        plt.close(fig)
+        files.append(str(p.relative_to(grind_dir)))
+
     t = np.asarray(state["curve"]["t_s"], float) / 60.0
     w = np.asarray(state["curve"]["top_kg"], float) / state["top0_kg"]
     fig, ax = plt.subplots(figsize=(5.5, 4))
@@ -35,11 +44,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     ax.set_ylabel("w1(t) / w1(0)")
     ax.set_title("First-order plot of the top size (Eq. 2.2)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = out_dir / "first_order.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    files.append(str(p.relative_to(grind_dir)))
+    save(fig, "first_order.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for rec in state["psd"]:
@@ -50,11 +55,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     ax.set_ylabel("cumulative mass fraction passing (of the charge)")
     ax.set_title("Size distribution in the mill (fines below x_min included)")
     ax.legend(fontsize=6)
-    fig.tight_layout()
-    p = out_dir / "size_distribution.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    files.append(str(p.relative_to(grind_dir)))
+    save(fig, "size_distribution.png")
 
     snaps = _last_frames(Path(grind_dir), state)
     if snaps:
@@ -80,10 +81,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
         for ax in list(axes.flat)[n:]:
             ax.axis("off")
         fig.colorbar(sc, ax=axes, shrink=0.6, label="radius (mm)")
-        p = out_dir / "snapshots.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(str(p.relative_to(grind_dir)))
+        save(fig, "snapshots.png", dpi=110, tight=False)
     return files
 
 

@@ -46,24 +46,25 @@ def load_series(run_dir: str | Path) -> pd.DataFrame:
     return pd.read_csv(Path(run_dir) / "series.csv")
 
 
-def mean_power_W(run_dir: str | Path, t_start_s: float | None = None) -> float:
-    """Mean mill power draw (W) over series.csv rows with t_s >= t_start (default: record start)."""
+def _recorded_series(run_dir: str | Path, t_start_s: float | None) -> pd.DataFrame:
+    """series.csv rows with t_s >= t_start (default: record start); an error if there are none."""
     s = load_series(run_dir)
     t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
     sel = s["t_s"] >= t0
     if not sel.any():
         raise ValueError(f"{run_dir}: series.csv has no row at or after t = {t0} s")
-    return float(s.loc[sel, "power_W"].mean())
+    return s.loc[sel]
+
+
+def mean_power_W(run_dir: str | Path, t_start_s: float | None = None) -> float:
+    """Mean mill power draw (W) over series.csv rows with t_s >= t_start (default: record start)."""
+    return float(_recorded_series(run_dir, t_start_s)["power_W"].mean())
 
 
 def mean_speeds_m_s(run_dir: str | Path, t_start_s: float | None = None) -> tuple[float, float]:
     """(mean ball speed, mean rock speed) in m/s after stabilization, from series.csv."""
-    s = load_series(run_dir)
-    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
-    sel = s["t_s"] >= t0
-    if not sel.any():
-        raise ValueError(f"{run_dir}: series.csv has no row at or after t = {t0} s")
-    return float(s.loc[sel, "mean_ball_speed_m_s"].mean()), float(s.loc[sel, "mean_rock_speed_m_s"].mean())
+    s = _recorded_series(run_dir, t_start_s)
+    return float(s["mean_ball_speed_m_s"].mean()), float(s["mean_rock_speed_m_s"].mean())
 
 
 def read_dump(path: str | Path):
@@ -112,14 +113,20 @@ class ChargeAngles:
     n_snapshots: int
 
 
+def recorded_snapshots(run_dir: str | Path, dt_s: float, t_start_s: float | None = None):
+    """The snapshot frames (DataFrames) of post/particles.dump at or after t_start (default the
+    record start), in time order."""
+    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
+    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
+        if step * dt_s + 0.5 * dt_s >= t0:
+            yield fr
+
+
 def charge_angles(run_dir: str | Path, radius_m: float, ball_diameter_m: float, dt_s: float,
                   t_start_s: float | None = None) -> ChargeAngles:
     """Shoulder and toe angles averaged over the snapshots at or after t_start (default record start)."""
-    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
     sh, to = [], []
-    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
-        if step * dt_s + 0.5 * dt_s < t0:
-            continue
+    for fr in recorded_snapshots(run_dir, dt_s, t_start_s):
         a, b = charge_angles_deg(fr, radius_m, ball_diameter_m)
         if not math.isnan(a):
             sh.append(a)
@@ -135,11 +142,8 @@ def rocks_next_to_balls(run_dir: str | Path, dt_s: float, t_start_s: float | Non
     snapshots at or after t_start (default record start): how well rocks and balls are mixed, which
     sets the share of ball-rock collisions (the energetic ones)."""
     from scipy.spatial import cKDTree
-    t0 = record_start_s(run_dir) if t_start_s is None else t_start_s
     fr_ = []
-    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
-        if step * dt_s + 0.5 * dt_s < t0:
-            continue
+    for fr in recorded_snapshots(run_dir, dt_s, t_start_s):
         x = fr[["x", "y", "z"]].to_numpy()
         ball = (fr["type"] == 1).to_numpy()
         r = fr["radius"].to_numpy()
