@@ -36,7 +36,13 @@ def test_tiny_run_folder(tmp_path, liggghts):
         assert r.max() < 0.1 + 1e-3 and df["y"].min() > 0 and df["y"].max() < 0.16
     ser = pd.read_csv(run / "series.csv")
     rot = ser[ser["stage"] == "rotate"]
-    assert len(rot) > 5 and np.isfinite(rot["power_W"]).all()
+    # power from the interval-mean torque (post/torque.txt); only the rows before the first complete
+    # interval after the restart (at most two) have none
+    assert len(rot) > 5 and np.isfinite(rot["power_W"].iloc[2:]).all()
+    from pygrind.engine.logparse import parse_thermo_file
+    th = parse_thermo_file(run / "log.rotate")
+    single = th[list(th.columns)[5:]].sum(axis=1).to_numpy()
+    assert np.std(rot["torque_Nm"].iloc[2:]) < np.std(single)  # means over ~1000 steps scatter less
     # the charge resists rotation: mean torque opposes it, so the drive delivers positive power
     assert rot["power_W"].mean() > 0
     assert ser["mean_ball_speed_m_s"].max() > 0.05

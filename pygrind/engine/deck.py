@@ -34,6 +34,13 @@ THERMO_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total k
                   "f_shell[5]": "torque of the particles on shell + end caps about the y axis (N m)",
                   "f_lifters[5]": "torque of the particles on the lifters about the y axis (N m)"}
 
+#: meaning of the columns of post/torque.txt (fix ave/time of the rotate deck): the torques averaged
+#: over every step of each thermo interval. The thermo columns are single-step values, which scatter
+#: (sd ~ 1.4x the mean on the crosscheck condition) because ball impacts on the lifters are spikes.
+TORQUE_COLUMNS = {"TimeStep": "last step of the averaging interval",
+                  "f_shell[5]": "torque on shell + end caps about y, mean over the thermo interval's steps (N m)",
+                  "f_lifters[5]": "torque on the lifters about y, mean over the thermo interval's steps (N m)"}
+
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
 
 
@@ -147,12 +154,14 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     files = {"shell_mesh": "meshes/shell.stl", "snapshots_settle": "post/settle.dump",
              "snapshots": "post/particles.dump", "initial": "post/initial.dump",
              "restart": "post/settled.restart", "final_restart": "post/final.restart",
-             "log_settle": "log.settle", "log_rotate": "log.rotate", "drum_mesh": "meshes/drum.stl"}
+             "log_settle": "log.settle", "log_rotate": "log.rotate", "drum_mesh": "meshes/drum.stl",
+             "torque": "post/torque.txt"}
     if has_lifters:
         files["lifter_mesh"] = "meshes/lifters.stl"
     columns = {"snapshots": SNAPSHOT_COLUMNS, "snapshots_settle": SNAPSHOT_COLUMNS,
                "initial": SNAPSHOT_COLUMNS, "thermo": THERMO_COLUMNS if has_lifters else
-               {k: v for k, v in THERMO_COLUMNS.items() if k != "f_lifters[5]"}}
+               {k: v for k, v in THERMO_COLUMNS.items() if k != "f_lifters[5]"},
+               "torque": {k: v for k, v in TORQUE_COLUMNS.items() if has_lifters or k != "f_lifters[5]"}}
     energy = {}
     compute_lines, dump_lines = "", ""
     if energy_lines is not None:
@@ -192,6 +201,8 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         template_lines="\n".join(templates), insert_lines="\n".join(inserts),
         ins_radius=f"{ins_radius:.6g}", ins_ylo="0.0005", ins_yhi=f"{L - 5e-4:.6g}",
         thermo_lines=thermo_lines, snap_every=snap_every,
+        torque_line=(f"fix             torq all ave/time 1 {thermo_every} {thermo_every} {torque_cols} "
+                     f"file {_safe_path(files['torque'])}"),
         restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
         initial_file=_safe_path(files["initial"]), settle_steps=steps["settle"],
         compute_lines=compute_lines, dump_lines=dump_lines,

@@ -19,7 +19,9 @@ from ..derived import derive
 
 SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
                   "mean_ball_speed_m_s": "mean ball speed (m/s)", "mean_rock_speed_m_s": "mean rock speed (m/s)",
-                  "torque_Nm": "torque of the particles on the drum about its axis (N m), positive opposes rotation",
+                  "torque_Nm": "torque of the particles on the drum about its axis (N m), positive opposes rotation; "
+                               "mean over every step of the thermo interval ending at t_s (post/torque.txt; NaN "
+                               "before the first complete interval of the rotate stage)",
                   "power_W": "mill power draw = torque * omega (W)", "kinetic_energy_J": "total kinetic energy (J)",
                   "atoms": "particles in the simulation"}
 
@@ -35,6 +37,25 @@ def read_snapshots(path: str | Path) -> Iterator[tuple[int, pd.DataFrame]]:
             if c in df:
                 df[c] = df[c].astype("int64")
         yield fr.step, df
+
+
+def read_torque(path: str | Path) -> pd.Series:
+    """post/torque.txt (`fix ave/time ... file`) as a Series: last step of each interval -> total torque
+    (N m, the sum of the mesh columns), the mean over every step of the interval. Lines whose width
+    differs from the header's (a killed run's last line) or that do not parse are dropped."""
+    lines = Path(path).read_text().splitlines()
+    header = [ln for ln in lines if ln.startswith("# TimeStep")]
+    width = len(header[0].split()) - 1 if header else None
+    rows = {}
+    for line in lines:
+        parts = line.split()
+        if line.startswith("#") or not parts or (width is not None and len(parts) != width):
+            continue
+        try:
+            rows[int(parts[0])] = sum(float(v) for v in parts[1:])
+        except ValueError:
+            continue
+    return pd.Series(rows, dtype=float)
 
 
 def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> pd.DataFrame:
@@ -53,9 +74,16 @@ def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> p
                            "atoms": th[cols[1]].to_numpy(), "kinetic_energy_J": th[cols[2]].to_numpy(),
                            "mean_ball_speed_m_s": th[cols[3]].to_numpy(),
                            "mean_rock_speed_m_s": th[cols[4]].to_numpy()})
-        torque = th[cols[5:]].sum(axis=1).to_numpy()
-        df["torque_Nm"] = torque if stage == "rotate" else np.nan
-        df["power_W"] = torque * omega if stage == "rotate" else np.nan
+        if stage == "rotate":
+            torque = th[cols[5:]].sum(axis=1).to_numpy()
+            tq = run_dir / deck_files.get("torque", "post/torque.txt")
+            if tq.exists():  # interval means (fix ave/time) replace the single-step thermo values
+                avg = read_torque(tq)
+                torque = pd.Series(th[cols[0]].to_numpy()).map(avg).to_numpy(float)
+            df["torque_Nm"] = torque
+            df["power_W"] = torque * omega
+        else:
+            df["torque_Nm"] = df["power_W"] = np.nan
         frames.append(df)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SERIES_COLUMNS))
 
