@@ -133,6 +133,11 @@ class Energy:
                    "'reference' (every step, slow) or 'off'", choices=("default", "reference", "off"))
     samples_per_contact: float = _f(6.0, "dump samples per shortest contact duration in default mode (-)",
                                     1.0, 60.0)
+    kinematics: bool = _f(True, "also dump every atom's position and velocity at the contact samples: the "
+                          "tangential speed of sliding contacts, which the forces hide (base case, every 5 "
+                          "steps, against the every-step reference: total energy 0.995 instead of 0.93, "
+                          "per-rock within 5 % for 83 % of rocks instead of 46 %; the rotate stage takes "
+                          "~1.5x as long: scripts/bench_energy.py)")
     wall_share_rock: float = _f(1.0, "fraction of rock-wall dissipation given to the rock (-): the liner "
                                 "does not break, so all of it", 0.0, 1.0)
     ball_share_rock: float = _f(0.9, "fraction of ball-rock dissipation given to the rock (-), §3.3 "
@@ -145,6 +150,10 @@ class Run:
     launcher: str = _f("mpirun --allow-run-as-root -np {n}", "launcher prefix; {n} is replaced by n_procs "
                        "(e.g. 'srun -n {n}', 'mpirun -np {n} --hostfile hosts')")
     liggghts: str = _f("liggghts", "LIGGGHTS executable")
+    extractor_core: bool = _f(True, "with energy extraction on and n_procs >= 2, run the rotate stage on "
+                              "n_procs - 1 ranks so the extractor has a core of its own (base case, 2 cores, "
+                              "20000 steps: 1 rank + extractor 11.3 s, 2 ranks + extractor 12.7 s; without "
+                              "the atoms dump 7.3 and 9.3 s; scripts/bench_energy.py)")
     progress: bool = _f(True, "show a progress bar on stderr")
 
 

@@ -51,7 +51,8 @@ def one_run(cfg, out: Path) -> dict:
     return row
 
 
-def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int, every: int | None = None) -> dict:
+def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int, every: int | None = None,
+                mpi_args: str = "", kinematics: bool = True) -> dict:
     """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
     import os
@@ -61,7 +62,8 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     from pygrind.energy.dumps import contact_dump_lines
     dst = root / f"rot_{mode}{k}"
     cfg, d, dc = copy_settled_run(src, dst)
-    e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True)
+    e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True,
+                           kinematics=kinematics)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
     out = []
     for ln in (dst / "rotate.in").read_text().splitlines():
@@ -69,6 +71,8 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
             continue
         if mode == "default" and ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
             out += e["compute_lines"]
+        if ln.startswith("processors"):
+            ln = "processors      1 * 1"   # n ranks along the drum axis (the deck's grid for n <= 3)
         if re.match(r"^run\s", ln):
             if mode == "default":
                 out += e["dump_lines"]
@@ -84,7 +88,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
         ex = subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(dst)], cwd=dst,
                               stdout=open(dst / "extract.log", "w"), stderr=subprocess.STDOUT)
     c0, t0 = _children_cpu(), time.perf_counter()
-    subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in", "-log",
+    subprocess.run(["mpirun", "--allow-run-as-root", *mpi_args.split(), "-np", str(n_procs), "liggghts", "-in", "rotate.in", "-log",
                     "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
     w_engine = time.perf_counter() - t0
     if ex is not None:
@@ -119,6 +123,12 @@ def main(argv=None) -> int:
     ap.add_argument("--np", type=int, default=2, help="MPI ranks with --from-settled")
     ap.add_argument("--every", type=int, default=None, help="dump interval with --from-settled (default: "
                     "the config's energy.samples_per_contact)")
+    ap.add_argument("--np-extract", type=int, default=None, help="MPI ranks of the run with extraction "
+                    "with --from-settled (default: --np); e.g. --np 2 --np-extract 1 leaves the extractor a core")
+    ap.add_argument("--no-kinematics", action="store_true", help="with --from-settled: no atoms dump "
+                    "(energy.kinematics = false)")
+    ap.add_argument("--mpi-args", default="", help="extra mpirun options with --from-settled, e.g. "
+                    "'--bind-to none' or '--mca mpi_yield_when_idle 1'")
     a = ap.parse_args(argv)
     from pygrind.config import load_config
     ov = list(a.set)
@@ -131,13 +141,16 @@ def main(argv=None) -> int:
     for k in range(a.repeat):
         for mode in ("off", "default"):
             if a.from_settled:
-                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, a.np, a.every)
+                n = a.np if mode == "off" or a.np_extract is None else a.np_extract
+                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, n, a.every, a.mpi_args,
+                                not a.no_kinematics)
+                r["n_procs"] = n
             else:
                 cfg = base.replace(energy={"mode": mode})
                 r = one_run(cfg, root / f"{mode}{k}")
             rows.append(r)
             st = r["wall_stage_s"]
-            print(f"[{k}] mode={mode:8s} rotate wall {st.get('rotate', float('nan')):8.2f} s  "
+            print(f"[{k}] mode={mode:8s} ranks {r.get('n_procs', base.run.n_procs)} rotate wall {st.get('rotate', float('nan')):8.2f} s  "
                   f"settle {st.get('settle', float('nan')):7.2f} s  children CPU {r['children_cpu_s']:8.2f} s"
                   + (f"  every {r['every']}  events {r['n_events']}  extractor CPU {r['extract_cpu_s']:.2f} s  "
                      f"peak RSS {r['extract_peak_rss_mb']:.0f} MB  RSS trace {r['rss_trace_mb']}"

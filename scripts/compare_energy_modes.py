@@ -51,10 +51,10 @@ def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
     print(f"reference run: {steps} steps in {time.perf_counter() - t:.1f} s")
 
 
-def extract(rd: Path, every: int, spec: dict, cfg, d, parts):
+def extract(rd: Path, every: int, spec: dict, cfg, d, parts, kinematics: bool = True):
     from pygrind.energy.compare import subsample_dump
-    from pygrind.energy.extract import extract_streams
-    files = {r: rd / p for r, p in spec["files"].items()}
+    from pygrind.energy.extract import KIN_ROLE, extract_streams
+    files = {r: rd / p for r, p in spec["files"].items() if kinematics or r != KIN_ROLE}
     if every > 1:
         sub = {}
         for r, p in files.items():
@@ -76,6 +76,11 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--every", type=int, nargs="*", help="sample intervals to test (default: the config's)")
     ap.add_argument("--t-from", type=float, default=None, help="window start (s); default first frame + 20 steps")
+    ap.add_argument("--no-kinematics", action="store_true", help="sampled mode without the atoms dump (the "
+                    "speed of sliding contacts carried over from their stick samples); the reference keeps it")
+    ap.add_argument("--windows", type=float, nargs="*", default=[], help="also the per-rock numbers over the "
+                    "first T seconds of the window, for each T given (how the per-rock deviation shrinks "
+                    "with the window: the recording window of a run is 20-50x the 0.1 s reference)")
     a = ap.parse_args(argv)
     if a.make:
         make_reference(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps)
@@ -98,7 +103,7 @@ def main(argv=None) -> int:
     t1 = ref.last_step * d.dt - 40 * d.dt     # events cut by the end of the window are excluded
     top = parts.id[parts.type == 2]
     for k in a.every or [sample_every(cfg, d, d.dt)]:
-        res, cpu = extract(rd, k, spec, cfg, d, parts)
+        res, cpu = extract(rd, k, spec, cfg, d, parts, kinematics=not a.no_kinematics)
         c = compare_events(ref.events, res.events, top, t0, t1)
         print(f"every {k:3d}: extractor CPU {cpu:6.2f} s ({cpu / cpu_ref:.2f} of reference)  events "
               f"{len(res.events['particle_id'])}  total energy ratio {c['total_ratio']:.4f}  per-rock |dev| "
@@ -106,6 +111,11 @@ def main(argv=None) -> int:
               f"{100 * c['per_rock_within_5pct']:.1f} % of {c['n_rocks']} rocks; spectrum (top size, > 0.01 J/kg, "
               f"bins >= 100 events): {c['spectrum_bins_checked']} bins, max |dev| {c['spectrum_max_abs_dev']:.4f} "
               f"({c['n_events_ref']} / {c['n_events_test']} events)")
+        for w in a.windows:
+            cw = compare_events(ref.events, res.events, top, t0, min(t1, t0 + w))
+            print(f"   first {w:.3f} s: total ratio {cw['total_ratio']:.4f}, per-rock |dev| median "
+                  f"{cw['per_rock_abs_dev_median']:.4f}, p90 {cw['per_rock_abs_dev_p90']:.4f}, within 5 %: "
+                  f"{100 * cw['per_rock_within_5pct']:.1f} %")
         bins = np.array(c["spectrum_ref"])
         print("   ref bins  ", bins.tolist())
         print("   test bins ", c["spectrum_test"])

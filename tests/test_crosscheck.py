@@ -25,6 +25,12 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     saved = json.loads((tmp_path / "crosscheck.json").read_text())
     assert saved["rows"][0]["metric"] == "power_W"
     assert (tmp_path / "spectra.png").stat().st_size > 1000
+    # the atoms dump's tangential velocities (rotating shell and lifters included) agree with the
+    # contact law's wherever a contact sticks, so they can stand in for it where it slides
+    import h5py
+    with h5py.File(tmp_path / "liggghts" / "energy.h5") as f:
+        st = json.loads(f.attrs["extract_stats"])
+    assert st["vt_check_rows"] > 1000 and st["vt_check_agree_fraction"] > 0.99
     assert "ratio" in format_table(res)
     # finished runs are reused, not re-run
     mtime = (tmp_path / "liggghts" / "summary.json").stat().st_mtime

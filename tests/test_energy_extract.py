@@ -283,7 +283,7 @@ def test_event_buffer_orders_and_bounds_memory():
 def _run_folder(tmp_path, cfg=CFG):
     rd = tmp_path / "run"
     (rd / "post").mkdir(parents=True)
-    e = contact_dump_lines(cfg, D, D.dt, {"settle": 0, "rotate": 0}, every=5, fifo=False, wall=False)
+    e = contact_dump_lines(cfg, D, D.dt, {"settle": 0, "rotate": 0}, every=5, fifo=False, wall=False, kinematics=False)
     i = 1
     m, kn, cn = CT.m_star[i, i], CT.kn[i, i], CT.cn[i, i]
     # several collisions of the same pair at 1, 2, 4 m/s, the first before stabilization

@@ -138,7 +138,8 @@ def test_oblique_impact_energy_balance(oblique_runs, partner, ang):
 
     From mostly sticking (20 deg: tangential ~5 % of the loss) to sliding over most of the contact
     (70 deg: ~75 %). Without rolling friction nothing else dissipates. Measured: every 5 steps
-    (samples_per_contact = 6) within 2.1 %, every 10 (3, the main job) within 5.4 %."""
+    (samples_per_contact = 6) within 2.1 %, every 10 (3, the main job) within 4.3 %, every step 1.6 %
+    (with the atoms dump; without it 2.1, 5.4 and 3.2 %)."""
     for every, tol in ((EVERY, 0.03), (2 * EVERY, 0.065)):
         r = oblique_runs[partner, ang, every]
         assert r.every == every

@@ -109,6 +109,7 @@ def slide_runs(tmp_path_factory):
         rd = tmp_path_factory.mktemp(f"slide{every}")
         e = _deck(rd, every, N_SLIDE, [f"fix mv all move/mesh mesh wallmesh linear {V_WALL} 0 0",
                                        "fix hold a1 setforce 0.0 0.0 NULL"])
+        e["spec"]["wall_velocity_m_s"] = [V_WALL, 0.0, 0.0]   # the moving plate, for the measured v_t
         out[every] = (rd, e)
     return out
 

@@ -100,3 +100,29 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
 def test_deck_rejects_unsafe_text():
     with pytest.raises(Exception):
         MillConfig(name="x\nshell rm -rf /").validate()
+
+
+def test_processor_grid_splits_the_axis_first():
+    """2 ranks on the base case split the drum axis y (the charge is uniform along it); ranks the
+    axis cannot hold at two cutoffs per slab go to x. With energy extraction the rotate stage keeps
+    a core for the extractor (run.extractor_core)."""
+    def grid(n, deck="settle.in", energy="default", **mill):
+        cfg = MillConfig().replace(run={"n_procs": n}, mill=mill or {}, energy={"mode": energy})
+        text = build_deck(cfg).decks[deck]
+        return re.search(r"^processors\s+(\d+) (\d+) (\d+)$", text, re.M).groups()
+    assert grid(1) == ("1", "1", "1")
+    assert grid(2) == ("1", "2", "1")
+    assert grid(8) == ("4", "2", "1")          # 180 mm box / 27 mm cutoff: at most 3 slabs
+    assert grid(2, length_mm=60.0) == ("2", "1", "1")   # too short to split
+    assert grid(2, "rotate.in") == ("1", "1", "1")      # 1 rank + the extractor
+    assert grid(2, "rotate.in", energy="off") == ("1", "2", "1")
+    assert grid(1, "rotate.in") == ("1", "1", "1")
+    assert grid(3, "rotate.in") == ("1", "2", "1")
+
+
+def test_stage_ranks():
+    from pygrind.engine.deck import stage_ranks
+    cfg = MillConfig()
+    assert stage_ranks(cfg) == {"settle": 2, "rotate": 1}
+    assert stage_ranks(cfg.replace(run={"extractor_core": False})) == {"settle": 2, "rotate": 2}
+    assert stage_ranks(cfg.replace(energy={"mode": "off"}, run={"n_procs": 4})) == {"settle": 4, "rotate": 4}

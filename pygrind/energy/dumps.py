@@ -21,6 +21,16 @@ From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, m
     normal force at the step's half-step velocities, reconstructed from the particles' accelerations
     that the two dumps give when summed (`pygrind.energy.extract.frame_accelerations`).
 
+A third dump, `dump custom` of every atom's position, velocity and angular velocity (ATOM_COLUMNS)
+at the same steps, gives the relative tangential velocity of every contact
+(`pygrind.energy.extract.tangential_velocity_parts`): the one number the forces hide while a
+contact slides. Without it the extractor carries the speed over from the contact's stick samples,
+and a contact that slides from touch to release (a rock grazing a ball or a lifter) has none: in the
+base-case mill such contacts made the largest per-contact errors of the sampled mode (the
+reference, every step, found their speed only at the step where F_n changes sign). Walls move as
+U + W x r (the drum's rotation, `wall_omega_rad_s` about `wall_axis`; `wall_velocity_m_s` for a
+translated test wall).
+
 Sampling (cfg.energy.samples_per_contact = n_s): the dump is written every
 ``every = max(1, floor(T_min / (n_s dt)))`` steps, where T_min is the shortest undamped contact
 duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-dashpot contact lasts
@@ -29,11 +39,16 @@ motion between samples is reconstructed from the same law (:mod:`pygrind.energy.
 Reference mode dumps every step.
 
 Cost (scripts/bench_energy.py --from-settled, base case, 20000 rotation steps from the settled bed,
-2 ranks): LIGGGHTS spends about 0.5 us of wall time formatting each dumped number (%g) on rank 0,
-the extractor about 3 us per row (pandas C reader + vectorised tracker). Rotate-stage wall time with /
-without extraction: 2.3-2.8x at every 10 steps (samples_per_contact = 3, the main job), ~3x at every
-5 (6, the default). The normal damping work is insensitive to the interval (reconstruction with the
-law); the tangential work per contact is what degrades (totals within 4 %, scripts/compare_energy_modes.py).
+2 idle cores, every 10 steps): a frame holds ~1900 pair and ~670 wall rows; LIGGGHTS spends ~1.25 ms
+on them (about 0.4 ms re-evaluating every contact for the two computes, the rest formatting, ~30 ns
+per number: `%a` hex output would save only ~15 %) and ~2 ms on the atoms dump (1296 atoms x 10
+columns; `dump custom` costs ~5x more per number than `dump local`). The extractor keeps up on a
+core of its own (run.extractor_core). Rotate-stage wall time: 3.0-3.4 s without extraction on 2
+ranks; with extraction on 1 rank 11.3 s (7.3 s with energy.kinematics = false), on 2 ranks
+sharing the cores with the extractor 12.7 s (9.3 s). The normal damping work is insensitive to the
+interval (reconstruction with the law); the tangential work per contact is what degrades
+(scripts/compare_energy_modes.py: every 5 steps, total 0.995 of the every-step reference, per-rock
+totals within 5 % for 83 % of rocks over a 0.1 s window, 96 % at every 2 steps).
 """
 from __future__ import annotations
 
@@ -41,7 +56,8 @@ import math
 
 from ..config import MillConfig
 from ..derived import Derived
-from ..geometry import GRAVITY_M_S2
+from ..engine.mesh import shell_facet_count
+from ..geometry import GRAVITY_M_S2, DrumGeometry
 
 PAIR_COMPUTE = "cpgl"
 WALL_COMPUTE = "cwgl"
@@ -63,6 +79,16 @@ WALL_COLUMNS = {
     **{k: v.replace("on i", "on the particle") for k, v in list(PAIR_COLUMNS.items())[2:11]},
     "delta": "normal overlap radius - distance to the wall (m)",
 }
+#: per-atom kinematics dumped at the same steps (`dump custom`): the relative tangential velocity of
+#: every contact, which the forces alone hide while it slides (the extractor's fallback then has to
+#: carry the speed over from a stick sample of the same contact, and a contact that slides from touch
+#: to release has none)
+ATOM_COLUMNS = {"id": "atom id (-)", "x": "position x (m)", "y": "position y (m), drum axis",
+                "z": "position z (m), up", "vx": "velocity x (m/s)", "vy": "velocity y (m/s)",
+                "vz": "velocity z (m/s)", "omegax": "angular velocity x (rad/s)",
+                "omegay": "angular velocity y (rad/s)", "omegaz": "angular velocity z (rad/s)"}
+#: rotation axis of the drum's walls in the decks (fix move/mesh and surface_ang_vel: axis 0 -1 0)
+DRUM_AXIS = (0.0, -1.0, 0.0)
 #: compute columns (1-based c_ID[k]) written by the dumps, in dump order
 PAIR_DUMP_INDICES = [1, 2] + list(range(4, 14))
 WALL_DUMP_INDICES = [1, 3] + list(range(4, 14))
@@ -79,13 +105,16 @@ def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
 
 def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict, every: int | None = None,
                        fifo: bool = True, wall: bool = True, prefix: str = "post/",
-                       gravity_m_s2=GRAVITY_M_S2) -> dict:
+                       gravity_m_s2=GRAVITY_M_S2, kinematics: bool | None = None,
+                       wall_omega_rad_s: float | None = None, shell: bool = True) -> dict:
     """Compute and dump lines for the rotate deck (see module docstring), plus the extractor spec.
 
     Returns dict(compute_lines, dump_lines, files, columns, spec). `files` are relative to the run
     folder; with fifo=True the runner creates them as FIFOs (os.mkfifo) before starting LIGGGHTS.
     `steps` = stage step counts {settle, rotate} (pygrind.engine.deck.stage_steps); `gravity_m_s2` is
-    the deck's gravity vector (recorded for the extractor's particle accelerations).
+    the deck's gravity vector (recorded for the extractor's particle accelerations). `kinematics`
+    (default cfg.energy.kinematics) adds the per-atom dump (ATOM_COLUMNS) at the same steps; `wall_omega_rad_s` is the angular speed of
+    the walls about DRUM_AXIS (default: the drum's, derived.omega; 0 for a still wall).
     """
     ev = sample_every(cfg, derived, dt) if every is None else int(every)
     if ev < 1:
@@ -103,6 +132,10 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in WALL_DUMP_INDICES)
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
+    if cfg.energy.kinematics if kinematics is None else kinematics:
+        files["atoms"] = f"{prefix}atoms{ext}"
+        dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(ATOM_COLUMNS)}")
+        columns["atoms"] = ATOM_COLUMNS
     settle = int(steps.get("settle", 0))
     rotate = int(steps.get("rotate", 0))
     t_stab = settle * dt + cfg.sim.stabilization_time_s
@@ -115,6 +148,13 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "samples_per_contact": cfg.energy.samples_per_contact,
         "fifos": list(files.values()) if fifo else [],
         "gravity_m_s2": list(gravity_m_s2),
+        "wall_omega_rad_s": float(derived.omega if wall_omega_rad_s is None else wall_omega_rad_s),
+        "wall_axis": list(DRUM_AXIS),
+        "wall_velocity_m_s": [0.0, 0.0, 0.0],   # a translation of the walls (test decks)
+        # the shell (mesh 0) with its surface velocity: LIGGGHTS sets each facet's node velocities
+        # tangent to the facet at |W| R, so a cylinder facet moves as a whole like its mid-line
+        "shell": ({"mesh": 0, "radius_m": DrumGeometry.from_config(cfg).radius_m,
+                   "n_facets": shell_facet_count(cfg)} if shell else None),
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

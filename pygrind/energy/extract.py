@@ -153,7 +153,11 @@ class Episodes:
 #: own frequency omega_d (3x its relative error (h omega)^2/12), capped at 0.5
 SLIP_DEAD_ZONE = 0.05
 
-_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta")
+#: relative tolerance of the check measured v_t (atoms dump) = law v_t (stick rows); the dump's 6
+#: digits and the half-step lever arms keep it ~1e-4 on the base case
+VT_CHECK_TOL = 0.01
+KIN_ROLE = "atoms"      # the per-atom dump's role in the spec (pygrind.energy.dumps.ATOM_COLUMNS)
+_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta", "vk0", "vk1")
 
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
@@ -242,6 +246,79 @@ def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.nd
     return ra, rw
 
 
+def frame_kinematics(frames, parts: "Particles") -> tuple:
+    """Positions, velocities and angular velocities of every particle at the sampled steps, from the
+    per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order). Returns (steps (k,), x, v, omega, each
+    (k, n_ids, 3)); particles missing from a frame (none should be) stay at zero."""
+    frames = [f for f in frames if len(f.data)]
+    n_ids = len(parts.mass_by_id)
+    steps = np.array([f.step for f in frames], np.int64)
+    out = np.zeros((3, len(frames), n_ids, 3))
+    for k, f in enumerate(frames):
+        ids = f.data[:, 0].astype(np.int64)
+        if ids.max(initial=0) >= n_ids:
+            raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
+        for q in range(3):
+            out[q, k, ids] = f.data[:, 1 + 3 * q:4 + 3 * q]
+    return steps, out[0], out[1], out[2]
+
+
+def tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, radius_by_id, wall_omega_vec,
+                              wall_velocity=(0.0, 0.0, 0.0), mesh=None, shell=None):
+    """Per row, the relative tangential velocity of the contact point (particle a against b or the
+    wall) as vk0 - sign * vk1 (m/s), with sign that of the normal force (the dump's fn vector only
+    gives the line of centres up to it): e = -sign fn/|fn| runs from a to b, and
+      pair  v_t = P(v_a - v_b) + (c_a w_a + c_b w_b) x e
+      wall  v_t = P(v_a - U - W x x_a) + (c_a w_a - (R_a - δ) W) x e   (the walls move with
+              U + W x r: W their angular velocity vector about the origin, U a translation;
+              the wall's contact point x_a + (R_a - δ) e)
+    with the lever arms c = R - δ/2 of LIGGGHTS' surface model (surface_model_default.h) and
+    P = 1 - e e^T: the relative velocity of LIGGGHTS' tangential law (end-of-step velocities, like
+    the dump's forces). On the cylinder of the shell (`shell` = {mesh, radius_m, n_facets}, rows of
+    that mesh index whose normal is radial) the wall moves instead like W x r_m, r_m the facet's
+    mid-line at radius R: LIGGGHTS' surface_ang_vel sets the facet's node velocities tangent to the
+    facet with magnitude |W| R (fix_mesh_surface.cpp, setAngVel). NaN rows without `kin`."""
+    n = len(ida)
+    if kin is None:
+        nan = np.full((n, 3), np.nan)
+        return nan, nan.copy()
+    steps, X_, V, W = kin
+    if not len(steps):
+        return tangential_velocity_parts(None, row_steps, ida, idb, fn, delta, radius_by_id, wall_omega_vec)
+    fi = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
+    missing = steps[fi] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
+    fnm = np.sqrt((fn ** 2).sum(axis=1))
+    eh = fn / np.where(fnm > 0, fnm, 1.0)[:, None]
+    wall = idb < 0
+    dv = V[fi, ida].copy()
+    Wa = (radius_by_id[ida] - 0.5 * delta)[:, None] * W[fi, ida]
+    pw = ~wall
+    dv[pw] -= V[fi[pw], idb[pw]]
+    Wa[pw] += (radius_by_id[idb[pw]] - 0.5 * delta[pw])[:, None] * W[fi[pw], idb[pw]]
+    om = np.asarray(wall_omega_vec, float)
+    dv[wall] -= np.asarray(wall_velocity, float)[None, :]
+    if wall.any() and np.any(om != 0):
+        xa = X_[fi, ida]
+        cyl = np.zeros(n, bool)
+        if shell is not None and mesh is not None:
+            ax = om / np.linalg.norm(om)
+            cyl = wall & (mesh == shell["mesh"]) & (np.abs(eh @ ax) < 0.5)
+        rigid = wall & ~cyl
+        dv[rigid] -= np.cross(om[None, :], xa[rigid])
+        Wa[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * om[None, :]
+        if cyl.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
+            nf = int(shell["n_facets"])
+            step_a = 2 * np.pi / nf
+            th = np.mod(np.arctan2(xa[cyl, 2], xa[cyl, 0]), 2 * np.pi)
+            thm = (np.floor(th / step_a) + 0.5) * step_a
+            rm = np.c_[shell["radius_m"] * np.cos(thm), xa[cyl, 1], shell["radius_m"] * np.sin(thm)]
+            dv[cyl] -= np.cross(om[None, :], rm)
+    vk0 = dv - (dv * eh).sum(axis=1)[:, None] * eh
+    vk1 = np.cross(Wa, eh)
+    vk0[missing] = np.nan
+    return vk0, vk1
+
+
 def in_step_speed(u, e, ra, delta, kn, cn, m_star, dt):
     """w = approach speed at the step's half-step velocities (the one LIGGGHTS' damping used, m/s).
 
@@ -261,7 +338,8 @@ def _empty_state():
     z = np.zeros(0)
     zi = np.zeros(0, np.int64)
     return {"key": zi, "ida": zi, "idb": zi, "li": zi, "g": zi, "fn": np.zeros((0, 3)), "ft": np.zeros((0, 3)),
-            "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "rw": np.zeros((0, 3)), "delta": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
+            "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "rw": np.zeros((0, 3)), "delta": z,
+            "vk0": np.zeros((0, 3)), "vk1": np.zeros((0, 3)), "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
             "pvisc": z, "ffric": z, "J": z, "t_start": z, "e_n": z, "e_t": z, "v_imp": z, "dmax": z,
             "unanch": np.zeros(0, bool)}
 
@@ -270,8 +348,12 @@ class ContactTracker:
     """Streams frames of one contact dump into completed episodes (vectorised per batch)."""
 
     def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
-                 type_ball: int = 1, type_wall: int | None = None):
+                 type_ball: int = 1, type_wall: int | None = None, wall_omega_vec=(0.0, 0.0, 0.0),
+                 wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None):
         self.role = role
+        self.shell = shell                                         # the faceted shell (spec "shell")
+        self.wall_omega_vec = np.asarray(wall_omega_vec, float)   # walls' angular velocity (rad/s)
+        self.wall_velocity = np.asarray(wall_velocity, float)     # and translation (m/s)
         self.wall = role == "contacts_wall"
         self.p = parts
         self.laws = laws
@@ -289,9 +371,11 @@ class ContactTracker:
         self.n_secondary = 0
         self.max_open = 0
         self.n_fallback = 0
+        self.n_vt_checked = 0       # stick rows where the atoms dump's v_t was compared with the law's
+        self.n_vt_agree = 0         # ... and agreed within VT_CHECK_TOL
 
     # -- rows of a batch -> canonical per-row arrays
-    def _rows(self, frames, acc=None) -> dict | None:
+    def _rows(self, frames, acc=None, kin=None) -> dict | None:
         data = [f.data for f in frames if len(f.data)]
         if not data:
             return None
@@ -327,22 +411,27 @@ class ContactTracker:
             li = (ta - 1) * self.laws.n + (tb_ - 1)
         ra, rw = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb,
                                        self.p.radius_by_id)
+        vk0, vk1 = tangential_velocity_parts(kin, np.repeat([f.step for f in frames], counts), ida, idb, fn,
+                                             delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity,
+                                             mesh if self.wall else None, self.shell)
         r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "ra": ra,
-             "rw": rw, "delta": delta}
+             "rw": rw, "delta": delta, "vk0": vk0, "vk1": vk1}
         r = {k: v[keep] for k, v in r.items()}
         return r
 
-    def feed(self, frames, acc=None) -> Episodes | None:
+    def feed(self, frames, acc=None, kin=None) -> Episodes | None:
         """Process a batch of consecutive frames; returns the episodes that ended in it.
 
         `acc` = (steps, accelerations, angular accelerations (k, n_ids, 3)) of every particle at these
         (`frame_accelerations`); without it the in-step normal force is the binary-contact estimate.
+        `kin` = the particles' positions and velocities at these steps (`frame_kinematics`): the
+        tangential speed of sliding rows; without it, carried over from the contact's stick samples.
         """
         if not frames:
             return None
         self.n_frames += len(frames)
         G_last = frames[-1].step // self.every
-        rows = self._rows(frames, acc)
+        rows = self._rows(frames, acc, kin)
         n_new = 0 if rows is None else len(rows["key"])
         self.n_rows += n_new
         o = self.open
@@ -478,10 +567,24 @@ class ContactTracker:
         slip_eff = slip
         anchor = ~np.isnan(vt)
         speed, unanch, anchor_row = fill_slip_speeds(start, ~anchor, vt_known, J, m_t)
+        # measured tangential velocity (atoms dump) for the rows whose speed the force hides
+        vk = R["vk0"] - sign[:, None] * R["vk1"]
+        measured = ~known & ~carried & np.isfinite(vk[:, 0])
+        if measured.any():
+            speed = np.where(measured, np.sqrt((vk ** 2).sum(axis=1)), speed)
+            unanch = unanch & ~measured
         p_tan = np.where(slip_eff, ffric * speed, pvisc)      # tangential dissipation power (W)
         U = 0.5 * kt * (R["sh"] ** 2).sum(axis=1)              # tangential spring energy (J)
         et_int = np.zeros(n)
         vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
+        # check of the kinematics against the law where both give v_t: the stick rows
+        chk = known & ~carried & np.isfinite(vk[:, 0])
+        if chk.any():
+            vref = np.sqrt((vvec[chk] ** 2).sum(axis=1))
+            big = vref > 1e-3
+            dev = np.sqrt(((vk[chk] - vvec[chk]) ** 2).sum(axis=1))[big] / vref[big]
+            self.n_vt_checked += int(big.sum())
+            self.n_vt_agree += int((dev <= VT_CHECK_TOL).sum())
         # relative tangential velocity vector per row: exact where the dump took the stick branch, else
         # the carried speed in the direction of the anchoring row's velocity (the spring's direction
         # when there is none: a sliding spring is stretched along the slip)
@@ -495,6 +598,7 @@ class ContactTracker:
         use_anchor = (anchor_row >= 0) & (vam > 0)
         dirn = np.where(use_anchor[:, None], va / np.maximum(vam, 1e-300)[:, None], dirn)
         vv = np.where(known[:, None], vvec, speed[:, None] * dirn)
+        vv = np.where(measured[:, None], vk, vv)
         if carried.any():
             vv[carried] = o["vv"][cmap[carried]]
         stick_ok = ~slip_eff & known & ~carried
@@ -512,6 +616,11 @@ class ContactTracker:
         # the drift (w_n + w_{n+1}) / 2 = v_n; ~8 % above C_t v_n² in an impact
         w_half = vv - (0.5 * self.dt / (1 - 0.5 * self.dt * ctan / m_t))[:, None] * ac
         pvv = ctan * (w_half * vv).sum(axis=1)
+        # a row in the clipped (slip) branch had no dashpot force in its step: no viscous power there
+        # (with measured velocities; the carried-over speeds of the fallback are calibrated without)
+        has_kin = bool(np.isfinite(R["vk0"][:, 0]).any())
+        if has_kin:
+            pvv = np.where(slip_eff, 0.0, pvv)
         if len(ii):
             # Slip over each interval from the spring's own bookkeeping, not from the Coulomb test of
             # its end samples (which the estimate of F_n,dyn can blur in a dense flow): in stick the
@@ -523,7 +632,9 @@ class ContactTracker:
             h = self.h
             a_, b_ = ii - 1, ii
             e_b = e_all[b_]
-            sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_]) + (h * h / 12.0) * (ac[a_] - ac[b_])
+            # (- dt²/6 (a_b - a_a): velocity Verlet moves by the half-step velocities, whose sum over
+            # the steps differs from the continuous ∫v dt by that telescoped term)
+            sp = R["sh"][a_] + 0.5 * h * (vv[a_] + vv[b_]) + (h * h / 12.0 - self.dt ** 2 / 6.0) * (ac[a_] - ac[b_])
             sp -= (sp * e_b).sum(axis=1)[:, None] * e_b
             slipvec = sp - R["sh"][b_]
             slipm = np.sqrt((slipvec ** 2).sum(axis=1))
@@ -553,7 +664,12 @@ class ContactTracker:
             # overshoot, not |v_t| h) and the energy a clipped spring gives up as F_n falls.
             sl = np.nonzero(slid)[0]
             sbar = 0.5 * (R["sh"][a_[sl]] + R["sh"][b_[sl]])
-            et_int[ii[sl]] += kt[ii[sl]] * (sbar * slipvec[sl]).sum(axis=1)
+            # LIGGGHTS applies each step's clipped force -k_t s_{k+1} over that step's motion (a
+            # right-endpoint sum, not the trapezoid): + k_t (s_b - s_a) . ∫v_t dt (dt / h) / 2
+            mot = sp[sl] - R["sh"][a_[sl]]
+            mot -= (mot * e_b[sl]).sum(axis=1)[:, None] * e_b[sl]
+            et_int[ii[sl]] += kt[ii[sl]] * ((sbar * slipvec[sl]).sum(axis=1) + (0.5 * (self.dt / h) if has_kin else 0.0) * (
+                (R["sh"][b_[sl]] - R["sh"][a_[sl]]) * mot).sum(axis=1))
             # (no clipping per interval: the slip term of a stick interval is zero-mean noise; the
             # episode's sum is clipped below)
         # ---- per-episode sums
@@ -628,6 +744,7 @@ class ContactTracker:
         self.open = {
             "key": key[ro], "ida": R["ida"][ro], "idb": R["idb"][ro], "li": li[ro], "g": g[ro],
             "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "ra": R["ra"][ro], "rw": R["rw"][ro], "delta": delta[ro], "u": u[ro],
+            "vk0": R["vk0"][ro], "vk1": R["vk1"][ro],
             "sign": sign[ro], "slip": slip_eff[ro],
             "vt": np.where(unanch[ro], np.nan, speed[ro]), "vv": vv[ro],
             "pvisc": pvisc[ro], "ffric": ffric[ro], "J": J[ro], "t_start": t_start[op], "e_n": e_n[op],
@@ -846,8 +963,16 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     ncol = int(spec.get("n_columns", 12))
     laws = LawTable.build(d, dt, every)
     t_stab = float(spec["t_stabilization_s"])
-    trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall) for r in paths}
-    parsers = {r: LocalStreamParser(str(p), ncol) for r, p in paths.items()}
+    # the per-atom kinematics dump (optional: run folders before it, synthetic tests) has no tracker
+    kin_role = KIN_ROLE if KIN_ROLE in paths else None
+    contact_roles = [r for r in paths if r != kin_role]
+    om = float(spec.get("wall_omega_rad_s", 0.0)) * np.asarray(spec.get("wall_axis", (0.0, -1.0, 0.0)), float)
+    uw = np.asarray(spec.get("wall_velocity_m_s", (0.0, 0.0, 0.0)), float)
+    trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall, om, uw,
+                                  spec.get("shell")) for r in contact_roles}
+    parsers = {r: LocalStreamParser(str(p), ncol) for r, p in paths.items() if r != kin_role}
+    if kin_role:
+        parsers[kin_role] = LocalStreamParser(str(paths[kin_role]), len(spec["columns"][kin_role]), kind="custom")
     buf = EventBuffer(writer)
     q: queue.Queue = queue.Queue(maxsize=8)
     stop = threading.Event()
@@ -855,7 +980,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     for t in threads:
         t.start()
     done = set()
-    frontier = {r: -np.inf for r in paths}
+    frontier = {r: -np.inf for r in contact_roles}
     aligner = FrameAligner(list(paths))
     # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
     # ball-wall forces: their in-step normal force stays the binary estimate
@@ -865,10 +990,11 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         """Feed frames present in every dump to the trackers, with the particles' accelerations."""
         if not any(batch.values()):
             return
+        kin = frame_kinematics(batch.pop(kin_role), parts) if kin_role else None
         acc = None if gravity is None else frame_accelerations(batch, parts, laws, gravity, d.type_wall,
                                                                bool(spec.get("rotation", True)))
         for r, frames in batch.items():
-            ep = trackers[r].feed(frames, acc)
+            ep = trackers[r].feed(frames, acc, kin)
             if ep is not None:
                 buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
             if frames:
@@ -920,6 +1046,10 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
              "rows": {r: tr.n_rows for r, tr in trackers.items()},
              "unanchored_slip_contacts": sum(tr.n_unanchored for tr in trackers.values()),
              "normal_fit_fallbacks": sum(tr.n_fallback for tr in trackers.values()),
+             "vt_check_rows": sum(tr.n_vt_checked for tr in trackers.values()),
+             "vt_check_agree_fraction": (sum(tr.n_vt_agree for tr in trackers.values()) /
+                                         max(1, sum(tr.n_vt_checked for tr in trackers.values()))),
+             "vt_check_agree_by_role": {r: tr.n_vt_agree / max(1, tr.n_vt_checked) for r, tr in trackers.items()},
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
              "resorted": buf.out_of_order, "errors": errors, "rss_trace_mb": rss_trace,
              "peak_rss_mb": _peak_rss_mb(), "open_contacts_max": max(tr.max_open for tr in trackers.values()),

@@ -106,10 +106,24 @@ def _prime_seed(seed: int, k: int) -> int:
     return n
 
 
-def _processor_grid(n: int) -> str:
-    """Split the box along x only: the charge lies in the lower half, so a z split would leave one
-    rank idle; the axis y is short."""
-    return "* 1 1"
+def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
+    """MPI grid "nx ny 1": split along the drum axis y first, where the charge is uniform, keeping each
+    slab at least two communication cutoffs (largest particle + skin) thick; the rest of the ranks
+    split x. (An x-only split left one of 2 ranks with 86 % of the particles on the base case: the
+    charge lies on the rising side. z would be worse: the charge lies in the lower half.)"""
+    ny = max(k for k in range(1, n + 1) if n % k == 0 and (k == 1 or length_m / k >= 2 * cutoff_m))
+    return f"{n // ny} {ny} 1"
+
+
+def stage_ranks(cfg: MillConfig) -> dict[str, int]:
+    """MPI ranks per stage: n_procs, except the rotate stage with energy extraction (run.extractor_core):
+    n_procs - 1, so that LIGGGHTS' ranks, which busy-wait on each other, do not share cores with the
+    extractor. (On the base case with 2 cores, 2 ranks plus the extractor took 2.4x as long as 2
+    ranks without it, 1 rank plus the extractor 1.7x: a rank that loses its core to the extractor
+    holds up the other one at every step's exchange.)"""
+    n = cfg.run.n_procs
+    rot = n - 1 if (cfg.energy.mode != "off" and cfg.run.extractor_core and n >= 2) else n
+    return {"settle": n, "rotate": rot}
 
 
 def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = None,
@@ -182,15 +196,17 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         "thermo_modify   lost ignore norm no",
         f"thermo          {thermo_every}"])
     common = "\n".join([
-        f"neighbor        {0.5 * d.rock_sizes.min():.6g} bin",
+        f"neighbor        {0.5 * d.rock_sizes.min():.6g} bin",  # skin (m); also in the processor grid's cutoff
         "neigh_modify    delay 0",
         "# contact law (§2.2): linear spring-dashpot, kn = 0.094 E* R* (Eq. 2.41), C_n from e (Eq. 2.44)",
         *property_lines(ct, np.array(youngs), np.array(poisson)),
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
         gravity_line()])
+    ranks = stage_ranks(cfg)
+    cutoff = 0.5 * float(d.rock_sizes.min()) + max(d.d_ball, float(d.rock_sizes.max()))  # skin + largest
+    grid = {k: _processor_grid(n, L + 2 * margin, cutoff) for k, n in ranks.items()}
     subs = dict(
         name=cfg.name, last_rock_type=last_rock, wall_type=n_types, n_types=n_types,
-        processors=_processor_grid(cfg.run.n_procs),
         xlo=f"{-R - margin:.6g}", xhi=f"{R + margin:.6g}", ylo=f"{-margin:.6g}", yhi=f"{L + margin:.6g}",
         zlo=f"{-R - margin:.6g}", zhi=f"{R + margin:.6g}", common_lines=common,
         shell_file=_safe_path(files["shell_mesh"]),
@@ -212,7 +228,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         speed_fraction=f"{cfg.mill.speed_fraction:.4g}",
     )
     decks = {
-        "settle.in": _template("settle.in.template").substitute(subs, snapshot_file=_safe_path(files["snapshots_settle"])),
-        "rotate.in": _template("rotate.in.template").substitute(subs, snapshot_file=_safe_path(files["snapshots"])),
+        "settle.in": _template("settle.in.template").substitute(subs, processors=grid["settle"], snapshot_file=_safe_path(files["snapshots_settle"])),
+        "rotate.in": _template("rotate.in.template").substitute(subs, processors=grid["rotate"], snapshot_file=_safe_path(files["snapshots"])),
     }
     return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy)

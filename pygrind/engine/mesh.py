@@ -215,6 +215,12 @@ def _extrude_polyline(pts2d: np.ndarray, length: float, nz: int, closed: bool):
     return verts, np.array(faces)
 
 
+def shell_facet_count(cfg: MillConfig) -> int:
+    """Facets around the shell: its vertices sit at polar angles 2 pi k / n (atan2(z, x)), radius R."""
+    g = DrumGeometry.from_config(cfg)
+    return max(12, math.ceil(2 * math.pi * g.radius_m / (cfg.mill.mesh_max_edge_mm * 1e-3)))
+
+
 def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     """Engine mesh 1: the bare shell cylinder with both end caps (no lifters), normals inward.
 
@@ -223,7 +229,7 @@ def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
     """
     g = DrumGeometry.from_config(cfg)
     h = cfg.mill.mesh_max_edge_mm * 1e-3
-    n = max(12, math.ceil(2 * math.pi * g.radius_m / h))
+    n = shell_facet_count(cfg)
     a = 2 * math.pi * np.arange(n) / n
     circle = np.c_[g.radius_m * np.cos(a), g.radius_m * np.sin(a)]
     cap2d, cap_t = _disk(circle, h, cfg.mill.mesh_cap_edge_mm * 1e-3)

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import MillConfig
+from .deck import stage_ranks
 from ..derived import derive
 
 SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
@@ -236,7 +237,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         "status": status,
         "condition": cfg.to_dict(),
         "engine": {"name": "LIGGGHTS", "version": version, "launcher": cfg.run.launcher.replace("{n}", str(cfg.run.n_procs)),
-                   "n_procs": cfg.run.n_procs},
+                   "n_procs": cfg.run.n_procs, "ranks_per_stage": stage_ranks(cfg)},
         "counts": {"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
                    "rock_counts_expected": [int(c) for c in d.rock_counts],
                    "per_type_inserted": counts},

@@ -24,7 +24,7 @@ from pathlib import Path
 from ..config import MillConfig, dump_toml
 from ..derived import derive
 from ..errors import EngineError, UserError
-from .deck import Deck, build_deck
+from .deck import Deck, build_deck, stage_ranks
 from .logparse import find_error, is_thermo_header
 from .mesh import drum_mesh, lifter_mesh, shell_mesh, write_stl
 
@@ -90,9 +90,10 @@ def load_population(run_dir: str | Path):
     return [(t["diameter_m"], t["count"], t["is_ball"]) for t in json.loads(p.read_text())["types"]]
 
 
-def launcher_command(cfg: MillConfig, deck_name: str, log_name: str) -> list[str]:
-    """The full command line: launcher prefix (with {n}) + liggghts -in DECK -log LOG."""
-    prefix = shlex.split(cfg.run.launcher.replace("{n}", str(cfg.run.n_procs))) if cfg.run.launcher.strip() else []
+def launcher_command(cfg: MillConfig, deck_name: str, log_name: str, n_ranks: int | None = None) -> list[str]:
+    """The full command line: launcher prefix ({n} = n_ranks, default run.n_procs) + liggghts -in DECK -log LOG."""
+    n = cfg.run.n_procs if n_ranks is None else int(n_ranks)
+    prefix = shlex.split(cfg.run.launcher.replace("{n}", str(n))) if cfg.run.launcher.strip() else []
     exe = shlex.split(cfg.run.liggghts)
     for tool in ([prefix[0]] if prefix else []) + [exe[0]]:
         if shutil.which(tool) is None:
@@ -145,13 +146,14 @@ def _watch(companion: subprocess.Popen, engine: subprocess.Popen, died: threadin
 
 
 def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str, n_steps: int,
-                  step0: int, dt: float, desc: str, companion: subprocess.Popen | None = None) -> float:
+                  step0: int, dt: float, desc: str, companion: subprocess.Popen | None = None,
+                  n_ranks: int | None = None) -> float:
     """Run one deck; stream its screen output to `<log>.screen`; return wall time (s).
 
     Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails, or if the
     `companion` process (the energy extractor) exits while the engine still runs.
     """
-    cmd = launcher_command(cfg, deck_name, log_name)
+    cmd = launcher_command(cfg, deck_name, log_name, n_ranks)
     screen_path = run_dir / (log_name + ".screen")
     prog = _Progress(cfg.run.progress, n_steps * dt, dt, desc)
     t0 = time.perf_counter()
@@ -271,16 +273,18 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         raise UserError(f"{run_dir} already holds a finished run; choose another --out")
     deck = prepare_run(cfg, run_dir, population=population)
     d = derive(cfg, population=population)
+    ranks = stage_ranks(cfg)
     walls: dict[str, float] = {}
     status = "failed"
     extractor = None
     old_handler = _sigterm_as_interrupt()
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
-                                        0, d.dt, "settle")
+                                        0, d.dt, "settle", n_ranks=ranks["settle"])
         extractor = _start_extractor(run_dir, deck)
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
-                                        deck.steps["settle"], d.dt, "rotate", companion=extractor)
+                                        deck.steps["settle"], d.dt, "rotate", companion=extractor,
+                                        n_ranks=ranks["rotate"])
         status = "complete"
     except KeyboardInterrupt:
         status = "interrupted"
