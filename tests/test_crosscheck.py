@@ -30,7 +30,7 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     import h5py
     with h5py.File(tmp_path / "liggghts" / "energy.h5") as f:
         st = json.loads(f.attrs["extract_stats"])
-    assert st["vt_check_rows"] > 1000 and st["vt_check_agree_fraction"] > 0.99
+    assert st["vt_check_rows"] > 1000 and st["vt_check_agree_fraction"] > 0.999
     assert "ratio" in format_table(res)
     # finished runs are reused, not re-run
     mtime = (tmp_path / "liggghts" / "summary.json").stat().st_mtime

@@ -157,7 +157,7 @@ SLIP_DEAD_ZONE = 0.05
 #: digits and the half-step lever arms keep it ~1e-4 on the base case
 VT_CHECK_TOL = 0.01
 KIN_ROLE = "atoms"      # the per-atom dump's role in the spec (pygrind.energy.dumps.ATOM_COLUMNS)
-_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta", "vk0", "vk1")
+_ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delta", "vk0", "vk1", "vkn")
 
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
@@ -281,7 +281,7 @@ def tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, radius_by_id,
     n = len(ida)
     if kin is None:
         nan = np.full((n, 3), np.nan)
-        return nan, nan.copy()
+        return nan, nan.copy(), np.full(n, np.nan)
     steps, X_, V, W = kin
     if not len(steps):
         return tangential_velocity_parts(None, row_steps, ida, idb, fn, delta, radius_by_id, wall_omega_vec)
@@ -313,10 +313,12 @@ def tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, radius_by_id,
             thm = (np.floor(th / step_a) + 0.5) * step_a
             rm = np.c_[shell["radius_m"] * np.cos(thm), xa[cyl, 1], shell["radius_m"] * np.sin(thm)]
             dv[cyl] -= np.cross(om[None, :], rm)
-    vk0 = dv - (dv * eh).sum(axis=1)[:, None] * eh
+    vkn = (dv * eh).sum(axis=1)
+    vk0 = dv - vkn[:, None] * eh
     vk1 = np.cross(Wa, eh)
     vk0[missing] = np.nan
-    return vk0, vk1
+    vkn[missing] = np.nan
+    return vk0, vk1, vkn
 
 
 def in_step_speed(u, e, ra, delta, kn, cn, m_star, dt):
@@ -339,7 +341,7 @@ def _empty_state():
     zi = np.zeros(0, np.int64)
     return {"key": zi, "ida": zi, "idb": zi, "li": zi, "g": zi, "fn": np.zeros((0, 3)), "ft": np.zeros((0, 3)),
             "sh": np.zeros((0, 3)), "ra": np.zeros((0, 3)), "rw": np.zeros((0, 3)), "delta": z,
-            "vk0": np.zeros((0, 3)), "vk1": np.zeros((0, 3)), "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
+            "vk0": np.zeros((0, 3)), "vk1": np.zeros((0, 3)), "vkn": z, "u": z, "sign": z, "slip": np.zeros(0, bool), "vt": z, "vv": np.zeros((0, 3)),
             "pvisc": z, "ffric": z, "J": z, "t_start": z, "e_n": z, "e_t": z, "v_imp": z, "dmax": z,
             "unanch": np.zeros(0, bool)}
 
@@ -411,11 +413,11 @@ class ContactTracker:
             li = (ta - 1) * self.laws.n + (tb_ - 1)
         ra, rw = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb,
                                        self.p.radius_by_id)
-        vk0, vk1 = tangential_velocity_parts(kin, np.repeat([f.step for f in frames], counts), ida, idb, fn,
+        vk0, vk1, vkn = tangential_velocity_parts(kin, np.repeat([f.step for f in frames], counts), ida, idb, fn,
                                              delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity,
                                              mesh if self.wall else None, self.shell)
         r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "ra": ra,
-             "rw": rw, "delta": delta, "vk0": vk0, "vk1": vk1}
+             "rw": rw, "delta": delta, "vk0": vk0, "vk1": vk1, "vkn": vkn}
         r = {k: v[keep] for k, v in r.items()}
         return r
 
@@ -517,6 +519,11 @@ class ContactTracker:
         u_pos = (fnm - kn * delta) / cn
         u_neg = (-fnm - kn * delta) / cn
         sign = np.where(np.isfinite(v_fd) & (np.abs(u_neg - v_fd) < np.abs(u_pos - v_fd)), -1.0, 1.0)
+        # with the atoms dump the approach speed is measured, u = -sign (v_a - v_b).fn/|fn|: take the
+        # sign it agrees with (the difference of δ over a long interval can pick the wrong one)
+        vkn = R["vkn"]
+        kin_ok = np.isfinite(vkn) & (fnm > 0)
+        sign = np.where(kin_ok, np.where(np.abs(u_neg - vkn) < np.abs(u_pos + vkn), -1.0, 1.0), sign)
         cs = carried[starts]                 # episodes continuing from the previous batch
         Fn = sign * fnm
         u = (Fn - kn * delta) / cn
@@ -744,7 +751,7 @@ class ContactTracker:
         self.open = {
             "key": key[ro], "ida": R["ida"][ro], "idb": R["idb"][ro], "li": li[ro], "g": g[ro],
             "fn": fnv[ro], "ft": R["ft"][ro], "sh": R["sh"][ro], "ra": R["ra"][ro], "rw": R["rw"][ro], "delta": delta[ro], "u": u[ro],
-            "vk0": R["vk0"][ro], "vk1": R["vk1"][ro],
+            "vk0": R["vk0"][ro], "vk1": R["vk1"][ro], "vkn": R["vkn"][ro],
             "sign": sign[ro], "slip": slip_eff[ro],
             "vt": np.where(unanch[ro], np.nan, speed[ro]), "vv": vv[ro],
             "pvisc": pvisc[ro], "ffric": ffric[ro], "J": J[ro], "t_start": t_start[op], "e_n": e_n[op],
