@@ -227,6 +227,15 @@ def frame_accelerations(frames_by_role: dict, parts: "Particles", laws: "LawTabl
     return steps, acc, alpha
 
 
+def _row_ab(field, fi, ida, idb, wa, wb) -> np.ndarray:
+    """Per row wa field[fi, ida] + wb field[fi, idb] of a per-frame, per-id field (k, n_ids, 3); the
+    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays."""
+    out = np.asarray(wa, float).reshape(-1, 1) * field[fi, ida]
+    p = idb >= 0
+    out[p] += np.broadcast_to(np.asarray(wb, float), p.shape)[p][:, None] * field[fi[p], idb[p]]
+    return out
+
+
 def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.ndarray, np.ndarray]:
     """Per row: a_a - a_b (m/s²) and R_a alpha_a + R_b alpha_b (m/s²; the rotational part of the
     contact point's relative acceleration is that x e); idb = -1 is a wall, taken at rest. Zeros
@@ -238,11 +247,8 @@ def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.nd
     fi = np.searchsorted(steps, row_steps)
     if len(fi) and (fi.max() >= len(steps) or np.any(steps[fi] != row_steps)):
         raise ExtractError("contact rows at a step without particle accelerations")
-    wall = idb < 0
-    ra = A[fi, ida]
-    ra[~wall] -= A[fi[~wall], idb[~wall]]
-    rw = radius_by_id[ida][:, None] * alpha[fi, ida]
-    rw[~wall] += radius_by_id[idb[~wall]][:, None] * alpha[fi[~wall], idb[~wall]]
+    ra = _row_ab(A, fi, ida, idb, 1.0, -1.0)
+    rw = _row_ab(alpha, fi, ida, idb, radius_by_id[ida], radius_by_id[np.maximum(idb, 0)])
     return ra, rw
 
 
@@ -279,22 +285,17 @@ def tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, radius_by_id,
     mid-line at radius R: LIGGGHTS' surface_ang_vel sets the facet's node velocities tangent to the
     facet with magnitude |W| R (fix_mesh_surface.cpp, setAngVel). NaN rows without `kin`."""
     n = len(ida)
-    if kin is None:
+    if kin is None or not len(kin[0]):
         nan = np.full((n, 3), np.nan)
         return nan, nan.copy(), np.full(n, np.nan)
     steps, X_, V, W = kin
-    if not len(steps):
-        return tangential_velocity_parts(None, row_steps, ida, idb, fn, delta, radius_by_id, wall_omega_vec)
     fi = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
     missing = steps[fi] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
     fnm = np.sqrt((fn ** 2).sum(axis=1))
     eh = fn / np.where(fnm > 0, fnm, 1.0)[:, None]
     wall = idb < 0
-    dv = V[fi, ida].copy()
-    Wa = (radius_by_id[ida] - 0.5 * delta)[:, None] * W[fi, ida]
-    pw = ~wall
-    dv[pw] -= V[fi[pw], idb[pw]]
-    Wa[pw] += (radius_by_id[idb[pw]] - 0.5 * delta[pw])[:, None] * W[fi[pw], idb[pw]]
+    dv = _row_ab(V, fi, ida, idb, 1.0, -1.0)
+    Wa = _row_ab(W, fi, ida, idb, radius_by_id[ida] - 0.5 * delta, radius_by_id[np.maximum(idb, 0)] - 0.5 * delta)
     om = np.asarray(wall_omega_vec, float)
     dv[wall] -= np.asarray(wall_velocity, float)[None, :]
     if wall.any() and np.any(om != 0):
@@ -403,6 +404,7 @@ class ContactTracker:
             i2 = A[:, 1].astype(np.int64)
             if max(i1.max(initial=0), i2.max(initial=0)) >= len(tb):
                 raise ExtractError(f"{self.role}: atom id not in initial.dump")
+            mesh = None
             swap = i1 > i2
             ida, idb = np.where(swap, i2, i1), np.where(swap, i1, i2)
             sgn = np.where(swap, -1.0, 1.0)[:, None]
@@ -411,11 +413,10 @@ class ContactTracker:
             keep = ~((ta == self.type_ball) & (tb_ == self.type_ball))
             key = ida * (1 << 31) + idb
             li = (ta - 1) * self.laws.n + (tb_ - 1)
-        ra, rw = relative_acceleration(acc, np.repeat([f.step for f in frames], counts), ida, idb,
-                                       self.p.radius_by_id)
-        vk0, vk1, vkn = tangential_velocity_parts(kin, np.repeat([f.step for f in frames], counts), ida, idb, fn,
-                                             delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity,
-                                             mesh if self.wall else None, self.shell)
+        row_steps = np.repeat([f.step for f in frames], counts)
+        ra, rw = relative_acceleration(acc, row_steps, ida, idb, self.p.radius_by_id)
+        vk0, vk1, vkn = tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, self.p.radius_by_id,
+                                                  self.wall_omega_vec, self.wall_velocity, mesh, self.shell)
         r = {"key": key, "ida": ida, "idb": idb, "li": li, "g": g, "fn": fn, "ft": ft, "sh": sh, "ra": ra,
              "rw": rw, "delta": delta, "vk0": vk0, "vk1": vk1, "vkn": vkn}
         r = {k: v[keep] for k, v in r.items()}
@@ -576,7 +577,8 @@ class ContactTracker:
         speed, unanch, anchor_row = fill_slip_speeds(start, ~anchor, vt_known, J, m_t)
         # measured tangential velocity (atoms dump) for the rows whose speed the force hides
         vk = R["vk0"] - sign[:, None] * R["vk1"]
-        measured = ~known & ~carried & np.isfinite(vk[:, 0])
+        fresh_vk = ~carried & np.isfinite(vk[:, 0])       # new rows with a measured v_t
+        measured = fresh_vk & ~known
         if measured.any():
             speed = np.where(measured, np.sqrt((vk ** 2).sum(axis=1)), speed)
             unanch = unanch & ~measured
@@ -585,7 +587,7 @@ class ContactTracker:
         et_int = np.zeros(n)
         vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
         # check of the kinematics against the law where both give v_t: the stick rows
-        chk = known & ~carried & np.isfinite(vk[:, 0])
+        chk = fresh_vk & known
         if chk.any():
             vref = np.sqrt((vvec[chk] ** 2).sum(axis=1))
             big = vref > 1e-3
@@ -625,7 +627,7 @@ class ContactTracker:
         pvv = ctan * (w_half * vv).sum(axis=1)
         # a row in the clipped (slip) branch had no dashpot force in its step: no viscous power there
         # (with measured velocities; the carried-over speeds of the fallback are calibrated without)
-        has_kin = bool(np.isfinite(R["vk0"][:, 0]).any())
+        has_kin = bool(np.isfinite(vk[:, 0]).any())
         if has_kin:
             pvv = np.where(slip_eff, 0.0, pvv)
         if len(ii):
