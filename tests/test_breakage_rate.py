@@ -298,3 +298,32 @@ def test_energy_basis_normal_uses_the_normal_damping_share(tmp_path):
     assert np.allclose(np.sort(tot.ev_E), np.sort((share * (en + et) / 4e-4)[kept]))
     with pytest.raises(Exception, match="allowed: total, normal"):
         load_histories(tmp_path, "kinetic")
+
+
+def _death_curve(rates_per_min, n, seed, t_switch_min=np.inf):
+    """Break times of n particles: rate r0 until t_switch, then r1 (one rate: first order)."""
+    rng = np.random.default_rng(seed)
+    r0, r1 = rates_per_min
+    t = rng.exponential(1 / r0, n)
+    late = t > t_switch_min
+    t[late] = t_switch_min + rng.exponential(1 / r1, late.sum())
+    t = np.sort(t) * 60.0
+    w = 1.0 - np.arange(1, n + 1) / n
+    return np.concatenate([[0.0], t]), np.concatenate([[1.0], w])
+
+
+def test_first_order_scatter_calls_a_first_order_curve_straight_and_a_bent_one_not():
+    # exactly first-order grinds (N particles, one rate) are called straight about 95 % of the time
+    p = []
+    for seed in range(20):
+        t, w = _death_curve((5.0, 5.0), 200, seed)
+        S = rate.first_order_fit(t, w)
+        tc = t[np.searchsorted(-w, -np.array([0.7, 0.49, 0.34, 0.24, 0.17, 0.12]))]
+        p.append(rate.first_order_scatter(t, w, tc, 200, S, n_sim=1000, seed=seed)["p_value"])
+    assert sum(pv < 0.05 for pv in p) <= 4          # binomial(20, 0.05): P(> 4) < 0.3 %
+    # the rate doubling halfway (w ~ 0.5) is seen with 2000 particles
+    t, w = _death_curve((5.0, 10.0), 2000, 1, t_switch_min=np.log(2) / 5.0)
+    S = rate.first_order_fit(t, w)
+    tc = t[np.searchsorted(-w, -np.array([0.7, 0.49, 0.34, 0.24, 0.17, 0.12]))]
+    sc = rate.first_order_scatter(t, w, tc, 2000, S, n_sim=1000)
+    assert sc["p_value"] < 0.01 and sc["max_abs_z"] > sc["max_abs_z_95"]

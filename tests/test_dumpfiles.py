@@ -2,7 +2,9 @@
 
 Fixtures (tests/fixtures/liggghts_impact/, made with pygrind.energy.impact, deck rock30_in.impact):
 two 6.675 mm rocks, 1 m/s relative speed at 30 deg, pair/gran/local every step (12 columns), and a
-rock hitting a flat mesh at 30 deg, wall/gran/local every 5 steps (wall30_every5_in.impact).
+rock hitting a flat mesh at 30 deg, wall/gran/local every 5 steps (wall30_every5_in.impact), and the
+rock pair again on 2 MPI ranks with the per-atom kinematics dump every 4 steps written twice, binary
+(`*.bin`, as the rotate deck writes it) and as text (rock30_atoms_in.impact).
 """
 from pathlib import Path
 
@@ -10,8 +12,9 @@ import numpy as np
 import pytest
 
 from pygrind.energy.dumps import PAIR_COLUMNS, WALL_COLUMNS
-from pygrind.engine.dumpfiles import (DumpFormatError, LocalStreamParser, iter_local, parse_local_text,
-                                      read_custom, read_local)
+from pygrind.energy.dumps import ATOM_COLUMNS
+from pygrind.engine.dumpfiles import (BinaryCustomParser, DumpFormatError, LocalStreamParser, ParseReport,
+                                      iter_local, parse_local_text, read_custom, read_local, stream_parser)
 
 FIX = Path(__file__).parent / "fixtures" / "liggghts_impact"
 PAIR = FIX / "rock30_pair.dump"
@@ -126,9 +129,73 @@ def test_custom_dump_named_columns():
 
 def test_iter_local_on_binary_stream():
     import io
-    rep_holder = type("R", (), {})()
-    from pygrind.engine.dumpfiles import ParseReport
     rep = ParseReport("x")
     frames = list(iter_local(io.BytesIO(PAIR.read_bytes()), 12, rep, chunk_bytes=333))
     assert rep.n_frames == len(frames) > 100
-    del rep_holder
+
+
+ATOMS_BIN = FIX / "rock30_atoms_every4_np2.bin"
+ATOMS_TXT = FIX / "rock30_atoms_every4_np2.dump"
+
+
+def _binary_frames(data: bytes, cut: int | None = None):
+    p = BinaryCustomParser("atoms.bin", len(ATOM_COLUMNS))
+    step = cut or len(data)
+    frames = [f for k in range(0, len(data), step) for f in p.feed(data[k:k + step])]
+    return frames, p.close()
+
+
+def test_binary_custom_dump_equals_its_text_twin():
+    frames, rep = _binary_frames(ATOMS_BIN.read_bytes())
+    text = list(read_custom(ATOMS_TXT))
+    assert rep.truncated_frames == 0 and rep.n_frames == len(frames) == len(text) > 30
+    assert [f.step for f in frames] == [t.step for t in text] == list(range(0, 4 * len(text), 4))
+    assert list(text[0].columns) == list(ATOM_COLUMNS)        # same columns, same order
+    for fb, ft in zip(frames, text):
+        a = fb.data[np.argsort(fb.data[:, 0])]                # one chunk per rank: not in id order
+        t = np.column_stack(list(ft.columns.values()))
+        t = t[np.argsort(t[:, 0])]
+        assert a.shape == (3, 10)
+        # text has 6 significant digits, binary the full double
+        np.testing.assert_allclose(a, t, rtol=1e-5, atol=1e-12)
+    # the two rocks approach, touch and separate: relative z velocity changes sign
+    vz = np.array([f.data[np.argsort(f.data[:, 0]), 6] for f in frames])
+    assert vz[0, 0] - vz[0, 1] < 0 < vz[-1, 0] - vz[-1, 1]
+
+
+@pytest.mark.parametrize("cut", [1, 7, 100, 349])
+def test_binary_stream_in_any_chunks(cut):
+    whole, _ = _binary_frames(ATOMS_BIN.read_bytes())
+    parts, rep = _binary_frames(ATOMS_BIN.read_bytes(), cut)
+    assert rep.truncated_frames == 0 and len(parts) == len(whole)
+    for a, b in zip(parts, whole):
+        assert a.step == b.step and np.array_equal(a.data, b.data)
+
+
+def test_binary_truncated_tail_reported(tmp_path):
+    data = ATOMS_BIN.read_bytes()
+    frames, rep = _binary_frames(data[:-50])
+    whole, _ = _binary_frames(data)
+    assert len(frames) == len(whole) - 1
+    assert rep.truncated_frames == 1 and rep.truncated_step == whole[-1].step
+    assert "incomplete" in rep.truncated_detail
+
+
+def test_binary_bad_input_names_file_and_byte(tmp_path):
+    data = bytearray(ATOMS_BIN.read_bytes())
+    with pytest.raises(DumpFormatError, match=r"atoms.bin, byte 0: frame of step 0 has 10 columns, expected 9"):
+        BinaryCustomParser("atoms.bin", 9).feed(bytes(data))
+    data[8:16] = np.int64(-3).tobytes()                     # a negative atom count
+    with pytest.raises(DumpFormatError, match=r"atoms.bin, byte 0: not a binary dump custom frame"):
+        BinaryCustomParser("atoms.bin", 10).feed(bytes(data))
+    frames, _ = _binary_frames(ATOMS_BIN.read_bytes())
+    data = bytearray(ATOMS_BIN.read_bytes())
+    size = len(data) // len(frames)                          # every frame has 3 atoms: same size
+    data[size + 8:size + 16] = np.int64(4).tobytes()        # frame 2 declares 4 atoms, holds 3
+    with pytest.raises(DumpFormatError, match=rf"byte {size}: step 4 declares 4 atoms but its chunks hold 3"):
+        BinaryCustomParser("atoms.bin", 10).feed(bytes(data))
+
+
+def test_stream_parser_picks_by_suffix():
+    assert isinstance(stream_parser(Path("post/atoms.fifo.bin"), 10), BinaryCustomParser)
+    assert isinstance(stream_parser("post/contacts_pair.fifo", 12), LocalStreamParser)

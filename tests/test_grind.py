@@ -196,6 +196,7 @@ def test_grind_cycles_first_order_slope_and_mass_balance(tmp_path):
     tol = 4 * math.sqrt(1 / (0.9 * n)) + 0.02
     assert fo["S_grind_per_min"] == pytest.approx(S_exact, rel=tol)
     assert fo["max_abs_z_cycle_ends"] < 4
+    assert fo["straightness"]["p_value"] >= 0.01 and fo["straightness"]["straight"] == (fo["straightness"]["p_value"] >= 0.05)
     # S from the first cycle's basic energy data (expected survival over cycle 1's own window)
     b = s["basic_energy_data"]
     assert b["S_compare_per_min"] == b["S_window_per_min"]

@@ -128,6 +128,52 @@ def first_order_fit(t_s, w, w_floor: float = 0.1) -> float:
     return _denoise(float(-sol[0]))
 
 
+def first_order_scatter(t_s, w, t_check_s, n_particles: float, S_per_min: float, n_sim: int = 4000,
+                        seed: int = 0, w_floor: float = 0.1) -> dict:
+    """How straight a first-order plot is, against the scatter of a finite number of particles.
+
+    Deviation of each checked point from the fitted line, z = (ln w + S t) / sqrt((1 - w) / (N w))
+    (binomial scatter of ln w), and its largest |z|.  Because S is fitted to the same points and the
+    points of one grind are correlated (a rock broken early stays broken), the reference distribution
+    of max |z| is simulated: N particles that each break at the constant rate S (a pure death
+    process, exactly first order) are observed at the same times t_s, fitted by the same rule
+    (first_order_fit), and their max |z| at t_check_s computed.  Returns the observed max |z|, the
+    simulated 95th percentile and the p-value P(max |z|_sim >= observed).  A p-value below 0.05 says
+    the curve bends more than N particles explain.
+
+    t_s, w: the curve (s, mass fraction, w[0] = 1); t_check_s: the points tested (e.g. cycle ends);
+    n_particles: the effective number of top-size particles at t = 0; S_per_min: the fitted slope.
+    """
+    t = np.asarray(t_s, float)
+    w = np.asarray(w, float) / float(np.asarray(w, float)[0])
+    tc = np.asarray(t_check_s, float)
+    n = max(1, int(round(float(n_particles))))
+
+    def zmax(wc, S):
+        sig = np.sqrt(np.clip(1 - wc, 0, None) / (n * np.maximum(wc, 1e-300)))
+        z = (np.log(np.maximum(wc, 1e-300)) + S[..., None] * tc / SECONDS_PER_MIN) / np.where(sig > 0, sig, np.inf)
+        return np.where(wc > 0, np.abs(z), 0.0).max(axis=-1)
+
+    wc_obs = np.interp(tc, t, w)
+    observed = float(zmax(wc_obs, np.asarray(S_per_min)))
+    rng = np.random.default_rng(seed)
+    # break times of n particles at rate S, observed at the curve's times: w_sim (n_sim, len(t))
+    life = rng.exponential(SECONDS_PER_MIN / max(S_per_min, 1e-300), size=(n_sim, n))
+    life.sort(axis=1)
+    w_sim = 1.0 - np.stack([np.searchsorted(r, t, side="right") for r in life]) / n
+    # first_order_fit, vectorised: through the origin, points up to the first one at or below w_floor
+    tm = t / SECONDS_PER_MIN
+    below = w_sim <= w_floor
+    end = np.where(below.any(axis=1), below.argmax(axis=1) + 1, len(t))
+    use = np.arange(len(t)) < end[:, None]
+    y = np.log(np.maximum(w_sim, 1.0 / (2 * n)))
+    S_sim = -(use * tm * y).sum(axis=1) / np.maximum((use * tm * tm).sum(axis=1), 1e-300)
+    wc_sim = np.stack([np.interp(tc, t, r) for r in w_sim])
+    sims = zmax(wc_sim, S_sim)
+    return {"max_abs_z": observed, "max_abs_z_95": float(np.quantile(sims, 0.95)),
+            "p_value": float((sims >= observed).mean()), "n_sim": int(n_sim), "n_particles": n}
+
+
 def time_grid_s(h: Histories, mat: Material, w_end: float = 0.05, n: int = 241,
                 size_basis: str = "particle") -> np.ndarray:
     """Uniform grid from 0 to the time at which E_S without weakening falls to w_end (s).

@@ -21,8 +21,8 @@ From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, m
     normal force at the step's half-step velocities, reconstructed from the particles' accelerations
     that the two dumps give when summed (`pygrind.energy.extract.frame_accelerations`).
 
-A third dump, `dump custom` of every atom's position, velocity and angular velocity (ATOM_COLUMNS)
-at the same steps, gives the relative tangential velocity of every contact
+A third dump, binary `dump custom` (file name ``*.bin``, :class:`pygrind.engine.dumpfiles.BinaryCustomParser`)
+of every atom's position, velocity and angular velocity (ATOM_COLUMNS) at the same steps, gives the relative tangential velocity of every contact
 (`pygrind.energy.extract.tangential_velocity_parts`): the one number the forces hide while a
 contact slides. Without it the extractor carries the speed over from the contact's stick samples,
 and a contact that slides from touch to release (a rock grazing a ball or a lifter) has none: in the
@@ -133,7 +133,8 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
     if cfg.energy.kinematics if kinematics is None else kinematics:
-        files["atoms"] = f"{prefix}atoms{ext}"
+        # binary (the ".bin" suffix): no text formatting in LIGGGHTS, np.frombuffer in the extractor
+        files["atoms"] = f"{prefix}atoms{ext}.bin"
         dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(ATOM_COLUMNS)}")
         columns["atoms"] = ATOM_COLUMNS
     settle = int(steps.get("settle", 0))

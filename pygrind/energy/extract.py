@@ -41,7 +41,7 @@ import numpy as np
 
 from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
-from ..engine.dumpfiles import DumpFormatError, LocalStreamParser, read_custom
+from ..engine.dumpfiles import DumpFormatError, read_custom, stream_parser
 from ..errors import UserError
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, hermite_peak, spring_steps, \
     tangential_state
@@ -979,9 +979,9 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     uw = np.asarray(spec.get("wall_velocity_m_s", (0.0, 0.0, 0.0)), float)
     trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall, om, uw,
                                   spec.get("shell")) for r in contact_roles}
-    parsers = {r: LocalStreamParser(str(p), ncol) for r, p in paths.items() if r != kin_role}
-    if kin_role:
-        parsers[kin_role] = LocalStreamParser(str(paths[kin_role]), len(spec["columns"][kin_role]), kind="custom")
+    parsers = {r: stream_parser(p, ncol) for r, p in paths.items() if r != kin_role}
+    if kin_role:       # binary (*.bin) since pygrind writes it so, text in older run folders
+        parsers[kin_role] = stream_parser(paths[kin_role], len(spec["columns"][kin_role]), kind="custom")
     buf = EventBuffer(writer)
     q: queue.Queue = queue.Queue(maxsize=8)
     stop = threading.Event()

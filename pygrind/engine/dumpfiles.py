@@ -14,6 +14,16 @@ Frame layout written by LIGGGHTS 3.8 (both styles)::
 `dump local` headers only say ``c_x[k]``; what each column means comes from the column map the deck
 writer stores in ``deck_columns.json`` (:func:`pygrind.energy.dumps.contact_dump_lines`).
 
+`dump custom` to a file name ending in ``.bin`` is binary (`Dump::openfile`, `DumpCustom::header_binary`,
+`write_binary`; orthogonal box, no `multiproc`). Per frame, little-endian (x86 and ARM, where this runs), no padding::
+
+    int64 step, int64 n_atoms, int32 triclinic, 6 x int32 boundary, 6 x float64 box,
+    int32 size_one (columns), int32 n_chunks, then n_chunks x (int32 m, m x float64)
+
+one chunk per MPI rank, m = rows x size_one, row-major in the dump's column order (no names: the
+column map comes from the deck writer). :class:`BinaryCustomParser` reads it with `np.frombuffer`,
+no text formatting on either side.
+
 Design for speed: :class:`LocalStreamParser` takes raw bytes (a FIFO or file read in big chunks),
 finds frame boundaries with `bytes.find` (C speed) and parses all rows of all complete frames in a
 chunk with a single `numpy` C call; Python work per frame is a few header lookups. A truncated last
@@ -223,6 +233,101 @@ class LocalStreamParser:
         return self.report
 
 
+_BIN_HEAD = np.dtype([("step", "<i8"), ("n", "<i8"), ("triclinic", "<i4"), ("boundary", "<i4", 6),
+                      ("box", "<f8", 6), ("size_one", "<i4"), ("n_chunks", "<i4")])
+
+
+class BinaryCustomParser:
+    """Incremental parser of binary `dump custom` output (file name ``*.bin``), same interface as
+    LocalStreamParser: feed(bytes) -> complete LocalFrame list, close() -> ParseReport.
+
+    n_columns: expected size_one (checked on every frame); a frame whose header is implausible
+    (negative counts, a triclinic box, chunk sizes that do not add up to the atom count) raises
+    DumpFormatError naming the file and the byte offset.
+    """
+
+    def __init__(self, source: str = "<stream>", n_columns: int | None = None):
+        self.source = source
+        self.ncol = n_columns
+        self.buf = b""
+        self.offset0 = 0         # byte offset of buf[0] in the whole stream
+        self.report = ParseReport(source)
+
+    def _err(self, offset: int, msg: str):
+        raise DumpFormatError(f"{self.source}, byte {self.offset0 + offset}: {msg}")
+
+    def _frame(self, p: int):
+        """(step, array, end) of the frame at p, or None if the buffer ends inside it."""
+        b = self.buf
+        hs = _BIN_HEAD.itemsize
+        if len(b) - p < hs:
+            return None
+        h = np.frombuffer(b, _BIN_HEAD, 1, p)[0]
+        step, n, ncol, nch = int(h["step"]), int(h["n"]), int(h["size_one"]), int(h["n_chunks"])
+        if n < 0 or step < 0 or nch < 1 or ncol < 1 or int(h["triclinic"]) != 0:
+            self._err(p, f"not a binary dump custom frame (step {step}, atoms {n}, columns {ncol}, "
+                         f"chunks {nch}, triclinic {int(h['triclinic'])})")
+        if self.ncol is None:
+            self.ncol = ncol
+        elif ncol != self.ncol:
+            self._err(p, f"frame of step {step} has {ncol} columns, expected {self.ncol}")
+        q = p + hs
+        parts = []
+        for _ in range(nch):
+            if len(b) - q < 4:
+                return None
+            m = int(np.frombuffer(b, "<i4", 1, q)[0])
+            if m < 0 or m % ncol:
+                self._err(q, f"chunk of {m} values in step {step} is not a multiple of {ncol} columns")
+            q += 4
+            if len(b) - q < 8 * m:
+                return None
+            parts.append(np.frombuffer(b, "<f8", m, q))
+            q += 8 * m
+        data = (np.concatenate(parts) if len(parts) > 1 else parts[0].copy()).reshape(-1, ncol)
+        if len(data) != n:
+            self._err(p, f"step {step} declares {n} atoms but its chunks hold {len(data)}")
+        return step, data, q
+
+    def feed(self, data: bytes) -> list[LocalFrame]:
+        if data:
+            self.buf += data
+        out = []
+        p = 0
+        while True:
+            fr = self._frame(p)
+            if fr is None:
+                break
+            step, arr, p = fr
+            out.append(LocalFrame(step, arr))
+        if out:
+            self.report.n_frames += len(out)
+            self.report.n_rows += sum(len(f.data) for f in out)
+            self.report.last_step = out[-1].step
+        self.offset0 += p
+        self.buf = self.buf[p:]
+        return out
+
+    def close(self) -> ParseReport:
+        """End of stream: a leftover partial frame is counted as truncated (not an error)."""
+        if self.buf:
+            self.report.truncated_frames += 1
+            step = int(np.frombuffer(self.buf, "<i8", 1, 0)[0]) if len(self.buf) >= 8 else None
+            self.report.truncated_step = step
+            self.report.truncated_detail = (f"{self.source}: last frame (step {step}) is incomplete, "
+                                            f"{len(self.buf)} bytes ignored")
+            self.report.messages.append(self.report.truncated_detail)
+        self.buf = b""
+        return self.report
+
+
+def stream_parser(source, n_columns: int | None = None, kind: str = "local"):
+    """The parser for a dump file/FIFO name: binary `dump custom` for ``*.bin``, else text."""
+    if str(source).endswith(".bin"):
+        return BinaryCustomParser(str(source), n_columns)
+    return LocalStreamParser(str(source), n_columns, kind=kind)
+
+
 def _parse_rows(text: bytes, ncol: int) -> np.ndarray | None:
     """Rows of space-separated numbers (LIGGGHTS writes a trailing space) with pandas' C reader,
     about 1.7 million 13-column rows/s here; None if the text does not parse."""
@@ -295,5 +400,6 @@ def parse_local_text(text: str | bytes, n_columns: int | None = None, source: st
     return frames, p.close()
 
 
-__all__ = ["DumpFormatError", "LocalFrame", "CustomFrame", "ParseReport", "LocalStreamParser", "iter_local",
+__all__ = ["DumpFormatError", "LocalFrame", "CustomFrame", "ParseReport", "LocalStreamParser",
+           "BinaryCustomParser", "stream_parser", "iter_local",
            "read_local", "read_custom", "parse_local_text"]

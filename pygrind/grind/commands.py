@@ -63,6 +63,11 @@ def _print(out: Path, s: dict) -> None:
             line += (f"; S from the basic energy data (cycle 1) = {fo['S_basic_per_min']:.4g} /min, "
                      f"ratio {fo['S_ratio_grind_over_basic']:.3f}")
         print(line)
+    st = fo.get("straightness")
+    if st:
+        print(f"straightness: cycle ends deviate from the line by up to {fo['max_abs_z_cycle_ends']:.2f} sigma; "
+              f"{fo['n_eff_top']:.0f} particles at one rate give up to {st['max_abs_z_95_first_order']:.2f} "
+              f"(95 %), p = {st['p_value']:.3f}: {'straight' if st['straight'] else 'bent'} within their scatter")
 
 
 def register(subparsers) -> None:

@@ -49,7 +49,7 @@ import numpy as np
 from ..breakage.histories import Histories
 from ..breakage.params import BreakageParameterError, Material
 from ..breakage.progeny import X_MIN_MM
-from ..breakage.rate import S_eq320, first_order_fit, survival_collision, survival_no_weakening, time_grid_s
+from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survival_collision, survival_no_weakening, time_grid_s
 from ..config import MillConfig, dump_toml, from_dict
 from ..energy.store import EnergyData, load_energy
 from ..errors import EngineError, UserError
@@ -426,7 +426,9 @@ def _dem_mass_check(data: EnergyData, pop: Population) -> float:
 def first_order_analysis(state: dict) -> dict:
     """Slope of ln(w_top) vs grinding time (through the origin, points up to w = 0.1, Eq. 2.2) and its
     comparison with S from the first cycle's basic energy data; straightness as the largest deviation
-    of the cycle-end points from the line in units of the binomial scatter sqrt((1-w)/(N_eff w))."""
+    of the cycle-end points from the line in units of the binomial scatter sqrt((1-w)/(N_eff w)), and
+    its p-value against N_eff particles that break at one constant rate (first_order_scatter): the
+    curve is called straight within the scatter of its particle count when p >= 0.05."""
     t = np.asarray(state["curve"]["t_s"], float)
     m = np.asarray(state["curve"]["top_kg"], float)
     top0 = state["top0_kg"]
@@ -446,6 +448,10 @@ def first_order_analysis(state: dict) -> dict:
         sig = np.sqrt((1 - ww[ok]) / (n_eff * ww[ok]))
         z = (np.log(ww[ok]) + S * tw[ok]) / np.where(sig > 0, sig, np.inf)
         out["max_abs_z_cycle_ends"] = float(np.max(np.abs(z)))
+        # is that more than n_eff particles breaking at one constant rate would give? (simulated)
+        sc = first_order_scatter(t, w, tw[ok] * SECONDS_PER_MIN, n_eff, S, seed=int(state["settings"]["seed"]))
+        out["straightness"] = {"max_abs_z_95_first_order": sc["max_abs_z_95"], "p_value": sc["p_value"],
+                               "n_sim": sc["n_sim"], "straight": sc["p_value"] >= 0.05}
     b = state.get("basic") or {}
     if b.get("S_compare_per_min"):
         out["S_basic_per_min"] = b["S_compare_per_min"]
