@@ -9,6 +9,12 @@ rock over the window and the top-size spectrum above 0.01 J/kg bin by bin (bins 
 
     python scripts/compare_energy_modes.py --make SETTLED_RUN_DIR OUT_DIR --steps 20000
     python scripts/compare_energy_modes.py OUT_DIR [--every 5 10 15]
+
+Over a whole recording window, nothing stored (`pygrind.energy.compare.stream_modes`: one LIGGGHTS
+run, every-step and sampled dumps to FIFOs, one extractor per interval):
+
+    python scripts/compare_energy_modes.py --stream SETTLED_RUN_DIR OUT_DIR --steps 400000 --every 5 10
+    python scripts/compare_energy_modes.py --streamed OUT_DIR          # compare again, no run
 """
 from __future__ import annotations
 
@@ -58,7 +64,7 @@ def extract(rd: Path, every: int, spec: dict, cfg, d, parts, kinematics: bool = 
     if every > 1:
         sub = {}
         for r, p in files.items():
-            q = p.with_name(p.stem + f".every{every}.dump")
+            q = p.with_name(p.name.replace(".dump", f".every{every}.dump", 1))   # keeps a .bin suffix
             if not q.exists():
                 subsample_dump(p, q, every)
             sub[r] = q
@@ -67,6 +73,50 @@ def extract(rd: Path, every: int, spec: dict, cfg, d, parts, kinematics: bool = 
     c = time.process_time()
     res = extract_streams(files, s, cfg, parts, None, d)
     return res, time.process_time() - c
+
+
+def report(k: int, c: dict, windows: dict, cpu: float | None = None, cpu_ref: float | None = None) -> None:
+    """Print the acceptance numbers of one sampling interval against the reference."""
+    cost = f"extractor CPU {cpu:6.2f} s ({cpu / cpu_ref:.2f} of reference)  " if cpu is not None else ""
+    print(f"every {k:3d}: {cost}total energy ratio {c['total_ratio']:.4f}  per-rock |dev| "
+          f"median {c['per_rock_abs_dev_median']:.4f}, p90 {c['per_rock_abs_dev_p90']:.4f}, within 5 %: "
+          f"{100 * c['per_rock_within_5pct']:.1f} % of {c['n_rocks']} rocks; spectrum (top size, > 0.01 J/kg, "
+          f"bins >= 100 events): {c['spectrum_bins_checked']} bins, max |dev| {c['spectrum_max_abs_dev']:.4f} "
+          f"({c['n_events_ref']} / {c['n_events_test']} events)")
+    for w, cw in windows.items():
+        print(f"   first {w:.3f} s: total ratio {cw['total_ratio']:.4f}, per-rock |dev| median "
+              f"{cw['per_rock_abs_dev_median']:.4f}, p90 {cw['per_rock_abs_dev_p90']:.4f}, within 5 %: "
+              f"{100 * cw['per_rock_within_5pct']:.1f} %, spectrum max |dev| {cw['spectrum_max_abs_dev']:.4f} "
+              f"over {cw['spectrum_bins_checked']} bins")
+    print("   ref bins  ", c["spectrum_ref"])
+    print("   test bins ", c["spectrum_test"])
+
+
+def compare_streamed(a) -> int:
+    """--stream / --streamed: compare dst/every{k}/energy.h5 with dst/every1/energy.h5."""
+    from pygrind.energy.compare import compare_events, stream_modes
+    from pygrind.energy.store import load_energy
+    if a.stream:
+        if len(a.run_dir) != 2:
+            raise SystemExit("--stream needs SETTLED_RUN_DIR OUT_DIR")
+        t = time.perf_counter()
+        stream_modes(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps, a.every or [5, 10])
+        print(f"stream run: {a.steps} steps in {time.perf_counter() - t:.0f} s")
+    out = Path(a.run_dir[-1])
+    ref = load_energy(out / "every1", require_complete=True)
+    top = ref.particles["id"][ref.particles["size_class"] == 0].to_numpy()
+    dt = float(ref.attrs["dt_s"])
+    t0 = a.t_from if a.t_from is not None else float(ref.events["t_start_s"].min()) + 20 * dt
+    t1 = float(ref.attrs["t_record_end_s"]) - 40 * dt        # events cut by the end are excluded
+    print(f"reference: {len(ref.events)} events, window {t0:.4f}-{t1:.4f} s")
+    for d in sorted(out.glob("every*"), key=lambda p: int(p.name[5:])):
+        k = int(d.name[5:])
+        if k == 1:
+            continue
+        test = load_energy(d, require_complete=True)
+        c = compare_events(ref.events, test.events, top, t0, t1)
+        report(k, c, {w: compare_events(ref.events, test.events, top, t0, min(t1, t0 + w)) for w in a.windows})
+    return 0
 
 
 def main(argv=None) -> int:
@@ -81,7 +131,12 @@ def main(argv=None) -> int:
     ap.add_argument("--windows", type=float, nargs="*", default=[], help="also the per-rock numbers over the "
                     "first T seconds of the window, for each T given (how the per-rock deviation shrinks "
                     "with the window: the recording window of a run is 20-50x the 0.1 s reference)")
+    ap.add_argument("--stream", action="store_true", help="run_dir = SETTLED_RUN_DIR OUT_DIR: stream the "
+                    "reference and the sampled modes from one run (nothing stored), then compare")
+    ap.add_argument("--streamed", action="store_true", help="run_dir = OUT_DIR of an earlier --stream: compare")
     a = ap.parse_args(argv)
+    if a.stream or a.streamed:
+        return compare_streamed(a)
     if a.make:
         make_reference(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps)
         rd = Path(a.run_dir[1])
@@ -105,20 +160,8 @@ def main(argv=None) -> int:
     for k in a.every or [sample_every(cfg, d, d.dt)]:
         res, cpu = extract(rd, k, spec, cfg, d, parts, kinematics=not a.no_kinematics)
         c = compare_events(ref.events, res.events, top, t0, t1)
-        print(f"every {k:3d}: extractor CPU {cpu:6.2f} s ({cpu / cpu_ref:.2f} of reference)  events "
-              f"{len(res.events['particle_id'])}  total energy ratio {c['total_ratio']:.4f}  per-rock |dev| "
-              f"median {c['per_rock_abs_dev_median']:.4f}, p90 {c['per_rock_abs_dev_p90']:.4f}, within 5 %: "
-              f"{100 * c['per_rock_within_5pct']:.1f} % of {c['n_rocks']} rocks; spectrum (top size, > 0.01 J/kg, "
-              f"bins >= 100 events): {c['spectrum_bins_checked']} bins, max |dev| {c['spectrum_max_abs_dev']:.4f} "
-              f"({c['n_events_ref']} / {c['n_events_test']} events)")
-        for w in a.windows:
-            cw = compare_events(ref.events, res.events, top, t0, min(t1, t0 + w))
-            print(f"   first {w:.3f} s: total ratio {cw['total_ratio']:.4f}, per-rock |dev| median "
-                  f"{cw['per_rock_abs_dev_median']:.4f}, p90 {cw['per_rock_abs_dev_p90']:.4f}, within 5 %: "
-                  f"{100 * cw['per_rock_within_5pct']:.1f} %")
-        bins = np.array(c["spectrum_ref"])
-        print("   ref bins  ", bins.tolist())
-        print("   test bins ", c["spectrum_test"])
+        report(k, c, {w: compare_events(ref.events, res.events, top, t0, min(t1, t0 + w)) for w in a.windows},
+               cpu, cpu_ref)
     return 0
 
 

@@ -199,3 +199,14 @@ def test_binary_bad_input_names_file_and_byte(tmp_path):
 def test_stream_parser_picks_by_suffix():
     assert isinstance(stream_parser(Path("post/atoms.fifo.bin"), 10), BinaryCustomParser)
     assert isinstance(stream_parser("post/contacts_pair.fifo", 12), LocalStreamParser)
+
+
+def test_binary_subsample_roundtrip(tmp_path):
+    from pygrind.energy.compare import subsample_dump
+    whole, _ = _binary_frames(ATOMS_BIN.read_bytes())
+    out = tmp_path / "atoms.every8.dump.bin"
+    assert subsample_dump(ATOMS_BIN, out, 8) == len([f for f in whole if f.step % 8 == 0])
+    sub, rep = _binary_frames(out.read_bytes())
+    assert rep.truncated_frames == 0 and [f.step for f in sub] == [f.step for f in whole if f.step % 8 == 0]
+    for a, b in zip(sub, [f for f in whole if f.step % 8 == 0]):
+        assert np.array_equal(a.data, b.data)

@@ -93,7 +93,15 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
         assert "rolling_friction cdt" in text and "absolute_damping on" in text
     assert f"timestep        {d.dt:.8g}" in deck.decks["rotate.in"]
     assert "surface_ang_vel" in deck.decks["rotate.in"] and "move/mesh mesh lifters rotate" in deck.decks["rotate.in"]
-    assert "particles_in_region 70 " in deck.decks["settle.in"]
+    # smallest first, balls last (insert/pack's overlap check would miss a ball that a smaller
+    # particle inserted later lands in); particles_in_region is cumulative
+    import re
+    ins = re.findall(r"distributiontemplate pdd(\d+) .* particles_in_region (\d+) ", deck.decks["settle.in"])
+    types = [int(t) for t, _ in ins]
+    diam = d.type_diameter()
+    assert types[-1] == 1 and list(np.diff([diam[t - 1] for t in types]) >= 0) == [True] * (len(types) - 1)
+    counts = np.diff([0] + [int(c) for _, c in ins])
+    assert counts[-1] == d.n_balls == 70 and sorted(counts[:-1]) == sorted(int(c) for c in d.rock_counts)
     assert deck.columns["snapshots"]["radius"] == "m"
 
 

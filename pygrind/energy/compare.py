@@ -2,9 +2,12 @@
 
 Dumping does not change a LIGGGHTS trajectory, so the frames of a default-mode dump (every k steps)
 are exactly the frames of the reference dump (every step) whose step is a multiple of k:
-`subsample_dump` cuts them out, and both are extracted from one run. `compare_events` computes the
-acceptance numbers of issue 3: total dissipated energy per rock over the recording window, and the
-spectrum of the top size class bin by bin.
+`subsample_dump` cuts them out, and both are extracted from one run. That keeps every-step dumps on
+disk (about 0.3 GB per 1000 steps of the base case), so it serves short windows. `stream_modes` does
+the same over a whole recording window without storing anything: one LIGGGHTS run writes the
+every-step dumps and the sampled ones to FIFOs, each set read by its own extractor into its own
+folder. `compare_events` computes the acceptance numbers of issue 3: total dissipated energy per rock
+over the recording window, and the spectrum of the top size class bin by bin.
 """
 from __future__ import annotations
 
@@ -35,8 +38,81 @@ def copy_settled_run(src: str | Path, dst: str | Path):
     return cfg, derive(cfg), json.loads((src / "deck_columns.json").read_text())
 
 
+def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int], n_procs: int = 1,
+                 log=print) -> dict[int, Path]:
+    """Run `steps` rotation steps from a settled run folder `src` once, extracting the same trajectory
+    at every step (dst/every1) and at each interval k of `everies` (dst/every{k}), streamed through
+    FIFOs (nothing stored but the energy.h5 files).  LIGGGHTS runs in dst/every1 on n_procs ranks; the
+    extractors are `python -m pygrind.energy.extract`, one per folder, as in a normal run.
+    Returns {k: folder}.  Raises EngineError (LIGGGHTS) or ExtractError (an extractor) on failure."""
+    import json
+    import os
+    import re
+    import subprocess
+    import sys
+
+    from ..errors import EngineError
+    from .dumps import contact_dump_lines
+    dst = Path(dst).resolve()
+    ks = [1] + sorted({int(k) for k in everies if int(k) > 1})
+    dirs = {k: dst / f"every{k}" for k in ks}
+    dump_lines, compute_lines = [], []
+    for k, d_k in dirs.items():
+        cfg, d, dc = copy_settled_run(src, d_k)
+        e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=k, fifo=True)
+        e["spec"].update(last_step=dc["steps"]["settle"] + steps, mode="reference" if k == 1 else "default")
+        dc["energy"] = e["spec"]
+        (d_k / "deck_columns.json").write_text(json.dumps(dc, indent=1))
+        for f in e["files"].values():
+            os.mkfifo(d_k / f)
+        compute_lines = e["compute_lines"]
+        for ln in e["dump_lines"]:     # unique dump ids; FIFO paths relative to LIGGGHTS' folder (every1)
+            ln = re.sub(r"^dump (\S+) ", rf"dump \g<1>k{k} ", ln)
+            dump_lines.append(ln if k == 1 else ln.replace(" post/", f" ../every{k}/post/"))
+    out = []
+    for ln in (dirs[1] / "rotate.in").read_text().splitlines():
+        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
+            continue
+        if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
+            out += compute_lines
+        if re.match(r"^run\s", ln):
+            out += dump_lines
+            ln = f"run {steps}"
+        out.append(ln)
+    (dirs[1] / "rotate.in").write_text("\n".join(out) + "\n")
+    ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
+                              stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT)
+          for k, d_k in dirs.items()}
+    lg = subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in",
+                         "-log", "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dirs[1])
+    if lg.returncode:                # the extractors would wait on their FIFOs for ever
+        for p in ex.values():
+            p.kill()
+        raise EngineError(f"LIGGGHTS failed (exit {lg.returncode}) in {dirs[1]}; see log.rotate there")
+    rcs = {k: p.wait() for k, p in ex.items()}
+    bad = {k: rc for k, rc in rcs.items() if rc}
+    if bad:
+        from .extract import ExtractError
+        raise ExtractError(f"extractor failed in {', '.join(str(dirs[k]) for k in bad)}; see extract.log there")
+    log(f"streamed {steps} steps, extracted at every {', '.join(map(str, ks))} steps into {dst}")
+    return dirs
+
+
 def subsample_dump(src: str | Path, dst: str | Path, every: int, chunk: int = 1 << 24) -> int:
-    """Write the frames of `src` whose step is a multiple of `every` to `dst`; returns frames kept."""
+    """Write the frames of `src` whose step is a multiple of `every` to `dst`; returns frames kept.
+    Text dumps, or binary `dump custom` (``*.bin``, rewritten as one chunk per frame)."""
+    if str(src).endswith(".bin"):
+        from ..engine.dumpfiles import BinaryCustomParser, write_binary_frame
+        p = BinaryCustomParser(str(src))
+        kept = 0
+        with open(src, "rb") as f, open(dst, "wb") as out:
+            while data := f.read(chunk):
+                for fr in p.feed(data):
+                    if fr.step % every == 0:
+                        write_binary_frame(out, fr.step, fr.data)
+                        kept += 1
+        p.close()
+        return kept
     kept = 0
     buf = b""
     with open(src, "rb") as f, open(dst, "wb") as out:

@@ -151,7 +151,10 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     counts = [d.n_balls] + [int(c) for c in d.rock_counts]
     ins_radius = g.inner_clear_radius_m() - 1e-3
     cum = 0
-    for k in range(len(diam)):
+    # insert the smallest particles first and the balls last: insert/pack's overlap check sizes its
+    # search to the particles being inserted, so a small one inserted after a ball can land inside it
+    # (seen on a grind population down to 2 mm: 13 of 761 rocks shot out of the drum in 20 steps)
+    for k in sorted(range(len(diam)), key=lambda k: (diam[k], k)):
         t = k + 1
         templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
                          f"density constant {rho[k]:.6g} radius constant {diam[k] / 2:.8g}")

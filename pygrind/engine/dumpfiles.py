@@ -321,6 +321,14 @@ class BinaryCustomParser:
         return self.report
 
 
+def write_binary_frame(f: BinaryIO, step: int, data: np.ndarray) -> None:
+    """Append one frame in LIGGGHTS' binary `dump custom` layout (one chunk), e.g. a subsampled copy."""
+    data = np.ascontiguousarray(data, dtype="<f8")
+    h = np.zeros(1, _BIN_HEAD)
+    h["step"], h["n"], h["size_one"], h["n_chunks"] = step, len(data), data.shape[1], 1
+    f.write(h.tobytes() + np.int32(data.size).tobytes() + data.tobytes())
+
+
 def stream_parser(source, n_columns: int | None = None, kind: str = "local"):
     """The parser for a dump file/FIFO name: binary `dump custom` for ``*.bin``, else text."""
     if str(source).endswith(".bin"):
@@ -401,5 +409,5 @@ def parse_local_text(text: str | bytes, n_columns: int | None = None, source: st
 
 
 __all__ = ["DumpFormatError", "LocalFrame", "CustomFrame", "ParseReport", "LocalStreamParser",
-           "BinaryCustomParser", "stream_parser", "iter_local",
+           "BinaryCustomParser", "stream_parser", "write_binary_frame", "iter_local",
            "read_local", "read_custom", "parse_local_text"]
