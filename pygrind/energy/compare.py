@@ -60,7 +60,8 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
     for k, d_k in dirs.items():
         cfg, d, dc = copy_settled_run(src, d_k)
         e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=k, fifo=True)
-        e["spec"].update(last_step=dc["steps"]["settle"] + steps, mode="reference" if k == 1 else "default")
+        last = dc["steps"]["settle"] + steps
+        e["spec"].update(last_step=last, t_record_end_s=last * d.dt, mode="reference" if k == 1 else "default")
         dc["energy"] = e["spec"]
         (d_k / "deck_columns.json").write_text(json.dumps(dc, indent=1))
         for f in e["files"].values():
