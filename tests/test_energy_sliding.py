@@ -200,7 +200,9 @@ def test_in_step_normal_force_exact_while_sliding(slide_runs, every, monkeypatch
     """Sliding rows sit exactly on the Coulomb limit of the reconstructed in-step normal force."""
     rd, e = slide_runs[every]
     r = _limit_ratios(rd, e, monkeypatch)[1:]   # row 0: step 0, the spring not yet stretched
-    assert len(r) == N_SLIDE // every
+    # every row, plus the open contact's last row carried into each following batch of BATCH_FRAMES
+    n = N_SLIDE // every
+    assert len(r) == n + n // X.BATCH_FRAMES      # n + 1 frames from step 0: n // B + 1 batches
     assert np.abs(r - 1).max() < 1e-5            # dump precision (%g, 6 digits)
     rb = _limit_ratios(rd, e, monkeypatch, accelerations=False)[1:]
     assert np.median(np.abs(rb - 1)) > 0.01      # the binary estimate misses the resting load

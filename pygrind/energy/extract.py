@@ -41,7 +41,7 @@ import numpy as np
 
 from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
-from ..engine.dumpfiles import DumpFormatError, read_custom, stream_parser
+from ..engine.dumpfiles import DumpFormatError, last_frame, stream_parser
 from ..errors import UserError
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, hermite_peak, spring_steps, \
     tangential_state
@@ -71,25 +71,17 @@ class Particles:
 
     @classmethod
     def from_dump(cls, path: str | Path) -> "Particles":
-        frames = list(read_custom(path))
-        if not frames:
-            raise ExtractError(f"{path}: no complete frame (the settle stage did not finish?)")
-        c = frames[-1].columns
-        for k in ("id", "type", "radius", "mass"):
-            if k not in c:
-                raise ExtractError(f"{path}: column {k!r} missing; has {sorted(c)}")
+        c = last_frame(path, ("type", "radius", "mass"), ExtractError, "the settle stage did not finish?")
         ids = c["id"].astype(np.int64)
-        order = np.argsort(ids)
-        ids = ids[order]
-        typ = c["type"].astype(np.int64)[order]
+        typ = c["type"].astype(np.int64)
         n = int(ids.max()) + 1
         tb = np.zeros(n, np.int64)
         mb = np.zeros(n)
         tb[ids] = typ
-        mb[ids] = c["mass"][order]
+        mb[ids] = c["mass"]
         rb = np.zeros(n)
-        rb[ids] = c["radius"][order]
-        return cls(ids, typ, c["radius"][order], c["mass"][order], tb, mb, rb)
+        rb[ids] = c["radius"]
+        return cls(ids, typ, c["radius"], c["mass"], tb, mb, rb)
 
     def table(self, top_size_m: float, type_ball: int = 1) -> dict[str, np.ndarray]:
         """Rows of /particles (store.PARTICLE_COLUMNS); size_class is the sqrt(2) class below the top size."""
@@ -165,6 +157,52 @@ _ROW_KEYS = ("key", "ida", "idb", "li", "g", "fn", "ft", "sh", "ra", "rw", "delt
 APPLIED_SLIP_BAND = 0.03
 
 
+@dataclass
+class DumpRows:
+    """The rows of a batch of contact-dump frames, decoded once (layout of pygrind.energy.dumps:
+    id_a id_b fn(3) ft(3) shear(3) delta). Pair rows are put in canonical order, ida < idb, their
+    vectors (on a) sign-flipped where swapped; wall rows have idb = -1 and their mesh index."""
+    A: np.ndarray            # (rows, 12)
+    frame: np.ndarray        # index of each row's frame in the batch's frames with rows
+    step: np.ndarray         # LIGGGHTS step of each row
+    ida: np.ndarray
+    idb: np.ndarray
+    mesh: np.ndarray | None  # wall rows: mesh index in fix wall/gran
+    li: np.ndarray           # type-pair index into the LawTable
+
+    @property
+    def wall(self) -> bool:
+        return self.mesh is not None
+
+
+def dump_rows(frames, role: str, type_by_id: np.ndarray, n_law_types: int, type_wall: int) -> DumpRows | None:
+    """Decode the rows of `frames` of one contact dump (role contacts_pair or contacts_wall); None
+    if no frame has rows. Raises ExtractError for an atom id not in initial.dump."""
+    full = [f for f in frames if len(f.data)]
+    if not full:
+        return None
+    counts = [len(f.data) for f in full]
+    A = np.concatenate([f.data for f in full])
+    frame = np.repeat(np.arange(len(full)), counts)
+    step = np.repeat(np.array([f.step for f in full], np.int64), counts)
+    if role == "contacts_wall":
+        ida = A[:, 1].astype(np.int64)
+        idb = np.full(len(ida), -1, np.int64)
+        mesh = A[:, 0].astype(np.int64)
+    else:
+        i1, i2 = A[:, 0].astype(np.int64), A[:, 1].astype(np.int64)
+        swap = i1 > i2
+        ida, idb = np.where(swap, i2, i1), np.where(swap, i1, i2)
+        A = A.copy()
+        A[:, 2:11] *= np.where(swap, -1.0, 1.0)[:, None]
+        mesh = None
+    if max(ida.max(initial=0), idb.max(initial=0)) >= len(type_by_id):
+        raise ExtractError(f"{role}: atom id {max(ida.max(), idb.max())} not in initial.dump")
+    tb = type_by_id
+    li = (tb[ida] - 1) * n_law_types + ((type_wall - 1) if mesh is not None else (tb[np.maximum(idb, 0)] - 1))
+    return DumpRows(A, frame, step, ida, idb, mesh, li)
+
+
 def frame_accelerations(frames_by_role: dict, parts: "Particles", laws: "LawTable", gravity_m_s2,
                         type_wall: int, rotation: bool = True) -> tuple:
     """Linear and angular acceleration of every particle at the sampled steps, from the contact
@@ -189,17 +227,12 @@ def frame_accelerations(frames_by_role: dict, parts: "Particles", laws: "LawTabl
     T = np.zeros((nb, 3))
     tb, rb = parts.type_by_id, parts.radius_by_id
     for role, frames in frames_by_role.items():
-        data = [f.data for f in frames if len(f.data)]
-        if not data:
+        r = dump_rows(frames, role, tb, laws.n, type_wall)
+        if r is None:
             continue
-        A = np.concatenate(data)
-        fi = np.repeat(np.searchsorted(steps, [f.step for f in frames if len(f.data)]), [len(d) for d in data])
-        wall = role == "contacts_wall"
-        ia = A[:, 1 if wall else 0].astype(np.int64)
-        ib = None if wall else A[:, 1].astype(np.int64)
-        if max(ia.max(initial=0), 0 if ib is None else ib.max(initial=0)) >= n_ids:
-            raise ExtractError(f"{role}: atom id not in initial.dump")
-        li = (tb[ia] - 1) * laws.n + ((type_wall - 1) if wall else (tb[ib] - 1))
+        A, li, ia, ib = r.A, r.li, r.ida, r.idb
+        fi = np.searchsorted(steps, r.step)
+        wall = r.wall
         fn, ft, sh = A[:, 2:5], A[:, 5:8], A[:, 8:11]
         fnm = np.sqrt((fn ** 2).sum(axis=1))
         ks = laws.kt[li] * np.sqrt((sh ** 2).sum(axis=1))
@@ -379,41 +412,21 @@ class ContactTracker:
 
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames, acc=None, kin=None) -> dict | None:
-        data = [f.data for f in frames if len(f.data)]
-        if not data:
+        d = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
+        if d is None:
             return None
-        counts = np.array([len(f.data) for f in frames])
-        G = np.array([f.step // self.every for f in frames], np.int64)   # frame number (t = G every dt)
-        A = np.concatenate(data)
-        g = np.repeat(G, counts)
+        G = np.array([f.step // self.every for f in frames if len(f.data)], np.int64)   # t = G every dt
+        g = G[d.frame]
         tb = self.p.type_by_id
-        # dump layout (pygrind.energy.dumps): id_a id_b fn(3) ft(3) shear(3) delta
+        A, ida, idb, mesh, li = d.A, d.ida, d.idb, d.mesh, d.li
         fn, ft, sh, delta = A[:, 2:5], A[:, 5:8], A[:, 8:11], A[:, 11]
-        if self.wall:
-            pid = A[:, 1].astype(np.int64)
-            mesh = A[:, 0].astype(np.int64)
-            if pid.max(initial=0) >= len(tb):
-                raise ExtractError(f"{self.role}: particle id {pid.max()} not in initial.dump")
-            ti = tb[pid]
-            keep = ti != self.type_ball
-            ida, idb = pid, np.full(len(pid), -1, np.int64)
-            key = pid * 64 + mesh
-            li = (ti - 1) * self.laws.n + (self.type_wall - 1)
+        if d.wall:
+            keep = tb[ida] != self.type_ball
+            key = ida * 64 + mesh
         else:
-            i1 = A[:, 0].astype(np.int64)
-            i2 = A[:, 1].astype(np.int64)
-            if max(i1.max(initial=0), i2.max(initial=0)) >= len(tb):
-                raise ExtractError(f"{self.role}: atom id not in initial.dump")
-            mesh = None
-            swap = i1 > i2
-            ida, idb = np.where(swap, i2, i1), np.where(swap, i1, i2)
-            sgn = np.where(swap, -1.0, 1.0)[:, None]
-            fn, ft, sh = fn * sgn, ft * sgn, sh * sgn
-            ta, tb_ = tb[ida], tb[idb]
-            keep = ~((ta == self.type_ball) & (tb_ == self.type_ball))
+            keep = ~((tb[ida] == self.type_ball) & (tb[idb] == self.type_ball))
             key = ida * (1 << 31) + idb
-            li = (ta - 1) * self.laws.n + (tb_ - 1)
-        row_steps = np.repeat([f.step for f in frames], counts)
+        row_steps = d.step
         ra, rw = relative_acceleration(acc, row_steps, ida, idb, self.p.radius_by_id)
         vk0, vk1, vkn = tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, self.p.radius_by_id,
                                                   self.wall_omega_vec, self.wall_velocity, mesh, self.shell)
@@ -936,13 +949,23 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
     q.put((role, None))
 
 
+#: frames per tracker batch: batches are cut at fixed steps (multiples of BATCH_FRAMES x every), not
+#: where the reader threads happen to be, so that a run's events do not depend on thread timing (an
+#: episode that spans a batch boundary is reconstructed slightly differently from one inside a batch:
+#: two batchings of the same dumps differed by 0.3 % at the 90th percentile of the per-rock totals)
+BATCH_FRAMES = 32
+
+
 class FrameAligner:
     """Holds parsed frames per dump until every dump has reached their step (the dumps are read by
-    separate threads and arrive at different paces); a dump that has ended holds nothing back."""
+    separate threads and arrive at different paces) and releases them in batches of `batch_steps`
+    (frames with the same step // batch_steps); a dump that has ended holds nothing back."""
 
-    def __init__(self, roles):
+    def __init__(self, roles, every: int = 1, batch_frames: int = BATCH_FRAMES):
         self.pending = {r: [] for r in roles}
         self.last = {r: -1 for r in roles}
+        self.every = int(every)
+        self.batch_steps = int(batch_frames) * self.every
 
     def add(self, role, frames):
         if frames:
@@ -950,9 +973,11 @@ class FrameAligner:
             self.last[role] = frames[-1].step
 
     def ready(self, done) -> dict:
-        """{role: frames with step <= the slowest unfinished dump's last step}, removed from pending."""
+        """{role: the frames of the batches every unfinished dump has completed}, removed from pending."""
         open_ = [self.last[r] for r in self.pending if r not in done]
         limit = min(open_) if open_ else np.inf
+        if open_:   # only whole batches: steps below the start of the batch the slowest dump is in
+            limit = ((limit + self.every) // self.batch_steps) * self.batch_steps - 1
         out = {}
         for r, fr in self.pending.items():
             k = 0
@@ -990,13 +1015,19 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         t.start()
     done = set()
     frontier = {r: -np.inf for r in contact_roles}
-    aligner = FrameAligner(list(paths))
+    aligner = FrameAligner(list(paths), every)
     # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
     # ball-wall forces: their in-step normal force stays the binary estimate
     gravity = spec.get("gravity_m_s2")
 
-    def release(batch):
-        """Feed frames present in every dump to the trackers, with the particles' accelerations."""
+    def release(ready):
+        """Feed frames present in every dump to the trackers, one batch (aligner.batch_steps) at a time."""
+        groups = sorted({f.step // aligner.batch_steps for fr in ready.values() for f in fr})
+        for g in groups:
+            release_batch({r: [f for f in fr if f.step // aligner.batch_steps == g] for r, fr in ready.items()})
+
+    def release_batch(batch):
+        """Feed one batch of frames to the trackers, with the particles' accelerations."""
         if not any(batch.values()):
             return
         kin = frame_kinematics(batch.pop(kin_role), parts) if kin_role else None

@@ -159,12 +159,9 @@ def run_liggghts(run_dir: str | Path, deck: str = "in.impact", np_: int = 1, tim
 
 
 def read_snapshot(path: str | Path) -> dict[str, np.ndarray]:
-    """A write_dump custom file -> {column: array} (small files; uses the parser of engine.dumpfiles)."""
-    from ..engine.dumpfiles import read_custom
-    frames = list(read_custom(path))
-    if not frames:
-        raise EngineError(f"{path}: no complete frame")
-    return frames[-1].columns
+    """A write_dump custom file -> {column: array}, rows in id order."""
+    from ..engine.dumpfiles import last_frame
+    return last_frame(path, error=EngineError)
 
 
 @dataclass

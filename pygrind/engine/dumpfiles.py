@@ -383,6 +383,23 @@ def read_custom(src, report: ParseReport | None = None) -> Iterator[CustomFrame]
         yield CustomFrame(fr.step, {c: fr.data[:, k] for k, c in enumerate(p.header_names)})
 
 
+def last_frame(src, need=(), error: type[Exception] = DumpFormatError, hint: str = "") -> dict[str, np.ndarray]:
+    """The last complete frame of a `dump custom` / `write_dump custom` file as {column: array}, rows
+    in id order. Raises `error` naming the file if it has no complete frame (`hint` says why that
+    may be) or lacks a column of `need`."""
+    last = None
+    for last in read_custom(src):
+        pass
+    if last is None:
+        raise error(f"{src}: no complete frame{' (' + hint + ')' if hint else ''}")
+    c = last.columns
+    missing = [k for k in ("id", *need) if k not in c]
+    if missing:
+        raise error(f"{src}: column {missing[0]!r} missing; has {sorted(c)}")
+    order = np.argsort(c["id"], kind="stable")
+    return {k: v[order] for k, v in c.items()}
+
+
 def _frames(f: BinaryIO, own: bool, p: "LocalStreamParser", chunk_bytes: int,
             report: ParseReport | None) -> Iterator[LocalFrame]:
     """Feed a file to a stream parser chunk by chunk; fill `report` and close the file at the end."""
@@ -409,5 +426,5 @@ def parse_local_text(text: str | bytes, n_columns: int | None = None, source: st
 
 
 __all__ = ["DumpFormatError", "LocalFrame", "CustomFrame", "ParseReport", "LocalStreamParser",
-           "BinaryCustomParser", "stream_parser", "write_binary_frame", "iter_local",
+           "BinaryCustomParser", "stream_parser", "write_binary_frame", "last_frame", "iter_local",
            "read_local", "read_custom", "parse_local_text"]

@@ -27,6 +27,33 @@ SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
                   "atoms": "particles in the simulation"}
 
 
+def run_status(run_dir: str | Path, require_energy: bool | None = None) -> str:
+    """'complete', or why a run folder is not: 'no-summary', the summary's own status ('interrupted',
+    'failed', ...) or 'energy-incomplete' (energy.h5 missing or without its `complete` flag).
+
+    require_energy: whether energy.h5 must be complete; None takes it from the run's condition
+    (energy.mode != 'off')."""
+    d = Path(run_dir)
+    try:
+        s = json.loads((d / "summary.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError, OSError):
+        return "no-summary"
+    st = s.get("status", "unknown")
+    if st != "complete":
+        return st
+    if require_energy is None:
+        require_energy = s.get("condition", {}).get("energy", {}).get("mode", "off") != "off"
+    if require_energy:
+        try:
+            import h5py
+            with h5py.File(d / "energy.h5", "r") as f:
+                if not bool(f.attrs.get("complete", False)):
+                    return "energy-incomplete"
+        except (FileNotFoundError, OSError):
+            return "energy-incomplete"
+    return "complete"
+
+
 def read_snapshots(path: str | Path) -> Iterator[tuple[int, pd.DataFrame]]:
     """Frames of a `dump custom` file as (timestep, DataFrame with the ITEM: ATOMS columns).
 

@@ -96,15 +96,16 @@ def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
 
 def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) -> dict:
     """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare."""
+    from ..engine.results import run_status
     from ..engine.runner import run_condition
     from .run import particles_from_dump, run_refdem
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = cfg.replace(run={"progress": progress})
     lig, nump = out / "liggghts", out / "numpy"
-    if not _complete(lig):
+    if run_status(lig, require_energy=True) != "complete":
         run_condition(cfg, lig)
-    if not _complete(nump):
+    if run_status(nump, require_energy=True) != "complete":
         # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
         # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
         run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
@@ -115,17 +116,6 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) 
     tmp.replace(out / "crosscheck.json")
     (out / "crosscheck.txt").write_text(format_table(res) + "\n")
     return res
-
-
-def _complete(run_dir: Path) -> bool:
-    p = run_dir / "summary.json"
-    if not p.exists():
-        return False
-    try:
-        s = json.loads(p.read_text())
-    except json.JSONDecodeError:
-        return False
-    return s.get("status", "complete") == "complete" and (run_dir / "energy.h5").exists()
 
 
 def cmd_crosscheck(args) -> int:

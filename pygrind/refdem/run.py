@@ -130,14 +130,10 @@ def particles_from_dump(path: str | Path) -> Particles:
     """The state of a LIGGGHTS `dump custom` snapshot (last frame; id type radius mass x y z vx vy vz,
     angular velocities zero) as reference-DEM particles, in id order: e.g. the settled bed that a
     LIGGGHTS run hands to its rotation stage (post/initial.dump)."""
-    from ..engine.dumpfiles import read_custom
-    frames = list(read_custom(path))
-    if not frames:
-        raise UserError(f"{path}: no complete frame")
-    c = frames[-1].columns
-    o = np.argsort(c["id"])
-    return Particles.make(np.c_[c["x"], c["y"], c["z"]][o], c["radius"][o], c["mass"][o],
-                          c["type"][o].astype(int), v=np.c_[c["vx"], c["vy"], c["vz"]][o])
+    from ..engine.dumpfiles import last_frame
+    c = last_frame(path, ("type", "radius", "mass", "x", "y", "z", "vx", "vy", "vz"), UserError)
+    return Particles.make(np.c_[c["x"], c["y"], c["z"]], c["radius"], c["mass"],
+                          c["type"].astype(int), v=np.c_[c["vx"], c["vy"], c["vz"]])
 
 
 def write_dump_frame(fh, step: int, p: Particles, bounds: np.ndarray) -> None:

@@ -59,6 +59,7 @@ from typing import Any
 
 from ..config import ConfigError, MillConfig, _NAME_RE, _SECTION_CLASSES, dump_toml, from_dict
 from ..derived import derive
+from ..engine.results import run_status
 from ..errors import UserError
 
 LIFTER_KEY = "mill.lifter_height_mm"
@@ -379,18 +380,6 @@ def lock_holder(point_dir: Path) -> dict | None:
     return None
 
 
-def _energy_complete(point_dir: Path) -> bool:
-    p = point_dir / "energy.h5"
-    if not p.exists():
-        return False
-    try:
-        import h5py
-        with h5py.File(p, "r") as f:
-            return bool(f.attrs.get("complete", False))
-    except OSError:
-        return False
-
-
 def _comparable(cond: dict) -> dict:
     return {k: v for k, v in cond.items() if k not in ("run",)}
 
@@ -404,15 +393,10 @@ def point_status(point_dir: str | Path, cfg: MillConfig | None = None) -> str:
         return MISSING
     if lock_holder(d):
         return RUNNING
-    s = _read_json(d / "summary.json")
-    if s is None:
-        return "no-summary"
-    st = s.get("status", "unknown")
+    st = run_status(d)
     if st != COMPLETE:
         return st
-    energy_on = (s.get("condition", {}).get("energy", {}).get("mode", "off") != "off")
-    if energy_on and not _energy_complete(d):
-        return "energy-incomplete"
+    s = _read_json(d / "summary.json")
     if cfg is not None and _comparable(s.get("condition", {})) != _comparable(cfg.to_dict()):
         diff = [f"{sec}.{k}: run {v} != sweep {cfg.to_dict().get(sec, {}).get(k)}"
                 for sec, tab in _comparable(s.get("condition", {})).items() if isinstance(tab, dict)
