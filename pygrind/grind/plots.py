@@ -33,8 +33,14 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     ax.plot(ce_t, ce_w, "o", ms=4, label="end of cycle (regeneration)")
     tt = np.linspace(0, max(t.max(), 1e-9) * 1.05, 50)
     if "S_grind_per_min" in fo:
-        ax.plot(tt, np.exp(-fo["S_grind_per_min"] * tt), "k--", lw=0.8,
-                label=f"fit: S = {fo['S_grind_per_min']:.3g} /min")
+        wf = np.exp(-fo["S_grind_per_min"] * tt)
+        ax.plot(tt, wf, "k--", lw=0.8, label=f"fit: S = {fo['S_grind_per_min']:.3g} /min")
+        st = fo.get("straightness")
+        if st:   # the 95 % envelope of the cycle ends for N_eff particles at one rate (first_order_scatter)
+            z = st["max_abs_z_95_first_order"] * np.sqrt((1 - wf) / (fo["n_eff_top"] * wf))
+            ax.fill_between(tt, wf * np.exp(-z), wf * np.exp(z), color="0.85", lw=0,
+                            label=f"95 % envelope, {fo['n_eff_top']:.0f} particles at one rate "
+                                  f"(p = {st['p_value']:.2g})")
     if "S_basic_per_min" in fo:
         ax.plot(tt, np.exp(-fo["S_basic_per_min"] * tt), "r:", lw=1.0,
                 label=f"cycle-1 basic energy data ({fo.get('S_basic_kind', 'S')}): "
