@@ -1,5 +1,12 @@
-"""Integration: a tiny in-DEM grind with the real LIGGGHTS (two cycles, one rank, huge breakage)."""
+"""Integration: a tiny in-DEM grind with the real LIGGGHTS (two cycles, one rank, huge breakage), and
+the same grind killed while LIGGGHTS runs its second cycle, then resumed."""
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,19 +15,30 @@ from pygrind.breakage.params import Material
 from pygrind.grind.cycle import GrindSettings, load_segment_energy, run_grind
 from pygrind.grind.population import Population, representative_mm
 
-from conftest import tiny_config
+from conftest import require_liggghts, tiny_config
 
 pytestmark = pytest.mark.liggghts
 
 
-def test_tiny_grind_two_cycles_with_liggghts(tmp_path, liggghts):
+def _tiny():
     cfg = tiny_config(name="tiny-grind", rock={"top_size_mm": 9.44, "filling_U": 0.1},
                       sim={"settle_time_s": 0.15, "stabilization_time_s": 0.05, "record_time_s": 0.25},
                       energy={"mode": "default", "samples_per_contact": 3.0})
     s = GrindSettings(until=0.5, cycle_fraction=0.7, seed=2, x_min_mm=4.72, min_record_s=0.1, max_segments=3,
                       material=Material(xE0_Jmm_per_kg=0.02, Eb_J_per_kg=0.05, gamma_D=2.0))
-    g = tmp_path / "grind"
-    st = run_grind(cfg, g, s, figures=True)
+    return cfg, s
+
+
+@pytest.fixture(scope="module")
+def tiny_grind(tmp_path_factory):
+    require_liggghts()
+    cfg, s = _tiny()
+    g = tmp_path_factory.mktemp("grind") / "grind"
+    return g, run_grind(cfg, g, s, figures=True)
+
+
+def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
+    g, st = tiny_grind
     assert st["status"] == "complete" and st["cycles_done"] == 2
     summ = json.loads((g / "summary.json").read_text())
     assert summ["w_top"] <= 0.5 and summ["mass_balance"]["max_abs_rel_error"] <= 1e-9
@@ -43,5 +61,51 @@ def test_tiny_grind_two_cycles_with_liggghts(tmp_path, liggghts):
     assert e.recorded()["particle_id"].isin(frag_ids).any()
     # resuming a finished grind does no new work
     n_dirs = len(list(g.glob("cycle_*/seg_*")))
+    cfg, s = _tiny()
     st2 = run_grind(cfg, g, s, figures=False)
     assert st2["cycles_done"] == 2 and len(list(g.glob("cycle_*/seg_*"))) == n_dirs
+
+
+_CHILD = """
+import sys
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_grind_liggghts import _tiny
+from pygrind.grind.cycle import run_grind
+cfg, s = _tiny()
+run_grind(cfg, Path({g!r}), s, figures=False)
+"""
+
+
+def test_grind_killed_in_cycle_2_resumes_from_cycle_1(tmp_path, tiny_grind):
+    """SIGTERM while LIGGGHTS runs cycle 2: state.json keeps cycle 1, the interrupted segment is set
+    aside, and a second call finishes with exactly the uninterrupted grind's result (same seeds,
+    one rank: LIGGGHTS repeats its trajectory)."""
+    ref_dir, ref = tiny_grind
+    g = tmp_path / "grind"
+    code = _CHILD.format(tests=str(Path(__file__).parent), g=str(g))
+    child = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    rotate_log = g / "cycle_002" / "seg_1" / "log.rotate"
+    t0 = time.time()
+    while not (rotate_log.exists() and rotate_log.stat().st_size > 0) and time.time() - t0 < 240:
+        assert child.poll() is None, "the grind ended before its second cycle"
+        time.sleep(0.2)
+    time.sleep(1.0)                                       # LIGGGHTS is turning the drum of cycle 2
+    os.killpg(child.pid, signal.SIGTERM)
+    assert child.wait(60) != 0
+    st = json.loads((g / "state.json").read_text())
+    assert st["cycles_done"] == 1 and st["status"] != "complete"
+    # the killed segment's energy.h5 is a whole file, flagged incomplete (never half-written)
+    import h5py
+    with h5py.File(g / "cycle_002" / "seg_1" / "energy.h5", "r") as f:
+        assert not f.attrs["complete"]
+    c1 = (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns
+    cfg, s = _tiny()
+    res = run_grind(cfg, g, s, figures=False)
+    assert res["status"] == "complete" and res["cycles_done"] == ref["cycles_done"] == 2
+    assert (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns == c1      # cycle 1 not rerun
+    assert any(p.name.startswith("seg_1") and p.name != "seg_1" for p in (g / "cycle_002").iterdir())
+    for a, b in zip(res["cycles"], ref["cycles"]):
+        assert a["t_end_s"] == b["t_end_s"] and a["top_end_kg"] == b["top_end_kg"]
+        assert a["regeneration"]["new_particles"] == b["regeneration"]["new_particles"]
+    assert res["t_grind_s"] == ref["t_grind_s"]
