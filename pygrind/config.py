@@ -152,8 +152,8 @@ class Run:
     liggghts: str = _f("liggghts", "LIGGGHTS executable")
     extractor_core: bool = _f(True, "with energy extraction on and n_procs >= 2, run the rotate stage on "
                               "n_procs - 1 ranks so the extractor has a core of its own (base case, 2 cores, "
-                              "20000 steps: 1 rank + extractor 11.3 s, 2 ranks + extractor 12.7 s; without "
-                              "the atoms dump 7.3 and 9.3 s; scripts/bench_energy.py)")
+                              "20000 steps: 1 rank + extractor 7.4-10.0 s, 2 ranks + extractor 9.7 s; "
+                              "scripts/bench_energy.py)")
     progress: bool = _f(True, "show a progress bar on stderr")
 
 

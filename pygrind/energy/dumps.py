@@ -39,16 +39,16 @@ motion between samples is reconstructed from the same law (:mod:`pygrind.energy.
 Reference mode dumps every step.
 
 Cost (scripts/bench_energy.py --from-settled, base case, 20000 rotation steps from the settled bed,
-2 idle cores, every 10 steps): a frame holds ~1900 pair and ~670 wall rows; LIGGGHTS spends ~1.25 ms
-on them (about 0.4 ms re-evaluating every contact for the two computes, the rest formatting, ~30 ns
-per number: `%a` hex output would save only ~15 %) and ~2 ms on the atoms dump (1296 atoms x 10
-columns; `dump custom` costs ~5x more per number than `dump local`). The extractor keeps up on a
-core of its own (run.extractor_core). Rotate-stage wall time: 3.0-3.4 s without extraction on 2
-ranks; with extraction on 1 rank 11.3 s (7.3 s with energy.kinematics = false), on 2 ranks
-sharing the cores with the extractor 12.7 s (9.3 s). The normal damping work is insensitive to the
-interval (reconstruction with the law); the tangential work per contact is what degrades
-(scripts/compare_energy_modes.py: every 5 steps, total 0.995 of the every-step reference, per-rock
-totals within 5 % for 83 % of rocks over a 0.1 s window, 96 % at every 2 steps).
+2 cores, every 10 steps): a frame holds ~1900 pair and ~670 wall rows; LIGGGHTS spends ~1.3 ms on
+them (about 0.4 ms re-evaluating every contact for the two computes, the rest formatting text,
+~30 ns per number; `dump local` has no binary form in LIGGGHTS 3.8) and little on the binary atoms
+dump (as text, `dump custom` cost ~2 ms per frame, ~5x more per number than `dump local`). The
+extractor keeps up on a core of its own (run.extractor_core) at ~2 ms CPU per frame. Rotate-stage wall
+time: 3.2-4.3 s without extraction on 2 ranks; with extraction on 1 rank 7.4-10.0 s (11.3 s with the
+text atoms dump, 7.3 s without any), on 2 ranks sharing the cores with the extractor 9.7 s. The
+normal damping work is insensitive to the interval (reconstruction with the law); the tangential
+work per contact is what degrades (scripts/compare_energy_modes.py: every 5 steps, total 0.995 of the
+every-step reference, per-rock totals within 5 % for 83 % of rocks over a 0.1 s window, 96 % at every 2 steps).
 """
 from __future__ import annotations
 

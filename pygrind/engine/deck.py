@@ -118,9 +118,9 @@ def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
 def stage_ranks(cfg: MillConfig) -> dict[str, int]:
     """MPI ranks per stage: n_procs, except the rotate stage with energy extraction (run.extractor_core):
     n_procs - 1, so that LIGGGHTS' ranks, which busy-wait on each other, do not share cores with the
-    extractor. (Base case, 2 cores, 20000 rotation steps: 2 ranks plus the extractor 12.7 s, 1 rank
-    plus the extractor 11.3 s, 9.3 and 7.3 s without the atoms dump: a rank that loses its core to
-    the extractor holds up the other one at every step's exchange.)"""
+    extractor. (Base case, 2 cores, 20000 rotation steps: 2 ranks plus the extractor 9.7 s, 1 rank
+    plus the extractor 7.4-10.0 s: a rank that loses its core to the extractor holds up the other
+    one at every step's exchange.)"""
     n = cfg.run.n_procs
     rot = n - 1 if (cfg.energy.mode != "off" and cfg.run.extractor_core and n >= 2) else n
     return {"settle": n, "rotate": rot}
