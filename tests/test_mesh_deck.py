@@ -134,3 +134,25 @@ def test_stage_ranks():
     assert stage_ranks(cfg) == {"settle": 2, "rotate": 1}
     assert stage_ranks(cfg.replace(run={"extractor_core": False})) == {"settle": 2, "rotate": 2}
     assert stage_ranks(cfg.replace(energy={"mode": "off"}, run={"n_procs": 4})) == {"settle": 4, "rotate": 4}
+
+
+def test_insertion_shortfall_is_an_error_naming_the_type():
+    """Settle logs of real LIGGGHTS runs (tiny condition, U = 0.5, balls inserted after the rocks): with
+    insert/pack's default 50 attempts 12 of 70 balls found no room (LIGGGHTS only warns); with
+    INSERT_ATTEMPTS all did."""
+    from pathlib import Path
+
+    from pygrind.engine.deck import INSERT_ATTEMPTS
+    from pygrind.engine.logparse import inserted_per_fix
+    from pygrind.engine.runner import check_insertion
+    from pygrind.errors import EngineError
+    fix = Path(__file__).parent / "fixtures" / "liggghts_logs"
+    short, ok = fix / "settle_balls_short.log", fix / "settle_ok.log"
+    expected = [70, 55, 67, 83, 102, 126]
+    assert inserted_per_fix(short.read_text()) == dict(zip(range(1, 7), [58] + expected[1:]))
+    assert inserted_per_fix(ok.read_text()) == dict(zip(range(1, 7), expected))
+    assert f"maxattempt {INSERT_ATTEMPTS}" in ok.read_text() and "maxattempt" not in short.read_text()
+    diam = np.array([25.4e-3, 9.44e-3, 8.8e-3, 8.2e-3, 7.7e-3, 7.2e-3])
+    check_insertion(ok, expected, diam)
+    with pytest.raises(EngineError, match=r"placed only 58 of 70 particles of atom type 1 \(25.4 mm"):
+        check_insertion(short, expected, diam)

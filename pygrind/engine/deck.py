@@ -115,6 +115,11 @@ def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
     return f"{n // ny} {ny} 1"
 
 
+#: random placements tried per particle by insert/pack (LIGGGHTS' default 50 left 12 of 70 balls out
+#: of a U = 0.5 charge once the balls were inserted after the rocks)
+INSERT_ATTEMPTS = 5000
+
+
 def stage_ranks(cfg: MillConfig) -> dict[str, int]:
     """MPI ranks per stage: n_procs, except the rotate stage with energy extraction (run.extractor_core):
     n_procs - 1, so that LIGGGHTS' ranks, which busy-wait on each other, do not share cores with the
@@ -153,7 +158,8 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     cum = 0
     # insert the smallest particles first and the balls last: insert/pack's overlap check sizes its
     # search to the particles being inserted, so a small one inserted after a ball can land inside it
-    # (seen on a grind population down to 2 mm: 13 of 761 rocks shot out of the drum in 20 steps)
+    # (seen on a grind population down to 2 mm: 13 of 761 rocks shot out of the drum in 20 steps);
+    # the balls then need many more attempts to find room among the rocks than the default 50
     for k in sorted(range(len(diam)), key=lambda k: (diam[k], k)):
         t = k + 1
         templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
@@ -163,8 +169,8 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         cum += counts[k]
         # particles_in_region counts every particle already in the region (LIGGGHTS-NOTES): cumulative
         inserts += [f"fix ins{t} all insert/pack seed {_prime_seed(cfg.sim.seed, 100 + t)} distributiontemplate "
-                    f"pdd{t} insert_every once overlapcheck yes all_in yes particles_in_region {cum} "
-                    f"region insreg",
+                    f"pdd{t} insert_every once overlapcheck yes all_in yes maxattempt {INSERT_ATTEMPTS} "
+                    f"particles_in_region {cum} region insreg",
                     "run 1", f"unfix ins{t}"]
     thermo_every = max(1, int(round(cfg.sim.thermo_interval_s / dt)))
     snap_every = max(1, int(round(cfg.sim.snapshot_interval_s / dt)))

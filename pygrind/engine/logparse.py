@@ -23,6 +23,17 @@ def find_error(text: str) -> str | None:
     return None
 
 
+_INSERTED = re.compile(r"Particle insertion ins(\d+): inserted (\d+) particle templates")
+
+
+def inserted_per_fix(text: str) -> dict[int, int]:
+    """{K: particles placed by `fix insK ... insert/pack`} from a settle log (LIGGGHTS INFO lines)."""
+    out: dict[int, int] = {}
+    for k, n in _INSERTED.findall(text):
+        out[int(k)] = out.get(int(k), 0) + int(n)
+    return out
+
+
 def is_thermo_header(line: str) -> bool:
     return line.split()[:1] == ["Step"]
 
