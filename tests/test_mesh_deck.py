@@ -93,15 +93,18 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
         assert "rolling_friction cdt" in text and "absolute_damping on" in text
     assert f"timestep        {d.dt:.8g}" in deck.decks["rotate.in"]
     assert "surface_ang_vel" in deck.decks["rotate.in"] and "move/mesh mesh lifters rotate" in deck.decks["rotate.in"]
-    # smallest first, balls last (insert/pack's overlap check would miss a ball that a smaller
-    # particle inserted later lands in); particles_in_region is cumulative
-    import re
+    # balls first, then rocks from large to small; particles_in_region is cumulative
     ins = re.findall(r"distributiontemplate pdd(\d+) .* particles_in_region (\d+) ", deck.decks["settle.in"])
-    types = [int(t) for t, _ in ins]
-    diam = d.type_diameter()
-    assert types[-1] == 1 and list(np.diff([diam[t - 1] for t in types]) >= 0) == [True] * (len(types) - 1)
+    assert [int(t) for t, _ in ins] == list(range(1, 1 + len(d.type_diameter())))
     counts = np.diff([0] + [int(c) for _, c in ins])
-    assert counts[-1] == d.n_balls == 70 and sorted(counts[:-1]) == sorted(int(c) for c in d.rock_counts)
+    assert counts[0] == d.n_balls == 70 and list(counts[1:]) == [int(c) for c in d.rock_counts]
+    # soft start: capped steps (1 m/s), then nve/sphere for the rest of the settling time
+    st = deck.decks["settle.in"]
+    soft = re.search(r"fix\s+integr all nve/limit absolute (\S+)\n(?:.*\n)*?run\s+(\d+)\nunfix\s+integr\nfix\s+integr all "
+                     r"nve/sphere\nrun\s+(\d+)", st)
+    assert soft, st
+    assert float(soft.group(1)) == pytest.approx(1.0 * d.dt, rel=1e-5)
+    assert int(soft.group(2)) == round(0.01 / d.dt) and int(soft.group(2)) + int(soft.group(3)) == deck.steps["settle"]
     assert deck.columns["snapshots"]["radius"] == "m"
 
 
@@ -137,12 +140,11 @@ def test_stage_ranks():
 
 
 def test_insertion_shortfall_is_an_error_naming_the_type():
-    """Settle logs of real LIGGGHTS runs (tiny condition, U = 0.5, balls inserted after the rocks): with
-    insert/pack's default 50 attempts 12 of 70 balls found no room (LIGGGHTS only warns); with
-    INSERT_ATTEMPTS all did."""
+    """Settle logs of real LIGGGHTS runs (tiny condition, U = 0.5, balls inserted after the rocks, a
+    trial order): with insert/pack's default 50 attempts 12 of 70 balls found no room (LIGGGHTS only
+    warns); with maxattempt 5000 all did."""
     from pathlib import Path
 
-    from pygrind.engine.deck import INSERT_ATTEMPTS
     from pygrind.engine.logparse import inserted_per_fix
     from pygrind.engine.runner import check_insertion
     from pygrind.errors import EngineError
@@ -151,7 +153,7 @@ def test_insertion_shortfall_is_an_error_naming_the_type():
     expected = [70, 55, 67, 83, 102, 126]
     assert inserted_per_fix(short.read_text()) == dict(zip(range(1, 7), [58] + expected[1:]))
     assert inserted_per_fix(ok.read_text()) == dict(zip(range(1, 7), expected))
-    assert f"maxattempt {INSERT_ATTEMPTS}" in ok.read_text() and "maxattempt" not in short.read_text()
+    assert "maxattempt 5000" in ok.read_text() and "maxattempt" not in short.read_text()
     diam = np.array([25.4e-3, 9.44e-3, 8.8e-3, 8.2e-3, 7.7e-3, 7.2e-3])
     check_insertion(ok, expected, diam)
     with pytest.raises(EngineError, match=r"placed only 58 of 70 particles of atom type 1 \(25.4 mm"):

@@ -42,7 +42,10 @@ def test_tiny_run_folder(tmp_path, liggghts):
     from pygrind.engine.logparse import parse_thermo_file
     th = parse_thermo_file(run / "log.rotate")
     single = th[list(th.columns)[5:]].sum(axis=1).to_numpy()
-    assert np.std(rot["torque_Nm"].iloc[2:]) < np.std(single)  # means over ~1000 steps scatter less
+    # means over ~1000 steps scatter less than single-step samples (second halves: after the
+    # start-up transient of the rotation)
+    means = rot["torque_Nm"].to_numpy()
+    assert np.std(means[len(means) // 2:]) < np.std(single[len(single) // 2:])
     # the charge resists rotation: mean torque opposes it, so the drive delivers positive power
     assert rot["power_W"].mean() > 0
     assert ser["mean_ball_speed_m_s"].max() > 0.05

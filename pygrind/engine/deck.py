@@ -115,9 +115,12 @@ def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
     return f"{n // ny} {ny} 1"
 
 
-#: random placements tried per particle by insert/pack (LIGGGHTS' default 50 left 12 of 70 balls out
-#: of a U = 0.5 charge once the balls were inserted after the rocks)
-INSERT_ATTEMPTS = 5000
+#: soft start of the settle stage: `fix nve/limit` caps every particle's step at SOFT_START_SPEED_M_S
+#: x dt for the first SOFT_START_S (translation only), then `nve/sphere`. A rock that insert/pack placed
+#: inside a ball (its overlap check misses particles much larger than the one inserted: 13 of 761 grind
+#: rocks down to 2 mm left the drum at 60-200 m/s within 20 steps) is pushed out at that speed
+SOFT_START_S = 0.01
+SOFT_START_SPEED_M_S = 1.0
 
 
 def stage_ranks(cfg: MillConfig) -> dict[str, int]:
@@ -156,11 +159,11 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     counts = [d.n_balls] + [int(c) for c in d.rock_counts]
     ins_radius = g.inner_clear_radius_m() - 1e-3
     cum = 0
-    # insert the smallest particles first and the balls last: insert/pack's overlap check sizes its
-    # search to the particles being inserted, so a small one inserted after a ball can land inside it
-    # (seen on a grind population down to 2 mm: 13 of 761 rocks shot out of the drum in 20 steps);
-    # the balls then need many more attempts to find room among the rocks than the default 50
-    for k in sorted(range(len(diam)), key=lambda k: (diam[k], k)):
+    # balls first, then the rocks from large to small: a dense charge (J = 0.3) leaves no room for
+    # balls inserted last. insert/pack's overlap check sizes its search to the particles being
+    # inserted, so a rock much smaller than a ball can land inside one; the settle deck's soft start
+    # (SOFT_START_*) pushes such pairs apart slowly instead of shooting the rock out of the drum
+    for k in range(len(diam)):
         t = k + 1
         templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
                          f"density constant {rho[k]:.6g} radius constant {diam[k] / 2:.8g}")
@@ -169,9 +172,10 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         cum += counts[k]
         # particles_in_region counts every particle already in the region (LIGGGHTS-NOTES): cumulative
         inserts += [f"fix ins{t} all insert/pack seed {_prime_seed(cfg.sim.seed, 100 + t)} distributiontemplate "
-                    f"pdd{t} insert_every once overlapcheck yes all_in yes maxattempt {INSERT_ATTEMPTS} "
-                    f"particles_in_region {cum} region insreg",
+                    f"pdd{t} insert_every once overlapcheck yes all_in yes particles_in_region {cum} "
+                    f"region insreg",
                     "run 1", f"unfix ins{t}"]
+    soft_steps = min(steps["settle"] // 2, int(round(SOFT_START_S / dt)))
     thermo_every = max(1, int(round(cfg.sim.thermo_interval_s / dt)))
     snap_every = max(1, int(round(cfg.sim.snapshot_interval_s / dt)))
     files = {"shell_mesh": "meshes/shell.stl", "snapshots_settle": "post/settle.dump",
@@ -229,7 +233,9 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         torque_line=(f"fix             torq all ave/time 1 {thermo_every} {thermo_every} {torque_cols} "
                      f"file {_safe_path(files['torque'])}"),
         restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
-        initial_file=_safe_path(files["initial"]), settle_steps=steps["settle"],
+        initial_file=_safe_path(files["initial"]),
+        soft_steps=soft_steps, soft_xmax=f"{SOFT_START_SPEED_M_S * dt:.6g}",
+        settle_steps=steps["settle"] - soft_steps,
         compute_lines=compute_lines, dump_lines=dump_lines,
         rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis 0.0 -1.0 0.0 "
                      f"period {d.period:.10g}") if has_lifters else "",
