@@ -4,6 +4,7 @@ import re
 import numpy as np
 import pytest
 
+from pygrind.errors import UserError
 from pygrind.config import MillConfig
 from pygrind.derived import derive
 from pygrind.engine.deck import build_deck
@@ -93,13 +94,24 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
         assert "rolling_friction cdt" in text and "absolute_damping on" in text
     assert f"timestep        {d.dt:.8g}" in deck.decks["rotate.in"]
     assert "surface_ang_vel" in deck.decks["rotate.in"] and "move/mesh mesh lifters rotate" in deck.decks["rotate.in"]
-    # balls first, then rocks from large to small; particles_in_region is cumulative
-    ins = re.findall(r"distributiontemplate pdd(\d+) .* particles_in_region (\d+) ", deck.decks["settle.in"])
-    assert [int(t) for t, _ in ins] == list(range(1, 1 + len(d.type_diameter())))
-    counts = np.diff([0] + [int(c) for _, c in ins])
-    assert counts[0] == d.n_balls == 70 and list(counts[1:]) == [int(c) for c in d.rock_counts]
-    # soft start: capped steps (1 m/s), then nve/sphere for the rest of the settling time
+    # balls first, on a lattice (no two closer than a diameter, whole balls inside the clear
+    # cylinder), then the rocks from large to small with insert/pack; particles_in_region is cumulative
     st = deck.decks["settle.in"]
+    xyz = np.array(re.findall(r"create_atoms 1 single (\S+) (\S+) (\S+) units box", st), float)
+    assert len(xyz) == d.n_balls == 70 and f"set type 1 diameter {d.type_diameter()[0]:.8g}" in st
+    from scipy.spatial.distance import pdist
+    from pygrind.geometry import DrumGeometry
+    g = DrumGeometry.from_config(cfg)
+    assert pdist(xyz).min() > 25.4e-3 and np.hypot(xyz[:, 0], xyz[:, 2]).max() + 12.7e-3 < g.inner_clear_radius_m()
+    ins = re.findall(r"distributiontemplate pdd(\d+) .* particles_in_region (\d+) ", st)
+    assert [int(t) for t, _ in ins] == list(range(2, 1 + len(d.type_diameter())))
+    counts = np.diff([d.n_balls] + [int(c) for _, c in ins])
+    assert list(counts) == [int(c) for c in d.rock_counts]
+    # J = 0.4 fits the lattice (random insertion jammed at 115 of 141 balls); J = 0.9 does not
+    assert len(re.findall("create_atoms 1", build_deck(cfg.replace(balls={"filling_J": 0.4})).decks["settle.in"])) == 141
+    with pytest.raises(UserError, match="balls: .* do not fit"):
+        build_deck(cfg.replace(balls={"filling_J": 0.9}))
+    # soft start: capped steps (1 m/s), then nve/sphere for the rest of the settling time
     soft = re.search(r"fix\s+integr all nve/limit absolute (\S+)\n(?:.*\n)*?run\s+(\d+)\nunfix\s+integr\nfix\s+integr all "
                      r"nve/sphere\nrun\s+(\d+)", st)
     assert soft, st

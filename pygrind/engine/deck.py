@@ -17,6 +17,7 @@ from string import Template
 import numpy as np
 
 from ..config import MillConfig
+from ..errors import UserError
 from ..derived import Derived, derive
 from ..geometry import GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
@@ -123,6 +124,30 @@ SOFT_START_S = 0.01
 SOFT_START_SPEED_M_S = 1.0
 
 
+def ball_lattice_positions(n: int, d_m: float, r_clear_m: float, ylo_m: float, yhi_m: float,
+                           seed: int) -> np.ndarray:
+    """n ball centres (m) on a face-centred cubic lattice of nearest-neighbour distance 1.02 d inside
+    the insertion cylinder (axis y, radius r_clear_m, ylo_m..yhi_m, whole balls inside), a seeded
+    random choice among the lattice sites. Raises UserError if the lattice has fewer than n sites
+    (the ball charge does not fit the drum)."""
+    if n <= 0:
+        return np.zeros((0, 3))
+    a = 1.02 * d_m * math.sqrt(2.0)            # cubic cell of the FCC lattice
+    r_c, y0, y1 = r_clear_m - d_m / 2, ylo_m + d_m / 2, yhi_m - d_m / 2
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]) * a
+    kx = np.arange(-math.ceil(r_c / a) - 1, math.ceil(r_c / a) + 2)
+    ky = np.arange(0, math.ceil((y1 - y0) / a) + 2)
+    cells = np.stack(np.meshgrid(kx, ky, kx, indexing="ij"), -1).reshape(-1, 3) * a
+    pts = (cells[:, None, :] + basis[None, :, :]).reshape(-1, 3) + np.array([0.0, y0, 0.0])
+    ok = (np.hypot(pts[:, 0], pts[:, 2]) <= r_c) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+    pts = pts[ok]
+    if len(pts) < n:
+        raise UserError(f"balls: {n} balls of {d_m * 1e3:.4g} mm do not fit the drum's clear cylinder "
+                        f"({len(pts)} lattice places); lower balls.filling_J or the ball size")
+    rng = np.random.default_rng(seed)
+    return pts[np.sort(rng.choice(len(pts), n, replace=False))]
+
+
 def stage_ranks(cfg: MillConfig) -> dict[str, int]:
     """MPI ranks per stage: n_procs, except the rotate stage with energy extraction (run.extractor_core):
     n_procs - 1, so that LIGGGHTS' ranks, which busy-wait on each other, do not share cores with the
@@ -158,12 +183,16 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     rho = [d.rho_ball] + [d.rho_rock] * nr
     counts = [d.n_balls] + [int(c) for c in d.rock_counts]
     ins_radius = g.inner_clear_radius_m() - 1e-3
-    cum = 0
-    # balls first, then the rocks from large to small: a dense charge (J = 0.3) leaves no room for
-    # balls inserted last. insert/pack's overlap check sizes its search to the particles being
-    # inserted, so a rock much smaller than a ball can land inside one; the settle deck's soft start
-    # (SOFT_START_*) pushes such pairs apart slowly instead of shooting the rock out of the drum
-    for k in range(len(diam)):
+    # balls first, on a lattice (ball_lattice_positions): insert/pack's random placement jams before
+    # J = 0.4 fits (115 of 141 balls) and only warns. Then the rocks from large to small with
+    # insert/pack; its overlap check sizes its search to the particles being inserted, so a rock much
+    # smaller than a ball can land inside one: the settle deck's soft start (SOFT_START_*) pushes such
+    # pairs apart slowly instead of shooting the rock out of the drum
+    balls = ball_lattice_positions(counts[0], diam[0], ins_radius, 5e-4, L - 5e-4, cfg.sim.seed)
+    inserts += [f"create_atoms 1 single {x:.8g} {y:.8g} {z:.8g} units box" for x, y, z in balls]
+    inserts += [f"set type 1 diameter {diam[0]:.8g} density {rho[0]:.6g}"] if len(balls) else []
+    cum = counts[0]
+    for k in range(1, len(diam)):
         t = k + 1
         templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
                          f"density constant {rho[k]:.6g} radius constant {diam[k] / 2:.8g}")

@@ -295,8 +295,8 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle", n_ranks=ranks["settle"])
-        check_insertion(run_dir / deck.files["log_settle"], [d.n_balls] + [int(c) for c in d.rock_counts],
-                        d.type_diameter())
+        # (the balls are placed on a lattice by create_atoms, exactly: only the rocks' insert/pack can fall short)
+        check_insertion(run_dir / deck.files["log_settle"], [0] + [int(c) for c in d.rock_counts], d.type_diameter())
         extractor = _start_extractor(run_dir, deck)
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate", companion=extractor,
