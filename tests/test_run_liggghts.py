@@ -37,14 +37,18 @@ def test_tiny_run_folder(tmp_path, liggghts):
     ser = pd.read_csv(run / "series.csv")
     rot = ser[ser["stage"] == "rotate"]
     # power from the interval-mean torque (post/torque.txt); only the rows before the first complete
-    # interval after the restart (at most two) have none
-    assert len(rot) > 5 and np.isfinite(rot["power_W"].iloc[2:]).all()
+    # interval after the restart (at most two) have none, and the row of the run's last step when that
+    # step ends no averaging interval (fix ave/time writes at multiples of the interval)
+    assert len(rot) > 5 and np.isfinite(rot["power_W"].iloc[2:-1]).all()
+    last_step = int(round(rot["t_s"].iloc[-1] / s["dt_s"]))
+    every = int(round(cfg.sim.thermo_interval_s / s["dt_s"]))
+    assert np.isfinite(rot["power_W"].iloc[-1]) == (last_step % every == 0)
     from pygrind.engine.logparse import parse_thermo_file
     th = parse_thermo_file(run / "log.rotate")
     single = th[list(th.columns)[5:]].sum(axis=1).to_numpy()
     # means over ~1000 steps scatter less than single-step samples (second halves: after the
     # start-up transient of the rotation)
-    means = rot["torque_Nm"].to_numpy()
+    means = rot["torque_Nm"].dropna().to_numpy()
     assert np.std(means[len(means) // 2:]) < np.std(single[len(single) // 2:])
     # the charge resists rotation: mean torque opposes it, so the drive delivers positive power
     assert rot["power_W"].mean() > 0
