@@ -78,6 +78,13 @@ class ParseReport:
     last_step: int | None = None
     messages: list[str] = field(default_factory=list)
 
+    def note_truncated(self, step: int | None, n_bytes: int) -> None:
+        """The stream ended inside a frame (of `step`, if its header was readable): count, not raise."""
+        self.truncated_frames += 1
+        self.truncated_step = step
+        self.truncated_detail = f"{self.source}: last frame (step {step}) is incomplete, {n_bytes} bytes ignored"
+        self.messages.append(self.truncated_detail)
+
 
 class LocalStreamParser:
     """Incremental parser of `dump local` (or `dump custom` with numeric columns) text.
@@ -217,7 +224,6 @@ class LocalStreamParser:
         """End of stream: a leftover partial frame is counted as truncated (not an error)."""
         rest = self.buf.strip()
         if rest:
-            self.report.truncated_frames += 1
             step = None
             if self.buf.startswith(_TS):
                 e = self.buf.find(b"\n", len(_TS))
@@ -225,10 +231,7 @@ class LocalStreamParser:
                     step = int(self.buf[len(_TS):e if e > 0 else None])
                 except ValueError:
                     step = None
-            self.report.truncated_step = step
-            self.report.truncated_detail = (f"{self.source}: last frame (step {step}) is incomplete, "
-                                            f"{len(self.buf)} bytes ignored")
-            self.report.messages.append(self.report.truncated_detail)
+            self.report.note_truncated(step, len(self.buf))
         self.buf = b""
         return self.report
 
@@ -311,12 +314,8 @@ class BinaryCustomParser:
     def close(self) -> ParseReport:
         """End of stream: a leftover partial frame is counted as truncated (not an error)."""
         if self.buf:
-            self.report.truncated_frames += 1
             step = int(np.frombuffer(self.buf, "<i8", 1, 0)[0]) if len(self.buf) >= 8 else None
-            self.report.truncated_step = step
-            self.report.truncated_detail = (f"{self.source}: last frame (step {step}) is incomplete, "
-                                            f"{len(self.buf)} bytes ignored")
-            self.report.messages.append(self.report.truncated_detail)
+            self.report.note_truncated(step, len(self.buf))
         self.buf = b""
         return self.report
 
