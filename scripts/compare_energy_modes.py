@@ -20,35 +20,24 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 
 def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
     """Copy a settled run folder (config.toml, meshes, rotate.in, post/settled.restart,
     post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files."""
-    from pygrind.energy.compare import copy_settled_run
+    from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
     from pygrind.energy.dumps import contact_dump_lines
     cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=1, fifo=False)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
     e["spec"]["mode"] = "reference"
-    out = []
-    for ln in (dst / "rotate.in").read_text().splitlines():
-        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
-            continue
-        if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
-            out += e["compute_lines"]
-        if re.match(r"^run\s", ln):
-            out += e["dump_lines"]
-            ln = f"run {steps}"
-        out.append(ln)
-    (dst / "rotate.in").write_text("\n".join(out) + "\n")
+    (dst / "rotate.in").write_text(rewrite_rotate_deck((dst / "rotate.in").read_text(), e["compute_lines"],
+                                                       e["dump_lines"], steps))
     dc["energy"] = e["spec"]
     (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
     t = time.perf_counter()

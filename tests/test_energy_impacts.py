@@ -146,3 +146,24 @@ def test_oblique_impact_energy_balance(oblique_runs, partner, ang):
         assert (r.e_normal_J + r.e_tangential_J) / r.ke_lost_J == pytest.approx(1.0, abs=tol)
     # the tangential share grows with the angle
     assert oblique_runs[partner, 70, EVERY].e_tangential_J > 0.5 * oblique_runs[partner, 70, EVERY].ke_lost_J
+
+
+def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggghts):
+    """compare.stream_modes: one LIGGGHTS run from a settled tiny mill, the every-step reference and
+    every 5 steps extracted from FIFOs side by side; the two see the same collisions."""
+    from pygrind.energy.compare import compare_events, stream_modes
+    from pygrind.energy.store import load_energy
+    from pygrind.engine.runner import run_condition
+
+    from conftest import tiny_config
+    cfg = tiny_config(energy={"mode": "default"}, sim={"stabilization_time_s": 0.0, "record_time_s": 0.01})
+    run_condition(cfg, tmp_path / "settled")
+    dirs = stream_modes(tmp_path / "settled", tmp_path / "s", 1500, [5], log=lambda m: None)
+    ref, test = load_energy(dirs[1], require_complete=True), load_energy(dirs[5], require_complete=True)
+    assert ref.attrs["sample_every_steps"] == 1 and test.attrs["sample_every_steps"] == 5
+    assert len(ref.events) > 100 and not (tmp_path / "s" / "every1" / "post" / "contacts_pair.dump").exists()
+    t0 = float(ref.events["t_start_s"].min()) + 20 * float(ref.attrs["dt_s"])
+    t1 = float(ref.attrs["t_record_end_s"]) - 40 * float(ref.attrs["dt_s"])
+    top = ref.particles["id"][ref.particles["size_class"] == 0].to_numpy()
+    c = compare_events(ref.events, test.events, top, t0, t1)
+    assert c["total_ratio"] == pytest.approx(1.0, abs=0.05)

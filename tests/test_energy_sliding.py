@@ -20,7 +20,6 @@ make that decision sharp: the in-step force from the particles' accelerations su
 ~2 % off for a resting contact (which is why a 5 % slip band was once needed, and charged near-limit
 stick contacts the friction power: 1.6-5.6 x overcount here).
 """
-import math
 
 import numpy as np
 import pytest

@@ -38,6 +38,23 @@ def copy_settled_run(src: str | Path, dst: str | Path):
     return cfg, derive(cfg), json.loads((src / "deck_columns.json").read_text())
 
 
+def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps: int) -> str:
+    """A run's rotate.in with its contact computes and dumps (and snapshots) replaced by the given
+    ones, and `steps` rotation steps."""
+    import re
+    out = []
+    for ln in text.splitlines():
+        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
+            continue
+        if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
+            out += compute_lines
+        if re.match(r"^run\s", ln):
+            out += dump_lines
+            ln = f"run {steps}"
+        out.append(ln)
+    return "\n".join(out) + "\n"
+
+
 def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int], n_procs: int = 1,
                  log=print) -> dict[int, Path]:
     """Run `steps` rotation steps from a settled run folder `src` once, extracting the same trajectory
@@ -70,17 +87,8 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
         for ln in e["dump_lines"]:     # unique dump ids; FIFO paths relative to LIGGGHTS' folder (every1)
             ln = re.sub(r"^dump (\S+) ", rf"dump \g<1>k{k} ", ln)
             dump_lines.append(ln if k == 1 else ln.replace(" post/", f" ../every{k}/post/"))
-    out = []
-    for ln in (dirs[1] / "rotate.in").read_text().splitlines():
-        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
-            continue
-        if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
-            out += compute_lines
-        if re.match(r"^run\s", ln):
-            out += dump_lines
-            ln = f"run {steps}"
-        out.append(ln)
-    (dirs[1] / "rotate.in").write_text("\n".join(out) + "\n")
+    (dirs[1] / "rotate.in").write_text(rewrite_rotate_deck((dirs[1] / "rotate.in").read_text(), compute_lines,
+                                                            dump_lines, steps))
     ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
                               stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT)
           for k, d_k in dirs.items()}
