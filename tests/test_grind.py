@@ -314,3 +314,20 @@ def test_segment_events_maps_types_and_detects_missing_particles(tmp_path):
         setattr(many, k, np.append(getattr(many, k), np.repeat(getattr(many, k)[-1], 5)))
     with pytest.raises(EngineError, match="missing from the settled charge"):
         segment_events(data, many)
+
+
+def test_planned_window_covers_the_breaks_still_needed():
+    """The next segment's window covers the time to the k breaks still needed with >= 95 %
+    probability for a Poisson stream of breaks at the rate seen so far (Gamma(k) quantile)."""
+    from scipy.stats import gamma
+
+    from pygrind.config import MillConfig
+    from pygrind.grind.cycle import _plan_record
+    s = _settings(min_record_s=1e-6)
+    n = 200.0
+    for k in (1, 2, 5, 20, 60):
+        state = {"t_grind_s": 1.0, "top0_kg": 1.0, "n_eff_top": n}
+        top_now, target = 0.7, 0.7 - k / n
+        need = math.log(top_now / target) / math.log(1 / top_now)      # expected time at the seen rate
+        planned = _plan_record(state, MillConfig(), s, top_now, target)
+        assert planned / need >= gamma.ppf(0.95, k) / k

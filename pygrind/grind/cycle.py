@@ -20,7 +20,8 @@ what broke.  Then broken rocks are replaced by their progeny (:mod:`pygrind.grin
 
 Grinding time counts only recorded (post-stabilisation) time.  The recording window of the first
 segment is ``sim.record_time_s``; later ones are planned from the rate seen so far
-(``record_margin`` x the expected time to the target, clipped to [min_record_s, max_record_s]).
+(``record_margin`` x the expected time to the target x (1 + 2 / sqrt(k)) for k breaks still needed,
+clipped to [min_record_s, max_record_s]).
 
 Rates reported (1/min): the grind's first-order slope (``first_order_analysis``), S from the first
 cycle's basic energy data (``basic_rate``: Eq. 3.20, S_slope, S_window), and per cycle the seeded
@@ -257,7 +258,10 @@ def _plan_record(state: dict, cfg: MillConfig, s: GrindSettings, top_now: float,
                              s.min_record_s, s.max_record_s))
     rate = math.log(top0 / top_now) / t
     need = math.log(top_now / target) / rate
-    return float(np.clip(s.record_margin * need, s.min_record_s, s.max_record_s))
+    # the time to the target scatters like that to k breaks (relative sd ~ 1/sqrt(k)): few breaks
+    # left (the last cycle) need a wider margin, or the cycle pays settling and stabilisation again
+    k = max(1.0, (top_now - target) / (top0 / max(state.get("n_eff_top", 1.0), 1.0)))
+    return float(np.clip(s.record_margin * need * (1 + 2 / math.sqrt(k)), s.min_record_s, s.max_record_s))
 
 
 def _new_state(cfg: MillConfig, s: GrindSettings) -> dict:
