@@ -167,6 +167,9 @@ def test_insertion_shortfall_is_an_error_naming_the_type():
     assert inserted_per_fix(ok.read_text()) == dict(zip(range(1, 7), expected))
     assert "maxattempt 5000" in ok.read_text() and "maxattempt" not in short.read_text()
     diam = np.array([25.4e-3, 9.44e-3, 8.8e-3, 8.2e-3, 7.7e-3, 7.2e-3])
-    check_insertion(ok, expected, diam)
+    check_insertion(ok, dict(enumerate(expected, start=1)), diam)
     with pytest.raises(EngineError, match=r"placed only 58 of 70 particles of atom type 1 \(25.4 mm"):
-        check_insertion(short, expected, diam)
+        check_insertion(short, dict(enumerate(expected, start=1)), diam)
+    # a deck records what each of its insert/pack fixes must place: the rocks (the balls are on a lattice)
+    d = derive(MillConfig())
+    assert build_deck(MillConfig()).inserted == {t: int(c) for t, c in enumerate(d.rock_counts, start=2)}

@@ -77,6 +77,7 @@ class Deck:
     files: dict[str, str]            # role -> path relative to the run folder
     columns: dict[str, dict]         # file role -> {column: meaning}
     energy: dict = field(default_factory=dict)  # contact-dump spec (empty if energy.mode == off)
+    inserted: dict[int, int] = field(default_factory=dict)  # atom type -> count `fix ins<type>` must place
 
     def write(self, run_dir: Path) -> list[Path]:
         run_dir = Path(run_dir)
@@ -192,8 +193,10 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     inserts += [f"create_atoms 1 single {x:.8g} {y:.8g} {z:.8g} units box" for x, y, z in balls]
     inserts += [f"set type 1 diameter {diam[0]:.8g} density {rho[0]:.6g}"] if len(balls) else []
     cum = counts[0]
+    inserted = {}
     for k in range(1, len(diam)):
         t = k + 1
+        inserted[t] = counts[k]
         templates.append(f"fix pts{t} all particletemplate/sphere {_prime_seed(cfg.sim.seed, 2 * t)} atom_type {t} "
                          f"density constant {rho[k]:.6g} radius constant {diam[k] / 2:.8g}")
         templates.append(f"fix pdd{t} all particledistribution/discrete {_prime_seed(cfg.sim.seed, 2 * t + 1)} "
@@ -275,4 +278,5 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         "settle.in": _template("settle.in.template").substitute(subs, processors=grid["settle"], snapshot_file=_safe_path(files["snapshots_settle"])),
         "rotate.in": _template("rotate.in.template").substitute(subs, processors=grid["rotate"], snapshot_file=_safe_path(files["snapshots"])),
     }
-    return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy)
+    return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy,
+                inserted=inserted)

@@ -258,12 +258,13 @@ def _sigterm_as_interrupt():
     return signal.signal(signal.SIGTERM, handler)
 
 
-def check_insertion(log_settle: Path, expected: list[int], diameter_m) -> None:
+def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> None:
     """Raise EngineError if insert/pack placed fewer particles of an atom type than asked (LIGGGHTS only
-    warns, "Less insertions than requested"): the charge does not fit the insertion region."""
+    warns, "Less insertions than requested"): the charge does not fit the insertion region.
+    expected: {atom type: count its `fix ins<type>` must place} (Deck.inserted)."""
     from .logparse import inserted_per_fix
     got = inserted_per_fix(Path(log_settle).read_text(errors="replace"))
-    short = [(t, got.get(t, 0), n) for t, n in enumerate(expected, start=1) if n and got.get(t, 0) < n]
+    short = [(t, got.get(t, 0), n) for t, n in sorted(expected.items()) if n and got.get(t, 0) < n]
     if short:
         t, g, n = short[0]
         raise EngineError(f"settle: LIGGGHTS placed only {g} of {n} particles of atom type {t} "
@@ -295,8 +296,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     try:
         walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle", n_ranks=ranks["settle"])
-        # (the balls are placed on a lattice by create_atoms, exactly: only the rocks' insert/pack can fall short)
-        check_insertion(run_dir / deck.files["log_settle"], [0] + [int(c) for c in d.rock_counts], d.type_diameter())
+        check_insertion(run_dir / deck.files["log_settle"], deck.inserted, d.type_diameter())
         extractor = _start_extractor(run_dir, deck)
         walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate", companion=extractor,
