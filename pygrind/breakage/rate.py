@@ -149,13 +149,14 @@ def first_order_scatter(t_s, w, t_check_s, n_particles: float, S_per_min: float,
     tc = np.asarray(t_check_s, float)
     n = max(1, int(round(float(n_particles))))
 
-    def zmax(wc, S):
-        sig = np.sqrt(np.clip(1 - wc, 0, None) / (n * np.maximum(wc, 1e-300)))
+    def zmax(wc, S, n_scale):
+        sig = np.sqrt(np.clip(1 - wc, 0, None) / (n_scale * np.maximum(wc, 1e-300)))
         z = (np.log(np.maximum(wc, 1e-300)) + S[..., None] * tc / SECONDS_PER_MIN) / np.where(sig > 0, sig, np.inf)
         return np.where(wc > 0, np.abs(z), 0.0).max(axis=-1)
 
-    wc_obs = np.interp(tc, t, w)
-    observed = float(zmax(wc_obs, np.asarray(S_per_min)))
+    # the curve is a step function (it changes at each break): its value at or before each checked time
+    wc_obs = w[np.searchsorted(t, tc, side="right") - 1]
+    observed = float(zmax(wc_obs, np.asarray(S_per_min), float(n_particles)))   # the curve's own N_eff
     rng = np.random.default_rng(seed)
     # break times of n particles at rate S, observed at the curve's times: w_sim (n_sim, len(t))
     life = rng.exponential(SECONDS_PER_MIN / max(S_per_min, 1e-300), size=(n_sim, n))
@@ -168,8 +169,8 @@ def first_order_scatter(t_s, w, t_check_s, n_particles: float, S_per_min: float,
     use = np.arange(len(t)) < end[:, None]
     y = np.log(np.maximum(w_sim, 1.0 / (2 * n)))
     S_sim = -(use * tm * y).sum(axis=1) / np.maximum((use * tm * tm).sum(axis=1), 1e-300)
-    wc_sim = np.stack([np.interp(tc, t, r) for r in w_sim])
-    sims = zmax(wc_sim, S_sim)
+    wc_sim = 1.0 - np.stack([np.searchsorted(r, tc, side="right") for r in life]) / n
+    sims = zmax(wc_sim, S_sim, n)
     return {"max_abs_z": observed, "max_abs_z_95": float(np.quantile(sims, 0.95)),
             "p_value": float((sims >= observed).mean()), "n_sim": int(n_sim), "n_particles": n}
 

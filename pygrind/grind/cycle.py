@@ -449,11 +449,10 @@ def first_order_analysis(state: dict) -> dict:
     ww = np.array([c["w_top"] for c in cyc])
     ok = ww > 0
     if n_eff and ok.any():
-        sig = np.sqrt((1 - ww[ok]) / (n_eff * ww[ok]))
-        z = (np.log(ww[ok]) + S * tw[ok]) / np.where(sig > 0, sig, np.inf)
-        out["max_abs_z_cycle_ends"] = float(np.max(np.abs(z)))
-        # is that more than n_eff particles breaking at one constant rate would give? (simulated)
+        # the largest deviation of the cycle ends, and whether that is more than n_eff particles
+        # breaking at one constant rate would give (simulated)
         sc = first_order_scatter(t, w, tw[ok] * SECONDS_PER_MIN, n_eff, S, seed=int(state["settings"]["seed"]))
+        out["max_abs_z_cycle_ends"] = sc["max_abs_z"]
         out["straightness"] = {"max_abs_z_95_first_order": sc["max_abs_z_95"], "p_value": sc["p_value"],
                                "n_sim": sc["n_sim"], "straight": sc["p_value"] >= 0.05}
     b = state.get("basic") or {}
