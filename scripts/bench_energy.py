@@ -108,6 +108,67 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     return row
 
 
+def floor_runs(src: Path, root: Path, steps: int, every: int | None = None) -> int:
+    """--floor: what LIGGGHTS itself spends on the extraction, and the least any dump-based
+    extraction can cost on this machine. From the same settled bed, dumps to files (RAM disk where
+    there is one), no extractor:
+      off/2, off/1    no computes, no dumps, on 2 and on 1 rank
+      defined/1       the two contact computes defined, never invoked
+      evaluated/1     ... invoked every `every` steps (fix ave/time of a compute reduce: the contacts
+                      re-evaluated, nothing formatted) and the binary atoms dump
+      short/1, full/1 the extraction's dumps (pair rows short or full, wall rows, atoms)
+    The floor ratio evaluated/1 / off/2 is what extraction costs with free formatting and a free
+    extractor core."""
+    import re
+    import subprocess
+    from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
+    from pygrind.energy.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
+    shm = Path("/dev/shm")
+    out_dir = Path(tempfile.mkdtemp(prefix="bench_floor_", dir=shm if shm.is_dir() else None))
+    rows = {}
+    for name, n in (("off", 2), ("off", 1), ("defined", 1), ("evaluated", 1), ("short", 1), ("full", 1)):
+        dst = root / f"floor_{name}{n}"
+        cfg, d, dc = copy_settled_run(src, dst)
+        e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every,
+                               fifo=False, prefix=f"{out_dir}/{name}_", pair_layout="full" if name == "full" else None)
+        ev = e["spec"]["every"]
+        comp = [] if name == "off" else e["compute_lines"]
+        dumps = []
+        if name == "evaluated":
+            comp = comp + [f"compute fl_p all reduce sum c_{PAIR_COMPUTE}[1]", f"compute fl_w all reduce sum c_{WALL_COMPUTE}[1]"]
+            dumps = [f"fix fl_ave all ave/time {ev} 1 {ev} c_fl_p c_fl_w"] + [ln for ln in e["dump_lines"] if " custom " in ln]
+        elif name in ("short", "full"):
+            dumps = e["dump_lines"]
+        text = rewrite_rotate_deck((dst / "rotate.in").read_text(), comp, dumps, steps)
+        text = re.sub(r"(?m)^processors.*$", "processors      1 * 1", text)
+        (dst / "rotate.in").write_text(text)
+        t0 = time.perf_counter()
+        subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n), "liggghts", "-in", "rotate.in", "-log",
+                        "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True,
+                       stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        log = (dst / "log.rotate").read_text()
+        loop = float(re.findall(r"Loop time of ([0-9.eE+-]+)", log)[-1])
+        outp = re.findall(r"Outpt\s+time \(%\) = ([0-9.eE+-]+)", log)
+        rows[f"{name}/{n}"] = (loop, float(outp[-1]) if outp else float("nan"))
+        print(f"{name + '/' + str(n):13s} loop {loop:7.2f} s  output {rows[f'{name}/{n}'][1]:6.2f} s  "
+              f"(wall {wall:.2f} s)", flush=True)
+        for f in out_dir.glob(f"{name}_*"):
+            f.unlink()
+    out_dir.rmdir()
+    n_frames = steps / ev
+    base = rows["off/2"][0]
+    print(f"every {ev} steps, {n_frames:.0f} frames; per frame on 1 rank: computes defined "
+          f"{1e3 * (rows['defined/1'][0] - rows['off/1'][0]) / n_frames:.2f} ms, re-evaluated + atoms dump "
+          f"{1e3 * (rows['evaluated/1'][0] - rows['defined/1'][0]) / n_frames:.2f} ms, text rows short "
+          f"{1e3 * (rows['short/1'][0] - rows['evaluated/1'][0]) / n_frames:.2f} ms, full "
+          f"{1e3 * (rows['full/1'][0] - rows['evaluated/1'][0]) / n_frames:.2f} ms")
+    print(f"ratios to off/2: off/1 {rows['off/1'][0] / base:.3f}  floor (evaluated/1) {rows['evaluated/1'][0] / base:.3f}  "
+          f"short/1 {rows['short/1'][0] / base:.3f}  full/1 {rows['full/1'][0] / base:.3f}")
+    (root / "bench_floor.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
@@ -129,6 +190,8 @@ def main(argv=None) -> int:
                     "(energy.kinematics = false)")
     ap.add_argument("--mpi-args", default="", help="extra mpirun options with --from-settled, e.g. "
                     "'--bind-to none' or '--mca mpi_yield_when_idle 1'")
+    ap.add_argument("--floor", action="store_true", help="with --from-settled: LIGGGHTS' own share of the "
+                    "cost (computes, re-evaluation, text rows) and the least extraction can cost on 2 cores")
     a = ap.parse_args(argv)
     from pygrind.config import load_config
     ov = list(a.set)
@@ -137,6 +200,10 @@ def main(argv=None) -> int:
     ov.append("run.progress=false")
     base = load_config(a.config, overrides=ov)
     root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench_energy_"))
+    if a.floor:
+        if not a.from_settled:
+            raise SystemExit("--floor needs --from-settled RUN_DIR")
+        return floor_runs(Path(a.from_settled), root, a.steps, a.every)
     rows = []
     for k in range(a.repeat):
         for mode in ("off", "default"):

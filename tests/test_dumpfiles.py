@@ -136,10 +136,11 @@ def test_iter_local_on_binary_stream():
 
 ATOMS_BIN = FIX / "rock30_atoms_every4_np2.bin"
 ATOMS_TXT = FIX / "rock30_atoms_every4_np2.dump"
+FIX_ATOM_COLUMNS = list(ATOM_COLUMNS)[:10]   # the fixtures predate the radius column
 
 
 def _binary_frames(data: bytes, cut: int | None = None):
-    p = BinaryCustomParser("atoms.bin", len(ATOM_COLUMNS))
+    p = BinaryCustomParser("atoms.bin", len(FIX_ATOM_COLUMNS))
     step = cut or len(data)
     frames = [f for k in range(0, len(data), step) for f in p.feed(data[k:k + step])]
     return frames, p.close()
@@ -150,7 +151,7 @@ def test_binary_custom_dump_equals_its_text_twin():
     text = list(read_custom(ATOMS_TXT))
     assert rep.truncated_frames == 0 and rep.n_frames == len(frames) == len(text) > 30
     assert [f.step for f in frames] == [t.step for t in text] == list(range(0, 4 * len(text), 4))
-    assert list(text[0].columns) == list(ATOM_COLUMNS)        # same columns, same order
+    assert list(text[0].columns) == FIX_ATOM_COLUMNS          # same columns, same order
     for fb, ft in zip(frames, text):
         a = fb.data[np.argsort(fb.data[:, 0])]                # one chunk per rank: not in id order
         t = np.column_stack(list(ft.columns.values()))

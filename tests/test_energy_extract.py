@@ -79,7 +79,8 @@ def _parts(tmp_path, types=(2, 2)):
 
 
 def _spec(every, last_step, wall=False):
-    e = contact_dump_lines(CFG, D, D.dt, {"settle": 0, "rotate": last_step}, every=every, fifo=False, wall=wall)
+    e = contact_dump_lines(CFG, D, D.dt, {"settle": 0, "rotate": last_step}, every=every, fifo=False, wall=wall,
+                           pair_layout="full")   # the synthetic rows below are of the full layout
     return e["spec"]
 
 

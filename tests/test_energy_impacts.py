@@ -150,7 +150,9 @@ def test_oblique_impact_energy_balance(oblique_runs, partner, ang):
 
 def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggghts):
     """compare.stream_modes: one LIGGGHTS run from a settled tiny mill, the every-step reference and
-    every 5 steps extracted from FIFOs side by side; the two see the same collisions."""
+    every 5 steps extracted from FIFOs side by side; the two see the same collisions. Every 5 steps is
+    also extracted from the full pair layout: the short one (ids and shear, the rest rebuilt from the
+    atoms dump) gives the same events to the 6 digits of the text dump."""
     from pygrind.energy.compare import compare_events, stream_modes
     from pygrind.energy.store import load_energy
     from pygrind.engine.runner import run_condition
@@ -158,7 +160,7 @@ def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggght
     from conftest import tiny_config
     cfg = tiny_config(energy={"mode": "default"}, sim={"stabilization_time_s": 0.0, "record_time_s": 0.01})
     run_condition(cfg, tmp_path / "settled")
-    dirs = stream_modes(tmp_path / "settled", tmp_path / "s", 1500, [5], log=lambda m: None)
+    dirs = stream_modes(tmp_path / "settled", tmp_path / "s", 1500, [5], log=lambda m: None, full_pairs=True)
     ref, test = load_energy(dirs[1], require_complete=True), load_energy(dirs[5], require_complete=True)
     assert ref.attrs["sample_every_steps"] == 1 and test.attrs["sample_every_steps"] == 5
     assert len(ref.events) > 100 and not (tmp_path / "s" / "every1" / "post" / "contacts_pair.dump").exists()
@@ -167,3 +169,11 @@ def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggght
     top = ref.particles["id"][ref.particles["size_class"] == 0].to_numpy()
     c = compare_events(ref.events, test.events, top, t0, t1)
     assert c["total_ratio"] == pytest.approx(1.0, abs=0.05)
+    full = load_energy(dirs["5full"], require_complete=True)
+    assert full.attrs["sample_every_steps"] == 5
+    a, b = full.events, test.events
+    assert len(a) == len(b) > 100
+    assert np.array_equal(a["particle_id"].to_numpy(), b["particle_id"].to_numpy())
+    for col in ("e_normal_J", "e_tangential_J", "energy_J"):
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        assert np.abs(y - x).max() <= 1e-4 * np.abs(x).max() and abs(y.sum() / x.sum() - 1) < 1e-4, col

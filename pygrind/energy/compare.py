@@ -56,11 +56,13 @@ def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[st
 
 
 def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int], n_procs: int = 1,
-                 log=print) -> dict[int, Path]:
+                 log=print, full_pairs: bool = False) -> dict:
     """Run `steps` rotation steps from a settled run folder `src` once, extracting the same trajectory
     at every step (dst/every1) and at each interval k of `everies` (dst/every{k}), streamed through
     FIFOs (nothing stored but the energy.h5 files).  LIGGGHTS runs in dst/every1 on n_procs ranks; the
     extractors are `python -m pygrind.energy.extract`, one per folder, as in a normal run.
+    `full_pairs`: also extract each k > 1 from the full pair layout (dst/every{k}full, key "{k}full";
+    pygrind.energy.dumps.PAIR_COLUMNS) beside the default short one, to check the rebuilt pair rows.
     Returns {k: folder}.  Raises EngineError (LIGGGHTS) or ExtractError (an extractor) on failure."""
     import json
     import os
@@ -73,10 +75,14 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
     dst = Path(dst).resolve()
     ks = [1] + sorted({int(k) for k in everies if int(k) > 1})
     dirs = {k: dst / f"every{k}" for k in ks}
+    if full_pairs:
+        dirs.update({f"{k}full": dst / f"every{k}full" for k in ks if k > 1})
     dump_lines, compute_lines = [], []
-    for k, d_k in dirs.items():
+    for key, d_k in dirs.items():
+        k = int(str(key).removesuffix("full"))
         cfg, d, dc = copy_settled_run(src, d_k)
-        e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=k, fifo=True)
+        e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=k, fifo=True,
+                               pair_layout="full" if str(key).endswith("full") else None)
         last = dc["steps"]["settle"] + steps
         e["spec"].update(last_step=last, t_record_end_s=last * d.dt, mode="reference" if k == 1 else "default")
         dc["energy"] = e["spec"]
@@ -85,8 +91,8 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
             os.mkfifo(d_k / f)
         compute_lines = e["compute_lines"]
         for ln in e["dump_lines"]:     # unique dump ids; FIFO paths relative to LIGGGHTS' folder (every1)
-            ln = re.sub(r"^dump (\S+) ", rf"dump \g<1>k{k} ", ln)
-            dump_lines.append(ln if k == 1 else ln.replace(" post/", f" ../every{k}/post/"))
+            ln = re.sub(r"^dump (\S+) ", rf"dump \g<1>k{key} ", ln)
+            dump_lines.append(ln if key == 1 else ln.replace(" post/", f" ../{d_k.name}/post/"))
     (dirs[1] / "rotate.in").write_text(rewrite_rotate_deck((dirs[1] / "rotate.in").read_text(), compute_lines,
                                                             dump_lines, steps))
     ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
@@ -103,7 +109,7 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
     if bad:
         from .extract import ExtractError
         raise ExtractError(f"extractor failed in {', '.join(str(dirs[k]) for k in bad)}; see extract.log there")
-    log(f"streamed {steps} steps, extracted at every {', '.join(map(str, ks))} steps into {dst}")
+    log(f"streamed {steps} steps, extracted at every {', '.join(map(str, dirs))} steps into {dst}")
     return dirs
 
 

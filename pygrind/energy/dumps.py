@@ -11,6 +11,17 @@ index: [id_a, id_b, fn(3), ft(3), shear(3), delta] with id_a, id_b = the two ato
 mesh index and the atom id (wall). The history of `tangential history` is the shear displacement
 vector (3 values, m).
 
+With the atoms dump (below, the default) the pair dump writes only [id_a, id_b, shear(3)]
+(PAIR_SHEAR_COLUMNS, spec "pair_layout" = "shear"): the overlap, F_n and F_t of a pair follow from
+the two particles' exact positions, velocities and radii and the contact law
+(`pygrind.energy.extract.complete_pair_frames`, checked row by row against LIGGGHTS' own rows in
+tests/test_energy_pair_rows.py), and only the shear history is a path integral the atoms do not
+hold. Pair rows are ~3/4 of all rows; the short layout writes 43 % fewer numbers. It is also
+independent of the rank layout: on 2 or more ranks the compute re-evaluates a pair whose partner
+is a ghost atom with the ghost's velocity from the step's forward communication (the half-step
+velocity), so ~1.6 % of the full layout's pair rows had an F_n off by up to a factor 2 at 2 ranks
+(base case; none at 1 rank). Wall rows keep the full layout: their normal is the mesh's.
+
 From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
 :mod:`pygrind.derived`) the extractor recovers, at each sample,
   * the normal approach speed u = (F_n - kn delta) / C_n  (F_n signed: Fn = kn delta + C_n u,
@@ -38,17 +49,18 @@ duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-d
 motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
 Reference mode dumps every step.
 
-Cost (scripts/bench_energy.py --from-settled, base case, 20000 rotation steps from the settled bed,
-2 cores, every 10 steps): a frame holds ~1900 pair and ~670 wall rows; LIGGGHTS spends ~1.3 ms on
-them (about 0.4 ms re-evaluating every contact for the two computes, the rest formatting text,
-~30 ns per number; `dump local` has no binary form in LIGGGHTS 3.8) and little on the binary atoms
-dump (as text, `dump custom` cost ~2 ms per frame, ~5x more per number than `dump local`). The
-extractor keeps up on a core of its own (run.extractor_core) at ~2 ms CPU per frame. Rotate-stage wall
-time: 3.2-4.3 s without extraction on 2 ranks; with extraction on 1 rank 7.4-10.0 s (11.3 s with the
-text atoms dump, 7.3 s without any), on 2 ranks sharing the cores with the extractor 9.7 s. The
-normal damping work is insensitive to the interval (reconstruction with the law); the tangential
-work per contact is what degrades (scripts/compare_energy_modes.py: every 5 steps, total 0.995 of the
-every-step reference, per-rock totals within 5 % for 83 % of rocks over a 0.1 s window, 96 % at every 2 steps).
+Cost (base case, 20000 rotation steps from the settled bed, 2 cores, every 10 steps): a frame holds
+~1900 pair and ~670 wall rows. `scripts/bench_energy.py --floor` splits LIGGGHTS' side on 1 rank:
+defining the two computes costs ~0.1 ms per sample interval, re-evaluating every contact for them
+~0.2 ms per sample, the binary atoms dump ~0.07 ms, and formatting the text rows ~35 ns per number
+(`dump local` has no binary form in LIGGGHTS 3.8): ~1.1 ms per frame with the full pair layout,
+~0.8 ms with the short one. The extractor keeps up on a core of its own (run.extractor_core) at
+~2.5 ms CPU per frame. The floor: LIGGGHTS on 1 rank alone takes ~1.3x the 2-rank time, so on
+2 cores any extraction costs at least that plus the computes (--floor prints it). The normal damping
+work is insensitive to the interval (reconstruction with the law); the tangential work per contact
+is what degrades (scripts/compare_energy_modes.py --stream: every 5 steps, total 0.992 of the
+every-step reference and per-rock totals within 5 % for 92.6 % of rocks over 0.3 s; every 10
+steps, 1.003 and 78 %).
 """
 from __future__ import annotations
 
@@ -86,13 +98,21 @@ WALL_COLUMNS = {
 ATOM_COLUMNS = {"id": "atom id (-)", "x": "position x (m)", "y": "position y (m), drum axis",
                 "z": "position z (m), up", "vx": "velocity x (m/s)", "vy": "velocity y (m/s)",
                 "vz": "velocity z (m/s)", "omegax": "angular velocity x (rad/s)",
-                "omegay": "angular velocity y (rad/s)", "omegaz": "angular velocity z (rad/s)"}
+                "omegay": "angular velocity y (rad/s)", "omegaz": "angular velocity z (rad/s)",
+                "radius": "radius (m): exact, where initial.dump has 6 digits (its 5e-9 m would be 5e-4 of "
+                          "a typical overlap rebuilt from the positions)"}
 #: rotation axis of the drum's walls in the decks (fix move/mesh and surface_ang_vel: axis 0 -1 0)
 DRUM_AXIS = (0.0, -1.0, 0.0)
+#: the short pair layout, written when the atoms dump is on: the ids and the shear history. The
+#: rest of PAIR_COLUMNS follows from the atoms' exact positions and velocities and the contact law
+#: (`pygrind.energy.extract.complete_pair_frames`); pair rows are ~3/4 of all contact rows
+PAIR_SHEAR_COLUMNS = {k: PAIR_COLUMNS[k] for k in ("id1", "id2", "shx", "shy", "shz")}
 #: compute columns (1-based c_ID[k]) written by the dumps, in dump order
 PAIR_DUMP_INDICES = [1, 2] + list(range(4, 14))
+PAIR_SHEAR_DUMP_INDICES = [PAIR_DUMP_INDICES[list(PAIR_COLUMNS).index(k)] for k in PAIR_SHEAR_COLUMNS]
 WALL_DUMP_INDICES = [1, 3] + list(range(4, 14))
 N_DUMP_COLUMNS = 12
+PAIR_LAYOUTS = ("full", "shear")
 
 
 def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
@@ -106,7 +126,8 @@ def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
 def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict, every: int | None = None,
                        fifo: bool = True, wall: bool = True, prefix: str = "post/",
                        gravity_m_s2=GRAVITY_M_S2, kinematics: bool | None = None,
-                       wall_omega_rad_s: float | None = None, shell: bool = True) -> dict:
+                       wall_omega_rad_s: float | None = None, shell: bool = True,
+                       pair_layout: str | None = None) -> dict:
     """Compute and dump lines for the rotate deck (see module docstring), plus the extractor spec.
 
     Returns dict(compute_lines, dump_lines, files, columns, spec). `files` are relative to the run
@@ -115,24 +136,31 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
     the deck's gravity vector (recorded for the extractor's particle accelerations). `kinematics`
     (default cfg.energy.kinematics) adds the per-atom dump (ATOM_COLUMNS) at the same steps; `wall_omega_rad_s` is the angular speed of
     the walls about DRUM_AXIS (default: the drum's, derived.omega; 0 for a still wall).
+    `pair_layout` = "shear" (PAIR_SHEAR_COLUMNS; the default with the atoms dump) or "full"
+    (PAIR_COLUMNS; the default and the only choice without it).
     """
     ev = sample_every(cfg, derived, dt) if every is None else int(every)
     if ev < 1:
         raise ValueError(f"every = {ev}; allowed >= 1")
+    kin = cfg.energy.kinematics if kinematics is None else kinematics
+    layout = ("shear" if kin else "full") if pair_layout is None else pair_layout
+    if layout not in PAIR_LAYOUTS or (layout == "shear" and not kin):
+        raise ValueError(f"pair_layout = {layout!r}; allowed {PAIR_LAYOUTS} ('shear' needs the atoms dump)")
     ext = ".fifo" if fifo else ".dump"
     files = {"contacts_pair": f"{prefix}contacts_pair{ext}"}
     compute_lines = [f"compute {PAIR_COMPUTE} all pair/gran/local {KEYWORDS}"]
     ncol = N_DUMP_COLUMNS
-    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in PAIR_DUMP_INDICES)
+    short = layout == "shear"
+    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in (PAIR_SHEAR_DUMP_INDICES if short else PAIR_DUMP_INDICES))
     dump_lines = [f"dump dcpair all local {ev} {files['contacts_pair']} {cols_p}"]
-    columns = {"contacts_pair": PAIR_COLUMNS}
+    columns = {"contacts_pair": PAIR_SHEAR_COLUMNS if short else PAIR_COLUMNS}
     if wall:
         files["contacts_wall"] = f"{prefix}contacts_wall{ext}"
         compute_lines += [f"compute {WALL_COMPUTE} all wall/gran/local {KEYWORDS}"]
         cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in WALL_DUMP_INDICES)
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
-    if cfg.energy.kinematics if kinematics is None else kinematics:
+    if kin:
         # binary (the ".bin" suffix): no text formatting in LIGGGHTS, np.frombuffer in the extractor
         files["atoms"] = f"{prefix}atoms{ext}.bin"
         dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(ATOM_COLUMNS)}")
@@ -142,7 +170,7 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
     t_stab = settle * dt + cfg.sim.stabilization_time_s
     spec = {
         "format": "pygrind-contacts-1", "mode": cfg.energy.mode, "every": ev, "dt_s": dt,
-        "fifo": fifo, "files": files, "n_columns": ncol,
+        "fifo": fifo, "files": files, "n_columns": ncol, "pair_layout": layout,
         "columns": {role: list(c) for role, c in columns.items()},
         "first_step": settle, "last_step": settle + rotate,
         "t_stabilization_s": t_stab, "t_record_end_s": (settle + rotate) * dt,

@@ -48,6 +48,7 @@ from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interv
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, size_class_of, sort_events
 
 READ_BYTES = 1 << 21
+PIPE_BYTES = 1 << 24   # FIFO capacity asked for (a root run may exceed pipe-max-size)
 
 
 class ExtractError(UserError):
@@ -302,6 +303,75 @@ def frame_kinematics(frames, parts: "Particles") -> tuple:
     return steps, out[0], out[1], out[2]
 
 
+def set_exact_radii(parts: "Particles", ids, radius_m) -> None:
+    """Replace the radii read from initial.dump (6 digits) by the atoms dump's doubles, in place (the
+    rotate stage does not change them; the trackers share `parts`)."""
+    ids = np.asarray(ids).astype(np.int64)
+    if ids.max(initial=0) >= len(parts.radius_by_id):
+        raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
+    old = parts.radius_by_id[ids]
+    if np.any(np.abs(radius_m - old) > 1e-5 * np.maximum(old, 1e-300)):
+        raise ExtractError("atoms dump: radii differ from initial.dump beyond its 6 digits (a different run?)")
+    parts.radius_by_id[ids] = radius_m
+
+
+def complete_pair_frames(frames, kin, parts: "Particles", laws: "LawTable") -> tuple[list, int]:
+    """Pair frames of the short layout (pygrind.energy.dumps.PAIR_SHEAR_COLUMNS: id1 id2 shear(3))
+    -> frames of the full layout (PAIR_COLUMNS), from the atoms dump at the same steps (`kin`, of
+    `frame_kinematics`) and the contact law, as the compute re-evaluates each contact at the end of
+    the step (LIGGGHTS 3.8 source):
+      d = x_i - x_j, e_n = d/|d|, delta = R_i + R_j - |d|                (pair_gran, surface_model_default.h)
+      v_n = (v_i - v_j) . e_n, F_n = k_n delta - C_n v_n, fn = F_n e_n   (normal_model_hooke_stiffness.h)
+      v_tr = (v_i - v_j) - v_n e_n + e_n x ((R_i - delta/2) w_i + (R_j - delta/2) w_j)
+      ft = -k_t s - C_t v_tr, or -k_t s mu|F_n| / (k_t|s|) where k_t|s| > mu|F_n|   (tangential_model_history.h)
+    The positions and velocities are the binary dump's doubles, so fn and delta are exact; s has the
+    text dump's 6 digits, as before. Returns (frames, number of frames dropped because the atoms
+    dump has no frame at their step: a truncated end)."""
+    full = [f for f in frames if len(f.data)]
+    if not full:
+        return list(frames), 0
+    steps, X, V, W = kin
+    have = set(int(s) for s in steps)
+    keep = [f for f in full if f.step in have]
+    dropped = len([f for f in frames if f.step not in have])
+    if not keep:
+        return [], dropped
+    A = np.concatenate([f.data for f in keep])
+    fi = np.searchsorted(steps, np.repeat(np.array([f.step for f in keep], np.int64), [len(f.data) for f in keep]))
+    i, j = A[:, 0].astype(np.int64), A[:, 1].astype(np.int64)
+    n_ids = X.shape[1]
+    if max(i.max(initial=0), j.max(initial=0)) >= n_ids:
+        raise ExtractError(f"contacts_pair: atom id {max(i.max(), j.max())} not in initial.dump")
+    sh = A[:, 2:5]
+    d = X[fi, i] - X[fi, j]
+    r = np.sqrt((d ** 2).sum(axis=1))
+    en = d / np.where(r > 0, r, 1.0)[:, None]
+    rad = parts.radius_by_id
+    delta = rad[i] + rad[j] - r
+    tb = parts.type_by_id
+    li = (tb[i] - 1) * laws.n + (tb[j] - 1)
+    vr = V[fi, i] - V[fi, j]
+    vn = (vr * en).sum(axis=1)
+    Fn = laws.kn[li] * delta - laws.cn[li] * vn
+    wsum = (rad[i] - 0.5 * delta)[:, None] * W[fi, i] + (rad[j] - 0.5 * delta)[:, None] * W[fi, j]
+    vtr = vr - vn[:, None] * en + np.cross(en, wsum)
+    kt = laws.kt[li]
+    ks = kt * np.sqrt((sh ** 2).sum(axis=1))
+    fric = laws.mu[li] * np.abs(Fn)
+    slide = ks > fric
+    scale = np.where(slide, fric / np.where(slide, ks, 1.0), 1.0)
+    ft = -(kt * scale)[:, None] * sh - np.where(slide, 0.0, laws.ct[li])[:, None] * vtr
+    B = np.concatenate([A[:, :2], Fn[:, None] * en, ft, sh, delta[:, None]], axis=1)
+    out, k0 = [], 0
+    for f in frames:
+        if f.step not in have:
+            continue
+        k1 = k0 + len(f.data)
+        out.append(type(f)(f.step, B[k0:k1] if len(f.data) else np.zeros((0, B.shape[1]))))
+        k0 = k1
+    return out, dropped
+
+
 def tangential_velocity_parts(kin, row_steps, ida, idb, fn, delta, radius_by_id, wall_omega_vec,
                               wall_velocity=(0.0, 0.0, 0.0), mesh=None, shell=None):
     """Per row, the relative tangential velocity of the contact point (particle a against b or the
@@ -409,6 +479,7 @@ class ContactTracker:
         self.n_fallback = 0
         self.n_vt_checked = 0       # stick rows where the atoms dump's v_t was compared with the law's
         self.n_vt_agree = 0         # ... and agreed within VT_CHECK_TOL
+        self.check_vt = True        # False where the rows' F_t was itself built from the atoms dump
 
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames, acc=None, kin=None) -> dict | None:
@@ -601,7 +672,7 @@ class ContactTracker:
         vvec = -(R["ft"] + kt[:, None] * R["sh"]) / np.maximum(ctan, 1e-300)[:, None]   # stick v_t (m/s)
         # check of the kinematics against the law where both give v_t: the stick rows
         chk = fresh_vk & known
-        if chk.any():
+        if chk.any() and self.check_vt:
             vref = np.sqrt((vvec[chk] ** 2).sum(axis=1))
             big = vref > 1e-3
             dev = np.sqrt(((vk[chk] - vvec[chk]) ** 2).sum(axis=1))[big] / vref[big]
@@ -918,18 +989,20 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
 
     A FIFO read returns at most the pipe's content (64 kB, one or two frames); the pieces are
     gathered to READ_BYTES so that the vectorised tracker sees batches of many frames (its cost is
-    per batch, not per row). The pipe is enlarged to 1 MB where Linux allows it, so LIGGGHTS blocks
-    less while the extractor works.
+    per batch, not per row). The pipe is enlarged (PIPE_BYTES, else Linux's pipe-max-size for an
+    unprivileged user, 1 MB) so that LIGGGHTS blocks less while the extractor works on a batch.
     """
     try:
         fd = os.open(path, os.O_RDONLY)
         try:
             import fcntl
             if hasattr(fcntl, "F_SETPIPE_SZ"):
-                try:
-                    fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, 1 << 20)
-                except OSError:
-                    pass
+                for size in (PIPE_BYTES, 1 << 20):
+                    try:
+                        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, size)
+                        break
+                    except OSError:
+                        pass
             while not stop.is_set():
                 parts, n = [], 0
                 while n < READ_BYTES:
@@ -995,6 +1068,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     every, dt = int(spec["every"]), float(spec["dt_s"])
     first = int(spec.get("first_step", 0))
     ncol = int(spec.get("n_columns", 12))
+    short_pairs = spec.get("pair_layout", "full") == "shear"
     laws = LawTable.build(d, dt, every)
     t_stab = float(spec["t_stabilization_s"])
     # the per-atom kinematics dump (optional: run folders before it, synthetic tests) has no tracker
@@ -1004,7 +1078,13 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     uw = np.asarray(spec.get("wall_velocity_m_s", (0.0, 0.0, 0.0)), float)
     trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall, om, uw,
                                   spec.get("shell")) for r in contact_roles}
-    parsers = {r: stream_parser(p, ncol) for r, p in paths.items() if r != kin_role}
+    if short_pairs and not kin_role:
+        raise ExtractError("the pair dump has the short layout (ids and shear history), which needs the atoms "
+                           "dump (spec files['atoms']) to rebuild its forces and overlaps")
+    if short_pairs and "contacts_pair" in trackers:
+        trackers["contacts_pair"].check_vt = False     # its F_t is rebuilt from the atoms' v_t
+    widths = spec.get("columns", {})
+    parsers = {r: stream_parser(p, len(widths[r]) if r in widths else ncol) for r, p in paths.items() if r != kin_role}
     if kin_role:       # binary (*.bin) since pygrind writes it so, text in older run folders
         parsers[kin_role] = stream_parser(paths[kin_role], len(spec["columns"][kin_role]), kind="custom")
     buf = EventBuffer(writer)
@@ -1019,6 +1099,10 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
     # ball-wall forces: their in-step normal force stays the binary estimate
     gravity = spec.get("gravity_m_s2")
+    no_atoms = 0        # short-layout pair frames dropped: no atoms frame at their step (truncated end)
+    atom_cols = list(spec.get("columns", {}).get(kin_role, [])) if kin_role else []
+    rad_col = atom_cols.index("radius") if "radius" in atom_cols else None
+    exact_radii = False
 
     def release(ready):
         """Feed frames present in every dump to the trackers, one batch (aligner.batch_steps) at a time."""
@@ -1030,7 +1114,15 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         """Feed one batch of frames to the trackers, with the particles' accelerations."""
         if not any(batch.values()):
             return
-        kin = frame_kinematics(batch.pop(kin_role), parts) if kin_role else None
+        nonlocal no_atoms, exact_radii
+        afr = batch.pop(kin_role) if kin_role else None
+        if afr and not exact_radii and rad_col is not None:
+            set_exact_radii(parts, afr[0].data[:, 0], afr[0].data[:, rad_col])
+            exact_radii = True
+        kin = frame_kinematics(afr, parts) if kin_role else None
+        if short_pairs and "contacts_pair" in batch:
+            batch["contacts_pair"], nd = complete_pair_frames(batch["contacts_pair"], kin, parts, laws)
+            no_atoms += nd
         acc = None if gravity is None else frame_accelerations(batch, parts, laws, gravity, d.type_wall,
                                                                bool(spec.get("rotation", True)))
         for r, frames in batch.items():
@@ -1078,7 +1170,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     last_steps = [rep.last_step for rep in reports.values() if rep.last_step is not None]
     last_step = min(last_steps) if last_steps else None
     expected = spec.get("last_step")
-    truncated = sum(rep.truncated_frames for rep in reports.values())
+    truncated = sum(rep.truncated_frames for rep in reports.values()) + no_atoms
     # the last frame is the last multiple of `every` up to the run's last step
     complete = (not errors and expected is not None and last_step is not None
                 and last_step > int(expected) - every and truncated == 0)
@@ -1090,6 +1182,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
              "vt_check_agree_fraction": (sum(tr.n_vt_agree for tr in trackers.values()) /
                                          max(1, sum(tr.n_vt_checked for tr in trackers.values()))),
              "vt_check_agree_by_role": {r: tr.n_vt_agree / max(1, tr.n_vt_checked) for r, tr in trackers.items()},
+             "pair_frames_without_atoms": no_atoms,
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
              "resorted": buf.out_of_order, "errors": errors, "rss_trace_mb": rss_trace,
              "peak_rss_mb": _peak_rss_mb(), "open_contacts_max": max(tr.max_open for tr in trackers.values()),
