@@ -19,6 +19,10 @@ from .config import MillConfig
 
 #: gravitational acceleration of every deck and of the reference DEM (m/s², -z)
 GRAVITY_M_S2 = (0.0, 0.0, -9.81)
+#: rotation axis of the drum (and of its walls in the decks: fix move/mesh, surface_ang_vel): -y, so
+#: that a positive speed turns the charge up on the +x side
+DRUM_AXIS = (0.0, -1.0, 0.0)
+DRUM_AXIS_DECK = " ".join(f"{c:.1f}" for c in DRUM_AXIS)   # as the decks write it: "0.0 -1.0 0.0"
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,7 @@ import math
 from ..config import MillConfig
 from ..derived import Derived
 from ..engine.mesh import shell_facet_count
-from ..geometry import GRAVITY_M_S2, DrumGeometry
+from ..geometry import DRUM_AXIS, GRAVITY_M_S2, DrumGeometry
 
 PAIR_COMPUTE = "cpgl"
 WALL_COMPUTE = "cwgl"
@@ -101,8 +101,6 @@ ATOM_COLUMNS = {"id": "atom id (-)", "x": "position x (m)", "y": "position y (m)
                 "omegay": "angular velocity y (rad/s)", "omegaz": "angular velocity z (rad/s)",
                 "radius": "radius (m): exact, where initial.dump has 6 digits (its 5e-9 m would be 5e-4 of "
                           "a typical overlap rebuilt from the positions)"}
-#: rotation axis of the drum's walls in the decks (fix move/mesh and surface_ang_vel: axis 0 -1 0)
-DRUM_AXIS = (0.0, -1.0, 0.0)
 #: the short pair layout, written when the atoms dump is on: the ids and the shear history. The
 #: rest of PAIR_COLUMNS follows from the atoms' exact positions and velocities and the contact law
 #: (`pygrind.energy.extract.complete_pair_frames`); pair rows are ~3/4 of all contact rows

@@ -43,6 +43,7 @@ from ..config import MillConfig, dump_toml, load_config
 from ..derived import Derived, derive
 from ..engine.dumpfiles import DumpFormatError, last_frame, stream_parser
 from ..errors import UserError
+from ..geometry import DRUM_AXIS
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, hermite_peak, spring_steps, \
     tangential_state
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, size_class_of, sort_events
@@ -298,8 +299,7 @@ def frame_kinematics(frames, parts: "Particles") -> tuple:
         ids = f.data[:, 0].astype(np.int64)
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
-        for q in range(3):
-            out[q, k, ids] = f.data[:, 1 + 3 * q:4 + 3 * q]
+        out[:, k, ids] = f.data[:, 1:10].reshape(-1, 3, 3).transpose(1, 0, 2)   # x, v, omega
     return steps, out[0], out[1], out[2]
 
 
@@ -1074,7 +1074,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     # the per-atom kinematics dump (optional: run folders before it, synthetic tests) has no tracker
     kin_role = KIN_ROLE if KIN_ROLE in paths else None
     contact_roles = [r for r in paths if r != kin_role]
-    om = float(spec.get("wall_omega_rad_s", 0.0)) * np.asarray(spec.get("wall_axis", (0.0, -1.0, 0.0)), float)
+    om = float(spec.get("wall_omega_rad_s", 0.0)) * np.asarray(spec.get("wall_axis", DRUM_AXIS), float)
     uw = np.asarray(spec.get("wall_velocity_m_s", (0.0, 0.0, 0.0)), float)
     trackers = {r: ContactTracker(r, parts, laws, every, dt, first, d.type_ball, d.type_wall, om, uw,
                                   spec.get("shell")) for r in contact_roles}

@@ -19,7 +19,7 @@ import numpy as np
 from ..config import MillConfig
 from ..errors import UserError
 from ..derived import Derived, derive
-from ..geometry import GRAVITY_M_S2, DrumGeometry
+from ..geometry import DRUM_AXIS_DECK, GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "liggghts_inputs"
@@ -269,9 +269,9 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         soft_steps=soft_steps, soft_xmax=f"{SOFT_START_SPEED_M_S * dt:.6g}",
         settle_steps=steps["settle"] - soft_steps,
         compute_lines=compute_lines, dump_lines=dump_lines,
-        rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis 0.0 -1.0 0.0 "
+        rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis {DRUM_AXIS_DECK} "
                      f"period {d.period:.10g}") if has_lifters else "",
-        rotate_steps=steps["rotate"], omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
+        drum_axis=DRUM_AXIS_DECK, rotate_steps=steps["rotate"], omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
         speed_fraction=f"{cfg.mill.speed_fraction:.4g}",
     )
     decks = {
