@@ -11,12 +11,21 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from ..config import MillConfig
 from ..geometry import DrumGeometry
+
+if TYPE_CHECKING:
+    import trimesh
+
+
+def _trimesh():
+    """trimesh, imported where a mesh is built (0.6 s of import the extractor and CLI need not pay)."""
+    import trimesh
+    return trimesh
 
 
 def _stitch(inner_idx: np.ndarray, inner_ang: np.ndarray, outer_idx: np.ndarray, outer_ang: np.ndarray):
@@ -166,7 +175,7 @@ def _closed_prism(section: np.ndarray, length: float, nz: int, cap2d: np.ndarray
         fl.append((cap_t[:, ::-1] if flip else cap_t) + nv)
         nv += len(cap2d)
     # cap vertices that coincide with side vertices are merged here (same formulas, same points)
-    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
+    mesh = _trimesh().Trimesh(np.vstack(vl), np.vstack(fl), process=True)
     mesh.remove_unreferenced_vertices()
     if not mesh.is_winding_consistent:
         raise RuntimeError("drum mesh: inconsistent triangle winding (bug in mesh construction)")
@@ -266,7 +275,7 @@ def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
         vl.append(v)
         fl.append(f + nv)
         nv += len(v)
-    mesh = trimesh.Trimesh(np.vstack(vl), np.vstack(fl), process=True)
+    mesh = _trimesh().Trimesh(np.vstack(vl), np.vstack(fl), process=True)
     # each profile runs base(-s) -> top -> base(+s), i.e. with growing polar angle, so the extruded
     # normals point away from the axis, into the lifter body: flip them towards the free space
     mesh.invert()
