@@ -277,6 +277,68 @@ def test_event_buffer_orders_and_bounds_memory():
     assert buf.out_of_order == bool(np.any(np.diff(t_all) < 0))
 
 
+def _events(t, rng):
+    n = len(t)
+    return {"particle_id": rng.integers(1, 50, n), "partner_id": rng.integers(1, 50, n),
+            "partner_kind": np.zeros(n, np.int8), "t_start_s": t, "t_end_s": t + 1e-3,
+            "e_normal_J": rng.random(n), "e_tangential_J": rng.random(n), "share": np.ones(n),
+            "energy_J": rng.random(n), "energy_J_per_kg": rng.random(n), "v_impact_m_s": rng.random(n),
+            "delta_max_m": rng.random(n), "stabilized": np.ones(n, bool)}
+
+
+@pytest.mark.parametrize("chunk", [7, 64, 100000])
+@pytest.mark.parametrize("where", ["inside", "before_all", "empty_table"])
+def test_merge_late_events_keeps_the_table_time_ordered(tmp_path, chunk, where):
+    from pygrind.energy.store import EVENT_COLUMNS, EnergyWriter, merge_late_events
+    rng = np.random.default_rng(3)
+    parts = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
+             "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
+    w = EnergyWriter(tmp_path / "energy.h5", parts, {})
+    blocks = [] if where == "empty_table" else [_events(np.sort(rng.uniform(k, k + 1, 40)), rng) for k in range(5)]
+    for bl in blocks:
+        w.append(bl)
+    lo = -1.0 if where == "before_all" else 0.5
+    late = _events(rng.uniform(lo, 4.0, 23), rng)          # any order, some ties below
+    late["t_start_s"][:3] = blocks[2]["t_start_s"][5] if blocks else 1.0
+    assert merge_late_events(w.f, late, chunk=chunk) == 23
+    w.n_events += 23         # (EnergyWriter.merge_late does this, with the default chunk)
+    path = w.close()
+    allr = {c: np.concatenate([bl[c] for bl in blocks] + [late[c]]) for c in EVENT_COLUMNS}
+    order = np.argsort(allr["t_start_s"], kind="stable")
+    got = load_energy(path).events
+    assert len(got) == len(order)
+    assert np.all(np.diff(got["t_start_s"].to_numpy()) >= 0)
+    for c in ("t_start_s", "energy_J", "particle_id"):
+        # the same multiset of rows: compare sorted by (t_start, energy) to be tie-order independent
+        key = np.lexsort((allr["energy_J"], allr["t_start_s"]))
+        gk = np.lexsort((got["energy_J"].to_numpy(), got["t_start_s"].to_numpy()))
+        assert np.array_equal(got[c].to_numpy()[gk], np.asarray(allr[c])[key])
+
+
+def test_event_buffer_sets_late_events_aside_and_merges_them(tmp_path):
+    from pygrind.energy.store import EnergyWriter
+    rng = np.random.default_rng(1)
+    parts = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
+             "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
+    w = EnergyWriter(tmp_path / "energy.h5", parts, {})
+    buf = EventBuffer(w, max_rows=50)
+    sent = []
+    for b in range(40):
+        ev = _events(np.sort(rng.uniform(b, b + 2, 10)), rng)
+        if b % 7 == 6:               # a long contact closes: its start is far back
+            ev["t_start_s"][0] = b - 5.5
+            ev = {c: v[np.argsort(ev["t_start_s"], kind="stable")] for c, v in ev.items()}
+        sent.append(ev["t_start_s"])
+        buf.add(ev)
+        buf.flush(b + 1.0)            # an open contact started at b + 1
+        assert buf.n <= 50 + 10
+    buf.flush(np.inf, force=True)
+    assert buf.n_late > 0 and buf.merge_late() == buf.n_late
+    assert w.n_events == 400
+    got = load_energy(w.close()).events["t_start_s"].to_numpy()
+    assert len(got) == 400 and np.array_equal(got, np.sort(np.concatenate(sent)))
+
+
 # ---------------------------------------------------------------------------------------------
 # run folder, energy.h5, CLI
 # ---------------------------------------------------------------------------------------------
@@ -361,3 +423,22 @@ def test_missing_pieces_are_named(tmp_path):
     (tmp_path / "deck_columns.json").write_text(json.dumps({"energy": {}}))
     with pytest.raises(ExtractError, match="energy.mode = 'off'"):
         extract_run(tmp_path)
+
+
+def test_next_chunk_reads_the_dump_behind_first():
+    import queue
+    from pygrind.energy.extract import next_chunk
+    qs = {"pair": queue.Queue(), "atoms": queue.Queue()}
+    qs["pair"].put(("pair", b"p1"))
+    qs["atoms"].put(("atoms", b"a1"))
+    last = {"pair": 1000, "atoms": 10}
+    assert next_chunk(qs, last, set(), 100) == ("atoms", b"a1")      # the one behind, though both have data
+    # the one ahead beyond the limit waits until the one behind delivers (here from another thread)
+    threading.Timer(0.15, lambda: qs["atoms"].put(("atoms", b"a2"))).start()
+    assert next_chunk(qs, last, set(), 100) == ("atoms", b"a2")
+    # within the limit, or when the one behind has ended, the other is read
+    last["atoms"] = 950
+    assert next_chunk(qs, last, set(), 100) == ("pair", b"p1")
+    qs["pair"].put(("pair", b"p2"))
+    last["atoms"] = 0
+    assert next_chunk(qs, last, {"atoms"}, 100) == ("pair", b"p2")

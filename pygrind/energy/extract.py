@@ -46,10 +46,11 @@ from ..errors import UserError
 from ..geometry import DRUM_AXIS
 from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interval_energy, interval_form_discrete, step_dissipation, half_step_speed, hermite_peak, spring_steps, \
     tangential_state
-from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, resort_events, size_class_of, sort_events
+from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, size_class_of, sort_events
 
 READ_BYTES = 1 << 21
 PIPE_BYTES = 1 << 24   # FIFO capacity asked for (a root run may exceed pipe-max-size)
+GATHER_WAIT_S = 0.05   # a reader hands on what it has when its pipe stays empty this long
 
 
 class ExtractError(UserError):
@@ -909,12 +910,21 @@ def allocate(ep: Episodes, parts: Particles, ball_share_rock: float, wall_share_
     return out
 
 
+#: completed events held before they are written regardless of order (`EventBuffer`): the
+#: extractor's memory ceiling. A rock resting on the end cap for seconds keeps one contact open, and
+#: every event after its start would otherwise wait for it
+EVENT_BUFFER_ROWS = 100_000
+
+
 class EventBuffer:
     """Completed events wait until no open contact can produce an earlier t_start, then are written
     sorted. If contacts stay open very long (resting rocks), the buffer is written anyway once it
-    holds `max_rows` rows; the file is then re-sorted column by column at close (`resorted` attr)."""
+    holds `max_rows` rows; an event completed later with a start before the last one written is
+    "late": it is held aside (`late`, few: one per long contact) and merged into the table at the
+    end (`store.merge_late_events`, chunk by chunk), so the file is time-ordered and the memory does
+    not grow with the table."""
 
-    def __init__(self, writer: EnergyWriter | None, max_rows: int = 400_000):
+    def __init__(self, writer: EnergyWriter | None, max_rows: int = EVENT_BUFFER_ROWS):
         self.w = writer
         self.parts: list[dict] = []
         self.n = 0
@@ -922,6 +932,8 @@ class EventBuffer:
         self.last_written = -np.inf
         self.out_of_order = False
         self.kept: list[dict] = []     # writer None: keep in memory (tests)
+        self.late: list[dict] = []     # writer: events older than the last written, merged at the end
+        self.n_late = 0
 
     def add(self, ev: dict) -> None:
         if len(ev["particle_id"]):
@@ -929,15 +941,31 @@ class EventBuffer:
             self.n += len(ev["particle_id"])
 
     def _write(self, ev):
+        """Write a batch sorted by t_start_s (in memory without a writer)."""
         if not len(ev["particle_id"]):
             return
-        if ev["t_start_s"][0] < self.last_written:
+        t = ev["t_start_s"]
+        if t[0] < self.last_written:
             self.out_of_order = True
-        self.last_written = float(ev["t_start_s"][-1])
         if self.w is None:
+            self.last_written = max(self.last_written, float(t[-1]))
             self.kept.append(ev)
-        else:
-            self.w.append(ev)
+            return
+        k = int(np.searchsorted(t, self.last_written, side="left"))
+        if k:
+            self.late.append({c: v[:k] for c, v in ev.items()})
+            self.n_late += k
+        if k < len(t):
+            self.w.append({c: v[k:] for c, v in ev.items()})
+            self.last_written = float(t[-1])
+
+    def merge_late(self) -> int:
+        """Merge the late events into the writer's table (after the final flush); returns their number."""
+        if self.w is None or not self.late:
+            return 0
+        late = {c: np.concatenate([p[c] for p in self.late]) for c in self.late[0]}
+        self.late = []
+        return self.w.merge_late(late)
 
     def flush(self, t_safe: float, force: bool = False) -> None:
         if not self.parts:
@@ -979,6 +1007,24 @@ def _rss_mb() -> float:
         return float("nan")
 
 
+#: chunks read between returns of freed heap memory to the system (`_trim_heap`)
+TRIM_EVERY_CHUNKS = 128
+
+
+def _heap_trimmer():
+    """glibc's malloc_trim, or None. The extractor frees its arrays every batch, but glibc raises its
+    mmap threshold as large blocks are freed (up to 32 MB), after which they come from the heap,
+    whose freed pages stay resident. Base case, every-step extraction of 120000 steps: the resident
+    memory crept from 212 to 268 MB; with malloc_trim(0) every TRIM_EVERY_CHUNKS chunks it stays
+    within 180-210 MB, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_ of 128 kB did the same at
+    +45 % CPU)."""
+    try:
+        import ctypes
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
 def _peak_rss_mb() -> float:
     import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -987,11 +1033,14 @@ def _peak_rss_mb() -> float:
 def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
     """Read one dump (file or FIFO) into the queue in pieces of about READ_BYTES.
 
-    A FIFO read returns at most the pipe's content (64 kB, one or two frames); the pieces are
-    gathered to READ_BYTES so that the vectorised tracker sees batches of many frames (its cost is
-    per batch, not per row). The pipe is enlarged (PIPE_BYTES, else Linux's pipe-max-size for an
-    unprivileged user, 1 MB) so that LIGGGHTS blocks less while the extractor works on a batch.
+    A FIFO read returns at most the pipe's content; the pieces are gathered up to READ_BYTES while
+    more arrives within GATHER_WAIT_S (a file: always), so that the parser sees many frames per
+    call, and handed on as they are when the pipe stays empty: LIGGGHTS may be waiting on another
+    dump's pipe (`next_chunk` reads the dumps that are behind first). The pipe is enlarged
+    (PIPE_BYTES, else Linux's pipe-max-size for an unprivileged user, 1 MB) so that LIGGGHTS blocks
+    less while the extractor works on a batch.
     """
+    import select
     try:
         fd = os.open(path, os.O_RDONLY)
         try:
@@ -1003,18 +1052,18 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
                         break
                     except OSError:
                         pass
-            while not stop.is_set():
+            eof = False
+            while not stop.is_set() and not eof:
                 parts, n = [], 0
-                while n < READ_BYTES:
+                while n < READ_BYTES and (not parts or select.select([fd], [], [], GATHER_WAIT_S)[0]):
                     b = os.read(fd, READ_BYTES - n)
                     if not b:
+                        eof = True
                         break
                     parts.append(b)
                     n += len(b)
                 if parts:
                     q.put((role, b"".join(parts)))
-                if n < READ_BYTES:       # EOF
-                    break
         finally:
             os.close(fd)
     except OSError as e:
@@ -1022,11 +1071,36 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
     q.put((role, None))
 
 
+def next_chunk(queues: dict, last: dict, done: set, ahead_steps: int):
+    """The next item (role, chunk | None at the end | an OSError) of the reader queues: from the dump furthest behind that has data, never from one more
+    than `ahead_steps` ahead of the slowest open dump. Frames wait in the FrameAligner until every
+    dump has reached their step; a reader left to run ahead (a 2 MB chunk of the short pair dump
+    holds ~130 frames, of the atoms dump 18) piled up 2000 parsed frames, 150 MB, late in a 2 s run.
+    No deadlock: LIGGGHTS writes every dump of a step before the next step, so while it waits on the
+    pipe of a dump that is ahead, the dumps behind it hold the frames up to that step."""
+    while True:
+        open_ = sorted((r for r in queues if r not in done), key=lambda r: last[r])
+        lo = last[open_[0]]
+        for r in open_:
+            if last[r] - lo > ahead_steps:
+                break
+            try:
+                return queues[r].get_nowait()
+            except queue.Empty:
+                pass
+        try:
+            return queues[open_[0]].get(timeout=0.02)
+        except queue.Empty:
+            continue
+
+
 #: frames per tracker batch: batches are cut at fixed steps (multiples of BATCH_FRAMES x every), not
 #: where the reader threads happen to be, so that a run's events do not depend on thread timing (an
 #: episode that spans a batch boundary is reconstructed slightly differently from one inside a batch:
 #: two batchings of the same dumps differed by 0.3 % at the 90th percentile of the per-rock totals)
 BATCH_FRAMES = 32
+#: how far (in frames) one dump's parsed frames may run ahead of the slowest (`next_chunk`)
+AHEAD_FRAMES = 4 * BATCH_FRAMES
 
 
 class FrameAligner:
@@ -1088,9 +1162,10 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     if kin_role:       # binary (*.bin) since pygrind writes it so, text in older run folders
         parsers[kin_role] = stream_parser(paths[kin_role], len(spec["columns"][kin_role]), kind="custom")
     buf = EventBuffer(writer)
-    q: queue.Queue = queue.Queue(maxsize=8)
+    queues = {r: queue.Queue(maxsize=4) for r in paths}
     stop = threading.Event()
-    threads = [threading.Thread(target=_reader, args=(Path(p), r, q, stop), daemon=True) for r, p in paths.items()]
+    threads = [threading.Thread(target=_reader, args=(Path(p), r, queues[r], stop), daemon=True)
+               for r, p in paths.items()]
     for t in threads:
         t.start()
     done = set()
@@ -1138,10 +1213,11 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     parse_s = track_s = 0.0
     errors = []
     rss_trace = []          # (frames read, resident memory MB): shows that memory does not grow
+    trim = _heap_trimmer()
     n_chunks = 0
     try:
         while len(done) < len(paths):
-            role, b = q.get()
+            role, b = next_chunk(queues, aligner.last, done, AHEAD_FRAMES * every)
             if b is None:
                 done.add(role)
                 continue
@@ -1155,8 +1231,10 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
             release(aligner.ready(done))
             track_s += time.process_time() - c1
             n_chunks += 1
-            if n_chunks & (n_chunks - 1) == 0:       # at 1, 2, 4, 8, ... chunks
+            if n_chunks & (n_chunks - 1) == 0:       # at 1, 2, 4, 8, ... chunks (before a trim)
                 rss_trace.append((sum(tr.n_frames for tr in trackers.values()), _rss_mb()))
+            if trim is not None and n_chunks % TRIM_EVERY_CHUNKS == 0:
+                trim(0)
             parse_s += c1 - c0
     finally:
         stop.set()
@@ -1167,6 +1245,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
         if ep is not None:
             buf.add(allocate(ep, parts, cfg.energy.ball_share_rock, cfg.energy.wall_share_rock, t_stab))
     buf.flush(np.inf, force=True)
+    buf.merge_late()
     last_steps = [rep.last_step for rep in reports.values() if rep.last_step is not None]
     last_step = min(last_steps) if last_steps else None
     expected = spec.get("last_step")
@@ -1184,7 +1263,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
              "vt_check_agree_by_role": {r: tr.n_vt_agree / max(1, tr.n_vt_checked) for r, tr in trackers.items()},
              "pair_frames_without_atoms": no_atoms,
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
-             "resorted": buf.out_of_order, "errors": errors, "rss_trace_mb": rss_trace,
+             "late_events_merged": buf.n_late, "errors": errors, "rss_trace_mb": rss_trace,
              "peak_rss_mb": _peak_rss_mb(), "open_contacts_max": max(tr.max_open for tr in trackers.values()),
              "messages": [m for rep in reports.values() for m in rep.messages]}
     events = None
@@ -1231,8 +1310,6 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
                 truncated_frames=0)
         raise
     t_end = (res.last_step or 0) * float(spec["dt_s"])
-    if res.stats["resorted"]:
-        resort_events(w.f)
     path = w.close(complete=res.complete, t_record_end_s=t_end if not res.complete else
                    float(spec["t_record_end_s"]), n_frames=int(max(res.n_frames.values(), default=0)),
                    truncated_frames=int(res.truncated_frames),

@@ -126,6 +126,12 @@ class EnergyWriter:
         self.n_events += n
         self.f.flush()
 
+    def merge_late(self, late: Mapping[str, np.ndarray]) -> int:
+        """Merge events older than some already appended into the table (`merge_late_events`)."""
+        n = merge_late_events(self.f, late)
+        self.n_events += n
+        return n
+
     def set_attrs(self, **attrs) -> None:
         for k, v in attrs.items():
             self.f.attrs[k] = v
@@ -182,15 +188,37 @@ def write_energy(path: str | Path, particles: Mapping[str, np.ndarray], events: 
     return Path(path)
 
 
-def resort_events(f: h5py.File) -> None:
-    """Sort the events of an open (writable) energy file by t_start_s, column by column (memory: one
-    index array and one column). For a writer whose buffer had to be written out of order; call it
-    on ``EnergyWriter.f`` before ``close`` so the published file is already sorted."""
+def merge_late_events(f: h5py.File, late: Mapping[str, np.ndarray], chunk: int = 65536) -> int:
+    """Merge `late` events (columns of ALL_EVENT_COLUMNS, any order) into the time-ordered event
+    table of an open (writable) energy file, in place: the table grows by len(late) and is rewritten
+    from the back, `chunk` rows at a time, only as far forward as the earliest late event (memory: one
+    chunk of every column plus the late events, whatever the table's length). Returns len(late)."""
+    L = len(late["t_start_s"])
+    if L == 0:
+        return 0
     ev = f["events"]
-    order = np.argsort(ev["t_start_s"][...], kind="stable")
-    for col in list(ev):
-        ev[col][...] = ev[col][...][order]
-    f.attrs["resorted"] = True
+    n = len(ev["t_start_s"])
+    order = np.argsort(np.asarray(late["t_start_s"]), kind="stable")
+    lt = {c: np.asarray(late[c])[order].astype(dt) if c in late else
+          np.full(L, OPTIONAL_EVENT_DEFAULTS[c], dtype=dt) for c, dt in ALL_EVENT_COLUMNS.items()}
+    for c in ALL_EVENT_COLUMNS:
+        ev[c].resize((n + L,))
+    b, j = n, L - 1          # main rows [0, b) and late rows [0, j] still to place
+    while j >= 0 and b > 0:
+        a = max(0, b - chunk)
+        m = {c: ev[c][a:b] for c in ALL_EVENT_COLUMNS}
+        # late events at or after this block's first start go into it (all that are left at a = 0)
+        jl = 0 if a == 0 else int(np.searchsorted(lt["t_start_s"][:j + 1], m["t_start_s"][0], side="right"))
+        tt = np.concatenate([m["t_start_s"], lt["t_start_s"][jl:j + 1]])
+        o = np.argsort(tt, kind="stable")        # the table's rows first among equal times
+        for c in ALL_EVENT_COLUMNS:
+            ev[c][a + jl:b + j + 1] = np.concatenate([m[c], lt[c][jl:j + 1]])[o]
+        b, j = a, jl - 1
+    if j >= 0:               # an empty table: the late events are all there is
+        for c in ALL_EVENT_COLUMNS:
+            ev[c][:j + 1] = lt[c][:j + 1]
+    f.attrs["late_events_merged"] = L
+    return L
 
 
 def energy_path(run_dir_or_file: str | Path) -> Path:
