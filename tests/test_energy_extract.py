@@ -425,20 +425,21 @@ def test_missing_pieces_are_named(tmp_path):
         extract_run(tmp_path)
 
 
-def test_next_chunk_reads_the_dump_behind_first():
+def test_reader_pieces_follow_the_wanted_size(tmp_path):
+    """Each dump is read in pieces of its own size (chunk_bytes: CHUNK_FRAMES frames), so that a dump
+    of small frames does not run ahead of one of large frames by many frames per piece."""
     import queue
-    from pygrind.energy.extract import next_chunk
-    qs = {"pair": queue.Queue(), "atoms": queue.Queue()}
-    qs["pair"].put(("pair", b"p1"))
-    qs["atoms"].put(("atoms", b"a1"))
-    last = {"pair": 1000, "atoms": 10}
-    assert next_chunk(qs, last, set(), 100) == ("atoms", b"a1")      # the one behind, though both have data
-    # the one ahead beyond the limit waits until the one behind delivers (here from another thread)
-    threading.Timer(0.15, lambda: qs["atoms"].put(("atoms", b"a2"))).start()
-    assert next_chunk(qs, last, set(), 100) == ("atoms", b"a2")
-    # within the limit, or when the one behind has ended, the other is read
-    last["atoms"] = 950
-    assert next_chunk(qs, last, set(), 100) == ("pair", b"p1")
-    qs["pair"].put(("pair", b"p2"))
-    last["atoms"] = 0
-    assert next_chunk(qs, last, {"atoms"}, 100) == ("pair", b"p2")
+    from pygrind.energy.extract import CHUNK_FRAMES, MIN_READ_BYTES, READ_BYTES, _reader, chunk_bytes
+    f = tmp_path / "d.dump"
+    f.write_bytes(bytes(range(256)) * 1000)
+    q = queue.Queue()
+    _reader(f, "pair", q, threading.Event(), {"pair": 70000})
+    items = []
+    while True:
+        role, b = q.get()
+        if b is None:
+            break
+        items.append(b)
+    assert b"".join(items) == f.read_bytes() and [len(b) for b in items[:-1]] == [70000] * (len(items) - 1)
+    assert chunk_bytes(15e3) == CHUNK_FRAMES * 15000 and chunk_bytes(1.0) == MIN_READ_BYTES
+    assert chunk_bytes(1e9) == READ_BYTES

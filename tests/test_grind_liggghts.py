@@ -87,10 +87,13 @@ def test_grind_killed_in_cycle_2_resumes_from_cycle_1(tmp_path, tiny_grind):
     child = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     rotate_log = g / "cycle_002" / "seg_1" / "log.rotate"
     t0 = time.time()
-    while not (rotate_log.exists() and rotate_log.stat().st_size > 0) and time.time() - t0 < 240:
+    # the thermo header (the decks flush the log at every thermo row): LIGGGHTS has set up the rotate
+    # run of cycle 2 and is turning the drum (its loop takes ~2 s here; a fixed delay after the log
+    # appeared came too late once the extraction stopped slowing LIGGGHTS down)
+    while not (rotate_log.exists() and b"Step" in rotate_log.read_bytes()) and time.time() - t0 < 240:
         assert child.poll() is None, "the grind ended before its second cycle"
-        time.sleep(0.2)
-    time.sleep(1.0)                                       # LIGGGHTS is turning the drum of cycle 2
+        time.sleep(0.05)
+    time.sleep(0.3)
     os.killpg(child.pid, signal.SIGTERM)
     assert child.wait(60) != 0
     st = json.loads((g / "state.json").read_text())

@@ -49,8 +49,8 @@ from .reconstruct import M_T_FACTOR, Law, discrete_end, fill_slip_speeds, interv
 from .store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, size_class_of, sort_events
 
 READ_BYTES = 1 << 21
-PIPE_BYTES = 1 << 24   # FIFO capacity asked for (a root run may exceed pipe-max-size)
-GATHER_WAIT_S = 0.05   # a reader hands on what it has when its pipe stays empty this long
+PIPE_BYTES = 1 << 20   # FIFO capacity asked for (Linux's pipe-max-size for an unprivileged user)
+MIN_READ_BYTES = 1 << 16
 
 
 class ExtractError(UserError):
@@ -1030,33 +1030,32 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
-    """Read one dump (file or FIFO) into the queue in pieces of about READ_BYTES.
+def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event, want: dict | None = None):
+    """Read one dump (file or FIFO) into the queue in pieces of want[role] bytes (READ_BYTES without).
 
-    A FIFO read returns at most the pipe's content; the pieces are gathered up to READ_BYTES while
-    more arrives within GATHER_WAIT_S (a file: always), so that the parser sees many frames per
-    call, and handed on as they are when the pipe stays empty: LIGGGHTS may be waiting on another
-    dump's pipe (`next_chunk` reads the dumps that are behind first). The pipe is enlarged
-    (PIPE_BYTES, else Linux's pipe-max-size for an unprivileged user, 1 MB) so that LIGGGHTS blocks
-    less while the extractor works on a batch.
+    A FIFO read returns at most the pipe's content; the pieces are gathered to the wanted size so that
+    the parser sees many frames per call. The extractor sets want[role] so that a piece of every dump
+    holds about CHUNK_FRAMES frames (`chunk_bytes`): with one size for all, a 2 MB piece of the short
+    pair dump held ~130-260 frames and one of the atoms dump 18, and the pair frames waiting for their
+    atoms frames piled up (2000 frames, 150 MB, late in a 2 s run). The pipe is enlarged to PIPE_BYTES
+    (from 64 kB) so that LIGGGHTS blocks less while the extractor works on a batch; root in this
+    sandbox gets no more (EPERM for 16 MB).
     """
-    import select
     try:
         fd = os.open(path, os.O_RDONLY)
         try:
             import fcntl
             if hasattr(fcntl, "F_SETPIPE_SZ"):
-                for size in (PIPE_BYTES, 1 << 20):
-                    try:
-                        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, size)
-                        break
-                    except OSError:
-                        pass
+                try:
+                    fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+                except OSError:
+                    pass
             eof = False
             while not stop.is_set() and not eof:
+                target = int(want.get(role, READ_BYTES)) if want is not None else READ_BYTES
                 parts, n = [], 0
-                while n < READ_BYTES and (not parts or select.select([fd], [], [], GATHER_WAIT_S)[0]):
-                    b = os.read(fd, READ_BYTES - n)
+                while n < target:
+                    b = os.read(fd, target - n)
                     if not b:
                         eof = True
                         break
@@ -1071,27 +1070,10 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event):
     q.put((role, None))
 
 
-def next_chunk(queues: dict, last: dict, done: set, ahead_steps: int):
-    """The next item (role, chunk | None at the end | an OSError) of the reader queues: from the dump furthest behind that has data, never from one more
-    than `ahead_steps` ahead of the slowest open dump. Frames wait in the FrameAligner until every
-    dump has reached their step; a reader left to run ahead (a 2 MB chunk of the short pair dump
-    holds ~130 frames, of the atoms dump 18) piled up 2000 parsed frames, 150 MB, late in a 2 s run.
-    No deadlock: LIGGGHTS writes every dump of a step before the next step, so while it waits on the
-    pipe of a dump that is ahead, the dumps behind it hold the frames up to that step."""
-    while True:
-        open_ = sorted((r for r in queues if r not in done), key=lambda r: last[r])
-        lo = last[open_[0]]
-        for r in open_:
-            if last[r] - lo > ahead_steps:
-                break
-            try:
-                return queues[r].get_nowait()
-            except queue.Empty:
-                pass
-        try:
-            return queues[open_[0]].get(timeout=0.02)
-        except queue.Empty:
-            continue
+def chunk_bytes(bytes_per_frame: float) -> int:
+    """The reader's piece size for a dump of this mean frame size: CHUNK_FRAMES frames, within
+    [MIN_READ_BYTES, READ_BYTES]."""
+    return int(min(READ_BYTES, max(MIN_READ_BYTES, CHUNK_FRAMES * bytes_per_frame)))
 
 
 #: frames per tracker batch: batches are cut at fixed steps (multiples of BATCH_FRAMES x every), not
@@ -1099,8 +1081,8 @@ def next_chunk(queues: dict, last: dict, done: set, ahead_steps: int):
 #: episode that spans a batch boundary is reconstructed slightly differently from one inside a batch:
 #: two batchings of the same dumps differed by 0.3 % at the 90th percentile of the per-rock totals)
 BATCH_FRAMES = 32
-#: how far (in frames) one dump's parsed frames may run ahead of the slowest (`next_chunk`)
-AHEAD_FRAMES = 4 * BATCH_FRAMES
+#: frames per reader piece of every dump (`chunk_bytes`)
+CHUNK_FRAMES = BATCH_FRAMES
 
 
 class FrameAligner:
@@ -1162,9 +1144,11 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     if kin_role:       # binary (*.bin) since pygrind writes it so, text in older run folders
         parsers[kin_role] = stream_parser(paths[kin_role], len(spec["columns"][kin_role]), kind="custom")
     buf = EventBuffer(writer)
-    queues = {r: queue.Queue(maxsize=4) for r in paths}
+    q: queue.Queue = queue.Queue(maxsize=8)
     stop = threading.Event()
-    threads = [threading.Thread(target=_reader, args=(Path(p), r, queues[r], stop), daemon=True)
+    want = {r: READ_BYTES for r in paths}     # piece size per dump, set from its frame size as it is read
+    seen = {r: [0, 0] for r in paths}         # bytes, frames parsed per dump
+    threads = [threading.Thread(target=_reader, args=(Path(p), r, q, stop, want), daemon=True)
                for r, p in paths.items()]
     for t in threads:
         t.start()
@@ -1217,7 +1201,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     n_chunks = 0
     try:
         while len(done) < len(paths):
-            role, b = next_chunk(queues, aligner.last, done, AHEAD_FRAMES * every)
+            role, b = q.get()
             if b is None:
                 done.add(role)
                 continue
@@ -1227,6 +1211,10 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
             c0 = time.process_time()
             frames = parsers[role].feed(b)
             c1 = time.process_time()
+            seen[role][0] += len(b)
+            seen[role][1] += len(frames)
+            if seen[role][1]:
+                want[role] = chunk_bytes(seen[role][0] / seen[role][1])
             aligner.add(role, frames)
             release(aligner.ready(done))
             track_s += time.process_time() - c1

@@ -238,7 +238,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         "compute         vball balls reduce ave v_spd",
         "compute         vrock rocks reduce ave v_spd",
         f"thermo_style    custom step atoms ke c_vball c_vrock {torque_cols}",
-        "thermo_modify   lost ignore norm no",
+        "thermo_modify   lost ignore norm no flush yes",   # the log is current when a run is stopped
         f"thermo          {thermo_every}"])
     common = "\n".join([
         f"neighbor        {0.5 * d.rock_sizes.min():.6g} bin",  # skin (m); also in the processor grid's cutoff
