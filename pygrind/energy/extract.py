@@ -1007,7 +1007,7 @@ def _rss_mb() -> float:
         return float("nan")
 
 
-#: chunks read between returns of freed heap memory to the system (`_trim_heap`)
+#: chunks read between returns of freed heap memory to the system (`_heap_trimmer`)
 TRIM_EVERY_CHUNKS = 128
 
 
@@ -1016,7 +1016,7 @@ def _heap_trimmer():
     mmap threshold as large blocks are freed (up to 32 MB), after which they come from the heap,
     whose freed pages stay resident. Base case, every-step extraction of 120000 steps: the resident
     memory crept from 212 to 268 MB; with malloc_trim(0) every TRIM_EVERY_CHUNKS chunks it stays
-    within 180-210 MB, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_ of 128 kB did the same at
+    within 171-186 MB after the first 6000 frames, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_ of 128 kB did the same at
     +45 % CPU)."""
     try:
         import ctypes
@@ -1248,7 +1248,8 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
              "vt_check_rows": sum(tr.n_vt_checked for tr in trackers.values()),
              "vt_check_agree_fraction": (sum(tr.n_vt_agree for tr in trackers.values()) /
                                          max(1, sum(tr.n_vt_checked for tr in trackers.values()))),
-             "vt_check_agree_by_role": {r: tr.n_vt_agree / max(1, tr.n_vt_checked) for r, tr in trackers.items()},
+             "vt_check_agree_by_role": {r: tr.n_vt_agree / tr.n_vt_checked for r, tr in trackers.items()
+                                        if tr.n_vt_checked},   # (no pair rows with the short layout)
              "pair_frames_without_atoms": no_atoms,
              "secondary_wall_rows": trackers["contacts_wall"].n_secondary if "contacts_wall" in trackers else 0,
              "late_events_merged": buf.n_late, "errors": errors, "rss_trace_mb": rss_trace,
