@@ -277,6 +277,10 @@ def test_event_buffer_orders_and_bounds_memory():
     assert buf.out_of_order == bool(np.any(np.diff(t_all) < 0))
 
 
+_TWO_PARTICLES = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
+                  "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
+
+
 def _events(t, rng):
     n = len(t)
     return {"particle_id": rng.integers(1, 50, n), "partner_id": rng.integers(1, 50, n),
@@ -291,9 +295,7 @@ def _events(t, rng):
 def test_merge_late_events_keeps_the_table_time_ordered(tmp_path, chunk, where):
     from pygrind.energy.store import EVENT_COLUMNS, EnergyWriter, merge_late_events
     rng = np.random.default_rng(3)
-    parts = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
-             "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
-    w = EnergyWriter(tmp_path / "energy.h5", parts, {})
+    w = EnergyWriter(tmp_path / "energy.h5", _TWO_PARTICLES, {})
     blocks = [] if where == "empty_table" else [_events(np.sort(rng.uniform(k, k + 1, 40)), rng) for k in range(5)]
     for bl in blocks:
         w.append(bl)
@@ -318,9 +320,7 @@ def test_merge_late_events_keeps_the_table_time_ordered(tmp_path, chunk, where):
 def test_event_buffer_sets_late_events_aside_and_merges_them(tmp_path):
     from pygrind.energy.store import EnergyWriter
     rng = np.random.default_rng(1)
-    parts = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
-             "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
-    w = EnergyWriter(tmp_path / "energy.h5", parts, {})
+    w = EnergyWriter(tmp_path / "energy.h5", _TWO_PARTICLES, {})
     buf = EventBuffer(w, max_rows=50)
     sent = []
     for b in range(40):
