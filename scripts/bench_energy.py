@@ -51,12 +51,21 @@ def one_run(cfg, out: Path) -> dict:
     return row
 
 
+def bench_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps: int) -> str:
+    """A settled run's rotate.in with the given contact computes and dumps, no snapshots, `steps`
+    steps (`compare.rewrite_rotate_deck`), and the MPI grid "1 * 1": n ranks along the drum axis,
+    the deck's own grid for n <= 3, so one deck serves every rank count of the bench."""
+    import re
+    from pygrind.energy.compare import rewrite_rotate_deck
+    text = rewrite_rotate_deck(text, compute_lines, dump_lines, steps)
+    return re.sub(r"(?m)^processors.*$", "processors      1 * 1", text)
+
+
 def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int, every: int | None = None,
                 mpi_args: str = "", kinematics: bool = True) -> dict:
     """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
     import os
-    import re
     import subprocess
     from pygrind.energy.compare import copy_settled_run
     from pygrind.energy.dumps import contact_dump_lines
@@ -65,20 +74,9 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True,
                            kinematics=kinematics)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
-    out = []
-    for ln in (dst / "rotate.in").read_text().splitlines():
-        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks)", ln):
-            continue
-        if mode == "default" and ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
-            out += e["compute_lines"]
-        if ln.startswith("processors"):
-            ln = "processors      1 * 1"   # n ranks along the drum axis (the deck's grid for n <= 3)
-        if re.match(r"^run\s", ln):
-            if mode == "default":
-                out += e["dump_lines"]
-            ln = f"run {steps}"
-        out.append(ln)
-    (dst / "rotate.in").write_text("\n".join(out) + "\n")
+    on = mode == "default"
+    (dst / "rotate.in").write_text(bench_deck((dst / "rotate.in").read_text(), e["compute_lines"] if on else [],
+                                              e["dump_lines"] if on else [], steps))
     dc["energy"] = e["spec"] if mode == "default" else {}
     (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
     ex = None
@@ -121,7 +119,7 @@ def floor_runs(src: Path, root: Path, steps: int, every: int | None = None) -> i
     extractor core."""
     import re
     import subprocess
-    from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
+    from pygrind.energy.compare import copy_settled_run
     from pygrind.energy.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
     shm = Path("/dev/shm")
     out_dir = Path(tempfile.mkdtemp(prefix="bench_floor_", dir=shm if shm.is_dir() else None))
@@ -139,9 +137,7 @@ def floor_runs(src: Path, root: Path, steps: int, every: int | None = None) -> i
             dumps = [f"fix fl_ave all ave/time {ev} 1 {ev} c_fl_p c_fl_w"] + [ln for ln in e["dump_lines"] if " custom " in ln]
         elif name in ("short", "full"):
             dumps = e["dump_lines"]
-        text = rewrite_rotate_deck((dst / "rotate.in").read_text(), comp, dumps, steps)
-        text = re.sub(r"(?m)^processors.*$", "processors      1 * 1", text)
-        (dst / "rotate.in").write_text(text)
+        (dst / "rotate.in").write_text(bench_deck((dst / "rotate.in").read_text(), comp, dumps, steps))
         t0 = time.perf_counter()
         subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n), "liggghts", "-in", "rotate.in", "-log",
                         "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True,

@@ -51,16 +51,16 @@ Reference mode dumps every step.
 
 Cost (base case, 20000 rotation steps from the settled bed, 2 cores, every 10 steps): a frame holds
 ~1900 pair and ~670 wall rows. `scripts/bench_energy.py --floor` splits LIGGGHTS' side on 1 rank:
-defining the two computes costs ~0.1 ms per sample interval, re-evaluating every contact for them
-~0.2 ms per sample, the binary atoms dump ~0.07 ms, and formatting the text rows ~35 ns per number
-(`dump local` has no binary form in LIGGGHTS 3.8): ~1.1 ms per frame with the full pair layout,
-~0.8 ms with the short one. The extractor keeps up on a core of its own (run.extractor_core) at
-~2.5 ms CPU per frame. The floor: LIGGGHTS on 1 rank alone takes ~1.3x the 2-rank time, so on
-2 cores any extraction costs at least that plus the computes (--floor prints it). The normal damping
-work is insensitive to the interval (reconstruction with the law); the tangential work per contact
-is what degrades (scripts/compare_energy_modes.py --stream: every 5 steps, total 0.992 of the
-every-step reference and per-rock totals within 5 % for 92.6 % of rocks over 0.3 s; every 10
-steps, 1.003 and 78 %).
+its output time (re-evaluating every contact for the two computes, the binary atoms dump and the
+text rows, ~35 ns per number; `dump local` has no binary form in LIGGGHTS 3.8) is 0.9-1.1 ms per
+frame with the short pair layout, 1.2-1.4 ms with the full one. The extractor keeps up on a core of
+its own (run.extractor_core) at 2.6-3.1 ms CPU per frame. The floor: LIGGGHTS alone on 1 rank takes
+1.24-1.60x its 2-rank time, with the contacts re-evaluated and the atoms dumped but nothing formatted
+1.37-2.05x (README, "Cost of the extraction"). The normal damping work is insensitive to the
+interval (reconstruction with the law); the tangential work per contact is what degrades
+(scripts/compare_energy_modes.py --stream over the 2 s recording window: every 5 steps, total 0.990
+of the every-step reference and per-rock totals within 5 % for 99.1 % of rocks; every 10 steps,
+0.993 and 94.9 %).
 """
 from __future__ import annotations
 

@@ -325,20 +325,22 @@ def complete_pair_frames(frames, kin, parts: "Particles", laws: "LawTable") -> t
       v_n = (v_i - v_j) . e_n, F_n = k_n delta - C_n v_n, fn = F_n e_n   (normal_model_hooke_stiffness.h)
       v_tr = (v_i - v_j) - v_n e_n + e_n x ((R_i - delta/2) w_i + (R_j - delta/2) w_j)
       ft = -k_t s - C_t v_tr, or -k_t s mu|F_n| / (k_t|s|) where k_t|s| > mu|F_n|   (tangential_model_history.h)
-    The positions and velocities are the binary dump's doubles, so fn and delta are exact; s has the
-    text dump's 6 digits, as before. Returns (frames, number of frames dropped because the atoms
+    (v_n and v_tr by `tangential_velocity_parts`, with fn = e_n). The positions and velocities are
+    the binary dump's doubles, so fn and delta are exact; s has the text dump's 6 digits, as before.
+    Returns (frames, number of frames dropped because the atoms
     dump has no frame at their step: a truncated end)."""
     full = [f for f in frames if len(f.data)]
     if not full:
         return list(frames), 0
-    steps, X, V, W = kin
+    steps, X = kin[0], kin[1]
     have = set(int(s) for s in steps)
     keep = [f for f in full if f.step in have]
     dropped = len([f for f in frames if f.step not in have])
     if not keep:
         return [], dropped
     A = np.concatenate([f.data for f in keep])
-    fi = np.searchsorted(steps, np.repeat(np.array([f.step for f in keep], np.int64), [len(f.data) for f in keep]))
+    row_steps = np.repeat(np.array([f.step for f in keep], np.int64), [len(f.data) for f in keep])
+    fi = np.searchsorted(steps, row_steps)
     i, j = A[:, 0].astype(np.int64), A[:, 1].astype(np.int64)
     n_ids = X.shape[1]
     if max(i.max(initial=0), j.max(initial=0)) >= n_ids:
@@ -351,11 +353,9 @@ def complete_pair_frames(frames, kin, parts: "Particles", laws: "LawTable") -> t
     delta = rad[i] + rad[j] - r
     tb = parts.type_by_id
     li = (tb[i] - 1) * laws.n + (tb[j] - 1)
-    vr = V[fi, i] - V[fi, j]
-    vn = (vr * en).sum(axis=1)
+    vk0, vk1, vn = tangential_velocity_parts(kin, row_steps, i, j, en, delta, rad, (0.0, 0.0, 0.0))
+    vtr = vk0 - vk1                     # (the sign of fn = e_n is +1)
     Fn = laws.kn[li] * delta - laws.cn[li] * vn
-    wsum = (rad[i] - 0.5 * delta)[:, None] * W[fi, i] + (rad[j] - 0.5 * delta)[:, None] * W[fi, j]
-    vtr = vr - vn[:, None] * en + np.cross(en, wsum)
     kt = laws.kt[li]
     ks = kt * np.sqrt((sh ** 2).sum(axis=1))
     fric = laws.mu[li] * np.abs(Fn)
@@ -1016,8 +1016,8 @@ def _heap_trimmer():
     mmap threshold as large blocks are freed (up to 32 MB), after which they come from the heap,
     whose freed pages stay resident. Base case, every-step extraction of 120000 steps: the resident
     memory crept from 212 to 268 MB; with malloc_trim(0) every TRIM_EVERY_CHUNKS chunks it stays
-    within 171-186 MB after the first 6000 frames, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_ of 128 kB did the same at
-    +45 % CPU)."""
+    within 171-186 MB after the first 6000 frames, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_
+    of 128 kB did the same at +45 % CPU)."""
     try:
         import ctypes
         return ctypes.CDLL("libc.so.6").malloc_trim
@@ -1142,7 +1142,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     widths = spec.get("columns", {})
     parsers = {r: stream_parser(p, len(widths[r]) if r in widths else ncol) for r, p in paths.items() if r != kin_role}
     if kin_role:       # binary (*.bin) since pygrind writes it so, text in older run folders
-        parsers[kin_role] = stream_parser(paths[kin_role], len(spec["columns"][kin_role]), kind="custom")
+        parsers[kin_role] = stream_parser(paths[kin_role], len(widths[kin_role]), kind="custom")
     buf = EventBuffer(writer)
     q: queue.Queue = queue.Queue(maxsize=8)
     stop = threading.Event()
@@ -1159,7 +1159,7 @@ def extract_streams(paths: dict[str, Path], spec: dict, cfg: MillConfig, parts: 
     # ball-wall forces: their in-step normal force stays the binary estimate
     gravity = spec.get("gravity_m_s2")
     no_atoms = 0        # short-layout pair frames dropped: no atoms frame at their step (truncated end)
-    atom_cols = list(spec.get("columns", {}).get(kin_role, [])) if kin_role else []
+    atom_cols = list(widths.get(kin_role, [])) if kin_role else []
     rad_col = atom_cols.index("radius") if "radius" in atom_cols else None
     exact_radii = False
 
