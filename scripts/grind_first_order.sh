@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 8 acceptance run: in-DEM grinding with the thesis's breakage parameters of §3.4.1 (xE0 = 2 J mm/kg,
+# In-DEM grinding with the thesis's breakage parameters of §3.4.1 (xE0 = 2 J mm/kg,
 # E_b = 8.1 J/kg, no weakening) on the condition of scripts/grind_demo.toml, cycles at 70 % of the cycle's
 # starting top mass until 10 % of the initial top mass is left, fragments below 1.72 mm leaving the DEM.
 # A cycle records ~1-1.5 s (vs ~0.6 s in the accelerated demo, scripts/grind_demo.sh), long enough for the

@@ -144,3 +144,50 @@ def test_sieves_and_progeny_fractions():
     assert b[-1] > a[-1] and b[0] < a[0]
     with pytest.raises(BreakageParameterError, match="parent_class"):
         progeny_mass_fractions(0.2, 3, 6.675)               # finest class cannot break into classes
+
+
+def _bii_reference(t10, parent_class, top_mm):
+    """Independent BII (§3.3.2 via Eq. 2.7): the t_n points of the Rosin-Rammler family, a PCHIP
+    through them in ln(size), B_i = ln(1 - P(x_i)) / ln(1 - P(x_{j+1})) at the sieves below the
+    parent, b_i = B_i - B_{i+1}; returns (fractions on the classes below the parent, fines)."""
+    from scipy.interpolate import PchipInterpolator
+    ns = np.array([2.0, 4.0, 10.0, 25.0, 50.0, 75.0])
+    tn = 1.0 - (1.0 - t10) ** ((9.0 / (ns - 1.0)) ** 0.62)
+    sieves = [top_mm]
+    while sieves[-1] / 2 ** 0.5 > 1.72 * (1 + 1e-12):
+        sieves.append(sieves[-1] / 2 ** 0.5)
+    sieves = np.array(sieves + ([1.72] if sieves[-1] > 1.72 * (1 + 1e-9) else []))
+    x = sieves[parent_class]
+    spl = PchipInterpolator(np.log(np.r_[x / ns[::-1], x]), np.r_[tn[::-1], 1.0])
+    P = spl(np.log(sieves[parent_class + 1:]))
+    B = np.log(1.0 - P) / np.log(1.0 - P[0])
+    return -np.diff(B), B[-1]
+
+
+@pytest.mark.parametrize("t10,cls,top", [(0.2, 0, 6.675), (0.05, 0, 6.675), (0.5, 1, 6.675), (0.3, 0, 9.44),
+                                         (0.8, 2, 9.44)])
+def test_progeny_bii_against_independent_computation(t10, cls, top):
+    frac, below = _bii_reference(t10, cls, top)
+    pf = progeny_mass_fractions(t10, cls, top, lump_fines=False)            # BII is the default
+    assert np.max(np.abs(pf.fractions - frac)) < 1e-12 and abs(pf.fines - below) < 1e-12
+    lumped = progeny_mass_fractions(t10, cls, top)                          # fines kept in the last class
+    assert np.max(np.abs(lumped.fractions[:-1] - frac[:-1])) < 1e-12
+    assert lumped.fractions[-1] == pytest.approx(frac[-1] + below, abs=1e-12) and lumped.fines == 0.0
+
+
+def test_progeny_bii_and_bi_differ_as_the_thesis_reading_says():
+    bii = progeny_mass_fractions(0.2, 0, 6.675, lump_fines=False)
+    bi = progeny_mass_fractions(0.2, 0, 6.675, lump_fines=False, method="BI")
+    assert np.allclose(bii.fractions, [0.395, 0.187, 0.104], atol=5e-4) and bii.fines == pytest.approx(0.314, abs=5e-4)
+    assert np.allclose(bi.fractions, [0.238, 0.170, 0.116], atol=5e-4) and bi.fines == pytest.approx(0.477, abs=5e-4)
+    # t10 = 1 (everything passes the lower sieves): all mass goes to the finest class, none is lost
+    full = progeny_mass_fractions(1.0, 0, 6.675)
+    assert full.fractions.sum() == pytest.approx(1.0, abs=1e-12) and np.all(np.isfinite(full.fractions))
+    with pytest.raises(BreakageParameterError, match="progeny method"):
+        progeny_mass_fractions(0.2, 0, 6.675, method="BIII")
+
+
+@pytest.mark.parametrize("field,value", [("chi", 0.0), ("chi", -0.5), ("x0f_mm", 0.0), ("x0f_mm", -1.0)])
+def test_size_strength_parameters_must_be_positive(field, value):
+    with pytest.raises(BreakageParameterError, match=field):
+        Material(strength="size", **{field: value})

@@ -72,19 +72,49 @@ def test_regeneration_conserves_mass_and_places_progeny_below_parent():
         assert np.all(new.size_class >= 0) and np.all(new.size_class < new.n_classes)
         # unbroken rocks are carried over unchanged
         assert np.array_equal(new.diameter_m[:int((~broken).sum())], pop.diameter_m[~broken])
+        # fines kept (the default, §3.3.2): the DEM holds the whole charge, bar < 1 particle per class
+        assert new.fines_kg == 0.0
+        assert abs(float(new.mass_kg.sum()) + float(new.pending_kg.sum()) - new.charge_kg) <= 1e-9 * new.charge_kg
         pop = new
-    assert pop.fines_kg > 0
+    # with fines removed, mass leaves the DEM into the fines ledger, still balanced
+    gone, rg = regenerate(pop, np.ones(pop.n_rocks, bool), np.full(pop.n_rocks, 0.4), MAT, fines="remove")
+    assert gone.fines_kg > 0 and abs(gone.mass_error()) <= MASS_TOL
 
 
-def test_progeny_split_matches_progeny_fractions_and_finest_class_goes_to_fines():
+def test_progeny_split_matches_progeny_fractions_and_finest_class_policies():
     pop = feed_population(small_cfg(), MAT)
     last = pop.n_classes - 1
-    out, fines = progeny_split(np.array([0.2, 0.3]), np.array([0, last]), np.array([9.0, 2.0]),
-                               np.array([1.0, 0.5]), pop)
+    t10, cls, x, m = np.array([0.2, 0.3]), np.array([0, last]), np.array([9.0, 2.0]), np.array([1.0, 0.5])
+    out, lost = progeny_split(t10, cls, x, m, pop)                        # keep: the finest class is a sink
+    pf = progeny_mass_fractions(0.2, 0, pop.top_mm, parent_mm=9.0)
+    assert np.allclose(out[1:-1], pf.fractions[:-1]) and out[0] == 0.0 and lost == 0.0
+    assert out[-1] == pytest.approx(pf.fractions[-1] + 0.5, rel=1e-12)
+    assert out.sum() == pytest.approx(1.5, rel=1e-14)
+    out, lost = progeny_split(t10, cls, x, m, pop, fines="remove")
     pf = progeny_mass_fractions(0.2, 0, pop.top_mm, parent_mm=9.0, lump_fines=False)
     assert np.allclose(out[1:], pf.fractions) and out[0] == 0.0
-    assert fines == pytest.approx(pf.fines + 0.5, rel=1e-12)
-    assert out.sum() + fines == pytest.approx(1.5, rel=1e-14)
+    assert lost == pytest.approx(pf.fines + 0.5, rel=1e-12)
+    assert out.sum() + lost == pytest.approx(1.5, rel=1e-14)
+    bi, _ = progeny_split(t10[:1], cls[:1], x[:1], m[:1], pop, method="BI")
+    assert bi[1] < out[1]                       # BI sends less to the class below the parent than BII
+    with pytest.raises(BreakageParameterError, match="fines"):
+        progeny_split(t10, cls, x, m, pop, fines="drop")
+
+
+def test_mass_in_the_mill_conserved_over_many_regenerations():
+    """Default policy: across 12 regenerations with heavy breakage of every class, the DEM rock mass
+    plus the sub-particle remainders equals the feed's to 1e-9, and U stays the feed's."""
+    cfg = small_cfg()
+    pop = feed_population(cfg, MAT)
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        broken = rng.random(pop.n_rocks) < 0.5
+        pop, rg = regenerate(pop, broken, rng.uniform(0.05, 0.9, pop.n_rocks), MAT)
+        held = float(pop.mass_kg.sum()) + float(pop.pending_kg.sum())
+        assert abs(held - pop.charge_kg) <= 1e-9 * pop.charge_kg and pop.fines_kg == 0.0
+    m_rep = sphere_mass(representative_mm(pop.sieves_mm) * 1e-3, pop.rho_rock)
+    assert float(pop.mass_kg.sum()) >= pop.charge_kg - m_rep.sum()       # < one particle per class pending
+    assert pop.class_counts()[-1] > 0
 
 
 # ------------------------------------------------------------------ per-collision rule
@@ -199,13 +229,17 @@ def test_grind_cycles_first_order_slope_and_mass_balance(tmp_path):
     assert fo["straightness"]["p_value"] >= 0.01 and fo["straightness"]["straight"] == (fo["straightness"]["p_value"] >= 0.05)
     # S from the first cycle's basic energy data (expected survival over cycle 1's own window)
     b = s["basic_energy_data"]
-    assert b["S_compare_per_min"] == b["S_window_per_min"]
+    assert b["S_compare_per_min"] == b["S_dem_per_min"]
+    lo, hi = b["S_dem_ci95_per_min"]
+    assert lo < b["S_dem_per_min"] < hi
     assert b["S_window_per_min"] == pytest.approx(S_exact, rel=tol)
     assert fo["S_ratio_grind_over_basic"] == pytest.approx(1.0, abs=2 * tol)
     # every cycle's own energy data expects the same rate (the synthetic engine is stationary)
     for c in s["cycles"][:-1]:
         assert c["S_expected_seg1_per_min"] == pytest.approx(S_exact, rel=4 / math.sqrt(c["n_rocks_before"] * 0.3) + 0.05)
-    assert s["psd_after_cycle"][-1]["fines_fraction"] > 0
+    assert s["psd_after_cycle"][-1]["fines_fraction"] == 0.0          # fines kept in the mill (default)
+    for c in s["cycles"]:                                                # U stays the feed's (bar rounding)
+        assert c["U_after"] == pytest.approx(cfg.rock.filling_U, rel=0.02)
 
 
 def test_grind_resumes_after_kill_with_identical_result(tmp_path):

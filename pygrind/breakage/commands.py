@@ -55,7 +55,7 @@ def _analysis_dir(run_dir: Path) -> Path:
     return d
 
 
-def _plots(rates, out: Path) -> list[str]:
+def _plots(rates, out: Path, heads=None) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -75,6 +75,15 @@ def _plots(rates, out: Path) -> list[str]:
             ax2.plot(tm, r.E_S_weak, "--", color=l.get_color(), label=f"{lab}, weakening (per collision)")
         if r.E_S_weak_cum is not None:
             ax2.plot(tm, r.E_S_weak_cum, ":", color=l.get_color(), label=f"{lab}, weakening (Eqs. 3.14-3.17)")
+    for r in heads or []:
+        v, cv = r["no_weakening"], r["no_weakening_curve"]
+        tm = np.asarray(cv["t_s"]) / 60
+        ax.semilogy(tm, cv["E_S"], "k", lw=2.0,
+                    label=f"class {r['size_class']}: real record (headline), S = {v['S_per_min']:.3g} "
+                          f"[{v['ci95_per_min'][0]:.3g}, {v['ci95_per_min'][1]:.3g}]/min")
+        if "weakening_curve" in r:
+            ax.semilogy(np.asarray(r["weakening_curve"]["t_s"]) / 60, r["weakening_curve"]["E_S"], "k--", lw=2.0,
+                        label=f"real record with weakening, S = {r['weakening']['S_per_min']:.3g}/min")
     ax.set_xlabel("grinding time (min)")
     ax.set_ylabel("w1(t) / w1(0)")
     ax.set_title("First-order plot (Eq. 2.2)")
@@ -91,16 +100,45 @@ def _plots(rates, out: Path) -> list[str]:
     return files
 
 
+def headline_rates(h, mat, classes, size_basis: str, block_s: float | None) -> list[dict]:
+    """Headline S (pygrind.breakage.direct) per class, without and (if set) with weakening."""
+    import warnings
+
+    from .direct import ConvergenceWarning, headline_rate
+    if block_s is not None and not (block_s > 0 and 3 * block_s <= h.T_rec_s):
+        raise UserError(f"--block-s = {block_s}; allowed (0, T/3] = (0, {h.T_rec_s / 3:.4g}] s for this "
+                        f"{h.T_rec_s:.4g} s record")
+    rows = []
+    for c in classes:
+        hc = h.of_class(int(c))
+        row = {"size_class": int(c), "size_mm": float(hc.class_size_mm(c))}
+        for key, m in (("no_weakening", mat.replace(gamma_D=None)), ("weakening", mat if mat.weakening else None)):
+            if m is None:
+                continue
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ConvergenceWarning)
+                hr = headline_rate(hc, m, block_s=block_s, size_basis=size_basis)
+            row[key] = hr.summary()
+            row[key]["warning"] = "; ".join(str(w.message) for w in caught) or None
+            row[key + "_curve"] = {"t_s": hr.t_s.tolist(), "E_S": hr.E_S.tolist()}
+        rows.append(row)
+    return rows
+
+
 def cmd_rate(a) -> int:
     from .rate import class_rates
     mat = material_from_args(a)
     h = load_histories(a.run_dir, a.energy_basis)
-    classes = None if a.size_class is None else [a.size_class]
+    classes = h.classes().tolist() if a.size_class is None else [a.size_class]
     rates = class_rates(h, mat, classes=classes, size_basis=a.size_basis)
+    heads = headline_rates(h, mat, classes, a.size_basis, a.block_s)
     out = _analysis_dir(a.run_dir)
-    files = _plots(rates, out)
+    files = _plots(rates, out, heads)
     result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis, "energy_basis": a.energy_basis,
-              "T_rec_s": h.T_rec_s, "units": {"S": "1/min", "size_mm": "mm"},
+              "T_rec_s": h.T_rec_s, "units": {"S": "1/min", "size_mm": "mm", "t_s": "s"},
+              "headline": [{k: v for k, v in r.items() if not k.endswith("_curve")} for r in heads],
+              "headline_curves": [{"size_class": r["size_class"], **{k: v for k, v in r.items() if k.endswith("_curve")}}
+                                  for r in heads],
               "classes": [r.summary() for r in rates], "figures": files,
               "curves": [{"size_class": r.size_class, "t_min": (r.t_s / 60).tolist(), "E_S": r.E_S.tolist(),
                           "E_S_weak": None if r.E_S_weak is None else r.E_S_weak.tolist(),
@@ -110,8 +148,24 @@ def cmd_rate(a) -> int:
     if a.json:
         print(json.dumps({k: v for k, v in result.items() if k != "curves"}, indent=2))
     else:
+        print(f"headline S: the DEM's own breakage on the real {h.T_rec_s:.3g} s record "
+              f"({a.energy_basis} energy basis), 95 % interval (time-block jackknife); S(T/2) is the same "
+              f"estimator on the first half")
+        for r in heads:
+            for key, lab in (("no_weakening", "no weakening"), ("weakening", f"weakening (gamma_D = {mat.gamma_D:g})"
+                                                                           if mat.weakening else "")):
+                if key not in r:
+                    continue
+                v = r[key]
+                lo, hi = v["ci95_per_min"]
+                print(f"  class {r['size_class']} ({r['size_mm']:.4g} mm), {lab}: S = {v['S_per_min']:.4g} /min "
+                      f"[{lo:.4g}, {hi:.4g}]; S(T/2) = {v['S_first_half_per_min']:.4g}, drift {v['drift']:.1%}: "
+                      f"{'converged' if v['converged'] else 'NOT converged'}")
+                if v["warning"]:
+                    print(f"  warning: {v['warning']}")
+        print(f"secondary estimators (docs/rate.md), window T = {h.T_rec_s:.3g} s:")
         print(f"{'class':>5} {'x (mm)':>7} {'rocks':>6} {'S 3.20':>8} {'S 3.21':>8} {'S 3.23':>8} "
-              f"{'S slope':>8} {'S weak':>8} {'S weak cum':>10}   (1/min)")
+              f"{'S slope':>8} {'S weak':>8} {'S weak cum':>10}   (1/min; slopes on the window repeated cyclically)")
         for r in rates:
             f = lambda v: f"{v:8.4g}" if v is not None else f"{'-':>8}"  # noqa: E731
             print(f"{r.size_class:5d} {r.size_mm:7.3f} {r.n_rocks:6d} {f(r.S_eq320)} {f(r.S_eq321)} "
@@ -177,6 +231,9 @@ def register(subparsers) -> None:
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR")
     _add_material_args(p)
     p.add_argument("--class", dest="size_class", type=int, default=None, help="only this size class")
+    p.add_argument("--block-s", type=float, default=None,
+                   help="time-block length of the headline's interval, s (default: one drum revolution, "
+                        "at least 4 blocks; at most T/3)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_rate)
     q = subparsers.add_parser("replay", help="seeded stochastic breakage replay of the energy histories")

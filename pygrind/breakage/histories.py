@@ -28,6 +28,7 @@ class Histories:
     ev_tau_s: np.ndarray          # (n_events,) time since the window start
     ev_E: np.ndarray              # (n_events,) mass-specific energy received (J/kg)
     source: str = ""
+    revolution_s: float | None = None   # drum revolution period of the run (s), if known
 
     @property
     def n_rocks(self) -> int:
@@ -62,7 +63,17 @@ class Histories:
         order = np.lexsort((self.ev_tau_s[keep], er))
         return Histories(self.particle_id[rocks], self.diameter_mm[rocks], self.mass_kg[rocks],
                          self.size_class[rocks], self.top_size_mm, self.T_rec_s, er[order],
-                         self.ev_tau_s[keep][order], self.ev_E[keep][order], self.source)
+                         self.ev_tau_s[keep][order], self.ev_E[keep][order], self.source, self.revolution_s)
+
+    def window(self, start_s: float, end_s: float) -> "Histories":
+        """The sub-record [start_s, end_s) of the window, its times counted from start_s; every rock
+        is kept (a rock with no event there survives it with probability 1)."""
+        if not 0.0 <= start_s < end_s <= self.T_rec_s * (1 + 1e-12):
+            raise UserError(f"window [{start_s}, {end_s}) s is not inside the record [0, {self.T_rec_s}] s")
+        keep = (self.ev_tau_s >= start_s) & (self.ev_tau_s < end_s)
+        return Histories(self.particle_id, self.diameter_mm, self.mass_kg, self.size_class, self.top_size_mm,
+                         float(end_s - start_s), self.ev_rock[keep], self.ev_tau_s[keep] - start_s,
+                         self.ev_E[keep], self.source, self.revolution_s)
 
     def of_class(self, c: int) -> "Histories":
         idx = np.flatnonzero(self.size_class == c)
@@ -74,6 +85,16 @@ class Histories:
     def offsets(self) -> np.ndarray:
         """Start of each rock's events in ev_* (length n_rocks + 1)."""
         return np.concatenate(([0], np.cumsum(np.bincount(self.ev_rock, minlength=self.n_rocks))))
+
+
+def _revolution_s(attrs: dict) -> float | None:
+    """Drum revolution period (s) of the run's condition (config_toml attribute), None if unknown."""
+    try:
+        from ..config import from_dict
+        from ..derived import derive
+        return 60.0 / derive(from_dict(tomllib.loads(attrs.get("config_toml", "") or ""))).rpm
+    except Exception:   # noqa: BLE001 - an older or foreign file: the bootstrap falls back to T/4
+        return None
 
 
 def _top_size_mm(attrs: dict, rock_d_mm: np.ndarray) -> float:
@@ -122,7 +143,7 @@ def histories_from_energy(data: EnergyData, basis: str = "total") -> Histories:
     order = np.lexsort((tau, er))
     return Histories(pid, d_mm, rocks["mass_kg"].to_numpy(float), rocks["size_class"].to_numpy(int),
                      _top_size_mm(data.attrs, d_mm), T, er[order], tau[order], e[keep][order],
-                     str(data.path))
+                     str(data.path), _revolution_s(data.attrs))
 
 
 def load_histories(run_dir: str | Path, basis: str = "total") -> Histories:

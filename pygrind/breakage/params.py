@@ -37,8 +37,13 @@ class Material:
     M               maximum t10 of Eq. (3.13), in (0, 1]; 0.5 is a generic value (not in the thesis)
     p_fracture      breakage probability at which the fracture energy E_f of Eq. (3.10) is taken
                     (99 %, §3.3.1): E_f = E_b ln(1 / (1 - p_fracture))
-    e_min_J_per_kg  events below this mass-specific energy are ignored (0.1 J/kg, §3.4.4): they
-                    matter only when E_0 is (or is weakened to) nearly zero
+    e_min_J_per_kg  events below this mass-specific energy are ignored, in every analysis
+                    (default 0.1 J/kg).  The thesis states the floor for its xE0 = 0 study (§3.4.4:
+                    the DEM produces many tiny energies that should not count); pygrind applies it
+                    everywhere as a noise floor of the energy record, a documented choice: it
+                    changes nothing while E_0 >= e_min (base case: E_0 = 2/6.675 = 0.30 J/kg), and
+                    once weakening takes E_0 below it, events under e_min still do not count.
+                    Set 0 to count every event.
     """
     xE0_Jmm_per_kg: float = 2.0
     strength: str = "constant"
@@ -92,8 +97,8 @@ def validate_material(m: Material) -> None:
     elif m.strength == "size":
         _require("Einf_J_per_kg", m.Einf_J_per_kg, m.Einf_J_per_kg > 0 and math.isfinite(m.Einf_J_per_kg),
                  "(0, inf) J/kg")
-        _require("x0f_mm", m.x0f_mm, m.x0f_mm >= 0 and math.isfinite(m.x0f_mm), "[0, inf) mm")
-        _require("chi", m.chi, math.isfinite(m.chi), "a finite number")
+        _require("x0f_mm", m.x0f_mm, m.x0f_mm > 0 and math.isfinite(m.x0f_mm), "(0, inf) mm")
+        _require("chi", m.chi, m.chi > 0 and math.isfinite(m.chi), "(0, inf)")
     else:
         _require("pE", m.pE, m.pE > 0 and math.isfinite(m.pE), "(0, inf) J/kg at x = 1 mm")
         _require("qE", m.qE, math.isfinite(m.qE), "a finite number")

@@ -13,10 +13,18 @@
     families agree out of the box, a tested identity).  Pass fitted (a_n, b_n) of a material to use
     the extra freedom.
 * conversion to mass fractions on sqrt(2) classes: a monotone (PCHIP) spline of the cumulative passing
-  through (x_parent / n, t_n) in log size, evaluated at the sieve sizes of the classes below the parent;
-  nothing stays in the parent's class (the passing fractions are renormalised by the value at the
-  parent class's lower sieve, as for B_{i,j} with B_{j+1,j} = 1), and the finest rock class ends at
-  x_min = 1.72 mm (§3.3.2): everything finer is lumped into it (or returned apart).
+  P(x) through (x_parent / n, t_n) in log size, evaluated at the sieve sizes of the classes below the
+  parent.  Nothing stays in the parent's class, so the cumulative breakage function B_{i,j} (mass
+  fraction finer than the upper sieve of class i) must have B_{j+1,j} = 1.  Two ways to get there
+  (``method``):
+  - 'BII' (default; §3.3.2 names it): Austin and Luckie's BII form, Eq. (2.7) read with the t_n curve
+    as the product of a short test with P(0) = 0: B_{i,j} = ln(1 - P(x_i)) / ln(1 - P(x_{j+1})).
+  - 'BI': the plain renormalisation B_{i,j} = P(x_i) / P(x_{j+1}).
+  For a 6.675 mm parent at t10 = 0.2, BII puts [0.395, 0.187, 0.104] into the three classes below the
+  parent and 0.314 below 1.72 mm; BI puts [0.238, 0.170, 0.116] and 0.477 (tests/test_breakage_models.py).
+* the finest rock class ends at x_min = 1.72 mm (§3.3.2, "from 1.72 mm (size class n) to size class
+  j + 1"): everything finer is lumped into it by default, so the mass stays in the mill (or it is
+  returned apart with ``lump_fines=False``).
 """
 from __future__ import annotations
 
@@ -33,6 +41,7 @@ RR_LAMBDA = 0.62
 # (a_n, b_n) of King's incomplete-beta t_n family; default = the RR family (a_n = 1), see docstring.
 BETA_PARAMS: dict[float, tuple[float, float]] = {n: (1.0, (9.0 / (n - 1.0)) ** RR_LAMBDA) for n in TN_SIZES}
 X_MIN_MM = 1.72
+PROGENY_METHODS = ("BII", "BI")
 
 
 def t10_from_energy(E_J_per_kg, E0_J_per_kg, Eb_J_per_kg, M: float) -> np.ndarray:
@@ -115,13 +124,29 @@ class ProgenyFractions:
     sieves_mm: np.ndarray = field(repr=False, default=None)
 
 
+def cumulative_breakage(passing: np.ndarray, method: str = "BII") -> np.ndarray:
+    """B_{i,j} at the sieves x_{j+1} >= x_{j+2} >= ... from the progeny's passing P there (module
+    docstring): 'BII' = ln(1 - P_i) / ln(1 - P_{j+1}) (Eq. 2.7 form), 'BI' = P_i / P_{j+1}.
+    B_{j+1,j} = 1 in both; a passing of 1 (t10 = 1) is read as 1 - 1e-15, so everything goes to
+    the finest classes rather than 0/0; a passing of 0 at x_{j+1} puts everything into class j+1."""
+    P = np.minimum.accumulate(np.clip(np.asarray(passing, float), 0.0, 1.0))
+    first = (np.arange(len(P)) == 0).astype(float)
+    if method == "BII":
+        lg = np.log1p(-np.minimum(P, 1.0 - 1e-15))
+        return lg / lg[0] if lg[0] < 0 else first
+    if method == "BI":
+        return P / P[0] if P[0] > 0 else first
+    raise BreakageParameterError(f"progeny method = {method!r}; allowed " + ", ".join(map(repr, PROGENY_METHODS)))
+
+
 def progeny_mass_fractions(t10: float, parent_class: int, top_mm: float, parent_mm: float | None = None,
                            family: str = "rosin_rammler", x_min_mm: float = X_MIN_MM,
-                           lump_fines: bool = True, **kw) -> ProgenyFractions:
+                           lump_fines: bool = True, method: str = "BII", **kw) -> ProgenyFractions:
     """Progeny of a rock of class parent_class (sqrt(2) classes from top_mm, finest ending at x_min).
 
     parent_mm is the size the t_n are relative to (default: the parent class's upper sieve).
-    No progeny stays in the parent's class; fractions sum to 1 (with fines if not lumped).
+    method: 'BII' (default, §3.3.2) or 'BI' (module docstring).  No progeny stays in the parent's
+    class; fractions sum to 1 (with fines if not lumped).
     """
     sieves = sqrt2_sieves_mm(top_mm, x_min_mm)
     n_classes = len(sieves) - 1
@@ -134,9 +159,7 @@ def progeny_mass_fractions(t10: float, parent_class: int, top_mm: float, parent_
     parent_mm = sieves[parent_class] if parent_mm is None else float(parent_mm)
     P = passing_spline(t10, parent_mm, family, **kw)
     lower = sieves[parent_class + 1:]                     # sieves from the parent's lower edge down
-    cum = np.clip(P(np.log(lower)), 0.0, 1.0)
-    cum = np.minimum.accumulate(cum)
-    cum = cum / cum[0]                                    # nothing stays in the parent class
+    cum = cumulative_breakage(P(np.log(lower)), method)   # B_{j+1,j} = 1: nothing stays in the parent class
     frac = -np.diff(cum)                                  # classes parent+1 .. last
     fines = float(cum[-1])
     if lump_fines:

@@ -17,7 +17,8 @@ from ..errors import UserError
 def settings_from_args(a):
     from .cycle import GrindSettings
     return GrindSettings(until=a.until, cycle_fraction=a.cycle_fraction, seed=a.seed, x_min_mm=a.x_min,
-                         progeny_family=a.progeny_family, max_segments=a.max_segments, max_cycles=a.max_cycles,
+                         progeny_family=a.progeny_family, progeny_method=a.progeny_method, fines=a.fines,
+                         max_segments=a.max_segments, max_cycles=a.max_cycles,
                          material=material_from_args(a))
 
 
@@ -83,7 +84,13 @@ def register(subparsers) -> None:
                         "start (0, 1); 0.7 as §3.4.1, 0.8 for the shorter-cycle variant")
     p.add_argument("--seed", type=int, default=1, help="seed of the breakage random numbers (recorded)")
     p.add_argument("--x-min", type=float, default=1.72,
-                   help="progeny finer than this leave the DEM, mm (default 1.72, §3.3.2)")
+                   help="lower end of the finest DEM size class, mm (default 1.72, §3.3.2)")
+    p.add_argument("--fines", choices=("keep", "remove"), default="keep",
+                   help="progeny finer than --x-min: 'keep' them in the finest class, so the rock mass and U "
+                        "stay those of the feed (default, §3.3.2), or 'remove' them from the DEM")
+    p.add_argument("--progeny-method", choices=("BII", "BI"), default="BII",
+                   help="cumulative breakage of the progeny from the t_n curve: Austin's BII form (default, "
+                        "§3.3.2) or the plain renormalisation BI (pygrind.breakage.progeny)")
     p.add_argument("--progeny-family", choices=("rosin_rammler", "beta"), default="rosin_rammler",
                    help="t_n family of the progeny (pygrind.breakage.progeny)")
     p.add_argument("--max-segments", type=int, default=4, help="DEM runs per cycle before it ends anyway")

@@ -49,16 +49,16 @@ import numpy as np
 
 from ..breakage.histories import Histories
 from ..breakage.params import BreakageParameterError, Material
-from ..breakage.progeny import X_MIN_MM
+from ..breakage.progeny import PROGENY_METHODS, X_MIN_MM
 from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survival_collision, survival_no_weakening, time_grid_s
 from ..config import MillConfig, dump_toml, from_dict
 from ..energy.store import EnergyData, load_energy
 from ..errors import EngineError, UserError
 from .decide import SegmentEvents, decide_segment
-from .population import Population, feed_population, regenerate
+from .population import FINES_POLICIES, Population, feed_population, regenerate
 
 STATE_FILE = "state.json"
-FORMAT = "pygrind-grind-1"
+FORMAT = "pygrind-grind-2"      # 2: BII progeny and fines kept in the mill by default
 SECONDS_PER_MIN = 60.0
 
 
@@ -73,8 +73,10 @@ class GrindSettings:
     until: float = 0.1               # stop when the top size holds this fraction of its initial mass
     cycle_fraction: float = 0.7      # end a cycle when the top mass falls to this fraction of its start
     seed: int = 1                    # breakage random numbers (per cycle and segment)
-    x_min_mm: float = X_MIN_MM       # progeny finer than this leave the DEM (1.72 mm, §3.3.2)
+    x_min_mm: float = X_MIN_MM       # lower end of the finest DEM class (1.72 mm, §3.3.2)
     progeny_family: str = "rosin_rammler"
+    progeny_method: str = "BII"      # cumulative breakage from the t_n curve: 'BII' (§3.3.2) or 'BI'
+    fines: str = "keep"              # progeny below x_min: 'keep' in the finest class (§3.3.2) or 'remove'
     max_segments: int = 4            # DEM segments per cycle before the cycle is ended anyway
     max_cycles: int = 60
     record_margin: float = 1.5
@@ -91,6 +93,9 @@ class GrindSettings:
         _require("x_min_mm", self.x_min_mm, self.x_min_mm > 0 and math.isfinite(self.x_min_mm), "(0, inf) mm")
         _require("progeny_family", self.progeny_family, self.progeny_family in ("rosin_rammler", "beta"),
                  "'rosin_rammler' or 'beta'")
+        _require("progeny_method", self.progeny_method, self.progeny_method in PROGENY_METHODS,
+                 " or ".join(map(repr, PROGENY_METHODS)))
+        _require("fines", self.fines, self.fines in FINES_POLICIES, " or ".join(map(repr, FINES_POLICIES)))
         _require("max_segments", self.max_segments, self.max_segments >= 1, "[1, inf)")
         _require("max_cycles", self.max_cycles, self.max_cycles >= 1, "[1, inf)")
         _require("record_margin", self.record_margin, self.record_margin >= 1, "[1, inf)")
@@ -197,21 +202,21 @@ def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
 def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: float | None = None) -> dict:
     """S of the top size from the first segment's basic energy data (§3.4.3-3.4.4), in 1/min:
 
+    * S_dem: the headline estimator (:mod:`pygrind.breakage.direct`): first-order slope of the
+      expected survival on the segment's real record, no repetition (with weakening when the
+      material has it), with its time-block jackknife interval (S_dem_ci95_per_min);
     * S_eq320: Eq. (3.20), -ln E_S(1 min) with each rock's window load extrapolated;
-    * S_slope: first-order slope of E_S(t) down to 10 % (cyclically repeated window), the number the
-      grind's slope is compared with (with weakening: the per-collision walk, S_slope_weak);
-    * S_window: -ln E_S(t_w) / t_w at the first cycle's own duration t_w (no extrapolation).
+    * S_slope: first-order slope of E_S(t) down to 10 % on the window repeated cyclically (with
+      weakening: the per-collision walk, S_slope_weak);
+    * S_window: -ln E_S(t_w) / t_w at the first cycle's own duration t_w.
 
     All use the expected survival exp(-sum (E_k - E_0)^+ / E_b) of each rock's recorded history,
-    i.e. the expectation of the seeded per-collision rule on that history.
-
-    S_compare (the number the grind's slope is checked against) is S_window when the first cycle's
-    duration is known, else S_slope.  Reason: every cycle is a fresh DEM run, so a rock's collision
-    history is redrawn each cycle, while S_slope and Eq. (3.20) extrapolate each rock's one
-    recorded window; when a window holds few effective collisions per rock (short windows,
-    accelerated breakage) that extrapolation keeps the rocks that happened to get none as a
-    never-breaking plateau and underestimates the rate of the regenerated process.  With long
-    windows and small P_B per collision the three agree."""
+    i.e. the expectation of the seeded per-collision rule on that history.  S_compare, the number
+    the grind's slope is checked against, is S_dem.  Eq. (3.20) and S_slope extrapolate each
+    rock's one recorded window, while every cycle is a fresh DEM run whose histories are redrawn;
+    with few effective collisions per rock in a window the extrapolation keeps the rocks that
+    happened to get none as a never-breaking plateau and underestimates the rate."""
+    from ..breakage.direct import headline_rate
     top = np.flatnonzero(pop.size_class == 0)
     new = -np.ones(pop.n_rocks, int)
     new[top] = np.arange(len(top))
@@ -224,7 +229,11 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
     t = time_grid_s(h, nomat, w_end=0.05)
     out = {"S_eq320_per_min": S_eq320(h, nomat), "S_slope_per_min": first_order_fit(t, survival_no_weakening(h, nomat, t)),
            "n_top_rocks": int(len(top)), "n_top_events": int(len(E)), "T_rec_s": ev.T_s}
-    out["S_compare_per_min"] = out["S_slope_per_min"]
+    try:
+        hr = headline_rate(h, mat, block_s=ev.T_s / 4, warn=False)
+        out.update(S_dem_per_min=hr.S_per_min, S_dem_ci95_per_min=list(hr.ci95_per_min), S_dem_drift=hr.drift)
+    except ValueError:     # a record too short for 3 blocks
+        out["S_dem_per_min"] = None
     if t_window_s and t_window_s > 0:
         es = float(survival_no_weakening(h, nomat, [t_window_s])[0]) if not mat.weakening else \
             float(survival_collision(h, mat, [0.0, t_window_s])[-1])
@@ -232,9 +241,7 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
         out["t_window_s"] = t_window_s
     if mat.weakening:
         out["S_slope_weak_per_min"] = first_order_fit(t, survival_collision(h, mat, t))
-        out["S_compare_per_min"] = out["S_slope_weak_per_min"]
-    if out.get("S_window_per_min"):
-        out["S_compare_per_min"] = out["S_window_per_min"]
+    out["S_compare_per_min"] = out["S_dem_per_min"] or out.get("S_window_per_min") or out["S_slope_per_min"]
     return out
 
 
@@ -393,13 +400,16 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
     broken = ~alive
     pop_state = Population.from_dict(pop.to_dict())
     pop_state.E0, pop_state.Eb = E0, Eb
-    new_pop, regen = regenerate(pop_state, broken, t10, mat, s.progeny_family)
+    new_pop, regen = regenerate(pop_state, broken, t10, mat, s.progeny_family, s.progeny_method, s.fines)
     t_end = state["t_grind_s"] + t_cycle
     top_end = new_pop.top_mass_kg()
     rec_c = {"cycle": c, "t_start_s": state["t_grind_s"], "t_end_s": t_end, "top_start_kg": top_start,
              "top_end_kg": top_end, "target_kg": target, "w_top": top_end / top0,
              "reached": bool(outcome.reached), "segments": segs, "n_rocks_before": pop.n_rocks,
              "n_rocks_after": new_pop.n_rocks, "regeneration": regen.to_dict(),
+             # powder filling of the DEM charge: U scales with the rock mass the DEM holds
+             "U_before": cfg.rock.filling_U * float(pop.mass_kg.sum()) / pop.charge_kg,
+             "U_after": cfg.rock.filling_U * float(new_pop.mass_kg.sum()) / new_pop.charge_kg,
              "broken_by_class": np.bincount(pop.size_class[broken], minlength=pop.n_classes).tolist(),
              "mean_t10": float(np.nanmean(t10[broken])) if broken.any() else None,
              "S_cycle_per_min": (math.log(top_start / top_end) / t_cycle * SECONDS_PER_MIN
@@ -458,8 +468,10 @@ def first_order_analysis(state: dict) -> dict:
     b = state.get("basic") or {}
     if b.get("S_compare_per_min"):
         out["S_basic_per_min"] = b["S_compare_per_min"]
-        out["S_basic_kind"] = ("S_window" if b.get("S_window_per_min") == b["S_compare_per_min"] else
-                               "S_slope_weak" if "S_slope_weak_per_min" in b else "S_slope")
+        out["S_basic_kind"] = ("S_dem" if b.get("S_dem_per_min") == b["S_compare_per_min"] else
+                               "S_window" if b.get("S_window_per_min") == b["S_compare_per_min"] else "S_slope")
+        if b.get("S_dem_ci95_per_min") and out["S_basic_kind"] == "S_dem":
+            out["S_basic_ci95_per_min"] = b["S_dem_ci95_per_min"]
         out["S_ratio_grind_over_basic"] = S / b["S_compare_per_min"]
     out["top_mass_initial_kg"] = top0
     return out

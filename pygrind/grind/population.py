@@ -5,8 +5,13 @@ A :class:`Population` is the balls plus one row per rock in the DEM (diameter, s
 current threshold E_0 and strength E_b, which weakening lowers, Eqs. 3.9-3.12), plus two mass
 ledgers that are not in the DEM:
 
-* ``fines_kg``: progeny finer than x_min = 1.72 mm (§3.3.2); they leave the DEM but stay in the
-  mass balance;
+* ``fines_kg``: progeny finer than x_min = 1.72 mm.  Under the default fines policy ``"keep"``
+  (the thesis's: §3.3.2 distributes the progeny "from 1.72 mm (size class n) to size class j + 1")
+  there are none: everything finer than x_min is lumped into the finest class, which is a sink (a
+  rock of the finest class that breaks stays in it: its progeny cannot leave the class downwards),
+  so the rock mass in the DEM, hence the powder filling U, stays that of the feed.  Under
+  ``"remove"`` those progeny leave the DEM (and a broken rock of the finest class with them) but
+  stay in the mass balance; U then falls cycle by cycle (reported per cycle).
 * ``pending_kg[c]``: progeny mass of class c not yet turned into whole particles (the rounding
   remainder of mass -> particle count, always below one particle of the class); it is carried to the
   next regeneration, so nothing is lost and the DEM size distribution is unbiased.
@@ -36,6 +41,7 @@ from ..config import MillConfig
 from ..derived import derive, sphere_mass
 
 MASS_TOL = 1e-9
+FINES_POLICIES = ("keep", "remove")
 
 
 class MassBalanceError(RuntimeError):
@@ -193,31 +199,45 @@ class Regeneration:
 
 
 def progeny_split(t10: np.ndarray, parent_class: np.ndarray, parent_mm: np.ndarray, mass_kg: np.ndarray,
-                  pop: Population, family: str = "rosin_rammler") -> tuple[np.ndarray, float]:
-    """Progeny mass per class and fines (kg) of broken rocks (§3.3.2: t10 -> t_n -> sqrt(2) classes,
-    nothing stays in the parent's class, finer than x_min leaves the DEM). A rock of the finest class
-    has no DEM class below it: all its mass becomes fines."""
+                  pop: Population, family: str = "rosin_rammler", method: str = "BII",
+                  fines: str = "keep") -> tuple[np.ndarray, float]:
+    """Progeny mass per class and fines (kg) of broken rocks (§3.3.2: t10 -> t_n -> BII (or BI)
+    cumulative breakage on the sqrt(2) classes, nothing stays in the parent's class).  fines 'keep':
+    finer than x_min goes to the finest class, and a broken rock of the finest class stays there
+    (returned fines = 0); 'remove': both leave the DEM as fines (module docstring)."""
+    if fines not in FINES_POLICIES:
+        raise BreakageParameterError(f"fines = {fines!r}; allowed " + ", ".join(map(repr, FINES_POLICIES)))
+    keep = fines == "keep"
     out = np.zeros(pop.n_classes)
-    fines = 0.0
+    lost = 0.0
     last = pop.n_classes - 1
     for t, c, x, m in zip(t10, parent_class, parent_mm, mass_kg):
         if c >= last:
-            fines += m
+            if keep:
+                out[last] += m
+            else:
+                lost += m
             continue
         pf = progeny_mass_fractions(float(t), int(c), pop.top_mm, parent_mm=float(x), family=family,
-                                    x_min_mm=pop.x_min_mm, lump_fines=False)
-        # fractions + fines sum to 1 up to round-off; give the round-off to the fines
-        out[pf.classes] += m * pf.fractions
-        fines += m - m * pf.fractions.sum()
-    return out, fines
+                                    x_min_mm=pop.x_min_mm, lump_fines=keep, method=method)
+        part = m * pf.fractions
+        out[pf.classes] += part
+        # fractions (+ fines) sum to 1 up to round-off; give the round-off to the finest class or the fines
+        if keep:
+            out[last] += m - part.sum()
+        else:
+            lost += m - part.sum()
+    return out, lost
 
 
 def regenerate(pop: Population, broken: np.ndarray, t10: np.ndarray, mat: Material,
-               family: str = "rosin_rammler") -> tuple[Population, Regeneration]:
+               family: str = "rosin_rammler", method: str = "BII",
+               fines: str = "keep") -> tuple[Population, Regeneration]:
     """Replace the broken rocks by their progeny (Fig. 3.5): unbroken rocks keep their size and
     weakened E_0, E_b; per class c the progeny mass plus the class's pending mass becomes
     floor(mass / m_rep,c) new particles of the representative diameter, the remainder stays pending;
-    progeny finer than x_min go to the fines. Raises MassBalanceError if the ledger does not close."""
+    progeny finer than x_min stay in the finest class (fines 'keep') or go to the fines ledger
+    ('remove'). Raises MassBalanceError if the ledger does not close."""
     broken = np.asarray(broken, bool)
     if broken.shape != (pop.n_rocks,):
         raise ValueError(f"broken has shape {broken.shape}; expected ({pop.n_rocks},)")
@@ -226,7 +246,8 @@ def regenerate(pop: Population, broken: np.ndarray, t10: np.ndarray, mat: Materi
         raise BreakageParameterError("t10 of a broken rock outside (0, 1]; allowed (0, 1]")
     m = pop.mass_kg
     cls = pop.size_class
-    prog, fines = progeny_split(t10[broken], cls[broken], pop.diameter_m[broken] * 1e3, m[broken], pop, family)
+    prog, lost = progeny_split(t10[broken], cls[broken], pop.diameter_m[broken] * 1e3, m[broken], pop, family,
+                               method, fines)
     rep_m = representative_mm(pop.sieves_mm) * 1e-3
     m_rep = sphere_mass(rep_m, pop.rho_rock)
     total = prog + pop.pending_kg
@@ -237,8 +258,8 @@ def regenerate(pop: Population, broken: np.ndarray, t10: np.ndarray, mat: Materi
     E0n, Ebn = fresh_strength(mat, new_d)
     out = Population(pop.top_mm, pop.x_min_mm, pop.rho_rock, pop.d_ball_m, pop.n_balls,
                      np.concatenate([pop.diameter_m[keep], new_d]), np.concatenate([pop.E0[keep], E0n]),
-                     np.concatenate([pop.Eb[keep], Ebn]), pop.charge_kg, pop.fines_kg + fines, pending)
+                     np.concatenate([pop.Eb[keep], Ebn]), pop.charge_kg, pop.fines_kg + lost, pending)
     err = out.mass_error()
     if not abs(err) <= MASS_TOL:
         raise MassBalanceError(f"regeneration mass balance off by {err:.3e} of the charge; allowed {MASS_TOL:g}")
-    return out, Regeneration(int(broken.sum()), float(m[broken].sum()), prog, n_new, fines, err)
+    return out, Regeneration(int(broken.sum()), float(m[broken].sum()), prog, n_new, lost, err)
