@@ -1,4 +1,4 @@
-"""Benchmark (issue 5): S by Eq. (3.20) for 10^6 collision events over 100 material parameter sets.
+"""Benchmark: S by Eq. (3.20) for 10^6 collision events over 100 material parameter sets.
 
 Target: < 10 s on 2 cores.  Also times the per-collision weakening walk of one class.
 Usage: .venv/bin/python scripts/bench_rate.py [--events 1000000] [--sets 100] [RUN_DIR]

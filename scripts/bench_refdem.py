@@ -4,7 +4,7 @@
                                              [--steps N] [--numpy-steps N] [--out DIR]
     .venv/bin/python scripts/bench_refdem.py --numpy-only [--warmup N] [--rotate] ...
 
-Issue 6 asks for the ratio numpy DEM / single-rank LIGGGHTS on the same case, goal >= 0.1, measured
+The target is the ratio numpy DEM / single-rank LIGGGHTS on the same case, goal >= 0.1, measured
 in one invocation. The case is the cross-check condition (`pygrind crosscheck`'s coarse feed) unless
 a CONFIG is given. Both engines turn the same settled bed: LIGGGHTS settles it (1 rank, energy off),
 rotates `--steps` steps and reports its own loop time ("Loop time of ..." in log.rotate, which

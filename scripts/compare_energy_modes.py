@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Mill acceptance of issue 3: default (sampled) mode against the every-step reference.
+"""Mill acceptance of the extraction: default (sampled) mode against the every-step reference.
 
 Takes a run folder whose contact dumps are plain files written every step (reference mode, e.g. made
 by `--make` below from a settled run), extracts it as the reference, cuts the frames of the default

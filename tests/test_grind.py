@@ -1,4 +1,4 @@
-"""Grinding in the DEM (issue 8): population, regeneration, per-collision rule, cycles, resume, CLI.
+"""Grinding in the DEM: population, regeneration, per-collision rule, cycles, resume, CLI.
 
 Fast: the cycle tests drive the cycle manager with pygrind.grind.synthetic (an engine stand-in with
 known collision statistics); the real LIGGGHTS run is in test_grind_liggghts.py."""

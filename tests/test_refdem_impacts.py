@@ -1,4 +1,4 @@
-"""Binary impacts, resting contact and energy balance of the reference DEM (issue 6 acceptance).
+"""Binary impacts, resting contact and energy balance of the reference DEM (acceptance).
 
 Analytic linear spring-dashpot (Eqs. 2.39, 2.44-2.46): with w0 = sqrt(kn/m*), zeta = cn / (2 sqrt(kn m*)),
 wd = w0 sqrt(1 - zeta^2): restitution e = exp(-zeta w0 pi / wd) (= the configured value, Eq. 2.44),

@@ -1,4 +1,4 @@
-"""Scale-up (issue 7): Austin's relations, sweep files, sweep-folder state, analysis on synthetic energies.
+"""Scale-up: Austin's relations, sweep files, sweep-folder state, analysis on synthetic energies.
 
 The runs with the real engine are in tests/test_scaleup_liggghts.py.
 """
@@ -258,6 +258,12 @@ def test_relative_S_energy_scaling_equals_strength_scaling(tmp_path):
     assert t.loc[("J0.4", 4.05), "S_per_min"] == pytest.approx(S_ref, rel=1e-10)
     # Austin's column is Eq. 3.26 for the points' J at the reference U
     assert t.loc[("J0.3", 8.1), "austin_rel"] == pytest.approx(0.8224594850, rel=1e-9)
+    # the headline S carries its interval; the relative S of a non-reference point too
+    tt = res.table
+    assert (tt["S_ci95_lo"] < tt["S_per_min"]).all() and (tt["S_per_min"] < tt["S_ci95_hi"]).all()
+    other = tt[tt["point"] != tt["reference"]]
+    assert (other["rel_S_lo"] < other["rel_S"]).all() and (other["rel_S"] < other["rel_S_hi"]).all()
+    assert "S_eq320_per_min" in tt and (tt["S_eq320_per_min"] > 0).all()
 
 
 def test_analysis_outputs_report_figures_and_energy_distribution(tmp_path):

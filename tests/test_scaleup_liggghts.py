@@ -1,4 +1,4 @@
-"""Sweeps with the real LIGGGHTS engine (issue 7): a tiny J sweep end to end, and kill-and-resume.
+"""Sweeps with the real LIGGGHTS engine: a tiny J sweep end to end, and kill-and-resume.
 
 Tiny points: coarse feed (9.44 mm), settle 0.15 s, stabilization 0.05 s, record 0.15 s, one rank each,
 two at a time.  Never skipped: a missing engine fails with an install hint (conftest.require_liggghts).

@@ -1,4 +1,4 @@
-"""CLI: `pygrind rate RUN_DIR ...` and `pygrind replay RUN_DIR --seed N` (issue 5).
+"""CLI: `pygrind rate RUN_DIR ...` and `pygrind replay RUN_DIR --seed N`.
 
 Both read RUN_DIR/energy.h5 (never modify it) and write into RUN_DIR/analysis/.
 """

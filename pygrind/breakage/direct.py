@@ -60,9 +60,9 @@ def cumulative_hazard(h: Histories, mat: Material, t_s, size_basis: str = "parti
     load = effective_loads(h, mat, size_basis)
     col = np.searchsorted(t, h.ev_tau_s, side="left")          # first grid time >= tau
     ok = (col < len(t)) & (load > 0)
-    H = np.zeros((h.n_rocks, len(t)))
-    np.add.at(H, (h.ev_rock[ok], col[ok]), load[ok])
-    return np.cumsum(H, axis=1)
+    n_t = len(t)
+    H = np.bincount(h.ev_rock[ok] * n_t + col[ok], weights=load[ok], minlength=h.n_rocks * n_t)
+    return np.cumsum(H.reshape(h.n_rocks, n_t), axis=1)
 
 
 def log_survival_real(h: Histories, mat: Material, t_s, size_basis: str = "particle") -> np.ndarray:

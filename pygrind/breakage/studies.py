@@ -16,6 +16,7 @@ from scipy.linalg import lstsq
 
 from .histories import Histories
 from .params import Material
+from .direct import S_dem
 from .rate import S_eq320_many, S_eq321
 
 
@@ -35,9 +36,10 @@ def fit_size_power(x_mm, S, x0_mm: float = 1.0) -> tuple[float, float]:
 def rate_grid(feeds: Sequence[Histories], Einf: Iterable[float], x0f: Iterable[float], chi: Iterable[float],
               xE0: Iterable[float], base: Material | None = None, size_basis: str = "particle",
               top_class_only: bool = True) -> pd.DataFrame:
-    """S (Eq. 3.20 and 3.21, 1/min) of the top class of every feed for every parameter combination.
+    """S (1/min) of the top class of every feed for every parameter combination: the headline S on
+    the real record (S_dem, :mod:`pygrind.breakage.direct`), Eq. (3.20) and Eq. (3.21).
 
-    Columns: feed, x_mm (class upper sieve), Einf, x0f, chi, xE0, S_eq320, S_eq321."""
+    Columns: feed, x_mm (class upper sieve), Einf, x0f, chi, xE0, S_dem, S_eq320, S_eq321."""
     base = base or Material()
     combos = list(itertools.product(Einf, x0f, chi, xE0))
     mats = [base.replace(strength="size", Einf_J_per_kg=a, x0f_mm=b, chi=c, xE0_Jmm_per_kg=d, gamma_D=None)
@@ -48,19 +50,19 @@ def rate_grid(feeds: Sequence[Histories], Einf: Iterable[float], x0f: Iterable[f
         s320 = S_eq320_many(hc, mats, size_basis)
         x = float(hc.class_size_mm(hc.size_class.min()))
         for (a, b, c, d), m, s in zip(combos, mats, s320):
-            rows.append(dict(feed=i, x_mm=x, Einf=a, x0f=b, chi=c, xE0=d, S_eq320=s,
-                             S_eq321=S_eq321(hc, m, size_basis)))
+            rows.append(dict(feed=i, x_mm=x, Einf=a, x0f=b, chi=c, xE0=d, S_dem=S_dem(hc, m, size_basis),
+                             S_eq320=s, S_eq321=S_eq321(hc, m, size_basis)))
     return pd.DataFrame(rows)
 
 
-def einf_slopes(grid: pd.DataFrame, col: str = "S_eq320") -> pd.DataFrame:
+def einf_slopes(grid: pd.DataFrame, col: str = "S_dem") -> pd.DataFrame:
     """d ln S / d ln E_inf for each (feed, x0f, chi, xE0) group (Figs. 3.15, 3.16, 3.19)."""
     out = [dict(feed=k[0], x_mm=g.x_mm.iloc[0], x0f=k[1], chi=k[2], xE0=k[3], slope=loglog_slope(g.Einf, g[col]))
            for k, g in grid.groupby(["feed", "x0f", "chi", "xE0"]) if g.Einf.nunique() > 1]
     return pd.DataFrame(out)
 
 
-def alpha_vs_chi(grid: pd.DataFrame, col: str = "S_eq320", x0_mm: float = 1.0) -> pd.DataFrame:
+def alpha_vs_chi(grid: pd.DataFrame, col: str = "S_dem", x0_mm: float = 1.0) -> pd.DataFrame:
     """A and alpha of Eq. (4.1) over the feed sizes for each (Einf, x0f, chi, xE0) (Figs. 3.18, 3.21)."""
     out = []
     for k, g in grid.groupby(["Einf", "x0f", "chi", "xE0"]):
@@ -70,7 +72,7 @@ def alpha_vs_chi(grid: pd.DataFrame, col: str = "S_eq320", x0_mm: float = 1.0) -
     return pd.DataFrame(out)
 
 
-def plot_study(grid: pd.DataFrame, out_dir, col: str = "S_eq320") -> list[str]:
+def plot_study(grid: pd.DataFrame, out_dir, col: str = "S_dem") -> list[str]:
     """Figures like Figs. 3.15/3.19 (S vs E_inf, log-log) and 3.18/3.21 (alpha vs chi) from rate_grid."""
     import matplotlib
     matplotlib.use("Agg")

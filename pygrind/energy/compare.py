@@ -6,7 +6,7 @@ are exactly the frames of the reference dump (every step) whose step is a multip
 disk (about 0.3 GB per 1000 steps of the base case), so it serves short windows. `stream_modes` does
 the same over a whole recording window without storing anything: one LIGGGHTS run writes the
 every-step dumps and the sampled ones to FIFOs, each set read by its own extractor into its own
-folder. `compare_events` computes the acceptance numbers of issue 3: total dissipated energy per rock
+folder. `compare_events` computes the acceptance numbers of the extraction: total dissipated energy per rock
 over the recording window, and the spectrum of the top size class bin by bin.
 """
 from __future__ import annotations

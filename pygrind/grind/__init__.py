@@ -1,4 +1,4 @@
-"""Grinding simulated in the DEM itself (Lee 2022, §3.3, §3.4.1, Figs. 3.5-3.9; issue 8).
+"""Grinding simulated in the DEM itself (Lee 2022, §3.3, §3.4.1, Figs. 3.5-3.9).
 
 Rocks break per collision from their recorded collision energies (Eq. 3.5, weakening Eqs. 3.9-3.12),
 broken rocks are replaced by their progeny (t10 Eq. 3.13 -> t_n -> sqrt(2) classes, §3.3.2) in cycles

@@ -1,6 +1,6 @@
 """CLI: `pygrind grind [CONFIG.toml] [--set k=v ...] --out GRIND_DIR --until 0.1 --cycle-fraction 0.7`.
 
-Runs (or resumes: the same command again) the in-DEM grinding cycles of issue 8 with the real
+Runs (or resumes: the same command again) the in-DEM grinding cycles with the real
 LIGGGHTS; GRIND_DIR/summary.json and GRIND_DIR/figures/ hold the results.
 """
 from __future__ import annotations

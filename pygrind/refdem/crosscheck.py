@@ -43,12 +43,13 @@ def crosscheck_config(path: str | Path | None = None, overrides: list[str] | Non
 
 
 def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
-    """S (1/min) of the top size class by Eq. (3.20) for the base material."""
+    """Headline S (1/min) of the top size class for the base material: the DEM's own breakage on the
+    real record (:func:`pygrind.breakage.direct.S_dem`)."""
+    from ..breakage.direct import S_dem
     from ..breakage.histories import load_histories
     from ..breakage.params import Material
-    from ..breakage.rate import S_eq320
     h = load_histories(run_dir)
-    return float(S_eq320(h.of_class(0), Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)))
+    return float(S_dem(h.of_class(0), Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)))
 
 
 def compare(liggghts_dir: Path, numpy_dir: Path) -> dict:

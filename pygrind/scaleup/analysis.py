@@ -2,12 +2,15 @@
 
 For every complete point with collision energies the top-size class's histories are read
 (:func:`pygrind.breakage.histories.load_histories`) and S is computed for every material of the
-grid xE0 x E_b by Eq. (3.20) (:func:`pygrind.breakage.rate.S_eq320_many`; optionally also the
-first-order slope with Tavares-King weakening, Eqs. 3.9-3.12).  The same DEM energies serve every
+grid xE0 x E_b: the headline S on the real record with its time-block jackknife interval and drift
+(:func:`pygrind.breakage.direct.headline_rate`; columns S_per_min, S_ci95_lo/hi, S_se, S_drift),
+Eq. (3.20) as a secondary column (S_eq320_per_min), and optionally the first-order slope with
+Tavares-King weakening (Eqs. 3.9-3.12).  The same DEM energies serve every
 material (§3.4.5: machine- and material-dependent factors apart).
 
 Relative S: S(point) / S(reference point with the same lifter height), next to Austin's
-Eqs. (3.26)-(3.28) normalised to the same reference (:mod:`pygrind.scaleup.austin`).  Across lifters,
+Eqs. (3.26)-(3.28) normalised to the same reference (:mod:`pygrind.scaleup.austin`); its 95 %
+interval (rel_S_lo/hi) combines the two points' standard errors as independent (first order).  Across lifters,
 ``rel_S_global`` divides by the reference point of ``reference_lifter_mm`` (12 mm, the base case).
 
 Outputs (SWEEP_DIR/scaleup/): scaleup.csv (one row per point and material), energy_distribution.csv,
@@ -20,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..breakage.direct import ConvergenceWarning, headline_rate
 from ..breakage.histories import Histories, load_histories
 from ..breakage.params import Material
 from ..breakage.rate import S_eq320_many, class_rates, survival_no_weakening, time_grid_s
@@ -157,7 +162,7 @@ class ScaleupResult:
                 if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in ref_rows.index else f"{'-':>17}" for m in mats))
             for name, gp in g.groupby("point", sort=False):
                 row = gp.set_index(["xE0", "Eb"])
-                cells = [f"{row.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg), 'rel_S']:17.3f}"
+                cells = [_rel_cell(row.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg)])
                          if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in row.index else f"{'-':>17}" for m in mats]
                 lines.append(f"{name:>22} {gp['austin_rel'].iloc[0]:7.3f} " + " ".join(cells))
             lines.append("")
@@ -166,6 +171,13 @@ class ScaleupResult:
         lines.append(f"wrote {self.out_dir / 'scaleup.csv'}, {self.out_dir / 'scaleup.json'}, "
                      f"{len(self.figures)} figure(s) in {self.out_dir}")
         return "\n".join(lines)
+
+
+def _rel_cell(r) -> str:
+    """'rel [lo-hi]' of one table row, 17 characters."""
+    if "rel_S_lo" in r and np.isfinite(r["rel_S_lo"]) and r["point"] != r["reference"]:
+        return f"{r['rel_S']:.3f} [{r['rel_S_lo']:.2f}-{r['rel_S_hi']:.2f}]".rjust(17)
+    return f"{r['rel_S']:17.3f}"
 
 
 def top_class(h: Histories) -> Histories:
@@ -210,11 +222,16 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
     rows = []
     for p in points:
         mats = [m.material() for m in materials]
-        S = S_eq320_many(p.hist, mats)
-        for m, s in zip(materials, S):
+        S320 = S_eq320_many(p.hist, mats)
+        for m, mat, s in zip(materials, mats, S320):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                hr = headline_rate(p.hist, mat)
             r = {"point": p.name, "lifter_mm": p.lifter_mm, "reference": p.reference, **p.overrides,
                  **dataclasses.asdict(p.condition), "xE0": m.xE0_Jmm_per_kg, "Eb": m.Eb_J_per_kg,
-                 "S_per_min": float(s), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
+                 "S_per_min": hr.S_per_min, "S_ci95_lo": hr.ci95_per_min[0], "S_ci95_hi": hr.ci95_per_min[1],
+                 "S_se": hr.se_per_min, "S_drift": hr.drift, "S_converged": hr.converged,
+                 "S_eq320_per_min": float(s), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
                  "T_rec_s": p.hist.T_rec_s,
                  "eff_energy_rate_J_per_kg_s": effective_energy_rate(p.hist, m.xE0_Jmm_per_kg /
                                                                      float(p.hist.class_size_mm(0)))}
@@ -253,6 +270,13 @@ def relative_table(rates: pd.DataFrame, conditions: dict[str, Condition], c: flo
     t["S_ref_per_min"] = ref_S
     with np.errstate(divide="ignore", invalid="ignore"):
         t["rel_S"] = np.where(ref_S > 0, t["S_per_min"] / ref_S, np.nan)
+    if "S_se" in t:      # 95 % interval of the ratio, the two points' errors taken as independent
+        se = t.set_index(["point", "xE0", "Eb"])["S_se"]
+        ref_se = np.array([se.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel_se = t["rel_S"] * np.sqrt((t["S_se"] / t["S_per_min"]) ** 2 + (ref_se / ref_S) ** 2)
+        t["rel_S_lo"] = t["rel_S"] - 1.96 * rel_se
+        t["rel_S_hi"] = t["rel_S"] + 1.96 * rel_se
     fac = {n: austin_factor(cnd, c) for n, cnd in conditions.items()}
     t["austin_rel"] = [fac[p] / fac[r] if r in fac else np.nan for p, r in zip(t["point"], t["reference"])]
     # across lifters: the reference point of the reference lifter with the same other values
@@ -418,8 +442,12 @@ def make_figures(res: ScaleupResult, points: list[PointData], key: str | None) -
         for m in res.materials:
             gm = g[(g["xE0"] == m.xE0_Jmm_per_kg) & (g["Eb"] == m.Eb_J_per_kg)].sort_values("x")
             col = cmap(xe_vals.index(m.xE0_Jmm_per_kg) / max(1, len(xe_vals) - 1) * 0.85)
-            ax.plot(gm["x"], gm["rel_S"], marker=markers[eb_vals.index(m.Eb_J_per_kg) % len(markers)], color=col,
-                    ls="-" if m.Eb_J_per_kg == eb_vals[0] else "--", lw=0.8, label=f"DEM, {m.label}")
+            err = None
+            if "rel_S_lo" in gm:     # 95 % intervals of the relative S as error bars
+                err = np.vstack([gm["rel_S"] - gm["rel_S_lo"], gm["rel_S_hi"] - gm["rel_S"]]).clip(min=0)
+            ax.errorbar(gm["x"], gm["rel_S"], yerr=err, marker=markers[eb_vals.index(m.Eb_J_per_kg) % len(markers)],
+                        color=col, ls="-" if m.Eb_J_per_kg == eb_vals[0] else "--", lw=0.8, capsize=2,
+                        label=f"DEM, {m.label}")
         if key in AUSTIN_VAR and len(g):
             ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])
             xs = np.linspace(g["x"].min(), g["x"].max(), 200)
@@ -441,7 +469,9 @@ def make_figures(res: ScaleupResult, points: list[PointData], key: str | None) -
         for lift in lifts:
             gm = t[(t["lifter_mm"] == lift) & (t["xE0"] == main.xE0_Jmm_per_kg) & (t["Eb"] == main.Eb_J_per_kg)]
             gm = gm.sort_values("x")
-            ax.plot(gm["x"], gm["rel_S"], marker="o", label=f"DEM, lifter {lift:g} mm")
+            err = (np.vstack([gm["rel_S"] - gm["rel_S_lo"], gm["rel_S_hi"] - gm["rel_S"]]).clip(min=0)
+                   if "rel_S_lo" in gm else None)
+            ax.errorbar(gm["x"], gm["rel_S"], yerr=err, marker="o", capsize=2, label=f"DEM, lifter {lift:g} mm")
         if key in AUSTIN_VAR:
             g = t[t["lifter_mm"] == lifts[0]]
             ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])

@@ -1,4 +1,4 @@
-"""CLI: `pygrind sweep SWEEP.toml ...` (run or emit a sweep) and `pygrind scaleup SWEEP_DIR ...` (issue 7).
+"""CLI: `pygrind sweep SWEEP.toml ...` (run or emit a sweep) and `pygrind scaleup SWEEP_DIR ...`.
 
 Also runnable on its own (used by the emitted cluster jobs): `python -m pygrind.scaleup.commands sweep ...`.
 """
