@@ -27,6 +27,8 @@ from pygrind.breakage.params import Material
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData, load_energy
 
 THESIS_S = {"Eq. 3.20": 2.05, "first-order slope of the in-DEM grind": 2.07}
+#: §3.4.6 (Fig. 3.50a): sum of (E - 0.3 J/kg)^+ per rock and second at 0.7 of critical speed, 8 mm lifters
+THESIS_EFF_RATE_J_PER_KG_S = 0.350
 KIND_NAMES = {KIND_ROCK: "rock", KIND_BALL: "ball", KIND_WALL: "wall"}
 
 
@@ -87,6 +89,27 @@ def grind_rows(grind_dirs: list[Path]) -> list[dict]:
     return rows
 
 
+def changed_fields(base_cfg: dict, cfg: dict) -> str:
+    diff = [f"{sec}.{k} = {v!r}" for sec, d in cfg.items() if isinstance(d, dict) for k, v in d.items()
+            if sec not in ("run", "sim") and base_cfg.get(sec, {}).get(k) != v]
+    return ", ".join(diff) or "none"
+
+
+def run_rows(base_dir: Path, runs: list[Path], mat) -> list[dict]:
+    import tomllib
+    base_cfg = tomllib.loads((base_dir / "config.toml").read_text())
+    rows = []
+    for r in runs:
+        cfg = tomllib.loads((r / "config.toml").read_text())
+        row = {"run": str(r), "changed": changed_fields(base_cfg, cfg), "T_rec_s": None}
+        for basis in ("total", "normal"):
+            h = top(histories_from_energy(load_energy(r, require_complete=True), basis))
+            row["T_rec_s"] = h.T_rec_s
+            row[basis] = headline_row(h, mat, basis)
+        rows.append(row)
+    return rows
+
+
 def fmt(v, nd=3):
     return "-" if v is None else f"{v:.{nd}g}"
 
@@ -95,6 +118,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--grind", type=Path, nargs="*", default=[], help="grind folders to compare with")
+    ap.add_argument("--runs", type=Path, nargs="*", default=[],
+                    help="other run folders of the base condition with one contact parameter changed "
+                         "(scripts/sensitivity_runs.sh): their headline S beside the record's")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--xE0", type=float, default=2.0)
     ap.add_argument("--Eb", type=float, default=8.1)
@@ -165,10 +191,29 @@ def main(argv=None) -> int:
     for part, k in (("ball", KIND_BALL), ("rock", KIND_ROCK), ("wall", KIND_WALL)):
         res["sensitivity"].append({"case": f"only {part} partners", "S_dem": S_dem(
             top(histories_from_energy(with_energy(data, np.where(kind == k, e_tot, 0.0)), "total")), mat)})
+    # the effective energy rate above 0.3 J/kg (the thesis quotes it, §3.4.6), by basis, partner and duration
+    h0 = hist["total"]
+    is_top = np.isin(ev["particle_id"].to_numpy(np.int64), h0.particle_id)
+    t0, t1 = float(data.attrs["t_record_start_s"]), float(data.attrs["t_record_end_s"])
+    tin = (ev["t_start_s"].to_numpy(float) >= t0) & (ev["t_start_s"].to_numpy(float) < t1)
+    sel = stab & is_top & tin
+    norm = h0.n_rocks * h0.T_rec_s
+
+    def rate_of(e, mask):
+        return float(np.maximum(e[sel & mask] - 0.3, 0.0).sum() / norm)
+    allm = np.ones(len(e_tot), bool)
+    res["effective_energy_rate_J_per_kg_s"] = {
+        "thesis_8mm_lifters_phi0.7": THESIS_EFF_RATE_J_PER_KG_S,
+        "total": rate_of(e_tot, allm), "normal": rate_of(e_tot * frac_n, allm),
+        **{f"total, {n} partners": rate_of(e_tot, kind == k) for k, n in KIND_NAMES.items()},
+        **{f"normal, {n} partners": rate_of(e_tot * frac_n, kind == k) for k, n in KIND_NAMES.items()},
+        "total, contacts <= 2 ms": rate_of(e_tot, ~long_c), "total, contacts > 2 ms": rate_of(e_tot, long_c)}
     res["dispersion_cv"] = {b: {f"{w:g} s": dispersion(h, mat, w) for w in windows if T / w >= 1}
                             for b, h in hist.items()}
 
-    # 5. grinds
+    # 5. DEM sensitivity runs (one parameter changed), against 2 s windows of the long record
+    res["runs"] = run_rows(a.run_dir, a.runs, mat)
+    # 6. grinds
     res["grinds"] = grind_rows(a.grind)
     res["wall_s"] = time.perf_counter() - t_wall
     (out / "validate_rate.json").write_text(json.dumps(res, indent=1))
@@ -201,8 +246,24 @@ def report(res: dict) -> str:
     L += ["", f"Effective energy from contacts longer than 2 ms: {lc['effective_energy_share_longer_than_2ms']:.0%}; "
           f"tangential share of the effective energy: {lc['tangential_share_of_effective_energy']:.0%}; "
           f"median contact {lc['median_duration_ms']:.2g} ms.", ""]
+    er = res["effective_energy_rate_J_per_kg_s"]
+    L += ["Effective energy rate, sum of (E - 0.3 J/kg)^+ per top-size rock per s (J/kg/s; the thesis quotes "
+          f"{er['thesis_8mm_lifters_phi0.7']} at 0.7 of critical speed with 8 mm lifters, §3.4.6):", "",
+          "| part | J/kg/s | x thesis |", "|---|---|---|"]
+    for k, v in er.items():
+        if k != "thesis_8mm_lifters_phi0.7":
+            L.append(f"| {k} | {v:.3g} | {v / er['thesis_8mm_lifters_phi0.7']:.2f} |")
+    L.append("")
     L += ["Dispersion between rocks (CV of the effective load rate): " + "; ".join(
         f"{b}: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items()) for b, d in res["dispersion_cv"].items()), ""]
+    if res["runs"]:
+        L += ["### DEM sensitivity runs (one contact parameter changed; headline S, 1/min)", "",
+              "| run | changed | record (s) | S total [95 %] | S normal [95 %] |", "|---|---|---|---|---|"]
+        for r in res["runs"]:
+            cells = [f"{r[b]['S_per_min']:.3g} [{r[b]['ci95_per_min'][0]:.3g}-{r[b]['ci95_per_min'][1]:.3g}]"
+                     for b in ("total", "normal")]
+            L.append(f"| {Path(r['run']).name} | {r['changed']} | {r['T_rec_s']:.3g} | {cells[0]} | {cells[1]} |")
+        L.append("")
     if res["grinds"]:
         L += ["### In-DEM grinds", "", "| grind | cycles | w_top | S grind (1/min) | se | p straight | rocks at end | S_dem cycle 1 |",
               "|---|---|---|---|---|---|---|---|"]

@@ -64,8 +64,8 @@ def test_headline_matches_analytic_rate_where_eq320_does_not():
     assert r.S_per_min == pytest.approx(exact, rel=0.05)
     lo, hi = r.ci95_per_min
     assert lo <= exact <= hi and lo < r.S_per_min < hi and r.half_width_rel < 0.1
-    assert r.converged and r.drift < 0.1 and r.block_s == 0.85 and r.n_blocks == 7
-    assert r.T_rec_s == pytest.approx(7 * 0.85)
+    assert r.converged and r.drift < 0.1 and r.n_blocks == 7            # 6 s / 0.85 s revolutions
+    assert r.block_s == pytest.approx(6.0 / 7) and r.T_rec_s == pytest.approx(6.0)
     assert all(s == pytest.approx(exact, rel=0.12) for s in r.S_halves_per_min)
     # Eq. (3.20) extrapolates each rock's short window: biased low by the rocks' dispersion
     assert S_eq320(h.window(0.0, 0.5), MAT) < 0.8 * exact

@@ -251,6 +251,18 @@ def test_cli_rate_and_replay(tmp_path, capsys):
     h = load_histories(run)
     assert c0["S_eq320"] == pytest.approx(rate.S_eq320(h, Material()), rel=1e-12)
     assert c0["S_slope_weak"] > c0["S_slope"] > 0
+    # the headline: S on the real record with its interval and drift, with and without weakening
+    from pygrind.breakage.direct import S_dem
+    hd = res["headline"][0]
+    assert hd["size_class"] == 0 and out["headline"] == res["headline"]
+    nw, wk = hd["no_weakening"], hd["weakening"]
+    blocks = h.of_class(0).window(0.0, nw["n_blocks"] * nw["block_s"])
+    assert nw["S_per_min"] == pytest.approx(S_dem(blocks, Material(), n=nw["n_blocks"] * 16 + 1), rel=1e-12)
+    assert nw["ci95_per_min"][0] < nw["S_per_min"] < nw["ci95_per_min"][1]
+    assert wk["S_per_min"] > nw["S_per_min"] and wk["weakening"] and not nw["weakening"]
+    assert isinstance(nw["converged"], bool) and nw["drift"] >= 0
+    rv = res["headline_rival_basis"]          # the normal basis counts less energy than the total
+    assert rv["energy_basis"] == "normal" and 0 < rv["S_per_min"] <= nw["S_per_min"]
     for f in ("first_order.png", "survival.png"):
         assert (run / "analysis" / f).stat().st_size > 1000
     a = _parser().parse_args(["replay", str(run), "--seed", "3", "--n-times", "41"])

@@ -265,6 +265,7 @@ def test_cycle_continues_with_more_segments_when_window_is_short(tmp_path):
     assert len(c1["segments"]) >= 2 and not c1["segments"][0]["reached"] and c1["reached"]
     assert c1["t_end_s"] > c1["segments"][0]["T_s"]
     assert (tmp_path / "g" / "figures" / "first_order.png").exists()
+    assert (tmp_path / "g" / "figures" / "regeneration.png").stat().st_size > 1000
 
 
 def test_settings_and_cli(tmp_path, capsys):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,9 @@ def material_from_args(a) -> Material:
 
 
 def _analysis_dir(run_dir: Path) -> Path:
-    d = Path(run_dir) / "analysis"
+    """RUN_DIR/analysis (RUN_DIR may also be given as its energy.h5 file)."""
+    run_dir = Path(run_dir)
+    d = (run_dir.parent if run_dir.is_file() else run_dir) / "analysis"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -65,13 +68,13 @@ def _plots(rates, out: Path, heads=None) -> list[str]:
     for r in rates:
         tm = r.t_s / 60
         lab = f"class {r.size_class} ({r.size_mm:.3g} mm)"
-        l, = ax.semilogy(tm, r.E_S, label=f"{lab}, no weakening, S = {r.S_slope:.3g}/min")
+        l, = ax.semilogy(tm, r.E_S, label=f"{lab}, window repeated, no weakening, S = {r.S_slope:.3g}/min")
         ax.semilogy(tm, np.exp(-r.S_eq320 * tm), lw=0.8, color=l.get_color(), alpha=0.5,
-                    label=f"exp(-S t), S = {r.S_eq320:.3g}/min (Eq. 3.20)")
+                    label=f"exp(-S t), S = {r.S_eq320:.3g}/min (Eq. 3.20, window extrapolated)")
         ax2.plot(tm, r.E_S, color=l.get_color(), label=f"{lab}, no weakening")
         if r.E_S_weak is not None:
             ax.semilogy(tm, r.E_S_weak, "--", color=l.get_color(),
-                        label=f"{lab}, weakening, S = {r.S_slope_weak:.3g}/min")
+                        label=f"{lab}, window repeated, weakening, S = {r.S_slope_weak:.3g}/min")
             ax2.plot(tm, r.E_S_weak, "--", color=l.get_color(), label=f"{lab}, weakening (per collision)")
         if r.E_S_weak_cum is not None:
             ax2.plot(tm, r.E_S_weak_cum, ":", color=l.get_color(), label=f"{lab}, weakening (Eqs. 3.14-3.17)")
@@ -125,18 +128,36 @@ def headline_rates(h, mat, classes, size_basis: str, block_s: float | None) -> l
     return rows
 
 
+def _energy_complete(run_dir: Path) -> bool:
+    import h5py
+
+    from ..energy.store import energy_path
+    with h5py.File(energy_path(run_dir), "r") as f:
+        return bool(f.attrs.get("complete", False))
+
+
 def cmd_rate(a) -> int:
     from .rate import class_rates
     mat = material_from_args(a)
     h = load_histories(a.run_dir, a.energy_basis)
     classes = h.classes().tolist() if a.size_class is None else [a.size_class]
     rates = class_rates(h, mat, classes=classes, size_basis=a.size_basis)
+    complete = _energy_complete(a.run_dir)
+    if not complete:
+        print(f"warning: {a.run_dir}: energy.h5 is from an interrupted run or extraction (complete = False); "
+              f"S covers only the recorded part", file=sys.stderr)
     heads = headline_rates(h, mat, classes, a.size_basis, a.block_s)
+    # the rival energy basis, one flag away: its headline for the top class, without weakening
+    rival_basis = "normal" if a.energy_basis == "total" else "total"
+    rival = headline_rates(load_histories(a.run_dir, rival_basis), mat.replace(gamma_D=None), [min(classes)],
+                           a.size_basis, a.block_s)[0]
     out = _analysis_dir(a.run_dir)
     files = _plots(rates, out, heads)
     result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis, "energy_basis": a.energy_basis,
-              "T_rec_s": h.T_rec_s, "units": {"S": "1/min", "size_mm": "mm", "t_s": "s"},
+              "T_rec_s": h.T_rec_s, "energy_complete": complete, "units": {"S": "1/min", "size_mm": "mm", "t_s": "s"},
               "headline": [{k: v for k, v in r.items() if not k.endswith("_curve")} for r in heads],
+              "headline_rival_basis": {"energy_basis": rival_basis, "size_class": rival["size_class"],
+                                        **rival["no_weakening"]},
               "headline_curves": [{"size_class": r["size_class"], **{k: v for k, v in r.items() if k.endswith("_curve")}}
                                   for r in heads],
               "classes": [r.summary() for r in rates], "figures": files,
@@ -163,6 +184,13 @@ def cmd_rate(a) -> int:
                       f"{'converged' if v['converged'] else 'NOT converged'}")
                 if v["warning"]:
                     print(f"  warning: {v['warning']}")
+        rv = rival["no_weakening"]
+        print(f"  class {rival['size_class']}, {rival_basis} energy basis (--energy-basis {rival_basis}), no weakening: "
+              f"S = {rv['S_per_min']:.4g} /min [{rv['ci95_per_min'][0]:.4g}, {rv['ci95_per_min'][1]:.4g}]")
+        if (abs(h.top_size_mm - 6.675) < 1e-6 and mat.strength == "constant" and mat.xE0_Jmm_per_kg == 2.0
+                and mat.Eb_J_per_kg == 8.1):
+            print("  thesis, same size and material (§3.4.4): 2.05 /min by Eq. 3.20, 2.07 /min from its in-DEM "
+                  "grind; the measured gap and its causes: docs/validation.md")
         print(f"secondary estimators (docs/rate.md), window T = {h.T_rec_s:.3g} s:")
         print(f"{'class':>5} {'x (mm)':>7} {'rocks':>6} {'S 3.20':>8} {'S 3.21':>8} {'S 3.23':>8} "
               f"{'S slope':>8} {'S weak':>8} {'S weak cum':>10}   (1/min; slopes on the window repeated cyclically)")

@@ -13,8 +13,8 @@ history continues beyond the window, which is what makes Eq. (3.20) grow with th
 rock's window load extrapolated to one minute; rocks that saw no strong collision in a short
 window look unbreakable).
 
-Interval.  The window is cut into n_b time blocks of length L (default: one drum revolution, at
-least 4 blocks; the record is cut to whole blocks).  Block b is cut out of every rock's history at
+Interval.  The window is cut into n_b time blocks of length L (default: about one drum revolution,
+fitted to fill the window, at least 4 blocks).  Block b is cut out of every rock's history at
 once (the later collisions move up by L, each rock keeps its identity) and S recomputed: the n_b
 delete-one-block values give the jackknife standard error, and the 95 % interval is S +- t(n_b - 1)
 times it.  Resampling whole time blocks keeps what happens to all rocks in one stretch of mill
@@ -95,9 +95,10 @@ def S_dem(h: Histories, mat: Material, size_basis: str = "particle", n: int = 12
 
 # ----------------------------------------------------------------------------- resampling
 def default_block_s(T_s: float, revolution_s: float | None) -> float:
-    """One drum revolution, shortened so that the window holds at least 4 blocks."""
-    L = T_s / 4 if revolution_s is None or not revolution_s > 0 else min(revolution_s, T_s / 4)
-    return float(L)
+    """About one drum revolution: T / max(4, floor(T / revolution)), so the blocks fill the window
+    exactly and there are at least 4 of them."""
+    n = 4 if revolution_s is None or not revolution_s > 0 else max(4, int(math.floor(T_s / revolution_s + 1e-9)))
+    return float(T_s / n)
 
 
 def without_block(h: Histories, b: int, L: float) -> Histories:

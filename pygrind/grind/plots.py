@@ -59,9 +59,31 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
         ax.semilogx(s, rec["passing_fraction"], "o-", ms=3, label=lab)
     ax.set_xlabel("sieve size (mm)")
     ax.set_ylabel("cumulative mass fraction passing (of the charge)")
-    ax.set_title("Size distribution in the mill (fines below x_min included)")
+    ax.set_title("Size distribution in the mill (below x_min: fines, if removed)")
     ax.legend(fontsize=6)
     save(fig, "size_distribution.png")
+
+    # the regeneration ledger: particles in the DEM and powder filling U per cycle (Fig. 3.5)
+    cyc = state["cycles"]
+    if cyc:
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        x = [0] + [c["cycle"] for c in cyc]
+        ax.plot(x, [cyc[0]["n_rocks_before"]] + [c["n_rocks_after"] for c in cyc], "o-", label="rocks in the DEM")
+        ax.set_xlabel("cycle (regenerations)")
+        ax.set_ylabel("rock particles in the DEM")
+        ax2 = ax.twinx()
+        if "U_after" in cyc[0]:
+            ax2.plot(x, [cyc[0]["U_before"]] + [c["U_after"] for c in cyc], "s--", color="C1", label="U (DEM)")
+        ax2.set_ylabel("formal powder filling U of the DEM charge (-)")
+        ax2.set_ylim(bottom=0)
+        top = [1.0] + [c["w_top"] for c in cyc]
+        for xi, n, w in zip(x, [cyc[0]["n_rocks_before"]] + [c["n_rocks_after"] for c in cyc], top):
+            ax.annotate(f"{w:.2f}", (xi, n), textcoords="offset points", xytext=(0, 5), fontsize=6, ha="center")
+        ax.set_title("Regeneration: particle count and U (labels: top-size fraction left)", fontsize=9)
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+        save(fig, "regeneration.png")
 
     snaps = _last_frames(Path(grind_dir), state)
     if snaps:
