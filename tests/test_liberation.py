@@ -1,5 +1,6 @@
 """Coupled size-grade model: Eqs. (2.12)-(2.26), texture (§4.3.3), liberation targets, CLI."""
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -9,8 +10,10 @@ import pytest
 
 from pygrind.errors import UserError
 from pygrind.kinetics import commands
-from pygrind.kinetics.model import (BreakageParams, RateParams, breakage_matrix, class_mid_mm,
-                                    cumulative_breakage, solve_batch, specific_rates, sqrt2_sieves)
+from pygrind.kinetics.model import (SIZE_CONVENTIONS, BreakageParams, RateParams, breakage_matrix,
+                                    cumulative_breakage, passing_size,
+                                    representative_sizes_mm, solve_batch, specific_rates,
+                                    sqrt2_sieves)
 from pygrind.kinetics.spec import load_liberate_spec
 from pygrind.liberation.grades import (GRADE_REP, grade_class_of, king_bounds,
                                        progeny_grade_distribution)
@@ -27,6 +30,12 @@ SAMPLES = [GradeSample("feed", 0.44, 0.295, 0.8323, 0.4956, 0.6152, 3.6968),
            GradeSample("tailing", 0.0, 0.295, 0.7014, 0.3591, 0.5242, 4.1820)]
 LAW = GradeLaw.from_samples(SAMPLES)
 D_CONC = tuple(np.array([545.03, 433.38, 214.20, 93.80, 40.48]) / 1000)       # Table 4.5, mm
+
+# (rate reference, rate class size, liberation class size): every value of each convention occurs
+CONVENTIONS = [("top", "upper", "upper"), ("top", "geometric", "geometric"), ("top", "lower", "lower"),
+               (1.0, "upper", "geometric"), (1.0, "geometric", "lower"), (1.0, "lower", "upper"),
+               (0.3, "upper", "lower")]
+CONV_IDS = [f"x0={r}-rate_{a}-lib_{b}" for r, a, b in CONVENTIONS]
 
 
 # ---------------------------------------------------------------- grade classes and bounds
@@ -82,14 +91,20 @@ def test_progeny_distribution_shape_limits():
 
 # ---------------------------------------------------------------- assembled model
 
-def _model(n=13, D=D_CONC, law=LAW, delta0=1.3, eta=1.6):
-    return SizeGradeModel(sqrt2_sieves(0.59, n), law, Texture(tuple(D), delta0, eta))
+def _model(n=13, D=D_CONC, law=LAW, delta0=1.3, eta=1.6, class_size="upper"):
+    return SizeGradeModel(sqrt2_sieves(0.59, n), law, Texture(tuple(D), delta0, eta, None, class_size))
 
 
-def test_conservation_of_mass_and_mineral_at_every_time():
-    m = _model(13)
+def _law(reference, rate_size):
+    return GradeLaw.from_samples(SAMPLES, reference=reference, class_size=rate_size)
+
+
+@pytest.mark.parametrize("reference,rate_size,lib_size", CONVENTIONS, ids=CONV_IDS)
+def test_conservation_of_mass_and_mineral_at_every_time(reference, rate_size, lib_size):
+    m = _model(13, law=_law(reference, rate_size), class_size=lib_size)
     x = m.sieves_mm
-    fg = feed_grade_distribution("crushed", 0.73, class_mid_mm(x)[0], 9.5, m.texture)
+    d_feed = representative_sizes_mm(x, lib_size)[0]
+    fg = feed_grade_distribution("crushed", 0.73, d_feed, 9.5, m.texture)
     sf = np.zeros(13)
     sf[0] = 1.0
     w0 = feed_state(sf, fg)
@@ -107,18 +122,52 @@ def test_conservation_of_mass_and_mineral_at_every_time():
     assert np.allclose(minr[:, :-1, :], GRADE_REP[None, None, :], atol=1e-13)
 
 
-def test_grade_independent_law_reduces_to_size_only_kinetics():
-    law = GradeLaw.from_samples([GradeSample("one", 0.5, 0.295, 0.8844, 0.5757, 0.6569, 3.3023)])
-    m = _model(11, law=law)
+@pytest.mark.parametrize("reference,rate_size,lib_size", CONVENTIONS, ids=CONV_IDS)
+def test_grade_independent_law_reduces_to_size_only_kinetics(reference, rate_size, lib_size):
+    law = GradeLaw.from_samples([GradeSample("one", 0.5, 0.295, 0.8844, 0.5757, 0.6569, 3.3023)],
+                                reference=reference, class_size=rate_size)
+    m = _model(11, law=law, D=D_CONC[1:4:2], class_size=lib_size)
     x = m.sieves_mm
     fg = feed_grade_distribution("narrow", 0.44)
     sf = np.zeros(11)
     sf[:2] = [0.7, 0.3]
     t = np.array([0.0, 1.0, 4.0, 16.0, 64.0])
     w = m.solve(feed_state(sf, fg), t)
-    S = specific_rates(x, RateParams(0.295, 0.8844))
+    S = specific_rates(x, RateParams(0.295, 0.8844, reference=reference, class_size=rate_size))
     b = breakage_matrix(cumulative_breakage(x, BreakageParams(0.5757, 0.6569, 3.3023)))
     assert np.abs(w.sum(-1) - solve_batch(S, b, sf, t)).max() < 1e-10
+    assert np.abs(m.S[:, 0] - S).max() < 1e-15
+
+
+def test_grade_rates_reference_top_gives_A_for_every_grade():
+    # Table 4.4's single A: with x0 = top, S of the top class is A whatever the grade (alpha(g))
+    m = _model(13, law=_law("top", "upper"))
+    assert np.allclose(m.S[0], 0.295, rtol=1e-15, atol=0)
+    m1 = _model(13, law=_law(1.0, "upper"))
+    alpha = LAW.at(GRADE_REP)[0]
+    assert np.allclose(m1.S[0], 0.295 * 0.59 ** alpha, rtol=1e-14, atol=0)
+    assert np.ptp(m1.S[0]) > 0.01                            # grade-dependent top-size rate
+    # the liberation class size moves d_p only: S and b_size do not change with it
+    for cs in SIZE_CONVENTIONS:
+        mc = _model(13, law=_law("top", "upper"), class_size=cs, D=D_CONC[:1])
+        assert np.array_equal(mc.S, _model(13, law=_law("top", "upper"), D=D_CONC[:1]).S)
+
+
+def test_liberation_class_size_sets_d_p_of_the_grade_transfer():
+    # p[m, i, l, j, k] equals the progeny distribution evaluated at the chosen representative sizes
+    x = sqrt2_sieves(0.59, 6)
+    for cs in SIZE_CONVENTIONS:
+        m = SizeGradeModel(x, LAW, Texture(D_CONC[2:3], 1.3, 1.6, None, cs))
+        d = representative_sizes_mm(x, cs)
+        j, i, k = 1, 4, 6
+        expect = progeny_grade_distribution(GRADE_REP[k], d[j], d[i], D_CONC[2], 1.3, 1.6)
+        assert np.allclose(m.p_grade[0, i, :, j, k], expect, atol=1e-15)
+    with pytest.raises(UserError, match="liberation.class_size = 'mid' is not allowed"):
+        Texture(D_CONC, class_size="mid")
+    with pytest.raises(UserError, match="breakage.reference = 'bottom' is not allowed"):
+        GradeLaw.from_samples(SAMPLES, reference="bottom")
+    with pytest.raises(UserError, match="breakage.class_size = 'x' is not allowed"):
+        GradeLaw.from_samples(SAMPLES, class_size="x")
 
 
 def test_liberation_increases_and_liberated_feed_stays_liberated():
@@ -160,15 +209,30 @@ def test_time_to_liberation_target():
         time_to_liberation(m, w0, 0.999, t_max_min=4)
 
 
-def test_thesis_concentrate_target_same_order_as_thesis():
-    """Thesis Fig. 4.15: ~38 min to 80 % liberation, P80 ~0.060 mm.  Our conventions and the assumed
-    feed grade distribution (see examples/liberate_concentrate.toml) give about 46 min and 0.080 mm;
-    this checks the order of magnitude only (within 40 %)."""
+def test_thesis_concentrate_target_within_ten_percent():
+    """Thesis §4.3.3, Fig. 4.15: about 38 min to 80 % liberation, P80 about 0.060 mm.  The example's
+    documented conventions (x0 = top class, upper sieves; docs/chapter4.md) with the assumed feed
+    grade distribution give 34.5 min and 0.065 mm: both within 10 %."""
     spec = load_liberate_spec(EXAMPLES / "liberate_concentrate.toml")
+    assert (spec.law.reference, spec.law.class_size, spec.texture.class_size) == ("top", "upper", "upper")
     model, w0, _ = commands.build_liberation(spec)
     r = time_to_liberation(model, w0, 0.8)
-    assert r.time_min == pytest.approx(38.0, rel=0.4)
-    assert r.p80_mm == pytest.approx(0.060, rel=0.4)
+    assert r.time_min == pytest.approx(38.0, rel=0.10)
+    assert r.p80_mm == pytest.approx(0.060, rel=0.10)
+    assert r.liberation_at_time == pytest.approx(0.8, abs=1e-9)
+
+
+def test_eq_2_3_one_mm_reading_misses_the_thesis_pair():
+    """With x0 = 1 mm (the usual reference named with Eq. 2.3) the concentrate takes 55 min with the
+    upper sieves, and at 38 min its P80 is near 0.10 mm whatever the liberation side does."""
+    spec = load_liberate_spec(EXAMPLES / "liberate_concentrate.toml")
+    law1 = dataclasses.replace(spec.law, reference=1.0)
+    s1 = dataclasses.replace(spec, law=law1)
+    model, w0, _ = commands.build_liberation(s1)
+    r = time_to_liberation(model, w0, 0.8)
+    assert r.time_min > 45.0                                  # 55 min with upper sieves
+    p80_38 = passing_size(s1.sieves_mm, model.solve(w0, [38.0])[0].sum(-1), 0.8)
+    assert p80_38 > 0.09
 
 
 # ---------------------------------------------------------------- texture
@@ -239,6 +303,31 @@ t_max_min = 128
 """
 
 
+def test_spec_conventions_fields(tmp_path):
+    p = tmp_path / "s.toml"
+    body = SPEC_SMALL.format(grade=0.5)
+    p.write_text(body.replace("[[breakage.samples]]\nname = \"a\"",
+                              "[breakage]\nreference = 1.0\nclass_size = \"lower\"\n"
+                              "[[breakage.samples]]\nname = \"a\"", 1)
+                 .replace("D_lib_um = [433.38, 93.80]",
+                          "D_lib_um = [433.38, 93.80]\nclass_size = \"geometric\""))
+    spec = load_liberate_spec(p)
+    assert (spec.law.reference, spec.law.class_size, spec.texture.class_size) == (1.0, "lower", "geometric")
+    # the crushed feed is broken to the feed class's size in the liberation convention
+    model, w0, fg = commands.build_liberation(spec)
+    d = representative_sizes_mm(spec.sieves_mm, "geometric")[0]
+    assert np.allclose(fg, feed_grade_distribution("crushed", 0.5, d, 9.5, spec.texture), atol=0)
+    p.write_text(body.replace("D_lib_um = [433.38, 93.80]",
+                              "D_lib_um = [433.38, 93.80]\nclass_size = \"mid\""))
+    with pytest.raises(UserError, match="liberation.class_size = 'mid' is not allowed; allowed: 'upper', "
+                                        "'geometric', 'lower'"):
+        load_liberate_spec(p)
+    p.write_text(body.replace("[[breakage.samples]]\nname = \"a\"",
+                              "[breakage]\nreference = \"one\"\n[[breakage.samples]]\nname = \"a\"", 1))
+    with pytest.raises(UserError, match="breakage.reference = 'one' is not allowed"):
+        load_liberate_spec(p)
+
+
 def test_spec_errors(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SPEC_SMALL.format(grade=1.3))
@@ -269,6 +358,11 @@ def test_cli_liberate(tmp_path, capsys):
     o = tmp_path / "o"
     s = json.loads((o / "summary.json").read_text())
     assert s["conservation"]["mass_max_error"] < 1e-10 and s["conservation"]["mineral_max_error"] < 1e-10
+    c = s["conventions"]                                   # the defaults, written to the output
+    assert (c["rate_reference"], c["rate_class_size"], c["liberation_class_size"]) == ("top", "upper", "upper")
+    assert c["rate_reference_mm"] == pytest.approx(0.59)
+    assert c["liberation_sizes_mm"] == pytest.approx(sqrt2_sieves(0.59, 8).tolist())
+    assert "x0 = the top class (0.59 mm)" in out
     assert s["target"]["liberation"] == 0.6
     lib = pd.read_csv(o / "liberation.csv")
     assert np.isclose(np.interp(s["target"]["time_min"], lib.time_min, lib.degree_of_liberation), 0.6,

@@ -7,7 +7,6 @@ Units at the interface: mm and min (thesis Chapter 4).
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -54,7 +53,8 @@ def run_kinetics(spec_path, out=None, figures: bool = True) -> dict:
     from . import plots
     from .fit import fit_batch, fit_breakage_function
     from .model import (bii_estimate, breakage_matrix, cumulative_breakage, cumulative_passing,
-                        passing_size, solve_batch, specific_rates)
+                        passing_size, rate_reference_mm, representative_sizes_mm, solve_batch,
+                        specific_rates)
     from .spec import load_kinetics_spec, load_size_data
 
     spec = load_kinetics_spec(spec_path)
@@ -73,6 +73,10 @@ def run_kinetics(spec_path, out=None, figures: bool = True) -> dict:
     rows.to_csv(d / "size_distribution.csv", index=False)
     p80 = passing_size(x, w, 0.8)
     summary = {"units": "mm, min", "sieves_mm": x.tolist(), "S_per_min": S.tolist(),
+               "conventions": {"rate_reference": spec.rate.reference,
+                               "rate_reference_mm": rate_reference_mm(x, spec.rate),
+                               "rate_class_size": spec.rate.class_size,
+                               "rate_sizes_mm": representative_sizes_mm(x, spec.rate.class_size).tolist()},
                "B_col1": B[:, 0].tolist(), "times_min": spec.times_min.tolist(),
                "P80_mm": [None if not np.isfinite(v) else float(v) for v in p80],
                "mass_balance_max_error": float(np.abs(w.sum(1) - spec.feed.sum()).max())}
@@ -110,9 +114,19 @@ def run_kinetics(spec_path, out=None, figures: bool = True) -> dict:
     return {"out": d, "summary": summary, "w": w}
 
 
+def _conventions_line(c: dict) -> str:
+    ref = (f"the top class ({c['rate_reference_mm']:.4g} mm)" if c["rate_reference"] == "top"
+           else f"{c['rate_reference_mm']:g} mm")
+    line = f"rate law: x0 = {ref}, x_i = {c['rate_class_size']} sieve of each class"
+    if "liberation_class_size" in c:
+        line += f"; d_p, d_p' = {c['liberation_class_size']} sieve"
+    return line + " (docs/chapter4.md)"
+
+
 def cmd_kinetics(args) -> int:
     r = run_kinetics(args.spec, args.out)
     s = r["summary"]
+    print(_conventions_line(s["conventions"]))
     for t, p in zip(s["times_min"], s["P80_mm"]):
         print(f"t = {t:8.3f} min   P80 = {p if p is None else f'{p:.4f}'} mm")
     if "fit" in s:
@@ -125,16 +139,26 @@ def cmd_kinetics(args) -> int:
 # liberate
 # --------------------------------------------------------------------------
 
+def build_feed(spec, texture=None):
+    """Feed w0 ([j, k] or [m, j, k]) and its grade-class fractions from a LiberateSpec, for
+    ``texture`` (default the spec's).  A "crushed" feed is broken to the representative size
+    (``texture.class_size``) of the coarsest fed class."""
+    from ..liberation.model import feed_grade_distribution, feed_state
+    from .model import representative_sizes_mm
+    tex = spec.texture if texture is None else texture
+    top = int(np.argmax(spec.size_feed > 0))
+    d_feed = float(representative_sizes_mm(spec.sieves_mm, tex.class_size)[top])
+    fg = feed_grade_distribution(spec.grade_model, spec.feed_grade, d_feed, spec.parent_size_mm,
+                                 tex, spec.grade_fractions)
+    return feed_state(spec.size_feed, fg), fg
+
+
 def build_liberation(spec):
     """Model and feed w0 ([j, k] or [m, j, k]) from a LiberateSpec."""
-    from ..liberation.model import SizeGradeModel, feed_grade_distribution, feed_state
-    from .model import class_mid_mm
+    from ..liberation.model import SizeGradeModel
     model = SizeGradeModel(spec.sieves_mm, spec.law, spec.texture)
-    top = int(np.argmax(spec.size_feed > 0))
-    fg = feed_grade_distribution(spec.grade_model, spec.feed_grade,
-                                 float(class_mid_mm(spec.sieves_mm)[top]), spec.parent_size_mm,
-                                 spec.texture, spec.grade_fractions)
-    return model, feed_state(spec.size_feed, fg), fg
+    w0, fg = build_feed(spec)
+    return model, w0, fg
 
 
 def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict:
@@ -142,7 +166,7 @@ def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict
     from ..liberation.model import (degree_of_liberation, fit_texture, grade_distribution_by_size,
                                     mineral_mass, time_to_liberation)
     from . import plots
-    from .model import class_mid_mm, passing_size
+    from .model import passing_size, rate_reference_mm, representative_sizes_mm
     from .spec import load_grade_data, load_liberate_spec
 
     spec = load_liberate_spec(spec_path)
@@ -176,6 +200,14 @@ def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict
         "delta0": spec.texture.delta0, "eta": spec.texture.eta,
         "grade_law": {"A_per_min": spec.law.A_per_min, "alpha": spec.law.alpha, "Phi": spec.law.Phi,
                       "gamma": spec.law.gamma, "beta": spec.law.beta},
+        "conventions": {
+            "rate_reference": spec.law.reference,
+            "rate_reference_mm": rate_reference_mm(x, spec.law),
+            "rate_class_size": spec.law.class_size,
+            "rate_sizes_mm": representative_sizes_mm(x, spec.law.class_size).tolist(),
+            "liberation_class_size": spec.texture.class_size,
+            "liberation_sizes_mm": representative_sizes_mm(x, spec.texture.class_size).tolist(),
+        },
         "feed": {"grade": spec.feed_grade, "grade_model": spec.grade_model,
                  "parent_size_mm": spec.parent_size_mm,
                  "grade_fractions": np.asarray(fg).tolist()},
@@ -188,10 +220,11 @@ def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict
         obs = load_grade_data(spec.grade_csv)
 
         def feed_for(tex):
-            return build_liberation(dataclasses.replace(spec, texture=tex))[1]
+            return build_feed(spec, tex)[0]
 
         lf = fit_texture(x, spec.law, spec.texture.D_lib_mm, spec.texture.weights, feed_for, obs,
-                         guess=(spec.texture.delta0, spec.texture.eta))
+                         guess=(spec.texture.delta0, spec.texture.eta),
+                         class_size=spec.texture.class_size)
         summary["fit"] = {"delta0": lf.delta0, "eta": lf.eta, "stderr": list(lf.stderr),
                           "rss": lf.rss, "n_obs": lf.n_obs, "success": lf.success}
     if spec.mill:
@@ -204,7 +237,7 @@ def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict
         gd = grade_distribution_by_size(wt)
         idx = [j for j in range(0, n - 1, max(1, (n - 1) // 4))][:4]
         plots.fig_grade_by_size(x, gd, idx, d / "grade_by_size.png", res.time_min)
-        mid = class_mid_mm(x)
+        mid = representative_sizes_mm(x, spec.texture.class_size)
         plots.fig_andrews_mika(spec.feed_grade, float(mid[0]), spec.texture.D_lib_mm,
                                spec.texture.delta0, d / "andrews_mika.png", float(mid[-1]))
         plots.fig_liberation(t, L, x, wt.sum(-1), res, d / "liberation.png")
@@ -214,6 +247,7 @@ def run_liberate(spec_path, out=None, target=None, figures: bool = True) -> dict
 def cmd_liberate(args) -> int:
     r = run_liberate(args.spec, args.out, args.target_liberation, figures=not args.no_figures)
     tg = r["target"]
+    print(_conventions_line(r["summary"]["conventions"]))
     print(f"time to {tg.target_liberation:.0%} liberation: {tg.time_min:.2f} min; "
           f"P{round(r['summary']['target']['passing'] * 100)} then: {tg.p80_mm:.4f} mm")
     if "fit" in r["summary"]:

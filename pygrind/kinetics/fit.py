@@ -36,15 +36,17 @@ class FitResult:
 
     def as_dict(self) -> dict:
         return {"parameters": {n: float(v) for n, v in zip(self.names, self.values)},
+                "conventions": {"reference": self.rate.reference, "class_size": self.rate.class_size},
                 "stderr": {n: float(v) for n, v in zip(self.names, self.stderr)},
                 "rss": self.rss, "n_obs": self.n_obs, "success": self.success,
                 "message": self.message}
 
 
-def _unpack(names, p, fixed):
+def _unpack(names, p, fixed, conventions):
     d = dict(fixed)
     d.update(zip(names, p))
-    rate = RateParams(d["A_per_min"], d["alpha"], d.get("mu_mm"), d.get("Lambda", 0.0))
+    rate = RateParams(d["A_per_min"], d["alpha"], d.get("mu_mm"), d.get("Lambda", 0.0),
+                      **conventions)
     brk = BreakageParams(d["Phi"], d["gamma"], d["beta"])
     return rate, brk
 
@@ -60,7 +62,8 @@ def fit_batch(sieves_mm, w0, times_min, w_measured, guess_rate: RateParams,
               guess_breakage: BreakageParams, fit_mu: bool = False) -> FitResult:
     """Fit A, alpha (and mu, Lambda if ``fit_mu``), Phi, gamma, beta to measured mass
     fractions w_measured[t, i] at times_min (min) from feed w0, by scipy least_squares on the
-    mass-fraction residuals of all classes at all times > 0."""
+    mass-fraction residuals of all classes at all times > 0.  The rate-law conventions
+    (reference, class_size) are those of ``guess_rate`` and are kept fixed."""
     x = check_sieves(sieves_mm)
     t = np.asarray(times_min, float)
     W = np.asarray(w_measured, float)
@@ -73,13 +76,14 @@ def fit_batch(sieves_mm, w0, times_min, w_measured, guess_rate: RateParams,
              "Lambda": guess_rate.Lambda if guess_rate.mu_mm is not None else 2.0,
              "Phi": guess_breakage.Phi, "gamma": guess_breakage.gamma, "beta": guess_breakage.beta}
     fixed = {} if fit_mu else {"mu_mm": guess_rate.mu_mm, "Lambda": guess_rate.Lambda}
+    conv = {"reference": guess_rate.reference, "class_size": guess_rate.class_size}
     lo = np.array([_BOUNDS[n][0] for n in names])
     hi = np.array([_BOUNDS[n][1] for n in names])
     p0 = np.clip(np.array([start[n] for n in names], float), lo, hi)
     keep = t > 0
 
     def resid(p):
-        rate, brk = _unpack(names, p, fixed)
+        rate, brk = _unpack(names, p, fixed, conv)
         return (predict(x, rate, brk, w0, t[keep]) - W[keep]).ravel()
 
     res = scipy.optimize.least_squares(resid, p0, bounds=(lo, hi), x_scale="jac",
@@ -91,7 +95,7 @@ def fit_batch(sieves_mm, w0, times_min, w_measured, guess_rate: RateParams,
         cov = np.linalg.pinv(J.T @ J) * (rss / max(m - k, 1))
     except np.linalg.LinAlgError:
         cov = np.full((k, k), np.nan)
-    rate, brk = _unpack(names, res.x, fixed)
+    rate, brk = _unpack(names, res.x, fixed, conv)
     return FitResult(rate, brk, names, res.x.copy(), np.sqrt(np.clip(np.diag(cov), 0, None)), cov,
                      rss, m, bool(res.success), str(res.message))
 

@@ -10,17 +10,29 @@ Size classes
 ``(u_{i+1}, u_i]``; the last class ``n`` is the **sink**: everything below ``u_n``.
 The sink does not break (S_n = 0) but receives mass, so total mass is conserved.
 
-Conventions (the thesis does not state them; they follow Austin's usage):
-
-* S_i (Eq. 2.3) is evaluated at the class's upper sieve size ``u_i``.
+Conventions (the thesis states none of them; each is a named, validated field)
+----------------------------------------------------------------------------
+* **Representative size of a class** where a model needs one size
+  (:data:`SIZE_CONVENTIONS`): ``"upper"`` sieve ``u_i``, ``"geometric"`` mean
+  ``sqrt(u_i u_{i+1})`` or ``"lower"`` sieve ``u_{i+1}``.  The sink, which has no lower
+  sieve, is treated as one more class with the ratio of the last sieve interval.
+  ``RateParams.class_size`` picks the size ``x_i`` of Eq. (2.3); Austin's usage, and the
+  default, is the upper sieve.
+* **Reference size of the rate law** ``x_0`` of Eq. (2.3) (``RateParams.reference``):
+  ``"top"`` (x_0 = x_1, the representative size of class 1, so S_1 = A before the
+  large-size correction) or a size in mm (the usual 1 mm named with Eq. 2.3).  The default is
+  ``"top"``: with the Table 4.3-4.4 parameters only this reading reproduces the results
+  Chapter 4 states (docs/chapter4.md gives the evidence both ways).
 * B_{i,j} (Eq. 2.8) is the cumulative mass fraction of the primary fragments of class j
   that is finer than the upper sieve of class i, with relative size
   ``x_{i-1}/x_j`` read as ``u_i / u_{j+1}`` (``x_k`` is the *lower* sieve of class k),
-  so that B_{j+1,j} = 1: every primary fragment leaves its parent class.
+  so that B_{j+1,j} = 1: every primary fragment leaves its parent class.  Only sieve
+  ratios enter, so no representative-size convention does.
 * b_{i,j} = B_{i,j} - B_{i+1,j} with B_{n+1,j} = 0 (the sink collects the rest).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -31,7 +43,38 @@ from ..errors import UserError
 from ._blas import single_blas_thread
 
 SQRT2 = math.sqrt(2.0)
-X0_MM = 1.0  # reference size x_0 of Eq. (2.3), mm
+SIZE_CONVENTIONS = ("upper", "geometric", "lower")   # representative size of a class
+REFERENCE_TOP = "top"                                 # x_0 = representative size of class 1
+DEFAULT_REFERENCE = REFERENCE_TOP                     # rate-law reference (docs/chapter4.md)
+DEFAULT_RATE_SIZE = "upper"                           # x_i of Eq. (2.3): Austin's upper sieve
+
+
+def check_size_convention(name: str, value) -> str:
+    """Validate a representative-size convention; returns it."""
+    if not isinstance(value, str) or value not in SIZE_CONVENTIONS:
+        raise UserError(f"{name} = {value!r} is not allowed; allowed: "
+                        + ", ".join(repr(c) for c in SIZE_CONVENTIONS))
+    return value
+
+
+def check_reference(name: str, value) -> str | float:
+    """Validate a rate-law reference: ``"top"`` or a size in mm in (0, inf); returns it
+    (sizes as float)."""
+    if isinstance(value, str):
+        if value != REFERENCE_TOP:
+            raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm "
+                            f"in (0, inf)")
+        return value
+    if isinstance(value, bool):
+        raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm in (0, inf)")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm "
+                        f"in (0, inf)") from None
+    if not (math.isfinite(v) and v > 0):
+        raise UserError(f"{name} = {value!r} is outside the allowed range (0, inf) mm (or 'top')")
+    return v
 
 
 # --------------------------------------------------------------------------
@@ -42,13 +85,20 @@ X0_MM = 1.0  # reference size x_0 of Eq. (2.3), mm
 class RateParams:
     """Specific rate of breakage, Eq. (2.3): S = A (x/x0)^alpha / (1 + (x/mu)^Lambda).
 
-    A_per_min: rate of the 1 mm class (1/min); alpha (-); mu_mm: size (mm) where the
-    large-size correction halves S (None = no correction, Eq. 4.1); Lambda (-).
+    A_per_min: S (1/min) at the reference size x0, before the large-size correction;
+    alpha (-); mu_mm: size (mm) where the large-size correction halves S (None = no
+    correction, Eq. 4.1); Lambda (-).
+    reference: x0, either ``"top"`` (x0 = x_1, the representative size of class 1, so
+    S_1 = A) or a size in mm (the usual 1 mm named with Eq. 2.3 is ``1.0``).
+    class_size: which size represents class i as x_i (``"upper"``, ``"geometric"``,
+    ``"lower"``; see the module docstring).
     """
     A_per_min: float
     alpha: float
     mu_mm: float | None = None
     Lambda: float = 0.0
+    reference: str | float = DEFAULT_REFERENCE
+    class_size: str = DEFAULT_RATE_SIZE
 
     def __post_init__(self):
         _check("rate.A_per_min", self.A_per_min, 0.0, None, lo_open=False)
@@ -56,6 +106,8 @@ class RateParams:
         if self.mu_mm is not None:
             _check("rate.mu_mm", self.mu_mm, 0.0, None, lo_open=True)
             _check("rate.Lambda", self.Lambda, 0.0, 20.0)
+        object.__setattr__(self, "reference", check_reference("rate.reference", self.reference))
+        check_size_convention("rate.class_size", self.class_size)
 
 
 @dataclass(frozen=True)
@@ -129,13 +181,36 @@ def check_fractions(w, n: int, name: str = "feed.size_fractions", tol: float = 1
     return w
 
 
-def class_mid_mm(sieves_mm) -> np.ndarray:
-    """Representative (geometric-mean) size of each class, mm; the sink is treated as one more
-    class of the same ratio as the last sieve interval."""
+def lower_sieves_mm(sieves_mm) -> np.ndarray:
+    """Lower sieve of each class, mm: u_{i+1}; the sink's is u_n / (u_{n-1} / u_n), one more
+    class with the ratio of the last sieve interval."""
     x = np.asarray(sieves_mm, float)
-    ratio = x[-2] / x[-1]
-    lower = np.append(x[1:], x[-1] / ratio)
-    return np.sqrt(x * lower)
+    return np.append(x[1:], x[-1] * x[-1] / x[-2])
+
+
+def representative_sizes_mm(sieves_mm, convention: str = "geometric") -> np.ndarray:
+    """Size (mm) that represents each class: ``"upper"`` sieve u_i, ``"geometric"`` mean
+    sqrt(u_i u_{i+1}) or ``"lower"`` sieve u_{i+1} (sink: see :func:`lower_sieves_mm`)."""
+    check_size_convention("class size convention", convention)
+    x = np.asarray(sieves_mm, float)
+    if convention == "upper":
+        return x.copy()
+    low = lower_sieves_mm(x)
+    return low if convention == "lower" else np.sqrt(x * low)
+
+
+def class_mid_mm(sieves_mm) -> np.ndarray:
+    """Geometric-mean size of each class, mm (``representative_sizes_mm(x, "geometric")``)."""
+    return representative_sizes_mm(sieves_mm, "geometric")
+
+
+def rate_reference_mm(sieves_mm, rate) -> float:
+    """x0 of Eq. (2.3)/(4.1) in mm for this grid: the representative size of class 1 when
+    ``rate.reference == "top"``, else the given size.  ``rate``: a :class:`RateParams` or a
+    grade law (anything with ``reference`` and ``class_size``)."""
+    if rate.reference == REFERENCE_TOP:
+        return float(representative_sizes_mm(sieves_mm, rate.class_size)[0])
+    return float(rate.reference)
 
 
 # --------------------------------------------------------------------------
@@ -143,10 +218,10 @@ def class_mid_mm(sieves_mm) -> np.ndarray:
 # --------------------------------------------------------------------------
 
 def specific_rates(sieves_mm, rate: RateParams) -> np.ndarray:
-    """Eq. (2.3) [Eq. (4.1) when mu is None]: S_i (1/min) at the upper sieve of each class;
-    the sink class gets S = 0."""
-    x = np.asarray(sieves_mm, float)
-    s = rate.A_per_min * (x / X0_MM) ** rate.alpha
+    """Eq. (2.3) [Eq. (4.1) when mu is None]: S_i (1/min) at the representative size x_i of
+    each class (``rate.class_size``) relative to x0 (``rate.reference``); the sink gets S = 0."""
+    x = representative_sizes_mm(sieves_mm, rate.class_size)
+    s = rate.A_per_min * (x / rate_reference_mm(sieves_mm, rate)) ** rate.alpha
     if rate.mu_mm is not None:
         s = s / (1.0 + (x / rate.mu_mm) ** rate.Lambda)
     s[-1] = 0.0
@@ -241,16 +316,17 @@ def solve_batch(S, b, w0, times_min, method: str = "auto") -> np.ndarray:
     raise UserError(f"method = {method!r}; allowed: 'auto', 'reid', 'expm'")
 
 
-def propagate_expm(M: np.ndarray, w0: np.ndarray, times_min) -> np.ndarray:
+def propagate_expm(M: np.ndarray, w0: np.ndarray, times_min, blas_limited: bool = False) -> np.ndarray:
     """w(t) = expm(M t) w0 for each time; consecutive equal steps reuse one exponential
-    (a uniform time grid costs one expm).  Returns w[t, :]."""
+    (a uniform time grid costs one expm).  Returns w[t, :].  ``blas_limited``: the caller
+    already holds :func:`single_blas_thread` (saves entering it again per call)."""
     t = np.atleast_1d(np.asarray(times_min, float))
     order = np.argsort(t, kind="stable")
     out = np.empty((t.size, w0.size))
     cache: dict[float, np.ndarray] = {}
     w = np.asarray(w0, float).copy()
     t_prev = 0.0
-    with single_blas_thread():
+    with contextlib.nullcontext() if blas_limited else single_blas_thread():
         for idx in order:
             dt = float(t[idx]) - t_prev
             if dt > 0:

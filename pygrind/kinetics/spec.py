@@ -7,6 +7,8 @@ kinetics spec::
 
     [sizes]     top_mm = 0.59, n = 13          # sqrt(2) classes incl. the sink; or sieves_mm = [...]
     [rate]      A_per_min, alpha, mu_mm (opt.), Lambda (opt.)          # Eq. (2.3)
+                reference = "top" | size in mm  (x0; default "top": S_1 = A)
+                class_size = "upper" | "geometric" | "lower"  (x_i; default "upper")
     [breakage]  Phi, gamma, beta                                        # Eq. (2.8)
     [feed]      size_fractions = [...]          # default: everything in class 1
     [time]      times_min = [...]               # or t_end_min + dt_min
@@ -16,9 +18,11 @@ liberate spec::
 
     [sizes]     as above
     [[breakage.samples]]  name, grade, A_per_min, alpha, Phi, gamma, beta   # Tables 4.3-4.4
-    [breakage]  mu_mm, Lambda (optional)
+    [breakage]  mu_mm, Lambda (optional); reference, class_size as [rate] above (Eq. 4.1)
     [liberation] delta0, eta, D_lib_um = [...] (or D_lib_mm), weights (opt.)
                  or grain_size_um = [...], grain_passing = [...]  (Table 4.5 method)
+                 class_size = "upper" | "geometric" | "lower"  (d_p, d_p' of Eqs. 2.13-2.22;
+                 default "upper")
     [feed]      size_fractions, grade, grade_model = "crushed" | "narrow" | "explicit",
                 parent_size_mm (crushed), grade_fractions (explicit)
     [time]      t_end_min, dt_min               # or times_min
@@ -26,7 +30,8 @@ liberate spec::
     [fit]       grade_csv = "file.csv"          # optional: fit delta0, eta
 
 Both accept an informational ``[mill]`` table (e.g. Table 4.2), copied to the outputs, and
-``title`` / ``note`` strings.
+``title`` / ``note`` strings.  The conventions in use (reference, class sizes) are written to
+the outputs' ``summary.json`` under ``conventions``; docs/chapter4.md explains the defaults.
 """
 from __future__ import annotations
 
@@ -38,7 +43,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import UserError
-from .model import (BreakageParams, RateParams, check_fractions, check_sieves, sqrt2_sieves)
+from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RateParams,
+                    check_fractions, check_sieves, sqrt2_sieves)
 
 
 def read_toml(path) -> dict:
@@ -126,9 +132,10 @@ def load_kinetics_spec(path) -> KineticsSpec:
     d = read_toml(path)
     _check_top(d, {"sizes", "rate", "breakage", "feed", "time", "fit", "title", "note", "mill"})
     x = parse_sizes(d)
-    r = _section(d, "rate", {"A_per_min", "alpha", "mu_mm", "Lambda"})
+    r = _section(d, "rate", {"A_per_min", "alpha", "mu_mm", "Lambda", "reference", "class_size"})
     rate = RateParams(_need(r, "rate", "A_per_min"), _need(r, "rate", "alpha"),
-                      r.get("mu_mm"), r.get("Lambda", 0.0))
+                      r.get("mu_mm"), r.get("Lambda", 0.0), r.get("reference", DEFAULT_REFERENCE),
+                      r.get("class_size", DEFAULT_RATE_SIZE))
     b = _section(d, "breakage", {"Phi", "gamma", "beta"})
     brk = BreakageParams(_need(b, "breakage", "Phi"), _need(b, "breakage", "gamma"),
                          _need(b, "breakage", "beta"))
@@ -180,13 +187,13 @@ class LiberateSpec:
 
 
 def load_liberate_spec(path) -> LiberateSpec:
-    from ..liberation.model import GradeLaw, GradeSample, Texture
+    from ..liberation.model import DEFAULT_GRADE_SIZE, GradeLaw, GradeSample, Texture
     from ..liberation.texture import liberation_sizes
     d = read_toml(path)
     _check_top(d, {"sizes", "breakage", "liberation", "feed", "time", "target", "fit", "title",
                    "note", "mill"})
     x = parse_sizes(d)
-    b = _section(d, "breakage", {"samples", "mu_mm", "Lambda"})
+    b = _section(d, "breakage", {"samples", "mu_mm", "Lambda", "reference", "class_size"})
     raw = _need(b, "breakage", "samples")
     if not isinstance(raw, list) or not raw:
         raise UserError("spec: [[breakage.samples]] must list at least one sample")
@@ -200,10 +207,13 @@ def load_liberate_spec(path) -> LiberateSpec:
                             f"missing {sorted(missing)}")
         samples.append(GradeSample(str(s.get("name", f"sample{i + 1}")), s["grade"], s["A_per_min"],
                                    s["alpha"], s["Phi"], s["gamma"], s["beta"]))
-    law = GradeLaw.from_samples(samples, b.get("mu_mm"), b.get("Lambda", 0.0))
+    law = GradeLaw.from_samples(samples, b.get("mu_mm"), b.get("Lambda", 0.0),
+                                b.get("reference", DEFAULT_REFERENCE),
+                                b.get("class_size", DEFAULT_RATE_SIZE))
 
     lib = _section(d, "liberation", {"delta0", "eta", "D_lib_um", "D_lib_mm", "weights",
-                                     "grain_size_um", "grain_size_mm", "grain_passing"})
+                                     "grain_size_um", "grain_size_mm", "grain_passing",
+                                     "class_size"})
     grain_table = None
     if "D_lib_um" in lib or "D_lib_mm" in lib:
         if "grain_passing" in lib:
@@ -220,7 +230,8 @@ def load_liberate_spec(path) -> LiberateSpec:
         raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
     D = np.asarray(D, float).ravel()
     tex = Texture(tuple(float(v) for v in D), float(lib.get("delta0", 1.3)), float(lib.get("eta", 1.6)),
-                  None if w is None else tuple(float(v) for v in w))
+                  None if w is None else tuple(float(v) for v in w),
+                  lib.get("class_size", DEFAULT_GRADE_SIZE))
 
     f = _section(d, "feed", {"size_fractions", "grade", "grade_model", "parent_size_mm",
                              "grade_fractions"})

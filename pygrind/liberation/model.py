@@ -14,6 +14,14 @@ from the Andrews-Mika/King/beta model (Eqs. 2.13-2.26).  Following §4.3.1 (Fig.
 alpha, Phi, gamma and beta vary linearly with grade and A is constant; S follows Eq. (4.1)
 (Eq. 2.3 if mu is given).
 
+Conventions the thesis does not state, each a named field (see
+:mod:`pygrind.kinetics.model` and docs/chapter4.md):
+
+* ``GradeLaw.reference`` and ``GradeLaw.class_size``: x0 and x_i of Eq. (4.1), as
+  :class:`pygrind.kinetics.model.RateParams`;
+* ``Texture.class_size``: the representative sizes d_p' (parent class) and d_p (progeny
+  class) of Eqs. (2.13)-(2.22), and the feed class's size for a "crushed" feed.
+
 The ODE is linear and block lower-triangular in size, so it is solved exactly with the
 matrix exponential (scipy), one exponential per distinct time step.  Each liberation size
 D_lib of the texture (§4.3.3) gives its own system; results are weight-averaged.
@@ -26,9 +34,14 @@ import numpy as np
 import scipy.optimize
 
 from ..errors import UserError
-from ..kinetics.model import (X0_MM, _check, check_fractions, check_sieves, class_mid_mm,
-                              passing_size, propagate_expm)
+from ..kinetics._blas import single_blas_thread
+from ..kinetics.model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, _check,
+                              check_fractions, check_reference, check_sieves,
+                              check_size_convention, passing_size, propagate_expm,
+                              rate_reference_mm, representative_sizes_mm)
 from .grades import GRADE_REP, LIBERATED_GRADE, N_GRADES, progeny_grade_distribution
+
+DEFAULT_GRADE_SIZE = "upper"    # d_p, d_p' of Eqs. (2.13)-(2.22) (docs/chapter4.md)
 
 
 # --------------------------------------------------------------------------
@@ -58,7 +71,9 @@ class GradeSample:
 @dataclass(frozen=True)
 class GradeLaw:
     """Breakage parameters linear in grade (§4.3.1, Fig. 4.5): value(g) = c0 + c1 g for
-    alpha, Phi, gamma, beta; A constant (1/min); optional mu (mm), Lambda of Eq. (2.3)."""
+    alpha, Phi, gamma, beta; A constant (1/min); optional mu (mm), Lambda of Eq. (2.3);
+    ``reference`` (x0: ``"top"`` or mm) and ``class_size`` (x_i) of Eq. (4.1), as in
+    :class:`pygrind.kinetics.model.RateParams`."""
     A_per_min: float
     alpha: tuple[float, float]
     Phi: tuple[float, float]
@@ -66,9 +81,16 @@ class GradeLaw:
     beta: tuple[float, float]
     mu_mm: float | None = None
     Lambda: float = 0.0
+    reference: str | float = DEFAULT_REFERENCE
+    class_size: str = DEFAULT_RATE_SIZE
+
+    def __post_init__(self):
+        object.__setattr__(self, "reference", check_reference("breakage.reference", self.reference))
+        check_size_convention("breakage.class_size", self.class_size)
 
     @classmethod
-    def from_samples(cls, samples: list[GradeSample], mu_mm=None, Lambda=0.0) -> "GradeLaw":
+    def from_samples(cls, samples: list[GradeSample], mu_mm=None, Lambda=0.0,
+                     reference=DEFAULT_REFERENCE, class_size: str = DEFAULT_RATE_SIZE) -> "GradeLaw":
         """Least-squares straight lines through the samples (one sample: constant law)."""
         if not samples:
             raise UserError("breakage samples: at least one sample is needed")
@@ -86,7 +108,8 @@ class GradeLaw:
             return (float(c0), float(c1))
 
         law = cls(float(A[0]), line([s.alpha for s in samples]), line([s.Phi for s in samples]),
-                  line([s.gamma for s in samples]), line([s.beta for s in samples]), mu_mm, Lambda)
+                  line([s.gamma for s in samples]), line([s.beta for s in samples]), mu_mm, Lambda,
+                  reference, class_size)
         law.check()
         return law
 
@@ -109,11 +132,14 @@ class GradeLaw:
 @dataclass(frozen=True)
 class Texture:
     """Liberation parameters: liberation sizes D_lib (mm) with weights (sum 1), delta0 of
-    Eq. (2.15) and eta of Eq. (2.22).  Thesis: delta0 = 1.3, eta = 1.6 (§4.3.3)."""
+    Eq. (2.15) and eta of Eq. (2.22).  Thesis: delta0 = 1.3, eta = 1.6 (§4.3.3).
+    ``class_size``: the size representing a class as d_p' (parent) and d_p (progeny) in
+    Eqs. (2.13)-(2.22): ``"upper"``, ``"geometric"`` or ``"lower"``."""
     D_lib_mm: tuple[float, ...]
     delta0: float = 1.3
     eta: float = 1.6
     weights: tuple[float, ...] | None = None
+    class_size: str = DEFAULT_GRADE_SIZE
 
     def __post_init__(self):
         D = np.asarray(self.D_lib_mm, float)
@@ -123,6 +149,7 @@ class Texture:
         _check("liberation.eta", self.eta, 0.0, 100.0, lo_open=True)
         if self.weights is not None:
             check_fractions(self.weights, D.size, "liberation.weights")
+        check_size_convention("liberation.class_size", self.class_size)
 
     @property
     def w(self) -> np.ndarray:
@@ -135,11 +162,12 @@ class Texture:
 # --------------------------------------------------------------------------
 
 def grade_rates(sieves_mm, law: GradeLaw) -> np.ndarray:
-    """S[j, k] (1/min), Eq. (4.1) [Eq. (2.3) with mu]: A (x_j/x0)^alpha(g_k) at the upper sieve
-    of size class j; the sink (last class) does not break."""
-    x = np.asarray(sieves_mm, float)[:, None]
+    """S[j, k] (1/min), Eq. (4.1) [Eq. (2.3) with mu]: A (x_j/x0)^alpha(g_k) at the
+    representative size x_j of size class j (``law.class_size``) relative to x0
+    (``law.reference``); the sink (last class) does not break."""
+    x = representative_sizes_mm(sieves_mm, law.class_size)[:, None]
     alpha = law.at(GRADE_REP)[0][None, :]
-    S = law.A_per_min * (x / X0_MM) ** alpha
+    S = law.A_per_min * (x / rate_reference_mm(sieves_mm, law)) ** alpha
     if law.mu_mm is not None:
         S = S / (1.0 + (x / law.mu_mm) ** law.Lambda)
     S[-1, :] = 0.0
@@ -164,10 +192,11 @@ def size_breakage(sieves_mm, law: GradeLaw) -> np.ndarray:
 
 def grade_transfer(sieves_mm, texture: Texture) -> np.ndarray:
     """p[m, i, l, j, k]: grade-class distribution l of the progeny in size i of a parent of
-    size j, grade class k, for liberation size m (Eqs. 2.13-2.26); zero for i <= j."""
+    size j, grade class k, for liberation size m (Eqs. 2.13-2.26); zero for i <= j.  Classes
+    are represented by ``texture.class_size`` (d_p' = size of j, d_p = size of i)."""
     x = np.asarray(sieves_mm, float)
     n = x.size
-    mid = class_mid_mm(x)
+    mid = representative_sizes_mm(x, texture.class_size)
     D = np.asarray(texture.D_lib_mm, float)
     nm = D.size
     m, i, j, k = np.meshgrid(np.arange(nm), np.arange(n), np.arange(n), np.arange(N_GRADES),
@@ -226,8 +255,10 @@ class SizeGradeModel:
         if np.any(t < 0) or not np.all(np.isfinite(t)):
             raise UserError(f"times_min = {t.tolist()} must be finite and >= 0")
         out = np.empty((nm, t.size, n, N_GRADES))
-        for m in range(nm):
-            out[m] = propagate_expm(self.M[m], w0[m].ravel(), t).reshape(t.size, n, N_GRADES)
+        with single_blas_thread():
+            for m in range(nm):
+                out[m] = propagate_expm(self.M[m], w0[m].ravel(), t,
+                                        blas_limited=True).reshape(t.size, n, N_GRADES)
         return out
 
 
@@ -376,10 +407,13 @@ class LiberationFit:
 
 def fit_texture(sieves_mm, law: GradeLaw, D_lib_mm, weights, feed, observations,
                 guess=(1.0, 1.0), feed_builder=None, grid: int = 7,
-                bounds=((0.2, 6.0), (0.2, 6.0))) -> LiberationFit:
+                bounds=((0.2, 6.0), (0.2, 6.0)), class_size: str = DEFAULT_GRADE_SIZE,
+                xatol: float = 1e-9, fatol: float = 1e-16) -> LiberationFit:
     """Least-squares estimates of delta0 and eta (§4.3.3: thesis 1.3 and 1.6) from measured grade
     distributions by size.  ``feed`` is w0[j, k] or a callable(texture) -> w0 (e.g. a crushed feed
-    depending on the texture).
+    depending on the texture).  ``class_size`` is the texture's representative-size convention
+    (held fixed); ``xatol`` and ``fatol`` are Nelder-Mead's tolerances on log(delta0), log(eta)
+    and on the residual sum of squares (it stops when both are met).
 
     The residuals are continuous but, where the beta distribution is strongly U-shaped (small r),
     extremely steep whenever a grade bound g_u or g_l crosses a class edge: the mass piled at the
@@ -398,7 +432,7 @@ def fit_texture(sieves_mm, law: GradeLaw, D_lib_mm, weights, feed, observations,
 
     def resid(p):
         tex = Texture(tuple(D_lib_mm), float(p[0]), float(p[1]),
-                      None if weights is None else tuple(weights))
+                      None if weights is None else tuple(weights), class_size)
         model = SizeGradeModel(np.asarray(sieves_mm, float), law, tex)
         w0 = feed(tex) if callable(feed) else feed
         gd = grade_distribution_by_size(model.solve(w0, times))
@@ -419,7 +453,7 @@ def fit_texture(sieves_mm, law: GradeLaw, D_lib_mm, weights, feed, observations,
     step = 0.5 * (np.log(hi0 / lo0) / max(grid - 1, 1))
     simplex = np.array([start, start + [step, 0.0], start + [0.0, step]])
     res = scipy.optimize.minimize(rss_of, start, method="Nelder-Mead",
-                                  options=dict(initial_simplex=simplex, xatol=1e-9, fatol=1e-16,
+                                  options=dict(initial_simplex=simplex, xatol=xatol, fatol=fatol,
                                                maxiter=2000, maxfev=2000))
     p = np.exp(np.clip(res.x, np.log([lo0, lo1]), np.log([hi0, hi1])))
     r0 = resid(p)
