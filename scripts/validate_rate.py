@@ -185,6 +185,9 @@ def main(argv=None) -> int:
         e = np.where(kind == KIND_WALL, e_tot * share, e_tot)
         res["sensitivity"].append({"case": f"rock-wall energy x {share:g} (default x 1)",
                                    "S_dem": S_dem(top(histories_from_energy(with_energy(data, e), "total")), mat)})
+    for basis in ("total", "normal"):      # wall contacts left out (the thesis's allocation names none)
+        res["sensitivity"].append({"case": f"{basis} basis, rock-wall contacts left out",
+                                   "S_dem": S_dem(top(histories_from_energy(data, basis, wall_share=0.0)), mat)})
     for emin in (0.0, 0.5):
         res["sensitivity"].append({"case": f"e_min = {emin:g} J/kg (default 0.1)",
                                    "S_dem": S_dem(hist["total"], mat.replace(e_min_J_per_kg=emin))})

@@ -339,3 +339,23 @@ def test_first_order_scatter_calls_a_first_order_curve_straight_and_a_bent_one_n
     tc = t[np.searchsorted(-w, -np.array([0.7, 0.49, 0.34, 0.24, 0.17, 0.12]))]
     sc = rate.first_order_scatter(t, w, tc, 2000, S, n_sim=1000)
     assert sc["p_value"] < 0.01 and sc["max_abs_z"] > sc["max_abs_z_95"]
+
+
+def test_wall_share_and_energy_basis_reallocate_at_analysis_time(tmp_path):
+    """--wall-share scales the rock-wall events (0 drops them); the normal basis keeps the normal part."""
+    from pygrind.energy.store import KIND_WALL, load_energy
+    run = tmp_path / "run"
+    write_synthetic(run, rocks_per_size=6, rate_per_s=30, median_J_per_kg=1.0, sigma_ln=0.5, seed=3)
+    data = load_energy(run)
+    full = histories_from_energy(data)
+    half = histories_from_energy(data, wall_share=0.5)
+    none = histories_from_energy(data, wall_share=0.0)
+    rec = data.recorded()
+    rec = rec[(rec["t_start_s"] >= data.attrs["t_record_start_s"]) & (rec["t_start_s"] < data.attrs["t_record_end_s"])]
+    wall_e = rec.loc[rec["partner_kind"] == KIND_WALL, "energy_J_per_kg"].sum()
+    assert full.ev_E.sum() - half.ev_E.sum() == pytest.approx(0.5 * wall_e, rel=1e-9)
+    assert none.n_events == full.n_events - int((rec["partner_kind"] == KIND_WALL).sum())
+    normal = histories_from_energy(data, "normal")
+    assert normal.ev_E.sum() == pytest.approx(0.8 * full.ev_E.sum(), rel=1e-9)     # e_normal is 80 % here
+    with pytest.raises(UserError, match="wall share"):
+        histories_from_energy(data, wall_share=1.5)

@@ -32,8 +32,11 @@ def _add_material_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--size-basis", choices=("particle", "class"), default="particle",
                    help="x in E_0 = xE0/x and E_b(x): each rock's diameter or its class's upper sieve")
     g.add_argument("--energy-basis", choices=("total", "normal"), default="total",
-                   help="collision energy: normal damping + tangential dissipation (default), or the "
-                        "normal damping work of Eq. (3.4) alone")
+                   help="collision energy: normal damping + tangential dissipation (default, §3.3), or the "
+                        "normal damping work of Eq. (3.4) alone (docs/rate.md)")
+    g.add_argument("--wall-share", type=float, default=None,
+                   help="fraction of a rock-wall contact's dissipation given to the rock, [0, 1] (default: "
+                        "as extracted, energy.wall_share_rock = 1; 0 leaves wall contacts out)")
 
 
 def material_from_args(a) -> Material:
@@ -139,7 +142,7 @@ def _energy_complete(run_dir: Path) -> bool:
 def cmd_rate(a) -> int:
     from .rate import class_rates
     mat = material_from_args(a)
-    h = load_histories(a.run_dir, a.energy_basis)
+    h = load_histories(a.run_dir, a.energy_basis, a.wall_share)
     classes = h.classes().tolist() if a.size_class is None else [a.size_class]
     rates = class_rates(h, mat, classes=classes, size_basis=a.size_basis)
     complete = _energy_complete(a.run_dir)
@@ -149,12 +152,12 @@ def cmd_rate(a) -> int:
     heads = headline_rates(h, mat, classes, a.size_basis, a.block_s)
     # the rival energy basis, one flag away: its headline for the top class, without weakening
     rival_basis = "normal" if a.energy_basis == "total" else "total"
-    rival = headline_rates(load_histories(a.run_dir, rival_basis), mat.replace(gamma_D=None), [min(classes)],
+    rival = headline_rates(load_histories(a.run_dir, rival_basis, a.wall_share), mat.replace(gamma_D=None), [min(classes)],
                            a.size_basis, a.block_s)[0]
     out = _analysis_dir(a.run_dir)
     files = _plots(rates, out, heads)
     result = {"run_dir": str(a.run_dir), "material": mat.to_dict(), "size_basis": a.size_basis, "energy_basis": a.energy_basis,
-              "T_rec_s": h.T_rec_s, "energy_complete": complete, "units": {"S": "1/min", "size_mm": "mm", "t_s": "s"},
+              "wall_share": a.wall_share, "T_rec_s": h.T_rec_s, "energy_complete": complete, "units": {"S": "1/min", "size_mm": "mm", "t_s": "s"},
               "headline": [{k: v for k, v in r.items() if not k.endswith("_curve")} for r in heads],
               "headline_rival_basis": {"energy_basis": rival_basis, "size_class": rival["size_class"],
                                         **rival["no_weakening"]},
@@ -209,7 +212,7 @@ def cmd_replay(a) -> int:
     from .rate import time_grid_s
     from .replay import replay, weakening_measure
     mat = material_from_args(a)
-    h = load_histories(a.run_dir, a.energy_basis).of_class(a.size_class)
+    h = load_histories(a.run_dir, a.energy_basis, a.wall_share).of_class(a.size_class)
     t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)
     res = replay(h, mat, t, a.seed, a.size_basis)
     from .rate import survival_collision

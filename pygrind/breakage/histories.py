@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..energy.store import KIND_ROCK, EnergyData, EnergyDataError, load_energy
+from ..energy.store import KIND_ROCK, KIND_WALL, EnergyData, EnergyDataError, load_energy
 from ..errors import UserError
 
 
@@ -108,12 +108,16 @@ def _top_size_mm(attrs: dict, rock_d_mm: np.ndarray) -> float:
 ENERGY_BASES = ("total", "normal")
 
 
-def histories_from_energy(data: EnergyData, basis: str = "total") -> Histories:
+def histories_from_energy(data: EnergyData, basis: str = "total", wall_share: float | None = None) -> Histories:
     """Per-rock histories of the recorded events. basis 'total': normal damping plus tangential
     dissipation (as stored); 'normal': the normal damping work of Eq. (3.4) alone, the receiving rock's
-    share of e_normal_J (sensitivity to the tangential reconstruction)."""
+    share of e_normal_J.  wall_share re-allocates rock-wall contacts at analysis time: the rock
+    receives that fraction of the contact's dissipation instead of the share stored at extraction
+    (energy.wall_share_rock, 1 by default); 0 leaves the wall contacts out."""
     if basis not in ENERGY_BASES:
         raise UserError(f"energy basis = {basis!r}; allowed: {', '.join(ENERGY_BASES)}")
+    if wall_share is not None and not 0.0 <= wall_share <= 1.0:
+        raise UserError(f"wall share = {wall_share!r}; allowed [0, 1]")
     parts = data.particles
     rocks = parts[parts["kind"].to_numpy() == KIND_ROCK]
     if len(rocks) == 0:
@@ -133,6 +137,10 @@ def histories_from_energy(data: EnergyData, basis: str = "total") -> Histories:
         en, et = ev["e_normal_J"].to_numpy(float), ev["e_tangential_J"].to_numpy(float)
         tot = en + et
         e = np.where(tot > 0, e * en / np.where(tot > 0, tot, 1.0), 0.0)
+    if wall_share is not None:
+        wall = ev["partner_kind"].to_numpy() == KIND_WALL
+        stored = ev["share"].to_numpy(float)
+        e = np.where(wall, np.where(stored > 0, e * wall_share / np.where(stored > 0, stored, 1.0), 0.0), e)
     order_ids = np.argsort(pid)
     pos = np.searchsorted(pid[order_ids], ev["particle_id"].to_numpy(np.int64))
     pos = np.clip(pos, 0, len(pid) - 1)
@@ -146,7 +154,7 @@ def histories_from_energy(data: EnergyData, basis: str = "total") -> Histories:
                      str(data.path), _revolution_s(data.attrs))
 
 
-def load_histories(run_dir: str | Path, basis: str = "total") -> Histories:
+def load_histories(run_dir: str | Path, basis: str = "total", wall_share: float | None = None) -> Histories:
     """Histories of a run folder (or energy.h5 path); a UserError naming the path if there is none."""
     p = Path(run_dir)
     if not p.exists():
@@ -155,6 +163,6 @@ def load_histories(run_dir: str | Path, basis: str = "total") -> Histories:
         raise UserError(f"{p / 'energy.h5'} does not exist: no collision-energy data in this run folder "
                         f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
     try:
-        return histories_from_energy(load_energy(run_dir), basis)
+        return histories_from_energy(load_energy(run_dir), basis, wall_share)
     except EnergyDataError as e:
         raise UserError(str(e)) from None
