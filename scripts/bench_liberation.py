@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from pygrind.kinetics.model import class_mid_mm, sqrt2_sieves
+from pygrind.kinetics.model import representative_sizes_mm, sqrt2_sieves
 from pygrind.liberation.model import (GradeLaw, GradeSample, SizeGradeModel, Texture,
                                       degree_of_liberation, feed_grade_distribution, feed_state,
                                       mineral_mass)
@@ -34,7 +34,7 @@ def run_once(n_sizes=20, t_end=64.0, dt=1.0):
     t1 = time.perf_counter()
     sf = np.zeros(n_sizes)
     sf[0] = 1.0
-    w0 = feed_state(sf, feed_grade_distribution("crushed", 0.73, class_mid_mm(x)[0], 9.5, tex))
+    w0 = feed_state(sf, feed_grade_distribution("crushed", 0.73, representative_sizes_mm(x, tex.class_size)[0], 9.5, tex))
     times = np.arange(0.0, t_end + 0.5 * dt, dt)
     w = model.solve(w0, times)
     t2 = time.perf_counter()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pygrind.kinetics import commands, plots
-from pygrind.kinetics.model import (breakage_matrix, class_mid_mm, cumulative_breakage,
+from pygrind.kinetics.model import (breakage_matrix, cumulative_breakage, representative_sizes_mm,
                                     solve_batch, specific_rates)
 from pygrind.kinetics.spec import load_kinetics_spec, load_liberate_spec
 from pygrind.liberation.model import (degree_of_liberation, grade_distribution_by_size,
@@ -55,7 +55,7 @@ def main():
 
     # Fig. 2.4 and 4.15 (concentrate)
     sc = load_liberate_spec(EX / "liberate_concentrate.toml")
-    mid = class_mid_mm(sc.sieves_mm)
+    mid = representative_sizes_mm(sc.sieves_mm, sc.texture.class_size)     # the spec's d_p convention
     plots.fig_andrews_mika(sc.feed_grade, float(mid[0]), sc.texture.D_lib_mm, sc.texture.delta0,
                            out / "fig2_4_andrews_mika.png", float(mid[-1]))
     print(f"{'feed grade assumption':48s} {'L(0)':>6s} {'t80 (min)':>10s} {'P80 (mm)':>9s}")
