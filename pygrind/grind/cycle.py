@@ -18,7 +18,9 @@ stabilisation, the broken rocks still in it as whole particles, exactly as in on
 thesis) and the grinding time continues; up to ``max_segments`` per cycle, then the cycle ends with
 what broke.  Then broken rocks are replaced by their progeny (:mod:`pygrind.grind.population`).
 
-Grinding time counts only recorded (post-stabilisation) time.  The recording window of the first
+Grinding time counts only recorded (post-stabilisation) time: every segment is a fresh settle +
+rotate run whose first ``sim.stabilization_time_s`` (default 5 s, the thesis's "after 5 s" of each
+regeneration cycle, §3.4.1) let the charge motion settle before any collision may break a rock.  The recording window of the first
 segment is ``sim.record_time_s``; later ones are planned from the rate seen so far
 (``record_margin`` x the expected time to the target x (1 + 2 / sqrt(k)) for k breaks still needed,
 clipped to [min_record_s, max_record_s]).
