@@ -95,15 +95,18 @@ def changed_fields(base_cfg: dict, cfg: dict) -> str:
     return ", ".join(diff) or "none"
 
 
-def run_rows(base_dir: Path, runs: list[Path], mat) -> list[dict]:
+def run_rows(base_attrs: dict, runs: list[Path], mat) -> list[dict]:
+    """Headline S (both bases) of each run, with the condition fields it changes against the base
+    record's (the conditions stored in the energy.h5 files)."""
     import tomllib
-    base_cfg = tomllib.loads((base_dir / "config.toml").read_text())
+    base_cfg = tomllib.loads(base_attrs["config_toml"])
     rows = []
     for r in runs:
-        cfg = tomllib.loads((r / "config.toml").read_text())
-        row = {"run": str(r), "changed": changed_fields(base_cfg, cfg), "T_rec_s": None}
+        data = load_energy(r, require_complete=True)
+        row = {"run": str(r), "changed": changed_fields(base_cfg, tomllib.loads(data.attrs["config_toml"])),
+               "T_rec_s": None}
         for basis in ("total", "normal"):
-            h = top(histories_from_energy(load_energy(r, require_complete=True), basis))
+            h = top(histories_from_energy(data, basis))
             row["T_rec_s"] = h.T_rec_s
             row[basis] = headline_row(h, mat, basis)
         rows.append(row)
@@ -215,7 +218,7 @@ def main(argv=None) -> int:
                             for b, h in hist.items()}
 
     # 5. DEM sensitivity runs (one parameter changed), against 2 s windows of the long record
-    res["runs"] = run_rows(a.run_dir, a.runs, mat)
+    res["runs"] = run_rows(data.attrs, a.runs, mat)
     # 6. grinds
     res["grinds"] = grind_rows(a.grind)
     res["wall_s"] = time.perf_counter() - t_wall
