@@ -316,6 +316,29 @@ def figures(res, hist, mat, ev, e_tot, frac_n, kind, stab, out: Path) -> None:
     fig.savefig(out / "survival_real.png", dpi=120)
     plt.close(fig)
 
+    # agreement: each grind's top-size curve against the record's headline S and its interval
+    if res["grinds"]:
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        hb = next(r for r in res["headline"] if r["case"] == "total basis")
+        tmax = max(g["t_grind_s"] for g in res["grinds"]) / 60 * 1.1
+        tt = np.linspace(0, tmax, 50)
+        ax.fill_between(tt, np.exp(-hb["ci95_per_min"][1] * tt), np.exp(-hb["ci95_per_min"][0] * tt), color="0.8",
+                        label=f"record's headline S = {hb['S_per_min']:.3g} /min, 95 %")
+        for g in res["grinds"]:
+            st = json.loads((Path(g["grind"]) / "state.json").read_text())
+            t = np.asarray(st["curve"]["t_s"]) / 60
+            w = np.asarray(st["curve"]["top_kg"]) / st["top0_kg"]
+            ax.step(t, w, where="post", label=f"{Path(g['grind']).name}: grind, slope {g['S_grind_per_min']:.3g} /min")
+            ax.plot([0] + [c["t_end_s"] / 60 for c in st["cycles"]], [1] + [c["w_top"] for c in st["cycles"]], "ko", ms=3)
+        ax.set_yscale("log")
+        ax.set_xlabel("grinding time (min)")
+        ax.set_ylabel("top-size mass fraction left")
+        ax.set_title("In-DEM grind against the headline S (dots: regenerations)", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "grind_agreement.png", dpi=120)
+        plt.close(fig)
+
     # tangential (shear, abrasion) work as its own spectrum per partner kind (Fig. 3.7 style)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     bins = np.logspace(-3, 2, 51)
