@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # The main job: the thesis base case (Tables 3.1-3.2, 6.675 mm feed) through the whole pipeline:
 #   LIGGGHTS DEM with balls and rocks -> collision energies (energy.h5) -> specific rate of breakage S
-# for the thesis material (xE0 = 2 J mm/kg, E_b = 8.1 J/kg), with and without weakening.
-# Installs what it needs first. Stage durations are shortened so the job fits in ~10 min on 2 cores
-# (the thesis used 5 s of stabilization); they are stated in the run's summary.json.
+# for the thesis material (xE0 = 2 J mm/kg, E_b = 8.1 J/kg), with and without weakening: the headline S
+# (the DEM's own breakage on the recorded window) with its 95 % interval and convergence flag, beside the
+# thesis's values, then the thesis's estimators. Installs what it needs first. Stage durations are
+# shortened so the job fits in ~10 min on 2 cores (the thesis used 5 s of stabilization; the headline
+# from 2 s windows is within 2 % of the 12 s record's, docs/validation.md); they are stated in the
+# run's summary.json. scripts/long_base_case.sh runs the thesis's 5 s and a 12 s record (~1 h).
 # Usage: scripts/run_base_case.sh [OUT_DIR] [--set section.key=value ...]
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/bootstrap.sh"
