@@ -364,7 +364,9 @@ def read_run_rate(run_dir) -> dict:
     if mat and not (mat.get("xE0_Jmm_per_kg") == 2.0 and mat.get("strength") == "constant"
                     and mat.get("Eb_J_per_kg") == 8.1):
         notes.append("the run's material is not the base case (xE0 = 2 J mm/kg, E_b = 8.1 J/kg)")
-    return {"S_per_min": S, "ci95_per_min": ci, "note": "; ".join(notes), "path": str(p)}
+    cls = next((c for c in d.get("classes", []) if c.get("size_class") == best.get("size_class")), {})
+    return {"S_per_min": S, "ci95_per_min": ci, "note": "; ".join(notes), "path": str(p),
+            "S_eq320": cls.get("S_eq320"), "T_rec_s": d.get("T_rec_s")}
 
 
 def rows_chapter3(run_dir=None) -> list[Row]:
@@ -378,6 +380,11 @@ def rows_chapter3(run_dir=None) -> list[Row]:
             rows.append(Row(3, src, label + " (6.675 mm, xE0 = 2 J mm/kg, E_b = 8.1 J/kg)", "1/min",
                             val, f"{val:g}", None, "DEM run", note="needs a DEM run: --run RUN_DIR "
                             "after `pygrind rate RUN_DIR`"))
+        elif "3.20" in src and run.get("S_eq320") is not None:
+            # Eq. (3.20) depends on the window it extrapolates (docs/rate.md): labelled with it
+            rows.append(Row(3, src, label + f" on the run's {run['T_rec_s']:.3g} s window (6.675 mm, "
+                            "xE0 = 2 J mm/kg, E_b = 8.1 J/kg)", "1/min", val, f"{val:g}", float(run["S_eq320"]),
+                            "DEM run", (), f"Eq. (3.20) of {run['path']}; the thesis's window is not stated"))
         else:
             rows.append(Row(3, src, label + " (6.675 mm, xE0 = 2 J mm/kg, E_b = 8.1 J/kg)", "1/min",
                             val, f"{val:g}", run["S_per_min"], "DEM run",
