@@ -280,6 +280,9 @@ def test_settings_and_cli(tmp_path, capsys):
     assert s.until == 0.2 and s.cycle_fraction == 0.8 and s.material.Eb_J_per_kg == 1.5
     assert not s.material.weakening and s.x_min_mm == 1.72
     from pygrind.errors import UserError
+    for extra in (["--energy-basis", "normal"], ["--wall-share", "0"]):   # analysis-only options: refused
+        with pytest.raises(UserError, match="stored energies"):
+            commands.settings_from_args(ap.parse_args(["grind", *extra]))
     with pytest.raises(UserError, match="--report"):
         a.report = True
         a.func(a)

@@ -16,6 +16,9 @@ from ..errors import UserError
 
 def settings_from_args(a):
     from .cycle import GrindSettings
+    if getattr(a, "energy_basis", "total") != "total" or getattr(a, "wall_share", None) is not None:
+        raise UserError("--energy-basis and --wall-share re-allocate energies for `pygrind rate` and `replay`; "
+                        "the grind decides breakage on the stored energies (energy.wall_share_rock, total basis)")
     return GrindSettings(until=a.until, cycle_fraction=a.cycle_fraction, seed=a.seed, x_min_mm=a.x_min,
                          progeny_family=a.progeny_family, progeny_method=a.progeny_method, fines=a.fines,
                          max_segments=a.max_segments, max_cycles=a.max_cycles,
