@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .histories import load_histories
+from .histories import histories_from_energy, load_histories, load_run_energy
 from .params import Material
 
 
@@ -131,28 +131,21 @@ def headline_rates(h, mat, classes, size_basis: str, block_s: float | None) -> l
     return rows
 
 
-def _energy_complete(run_dir: Path) -> bool:
-    import h5py
-
-    from ..energy.store import energy_path
-    with h5py.File(energy_path(run_dir), "r") as f:
-        return bool(f.attrs.get("complete", False))
-
-
 def cmd_rate(a) -> int:
     from .rate import class_rates
     mat = material_from_args(a)
-    h = load_histories(a.run_dir, a.energy_basis, a.wall_share)
+    data = load_run_energy(a.run_dir)          # read once: the headline's basis and the rival's
+    h = histories_from_energy(data, a.energy_basis, a.wall_share)
     classes = h.classes().tolist() if a.size_class is None else [a.size_class]
     rates = class_rates(h, mat, classes=classes, size_basis=a.size_basis)
-    complete = _energy_complete(a.run_dir)
+    complete = bool(data.attrs.get("complete", False))
     if not complete:
         print(f"warning: {a.run_dir}: energy.h5 is from an interrupted run or extraction (complete = False); "
               f"S covers only the recorded part", file=sys.stderr)
     heads = headline_rates(h, mat, classes, a.size_basis, a.block_s)
     # the rival energy basis, one flag away: its headline for the top class, without weakening
     rival_basis = "normal" if a.energy_basis == "total" else "total"
-    rival = headline_rates(load_histories(a.run_dir, rival_basis, a.wall_share), mat.replace(gamma_D=None), [min(classes)],
+    rival = headline_rates(histories_from_energy(data, rival_basis, a.wall_share), mat.replace(gamma_D=None), [min(classes)],
                            a.size_basis, a.block_s)[0]
     out = _analysis_dir(a.run_dir)
     files = _plots(rates, out, heads)

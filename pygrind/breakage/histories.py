@@ -156,6 +156,12 @@ def histories_from_energy(data: EnergyData, basis: str = "total", wall_share: fl
 
 def load_histories(run_dir: str | Path, basis: str = "total", wall_share: float | None = None) -> Histories:
     """Histories of a run folder (or energy.h5 path); a UserError naming the path if there is none."""
+    return histories_from_energy(load_run_energy(run_dir), basis, wall_share)
+
+
+def load_run_energy(run_dir: str | Path) -> EnergyData:
+    """energy.h5 of a run folder (or the file itself), read once so several bases can be drawn from it;
+    a UserError naming the path if there is none or it cannot be read."""
     p = Path(run_dir)
     if not p.exists():
         raise UserError(f"run folder {p} does not exist (no energy.h5 to analyse)")
@@ -163,6 +169,6 @@ def load_histories(run_dir: str | Path, basis: str = "total", wall_share: float 
         raise UserError(f"{p / 'energy.h5'} does not exist: no collision-energy data in this run folder "
                         f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
     try:
-        return histories_from_energy(load_energy(run_dir), basis, wall_share)
+        return load_energy(run_dir)
     except EnergyDataError as e:
         raise UserError(str(e)) from None
