@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -26,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 
-class ConfigError(ValueError):
-    """A configuration field is unknown, of the wrong type or out of range."""
+from .errors import ConfigError
+from .validation import Bound, check, unit_of
 
 
 # --------------------------------------------------------------------------
@@ -197,17 +196,22 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _SAFE_TOKEN_RE = re.compile(r"^[A-Za-z0-9_./{}\-=:+,@%]+$")
 
 
-def _check_range(where: str, value, meta) -> None:
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is None and hi is None:
-        return
-    bad = (lo is not None and (value <= lo if meta["lo_open"] else value < lo)) or \
-          (hi is not None and (value >= hi if meta["hi_open"] else value > hi))
-    if bad or (isinstance(value, float) and not math.isfinite(value)):
-        lb = "(" if meta["lo_open"] else "["
-        rb = ")" if meta["hi_open"] else "]"
-        rng = f"{lb}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{rb}"
-        raise ConfigError(f"{where} = {value!r} is out of range; allowed {rng}")
+def field_bound(f: dataclasses.Field) -> Bound | None:
+    """The allowed range or choices of a section field, from its metadata (None: no restriction
+    beyond its type)."""
+    md = f.metadata
+    if md.get("choices"):
+        return Bound(choices=tuple(md["choices"]))
+    if md.get("lo") is None and md.get("hi") is None:
+        return None
+    return Bound(md["lo"], md["hi"], md["lo_open"], md["hi_open"], integer=f.type in (int, "int"),
+                 unit=unit_of(f.name))
+
+
+def _check_range(where: str, value, f: dataclasses.Field) -> None:
+    bound = field_bound(f)
+    if bound is not None:
+        check(where, value, bound, ConfigError)
 
 
 def validate(cfg: MillConfig) -> None:
@@ -217,11 +221,7 @@ def validate(cfg: MillConfig) -> None:
     for sname, cls in _SECTION_CLASSES.items():
         sec = getattr(cfg, sname)
         for f in fields(cls):
-            v = getattr(sec, f.name)
-            _check_range(f"{sname}.{f.name}", v, f.metadata)
-            ch = f.metadata.get("choices")
-            if ch and v not in ch:
-                raise ConfigError(f"{sname}.{f.name} = {v!r}; allowed: {', '.join(ch)}")
+            _check_range(f"{sname}.{f.name}", getattr(sec, f.name), f)
     m, b, r = cfg.mill, cfg.balls, cfg.rock
     R = m.diameter_mm / 2
     if m.lifter_height_mm >= R:
@@ -248,6 +248,17 @@ def validate(cfg: MillConfig) -> None:
         raise ConfigError("run.liggghts is empty; allowed: an executable name or path")
 
 
+def _parse_number(text: str, typ: type):
+    """A number from --set text (an int if typ is int and the text is one); the text itself if
+    it is not a number, for the caller to refuse."""
+    for t in ((int, float) if typ is int else (float,)):
+        try:
+            return t(text)
+        except ValueError:
+            pass
+    return text
+
+
 def _coerce(where: str, value, typ):
     typ = {"float": float, "int": int, "str": str, "bool": bool}.get(typ, typ) if isinstance(typ, str) else typ
     if typ is bool:
@@ -257,22 +268,17 @@ def _coerce(where: str, value, typ):
             return value.lower() in ("true", "1", "yes")
         raise ConfigError(f"{where} = {value!r}: expected true or false")
     if typ is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        v = _parse_number(value, float) if isinstance(value, str) else value
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ConfigError(f"{where} = {value!r}: expected a number")
-        try:
-            return float(value)
-        except ValueError:
-            raise ConfigError(f"{where} = {value!r}: expected a number") from None
+        return float(v)
     if typ is int:
-        if isinstance(value, bool):
+        v = _parse_number(value, int) if isinstance(value, str) else value
+        if isinstance(v, float) and v.is_integer():     # 3.0 (or "3e2"); never nan or inf
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
             raise ConfigError(f"{where} = {value!r}: expected an integer")
-        try:
-            fv = float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where} = {value!r}: expected an integer") from None
-        if fv != int(fv):
-            raise ConfigError(f"{where} = {value!r}: expected an integer")
-        return int(fv)
+        return v
     if typ is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where} = {value!r}: expected a string")

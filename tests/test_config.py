@@ -91,7 +91,14 @@ def test_toml_round_trip_and_overrides(tmp_path):
 
 
 @pytest.mark.parametrize("override, needle", [
-    ("mill.speed_fraction=1.2", "mill.speed_fraction = 1.2 is out of range; allowed (0.0, 1.0)"),
+    ("mill.speed_fraction=1.2", "mill.speed_fraction = 1.2 is out of range; allowed (0, 1)"),
+    ("rock.top_size_mm=-1", "rock.top_size_mm = -1.0 is out of range; allowed [0.1, inf) mm"),
+    ("rock.top_size_mm=nan", "rock.top_size_mm = nan is not finite"),
+    ("rock.top_size_mm=inf", "rock.top_size_mm = inf is not finite"),
+    ("rock.top_size_mm=true", "expected a number"),
+    ("rock.n_sizes=1e300", "rock.n_sizes = 1e+300 is too large; allowed an integer in [1, 10]"),
+    ("rock.n_sizes=11", "rock.n_sizes = 11 is out of range; allowed an integer in [1, 10]"),
+    ("sim.seed=nan", "expected an integer"),
     ("balls.filling_J=0", "balls.filling_J"),
     ("rock.filling_U=2.5", "rock.filling_U"),
     ("rock.top_size_mm=30", "smaller than the balls"),
@@ -102,7 +109,7 @@ def test_toml_round_trip_and_overrides(tmp_path):
     ("name=a;b", "name"),
     ("run.liggghts=liggghts;shell", "not allowed"),
     ("run.launcher=mpirun -np 2", "{n}"),
-    ("energy.mode=fast", "allowed: default, reference, off"),
+    ("energy.mode=fast", "energy.mode = 'fast' is not allowed; allowed: 'default', 'reference', 'off'"),
 ])
 def test_bad_input_names_field_and_range(override, needle):
     with pytest.raises(ConfigError) as e:

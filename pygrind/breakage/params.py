@@ -7,23 +7,16 @@ be analysed for any number of materials (§3.4.3: machine- and material-dependen
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import BreakageParameterError
+from ..validation import Bound, check, choice, interval
 
 STRENGTH_MODELS = ("constant", "size", "power")
 
-
-class BreakageParameterError(UserError, ValueError):
-    """An impossible breakage parameter; the message names it, its value and the allowed range."""
-
-
-def _require(name: str, value, ok: bool, allowed: str) -> None:
-    if not ok or (isinstance(value, float) and math.isnan(value)):
-        raise BreakageParameterError(f"{name} = {value!r} is impossible; allowed {allowed}")
+__all__ = ["BreakageParameterError", "Material", "STRENGTH_MODELS", "validate_material"]
 
 
 @dataclass(frozen=True)
@@ -87,25 +80,27 @@ class Material:
         return dataclasses.asdict(self)
 
 
+def _positive(unit: str = "") -> Bound:
+    return interval("(0, inf)").with_unit(unit)
+
+
 def validate_material(m: Material) -> None:
-    _require("xE0_Jmm_per_kg", m.xE0_Jmm_per_kg, m.xE0_Jmm_per_kg >= 0 and math.isfinite(m.xE0_Jmm_per_kg),
-             "[0, inf) J*mm/kg")
-    _require("strength", m.strength, m.strength in STRENGTH_MODELS, "one of " + ", ".join(STRENGTH_MODELS))
+    """BreakageParameterError naming the first impossible parameter and its allowed range."""
+    def req(name, bound):
+        check(name, getattr(m, name), bound, BreakageParameterError)
+    req("xE0_Jmm_per_kg", interval("[0, inf) J*mm/kg"))
+    req("strength", choice(*STRENGTH_MODELS))
     if m.strength == "constant":
-        _require("Eb_J_per_kg", m.Eb_J_per_kg, m.Eb_J_per_kg > 0 and math.isfinite(m.Eb_J_per_kg),
-                 "(0, inf) J/kg")
+        req("Eb_J_per_kg", _positive("J/kg"))
     elif m.strength == "size":
-        _require("Einf_J_per_kg", m.Einf_J_per_kg, m.Einf_J_per_kg > 0 and math.isfinite(m.Einf_J_per_kg),
-                 "(0, inf) J/kg")
-        _require("x0f_mm", m.x0f_mm, m.x0f_mm > 0 and math.isfinite(m.x0f_mm), "(0, inf) mm")
-        _require("chi", m.chi, m.chi > 0 and math.isfinite(m.chi), "(0, inf)")
+        req("Einf_J_per_kg", _positive("J/kg"))
+        req("x0f_mm", _positive("mm"))
+        req("chi", _positive())
     else:
-        _require("pE", m.pE, m.pE > 0 and math.isfinite(m.pE), "(0, inf) J/kg at x = 1 mm")
-        _require("qE", m.qE, math.isfinite(m.qE), "a finite number")
+        req("pE", _positive("J/kg at x = 1 mm"))
+        req("qE", interval("(-inf, inf)"))
     if m.gamma_D is not None:
-        _require("gamma_D", m.gamma_D, m.gamma_D > 0 and math.isfinite(m.gamma_D),
-                 "(0, inf), or None for no weakening")
-    _require("M", m.M, 0 < m.M <= 1, "(0, 1]")
-    _require("p_fracture", m.p_fracture, 0 < m.p_fracture < 1, "(0, 1)")
-    _require("e_min_J_per_kg", m.e_min_J_per_kg, m.e_min_J_per_kg >= 0 and math.isfinite(m.e_min_J_per_kg),
-             "[0, inf) J/kg")
+        req("gamma_D", _positive("(or None for no weakening)"))
+    req("M", interval("(0, 1]"))
+    req("p_fracture", interval("(0, 1)"))
+    req("e_min_J_per_kg", interval("[0, inf) J/kg"))

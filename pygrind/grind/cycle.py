@@ -56,17 +56,13 @@ from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survi
 from ..config import MillConfig, dump_toml, from_dict
 from ..energy.store import EnergyData, load_energy
 from ..errors import EngineError, UserError
+from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
 from .population import FINES_POLICIES, Population, feed_population, regenerate
 
 STATE_FILE = "state.json"
 FORMAT = "pygrind-grind-2"      # 2: BII progeny and fines kept in the mill by default
 SECONDS_PER_MIN = 60.0
-
-
-def _require(name, value, ok, allowed):
-    if not ok:
-        raise BreakageParameterError(f"{name} = {value!r} is out of range; allowed {allowed}")
 
 
 @dataclass
@@ -89,21 +85,14 @@ class GrindSettings:
     def __post_init__(self):
         if isinstance(self.material, dict):
             self.material = Material(**self.material)
-        _require("until", self.until, 0 < self.until < 1, "(0, 1)")
-        _require("cycle_fraction", self.cycle_fraction, 0 < self.cycle_fraction < 1, "(0, 1)")
-        _require("seed", self.seed, isinstance(self.seed, int) and 0 <= self.seed < 2**63, "[0, 2^63)")
-        _require("x_min_mm", self.x_min_mm, self.x_min_mm > 0 and math.isfinite(self.x_min_mm), "(0, inf) mm")
-        _require("progeny_family", self.progeny_family, self.progeny_family in ("rosin_rammler", "beta"),
-                 "'rosin_rammler' or 'beta'")
-        _require("progeny_method", self.progeny_method, self.progeny_method in PROGENY_METHODS,
-                 " or ".join(map(repr, PROGENY_METHODS)))
-        _require("fines", self.fines, self.fines in FINES_POLICIES, " or ".join(map(repr, FINES_POLICIES)))
-        _require("max_segments", self.max_segments, self.max_segments >= 1, "[1, inf)")
-        _require("max_cycles", self.max_cycles, self.max_cycles >= 1, "[1, inf)")
-        _require("record_margin", self.record_margin, self.record_margin >= 1, "[1, inf)")
-        _require("min_record_s", self.min_record_s, self.min_record_s > 0, "(0, inf) s")
-        _require("max_record_s", self.max_record_s, self.max_record_s >= self.min_record_s,
-                 f"[min_record_s = {self.min_record_s}, inf) s")
+        bounds = {"until": interval("(0, 1)"), "cycle_fraction": interval("(0, 1)"),
+                  "seed": integer(0, 2 ** 63, hi_open=True), "x_min_mm": interval("(0, inf) mm"),
+                  "progeny_family": choice("rosin_rammler", "beta"), "progeny_method": choice(*PROGENY_METHODS),
+                  "fines": choice(*FINES_POLICIES), "max_segments": integer(1), "max_cycles": integer(1),
+                  "record_margin": interval("[1, inf)"), "min_record_s": interval("(0, inf) s"),
+                  "max_record_s": Bound(self.min_record_s, None, unit="s")}
+        for name, bound in bounds.items():
+            check(name, getattr(self, name), bound, BreakageParameterError)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
