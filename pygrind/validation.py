@@ -112,7 +112,8 @@ def unit_of(name: str) -> str:
     return ""
 
 
-def _is_number(value) -> bool:
+def is_number(value) -> bool:
+    """A real number that is not a bool (numpy scalars included)."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
@@ -122,7 +123,7 @@ def problem(value, bound: Bound) -> str | None:
         ok = any(isinstance(value, type(c)) and isinstance(value, bool) == isinstance(c, bool) and value == c
                  for c in bound.choices)
         return None if ok else "is not allowed"
-    if not _is_number(value):
+    if not is_number(value):
         return "is not a number"
     if bound.integer:
         if not isinstance(value, numbers.Integral):
@@ -161,8 +162,8 @@ def check_array(where: str, values, bound: Bound, error: type[ValidationError] =
     return a
 
 
-def require(where: str, sec: dict, key: str, error: type[ValidationError] = ValidationError) -> Any:
-    """sec[key], or error saying the field is required."""
+def require(sec, key: str, section: str, error: type[ValidationError] = ValidationError) -> Any:
+    """sec[key], or error "<section> <key> is required" (section e.g. "spec: [rate]")."""
     if key not in sec:
-        raise error(f"{where} is required")
+        raise error(f"{section} {key} is required")
     return sec[key]

@@ -308,7 +308,7 @@ def test_energy_basis_normal_uses_the_normal_damping_share(tmp_path):
     kept = (en + et) > 0
     assert np.allclose(np.sort(nor.ev_E), np.sort(expect[kept]))
     assert np.allclose(np.sort(tot.ev_E), np.sort((share * (en + et) / 4e-4)[kept]))
-    with pytest.raises(Exception, match="allowed: total, normal"):
+    with pytest.raises(Exception, match="allowed: 'total', 'normal'"):
         load_histories(tmp_path, "kinetic")
 
 

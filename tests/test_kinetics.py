@@ -92,7 +92,7 @@ def test_rate_conventions_validated_with_clear_errors():
     with pytest.raises(UserError,
                        match=r"rate.reference = 'bottom' is not allowed; allowed: 'top' or a size in mm"):
         RateParams(0.3, 0.8, reference="bottom")
-    with pytest.raises(UserError, match=r"rate.reference = -1.0 is outside the allowed range \(0, inf\) mm"):
+    with pytest.raises(UserError, match=r"rate.reference = -1.0 is out of range; allowed \(0, inf\) mm"):
         RateParams(0.3, 0.8, reference=-1.0)
     with pytest.raises(UserError, match=r"rate.class_size = 'middle' is not allowed; allowed: 'upper', "
                                         r"'geometric', 'lower'"):
@@ -355,7 +355,7 @@ def test_clear_errors_for_bad_input(tmp_path):
     with pytest.raises(UserError, match="rate.reference = 'bottom' is not allowed"):
         load_kinetics_spec(spec)
     spec.write_text(base.format(extra="reference = 0\n"))
-    with pytest.raises(UserError, match=r"rate.reference = 0 is outside the allowed range \(0, inf\) mm"):
+    with pytest.raises(UserError, match=r"rate.reference = 0 is out of range; allowed \(0, inf\) mm"):
         load_kinetics_spec(spec)
     spec.write_text(base.format(extra='class_size = "mean"\n'))
     with pytest.raises(UserError, match="rate.class_size = 'mean' is not allowed; allowed: 'upper'"):

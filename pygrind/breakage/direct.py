@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ConvergenceWarning
 from .histories import Histories
 from .params import Material
 from .rate import SECONDS_PER_MIN, first_order_fit, walk
@@ -41,8 +42,6 @@ DRIFT_LIMIT = 0.10
 N_GRID = 16                     # grid points per block (curve resolution)
 
 
-class ConvergenceWarning(UserWarning):
-    """The headline S moves by more than DRIFT_LIMIT between half the window and the whole."""
 
 
 # ----------------------------------------------------------------------------- per-rock hazard

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..energy.store import KIND_ROCK, KIND_WALL, EnergyData, EnergyDataError, load_energy
 from ..errors import UserError
+from ..validation import check, choice, interval
 
 
 @dataclass
@@ -47,11 +48,9 @@ class Histories:
 
     def sizes_mm(self, basis: str = "particle") -> np.ndarray:
         """Size x used in E_0 = xE0/x and E_b(x): each rock's diameter, or its class's upper sieve."""
-        if basis == "particle":
+        if check("size_basis", basis, choice("particle", "class")) == "particle":
             return self.diameter_mm
-        if basis == "class":
-            return self.class_size_mm(self.size_class)
-        raise UserError(f"size_basis = {basis!r}; allowed 'particle', 'class'")
+        return self.class_size_mm(self.size_class)
 
     def select(self, rocks: np.ndarray) -> "Histories":
         """Sub-history of the given rock indices (e.g. one size class)."""
@@ -114,10 +113,9 @@ def histories_from_energy(data: EnergyData, basis: str = "total", wall_share: fl
     share of e_normal_J.  wall_share re-allocates rock-wall contacts at analysis time: the rock
     receives that fraction of the contact's dissipation instead of the share stored at extraction
     (energy.wall_share_rock, 1 by default); 0 leaves the wall contacts out."""
-    if basis not in ENERGY_BASES:
-        raise UserError(f"energy basis = {basis!r}; allowed: {', '.join(ENERGY_BASES)}")
-    if wall_share is not None and not 0.0 <= wall_share <= 1.0:
-        raise UserError(f"wall share = {wall_share!r}; allowed [0, 1]")
+    check("energy basis", basis, choice(*ENERGY_BASES))
+    if wall_share is not None:
+        check("wall share", wall_share, interval("[0, 1]"))
     parts = data.particles
     rocks = parts[parts["kind"].to_numpy() == KIND_ROCK]
     if len(rocks) == 0:

@@ -42,6 +42,8 @@ import h5py
 import numpy as np
 import pandas as pd
 
+from ..errors import EnergyDataError, EnergyFileError
+
 PARTICLE_COLUMNS: dict[str, str] = {
     "id": "int64", "type": "int32", "kind": "int8", "size_class": "int32",
     "diameter_m": "float64", "mass_kg": "float64",
@@ -75,8 +77,6 @@ def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:
     return np.maximum(0, np.floor(np.log(top_size_m / d) / np.log(math.sqrt(2)) + 1e-9)).astype(np.int32)
 
 
-class EnergyDataError(RuntimeError):
-    """A run folder has no (complete) energy data."""
 
 
 class EnergyWriter:

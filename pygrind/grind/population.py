@@ -39,13 +39,13 @@ from ..breakage.params import BreakageParameterError, Material
 from ..breakage.progeny import X_MIN_MM, progeny_mass_fractions, sqrt2_sieves_mm
 from ..config import MillConfig
 from ..derived import derive, sphere_mass
+from ..errors import MassBalanceError
+from ..validation import check, choice
 
 MASS_TOL = 1e-9
 FINES_POLICIES = ("keep", "remove")
 
 
-class MassBalanceError(RuntimeError):
-    """The mass ledger of a regeneration does not close (a bug, never a user error)."""
 
 
 def class_of(d_mm, sieves_mm: np.ndarray) -> np.ndarray:
@@ -205,8 +205,7 @@ def progeny_split(t10: np.ndarray, parent_class: np.ndarray, parent_mm: np.ndarr
     cumulative breakage on the sqrt(2) classes, nothing stays in the parent's class).  fines 'keep':
     finer than x_min goes to the finest class, and a broken rock of the finest class stays there
     (returned fines = 0); 'remove': both leave the DEM as fines (module docstring)."""
-    if fines not in FINES_POLICIES:
-        raise BreakageParameterError(f"fines = {fines!r}; allowed " + ", ".join(map(repr, FINES_POLICIES)))
+    check("fines", fines, choice(*FINES_POLICIES), BreakageParameterError)
     keep = fines == "keep"
     out = np.zeros(pop.n_classes)
     lost = 0.0

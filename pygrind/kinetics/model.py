@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import UserError
+from ..errors import UserError, ValidationError
+from ..validation import check, choice, integer, interval, is_number
 from ._blas import single_blas_thread
 
 SQRT2 = math.sqrt(2.0)
@@ -51,30 +52,17 @@ DEFAULT_RATE_SIZE = "upper"                           # x_i of Eq. (2.3): Austin
 
 def check_size_convention(name: str, value) -> str:
     """Validate a representative-size convention; returns it."""
-    if not isinstance(value, str) or value not in SIZE_CONVENTIONS:
-        raise UserError(f"{name} = {value!r} is not allowed; allowed: "
-                        + ", ".join(repr(c) for c in SIZE_CONVENTIONS))
-    return value
+    return check(name, value, choice(*SIZE_CONVENTIONS))
 
 
 def check_reference(name: str, value) -> str | float:
     """Validate a rate-law reference: ``"top"`` or a size in mm in (0, inf); returns it
     (sizes as float)."""
-    if isinstance(value, str):
-        if value != REFERENCE_TOP:
-            raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm "
-                            f"in (0, inf)")
+    if isinstance(value, str) and value == REFERENCE_TOP:
         return value
-    if isinstance(value, bool):
-        raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm in (0, inf)")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm "
-                        f"in (0, inf)") from None
-    if not (math.isfinite(v) and v > 0):
-        raise UserError(f"{name} = {value!r} is outside the allowed range (0, inf) mm (or 'top')")
-    return v
+    if not is_number(value):
+        raise ValidationError(f"{name} = {value!r} is not allowed; allowed: 'top' or a size in mm in (0, inf)")
+    return float(check(name, value, interval("(0, inf) mm")))
 
 
 # --------------------------------------------------------------------------
@@ -101,11 +89,11 @@ class RateParams:
     class_size: str = DEFAULT_RATE_SIZE
 
     def __post_init__(self):
-        _check("rate.A_per_min", self.A_per_min, 0.0, None, lo_open=False)
-        _check("rate.alpha", self.alpha, -5.0, 10.0)
+        check("rate.A_per_min", self.A_per_min, interval("[0, inf) 1/min"))
+        check("rate.alpha", self.alpha, interval("[-5, 10]"))
         if self.mu_mm is not None:
-            _check("rate.mu_mm", self.mu_mm, 0.0, None, lo_open=True)
-            _check("rate.Lambda", self.Lambda, 0.0, 20.0)
+            check("rate.mu_mm", self.mu_mm, interval("(0, inf) mm"))
+            check("rate.Lambda", self.Lambda, interval("[0, 20]"))
         object.__setattr__(self, "reference", check_reference("rate.reference", self.reference))
         check_size_convention("rate.class_size", self.class_size)
 
@@ -121,24 +109,9 @@ class BreakageParams:
     beta: float
 
     def __post_init__(self):
-        _check("breakage.Phi", self.Phi, 0.0, 1.0)
-        _check("breakage.gamma", self.gamma, 0.0, 20.0, lo_open=True)
-        _check("breakage.beta", self.beta, 0.0, 50.0, lo_open=True)
-
-
-def _check(name, value, lo=None, hi=None, lo_open=False, hi_open=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name} = {value!r} is not a number") from None
-    bad = (not math.isfinite(v) or (lo is not None and (v < lo or (lo_open and v == lo)))
-           or (hi is not None and (v > hi or (hi_open and v == hi))))
-    if bad:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise UserError(f"{name} = {value!r} is outside the allowed range {lb}{lo_s}, {hi_s}{rb}")
+        check("breakage.Phi", self.Phi, interval("[0, 1]"))
+        check("breakage.gamma", self.gamma, interval("(0, 20]"))
+        check("breakage.beta", self.beta, interval("(0, 50]"))
 
 
 # --------------------------------------------------------------------------
@@ -147,10 +120,9 @@ def _check(name, value, lo=None, hi=None, lo_open=False, hi_open=False):
 
 def sqrt2_sieves(top_mm: float, n_classes: int) -> np.ndarray:
     """Upper sieve sizes (mm) of ``n_classes`` sqrt(2)-spaced classes, the last being the sink."""
-    _check("sizes.top_mm", top_mm, 0.0, None, lo_open=True)
-    if int(n_classes) != n_classes or n_classes < 2:
-        raise UserError(f"sizes.n = {n_classes!r} must be an integer >= 2 (the last class is the sink)")
-    return float(top_mm) / SQRT2 ** np.arange(int(n_classes))
+    check("sizes.top_mm", top_mm, interval("(0, inf) mm"))
+    n = check("sizes.n (classes, the last one the sink)", n_classes, integer(2))
+    return float(top_mm) / SQRT2 ** np.arange(n)
 
 
 def check_sieves(sieves_mm, name: str = "sizes.sieves_mm") -> np.ndarray:
@@ -355,7 +327,7 @@ def cumulative_passing(w: np.ndarray) -> np.ndarray:
 def passing_size(sieves_mm, w, fraction: float = 0.8) -> np.ndarray:
     """Size (mm) at which the cumulative passing equals ``fraction`` (P80 for 0.8), by linear
     interpolation of passing against log size between sieves.  NaN if below the sink's sieve."""
-    _check("fraction", fraction, 0.0, 1.0, True, True)
+    check("fraction", fraction, interval("(0, 1)"))
     x = np.asarray(sieves_mm, float)
     P = cumulative_passing(w)
     P = np.atleast_2d(P)

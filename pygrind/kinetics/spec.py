@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import SpecError, UserError
+from ..validation import Bound, check, interval, require
 from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RateParams,
                     check_fractions, check_sieves, sqrt2_sieves)
 
@@ -73,9 +74,13 @@ def _section(d: dict, name: str, allowed: set[str], required: bool = True) -> di
 
 
 def _need(sec: dict, sec_name: str, key: str) -> Any:
-    if key not in sec:
-        raise UserError(f"spec: [{sec_name}] {key} is required")
-    return sec[key]
+    return require(sec, key, f"spec: [{sec_name}]", SpecError)
+
+
+def _number(sec: dict, sec_name: str, key: str, default: float) -> float:
+    """sec[key] (default if absent) as a float; a SpecError if it is not a finite number (the
+    models check its range)."""
+    return float(check(f"{sec_name}.{key}", sec.get(key, default), interval("(-inf, inf)"), SpecError))
 
 
 def _check_top(d: dict, allowed: set[str]):
@@ -102,10 +107,8 @@ def parse_times(d: dict, default_end: float = 64.0) -> np.ndarray:
         if np.any(np.diff(t) <= 0):
             raise UserError("spec: time.times_min must be strictly increasing")
         return t
-    end = float(sec.get("t_end_min", default_end))
-    dt = float(sec.get("dt_min", 1.0))
-    if not (end > 0 and dt > 0 and dt <= end):
-        raise UserError(f"spec: time.t_end_min = {end:g} and dt_min = {dt:g} must satisfy 0 < dt <= t_end")
+    end = float(check("time.t_end_min", sec.get("t_end_min", default_end), interval("(0, inf) min"), SpecError))
+    dt = float(check("time.dt_min", sec.get("dt_min", 1.0), Bound(0, end, lo_open=True, unit="min"), SpecError))
     return np.arange(0.0, end + 0.5 * dt, dt)
 
 
@@ -229,24 +232,22 @@ def load_liberate_spec(path) -> LiberateSpec:
     else:
         raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
     D = np.asarray(D, float).ravel()
-    tex = Texture(tuple(float(v) for v in D), float(lib.get("delta0", 1.3)), float(lib.get("eta", 1.6)),
+    tex = Texture(tuple(float(v) for v in D), _number(lib, "liberation", "delta0", 1.3),
+                  _number(lib, "liberation", "eta", 1.6),
                   None if w is None else tuple(float(v) for v in w),
                   lib.get("class_size", DEFAULT_GRADE_SIZE))
 
     f = _section(d, "feed", {"size_fractions", "grade", "grade_model", "parent_size_mm",
                              "grade_fractions"})
     size_feed = parse_size_feed(f, x.size)
-    grade = _need(f, "feed", "grade")
-    g = float(grade)
-    if not 0.0 <= g <= 1.0:
-        raise UserError(f"feed.grade = {grade!r} is outside the allowed range [0, 1]")
+    g = float(check("feed.grade", _need(f, "feed", "grade"), interval("[0, 1]"), SpecError))
     model = str(f.get("grade_model", "explicit" if "grade_fractions" in f else "narrow"))
     t = parse_times(d, 64.0)
     tg = _section(d, "target", {"liberation", "t_max_min", "passing"}, required=False)
     fit = _section(d, "fit", {"grade_csv"}, required=False)
     return LiberateSpec(x, law, tex, size_feed, g, model, f.get("parent_size_mm"),
-                        f.get("grade_fractions"), t, float(tg.get("liberation", 0.8)),
-                        float(tg.get("t_max_min", 256.0)), float(tg.get("passing", 0.8)),
+                        f.get("grade_fractions"), t, _number(tg, "target", "liberation", 0.8),
+                        _number(tg, "target", "t_max_min", 256.0), _number(tg, "target", "passing", 0.8),
                         (Path(path).parent / fit["grade_csv"]) if "grade_csv" in fit else None,
                         samples, grain_table, d.get("mill"))
 

@@ -35,10 +35,11 @@ import scipy.optimize
 
 from ..errors import UserError
 from ..kinetics._blas import single_blas_thread
-from ..kinetics.model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, _check,
+from ..kinetics.model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE,
                               check_fractions, check_reference, check_sieves,
                               check_size_convention, passing_size, propagate_expm,
                               rate_reference_mm, representative_sizes_mm)
+from ..validation import Bound, check, interval
 from .grades import GRADE_REP, LIBERATED_GRADE, N_GRADES, progeny_grade_distribution
 
 DEFAULT_GRADE_SIZE = "upper"    # d_p, d_p' of Eqs. (2.13)-(2.22) (docs/chapter4.md)
@@ -61,11 +62,11 @@ class GradeSample:
     beta: float
 
     def __post_init__(self):
-        _check(f"samples[{self.name}].grade", self.grade, 0.0, 1.0)
-        _check(f"samples[{self.name}].A_per_min", self.A_per_min, 0.0, None, lo_open=True)
-        _check(f"samples[{self.name}].Phi", self.Phi, 0.0, 1.0)
-        _check(f"samples[{self.name}].gamma", self.gamma, 0.0, 20.0, lo_open=True)
-        _check(f"samples[{self.name}].beta", self.beta, 0.0, 50.0, lo_open=True)
+        check(f"samples[{self.name}].grade", self.grade, interval("[0, 1]"))
+        check(f"samples[{self.name}].A_per_min", self.A_per_min, interval("(0, inf) 1/min"))
+        check(f"samples[{self.name}].Phi", self.Phi, interval("[0, 1]"))
+        check(f"samples[{self.name}].gamma", self.gamma, interval("(0, 20]"))
+        check(f"samples[{self.name}].beta", self.beta, interval("(0, 50]"))
 
 
 @dataclass(frozen=True)
@@ -145,8 +146,8 @@ class Texture:
         D = np.asarray(self.D_lib_mm, float)
         if D.ndim != 1 or D.size == 0 or np.any(~np.isfinite(D)) or np.any(D <= 0):
             raise UserError(f"liberation.D_lib = {list(self.D_lib_mm)} must be positive sizes")
-        _check("liberation.delta0", self.delta0, 0.0, 100.0, lo_open=True)
-        _check("liberation.eta", self.eta, 0.0, 100.0, lo_open=True)
+        check("liberation.delta0", self.delta0, interval("(0, 100]"))
+        check("liberation.eta", self.eta, interval("(0, 100]"))
         if self.weights is not None:
             check_fractions(self.weights, D.size, "liberation.weights")
         check_size_convention("liberation.class_size", self.class_size)
@@ -279,7 +280,7 @@ def feed_grade_distribution(mode: str, mean_grade: float, size_mm: float | None 
                   grade ``mean_grade`` and size ``parent_size_mm`` broken to ``size_mm`` (the
                   feed class's representative size), for each D_lib of ``texture``.
     """
-    _check("feed.grade", mean_grade, 0.0, 1.0)
+    check("feed.grade", mean_grade, interval("[0, 1]"))
     if mode == "explicit":
         f = check_fractions(fractions, N_GRADES, "feed.grade_fractions")
         mean = float(f @ GRADE_REP)
@@ -300,7 +301,7 @@ def feed_grade_distribution(mode: str, mean_grade: float, size_mm: float | None 
     if mode == "crushed":
         if texture is None or size_mm is None or parent_size_mm is None:
             raise UserError("feed.grade_model = 'crushed' needs feed.parent_size_mm and the texture")
-        _check("feed.parent_size_mm", parent_size_mm, size_mm, None, lo_open=True)
+        check("feed.parent_size_mm", parent_size_mm, Bound(size_mm, None, True, False, unit="mm"))
         D = np.asarray(texture.D_lib_mm, float)
         return progeny_grade_distribution(mean_grade, parent_size_mm, size_mm, D,
                                           texture.delta0, texture.eta)
@@ -362,7 +363,7 @@ def time_to_liberation(model: SizeGradeModel, w0, target: float, t_max_min: floa
                        dt_min: float = 1.0, fraction: float = 0.8) -> TargetResult:
     """Grinding time (min) at which the degree of liberation reaches ``target`` and the product's
     P80 (mm) then (Fig. 4.15): scan a uniform grid, then Brent's method on the exact solution."""
-    _check("target_liberation", target, 0.0, 1.0, True, True)
+    check("target_liberation", target, interval("(0, 1)"))
     t = np.arange(0.0, t_max_min + 0.5 * dt_min, dt_min)
     L = degree_of_liberation(model.solve(w0, t))
     if L[0] >= target:

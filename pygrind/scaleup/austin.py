@@ -18,54 +18,42 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ..errors import UserError
+from ..errors import AustinError
+from ..validation import check, check_array, choice, interval
 
 WET_DRY_C = {"dry": 1.2, "wet": 1.32}   # Eq. (3.26) wet/dry coefficient c
 
 
-class AustinError(UserError, ValueError):
-    """An argument of Austin's relations is outside the range where they are defined."""
-
-
-def _check(name: str, x, lo: float, hi: float | None, lo_open: bool = True, hi_open: bool = True,
-           unit: str = "") -> np.ndarray:
-    a = np.asarray(x, float)
-    bad = ~np.isfinite(a) | ((a <= lo) if lo_open else (a < lo))
-    if hi is not None:
-        bad |= (a >= hi) if hi_open else (a > hi)
-    if np.any(bad):
-        v = float(a[bad].flat[0]) if a.ndim else float(a)
-        rng = f"{'(' if lo_open else '['}{lo}, {'inf' if hi is None else hi}{')' if hi_open or hi is None else ']'}"
-        raise AustinError(f"{name} = {v!r}{unit} is out of range; allowed {rng}{unit}")
-    return a
+def _check(name: str, x, bound: str) -> np.ndarray:
+    return check_array(name, x, interval(bound), AustinError)
 
 
 def wet_dry_coefficient(c: float | str) -> float:
     """c of Eq. (3.26): 'dry' -> 1.2, 'wet' -> 1.32, or a positive number."""
     if isinstance(c, str):
         if c not in WET_DRY_C:
-            raise AustinError(f"c = {c!r}; allowed 'dry', 'wet' or a number in [0, inf)")
+            raise AustinError(f"c = {c!r} is not allowed; allowed: 'dry', 'wet' or a number in [0, inf)")
         return WET_DRY_C[c]
-    return float(_check("c", c, 0.0, None, lo_open=False))
+    return float(_check("c", c, "[0, inf)"))
 
 
 def filling_factor(J, U, c: float | str = "dry"):
     """Eq. (3.26): exp(-c U) / (1 + 6.6 J^2.3) (relative units); J in (0, 1), U in (0, inf)."""
-    J = _check("J", J, 0.0, 1.0)
-    U = _check("U", U, 0.0, None)
+    J = _check("J", J, "(0, 1)")
+    U = _check("U", U, "(0, inf)")
     return np.exp(-wet_dry_coefficient(c) * U) / (1.0 + 6.6 * J ** 2.3)
 
 
 def diameter_factor(D_m, d_mm):
     """Eq. (3.27): sqrt(D) / d (relative units); D mill diameter in m, d ball diameter in mm."""
-    D = _check("D", D_m, 0.0, None, unit=" m")
-    d = _check("d", d_mm, 0.0, None, unit=" mm")
+    D = _check("D", D_m, "(0, inf) m")
+    d = _check("d", d_mm, "(0, inf) mm")
     return np.sqrt(D) / d
 
 
 def speed_factor(phi):
     """Eq. (3.28): (phi - 0.1) / (1 + exp(15.7 (phi - 0.94))) (relative units); phi in (0.1, 1)."""
-    phi = _check("phi", phi, 0.1, 1.0)
+    phi = _check("phi", phi, "(0.1, 1)")
     return (phi - 0.1) / (1.0 + np.exp(15.7 * (phi - 0.94)))
 
 
@@ -106,8 +94,7 @@ def relative_S(cond: Condition, ref: Condition, c: float | str = "dry") -> float
 def relative_curve(variable: str, values, ref: Condition, c: float | str = "dry") -> np.ndarray:
     """Relative S along one variable ('J', 'U', 'D_m', 'd_mm' or 'phi'), the others as in ref."""
     names = ("J", "U", "D_m", "d_mm", "phi")
-    if variable not in names:
-        raise AustinError(f"variable = {variable!r}; allowed {', '.join(names)}")
+    check("variable", variable, choice(*names), AustinError)
     v = np.asarray(values, float)
     kw = {n: getattr(ref, n) for n in names}
     kw[variable] = v

@@ -61,6 +61,7 @@ from ..config import ConfigError, MillConfig, _NAME_RE, _SECTION_CLASSES, dump_t
 from ..derived import derive
 from ..engine.results import run_status
 from ..errors import UserError
+from ..validation import check, choice, integer
 
 LIFTER_KEY = "mill.lifter_height_mm"
 ALIASES = {"balls.filling_J": "J", "rock.filling_U": "U", "mill.diameter_mm": "Dmm", "balls.diameter_mm": "dmm",
@@ -173,12 +174,6 @@ def _number_list(where: str, v) -> list:
     return v
 
 
-def _int(where: str, v, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ConfigError(f"{where} = {v!r}: expected an integer in [{lo}, {hi}]")
-    return v
-
-
 def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = False,
                 base_overrides: dict[str, Any] | None = None, source: str = "") -> SweepSpec:
     """Validate a sweep table and build every point's MillConfig up front (ConfigError naming the field)."""
@@ -189,13 +184,11 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     name = data.get("name", sp.stem if sp else "sweep")
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise ConfigError(f"sweep name = {name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
-    cores = _int("cores", data.get("cores", 2), 1, 100000)
-    ppp = _int("procs_per_point", data.get("procs_per_point", 1), 1, 4096)
+    cores = check("cores", data.get("cores", 2), integer(1, 100000), ConfigError)
+    ppp = check("procs_per_point", data.get("procs_per_point", 1), integer(1, 4096), ConfigError)
     if ppp > cores:
         raise ConfigError(f"procs_per_point = {ppp} exceeds cores = {cores}; allowed [1, {cores}]")
-    grid = data.get("grid", "product")
-    if grid not in ("product", "zip"):
-        raise ConfigError(f"grid = {grid!r}; allowed 'product', 'zip'")
+    grid = check("grid", data.get("grid", "product"), choice("product", "zip"), ConfigError)
     base = _base_dict(data.get("base"), sp)
     if "name" in base:
         base = {k: v for k, v in base.items() if k != "name"}
@@ -301,7 +294,7 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         except ConfigError as e:
             raise ConfigError(f"[cluster] launcher: {e}") from None
     if "max_parallel" in cluster:
-        _int("cluster.max_parallel", cluster["max_parallel"], 0, 100000)
+        check("cluster.max_parallel", cluster["max_parallel"], integer(0, 100000), ConfigError)
     if "sbatch" in cluster and (not isinstance(cluster["sbatch"], list)
                                 or not all(isinstance(x, str) and "\n" not in x for x in cluster["sbatch"])):
         raise ConfigError(f"cluster.sbatch = {cluster['sbatch']!r}: expected a list of one-line strings")
