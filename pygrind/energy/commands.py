@@ -5,12 +5,12 @@ Register with `pygrind.energy.commands.register(subparsers)`.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserError
+from ..fileio import atomic_write_json
 from .analysis import energy_spectrum, log_edges, particle_mean_energy, summary
 from .store import EnergyDataError, load_energy
 
@@ -93,7 +93,7 @@ def cmd_energy(args) -> int:
         if s["n_events_recorded"]:
             made.append(plot_spectrum(data, fig_dir / "energy_spectrum.png", args.size_class))
             made.append(plot_mean_energy(data, fig_dir / "particle_mean_energy.png"))
-        (fig_dir / "energy_summary.json").write_text(json.dumps(s, indent=2))
+        atomic_write_json(fig_dir / "energy_summary.json", s)
         for p in made:
             print(f"wrote {p}")
     return 0

@@ -40,7 +40,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -56,6 +55,7 @@ from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survi
 from ..config import MillConfig, dump_toml, from_dict
 from ..energy.store import EnergyData, load_energy
 from ..errors import EngineError, UserError
+from ..fileio import atomic_write_json
 from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
 from .population import FINES_POLICIES, Population, feed_population, regenerate
@@ -237,12 +237,6 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
 
 
 # ------------------------------------------------------------------------------------------ state
-def _atomic_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
-
-
 def _segment_seed(base: int, cycle: int, seg: int) -> int:
     return int((base * 7919 + cycle * 104729 + seg * 1299709) % (2**31 - 2)) + 1
 
@@ -312,7 +306,7 @@ def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | 
     state = load_state(grind_dir)
     if state is None:
         state = _new_state(cfg, s)
-        _atomic_json(grind_dir / STATE_FILE, state)
+        atomic_write_json(grind_dir / STATE_FILE, state, indent=1)
     else:
         _check_same(state, cfg, s, grind_dir)
         log(f"resuming {grind_dir} after cycle {state['cycles_done']}")
@@ -323,7 +317,7 @@ def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | 
             break
         state = _run_cycle(state, cfg, s, mat, grind_dir, engine, log)
         done_now += 1
-        _atomic_json(grind_dir / STATE_FILE, state)
+        atomic_write_json(grind_dir / STATE_FILE, state, indent=1)
         write_summary(grind_dir, state, figures=False)
     write_summary(grind_dir, state, figures=figures)
     return state
@@ -335,7 +329,8 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
     cdir = grind_dir / f"cycle_{c:03d}"
     cdir.mkdir(exist_ok=True)
     pop = Population.from_dict(state["population"])
-    _atomic_json(cdir / "population.json", {"deck_population": pop.deck_population(), **pop.to_dict()})
+    atomic_write_json(cdir / "population.json", {"deck_population": pop.deck_population(), **pop.to_dict()},
+                      indent=1)
     top0 = state["top0_kg"]
     top_start = pop.top_mass_kg()
     target = max(s.cycle_fraction * top_start, s.until * top0)
@@ -407,7 +402,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
                                  if t_cycle > 0 and top_end > 0 else None),
              "S_expected_seg1_per_min": s_expected,
              "n_top_broken": int((broken & is_top).sum()), "wall_s": time.perf_counter() - t_wall}
-    _atomic_json(cdir / "cycle.json", rec_c)
+    atomic_write_json(cdir / "cycle.json", rec_c, indent=1)
     log(f"cycle {c}: t = {t_end:.3f} s, top {top_end / top0:.3f} of initial, {regen.n_broken} broken, "
         f"{new_pop.n_rocks} rocks, fines {new_pop.fines_kg / new_pop.charge_kg:.3f}, mass error {regen.mass_error:.1e}")
     done = top_end <= s.until * top0 * (1 + 1e-12) or c >= s.max_cycles
@@ -487,7 +482,7 @@ def write_summary(grind_dir: Path, state: dict, figures: bool = True) -> dict:
             summary["figures"] = make_figures(grind_dir, state, fo)
         except Exception as e:  # noqa: BLE001 - a figure must never lose the summary
             summary["figures_error"] = repr(e)
-    _atomic_json(Path(grind_dir) / "summary.json", summary)
+    atomic_write_json(Path(grind_dir) / "summary.json", summary, indent=1)
     return summary
 
 

@@ -13,13 +13,13 @@ ball against 19 % over the recording, and ball-rock collisions 1.4x fewer.)
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..config import MillConfig, load_config
+from ..fileio import atomic_write_json, atomic_write_text
 
 #: overrides that make the base mill a small, quick cross-check condition
 QUICK = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
@@ -112,10 +112,8 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) 
         run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
     res = compare(lig, nump)
     res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
-    tmp = out / "crosscheck.json.part"
-    tmp.write_text(json.dumps(res, indent=2, default=float))
-    tmp.replace(out / "crosscheck.json")
-    (out / "crosscheck.txt").write_text(format_table(res) + "\n")
+    atomic_write_json(out / "crosscheck.json", res, default=float)
+    atomic_write_text(out / "crosscheck.txt", format_table(res) + "\n")
     return res
 
 

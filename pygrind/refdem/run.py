@@ -20,7 +20,6 @@ Run folder::
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
+from ..fileio import atomic_write_json
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate
 from .engine import G_VEC, Particles, RefDEM
@@ -271,5 +271,5 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
         }
         if writer is not None:
             writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        atomic_write_json(run_dir / "summary.json", summary)
     return summary

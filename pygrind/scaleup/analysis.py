@@ -37,6 +37,7 @@ from ..breakage.params import Material
 from ..breakage.rate import S_eq320_many, class_rates, survival_no_weakening, time_grid_s
 from ..config import load_config
 from ..errors import UserError
+from ..fileio import atomic_write_json, atomic_write_text
 from .austin import Condition, austin_factor, wet_dry_coefficient
 
 AUSTIN_VAR = {"balls.filling_J": ("J", 1.0), "rock.filling_U": ("U", 1.0), "mill.diameter_mm": ("D_m", 1e-3),
@@ -354,11 +355,11 @@ def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: flo
     out = Path(out_dir) if out_dir else sd / "scaleup"
     out.mkdir(parents=True, exist_ok=True)
     res = ScaleupResult(sd, out, list(doc.get("vary_keys", [])), mats, table, energy, skipped, [], cval, ref_lift)
-    table.to_csv(out / "scaleup.csv", index=False)
-    energy.to_csv(out / "energy_distribution.csv", index=False)
+    atomic_write_text(out / "scaleup.csv", table.to_csv(index=False))
+    atomic_write_text(out / "energy_distribution.csv", energy.to_csv(index=False))
     if figures:
         res.figures = make_figures(res, points, key)
-    (out / "scaleup.json").write_text(json.dumps(res.summary(), indent=2, default=float))
+    atomic_write_json(out / "scaleup.json", res.summary(), default=float)
     return res
 
 

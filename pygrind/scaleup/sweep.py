@@ -61,6 +61,8 @@ from ..config import ConfigError, MillConfig, _NAME_RE, _SECTION_CLASSES, dump_t
 from ..derived import derive
 from ..engine.results import run_status
 from ..errors import UserError
+from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
+from ..signals import install_sigterm_as_interrupt
 from ..validation import check, choice, integer
 
 LIFTER_KEY = "mill.lifter_height_mm"
@@ -415,31 +417,25 @@ def attempts(point_dir: Path) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- sweep folder
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def prepare_sweep_dir(spec: SweepSpec, sweep_dir: str | Path) -> Path:
     """Create the folder, write sweep.toml and conditions/NAME.toml (atomically)."""
     sd = Path(sweep_dir)
     (sd / "conditions").mkdir(parents=True, exist_ok=True)
     (sd / "points").mkdir(exist_ok=True)
     if spec.source:
-        _atomic_write(sd / "sweep.toml", spec.source)
+        atomic_write_text(sd / "sweep.toml", spec.source)
     for p in spec.points:
         cp = sd / "conditions" / f"{p.name}.toml"
         text = dump_toml(p.cfg)
         if not cp.exists() or cp.read_text() != text:
-            _atomic_write(cp, text)
+            atomic_write_text(cp, text)
     return sd
 
 
 def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] | None = None) -> dict:
     """Scan every point folder and write sweep.json atomically (under a lock: jobs may run in parallel)."""
     sd = Path(sweep_dir)
-    with open(sd / ".sweep.lock", "w") as lk:
+    with safe_open_for_write(sd / ".sweep.lock", append=True) as lk:
         fcntl.flock(lk, fcntl.LOCK_EX)
         old = _read_json(sd / "sweep.json") or {}
         old_pts = {p["name"]: p for p in old.get("points", [])}
@@ -479,7 +475,7 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
             counts[r["status"]] = counts.get(r["status"], 0) + 1
         doc = {**spec.to_dict(), "updated_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "counts": counts,
                "points": pts}
-        _atomic_write(sd / "sweep.json", json.dumps(doc, indent=2))
+        atomic_write_json(sd / "sweep.json", doc)
     return doc
 
 
@@ -603,13 +599,13 @@ class SweepResult:
 def _start(p: Point, sd: Path, python: str, launcher: str | None) -> tuple[subprocess.Popen, Any]:
     pdir = sd / "points" / p.name
     pdir.mkdir(parents=True, exist_ok=True)
-    log = open(pdir / "sweep-point.log", "w")
+    log = safe_open_for_write(pdir / "sweep-point.log")
     cmd = point_command((sd / "conditions" / f"{p.name}.toml").resolve(), pdir.resolve(), python, launcher)
     proc = subprocess.Popen(cmd, cwd=sd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                             start_new_session=True, preexec_fn=_child_setup)
-    _atomic_write(pdir / LOCK, json.dumps({"pid": proc.pid, "host": socket.gethostname(),
-                                           "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                                           "command": cmd}))
+    atomic_write_json(pdir / LOCK, {"pid": proc.pid, "host": socket.gethostname(),
+                                    "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "command": cmd},
+                      indent=None)
     return proc, log
 
 
@@ -690,13 +686,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, cores: int |
     ran: list[str] = []
     extra: dict[str, dict] = {}
     done = 0
-    old_term = signal.getsignal(signal.SIGTERM)
-
-    def _on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    if threading_main():
-        signal.signal(signal.SIGTERM, _on_term)
+    restore_sigterm = install_sigterm_as_interrupt()
     try:
         while queue or running:
             while queue and len(running) < slots:
@@ -741,15 +731,9 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, cores: int |
     finally:
         if bar is not None:
             bar.close()
-        if threading_main():
-            signal.signal(signal.SIGTERM, old_term)
+        restore_sigterm()
     doc = write_status(spec, sd, extra)
     return SweepResult(sd, status, ran, skipped, moved, doc)
-
-
-def threading_main() -> bool:
-    import threading
-    return threading.current_thread() is threading.main_thread()
 
 
 # ----------------------------------------------------------------------------- cluster jobs
@@ -779,8 +763,8 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
         if spec.cluster.get("launcher"):
             cmd += ["--launcher", spec.cluster["launcher"]]
         lines.append(" ".join(shlex.quote(c) for c in cmd))
-    (jd / "commands.txt").write_text("\n".join(lines) + "\n")
-    (jd / "points.txt").write_text("".join(f"{i}\t{p.name}\n" for i, p in enumerate(spec.points)))
+    atomic_write_text(jd / "commands.txt", "\n".join(lines) + "\n")
+    atomic_write_text(jd / "points.txt", "".join(f"{i}\t{p.name}\n" for i, p in enumerate(spec.points)))
     n = len(spec.points)
     throttle = spec.cluster.get("max_parallel", 0)
     sb = ["#!/bin/bash",
@@ -793,6 +777,6 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
     sb += ["set -euo pipefail", f"cd {shlex.quote(str(sd))}",
            f'CMD=$(sed -n "$((SLURM_ARRAY_TASK_ID + 1))p" {shlex.quote(str(jd / "commands.txt"))})',
            'echo "task $SLURM_ARRAY_TASK_ID: $CMD"', 'eval "$CMD"', ""]
-    (jd / "sweep_array.sbatch").write_text("\n".join(sb))
+    atomic_write_text(jd / "sweep_array.sbatch", "\n".join(sb))
     os.chmod(jd / "sweep_array.sbatch", 0o755)
     return {"commands": jd / "commands.txt", "points": jd / "points.txt", "sbatch": jd / "sweep_array.sbatch"}

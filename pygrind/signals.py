@@ -1,0 +1,50 @@
+"""SIGTERM handled like Ctrl-C, so a scheduler's or `kill`'s stop runs the same cleanup.
+
+Usage::
+
+    with sigterm_as_interrupt():
+        ...                  # SIGTERM raises Terminated (a KeyboardInterrupt) here
+
+or, where a block cannot be re-indented, ``restore = install_sigterm_as_interrupt()`` and
+``restore()`` in a ``finally``.  The handler is installed only in the main thread (Python delivers signals there; elsewhere the
+context manager does nothing) and the previous handler is restored on exit.
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from typing import Callable, Iterator
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler, `kill`, a sweep stopping its points) handled like Ctrl-C: the engine is
+    stopped, the extractor closes energy.h5 with complete = False, summary.json says 'interrupted'."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def install_sigterm_as_interrupt() -> Callable[[], None]:
+    """Make SIGTERM raise :class:`Terminated` (main thread only; elsewhere nothing changes);
+    returns the function that restores the previous handler."""
+    if not in_main_thread():
+        return lambda: None
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    return lambda: signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` in the main thread; the old handler is
+    restored afterwards (also when the block raises)."""
+    restore = install_sigterm_as_interrupt()
+    try:
+        yield
+    finally:
+        restore()
