@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..energy.store import KIND_ROCK, KIND_WALL, EnergyData, EnergyDataError, load_energy
+from ..energy.store import KIND_ROCK, KIND_WALL, EnergyData, load_energy
 from ..errors import UserError
 from ..validation import check, choice, interval
 
@@ -122,8 +122,8 @@ def histories_from_energy(data: EnergyData, basis: str = "total", wall_share: fl
         raise UserError(f"{data.path}: no rock particles in /particles")
     pid = rocks["id"].to_numpy(np.int64)
     d_mm = rocks["diameter_m"].to_numpy(float) * 1e3
-    t0 = float(data.attrs["t_record_start_s"])
-    t1 = float(data.attrs["t_record_end_s"])
+    t0 = float(data.attr("t_record_start_s"))
+    t1 = float(data.attr("t_record_end_s"))
     T = t1 - t0
     if not T > 0:
         raise UserError(f"{data.path}: recording window t_record_end_s - t_record_start_s = {T} s; "
@@ -159,14 +159,9 @@ def load_histories(run_dir: str | Path, basis: str = "total", wall_share: float 
 
 def load_run_energy(run_dir: str | Path) -> EnergyData:
     """energy.h5 of a run folder (or the file itself), read once so several bases can be drawn from it;
-    a UserError naming the path if there is none or it cannot be read."""
+    a UserError naming the path if there is none or it cannot be read (EnergyDataError, or its
+    EnergyFileError for a truncated, foreign-schema or malformed file)."""
     p = Path(run_dir)
     if not p.exists():
         raise UserError(f"run folder {p} does not exist (no energy.h5 to analyse)")
-    if p.is_dir() and not (p / "energy.h5").exists():
-        raise UserError(f"{p / 'energy.h5'} does not exist: no collision-energy data in this run folder "
-                        f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
-    try:
-        return load_energy(run_dir)
-    except EnergyDataError as e:
-        raise UserError(str(e)) from None
+    return load_energy(run_dir)

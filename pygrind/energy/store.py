@@ -19,9 +19,14 @@ Layout (h5py; every dataset 1-D, one row per particle or per event)::
                  stabilized (bool)        t_start_s >= stabilization time (events before are kept)
                  open_at_end (bool)       the contact was still going on at the last frame of the run
                                           (closed there); optional for writers, default False
-    attrs:       engine, mode, config_toml, units (JSON), t_stabilization_s, t_record_start_s,
-                 t_record_end_s, dt_s, sample_every_steps, n_frames, complete (bool),
+    attrs:       schema_version (int), engine, mode, config_toml, units (JSON), t_stabilization_s,
+                 t_record_start_s, t_record_end_s, dt_s, sample_every_steps, n_frames, complete (bool),
                  truncated_frames, notes
+
+``schema_version`` numbers this layout (1); a file without it predates the attribute and has the
+same layout, so it reads as version 1.  Readers refuse other versions, and a truncated or
+malformed file (a dataset, attribute or rows missing, a column of the wrong dtype), with an
+:class:`~pygrind.errors.EnergyFileError` naming the file and the fault.
 
 Allocation (§3.3): rock-rock 50/50 (two rows), ball-rock `energy.ball_share_rock` (0.9) to the rock,
 rock-wall `energy.wall_share_rock` (1.0: the liner is not a breakable particle).
@@ -31,12 +36,13 @@ half-written file; an interrupted run closes the partial file with ``complete = 
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import h5py
 import numpy as np
@@ -66,6 +72,8 @@ UNITS: dict[str, str] = {
 }
 KIND_ROCK, KIND_BALL, KIND_WALL = 0, 1, 2
 ENERGY_FILE = "energy.h5"
+SCHEMA_VERSION = 1                     # the layout above
+SUPPORTED_SCHEMA_VERSIONS = (1,)
 
 
 def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:
@@ -102,6 +110,7 @@ class EnergyWriter:
                               compression="gzip", compression_opts=1, shuffle=True)
         for k, v in attrs.items():
             self.f.attrs[k] = v
+        self.f.attrs["schema_version"] = SCHEMA_VERSION
         self.f.attrs["units"] = json.dumps(UNITS)
         self.f.attrs["complete"] = False
         self.n_events = 0
@@ -162,9 +171,15 @@ class EnergyData:
     attrs: dict[str, Any]
     path: Path
 
+    def attr(self, name: str) -> Any:
+        """attrs[name], or an EnergyFileError naming the file if the attribute is missing."""
+        if name not in self.attrs:
+            raise EnergyFileError(f"{self.path}: attribute {name!r} is missing")
+        return self.attrs[name]
+
     @property
     def record_duration_s(self) -> float:
-        return float(self.attrs["t_record_end_s"] - self.attrs["t_record_start_s"])
+        return float(self.attr("t_record_end_s")) - float(self.attr("t_record_start_s"))
 
     def recorded(self) -> pd.DataFrame:
         """Events after stabilization only (the ones that count, §3.3)."""
@@ -226,23 +241,98 @@ def energy_path(run_dir_or_file: str | Path) -> Path:
     return p / ENERGY_FILE if p.is_dir() else p
 
 
+def _schema_version(f: h5py.File, p: Path) -> int:
+    """The file's schema_version (1 if absent: the layout before the attribute); EnergyFileError
+    if it is one this code does not read."""
+    v = f.attrs.get("schema_version", 1)
+    v = v.item() if isinstance(v, np.generic) else v
+    if isinstance(v, bool) or not isinstance(v, int) or v not in SUPPORTED_SCHEMA_VERSIONS:
+        raise EnergyFileError(f"{p}: energy.h5 schema_version {v!r} is not supported; this pygrind reads "
+                              f"version(s) {', '.join(map(str, SUPPORTED_SCHEMA_VERSIONS))}")
+    return v
+
+
+@contextlib.contextmanager
+def open_energy_file(path: str | Path) -> Iterator[h5py.File]:
+    """energy.h5 opened read-only after its schema version is checked; EnergyDataError if it does
+    not exist, EnergyFileError if it cannot be read (truncated, not HDF5) or has another schema."""
+    p = Path(path)
+    if not p.exists():
+        raise EnergyDataError(f"{p} does not exist: no collision-energy data in this run folder "
+                              f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as e:
+        raise EnergyFileError(f"{p}: cannot be read as HDF5 (truncated or not an energy file: "
+                              f"{str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    with f:
+        _schema_version(f, p)
+        try:
+            yield f
+        except (OSError, KeyError, RuntimeError) as e:
+            if isinstance(e, EnergyDataError):
+                raise
+            raise EnergyFileError(f"{p}: unreadable ({str(e).splitlines()[0] if str(e) else type(e).__name__})") \
+                from None
+
+
+def _read_table(f: h5py.File, p: Path, group: str, columns: Mapping[str, str],
+                optional: Mapping[str, Any] | None = None) -> pd.DataFrame:
+    """The 1-D datasets of /group as a DataFrame; EnergyFileError naming the file and the column if
+    one is missing (and not optional), not 1-D, of a dtype that does not cast to its declared one,
+    or of another length than the first."""
+    if group not in f or not isinstance(f[group], h5py.Group):
+        raise EnergyFileError(f"{p}: group /{group} is missing")
+    g, out, n = f[group], {}, None
+    for col, want in columns.items():
+        if col not in g:
+            if optional and col in optional:
+                continue
+            raise EnergyFileError(f"{p}: dataset /{group}/{col} is missing")
+        ds = g[col]
+        if not isinstance(ds, h5py.Dataset) or ds.ndim != 1:
+            raise EnergyFileError(f"{p}: /{group}/{col} is not a 1-D dataset")
+        if not np.can_cast(ds.dtype, np.dtype(want), casting="same_kind"):
+            raise EnergyFileError(f"{p}: /{group}/{col} has dtype {ds.dtype}; expected {want}")
+        n = len(ds) if n is None else n
+        if len(ds) != n:
+            raise EnergyFileError(f"{p}: /{group}/{col} has {len(ds)} rows, /{group}/{next(iter(out))} {n}")
+        out[col] = ds[...].astype(want, copy=False)
+    for col, default in (optional or {}).items():
+        if col not in out:
+            out[col] = np.full(n or 0, default, dtype=columns[col])
+    return pd.DataFrame(out)
+
+
+def read_energy_header(run_dir_or_file: str | Path) -> dict[str, Any]:
+    """The attributes of energy.h5 plus n_events and n_particles, without loading the tables
+    (schema-checked like :func:`load_energy`)."""
+    p = energy_path(run_dir_or_file)
+    with open_energy_file(p) as f:
+        attrs = _attrs(f)
+        for name, group, col in (("n_events", "events", "particle_id"), ("n_particles", "particles", "id")):
+            if group not in f or col not in f[group]:
+                raise EnergyFileError(f"{p}: dataset /{group}/{col} is missing")
+            attrs[name] = int(f[group][col].shape[0])
+    return attrs
+
+
+def _attrs(f: h5py.File) -> dict[str, Any]:
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+
+
 def load_energy(run_dir_or_file: str | Path, require_complete: bool = False) -> EnergyData:
     """Load energy.h5 of a run folder (or the file itself) as pandas DataFrames.
 
     Raises EnergyDataError naming the path if the file is missing (e.g. the run was made with
-    `energy.mode = "off"`) or, with require_complete, if the run was interrupted.
+    `energy.mode = "off"`) or, with require_complete, if the run was interrupted; EnergyFileError
+    if it is unreadable, of an unknown schema version or malformed (module docstring).
     """
     p = energy_path(run_dir_or_file)
-    if not p.exists():
-        raise EnergyDataError(f"{p} does not exist: no collision-energy data in this run folder "
-                              f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
-    with h5py.File(p, "r") as f:
-        parts = pd.DataFrame({c: f["particles"][c][...] for c in PARTICLE_COLUMNS})
-        n_ev = len(f["events"]["particle_id"])
-        events = pd.DataFrame({c: (f["events"][c][...] if c in f["events"] else
-                                   np.full(n_ev, OPTIONAL_EVENT_DEFAULTS[c], dtype=ALL_EVENT_COLUMNS[c]))
-                               for c in ALL_EVENT_COLUMNS})
-        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+    with open_energy_file(p) as f:
+        parts = _read_table(f, p, "particles", PARTICLE_COLUMNS)
+        events = _read_table(f, p, "events", ALL_EVENT_COLUMNS, OPTIONAL_EVENT_DEFAULTS)
+        attrs = _attrs(f)
     if require_complete and not attrs.get("complete", False):
         raise EnergyDataError(f"{p} is from an interrupted run (complete = False)")
     return EnergyData(parts, events, attrs, p)

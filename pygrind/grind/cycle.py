@@ -177,7 +177,7 @@ def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
                           f"insertion failed or particles were lost (allowed at most "
                           f"{max(2, int(MAX_MISSING_FRACTION * pop.n_rocks))})")
     order = np.argsort(ids)
-    t0, t1 = float(data.attrs["t_record_start_s"]), float(data.attrs["t_record_end_s"])
+    t0, t1 = float(data.attr("t_record_start_s")), float(data.attr("t_record_end_s"))
     if not t1 > t0:
         raise EngineError(f"{data.path}: recording window [{t0}, {t1}] s is empty")
     ev = data.recorded()
