@@ -210,7 +210,7 @@ def test_grind_cycles_first_order_slope_and_mass_balance(tmp_path):
     cfg = small_cfg(n_sizes=1)                           # one size: the hazard per collision is known
     eng = SyntheticEngine(rate_per_s=30.0, median_J_per_kg=0.3, sigma_ln=0.8)
     st = run_grind(cfg, tmp_path / "g", _settings(), engine=eng, figures=False)
-    assert st["status"] == "complete"
+    assert st.status == "complete"
     s = json.loads((tmp_path / "g" / "summary.json").read_text())
     assert s["w_top"] <= 0.1 and s["cycles_done"] >= 6            # 0.7^6 = 0.118 > 0.1
     assert s["mass_balance"]["max_abs_rel_error"] <= 1e-9
@@ -248,10 +248,11 @@ def test_grind_resumes_after_kill_with_identical_result(tmp_path):
     eng = SyntheticEngine(fail_at_call=3)
     with pytest.raises(KeyboardInterrupt):
         run_grind(cfg, tmp_path / "g", _settings(until=0.3), engine=eng, figures=False)
-    assert load_state(tmp_path / "g")["cycles_done"] == 2
+    assert load_state(tmp_path / "g").cycles_done == 2
     st = run_grind(cfg, tmp_path / "g", _settings(until=0.3), engine=SyntheticEngine(), figures=False)
-    assert st["status"] == "complete" and st["cycles_done"] == ref["cycles_done"]
-    assert st["curve"] == ref["curve"] and st["population"] == ref["population"]
+    assert st.status == "complete" and st.cycles_done == ref.cycles_done
+    assert st.curve == ref.curve and st.population.to_dict() == ref.population.to_dict()
+    assert json.loads((tmp_path / "g" / "state.json").read_text()) == json.loads(json.dumps(st.to_json()))
     assert any(p.name.startswith("seg_1.incomplete") for p in (tmp_path / "g" / "cycle_003").iterdir())
     with pytest.raises(Exception, match="other settings"):
         run_grind(cfg, tmp_path / "g", _settings(until=0.3, seed=4), engine=SyntheticEngine(), figures=False)
@@ -261,7 +262,7 @@ def test_cycle_continues_with_more_segments_when_window_is_short(tmp_path):
     cfg = small_cfg().replace(sim={"record_time_s": 0.2})
     st = run_grind(cfg, tmp_path / "g", _settings(until=0.6, min_record_s=0.05), engine=SyntheticEngine(rate_per_s=5.0),
                    figures=True, stop_after_cycles=1)
-    c1 = st["cycles"][0]
+    c1 = st.cycles[0]
     assert len(c1["segments"]) >= 2 and not c1["segments"][0]["reached"] and c1["reached"]
     assert c1["t_end_s"] > c1["segments"][0]["T_s"]
     assert (tmp_path / "g" / "figures" / "first_order.png").exists()
@@ -295,7 +296,7 @@ def test_settings_and_cli(tmp_path, capsys):
     assert (tmp_path / "g70" / "figures" / "first_order_compare.png").exists()
     assert "first-order slope" in capsys.readouterr().out
     st80 = load_state(tmp_path / "g80")
-    assert st80["cycles_done"] > load_state(tmp_path / "g70")["cycles_done"]   # shorter cycles, more of them
+    assert st80.cycles_done > load_state(tmp_path / "g70").cycles_done   # shorter cycles, more of them
 
 
 def test_segment_energy_accepts_last_frame_within_one_dump_interval(tmp_path):
@@ -360,12 +361,44 @@ def test_planned_window_covers_the_breaks_still_needed():
     from scipy.stats import gamma
 
     from pygrind.config import MillConfig
-    from pygrind.grind.cycle import _plan_record
+    from pygrind.grind.cycle import _new_state, _plan_record
     s = _settings(min_record_s=1e-6)
     n = 200.0
+    fresh = _new_state(small_cfg(), s)
     for k in (1, 2, 5, 20, 60):
-        state = {"t_grind_s": 1.0, "top0_kg": 1.0, "n_eff_top": n}
+        state = fresh.replace(t_grind_s=1.0, top0_kg=1.0, n_eff_top=n)
         top_now, target = 0.7, 0.7 - k / n
         need = math.log(top_now / target) / math.log(1 / top_now)      # expected time at the seen rate
         planned = _plan_record(state, MillConfig(), s, top_now, target)
         assert planned / need >= gamma.ppf(0.95, k) / k
+
+
+def test_grind_state_round_trip_and_refusals(tmp_path):
+    from pygrind.errors import GrindStateError
+    from pygrind.grind.cycle import _new_state
+    from pygrind.grind.state import FORMAT, GrindState, TopCurve
+    st = run_grind(small_cfg(), tmp_path / "g", _settings(until=0.6), engine=SyntheticEngine(), figures=False,
+                   stop_after_cycles=1)
+    doc = json.loads((tmp_path / "g" / "state.json").read_text())
+    assert doc["format"] == FORMAT and doc["cycles_done"] == 1 and "last_record_s" in doc
+    back = GrindState.from_json(doc)
+    assert isinstance(back.curve, TopCurve) and back.population.n_rocks == st.population.n_rocks
+    assert json.loads(json.dumps(back.to_json())) == doc                    # exact round trip
+    assert back["status"] == doc["status"] and back.cycles_done == 1      # the former dict reading still works
+    fresh = _new_state(small_cfg(), _settings())
+    assert fresh.last_record_s is None and "last_record_s" not in fresh.to_json()
+    assert GrindState.from_json(json.loads(json.dumps(fresh.to_json()))).curve == fresh.curve
+    p = tmp_path / "g" / "state.json"
+    for bad, needle in (({**doc, "format": "pygrind-grind-1"}, "format 'pygrind-grind-1'"),
+                        ({**doc, "colour": 1}, "unknown keys ['colour']"),
+                        ({k: v for k, v in doc.items() if k != "top0_kg"}, "missing keys ['top0_kg']"),
+                        ({**doc, "status": "paused"}, "status = 'paused'"),
+                        ({**doc, "curve": {"t_s": [0.0]}}, "malformed grind state"),
+                        ([1, 2], "a JSON object expected")):
+        p.write_text(json.dumps(bad))
+        with pytest.raises(GrindStateError) as e:
+            load_state(tmp_path / "g")
+        assert needle in str(e.value) and str(p) in str(e.value) and "\n" not in str(e.value)
+    p.write_text('{"format": ')
+    with pytest.raises(GrindStateError, match="cannot be read as JSON"):
+        load_state(tmp_path / "g")

@@ -39,7 +39,7 @@ def tiny_grind(tmp_path_factory):
 
 def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
     g, st = tiny_grind
-    assert st["status"] == "complete" and st["cycles_done"] == 2
+    assert st.status == "complete" and st.cycles_done == 2
     summ = json.loads((g / "summary.json").read_text())
     assert summ["w_top"] <= 0.5 and summ["mass_balance"]["max_abs_rel_error"] <= 1e-9
     assert summ["first_order"]["S_grind_per_min"] > 0 and summ["basic_energy_data"]["S_compare_per_min"] > 0
@@ -50,12 +50,12 @@ def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
     rep = representative_mm(Population.from_dict({k: v for k, v in pop2.items() if k != "deck_population"})
                             .sieves_mm)[1] * 1e-3
     assert any(abs(d - rep) < 1e-12 and n > 0 for d, n, b in deck_pop if not b)
-    seg = g / "cycle_002" / st["cycles"][1]["segments"][0]["dir"]
+    seg = g / "cycle_002" / st.cycles[1]["segments"][0]["dir"]
     e = load_segment_energy(seg)
     got = e.particles.groupby("type").size().to_dict()
     assert got == {k + 1: n for k, (d, n, b) in enumerate(deck_pop)}          # every particle inserted
     # LIGGGHTS's rock mass equals the ledger's up to the dump's 6 significant digits (%g)
-    assert abs(st["cycles"][1]["segments"][0]["dem_mass_rel_diff"]) < 1e-5
+    assert abs(st.cycles[1]["segments"][0]["dem_mass_rel_diff"]) < 1e-5
     # fragments collide and are recorded like any rock
     frag_ids = e.particles["id"][np.isclose(e.particles["diameter_m"], rep, rtol=1e-6)]
     assert e.recorded()["particle_id"].isin(frag_ids).any()
@@ -63,7 +63,7 @@ def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
     n_dirs = len(list(g.glob("cycle_*/seg_*")))
     cfg, s = _tiny()
     st2 = run_grind(cfg, g, s, figures=False)
-    assert st2["cycles_done"] == 2 and len(list(g.glob("cycle_*/seg_*"))) == n_dirs
+    assert st2.cycles_done == 2 and len(list(g.glob("cycle_*/seg_*"))) == n_dirs
 
 
 _CHILD = """
@@ -105,10 +105,10 @@ def test_grind_killed_in_cycle_2_resumes_from_cycle_1(tmp_path, tiny_grind):
     c1 = (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns
     cfg, s = _tiny()
     res = run_grind(cfg, g, s, figures=False)
-    assert res["status"] == "complete" and res["cycles_done"] == ref["cycles_done"] == 2
+    assert res.status == "complete" and res.cycles_done == ref.cycles_done == 2
     assert (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns == c1      # cycle 1 not rerun
     assert any(p.name.startswith("seg_1") and p.name != "seg_1" for p in (g / "cycle_002").iterdir())
-    for a, b in zip(res["cycles"], ref["cycles"]):
+    for a, b in zip(res.cycles, ref.cycles):
         assert a["t_end_s"] == b["t_end_s"] and a["top_end_kg"] == b["top_end_kg"]
         assert a["regeneration"]["new_particles"] == b["regeneration"]["new_particles"]
-    assert res["t_grind_s"] == ref["t_grind_s"]
+    assert res.t_grind_s == ref.t_grind_s

@@ -59,9 +59,10 @@ from ..fileio import atomic_write_json
 from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
 from .population import FINES_POLICIES, Population, feed_population, regenerate
+from .state import FORMAT, STATE_FILE, GrindState, TopCurve, load_state
 
-STATE_FILE = "state.json"
-FORMAT = "pygrind-grind-2"      # 2: BII progeny and fines kept in the mill by default
+__all__ = ["FORMAT", "STATE_FILE", "GrindSettings", "GrindState", "load_state", "run_grind", "write_summary"]
+
 SECONDS_PER_MIN = 60.0
 
 
@@ -241,28 +242,26 @@ def _segment_seed(base: int, cycle: int, seg: int) -> int:
     return int((base * 7919 + cycle * 104729 + seg * 1299709) % (2**31 - 2)) + 1
 
 
-def _plan_record(state: dict, cfg: MillConfig, s: GrindSettings, top_now: float, target: float) -> float:
+def _plan_record(state: GrindState, cfg: MillConfig, s: GrindSettings, top_now: float, target: float) -> float:
     """Recording window of the next segment (s), from the rate seen so far (module docstring)."""
-    t = state["t_grind_s"]
-    top0 = state["top0_kg"]
+    t = state.t_grind_s
+    top0 = state.top0_kg
     if t <= 0 or top_now >= top0:
-        return float(np.clip(cfg.sim.record_time_s if t <= 0 else 2 * state.get("last_record_s", 1.0),
+        return float(np.clip(cfg.sim.record_time_s if t <= 0 else 2 * (state.last_record_s or 1.0),
                              s.min_record_s, s.max_record_s))
     rate = math.log(top0 / top_now) / t
     need = math.log(top_now / target) / rate
     # the time to the target scatters like that to k breaks (relative sd ~ 1/sqrt(k)): few breaks
     # left (the last cycle) need a wider margin, or the cycle pays settling and stabilisation again
-    k = max(1.0, (top_now - target) / (top0 / max(state.get("n_eff_top", 1.0), 1.0)))
+    k = max(1.0, (top_now - target) / (top0 / max(state.n_eff_top, 1.0)))
     return float(np.clip(s.record_margin * need * (1 + 2 / math.sqrt(k)), s.min_record_s, s.max_record_s))
 
 
-def _new_state(cfg: MillConfig, s: GrindSettings) -> dict:
+def _new_state(cfg: MillConfig, s: GrindSettings) -> GrindState:
     pop = feed_population(cfg, s.material, s.x_min_mm)
-    return {"format": FORMAT, "settings": s.to_dict(), "config_toml": dump_toml(cfg, comments=False),
-            "status": "running", "cycles_done": 0, "t_grind_s": 0.0, "top0_kg": pop.top_mass_kg(),
-            "n_eff_top": _n_eff(pop.mass_kg[pop.size_class == 0]),
-            "population": pop.to_dict(), "curve": {"t_s": [0.0], "top_kg": [pop.top_mass_kg()]},
-            "cycles": [], "basic": None, "psd": [{"cycle": 0, "t_s": 0.0, **pop.psd()}]}
+    return GrindState(settings=s.to_dict(), config_toml=dump_toml(cfg, comments=False), top0_kg=pop.top_mass_kg(),
+                      n_eff_top=_n_eff(pop.mass_kg[pop.size_class == 0]), population=pop,
+                      curve=TopCurve([0.0], [pop.top_mass_kg()]), psd=[{"cycle": 0, "t_s": 0.0, **pop.psd()}])
 
 
 def _n_eff(m: np.ndarray) -> float:
@@ -270,22 +269,12 @@ def _n_eff(m: np.ndarray) -> float:
     return float(m.sum() ** 2 / (m ** 2).sum()) if len(m) else 0.0
 
 
-def load_state(grind_dir: Path) -> dict | None:
-    p = Path(grind_dir) / STATE_FILE
-    if not p.exists():
-        return None
-    st = json.loads(p.read_text())
-    if st.get("format") != FORMAT:
-        raise UserError(f"{p}: not a pygrind grind state (format {st.get('format')!r})")
-    return st
-
-
-def _check_same(state: dict, cfg: MillConfig, s: GrindSettings, grind_dir: Path) -> None:
-    if state["settings"] != json.loads(json.dumps(s.to_dict())):
-        diff = [k for k in s.to_dict() if state["settings"].get(k) != json.loads(json.dumps(s.to_dict()))[k]]
+def _check_same(state: GrindState, cfg: MillConfig, s: GrindSettings, grind_dir: Path) -> None:
+    if state.settings != json.loads(json.dumps(s.to_dict())):
+        diff = [k for k in s.to_dict() if state.settings.get(k) != json.loads(json.dumps(s.to_dict()))[k]]
         raise UserError(f"{grind_dir} holds a grind with other settings ({', '.join(diff)}); resume it with "
                         f"the same options or choose another --out")
-    if state["config_toml"] != dump_toml(cfg, comments=False):
+    if state.config_toml != dump_toml(cfg, comments=False):
         raise UserError(f"{grind_dir} holds a grind of another condition (config differs); resume it with "
                         f"the same CONFIG/--set or choose another --out")
 
@@ -293,9 +282,9 @@ def _check_same(state: dict, cfg: MillConfig, s: GrindSettings, grind_dir: Path)
 # ------------------------------------------------------------------------------------------ driver
 def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | None = None,
               engine: Engine = liggghts_segment, log: Callable[[str], None] | None = None,
-              stop_after_cycles: int | None = None, figures: bool = True) -> dict:
+              stop_after_cycles: int | None = None, figures: bool = True) -> GrindState:
     """Run (or resume) the cycles until the top size holds `until` of its initial mass; returns the
-    final state dict. stop_after_cycles ends early (for staged runs); resuming continues.
+    final state. stop_after_cycles ends early (for staged runs); resuming continues.
     summary.json is refreshed after every cycle, the figures when the call ends."""
     s = settings or GrindSettings()
     if cfg.energy.mode == "off":
@@ -306,32 +295,32 @@ def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | 
     state = load_state(grind_dir)
     if state is None:
         state = _new_state(cfg, s)
-        atomic_write_json(grind_dir / STATE_FILE, state, indent=1)
+        state.save(grind_dir)
     else:
         _check_same(state, cfg, s, grind_dir)
-        log(f"resuming {grind_dir} after cycle {state['cycles_done']}")
+        log(f"resuming {grind_dir} after cycle {state.cycles_done}")
     mat = s.material
     done_now = 0
-    while state["status"] != "complete":
+    while not state.complete:
         if stop_after_cycles is not None and done_now >= stop_after_cycles:
             break
         state = _run_cycle(state, cfg, s, mat, grind_dir, engine, log)
         done_now += 1
-        atomic_write_json(grind_dir / STATE_FILE, state, indent=1)
+        state.save(grind_dir)
         write_summary(grind_dir, state, figures=False)
     write_summary(grind_dir, state, figures=figures)
     return state
 
 
-def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, grind_dir: Path,
-               engine: Engine, log) -> dict:
-    c = state["cycles_done"] + 1
+def _run_cycle(state: GrindState, cfg: MillConfig, s: GrindSettings, mat: Material, grind_dir: Path,
+               engine: Engine, log) -> GrindState:
+    c = state.cycles_done + 1
     cdir = grind_dir / f"cycle_{c:03d}"
     cdir.mkdir(exist_ok=True)
-    pop = Population.from_dict(state["population"])
+    pop = state.population.copy()
     atomic_write_json(cdir / "population.json", {"deck_population": pop.deck_population(), **pop.to_dict()},
                       indent=1)
-    top0 = state["top0_kg"]
+    top0 = state.top0_kg
     top_start = pop.top_mass_kg()
     target = max(s.cycle_fraction * top_start, s.until * top0)
     mass = pop.mass_kg
@@ -344,10 +333,10 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
     segs = []
     t_wall = time.perf_counter()
     outcome = None
-    basic = state["basic"]
+    basic = state.basic
     for k in range(1, s.max_segments + 1):
         top_now = float(mass[alive & is_top].sum())
-        rec = _plan_record({**state, "t_grind_s": state["t_grind_s"] + t_cycle}, cfg, s, top_now, target)
+        rec = _plan_record(state.replace(t_grind_s=state.t_grind_s + t_cycle), cfg, s, top_now, target)
         seed = _segment_seed(cfg.sim.seed + s.seed, c, k)
         scfg = cfg.replace(sim={"record_time_s": rec, "seed": seed}, run={"progress": cfg.run.progress})
         sdir = cdir / f"seg_{k}"
@@ -372,7 +361,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
         t10[newly] = w.t10[newly]
         alive &= ~newly
         E0, Eb = w.E0, w.Eb
-        curve_t += (state["t_grind_s"] + t_cycle + outcome.top_t_s).tolist()
+        curve_t += (state.t_grind_s + t_cycle + outcome.top_t_s).tolist()
         curve_m += outcome.top_mass_kg.tolist()
         segs.append({"dir": sdir.name, "record_time_s": rec, "T_s": ev.T_s, "seed_liggghts": seed,
                      "n_events": ev.n, "n_effective": w.n_effective, "broken": int(newly.sum()),
@@ -380,16 +369,16 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
                      "reached": outcome.reached, "t_used_s": outcome.t_end_s,
                      "dem_mass_rel_diff": _dem_mass_check(data, pop)})
         t_cycle += outcome.t_end_s
-        state = {**state, "last_record_s": rec}
+        state = state.replace(last_record_s=rec)
         if outcome.reached:
             break
     broken = ~alive
-    pop_state = Population.from_dict(pop.to_dict())
+    pop_state = pop.copy()
     pop_state.E0, pop_state.Eb = E0, Eb
     new_pop, regen = regenerate(pop_state, broken, t10, mat, s.progeny_family, s.progeny_method, s.fines)
-    t_end = state["t_grind_s"] + t_cycle
+    t_end = state.t_grind_s + t_cycle
     top_end = new_pop.top_mass_kg()
-    rec_c = {"cycle": c, "t_start_s": state["t_grind_s"], "t_end_s": t_end, "top_start_kg": top_start,
+    rec_c = {"cycle": c, "t_start_s": state.t_grind_s, "t_end_s": t_end, "top_start_kg": top_start,
              "top_end_kg": top_end, "target_kg": target, "w_top": top_end / top0,
              "reached": bool(outcome.reached), "segments": segs, "n_rocks_before": pop.n_rocks,
              "n_rocks_after": new_pop.n_rocks, "regeneration": regen.to_dict(),
@@ -406,11 +395,10 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
     log(f"cycle {c}: t = {t_end:.3f} s, top {top_end / top0:.3f} of initial, {regen.n_broken} broken, "
         f"{new_pop.n_rocks} rocks, fines {new_pop.fines_kg / new_pop.charge_kg:.3f}, mass error {regen.mass_error:.1e}")
     done = top_end <= s.until * top0 * (1 + 1e-12) or c >= s.max_cycles
-    return {**state, "cycles_done": c, "t_grind_s": t_end, "population": new_pop.to_dict(),
-            "curve": {"t_s": state["curve"]["t_s"] + curve_t, "top_kg": state["curve"]["top_kg"] + curve_m},
-            "cycles": state["cycles"] + [rec_c], "basic": basic,
-            "psd": state["psd"] + [{"cycle": c, "t_s": t_end, **new_pop.psd()}],
-            "status": "complete" if done else "running"}
+    return state.replace(cycles_done=c, t_grind_s=t_end, population=new_pop,
+                         curve=state.curve.extended(curve_t, curve_m), cycles=state.cycles + [rec_c], basic=basic,
+                         psd=state.psd + [{"cycle": c, "t_s": t_end, **new_pop.psd()}],
+                         status="complete" if done else "running")
 
 
 def _dem_mass_check(data: EnergyData, pop: Population) -> float:
@@ -423,23 +411,23 @@ def _dem_mass_check(data: EnergyData, pop: Population) -> float:
 
 
 # ------------------------------------------------------------------------------------------ report
-def first_order_analysis(state: dict) -> dict:
+def first_order_analysis(state: GrindState) -> dict:
     """Slope of ln(w_top) vs grinding time (through the origin, points up to w = 0.1, Eq. 2.2) and its
     comparison with S from the first cycle's basic energy data; straightness as the largest deviation
     of the cycle-end points from the line in units of the binomial scatter sqrt((1-w)/(N_eff w)), and
     its p-value against N_eff particles that break at one constant rate (first_order_scatter): the
     curve is called straight within the scatter of its particle count when p >= 0.05."""
-    t = np.asarray(state["curve"]["t_s"], float)
-    m = np.asarray(state["curve"]["top_kg"], float)
-    top0 = state["top0_kg"]
+    t = np.asarray(state.curve.t_s, float)
+    m = np.asarray(state.curve.top_kg, float)
+    top0 = state.top0_kg
     w = m / top0
     out: dict = {"n_points": int(len(t))}
     if len(t) < 2 or not np.any(t > 0):
         return out
     S = first_order_fit(t, w, w_floor=0.1)
     out["S_grind_per_min"] = S
-    cyc = state["cycles"]
-    n_eff = float(state["n_eff_top"])
+    cyc = state.cycles
+    n_eff = float(state.n_eff_top)
     out["n_eff_top"] = n_eff
     tw = np.array([c["t_end_s"] for c in cyc]) / SECONDS_PER_MIN
     ww = np.array([c["w_top"] for c in cyc])
@@ -447,11 +435,11 @@ def first_order_analysis(state: dict) -> dict:
     if n_eff and ok.any():
         # the largest deviation of the cycle ends, and whether that is more than n_eff particles
         # breaking at one constant rate would give (simulated)
-        sc = first_order_scatter(t, w, tw[ok] * SECONDS_PER_MIN, n_eff, S, seed=int(state["settings"]["seed"]))
+        sc = first_order_scatter(t, w, tw[ok] * SECONDS_PER_MIN, n_eff, S, seed=int(state.settings["seed"]))
         out["max_abs_z_cycle_ends"] = sc["max_abs_z"]
         out["straightness"] = {"max_abs_z_95_first_order": sc["max_abs_z_95"], "p_value": sc["p_value"],
                                "n_sim": sc["n_sim"], "straight": sc["p_value"] >= 0.05}
-    b = state.get("basic") or {}
+    b = state.basic or {}
     if b.get("S_compare_per_min"):
         out["S_basic_per_min"] = b["S_compare_per_min"]
         out["S_basic_kind"] = ("S_dem" if b.get("S_dem_per_min") == b["S_compare_per_min"] else
@@ -463,19 +451,19 @@ def first_order_analysis(state: dict) -> dict:
     return out
 
 
-def write_summary(grind_dir: Path, state: dict, figures: bool = True) -> dict:
+def write_summary(grind_dir: Path, state: GrindState, figures: bool = True) -> dict:
     """summary.json (+ figures) of a grind folder from its state."""
-    pop = Population.from_dict(state["population"])
+    pop = state.population
     fo = first_order_analysis(state)
-    summary = {"status": state["status"], "cycles_done": state["cycles_done"], "t_grind_s": state["t_grind_s"],
-               "w_top": pop.top_mass_kg() / state["top0_kg"], "settings": state["settings"],
-               "first_order": fo, "basic_energy_data": state["basic"],
+    summary = {"status": state.status, "cycles_done": state.cycles_done, "t_grind_s": state.t_grind_s,
+               "w_top": pop.top_mass_kg() / state.top0_kg, "settings": state.settings,
+               "first_order": fo, "basic_energy_data": state.basic,
                "mass_balance": {"charge_kg": pop.charge_kg, "dem_rock_kg": float(pop.mass_kg.sum()),
                                 "pending_kg": float(pop.pending_kg.sum()), "fines_kg": pop.fines_kg,
                                 "max_abs_rel_error": max([abs(c["regeneration"]["mass_error"])
-                                                          for c in state["cycles"]] or [0.0])},
-               "cycles": [{k: v for k, v in c.items()} for c in state["cycles"]],
-               "psd_after_cycle": state["psd"]}
+                                                          for c in state.cycles] or [0.0])},
+               "cycles": [{k: v for k, v in c.items()} for c in state.cycles],
+               "psd_after_cycle": state.psd}
     if figures:
         try:
             from .plots import make_figures
@@ -486,6 +474,6 @@ def write_summary(grind_dir: Path, state: dict, figures: bool = True) -> dict:
     return summary
 
 
-def config_of_state(state: dict) -> MillConfig:
+def config_of_state(state: GrindState) -> MillConfig:
     import tomllib
-    return from_dict(tomllib.loads(state["config_toml"]))
+    return from_dict(tomllib.loads(state.config_toml))

@@ -3,11 +3,16 @@ the mill after each cycle, and charge snapshots coloured by particle radius (Fig
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from .state import GrindState
 
-def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
+
+def make_figures(grind_dir: Path, state: "GrindState", fo: dict) -> list[str]:
+    """Figures of a grind folder from its GrindState and first-order analysis; returns their paths."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -24,12 +29,12 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
         plt.close(fig)
         files.append(str(p.relative_to(grind_dir)))
 
-    t = np.asarray(state["curve"]["t_s"], float) / 60.0
-    w = np.asarray(state["curve"]["top_kg"], float) / state["top0_kg"]
+    t = np.asarray(state.curve.t_s, float) / 60.0
+    w = np.asarray(state.curve.top_kg, float) / state.top0_kg
     fig, ax = plt.subplots(figsize=(5.5, 4))
     ax.step(t, w, where="post", lw=1.0, label="top size, per break")
-    ce_t = [0.0] + [c["t_end_s"] / 60 for c in state["cycles"]]
-    ce_w = [1.0] + [c["w_top"] for c in state["cycles"]]
+    ce_t = [0.0] + [c["t_end_s"] / 60 for c in state.cycles]
+    ce_w = [1.0] + [c["w_top"] for c in state.cycles]
     ax.plot(ce_t, ce_w, "o", ms=4, label="end of cycle (regeneration)")
     tt = np.linspace(0, max(t.max(), 1e-9) * 1.05, 50)
     if "S_grind_per_min" in fo:
@@ -53,7 +58,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     save(fig, "first_order.png")
 
     fig, ax = plt.subplots(figsize=(5.5, 4))
-    for rec in state["psd"]:
+    for rec in state.psd:
         s = np.asarray(rec["sieves_mm"])
         lab = "feed" if rec["cycle"] == 0 else f"after cycle {rec['cycle']} (t = {rec['t_s']:.2f} s)"
         ax.semilogx(s, rec["passing_fraction"], "o-", ms=3, label=lab)
@@ -64,7 +69,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     save(fig, "size_distribution.png")
 
     # the regeneration ledger: particles in the DEM and powder filling U per cycle (Fig. 3.5)
-    cyc = state["cycles"]
+    cyc = state.cycles
     if cyc:
         fig, ax = plt.subplots(figsize=(5.5, 4))
         x = [0] + [c["cycle"] for c in cyc]
@@ -94,7 +99,7 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
         rmax = max(float(df["radius"].max()) for _, _, df in snaps)
         from ..config import from_dict
         import tomllib
-        R = from_dict(tomllib.loads(state["config_toml"])).mill.diameter_mm * 1e-3 / 2
+        R = from_dict(tomllib.loads(state.config_toml)).mill.diameter_mm * 1e-3 / 2
         for ax, (c, wtop, df) in zip(axes.flat, snaps):
             ax.add_patch(plt.Circle((0.0, 0.0), R, fill=False, lw=0.8, color="0.4"))
             ax.set_xlim(-1.05 * R, 1.05 * R)
@@ -113,11 +118,11 @@ def make_figures(grind_dir: Path, state: dict, fo: dict) -> list[str]:
     return files
 
 
-def _last_frames(grind_dir: Path, state: dict):
+def _last_frames(grind_dir: Path, state: "GrindState"):
     from ..engine.results import read_snapshots
     out = []
     w_start = 1.0
-    for rec in state["cycles"]:
+    for rec in state.cycles:
         seg = rec["segments"][-1]["dir"]
         f = grind_dir / f"cycle_{rec['cycle']:03d}" / seg / "post" / "particles.dump"
         if f.exists():
@@ -140,10 +145,10 @@ def compare_first_order(states: dict, out_png: Path) -> str:
     from .cycle import first_order_analysis
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for label, st in states.items():
-        t = np.asarray(st["curve"]["t_s"], float) / 60.0
-        w = np.asarray(st["curve"]["top_kg"], float) / st["top0_kg"]
+        t = np.asarray(st.curve.t_s, float) / 60.0
+        w = np.asarray(st.curve.top_kg, float) / st.top0_kg
         fo = first_order_analysis(st)
-        s = st["settings"]
+        s = st.settings
         ax.step(t, w, where="post", lw=1.0,
                 label=f"{label}: cycle {s['cycle_fraction']:.0%}, M = {s['material']['M']:g}, "
                       f"S = {fo.get('S_grind_per_min', float('nan')):.3g} /min")
