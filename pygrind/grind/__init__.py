@@ -6,7 +6,8 @@ of LIGGGHTS runs, and the top size's first-order plot is compared with S from th
 
 * :mod:`.population` - the charge, its size classes, mass ledgers and the regeneration
 * :mod:`.decide`     - the seeded per-collision breakage rule applied to a segment's collisions
-* :mod:`.cycle`      - cycle manager (state.json, resume), S from the basic energy data, summary.json
+* :mod:`.cycle`      - cycle manager (resume), S from the basic energy data, summary.json
+* :mod:`.state`      - the typed grind state, state.json
 * :mod:`.plots`      - first-order plot, size distributions, snapshots
 * :mod:`.synthetic`  - a stand-in engine with known collision statistics (tests)
 * :mod:`.extract`    - energy extraction of a run with an explicit population
