@@ -24,7 +24,6 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-
 from .errors import ConfigError
 from .validation import Bound, check, unit_of
 
