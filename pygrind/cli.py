@@ -1,12 +1,18 @@
 """`pygrind` command line.  Each area registers its own sub-commands.
 
-Command modules (each defines ``register(subparsers)`` and sets ``func`` on its parser):
+A command module defines ``register(subparsers)``, which adds its sub-parsers and sets ``func`` on
+each; :data:`COMMAND_MODULES` lists the modules of `pygrind`.  :func:`build_parser` and :func:`main`
+take any list of modules or register functions, so a module can also run its commands on their own
+(``python -m pygrind.grind.commands grind ...``: ``main(argv, commands=[register])``).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+from typing import Callable, Iterable, Union
+
+Registrar = Union[str, Callable[[argparse._SubParsersAction], None]]
 
 COMMAND_MODULES = [
     "pygrind.engine.commands",      # run, config
@@ -20,12 +26,14 @@ COMMAND_MODULES = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: Iterable[Registrar] = COMMAND_MODULES) -> argparse.ArgumentParser:
+    """The `pygrind` parser with the sub-commands of ``commands``: module names (their ``register``
+    is called) or register functions themselves."""
     p = argparse.ArgumentParser(prog="pygrind", description="Ball-mill grinding research toolkit "
                                 "(DEM collision energies, breakage rates, size-grade liberation).")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    for c in commands:
+        (importlib.import_module(c).register if isinstance(c, str) else c)(sub)
     return p
 
 
@@ -52,8 +60,10 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
         return 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    return dispatch(build_parser(), argv)
+def main(argv: list[str] | None = None, commands: Iterable[Registrar] = COMMAND_MODULES,
+         interrupted: str = "interrupted; everything written so far is kept") -> int:
+    """Run `pygrind` (or only the sub-commands of ``commands``) on argv; returns the exit code."""
+    return dispatch(build_parser(commands), argv, interrupted)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..breakage.commands import _add_material_args, material_from_args
+from ..breakage.commands import add_material_args, material_from_args
 from ..config import load_config
 from ..errors import UserError
 
@@ -104,24 +104,15 @@ def register(subparsers) -> None:
                    help="with --report: also plot these grinds' first-order curves with --out's "
                         "(figures/first_order_compare.png, Fig. 3.9 style: 70 %% vs 80 %% cycles, M)")
     p.add_argument("--no-progress", action="store_true", help="no LIGGGHTS progress bars")
-    _add_material_args(p)
+    add_material_args(p)
     p.set_defaults(func=cmd_grind)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m pygrind.grind.commands grind ...`: the grind command on its own (same error
-    handling as `pygrind`), usable before the module is listed in pygrind.cli.COMMAND_MODULES."""
-    import argparse
-
-    from .. import cli
-    ap = argparse.ArgumentParser(prog="pygrind")
-    register(ap.add_subparsers(dest="command", metavar="COMMAND"))
-    saved = cli.build_parser
-    cli.build_parser = lambda: ap
-    try:
-        return cli.main(argv)
-    finally:
-        cli.build_parser = saved
+    """`python -m pygrind.grind.commands grind ...`: the grind command on its own, with the same error
+    handling as `pygrind`."""
+    from ..cli import main as cli_main
+    return cli_main(argv, commands=[register])
 
 
 if __name__ == "__main__":

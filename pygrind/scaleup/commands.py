@@ -4,7 +4,6 @@ Also runnable on its own (used by the emitted cluster jobs): `python -m pygrind.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -81,10 +80,9 @@ def register(sub) -> None:
 
 def main(argv=None) -> int:
     """Stand-alone entry (cluster jobs): the same error handling as `pygrind`."""
-    from ..cli import dispatch
-    ap = argparse.ArgumentParser(prog="pygrind")
-    register(ap.add_subparsers(dest="command", metavar="COMMAND"))
-    return dispatch(ap, argv, interrupted="interrupted; finished points are kept, unfinished ones re-run next time")
+    from ..cli import main as cli_main
+    return cli_main(argv, commands=[register],
+                    interrupted="interrupted; finished points are kept, unfinished ones re-run next time")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,63 @@
+"""Figure plumbing shared by the result objects' ``plot`` methods.
+
+Figures are made with :class:`matplotlib.figure.Figure` directly, not through pyplot, so writing PNGs
+never switches a notebook's backend and leaves no figure open.  A ``plot(target)`` method accepts a
+folder (the PNGs are written there, their paths returned), an Axes (or a sequence of Axes) to draw
+into, or nothing (new figures are returned, for a notebook to show).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+DPI = 120
+
+
+def new_axes(figsize=(5.5, 4), ncols: int = 1):
+    """A new Figure and its Axes (one, or a tuple of ``ncols``)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(1, ncols)
+    return fig, axes
+
+
+def save(fig, path) -> Path:
+    """Lay out and write one figure (PNG, 120 dpi)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    return Path(path)
+
+
+def is_axes(obj) -> bool:
+    from matplotlib.axes import Axes
+    return isinstance(obj, Axes)
+
+
+def render(target, panels: Sequence[tuple[str, tuple, int, Callable]]):
+    """Draw ``panels`` - (file name, figsize, number of axes, draw(axes)) - according to ``target``:
+
+    * a folder (str or Path): one PNG per panel there; returns their paths as strings;
+    * an Axes, or a sequence of Axes: the first panels drawn into them in order (a panel of n axes
+      takes n of them); returns ``target``;
+    * None: new Figures, one per panel; returns them as a list.
+    """
+    if target is None or isinstance(target, (str, Path)):
+        folder = None if target is None else Path(target)
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+        out = []
+        for name, figsize, n, draw in panels:
+            fig, axes = new_axes(figsize, n)
+            draw(axes)
+            out.append(fig if folder is None else str(save(fig, folder / name)))
+        return out
+    axes = [target] if is_axes(target) else list(target)
+    if not axes or not all(is_axes(a) for a in axes):
+        raise TypeError("plot target: a folder, a matplotlib Axes, a sequence of Axes, or None")
+    i = 0
+    for _, _, n, draw in panels:
+        if i + n > len(axes):
+            break
+        draw(axes[i] if n == 1 else tuple(axes[i:i + n]))
+        i += n
+    return target
