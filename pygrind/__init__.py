@@ -1,5 +1,13 @@
 """pygrind: ball-mill grinding research toolkit (Lee 2022 thesis methods).
 
+Library use (each call returns a result object; :mod:`pygrind.api` has the walk-through)::
+
+    import pygrind
+    run = pygrind.run(pygrind.MillConfig(), "runs/base")      # DEM -> RunFolder
+    S = pygrind.rate(run, pygrind.Material(gamma_D=2.0))      # -> RateResult; S.table, S.plot()
+    k = pygrind.solve_kinetics("examples/kinetics_feed.toml")  # -> KineticsResult
+    lib = pygrind.solve_liberation("examples/liberate_concentrate.toml")   # -> LiberationResult
+
 Folders show the architecture:
   engine/      LIGGGHTS adapter: mesh, deck writer, runner, output parsers
   energy/      contact dumps -> per-particle collision-energy histories (energy.h5)
@@ -8,7 +16,53 @@ Folders show the architecture:
   liberation/  coupled size-grade (Andrews-Mika / King) model, degree of liberation
   refdem/      reduced pure-numpy DEM with the same contact law (cross-check)
   scaleup/     sweeps and Austin's empirical scale-up relations
+
+The names below other than the configuration are imported when first used, so ``import pygrind``
+(and every ``pygrind`` command's start) stays light.
 """
-from .config import MillConfig, load_config, ConfigError  # noqa: F401
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+from .config import ConfigError, MillConfig, load_config  # noqa: F401
+from .errors import UserError  # noqa: F401
 
 __version__ = "0.1.0"
+
+_LAZY = {
+    "run": "pygrind.api", "rate": "pygrind.api",
+    "RunFolder": "pygrind.runfolder",
+    "RateResult": "pygrind.breakage.report",
+    "Material": "pygrind.breakage.params",
+    "Histories": "pygrind.breakage.histories",
+    "solve_kinetics": "pygrind.kinetics.batch", "KineticsResult": "pygrind.kinetics.batch",
+    "solve_liberation": "pygrind.liberation.batch", "LiberationResult": "pygrind.liberation.batch",
+    "KineticsSpec": "pygrind.kinetics.spec", "LiberateSpec": "pygrind.kinetics.spec",
+    "load_kinetics_spec": "pygrind.kinetics.spec", "load_liberate_spec": "pygrind.kinetics.spec",
+}
+
+__all__ = ["MillConfig", "load_config", "ConfigError", "UserError", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pygrind' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
+if TYPE_CHECKING:   # for type checkers and editors: the same names, imported eagerly
+    from .api import rate, run  # noqa: F401
+    from .breakage.histories import Histories  # noqa: F401
+    from .breakage.params import Material  # noqa: F401
+    from .breakage.report import RateResult  # noqa: F401
+    from .kinetics.batch import KineticsResult, solve_kinetics  # noqa: F401
+    from .kinetics.spec import KineticsSpec, LiberateSpec, load_kinetics_spec, load_liberate_spec  # noqa: F401
+    from .liberation.batch import LiberationResult, solve_liberation  # noqa: F401
+    from .runfolder import RunFolder  # noqa: F401

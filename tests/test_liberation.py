@@ -21,6 +21,7 @@ from pygrind.liberation.model import (GradeLaw, GradeObservation, GradeSample, S
                                       Texture, degree_of_liberation, feed_grade_distribution,
                                       feed_state, fit_texture, grade_distribution_by_size,
                                       mineral_mass, overall_grade_distribution, time_to_liberation)
+from pygrind.liberation.batch import build_liberation, solve_liberation
 from pygrind.liberation.texture import liberation_sizes
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -215,7 +216,7 @@ def test_thesis_concentrate_target_within_ten_percent():
     grade distribution give 34.5 min and 0.065 mm: both within 10 %."""
     spec = load_liberate_spec(EXAMPLES / "liberate_concentrate.toml")
     assert (spec.law.reference, spec.law.class_size, spec.texture.class_size) == ("top", "upper", "upper")
-    model, w0, _ = commands.build_liberation(spec)
+    model, w0, _ = build_liberation(spec)
     r = time_to_liberation(model, w0, 0.8)
     assert r.time_min == pytest.approx(38.0, rel=0.10)
     assert r.p80_mm == pytest.approx(0.060, rel=0.10)
@@ -228,7 +229,7 @@ def test_eq_2_3_one_mm_reading_misses_the_thesis_pair():
     spec = load_liberate_spec(EXAMPLES / "liberate_concentrate.toml")
     law1 = dataclasses.replace(spec.law, reference=1.0)
     s1 = dataclasses.replace(spec, law=law1)
-    model, w0, _ = commands.build_liberation(s1)
+    model, w0, _ = build_liberation(s1)
     r = time_to_liberation(model, w0, 0.8)
     assert r.time_min > 45.0                                  # 55 min with upper sieves
     p80_38 = passing_size(s1.sieves_mm, model.solve(w0, [38.0])[0].sum(-1), 0.8)
@@ -314,7 +315,7 @@ def test_spec_conventions_fields(tmp_path):
     spec = load_liberate_spec(p)
     assert (spec.law.reference, spec.law.class_size, spec.texture.class_size) == (1.0, "lower", "geometric")
     # the crushed feed is broken to the feed class's size in the liberation convention
-    model, w0, fg = commands.build_liberation(spec)
+    model, w0, fg = build_liberation(spec)
     d = representative_sizes_mm(spec.sieves_mm, "geometric")[0]
     assert np.allclose(fg, feed_grade_distribution("crushed", 0.5, d, 9.5, spec.texture), atol=0)
     p.write_text(body.replace("D_lib_um = [433.38, 93.80]",
@@ -340,7 +341,7 @@ def test_spec_errors(tmp_path):
                  'grade_model = "explicit"\ngrade_fractions = [0.5, 0.4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]'))
     spec = load_liberate_spec(p)
     with pytest.raises(UserError, match="grade_fractions sums to 0.9"):
-        commands.build_liberation(spec)
+        build_liberation(spec)
     p.write_text(SPEC_SMALL.format(grade=0.5).replace("grade = 0.73", "grade = -0.1"))
     with pytest.raises(UserError, match="grade = -0.1"):
         load_liberate_spec(p)
@@ -393,13 +394,13 @@ def test_cli_liberate_fits_delta0_eta_from_grade_csv(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(SPEC_SMALL.format(grade=0.5))
     spec = load_liberate_spec(p)                       # delta0 = 1.3, eta = 1.6 by default
-    model, w0, _ = commands.build_liberation(spec)
+    model, w0, _ = build_liberation(spec)
     gd = grade_distribution_by_size(model.solve(w0, [2.0, 8.0]))
     rows = [[t, j + 1, *gd[i, j]] for i, t in enumerate([2.0, 8.0]) for j in (0, 2, 4)]
     hdr = "time_min,size_class," + ",".join(f"g{k}" for k in range(12))
     np.savetxt(tmp_path / "grades.csv", rows, delimiter=",", header=hdr, comments="", fmt="%.17g")
     p.write_text(SPEC_SMALL.format(grade=0.5).replace("D_lib_um = [433.38, 93.80]",
                  "D_lib_um = [433.38, 93.80]\ndelta0 = 0.9\neta = 1.1") + '\n[fit]\ngrade_csv = "grades.csv"\n')
-    r = commands.run_liberate(p, tmp_path / "o", figures=False)
-    assert r["summary"]["fit"]["delta0"] == pytest.approx(1.3, rel=1e-3)
-    assert r["summary"]["fit"]["eta"] == pytest.approx(1.6, rel=1e-3)
+    r = solve_liberation(p)
+    assert r.summary["fit"]["delta0"] == pytest.approx(1.3, rel=1e-3)
+    assert r.summary["fit"]["eta"] == pytest.approx(1.6, rel=1e-3)

@@ -5,5 +5,7 @@
   reference size and the representative size of a class as named conventions (docs/chapter4.md).
 * :mod:`.fit` - least-squares estimation of A, alpha (mu, Lambda), Phi, gamma, beta with errors.
 * :mod:`.spec` - TOML specs of the ``kinetics`` and ``liberate`` commands.
-* :mod:`.commands` - the CLI sub-commands; :mod:`.plots` - figures.
+* :mod:`.batch` - a kinetics spec solved (and fitted) as a result object
+  (:func:`~.batch.solve_kinetics` -> :class:`~.batch.KineticsResult`).
+* :mod:`.commands` - the CLI sub-commands; :mod:`.plots` - figures (of result objects).
 """

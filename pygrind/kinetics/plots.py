@@ -1,25 +1,23 @@
-"""Figures for the kinetics and liberation commands (matplotlib, Agg backend).
+"""Figures of the kinetics and liberation results (matplotlib, no pyplot: see pygrind.figures).
 
-Sizes in mm, times in min (the thesis's Chapter-4 units).
+Each figure has a ``draw_*(ax, ...)`` function drawing into given Axes and a ``fig_*(..., path)``
+function writing it as a PNG.  Sizes in mm, times in min (the thesis's Chapter-4 units).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib import colormaps
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .model import cumulative_passing  # noqa: E402
+from ..figures import new_axes, save
+from .model import cumulative_passing, representative_sizes_mm
 
 
-def fig_size_distributions(sieves_mm, times_min, w, path, measured=None, title=""):
+def draw_size_distributions(ax, sieves_mm, times_min, w, measured=None, title=""):
     """Cumulative passing vs size at each time (like Fig. 4.4); ``measured`` = (times, w) points."""
-    fig, ax = plt.subplots(figsize=(6, 4.5))
     P = cumulative_passing(np.asarray(w))
-    colors = plt.cm.viridis(np.linspace(0, 0.9, len(times_min)))
+    colors = colormaps["viridis"](np.linspace(0, 0.9, len(times_min)))
     for t, p, c in zip(times_min, P, colors):
         ax.plot(sieves_mm, np.where(p > 0, p, np.nan), "-", color=c, label=f"{t:g} min")
     if measured is not None:
@@ -32,32 +30,35 @@ def fig_size_distributions(sieves_mm, times_min, w, path, measured=None, title="
     ax.set_title(title or "size distributions over time (cf. Fig. 4.4)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
 
 
-def fig_bii(rel_size, B_est, B_fit, path):
-    fig, ax = plt.subplots(figsize=(5, 4))
+def fig_size_distributions(sieves_mm, times_min, w, path, measured=None, title="") -> Path:
+    fig, ax = new_axes((6, 4.5))
+    draw_size_distributions(ax, sieves_mm, times_min, w, measured, title)
+    return save(fig, path)
+
+
+def draw_bii(ax, rel_size, B_est, B_fit):
+    """The BII estimate of B_i1 (Eq. 2.7) and its Eq. (2.8) fit against relative size."""
     ax.loglog(rel_size, B_est, "o", label="BII estimate, Eq. (2.7)")
     ax.loglog(rel_size, B_fit, "-", label="Eq. (2.8) fit")
     ax.set_xlabel("relative size x_i / x_2 (-)")
     ax.set_ylabel("B_i1 (-)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
 
 
-def fig_grade_by_size(sieves_mm, gd, size_idx, path, time_min=None, measured=None):
+def fig_bii(rel_size, B_est, B_fit, path) -> Path:
+    fig, ax = new_axes((5, 4))
+    draw_bii(ax, rel_size, B_est, B_fit)
+    return save(fig, path)
+
+
+def draw_grade_by_size(ax, sieves_mm, gd, size_idx, time_min=None, measured=None):
     """Grade distribution (12 classes) in selected size classes (like Figs. 4.8 / 4.13).
     gd[j, k] normalised per size class; measured: dict size_index -> 12 fractions."""
     from ..liberation.grades import GRADE_REP
     labels = ["0"] + [f"{a:.1f}-{a + .1:.1f}" for a in np.arange(0, 1, 0.1)] + ["1"]
-    fig, ax = plt.subplots(figsize=(7, 4.5))
     nb = len(size_idx)
     width = 0.8 / max(nb, 1)
     x = np.arange(len(GRADE_REP))
@@ -73,23 +74,24 @@ def fig_grade_by_size(sieves_mm, gd, size_idx, path, time_min=None, measured=Non
     ax.set_title("grade distribution by size" + (f" at {time_min:g} min" if time_min is not None else "")
                  + " (cf. Figs. 4.8, 4.13)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
 
 
-def fig_andrews_mika(g_parent, d_parent_mm, D_lib_mm, delta0, path, d_min_mm=None):
+def fig_grade_by_size(sieves_mm, gd, size_idx, path, time_min=None, measured=None) -> Path:
+    fig, ax = new_axes((7, 4.5))
+    draw_grade_by_size(ax, sieves_mm, gd, size_idx, time_min, measured)
+    return save(fig, path)
+
+
+def draw_andrews_mika(ax, g_parent, d_parent_mm, D_lib_mm, delta0, d_min_mm=None):
     """Attainable region of a parent (Fig. 2.4): King's bounds (2.13)-(2.15) per D_lib (solid) and
     the mineral-conservation-only bounds with the 0.2 exponent (dashed), vs progeny size."""
     from ..liberation.grades import king_bounds
     d_min = d_min_mm or d_parent_mm / 200.0
     dp = np.geomspace(d_parent_mm, d_min, 200)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
     r = d_parent_mm / dp
     ax.plot(dp, np.minimum(g_parent * r ** 0.2, 1), "k--", lw=1, label="conservation limit (exponent 0.2)")
     ax.plot(dp, np.maximum(1 - (1 - g_parent) * r ** 0.2, 0), "k--", lw=1)
-    for D, c in zip(np.atleast_1d(D_lib_mm), plt.cm.plasma(np.linspace(0, 0.8, np.size(D_lib_mm)))):
+    for D, c in zip(np.atleast_1d(D_lib_mm), colormaps["plasma"](np.linspace(0, 0.8, np.size(D_lib_mm)))):
         gl, gu = king_bounds(g_parent, d_parent_mm, dp, D, delta0)
         ax.plot(dp, np.clip(gu, 0, 1), "-", color=c, label=f"D_lib = {D * 1000:.0f} um")
         ax.plot(dp, np.clip(gl, 0, 1), "-", color=c)
@@ -102,16 +104,18 @@ def fig_andrews_mika(g_parent, d_parent_mm, D_lib_mm, delta0, path, d_min_mm=Non
     ax.set_ylabel("grade (-)")
     ax.set_title(f"Andrews-Mika diagram: parent g' = {g_parent:g}, {d_parent_mm:.3g} mm (cf. Fig. 2.4)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
 
 
-def fig_liberation(times_min, L, sieves_mm, w_size_target, target, path, thesis=None):
+def fig_andrews_mika(g_parent, d_parent_mm, D_lib_mm, delta0, path, d_min_mm=None) -> Path:
+    fig, ax = new_axes((6, 4.5))
+    draw_andrews_mika(ax, g_parent, d_parent_mm, D_lib_mm, delta0, d_min_mm)
+    return save(fig, path)
+
+
+def draw_liberation(axes, times_min, L, sieves_mm, w_size_target, target, thesis=None):
     """(a) degree of liberation over time with the target, (b) size distribution at the target
-    time with its P80 (like Figs. 4.14/4.15).  ``target`` is a TargetResult or None."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.2))
+    time with its P80 (like Figs. 4.14/4.15), into two Axes.  ``target`` is a TargetResult or None."""
+    a, b = axes
     a.plot(times_min, L, "-", color="C0", label="model")
     if target is not None:
         a.axhline(target.target_liberation, color="grey", lw=0.8)
@@ -138,7 +142,42 @@ def fig_liberation(times_min, L, sieves_mm, w_size_target, target, path, thesis=
         b.grid(True, which="both", alpha=0.3)
         b.legend(fontsize=8)
         b.set_title("(b) size distribution at the target time (cf. Fig. 4.15b)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+
+
+def fig_liberation(times_min, L, sieves_mm, w_size_target, target, path, thesis=None) -> Path:
+    fig, axes = new_axes((10, 4.2), ncols=2)
+    draw_liberation(axes, times_min, L, sieves_mm, w_size_target, target, thesis)
+    return save(fig, path)
+
+
+# ---------------------------------------------------------------------- figures of result objects
+def kinetics_panels(res) -> list:
+    """The figures of a :class:`~pygrind.kinetics.batch.KineticsResult` as pygrind.figures panels:
+    size distributions (with the measured points, if fitted) and, for a BII fit, bii.png."""
+    x = res.spec.sieves_mm
+    panels = [("size_distributions.png", (6, 4.5), 1,
+               lambda ax: draw_size_distributions(ax, x, res.spec.times_min, res.w, res.measured))]
+    if res.bii_curve is not None:
+        panels.append(("bii.png", (5, 4), 1, lambda ax: draw_bii(ax, *res.bii_curve)))
+    return panels
+
+
+def liberation_panels(res) -> list:
+    """The figures of a :class:`~pygrind.liberation.batch.LiberationResult` as pygrind.figures
+    panels: size distributions, grade by size and the liberation curve at the target time, the
+    Andrews-Mika diagram of the feed."""
+    spec, x, t = res.spec, res.spec.sieves_mm, res.spec.times_min
+    n, step = x.size, max(1, t.size // 8)
+    wt = res.model.solve(res.w0, [res.target.time_min])[0]
+    idx = [j for j in range(0, n - 1, max(1, (n - 1) // 4))][:4]
+    mid = representative_sizes_mm(x, spec.texture.class_size)
+    from ..liberation.model import grade_distribution_by_size
+    return [("size_distributions.png", (6, 4.5), 1,
+             lambda ax: draw_size_distributions(ax, x, t[::step], res.w.sum(-1)[::step])),
+            ("grade_by_size.png", (7, 4.5), 1,
+             lambda ax: draw_grade_by_size(ax, x, grade_distribution_by_size(wt), idx, res.target.time_min)),
+            ("andrews_mika.png", (6, 4.5), 1,
+             lambda ax: draw_andrews_mika(ax, spec.feed_grade, float(mid[0]), spec.texture.D_lib_mm,
+                                          spec.texture.delta0, float(mid[-1]))),
+            ("liberation.png", (10, 4.2), 2,
+             lambda axes: draw_liberation(axes, t, res.L, x, wt.sum(-1), res.target))]

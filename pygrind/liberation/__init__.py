@@ -6,4 +6,6 @@ units mm and min).
 * :mod:`.model` - Eq. (2.12) assembly and matrix-exponential solution, degree of liberation,
   time-to-target and P80 (Fig. 4.15), fitting delta0 and eta.
 * :mod:`.texture` - liberation sizes from a grain-size distribution (§4.3.3, Table 4.5).
+* :mod:`.batch` - a liberate spec's feed and model, its solution as a result object
+  (:func:`~.batch.solve_liberation` -> :class:`~.batch.LiberationResult`).
 """
