@@ -3,7 +3,7 @@
     python examples/api_walkthrough.py [OUT_DIR]        (needs LIGGGHTS; about half a minute)
 
 The condition is tiny (a coarse 9.44 mm feed, stages of a few tenths of a second, one rank) so that
-it runs quickly: its S comes from a 0.1 s record and is far from converged.  It shows the calls;
+it runs quickly: its S comes from a 0.06 s record and is far from converged.  It shows the calls;
 the thesis base case is ``pygrind.MillConfig()`` with its default times.  ``pygrind.Material(gamma_D=2.0)`` would add S with Tavares-King weakening (slower on a
 record this short: the window is repeated many times).
 """
@@ -17,7 +17,7 @@ import pygrind
 
 EXAMPLES = Path(__file__).resolve().parent
 TINY = dict(name="walkthrough", rock={"top_size_mm": 9.44, "filling_U": 0.5},
-            sim={"settle_time_s": 0.15, "stabilization_time_s": 0.05, "record_time_s": 0.1,
+            sim={"settle_time_s": 0.15, "stabilization_time_s": 0.02, "record_time_s": 0.06,
                  "snapshot_interval_s": 0.05, "thermo_interval_s": 0.01},
             run={"n_procs": 1, "progress": False}, energy={"mode": "default"})
 

@@ -51,9 +51,11 @@ def render(target, panels: Sequence[tuple[str, tuple, int, Callable]]):
             draw(axes)
             out.append(fig if folder is None else str(save(fig, folder / name)))
         return out
-    axes = [target] if is_axes(target) else list(target)
+    axes = [target] if is_axes(target) else list(target) if isinstance(target, (list, tuple)) or \
+        hasattr(target, "ravel") else []
     if not axes or not all(is_axes(a) for a in axes):
-        raise TypeError("plot target: a folder, a matplotlib Axes, a sequence of Axes, or None")
+        raise TypeError(f"plot target: a folder, a matplotlib Axes, a sequence of Axes, or None; "
+                        f"not {type(target).__name__}")
     i = 0
     for _, _, n, draw in panels:
         if i + n > len(axes):
