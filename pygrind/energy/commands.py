@@ -17,11 +17,9 @@ from .store import EnergyDataError, load_energy
 
 def plot_spectrum(data, path: Path, size_class: int = 0) -> Path:
     """Fig. 3.7 style: collision frequency per particle per second vs mass-specific energy, log-log."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..figures import new_axes, save
     sp = energy_spectrum(data, size_class)
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = new_axes((5.5, 4))
     ok = sp.counts > 0
     ax.loglog(sp.centers_J_per_kg[ok], sp.frequency_per_particle_s[ok], "o-", ms=3)
     d = data.rocks()
@@ -30,19 +28,14 @@ def plot_spectrum(data, path: Path, size_class: int = 0) -> Path:
     ax.set_ylabel("collisions per particle per second in bin (1/s)")
     ax.set_title(f"collision energy spectrum, size class {size_class} ({dia:.3g} mm)")
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def plot_mean_energy(data, path: Path) -> Path:
     """Fig. 3.17 style: number of rocks per (log) class of their average collision energy."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..figures import new_axes, save
     pm = particle_mean_energy(data)
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, ax = new_axes((5.5, 4))
     m = pm["mean_J_per_kg"].to_numpy()
     m = m[np.isfinite(m) & (m > 0)]
     if len(m):
@@ -56,10 +49,7 @@ def plot_mean_energy(data, path: Path) -> Path:
     ax.set_xlabel("average collision energy of a rock (J/kg)")
     ax.set_ylabel("number of rocks")
     ax.set_title("per-particle average collision energy")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def format_summary(s: dict) -> str:
