@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 COMMAND_MODULES = [
     "pygrind.engine.commands",      # run, config
@@ -29,12 +30,51 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def add_profile_args(p, no_progress: bool = True, np_help: str | None = None) -> None:
+    """The LIGGGHTS profile options every engine-running command shares: --np, --no-progress,
+    --profile (pygrind.engine.profile: machine settings, never read from a condition file)."""
+    p.add_argument("--np", type=int, metavar="N", help=np_help or "MPI ranks of LIGGGHTS (default: the "
+                   "profile's n_ranks, 2; also PYGRIND_NP)")
+    if no_progress:
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--profile", metavar="FILE", help="LIGGGHTS profile TOML ([liggghts] executable, launcher, "
+                   "n_ranks, extractor_core, progress); default $PYGRIND_PROFILE, else "
+                   "~/.config/pygrind/profile.toml if it exists")
+
+
+def profile_from_args(a, **defaults):
+    """The LIGGGHTS profile of parsed arguments: resolve_profile(--profile) with --np and
+    --no-progress as explicit overrides; `defaults` apply where those were not given."""
+    from .config import ConfigError
+    from .engine.profile import MAX_RANKS, resolve_profile
+    np_ = getattr(a, "np", None)
+    if np_ is not None and not 1 <= np_ <= MAX_RANKS:
+        raise ConfigError(f"--np = {np_}; allowed [1, {MAX_RANKS}]")
+    over = dict(defaults)
+    if np_ is not None:
+        over["n_ranks"] = np_
+    if getattr(a, "no_progress", False):
+        over["progress"] = False
+    return resolve_profile(getattr(a, "profile", None), **over)
+
+
+def _format_warning(message, category, filename, lineno, line=None):
+    from .config import ConfigWarning
+    if issubclass(category, ConfigWarning):
+        return f"pygrind: warning: {message}\n"
+    return _FORMAT_WARNING(message, category, filename, lineno, line)
+
+
+_FORMAT_WARNING = warnings.formatwarning
+
+
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
              interrupted: str = "interrupted; everything written so far is kept") -> int:
     """Parse argv, run the chosen command; user errors become one-line messages and exit codes
     (2 configuration, 1 other error, 130 interrupted). Shared by stand-alone entry points."""
     from .config import ConfigError
     from .errors import UserError
+    warnings.formatwarning = _format_warning
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

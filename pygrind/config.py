@@ -21,6 +21,7 @@ import dataclasses
 import math
 import re
 import tomllib
+import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,10 @@ from typing import Any
 
 class ConfigError(ValueError):
     """A configuration field is unknown, of the wrong type or out of range."""
+
+
+class ConfigWarning(UserWarning):
+    """A condition file holds something pygrind ignores (the former [run] section)."""
 
 
 # --------------------------------------------------------------------------
@@ -145,21 +150,11 @@ class Energy:
 
 
 @dataclass
-class Run:
-    n_procs: int = _f(2, "MPI ranks (-)", 1, 4096)
-    launcher: str = _f("mpirun --allow-run-as-root -np {n}", "launcher prefix; {n} is replaced by n_procs "
-                       "(e.g. 'srun -n {n}', 'mpirun -np {n} --hostfile hosts')")
-    liggghts: str = _f("liggghts", "LIGGGHTS executable")
-    extractor_core: bool = _f(True, "with energy extraction on and n_procs >= 2, run the rotate stage on "
-                              "n_procs - 1 ranks so the extractor has a core of its own (base case, 2 cores, "
-                              "20000 steps: 1 rank + extractor 7.4-10.0 s, 2 ranks + extractor 9.7 s; "
-                              "scripts/bench_energy.py)")
-    progress: bool = _f(True, "show a progress bar on stderr")
-
-
-@dataclass
 class MillConfig:
-    """One operating condition: mill, media, rock, contact law, packing, run control."""
+    """One operating condition: mill, media, rock, contact law, packing, simulation, energy extraction.
+
+    Machine settings (executable, launcher, ranks, progress bars) are not part of it: they live in the
+    LIGGGHTS profile (:mod:`pygrind.engine.profile`)."""
     name: str = _f("base", "name of the condition (letters, digits, '-', '_', '.')")
     mill: Mill = field(default_factory=Mill)
     balls: Balls = field(default_factory=Balls)
@@ -168,7 +163,6 @@ class MillConfig:
     packing: Packing = field(default_factory=Packing)
     sim: Simulation = field(default_factory=Simulation)
     energy: Energy = field(default_factory=Energy)
-    run: Run = field(default_factory=Run)
 
     def validate(self) -> "MillConfig":
         validate(self)
@@ -181,6 +175,8 @@ class MillConfig:
         """Copy with sections or fields changed: cfg.replace(mill={'speed_fraction': 0.5})."""
         d = self.to_dict()
         for k, v in sections.items():
+            if k not in d:
+                raise ConfigError(f"unknown section {k!r}; allowed: name, {', '.join(_SECTION_CLASSES)}")
             if isinstance(v, dict):
                 d[k].update(v)
             else:
@@ -190,11 +186,9 @@ class MillConfig:
 
 SECTIONS = {f.name: f.type for f in fields(MillConfig) if f.name != "name"}
 _SECTION_CLASSES = {"mill": Mill, "balls": Balls, "rock": Rock, "contact": Contact, "packing": Packing,
-                    "sim": Simulation, "energy": Energy, "run": Run}
+                    "sim": Simulation, "energy": Energy}
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
-# Only these characters may reach a LIGGGHTS deck from a user string (paths, names, executables).
-_SAFE_TOKEN_RE = re.compile(r"^[A-Za-z0-9_./{}\-=:+,@%]+$")
 
 
 def _check_range(where: str, value, meta) -> None:
@@ -237,15 +231,6 @@ def validate(cfg: MillConfig) -> None:
         raise ConfigError(f"mill.n_lifters = {m.n_lifters} lifters of base "
                           f"2 x {m.lifter_half_angle_deg} deg overlap; allowed n_lifters < "
                           f"{int(180 / m.lifter_half_angle_deg)}")
-    if "{n}" not in cfg.run.launcher and cfg.run.launcher.strip():
-        raise ConfigError(f"run.launcher = {cfg.run.launcher!r} must contain '{{n}}' for the rank count")
-    for key in ("launcher", "liggghts"):
-        for tok in getattr(cfg.run, key).split():
-            if not _SAFE_TOKEN_RE.match(tok):
-                raise ConfigError(f"run.{key} = {getattr(cfg.run, key)!r}: token {tok!r} has characters "
-                                  f"outside [A-Za-z0-9_./{{}}-=:+,@%]")
-    if not cfg.run.liggghts.strip():
-        raise ConfigError("run.liggghts is empty; allowed: an executable name or path")
 
 
 def _coerce(where: str, value, typ):
@@ -283,14 +268,46 @@ def _coerce(where: str, value, typ):
     raise ConfigError(f"{where}: unsupported type {typ}")
 
 
+#: keys of the former [run] section that are machine settings, and where they are set now
+_RUN_MACHINE_KEYS = {"n_procs": "n_ranks / PYGRIND_NP / --np", "progress": "progress / --no-progress",
+                     "extractor_core": "extractor_core"}
+#: keys of the former [run] section that name a program to execute: never taken from a condition
+_RUN_PROGRAM_KEYS = {"launcher": "launcher / PYGRIND_LAUNCHER", "liggghts": "executable / PYGRIND_LIGGGHTS"}
+_PROFILE_HINT = "the LIGGGHTS profile (~/.config/pygrind/profile.toml [liggghts], --profile FILE)"
+
+
+def legacy_run_section(section) -> list[str]:
+    """Warnings for a condition's former [run] section, which is ignored: its machine settings belong
+    to the LIGGGHTS profile, and a program named in a condition file is never executed."""
+    keys = list(section) if isinstance(section, dict) else []
+    msgs = []
+    machine = [k for k in keys if k not in _RUN_PROGRAM_KEYS]
+    if machine:
+        where = "; ".join(f"{k} -> {_RUN_MACHINE_KEYS[k]}" for k in machine if k in _RUN_MACHINE_KEYS)
+        msgs.append(f"condition [run] {', '.join(machine)} ignored: machine settings are not part of a "
+                    f"condition any more; set them in {_PROFILE_HINT}" + (f" ({where})" if where else ""))
+    program = [k for k in keys if k in _RUN_PROGRAM_KEYS]
+    if program:
+        msgs.append(f"condition [run] {', '.join(program)} ignored: pygrind never executes a program named "
+                    f"in a condition file; set it in {_PROFILE_HINT} "
+                    f"({'; '.join(f'{k} -> {_RUN_PROGRAM_KEYS[k]}' for k in program)})")
+    return msgs
+
+
 def from_dict(d: dict[str, Any]) -> MillConfig:
-    """Build and validate a MillConfig from nested dicts; unknown keys are errors."""
+    """Build and validate a MillConfig from nested dicts; unknown keys are errors. A former [run]
+    section (conditions and run folders written before the LIGGGHTS profile) is ignored with a
+    ConfigWarning (:func:`legacy_run_section`)."""
     if not isinstance(d, dict):
         raise ConfigError("configuration must be a table")
     kwargs: dict[str, Any] = {}
     for key, val in d.items():
         if key == "name":
             kwargs["name"] = _coerce("name", val, str)
+            continue
+        if key == "run":
+            for msg in legacy_run_section(val):
+                warnings.warn(msg, ConfigWarning, stacklevel=2)
             continue
         if key not in _SECTION_CLASSES:
             raise ConfigError(f"unknown section [{key}]; allowed: name, {', '.join(_SECTION_CLASSES)}")
@@ -329,6 +346,9 @@ def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str,
         if sec == "":
             d["name"] = value
             continue
+        if sec == "run":
+            raise ConfigError(f"--set {ov!r}: machine settings are not part of the condition any more; "
+                              f"use --np N, --no-progress or {_PROFILE_HINT}")
         if sec not in _SECTION_CLASSES:
             raise ConfigError(f"--set {ov!r}: unknown section {sec!r}; allowed: {', '.join(_SECTION_CLASSES)}")
         known = {f.name for f in fields(_SECTION_CLASSES[sec])}

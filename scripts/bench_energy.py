@@ -12,6 +12,9 @@ invocation, and the CPU times, which contention inflates less.
     python scripts/bench_energy.py --quick         # short stages (settle 0.3 s, 0.1 + 0.4 s rotation)
     python scripts/bench_energy.py --set energy.samples_per_contact=3 --repeat 2
     python scripts/bench_energy.py --from-settled RUN_DIR --steps 20000 --repeat 2   # rotate stage only
+
+LIGGGHTS runs with the LIGGGHTS profile (pygrind.engine.profile: profile file, PYGRIND_* environment,
+--profile, --np), without progress bars.
 """
 from __future__ import annotations
 
@@ -29,10 +32,10 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def one_run(cfg, out: Path) -> dict:
+def one_run(cfg, out: Path, profile) -> dict:
     from pygrind.engine.runner import run_condition
     c0, t0 = _children_cpu(), time.perf_counter()
-    res = run_condition(cfg, out)
+    res = run_condition(cfg, out, profile=profile)
     wall = time.perf_counter() - t0
     row = {"mode": cfg.energy.mode, "wall_total_s": wall, "children_cpu_s": _children_cpu() - c0,
            "wall_stage_s": dict(res.wall_time_s)}
@@ -61,8 +64,18 @@ def bench_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps
     return re.sub(r"(?m)^processors.*$", "processors      1 * 1", text)
 
 
-def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: int, every: int | None = None,
-                mpi_args: str = "", kinematics: bool = True) -> dict:
+def engine_command(profile, n_ranks: int, mpi_args: str = "") -> list[str]:
+    """The profile's command for rotate.in on n_ranks, `mpi_args` inserted after the launcher program,
+    LIGGGHTS' screen output to screen.txt."""
+    from pygrind.engine.runner import launcher_command
+    cmd = launcher_command(profile, "rotate.in", "log.rotate", n_ranks)
+    if mpi_args and profile.launcher.strip():
+        cmd = cmd[:1] + mpi_args.split() + cmd[1:]
+    return cmd + ["-echo", "none", "-screen", "screen.txt"]
+
+
+def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, profile, n_ranks: int,
+                every: int | None = None, mpi_args: str = "", kinematics: bool = True) -> dict:
     """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
     import os
@@ -86,8 +99,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
         ex = subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(dst)], cwd=dst,
                               stdout=open(dst / "extract.log", "w"), stderr=subprocess.STDOUT)
     c0, t0 = _children_cpu(), time.perf_counter()
-    subprocess.run(["mpirun", "--allow-run-as-root", *mpi_args.split(), "-np", str(n_procs), "liggghts", "-in", "rotate.in", "-log",
-                    "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
+    subprocess.run(engine_command(profile, n_ranks, mpi_args), cwd=dst, check=True)
     w_engine = time.perf_counter() - t0
     if ex is not None:
         ex.wait()
@@ -106,7 +118,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, n_procs: i
     return row
 
 
-def floor_runs(src: Path, root: Path, steps: int, every: int | None = None) -> int:
+def floor_runs(src: Path, root: Path, steps: int, profile, every: int | None = None) -> int:
     """--floor: what LIGGGHTS itself spends on the extraction, and the least any dump-based
     extraction can cost on this machine. From the same settled bed, dumps to files (RAM disk where
     there is one), no extractor:
@@ -139,9 +151,7 @@ def floor_runs(src: Path, root: Path, steps: int, every: int | None = None) -> i
             dumps = e["dump_lines"]
         (dst / "rotate.in").write_text(bench_deck((dst / "rotate.in").read_text(), comp, dumps, steps))
         t0 = time.perf_counter()
-        subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n), "liggghts", "-in", "rotate.in", "-log",
-                        "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True,
-                       stdout=subprocess.DEVNULL)
+        subprocess.run(engine_command(profile, n), cwd=dst, check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
         log = (dst / "log.rotate").read_text()
         loop = float(re.findall(r"Loop time of ([0-9.eE+-]+)", log)[-1])
@@ -177,43 +187,45 @@ def main(argv=None) -> int:
                     help="time the rotate stage only, from this settled run folder's restart (both modes "
                          "start from the same state; --steps rotation steps)")
     ap.add_argument("--steps", type=int, default=20000, help="rotation steps with --from-settled")
-    ap.add_argument("--np", type=int, default=2, help="MPI ranks with --from-settled")
+    ap.add_argument("--np", type=int, default=None, help="MPI ranks (default: the profile's n_ranks, 2)")
+    ap.add_argument("--profile", metavar="FILE", help="LIGGGHTS profile TOML (default: the user's)")
     ap.add_argument("--every", type=int, default=None, help="dump interval with --from-settled (default: "
                     "the config's energy.samples_per_contact)")
     ap.add_argument("--np-extract", type=int, default=None, help="MPI ranks of the run with extraction "
                     "with --from-settled (default: --np); e.g. --np 2 --np-extract 1 leaves the extractor a core")
     ap.add_argument("--no-kinematics", action="store_true", help="with --from-settled: no atoms dump "
                     "(energy.kinematics = false)")
-    ap.add_argument("--mpi-args", default="", help="extra mpirun options with --from-settled, e.g. "
+    ap.add_argument("--mpi-args", default="", help="extra launcher (mpirun) options with --from-settled, e.g. "
                     "'--bind-to none' or '--mca mpi_yield_when_idle 1'")
     ap.add_argument("--floor", action="store_true", help="with --from-settled: LIGGGHTS' own share of the "
                     "cost (computes, re-evaluation, text rows) and the least extraction can cost on 2 cores")
     a = ap.parse_args(argv)
     from pygrind.config import load_config
+    from pygrind.engine.profile import resolve_profile
     ov = list(a.set)
     if a.quick:
         ov = ["sim.settle_time_s=0.3", "sim.stabilization_time_s=0.1", "sim.record_time_s=0.4"] + ov
-    ov.append("run.progress=false")
     base = load_config(a.config, overrides=ov)
+    profile = resolve_profile(a.profile, n_ranks=a.np, progress=False)
     root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench_energy_"))
     if a.floor:
         if not a.from_settled:
             raise SystemExit("--floor needs --from-settled RUN_DIR")
-        return floor_runs(Path(a.from_settled), root, a.steps, a.every)
+        return floor_runs(Path(a.from_settled), root, a.steps, profile, a.every)
     rows = []
     for k in range(a.repeat):
         for mode in ("off", "default"):
             if a.from_settled:
-                n = a.np if mode == "off" or a.np_extract is None else a.np_extract
-                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, n, a.every, a.mpi_args,
+                n = profile.n_ranks if mode == "off" or a.np_extract is None else a.np_extract
+                r = rotate_only(Path(a.from_settled), root, a.steps, mode, k, profile, n, a.every, a.mpi_args,
                                 not a.no_kinematics)
-                r["n_procs"] = n
+                r["n_ranks"] = n
             else:
                 cfg = base.replace(energy={"mode": mode})
-                r = one_run(cfg, root / f"{mode}{k}")
+                r = one_run(cfg, root / f"{mode}{k}", profile)
             rows.append(r)
             st = r["wall_stage_s"]
-            print(f"[{k}] mode={mode:8s} ranks {r.get('n_procs', base.run.n_procs)} rotate wall {st.get('rotate', float('nan')):8.2f} s  "
+            print(f"[{k}] mode={mode:8s} ranks {r.get('n_ranks', profile.n_ranks)} rotate wall {st.get('rotate', float('nan')):8.2f} s  "
                   f"settle {st.get('settle', float('nan')):7.2f} s  children CPU {r['children_cpu_s']:8.2f} s"
                   + (f"  every {r['every']}  events {r['n_events']}  extractor CPU {r['extract_cpu_s']:.2f} s  "
                      f"peak RSS {r['extract_peak_rss_mb']:.0f} MB  RSS trace {r['rss_trace_mb']}"

@@ -61,11 +61,11 @@ def numpy_particle_steps_per_s(cfg: MillConfig, n_steps: int, warmup_steps: int 
 def liggghts_particle_steps_per_s(cfg: MillConfig, out: Path, n_steps: int) -> dict:
     """Settle cfg with LIGGGHTS on 1 rank, rotate n_steps (energy off); its loop rate from log.rotate."""
     import re
+    from pygrind.engine.profile import resolve_profile
     from pygrind.engine.runner import run_condition
     d = derive(cfg)
-    cfg = cfg.replace(run={"n_procs": 1, "progress": False}, energy={"mode": "off"},
-                      sim={"stabilization_time_s": 0.0, "record_time_s": n_steps * d.dt})
-    run_condition(cfg, out)
+    cfg = cfg.replace(energy={"mode": "off"}, sim={"stabilization_time_s": 0.0, "record_time_s": n_steps * d.dt})
+    run_condition(cfg, out, profile=resolve_profile(n_ranks=1, progress=False))
     m = re.search(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms",
                   (out / "log.rotate").read_text())
     if m is None:

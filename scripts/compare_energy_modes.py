@@ -26,10 +26,12 @@ import time
 from pathlib import Path
 
 
-
-def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
+def make_reference(src: Path, dst: Path, steps: int, profile=None) -> None:
     """Copy a settled run folder (config.toml, meshes, rotate.in, post/settled.restart,
-    post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files."""
+    post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files, with
+    the LIGGGHTS profile (None: resolve_profile(); its n_ranks must match the settled rotate.in's grid)."""
+    from pygrind.engine.profile import resolve_profile
+    from pygrind.engine.runner import launcher_command
     from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
     from pygrind.energy.dumps import contact_dump_lines
     cfg, d, dc = copy_settled_run(src, dst)
@@ -41,8 +43,8 @@ def make_reference(src: Path, dst: Path, steps: int, n_procs: int = 2) -> None:
     dc["energy"] = e["spec"]
     (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
     t = time.perf_counter()
-    subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in",
-                    "-log", "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
+    cmd = launcher_command(profile or resolve_profile(), "rotate.in", "log.rotate")
+    subprocess.run(cmd + ["-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
     print(f"reference run: {steps} steps in {time.perf_counter() - t:.1f} s")
 
 
@@ -89,7 +91,9 @@ def compare_streamed(a) -> int:
         if len(a.run_dir) != 2:
             raise SystemExit("--stream needs SETTLED_RUN_DIR OUT_DIR")
         t = time.perf_counter()
-        stream_modes(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps, a.every or [5, 10])
+        prof = _profile(a, 1)
+        stream_modes(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps, a.every or [5, 10],
+                     n_ranks=prof.n_ranks, profile=prof)
         print(f"stream run: {a.steps} steps in {time.perf_counter() - t:.0f} s")
     out = Path(a.run_dir[-1])
     ref = load_energy(out / "every1", require_complete=True)
@@ -108,6 +112,13 @@ def compare_streamed(a) -> int:
     return 0
 
 
+def _profile(a, default_ranks: int):
+    """The LIGGGHTS profile (--profile, else the user's) on --np ranks, default `default_ranks`
+    (the settled run's rotate.in is written for a rank count: --stream 1, --make 2 by default)."""
+    from pygrind.engine.profile import resolve_profile
+    return resolve_profile(a.profile, n_ranks=a.np or default_ranks, progress=False)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", nargs="+")
@@ -123,11 +134,13 @@ def main(argv=None) -> int:
     ap.add_argument("--stream", action="store_true", help="run_dir = SETTLED_RUN_DIR OUT_DIR: stream the "
                     "reference and the sampled modes from one run (nothing stored), then compare")
     ap.add_argument("--streamed", action="store_true", help="run_dir = OUT_DIR of an earlier --stream: compare")
+    ap.add_argument("--np", type=int, default=None, help="LIGGGHTS ranks (default: 1 with --stream, 2 with --make)")
+    ap.add_argument("--profile", metavar="FILE", help="LIGGGHTS profile TOML (default: the user's)")
     a = ap.parse_args(argv)
     if a.stream or a.streamed:
         return compare_streamed(a)
     if a.make:
-        make_reference(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps)
+        make_reference(Path(a.run_dir[0]), Path(a.run_dir[1]), a.steps, _profile(a, 2))
         rd = Path(a.run_dir[1])
     else:
         rd = Path(a.run_dir[0])

@@ -26,6 +26,7 @@ TINY = {"rock.top_size_mm": 9.44, "sim.settle_time_s": 0.15, "sim.stabilization_
 
 def main(argv=None) -> int:
     from pygrind.config import ConfigError
+    from pygrind.engine.profile import resolve_profile
     from pygrind.errors import UserError
     from pygrind.scaleup.analysis import analyse_sweep
     from pygrind.scaleup.sweep import parse_sweep, run_sweep
@@ -40,6 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out-root", default="sweeps", help="parent folder of the sweep folders (default ./sweeps)")
     ap.add_argument("--analyse-only", action="store_true", help="do not run, only analyse")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--profile", metavar="FILE", help="LIGGGHTS profile TOML of the points (default: the user's)")
     a = ap.parse_args(argv)
     try:
         for name in a.sweeps:
@@ -52,7 +54,8 @@ def main(argv=None) -> int:
             out = Path(a.out_root) / (spec.name + ("-quick" if a.quick else "-tiny" if a.tiny else ""))
             t0 = time.perf_counter()
             if not a.analyse_only:
-                res = run_sweep(spec, out, cores=a.cores, progress=not a.no_progress)
+                res = run_sweep(spec, out, cores=a.cores, progress=not a.no_progress,
+                                profile=resolve_profile(a.profile))
                 print(f"sweep {spec.name}: ran {len(res.ran)}, skipped {len(res.skipped)}, "
                       f"status {res.doc['counts']}, wall {time.perf_counter() - t0:.0f} s")
             an = analyse_sweep(out)

@@ -85,8 +85,9 @@ def test_toml_round_trip_and_overrides(tmp_path):
     assert "# formal ball filling J" in text
     p = tmp_path / "c.toml"
     p.write_text(text)
-    c = load_config(p, ["mill.speed_fraction=0.5", "rock.top_size_mm=4.72", "run.n_procs=4"])
-    assert c.mill.speed_fraction == 0.5 and c.rock.top_size_mm == 4.72 and c.run.n_procs == 4
+    c = load_config(p, ["mill.speed_fraction=0.5", "rock.top_size_mm=4.72"])
+    assert c.mill.speed_fraction == 0.5 and c.rock.top_size_mm == 4.72
+    assert "[run]" not in text and "n_procs" not in text and "launcher" not in text
     assert from_dict(tomllib.loads(text)) == MillConfig()
 
 
@@ -100,8 +101,8 @@ def test_toml_round_trip_and_overrides(tmp_path):
     ("bogus.x=1", "unknown section"),
     ("mill.n_lifters=2.5", "expected an integer"),
     ("name=a;b", "name"),
-    ("run.liggghts=liggghts;shell", "not allowed"),
-    ("run.launcher=mpirun -np 2", "{n}"),
+    ("run.n_procs=4", "use --np N"),
+    ("run.launcher=srun -n {n}", "machine settings are not part of the condition"),
     ("energy.mode=fast", "allowed: default, reference, off"),
 ])
 def test_bad_input_names_field_and_range(override, needle):

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from pygrind.refdem.crosscheck import ROWS, crosscheck_config, format_table, run_crosscheck
+from pygrind.refdem.crosscheck import CROSSCHECK_RANKS, ROWS, crosscheck_config, format_table, run_crosscheck
 
 pytestmark = pytest.mark.liggghts
 
@@ -13,8 +13,9 @@ TINY = ["sim.settle_time_s=0.15", "sim.stabilization_time_s=0.05", "sim.record_t
 
 def test_crosscheck_tiny(tmp_path, liggghts):
     cfg = crosscheck_config(None, TINY)
-    assert cfg.rock.top_size_mm == 9.44 and cfg.run.n_procs == 1
-    res = run_crosscheck(cfg, tmp_path, progress=False)
+    assert cfg.rock.top_size_mm == 9.44 and CROSSCHECK_RANKS == 1
+    res = run_crosscheck(cfg, tmp_path, progress=False)       # the user's profile on CROSSCHECK_RANKS ranks
+    assert json.loads((tmp_path / "liggghts" / "summary.json").read_text())["engine"]["n_ranks"] == 1
     rows = {r["metric"]: r for r in res["rows"]}
     assert set(rows) == {k for k, _ in ROWS}
     for key in ("power_W", "ball_speed_m_s", "rock_speed_m_s", "rate_per_rock_per_s"):

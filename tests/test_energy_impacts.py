@@ -157,9 +157,9 @@ def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggght
     from pygrind.energy.store import load_energy
     from pygrind.engine.runner import run_condition
 
-    from conftest import tiny_config
+    from conftest import TINY_PROFILE, tiny_config
     cfg = tiny_config(energy={"mode": "default"}, sim={"stabilization_time_s": 0.0, "record_time_s": 0.01})
-    run_condition(cfg, tmp_path / "settled")
+    run_condition(cfg, tmp_path / "settled", profile=TINY_PROFILE)
     dirs = stream_modes(tmp_path / "settled", tmp_path / "s", 1500, [5], log=lambda m: None, full_pairs=True)
     ref, test = load_energy(dirs[1], require_complete=True), load_energy(dirs[5], require_complete=True)
     assert ref.attrs["sample_every_steps"] == 1 and test.attrs["sample_every_steps"] == 5

@@ -15,7 +15,7 @@ from pygrind.breakage.params import Material
 from pygrind.grind.cycle import GrindSettings, load_segment_energy, run_grind
 from pygrind.grind.population import Population, representative_mm
 
-from conftest import require_liggghts, tiny_config
+from conftest import TINY_PROFILE, require_liggghts, tiny_config
 
 pytestmark = pytest.mark.liggghts
 
@@ -34,7 +34,7 @@ def tiny_grind(tmp_path_factory):
     require_liggghts()
     cfg, s = _tiny()
     g = tmp_path_factory.mktemp("grind") / "grind"
-    return g, run_grind(cfg, g, s, figures=True)
+    return g, run_grind(cfg, g, s, figures=True, profile=TINY_PROFILE)
 
 
 def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
@@ -62,7 +62,7 @@ def test_tiny_grind_two_cycles_with_liggghts(tiny_grind):
     # resuming a finished grind does no new work
     n_dirs = len(list(g.glob("cycle_*/seg_*")))
     cfg, s = _tiny()
-    st2 = run_grind(cfg, g, s, figures=False)
+    st2 = run_grind(cfg, g, s, figures=False, profile=TINY_PROFILE.with_(n_ranks=2))   # any profile resumes
     assert st2["cycles_done"] == 2 and len(list(g.glob("cycle_*/seg_*"))) == n_dirs
 
 
@@ -70,10 +70,11 @@ _CHILD = """
 import sys
 from pathlib import Path
 sys.path.insert(0, {tests!r})
+from conftest import TINY_PROFILE
 from test_grind_liggghts import _tiny
 from pygrind.grind.cycle import run_grind
 cfg, s = _tiny()
-run_grind(cfg, Path({g!r}), s, figures=False)
+run_grind(cfg, Path({g!r}), s, figures=False, profile=TINY_PROFILE)
 """
 
 
@@ -104,7 +105,7 @@ def test_grind_killed_in_cycle_2_resumes_from_cycle_1(tmp_path, tiny_grind):
         assert not f.attrs["complete"]
     c1 = (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns
     cfg, s = _tiny()
-    res = run_grind(cfg, g, s, figures=False)
+    res = run_grind(cfg, g, s, figures=False, profile=TINY_PROFILE)
     assert res["status"] == "complete" and res["cycles_done"] == ref["cycles_done"] == 2
     assert (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns == c1      # cycle 1 not rerun
     assert any(p.name.startswith("seg_1") and p.name != "seg_1" for p in (g / "cycle_002").iterdir())

@@ -128,10 +128,13 @@ def test_deck_rejects_unsafe_text():
 def test_processor_grid_splits_the_axis_first():
     """2 ranks on the base case split the drum axis y (the charge is uniform along it); ranks the
     axis cannot hold at two cutoffs per slab go to x. With energy extraction the rotate stage keeps
-    a core for the extractor (run.extractor_core)."""
+    a core for the extractor (the profile's extractor_core)."""
+    from pygrind.engine.deck import stage_ranks
+    from pygrind.engine.profile import LiggghtsProfile
+
     def grid(n, deck="settle.in", energy="default", **mill):
-        cfg = MillConfig().replace(run={"n_procs": n}, mill=mill or {}, energy={"mode": energy})
-        text = build_deck(cfg).decks[deck]
+        cfg = MillConfig().replace(mill=mill or {}, energy={"mode": energy})
+        text = build_deck(cfg, ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
         return re.search(r"^processors\s+(\d+) (\d+) (\d+)$", text, re.M).groups()
     assert grid(1) == ("1", "1", "1")
     assert grid(2) == ("1", "2", "1")
@@ -145,10 +148,12 @@ def test_processor_grid_splits_the_axis_first():
 
 def test_stage_ranks():
     from pygrind.engine.deck import stage_ranks
+    from pygrind.engine.profile import LiggghtsProfile
     cfg = MillConfig()
-    assert stage_ranks(cfg) == {"settle": 2, "rotate": 1}
-    assert stage_ranks(cfg.replace(run={"extractor_core": False})) == {"settle": 2, "rotate": 2}
-    assert stage_ranks(cfg.replace(energy={"mode": "off"}, run={"n_procs": 4})) == {"settle": 4, "rotate": 4}
+    assert stage_ranks(cfg) == stage_ranks(cfg, LiggghtsProfile()) == {"settle": 2, "rotate": 1}
+    assert stage_ranks(cfg, LiggghtsProfile(extractor_core=False)) == {"settle": 2, "rotate": 2}
+    assert stage_ranks(cfg.replace(energy={"mode": "off"}), LiggghtsProfile(n_ranks=4)) == {"settle": 4, "rotate": 4}
+    assert stage_ranks(cfg, LiggghtsProfile(n_ranks=1)) == {"settle": 1, "rotate": 1}
 
 
 def test_insertion_shortfall_is_an_error_naming_the_type():

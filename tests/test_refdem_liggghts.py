@@ -4,10 +4,9 @@ Each case runs LIGGGHTS (hooke/stiffness + tangential history + rolling cdt, abs
 property tables pygrind's deck writes) and the reference DEM for the same number of steps of the same dt,
 and compares the final positions, velocities and spins.  Covers normal spring-dashpot, the tangential
 spring with Coulomb sliding, CDT rolling friction and the wall branch (a primitive plane in LIGGGHTS,
-the analytic drum's end cap y = 0 here).  Never skipped: a missing engine fails with an install hint.
+the analytic drum's end cap y = 0 here).  Needs LIGGGHTS (conftest.require_liggghts).
 """
 import math
-import shutil
 import subprocess
 
 import numpy as np
@@ -20,9 +19,8 @@ from pygrind.geometry import DrumGeometry
 from pygrind.refdem.engine import Particles, RefDEM
 from pygrind.refdem.walls import AnalyticDrum
 
-from conftest import require_liggghts
+from conftest import TINY_PROFILE, require_liggghts
 
-LIGGGHTS = shutil.which("liggghts")
 pytestmark = pytest.mark.liggghts
 
 
@@ -62,8 +60,8 @@ def _deck(d, atoms, wall: bool, dump: str) -> str:
 def _run_liggghts(tmp_path, d, atoms, wall):
     deck = tmp_path / "in.impact"
     deck.write_text(_deck(d, atoms, wall, "final.dump"))
-    r = subprocess.run([LIGGGHTS, "-in", deck.name, "-echo", "none", "-log", "log.impact"], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=120)
+    cmd = TINY_PROFILE.command(deck.name, "log.impact", serial=True) + ["-echo", "none"]
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     rows = (tmp_path / "final.dump").read_text().splitlines()[9:]
     return np.array([[float(v) for v in row.split()] for row in rows])[:, 1:]

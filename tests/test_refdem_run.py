@@ -19,8 +19,7 @@ TINY = MillConfig().replace(
     balls={"diameter_mm": 10.0, "filling_J": 0.15},
     rock={"top_size_mm": 3.0, "n_sizes": 2, "filling_U": 0.3},
     sim={"dt_fraction": 0.1, "settle_time_s": 0.05, "stabilization_time_s": 0.02, "record_time_s": 0.03,
-         "snapshot_interval_s": 0.02, "thermo_interval_s": 0.005},
-    run={"progress": False})
+         "snapshot_interval_s": 0.02, "thermo_interval_s": 0.005})
 
 
 def test_insertion_has_no_overlaps_and_right_counts():

@@ -10,17 +10,19 @@ from pygrind.engine.results import read_snapshots
 from pygrind.engine.runner import run_condition
 from pygrind.errors import EngineError
 
-from conftest import tiny_config
+from conftest import TINY_PROFILE, tiny_config
 
 pytestmark = pytest.mark.liggghts
 
 
 def test_tiny_run_folder(tmp_path, liggghts):
     cfg = tiny_config()
-    res = run_condition(cfg, tmp_path / "run")
+    res = run_condition(cfg, tmp_path / "run", profile=TINY_PROFILE)
     run = res.run_dir
     s = json.loads((run / "summary.json").read_text())
     assert s["status"] == "complete"
+    assert s["engine"]["profile"] == TINY_PROFILE.to_dict() and s["engine"]["ranks_per_stage"] == {"settle": 1, "rotate": 1}
+    assert "[run]" not in (run / "config.toml").read_text()
     for f in ("config.toml", "settle.in", "rotate.in", "deck_columns.json", "meshes/drum.stl", "meshes/shell.stl",
               "meshes/lifters.stl", "log.settle", "log.rotate", "post/initial.dump", "post/particles.dump",
               "series.csv", "figures/charge_snapshot.png", "figures/mean_speed.png", "figures/power.png"):
@@ -60,18 +62,18 @@ def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):
     cfg = tiny_config()
     # a launcher that runs liggghts on a deck with a command LIGGGHTS rejects
     from pygrind.engine import runner
-    deck = runner.prepare_run(cfg, tmp_path / "bad")
+    deck = runner.prepare_run(cfg, tmp_path / "bad", profile=TINY_PROFILE)
     (tmp_path / "bad" / "settle.in").write_text("atom_style granular\nthis_is_not_a_command\n")
     with pytest.raises(EngineError) as e:
-        runner.execute_stage(cfg, tmp_path / "bad", "settle.in", "log.settle", 10, 0, 1e-5, "settle")
+        runner.execute_stage(TINY_PROFILE, tmp_path / "bad", "settle.in", "log.settle", 10, 0, 1e-5, "settle")
     assert "ERROR" in str(e.value) and "log.settle" in str(e.value)
     assert (tmp_path / "bad" / "config.toml").exists() and (tmp_path / "bad" / "log.settle").exists()
 
 
 def test_missing_engine_gives_install_hint(tmp_path):
-    cfg = tiny_config(run={"liggghts": "liggghts-not-installed-xyz"})
+    cfg = tiny_config()
     with pytest.raises(EngineError, match="apt-get install"):
-        run_condition(cfg, tmp_path / "r")
+        run_condition(cfg, tmp_path / "r", profile=TINY_PROFILE.with_(executable="liggghts-not-installed-xyz"))
     assert (tmp_path / "r" / "settle.in").exists()
 
 
@@ -92,10 +94,10 @@ def test_engine_stopped_when_extractor_dies(tmp_path, liggghts):
     import sys
     from pygrind.engine import runner
     cfg = tiny_config(sim={"settle_time_s": 2.0})
-    deck = runner.prepare_run(cfg, tmp_path / "w")
+    deck = runner.prepare_run(cfg, tmp_path / "w", profile=TINY_PROFILE)
     dead = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"])
     with pytest.raises(EngineError, match="extractor exited"):
-        runner.execute_stage(cfg, tmp_path / "w", "settle.in", "log.settle", deck.steps["settle"], 0,
+        runner.execute_stage(TINY_PROFILE, tmp_path / "w", "settle.in", "log.settle", deck.steps["settle"], 0,
                              1e-5, "settle", companion=dead)
     assert (tmp_path / "w" / "log.settle").exists()
 
@@ -110,7 +112,7 @@ def test_sigterm_keeps_everything(tmp_path, liggghts):
     import h5py
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "pygrind", "run", "--no-progress", "--out", str(out),
-           "--set", "rock.top_size_mm=9.44", "--set", "run.n_procs=1", "--set", "sim.settle_time_s=0.1",
+           "--set", "rock.top_size_mm=9.44", "--np", "1", "--set", "sim.settle_time_s=0.1",
            "--set", "sim.stabilization_time_s=0.0", "--set", "sim.record_time_s=5.0"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.time() + 120

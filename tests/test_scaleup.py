@@ -109,7 +109,7 @@ def test_example_sweeps_cover_the_thesis_ranges():
         for p in spec.points:   # every point is a validated MillConfig with the varied value
             sec, k = key.split(".")
             assert getattr(getattr(p.cfg, sec), k) == p.overrides[key]
-            assert p.cfg.run.n_procs == spec.procs_per_point
+            assert "run" not in p.cfg.to_dict()        # machine settings are the points' profile's
         assert spec.points[0].cfg.sim.record_time_s == 5.0
         q = quick.points[0].cfg.sim
         assert (q.settle_time_s, q.stabilization_time_s, q.record_time_s) == (0.5, 1.5, 2.0)
@@ -219,7 +219,7 @@ def test_emit_jobs_writes_one_command_per_point_and_a_job_array(tmp_path):
         argv = shlex.split(line)
         assert argv[argv.index("--only") + 1] == p.name
         assert argv[argv.index("--launcher") + 1] == "srun -n {n}"
-        assert "--quick" in argv and argv[argv.index("--cores") + 1] == "2"
+        assert "--quick" in argv and argv[argv.index("--cores") + 1] == "2" and argv[argv.index("--np") + 1] == "2"
     sb = files["sbatch"].read_text()
     assert "#SBATCH --array=0-3%3" in sb and "#SBATCH --ntasks=2" in sb and "#SBATCH --time=01:00:00" in sb
     assert (tmp_path / "sw" / "conditions" / "phi0.6_lift8.toml").exists()

@@ -1,7 +1,8 @@
 """Sweeps with the real LIGGGHTS engine: a tiny J sweep end to end, and kill-and-resume.
 
 Tiny points: coarse feed (9.44 mm), settle 0.15 s, stabilization 0.05 s, record 0.15 s, one rank each,
-two at a time.  Never skipped: a missing engine fails with an install hint (conftest.require_liggghts).
+two at a time.  Without LIGGGHTS skipped, or failed with an install hint under PYGRIND_REQUIRE_LIGGGHTS=1
+(conftest.require_liggghts).
 """
 from __future__ import annotations
 
@@ -64,6 +65,9 @@ def test_tiny_J_sweep_end_to_end(tmp_path):
         s = json.loads((tmp_path / "sw" / "points" / p.name / "summary.json").read_text())
         assert s["condition"]["balls"]["filling_J"] == p.cfg.balls.filling_J
         assert s["energy"]["complete"] is True and s["energy"]["events"] > 0
+        # the sweep's profile on procs_per_point ranks, written beside the run and used by it
+        assert s["engine"]["n_ranks"] == 1 and s["engine"]["profile"]["progress"] is False
+        assert "n_ranks = 1" in (tmp_path / "sw" / "points" / p.name / "profile.toml").read_text()
     out = analyse_sweep(tmp_path / "sw")
     t = out.table
     assert set(t["point"]) == {"J0.2", "J0.3", "J0.4"} and len(t) == 3 * 6

@@ -55,12 +55,12 @@ def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[st
     return "\n".join(out) + "\n"
 
 
-def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int], n_procs: int = 1,
-                 log=print, full_pairs: bool = False) -> dict:
+def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int], n_ranks: int = 1,
+                 log=print, full_pairs: bool = False, profile=None) -> dict:
     """Run `steps` rotation steps from a settled run folder `src` once, extracting the same trajectory
     at every step (dst/every1) and at each interval k of `everies` (dst/every{k}), streamed through
-    FIFOs (nothing stored but the energy.h5 files).  LIGGGHTS runs in dst/every1 on n_procs ranks; the
-    extractors are `python -m pygrind.energy.extract`, one per folder, as in a normal run.
+    FIFOs (nothing stored but the energy.h5 files).  LIGGGHTS runs in dst/every1 on n_ranks ranks with
+    the LiggghtsProfile's launcher and executable (None: resolve_profile()); the extractors are `python -m pygrind.energy.extract`, one per folder, as in a normal run.
     `full_pairs`: also extract each k > 1 from the full pair layout (dst/every{k}full, key "{k}full";
     pygrind.energy.dumps.PAIR_COLUMNS) beside the default short one, to check the rebuilt pair rows.
     Returns {k: folder}.  Raises EngineError (LIGGGHTS) or ExtractError (an extractor) on failure."""
@@ -95,11 +95,13 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
             dump_lines.append(ln if key == 1 else ln.replace(" post/", f" ../{d_k.name}/post/"))
     (dirs[1] / "rotate.in").write_text(rewrite_rotate_deck((dirs[1] / "rotate.in").read_text(), compute_lines,
                                                             dump_lines, steps))
+    from ..engine.profile import resolve_profile
+    from ..engine.runner import launcher_command
+    cmd = launcher_command(profile or resolve_profile(), "rotate.in", "log.rotate", n_ranks)  # before the readers start
     ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
                               stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT)
           for k, d_k in dirs.items()}
-    lg = subprocess.run(["mpirun", "--allow-run-as-root", "-np", str(n_procs), "liggghts", "-in", "rotate.in",
-                         "-log", "log.rotate", "-echo", "none", "-screen", "screen.txt"], cwd=dirs[1])
+    lg = subprocess.run(cmd + ["-echo", "none", "-screen", "screen.txt"], cwd=dirs[1])
     if lg.returncode:                # the extractors would wait on their FIFOs for ever
         for p in ex.values():
             p.kill()

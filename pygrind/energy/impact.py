@@ -21,10 +21,11 @@ import numpy as np
 from ..config import MillConfig
 from ..derived import Derived, derive
 from ..engine.contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from ..engine.profile import LiggghtsProfile, resolve_profile
 from ..errors import EngineError
 from .dumps import contact_dump_lines
 
-INSTALL_HINT = ("LIGGGHTS is not installed: apt-get update && apt-get install -y --no-install-recommends "
+INSTALL_HINT = ("install LIGGGHTS: apt-get update && apt-get install -y --no-install-recommends "
                 "liggghts (Debian LIGGGHTS-PUBLIC 3.8.0, /usr/bin/liggghts)")
 
 
@@ -140,15 +141,17 @@ def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, n_steps
     return e
 
 
-def run_liggghts(run_dir: str | Path, deck: str = "in.impact", np_: int = 1, timeout_s: float = 120) -> Path:
-    """Run LIGGGHTS on a deck in run_dir (cwd = run_dir); raises EngineError with the ERROR line."""
-    exe = shutil.which("liggghts")
-    if exe is None:
-        raise EngineError(INSTALL_HINT)
+def run_liggghts(run_dir: str | Path, deck: str = "in.impact", np_: int = 1, timeout_s: float = 120,
+                 profile: LiggghtsProfile | None = None) -> Path:
+    """Run LIGGGHTS on a deck in run_dir (cwd = run_dir) with the profile's executable (None:
+    resolve_profile()): alone on 1 rank, through its launcher on np_ > 1; raises EngineError with
+    the ERROR line."""
+    profile = profile or resolve_profile()
     run_dir = Path(run_dir)
-    cmd = [exe, "-in", deck, "-log", "log.liggghts", "-echo", "none", "-screen", "screen.txt"]  # -screen none segfaults in mesh reading
-    if np_ > 1:
-        cmd = ["mpirun", "--allow-run-as-root", "-np", str(np_)] + cmd
+    # -screen none segfaults in mesh reading
+    cmd = profile.command(deck, "log.liggghts", np_, serial=np_ == 1) + ["-echo", "none", "-screen", "screen.txt"]
+    if shutil.which(cmd[0]) is None:
+        raise EngineError(f"'{cmd[0]}' not found on PATH; {INSTALL_HINT}")
     p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True, timeout=timeout_s)
     log = run_dir / "log.liggghts"
     if p.returncode != 0:
@@ -190,13 +193,15 @@ class ImpactResult:
         return 0.5 * self.m_star_kg * self.v_normal_m_s ** 2 * (1 - e ** 2)
 
 
-def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: Derived | None = None) -> ImpactResult:
-    """Write, run (1 rank) and extract one binary impact; the contact dumps are plain files here."""
+def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: Derived | None = None,
+               profile: LiggghtsProfile | None = None) -> ImpactResult:
+    """Write, run (1 rank, the profile's executable) and extract one binary impact; the contact dumps
+    are plain files here."""
     from .extract import Particles, extract_streams
     d = derived or derive(cfg)
     run_dir = Path(run_dir)
     e = write_impact_deck(cfg, imp, run_dir, derived=d)
-    run_liggghts(run_dir)
+    run_liggghts(run_dir, profile=profile)
     parts = Particles.from_dump(run_dir / "post" / "initial.dump")
     spec = dict(e["spec"])
     res = extract_streams({r: run_dir / f for r, f in e["files"].items()}, spec, cfg, parts, None, d)

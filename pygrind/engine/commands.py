@@ -14,11 +14,10 @@ def cmd_config(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from ..cli import profile_from_args
     from .runner import run_condition
     cfg = load_config(args.config, args.set)
-    if args.no_progress:
-        cfg = cfg.replace(run={"progress": False})
-    res = run_condition(cfg, args.out)
+    res = run_condition(cfg, args.out, profile=profile_from_args(args))
     s = res.summary
     print(f"run folder: {res.run_dir}")
     print(f"status: {s['status']}; balls {s['counts']['n_balls_expected']}, rocks {s['counts']['n_rocks_expected']}; "
@@ -46,7 +45,8 @@ def register(sub) -> None:
     p = sub.add_parser("run", help="run the DEM (LIGGGHTS) on one operating condition")
     add_config_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-TIMESTAMP)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from ..cli import add_profile_args
+    add_profile_args(p)
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("config", help="print the resolved configuration as commented TOML")

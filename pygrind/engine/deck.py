@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from importlib import resources
 from dataclasses import dataclass, field
 from pathlib import Path
 from string import Template
@@ -21,9 +22,11 @@ from ..errors import UserError
 from ..derived import Derived, derive
 from ..geometry import DRUM_AXIS_DECK, GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from .profile import LiggghtsProfile
 
-TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "liggghts_inputs"
-PACKAGE_TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
+#: the deck templates, package data (pygrind/data/liggghts_inputs; the repository's liggghts_inputs/
+#: is a link to it)
+TEMPLATE_FOLDER = ("data", "liggghts_inputs")
 
 #: meaning of every column of the particle snapshots (dump custom and write_dump share it)
 SNAPSHOT_COLUMNS = {"id": "atom id", "type": "atom type (1 ball, 2.. rock sizes)", "radius": "m",
@@ -61,11 +64,11 @@ def _safe_path(p: str | Path) -> str:
 
 
 def _template(name: str) -> Template:
-    for d in (TEMPLATE_DIR, PACKAGE_TEMPLATE_DIR):
-        p = d / name
-        if p.exists():
-            return Template(p.read_text())
-    raise FileNotFoundError(f"deck template {name} not found in {TEMPLATE_DIR}")
+    p = resources.files("pygrind").joinpath(*TEMPLATE_FOLDER).joinpath(name)
+    if not p.is_file():
+        raise FileNotFoundError(f"deck template {name} not found in the pygrind package ({p}); "
+                                f"the installation is incomplete, reinstall pygrind")
+    return Template(p.read_text())
 
 
 @dataclass
@@ -149,21 +152,23 @@ def ball_lattice_positions(n: int, d_m: float, r_clear_m: float, ylo_m: float, y
     return pts[np.sort(rng.choice(len(pts), n, replace=False))]
 
 
-def stage_ranks(cfg: MillConfig) -> dict[str, int]:
-    """MPI ranks per stage: n_procs, except the rotate stage with energy extraction (run.extractor_core):
-    n_procs - 1, so that LIGGGHTS' ranks, which busy-wait on each other, do not share cores with the
-    extractor. (Base case, 2 cores, 20000 rotation steps: 2 ranks plus the extractor 9.7 s, 1 rank
-    plus the extractor 7.4-10.0 s: a rank that loses its core to the extractor holds up the other
-    one at every step's exchange.)"""
-    n = cfg.run.n_procs
-    rot = n - 1 if (cfg.energy.mode != "off" and cfg.run.extractor_core and n >= 2) else n
+def stage_ranks(cfg: MillConfig, profile: LiggghtsProfile | None = None) -> dict[str, int]:
+    """MPI ranks per stage: the profile's n_ranks (default profile: LiggghtsProfile()), except the
+    rotate stage with energy extraction (profile.extractor_core): n_ranks - 1, so that LIGGGHTS'
+    ranks, which busy-wait on each other, do not share cores with the extractor. (A rank that loses
+    its core to the extractor holds up the other ones at every step's exchange; docs/energy.md.)"""
+    p = profile or LiggghtsProfile()
+    n = p.n_ranks
+    rot = n - 1 if (cfg.energy.mode != "off" and p.extractor_core and n >= 2) else n
     return {"settle": n, "rotate": rot}
 
 
 def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = None,
-               has_lifters: bool | None = None) -> Deck:
+               has_lifters: bool | None = None, ranks: dict[str, int] | None = None) -> Deck:
     """Both stage decks. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,
-    dump_lines, files, columns, spec (see pygrind.energy.dumps); None writes no contact dumps."""
+    dump_lines, files, columns, spec (see pygrind.energy.dumps); None writes no contact dumps.
+    ranks: MPI ranks per stage ({"settle": n, "rotate": m}, the processor grids; the engine must run
+    each stage on that many), default stage_ranks(cfg) of the default profile."""
     d = derived or derive(cfg)
     g = DrumGeometry.from_config(cfg)
     ct = d.contacts
@@ -247,7 +252,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         *property_lines(ct, np.array(youngs), np.array(poisson)),
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
         gravity_line()])
-    ranks = stage_ranks(cfg)
+    ranks = ranks or stage_ranks(cfg)
     cutoff = 0.5 * float(d.rock_sizes.min()) + max(d.d_ball, float(d.rock_sizes.max()))  # skin + largest
     grid = {k: _processor_grid(n, L + 2 * margin, cutoff) for k, n in ranks.items()}
     subs = dict(

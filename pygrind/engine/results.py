@@ -16,6 +16,7 @@ import pandas as pd
 
 from ..config import MillConfig
 from .deck import stage_ranks
+from .profile import LiggghtsProfile
 from ..derived import derive
 
 SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
@@ -213,12 +214,15 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
     return figs
 
 
-def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None):
-    """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult."""
+def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None,
+            profile: LiggghtsProfile | None = None):
+    """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult.
+    profile: the LIGGGHTS profile the run used (summary "engine" entry; default LiggghtsProfile())."""
     from .logparse import liggghts_version
     from .runner import RunResult
 
     run_dir = Path(run_dir)
+    profile = profile or LiggghtsProfile()
     d = derive(cfg)
     t_settle = deck.steps["settle"] * d.dt
     t_stab = t_settle + cfg.sim.stabilization_time_s
@@ -263,8 +267,9 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
     summary = {
         "status": status,
         "condition": cfg.to_dict(),
-        "engine": {"name": "LIGGGHTS", "version": version, "launcher": cfg.run.launcher.replace("{n}", str(cfg.run.n_procs)),
-                   "n_procs": cfg.run.n_procs, "ranks_per_stage": stage_ranks(cfg)},
+        "engine": {"name": "LIGGGHTS", "version": version, "profile": profile.to_dict(),
+                   "launcher": profile.launcher.replace("{n}", str(profile.n_ranks)),
+                   "n_ranks": profile.n_ranks, "ranks_per_stage": stage_ranks(cfg, profile)},
         "counts": {"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
                    "rock_counts_expected": [int(c) for c in d.rock_counts],
                    "per_type_inserted": counts},

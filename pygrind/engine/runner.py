@@ -2,7 +2,9 @@
 
 Three separate pieces, as in ASE's GenericFileIO calculators:
   * writing the input    -> `prepare_run` (config.toml, meshes, decks via `deck.build_deck`)
-  * executing the engine -> `execute_stage` (launcher + liggghts, progress, errors)
+  * executing the engine -> `execute_stage` (the LIGGGHTS profile's launcher + executable, progress,
+                            errors; `pygrind.engine.profile`: machine settings never come from a
+                            condition file)
   * reading the results  -> `pygrind.engine.results.collect` (pure parsers, figures, summary.json)
 
 A failed or interrupted run keeps its folder: config, decks, meshes, logs and every result written.
@@ -11,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import shutil
 import signal
 import subprocess
@@ -27,6 +28,7 @@ from ..errors import EngineError, UserError
 from .deck import Deck, build_deck, stage_ranks
 from .logparse import find_error, is_thermo_header
 from .mesh import drum_mesh, lifter_mesh, shell_mesh, write_stl
+from .profile import LiggghtsProfile, resolve_profile
 
 INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "
                 "liggghts   (Debian package; brings /usr/bin/liggghts and Open MPI's mpirun)")
@@ -56,11 +58,14 @@ def _energy_lines_fn(cfg: MillConfig):
 POPULATION_FILE = "population.json"
 
 
-def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None) -> Deck:
+def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
+                profile: LiggghtsProfile | None = None) -> Deck:
     """Write config.toml, the meshes and both decks into run_dir (created); return the Deck.
 
     population (optional): list of (diameter_m, count, is_ball) per atom type overriding the feed
-    split (pygrind.derived.derive); it is written to run_dir/population.json as well."""
+    split (pygrind.derived.derive); it is written to run_dir/population.json as well.
+    profile: the ranks per stage the decks' processor grids are written for (deck.stage_ranks;
+    default LiggghtsProfile())."""
     cfg.validate()
     run_dir = Path(run_dir)
     for sub in ("meshes", "post", "figures"):
@@ -77,7 +82,8 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None) -> Deck:
         (run_dir / POPULATION_FILE).write_text(json.dumps(
             {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
                        for k, (dm, n, b) in enumerate(population)]}, indent=1))
-    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters=lm is not None)
+    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters=lm is not None,
+                      ranks=stage_ranks(cfg, profile))
     deck.write(run_dir)
     return deck
 
@@ -90,15 +96,17 @@ def load_population(run_dir: str | Path):
     return [(t["diameter_m"], t["count"], t["is_ball"]) for t in json.loads(p.read_text())["types"]]
 
 
-def launcher_command(cfg: MillConfig, deck_name: str, log_name: str, n_ranks: int | None = None) -> list[str]:
-    """The full command line: launcher prefix ({n} = n_ranks, default run.n_procs) + liggghts -in DECK -log LOG."""
-    n = cfg.run.n_procs if n_ranks is None else int(n_ranks)
-    prefix = shlex.split(cfg.run.launcher.replace("{n}", str(n))) if cfg.run.launcher.strip() else []
-    exe = shlex.split(cfg.run.liggghts)
-    for tool in ([prefix[0]] if prefix else []) + [exe[0]]:
+def launcher_command(profile: LiggghtsProfile, deck_name: str, log_name: str, n_ranks: int | None = None,
+                     *, serial: bool = False) -> list[str]:
+    """The full command line (profile.command: launcher prefix, {n} = n_ranks, default profile.n_ranks,
+    + executable -in DECK -log LOG); EngineError if the launcher or the executable is not on PATH."""
+    cmd = profile.command(deck_name, log_name, n_ranks, serial=serial)
+    n_launcher = len(cmd) - len(profile.executable.split()) - 4     # the launcher's tokens come first
+    tools = ([cmd[0]] if n_launcher else []) + [cmd[n_launcher]]
+    for tool in tools:
         if shutil.which(tool) is None:
             raise EngineError(f"'{tool}' not found on PATH; {INSTALL_HINT}")
-    return prefix + exe + ["-in", deck_name, "-log", log_name]
+    return cmd
 
 
 def _engine_env() -> dict[str, str]:
@@ -145,17 +153,18 @@ def _watch(companion: subprocess.Popen, engine: subprocess.Popen, died: threadin
         time.sleep(poll_s)
 
 
-def execute_stage(cfg: MillConfig, run_dir: Path, deck_name: str, log_name: str, n_steps: int,
+def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_name: str, n_steps: int,
                   step0: int, dt: float, desc: str, companion: subprocess.Popen | None = None,
                   n_ranks: int | None = None) -> float:
-    """Run one deck; stream its screen output to `<log>.screen`; return wall time (s).
+    """Run one deck with the profile's launcher and executable on n_ranks (default profile.n_ranks);
+    stream its screen output to `<log>.screen`; return wall time (s).
 
     Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails, or if the
     `companion` process (the energy extractor) exits while the engine still runs.
     """
-    cmd = launcher_command(cfg, deck_name, log_name, n_ranks)
+    cmd = launcher_command(profile, deck_name, log_name, n_ranks)
     screen_path = run_dir / (log_name + ".screen")
-    prog = _Progress(cfg.run.progress, n_steps * dt, dt, desc)
+    prog = _Progress(profile.progress, n_steps * dt, dt, desc)
     t0 = time.perf_counter()
     in_thermo = False
     with open(screen_path, "w") as screen:
@@ -273,12 +282,16 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
                           f"packing.*_porosity. See {log_settle}")
 
 
-def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None) -> RunResult:
+def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None,
+                  profile: LiggghtsProfile | None = None) -> RunResult:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
 
     Returns the RunResult; the run folder holds everything even if a stage fails.
     population (optional): explicit (diameter_m, count, is_ball) per atom type, see prepare_run; the
     extractor reads it back from population.json for the contact law.
+    profile: how LIGGGHTS is launched (executable, launcher, ranks, progress); None resolves the
+    user's (pygrind.engine.profile.resolve_profile: profile file, environment). summary.json's
+    "engine" entry records it.
     """
     from .results import collect
 
@@ -286,19 +299,20 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     if (run_dir / "summary.json").exists() and \
             json.loads((run_dir / "summary.json").read_text()).get("status") == "complete":
         raise UserError(f"{run_dir} already holds a finished run; choose another --out")
-    deck = prepare_run(cfg, run_dir, population=population)
+    profile = profile or resolve_profile()
+    deck = prepare_run(cfg, run_dir, population=population, profile=profile)
     d = derive(cfg, population=population)
-    ranks = stage_ranks(cfg)
+    ranks = stage_ranks(cfg, profile)
     walls: dict[str, float] = {}
     status = "failed"
     extractor = None
     old_handler = _sigterm_as_interrupt()
     try:
-        walls["settle"] = execute_stage(cfg, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
+        walls["settle"] = execute_stage(profile, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle", n_ranks=ranks["settle"])
         check_insertion(run_dir / deck.files["log_settle"], deck.inserted, d.type_diameter())
         extractor = _start_extractor(run_dir, deck)
-        walls["rotate"] = execute_stage(cfg, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
+        walls["rotate"] = execute_stage(profile, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate", companion=extractor,
                                         n_ranks=ranks["rotate"])
         status = "complete"
@@ -310,7 +324,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         rc = _finish_extractor(extractor, run_dir, deck)
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
-        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc)
+        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile)
         if old_handler is not None:
             signal.signal(signal.SIGTERM, old_handler)
     return result

@@ -43,12 +43,11 @@ def cmd_grind(a) -> int:
                 states[Path(other).name] = st
             print(f"comparison: {compare_first_order(states, out / 'figures' / 'first_order_compare.png')}")
         return 0
+    from ..cli import profile_from_args
     cfg = load_config(a.config, a.set)
-    if a.no_progress:
-        cfg = cfg.replace(run={"progress": False})
     out = out or Path("runs") / f"grind-{cfg.name}"
     st = run_grind(cfg, out, settings_from_args(a), log=lambda m: print(m, file=sys.stderr, flush=True),
-                   stop_after_cycles=a.stop_after)
+                   stop_after_cycles=a.stop_after, profile=profile_from_args(a))
     s = json.loads((out / "summary.json").read_text())
     _print(out, s)
     return 0 if st["status"] == "complete" or a.stop_after else 1
@@ -103,7 +102,8 @@ def register(subparsers) -> None:
     p.add_argument("--compare", nargs="+", metavar="GRIND_DIR", default=None,
                    help="with --report: also plot these grinds' first-order curves with --out's "
                         "(figures/first_order_compare.png, Fig. 3.9 style: 70 %% vs 80 %% cycles, M)")
-    p.add_argument("--no-progress", action="store_true", help="no LIGGGHTS progress bars")
+    from ..cli import add_profile_args
+    add_profile_args(p)
     _add_material_args(p)
     p.set_defaults(func=cmd_grind)
 

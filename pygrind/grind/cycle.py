@@ -38,6 +38,7 @@ bit-identically, from the seeded rule), an incomplete one is moved aside and rer
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -115,11 +116,11 @@ class GrindSettings:
 Engine = Callable[[MillConfig, list, Path], Path]
 
 
-def liggghts_segment(cfg: MillConfig, population: list, run_dir: Path) -> Path:
+def liggghts_segment(cfg: MillConfig, population: list, run_dir: Path, profile=None) -> Path:
     """One settle + rotate LIGGGHTS run of an explicit population with energy extraction; returns
-    run_dir (holding a complete energy.h5)."""
+    run_dir (holding a complete energy.h5). profile: the LiggghtsProfile (None: resolve_profile())."""
     from ..engine.runner import run_condition
-    run_condition(cfg, run_dir, population=population)
+    run_condition(cfg, run_dir, population=population, profile=profile)
     load_segment_energy(run_dir)
     return run_dir
 
@@ -302,7 +303,7 @@ def _check_same(state: dict, cfg: MillConfig, s: GrindSettings, grind_dir: Path)
         diff = [k for k in s.to_dict() if state["settings"].get(k) != json.loads(json.dumps(s.to_dict()))[k]]
         raise UserError(f"{grind_dir} holds a grind with other settings ({', '.join(diff)}); resume it with "
                         f"the same options or choose another --out")
-    if state["config_toml"] != dump_toml(cfg, comments=False):
+    if config_of_state(state).to_dict() != cfg.to_dict():     # physics only: no machine settings
         raise UserError(f"{grind_dir} holds a grind of another condition (config differs); resume it with "
                         f"the same CONFIG/--set or choose another --out")
 
@@ -310,11 +311,15 @@ def _check_same(state: dict, cfg: MillConfig, s: GrindSettings, grind_dir: Path)
 # ------------------------------------------------------------------------------------------ driver
 def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | None = None,
               engine: Engine = liggghts_segment, log: Callable[[str], None] | None = None,
-              stop_after_cycles: int | None = None, figures: bool = True) -> dict:
+              stop_after_cycles: int | None = None, figures: bool = True, profile=None) -> dict:
     """Run (or resume) the cycles until the top size holds `until` of its initial mass; returns the
     final state dict. stop_after_cycles ends early (for staged runs); resuming continues.
-    summary.json is refreshed after every cycle, the figures when the call ends."""
+    summary.json is refreshed after every cycle, the figures when the call ends.
+    profile: the LiggghtsProfile of the default engine's runs (None: resolve_profile() per run);
+    machine settings are not part of the state, so a grind resumes with any profile."""
     s = settings or GrindSettings()
+    if profile is not None and engine is liggghts_segment:
+        engine = functools.partial(liggghts_segment, profile=profile)
     if cfg.energy.mode == "off":
         raise UserError("energy.mode = 'off': grinding needs the collision energies; allowed 'default', 'reference'")
     grind_dir = Path(grind_dir).resolve()
@@ -365,7 +370,7 @@ def _run_cycle(state: dict, cfg: MillConfig, s: GrindSettings, mat: Material, gr
         top_now = float(mass[alive & is_top].sum())
         rec = _plan_record({**state, "t_grind_s": state["t_grind_s"] + t_cycle}, cfg, s, top_now, target)
         seed = _segment_seed(cfg.sim.seed + s.seed, c, k)
-        scfg = cfg.replace(sim={"record_time_s": rec, "seed": seed}, run={"progress": cfg.run.progress})
+        scfg = cfg.replace(sim={"record_time_s": rec, "seed": seed})
         sdir = cdir / f"seg_{k}"
         if not _segment_complete(sdir):
             if sdir.exists():

@@ -12,12 +12,10 @@ from ..errors import UserError
 def cmd_refdem(args) -> int:
     from .run import run_refdem
     cfg = load_config(args.config, args.set)
-    if args.no_progress:
-        cfg = cfg.replace(run={"progress": False})
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps = {args.max_steps}; allowed [1, inf)")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
-    s = run_refdem(cfg, out, max_steps=args.max_steps)
+    s = run_refdem(cfg, out, max_steps=args.max_steps, progress=False if args.no_progress else None)
     print(f"run folder: {out}")
     print(f"status: {s['status']}; balls {s['n_balls']}, rocks {s['n_rocks']}; dt {s['dt_s']:.3g} s; "
           f"{s['n_steps']} steps in {s['wall_time_s']['run']:.0f} s "

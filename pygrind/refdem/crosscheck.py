@@ -23,8 +23,9 @@ from ..config import MillConfig, load_config
 
 #: overrides that make the base mill a small, quick cross-check condition
 QUICK = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
-         "sim.stabilization_time_s=1.0", "sim.record_time_s=1.0", "sim.snapshot_interval_s=0.05",
-         "run.n_procs=1"]
+         "sim.stabilization_time_s=1.0", "sim.record_time_s=1.0", "sim.snapshot_interval_s=0.05"]
+#: LIGGGHTS ranks of the cross-check run unless --np (or an explicit profile) says otherwise
+CROSSCHECK_RANKS = 1
 
 ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder angle (deg)"),
         ("toe_deg", "charge toe angle (deg)"), ("ball_speed_m_s", "mean ball speed (m/s)"),
@@ -95,17 +96,23 @@ def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
     return path
 
 
-def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) -> dict:
-    """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare."""
+def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None = None, profile=None) -> dict:
+    """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare.
+    profile: the LiggghtsProfile of the LIGGGHTS run (None: resolve_profile() on CROSSCHECK_RANKS
+    ranks); progress (None: the profile's) applies to both engines."""
     from ..engine.results import run_status
     from ..engine.runner import run_condition
     from .run import particles_from_dump, run_refdem
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = cfg.replace(run={"progress": progress})
+    if profile is None:
+        from ..engine.profile import resolve_profile
+        profile = resolve_profile(n_ranks=CROSSCHECK_RANKS)
+    profile = profile.with_(progress=progress)
+    progress = profile.progress
     lig, nump = out / "liggghts", out / "numpy"
     if run_status(lig, require_energy=True) != "complete":
-        run_condition(cfg, lig)
+        run_condition(cfg, lig, profile=profile)
     if run_status(nump, require_energy=True) != "complete":
         # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
         # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
@@ -120,8 +127,9 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool = True) 
 
 
 def cmd_crosscheck(args) -> int:
+    from ..cli import profile_from_args
     cfg = crosscheck_config(args.config, args.set)
-    res = run_crosscheck(cfg, args.out, progress=not args.no_progress)
+    res = run_crosscheck(cfg, args.out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
     print(format_table(res))
     print(f"wrote {Path(args.out) / 'crosscheck.json'}, {res['figure']}")
     return 0
@@ -133,5 +141,6 @@ def register(sub) -> None:
     from ..engine.commands import add_config_args
     add_config_args(p, "condition TOML (default: base mill with a coarse feed; --set applies after)")
     p.add_argument("--out", default="runs/crosscheck", help="folder for both runs and the table")
-    p.add_argument("--no-progress", action="store_true")
+    from ..cli import add_profile_args
+    add_profile_args(p, np_help=f"MPI ranks of the LIGGGHTS run (default {CROSSCHECK_RANKS})")
     p.set_defaults(func=cmd_crosscheck)

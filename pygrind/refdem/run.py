@@ -169,6 +169,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                max_steps: int | None = None, settled: Particles | None = None) -> dict:
     """Run the staged reference DEM of cfg into run_dir; returns the summary dict.
 
+    progress: show a progress bar (None: the user's LIGGGHTS profile's `progress`).
     max_steps (optional) stops early (the outputs then cover what was simulated; energy.h5 is still
     complete for that span, t_record_end_s = the time reached). `settled` (optional) is a settled
     bed to start the rotation from at t = settle_time_s (e.g. the LIGGGHTS run's, `particles_from_dump`),
@@ -195,7 +196,10 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p, cfg.rock.top_size_mm * 1e-3), attrs) if cfg.energy.mode != "off" else None
     buf = EventBuffer(writer)
     n_steps = sch.n_steps - k0 if max_steps is None else min(sch.n_steps - k0, int(max_steps))
-    show = cfg.run.progress if progress is None else progress
+    if progress is None:
+        from ..engine.profile import resolve_profile
+        progress = resolve_profile().progress
+    show = progress
     bar = None
     if show:
         from tqdm import tqdm

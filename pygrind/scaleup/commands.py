@@ -11,20 +11,26 @@ from pathlib import Path
 
 
 def cmd_sweep(a) -> int:
+    import dataclasses
+
+    from ..cli import profile_from_args
     from .sweep import default_sweep_dir, emit_jobs, load_sweep, parse_set, run_sweep
     spec = load_sweep(a.sweep, quick=a.quick, base_overrides=parse_set(a.set))
+    profile = profile_from_args(a)       # validates --np, --profile and the environment up front
+    if a.np is not None:
+        spec = dataclasses.replace(spec, procs_per_point=a.np)
     out = Path(a.out) if a.out else default_sweep_dir(spec)
     if a.list:
         for p in spec.points:
             print(f"{p.name:28s} reference {p.reference:28s} {json.dumps(p.overrides)}")
         return 0
     if a.emit_jobs:
-        files = emit_jobs(spec, out, a.emit_jobs)
+        files = emit_jobs(spec, out, a.emit_jobs, profile_file=a.profile)
         print(f"{len(spec.points)} point commands: {files['commands']}")
         print(f"SLURM job array (not submitted): {files['sbatch']}")
         return 0
     res = run_sweep(spec, out, cores=a.cores, only=a.only or None, progress=not a.no_progress,
-                    launcher=a.launcher)
+                    launcher=a.launcher, profile=profile)
     print(f"sweep folder: {res.sweep_dir}")
     if res.skipped:
         print(f"skipped (already complete or running elsewhere): {', '.join(res.skipped)}")
@@ -59,7 +65,9 @@ def register(sub) -> None:
     p.add_argument("--only", action="append", metavar="POINT", help="run only this point (repeatable)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a field of the base condition of every point (repeatable)")
-    p.add_argument("--launcher", help="run.launcher for the points, e.g. 'srun -n {n}'")
+    p.add_argument("--launcher", help="LIGGGHTS launcher of the points, e.g. 'srun -n {n}' (default: the profile's)")
+    from ..cli import add_profile_args
+    add_profile_args(p, no_progress=False, np_help="MPI ranks of each point (default: the sweep file's procs_per_point)")
     p.add_argument("--emit-jobs", metavar="DIR", help="write per-point commands and a SLURM job array; run nothing")
     p.add_argument("--list", action="store_true", help="list the points and their references; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

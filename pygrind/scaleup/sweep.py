@@ -8,7 +8,7 @@ Sweep file (TOML)::
     lifters = [8, 12, 16]               # optional: mill.lifter_height_mm of every point (mm)
     grid = "product"                    # "product" (default) or "zip" over the [vary] lists
     cores = 2                           # core budget of `pygrind sweep`
-    procs_per_point = 1                 # MPI ranks of each point (run.n_procs)
+    procs_per_point = 1                 # MPI ranks of each point (its LIGGGHTS profile's n_ranks)
     [vary]
     "balls.filling_J" = [0.2, 0.3, 0.4]
     [reference]                         # relative S against this point, per lifter height
@@ -22,7 +22,7 @@ Sweep file (TOML)::
     Eb = [8.1, 16.2]                    # J/kg
     c = "dry"                           # Eq. (3.26) coefficient: "dry", "wet" or a number
     [cluster]                           # used by --emit-jobs
-    launcher = "srun -n {n}"            # run.launcher inside a job
+    launcher = "srun -n {n}"            # the points' LIGGGHTS launcher inside a job (--emit-jobs)
     sbatch = ["--time=02:00:00"]        # extra #SBATCH options
     max_parallel = 0                    # job-array throttle (0: none)
 
@@ -38,6 +38,11 @@ Sweep folder::
 
 A point is complete iff its summary.json says "complete" and (energy.mode != "off") its energy.h5
 has attrs complete = True.  Restarting a sweep skips complete points and moves the others aside.
+
+Each point runs with the sweep's LIGGGHTS profile (pygrind.engine.profile: the user's profile file,
+environment, --profile, --launcher) on procs_per_point ranks without progress bars, written to
+points/NAME/profile.toml and passed to the point's `pygrind run --profile`. The condition files never
+carry machine settings.
 """
 from __future__ import annotations
 
@@ -59,6 +64,7 @@ from typing import Any
 
 from ..config import ConfigError, MillConfig, _NAME_RE, _SECTION_CLASSES, dump_toml, from_dict
 from ..derived import derive
+from ..engine.profile import LiggghtsProfile, check_field, resolve_profile
 from ..engine.results import run_status
 from ..errors import UserError
 
@@ -130,14 +136,14 @@ def _split_key(where: str, key: str) -> tuple[str, str]:
     if len(parts) != 2:
         raise ConfigError(f"{where}: key {key!r} must be 'section.field', e.g. 'balls.filling_J'")
     sec, k = parts
+    if sec == "run":
+        raise ConfigError(f"{where}: {key!r}: machine settings are not part of a condition and cannot vary "
+                          f"between points; use cores, procs_per_point, [cluster] and the LIGGGHTS profile")
     if sec not in _SECTION_CLASSES:
         raise ConfigError(f"{where}: unknown section {sec!r} in {key!r}; allowed: {', '.join(_SECTION_CLASSES)}")
     known = _SECTION_CLASSES[sec].__dataclass_fields__
     if k not in known:
         raise ConfigError(f"{where}: unknown key {key!r}; allowed in [{sec}]: {', '.join(known)}")
-    if sec == "run":
-        raise ConfigError(f"{where}: {key!r} cannot vary between points (the sweep sets the [run] section; "
-                          f"use cores, procs_per_point and [cluster])")
     return sec, k
 
 
@@ -265,7 +271,6 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         seen[pname] = 1
         d = _apply(base, r, f"point {pname}")
         d["name"] = (f"{name}-{pname}")[:64]
-        d.setdefault("run", {}).update({"n_procs": ppp, "progress": False})
         try:
             cfg = from_dict(d)
         except ConfigError as e:
@@ -296,10 +301,7 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         raise ConfigError(f"[cluster] unknown key(s) {', '.join(sorted(set(cluster) - CLUSTER_KEYS))}; "
                           f"allowed: {', '.join(sorted(CLUSTER_KEYS))}")
     if "launcher" in cluster:
-        try:
-            from_dict({"run": {"launcher": cluster["launcher"]}})
-        except ConfigError as e:
-            raise ConfigError(f"[cluster] launcher: {e}") from None
+        check_field("[cluster]", "launcher", cluster["launcher"])
     if "max_parallel" in cluster:
         _int("cluster.max_parallel", cluster["max_parallel"], 0, 100000)
     if "sbatch" in cluster and (not isinstance(cluster["sbatch"], list)
@@ -539,11 +541,27 @@ def _kill_if_same(pid: int, start: str | None) -> None:
             pass
 
 
+PROFILE_FILE = "profile.toml"
+#: variables a point's process must not see: its profile file is the whole of its machine settings
+_PROFILE_ENV = ("PYGRIND_PROFILE", "PYGRIND_LIGGGHTS", "PYGRIND_LAUNCHER", "PYGRIND_NP")
+
+
+def point_profile(spec: SweepSpec, profile: LiggghtsProfile | None = None,
+                  launcher: str | None = None) -> LiggghtsProfile:
+    """The LIGGGHTS profile of every point: `profile` (None: resolve_profile()) with the launcher
+    replaced if given, on spec.procs_per_point ranks, no progress bars."""
+    if launcher is not None:
+        check_field("--launcher", "launcher", launcher)
+    return (profile or resolve_profile()).with_(launcher=launcher, n_ranks=spec.procs_per_point, progress=False)
+
+
 def point_command(cond_toml: Path, point_dir: Path, python: str = sys.executable,
-                  launcher: str | None = None) -> list[str]:
+                  profile: LiggghtsProfile | None = None) -> list[str]:
+    """argv of one point: `pygrind run COND --out DIR --no-progress`, with the point's profile file
+    (point_dir/profile.toml, written by the caller) and its rank count if a profile is given."""
     cmd = [python, "-m", "pygrind", "run", str(cond_toml), "--out", str(point_dir), "--no-progress"]
-    if launcher:
-        cmd += ["--set", f"run.launcher={launcher}"]
+    if profile is not None:
+        cmd += ["--profile", str(Path(point_dir) / PROFILE_FILE), "--np", str(profile.n_ranks)]
     return cmd
 
 
@@ -607,13 +625,15 @@ class SweepResult:
         return all(v == COMPLETE for v in self.status.values())
 
 
-def _start(p: Point, sd: Path, python: str, launcher: str | None) -> tuple[subprocess.Popen, Any]:
+def _start(p: Point, sd: Path, python: str, profile: LiggghtsProfile) -> tuple[subprocess.Popen, Any]:
     pdir = sd / "points" / p.name
     pdir.mkdir(parents=True, exist_ok=True)
+    _atomic_write(pdir / PROFILE_FILE, profile.to_toml())
     log = open(pdir / "sweep-point.log", "w")
-    cmd = point_command((sd / "conditions" / f"{p.name}.toml").resolve(), pdir.resolve(), python, launcher)
+    cmd = point_command((sd / "conditions" / f"{p.name}.toml").resolve(), pdir.resolve(), python, profile)
+    env = {k: v for k, v in os.environ.items() if k not in _PROFILE_ENV}
     proc = subprocess.Popen(cmd, cwd=sd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True, preexec_fn=_child_setup)
+                            start_new_session=True, preexec_fn=_child_setup, env=env)
     _atomic_write(pdir / LOCK, json.dumps({"pid": proc.pid, "host": socket.gethostname(),
                                            "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                                            "command": cmd}))
@@ -656,13 +676,18 @@ def _last_error(pdir: Path) -> str | None:
 
 def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, cores: int | None = None,
               only: list[str] | None = None, progress: bool = True, python: str = sys.executable,
-              launcher: str | None = None, poll_s: float = 1.0) -> SweepResult:
+              launcher: str | None = None, poll_s: float = 1.0,
+              profile: LiggghtsProfile | None = None) -> SweepResult:
     """Run every unfinished point, at most cores // procs_per_point at a time, one progress bar.
+
+    Each point runs with point_profile(spec, profile, launcher): `profile` (None: resolve_profile())
+    on procs_per_point ranks, its launcher replaced by `launcher` if given.
 
     Complete points are skipped; incomplete folders (failed, interrupted, killed) are moved to
     NAME.failed-N and re-run.  Ctrl-C / SIGTERM stop the running points cleanly (their folders say
     'interrupted') and re-raise KeyboardInterrupt.  sweep.json is rewritten after every change.
     """
+    prof = point_profile(spec, profile, launcher)
     sd = prepare_sweep_dir(spec, sweep_dir or default_sweep_dir(spec))
     cores = spec.cores if cores is None else cores
     if cores < spec.procs_per_point:
@@ -708,7 +733,7 @@ def run_sweep(spec: SweepSpec, sweep_dir: str | Path | None = None, cores: int |
         while queue or running:
             while queue and len(running) < slots:
                 p = queue.pop(0)
-                proc, log = _start(p, sd, python, launcher)
+                proc, log = _start(p, sd, python, prof)
                 running.append(_Job(p, proc, _LogTail(sd / "points" / p.name, dts[p.name]),
                                     sim_seconds(p.cfg), time.monotonic(), log))
                 ran.append(p.name)
@@ -761,11 +786,13 @@ def threading_main() -> bool:
 
 # ----------------------------------------------------------------------------- cluster jobs
 def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | None = None,
-              python: str | None = None) -> dict[str, Path]:
+              python: str | None = None, profile_file: str | Path | None = None) -> dict[str, Path]:
     """Write one command per point (commands.txt) and a SLURM job-array script; submit nothing.
 
     Each command runs one point through `pygrind sweep --only NAME`, so a job skips a complete point,
     moves an incomplete one aside and updates sweep.json under a file lock like the local runner.
+    The job resolves its LIGGGHTS profile where it runs (profile_file if given, else the user's
+    profile file and environment there), with [cluster] launcher as its launcher.
     """
     sd = prepare_sweep_dir(spec, sweep_dir).resolve()
     jd = Path(jobs_dir) if jobs_dir else sd / "jobs"
@@ -778,13 +805,15 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
     lines = []
     for p in spec.points:
         cmd = [py, "-m", "pygrind.scaleup.commands", "sweep", str(sweep_file), "--out", str(sd), "--only", p.name,
-               "--cores", str(spec.procs_per_point), "--no-progress"]
+               "--cores", str(spec.procs_per_point), "--np", str(spec.procs_per_point), "--no-progress"]
         if spec.quick:
             cmd.append("--quick")
         for k, v in spec.base_overrides.items():
             cmd += ["--set", f"{k}={json.dumps(v)}"]
         if spec.cluster.get("launcher"):
             cmd += ["--launcher", spec.cluster["launcher"]]
+        if profile_file is not None:
+            cmd += ["--profile", str(Path(profile_file).resolve())]
         lines.append(" ".join(shlex.quote(c) for c in cmd))
     (jd / "commands.txt").write_text("\n".join(lines) + "\n")
     (jd / "points.txt").write_text("".join(f"{i}\t{p.name}\n" for i, p in enumerate(spec.points)))
