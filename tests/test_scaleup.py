@@ -226,6 +226,40 @@ def test_emit_jobs_writes_one_command_per_point_and_a_job_array(tmp_path):
     assert not (tmp_path / "sw" / "points" / "phi0.6_lift8").exists()       # nothing was run
 
 
+def test_points_run_with_the_sweeps_profile_on_procs_per_point_ranks(tmp_path):
+    """The points' machine settings: the sweep's profile (file, environment, --launcher) on
+    procs_per_point ranks without progress bars, handed to each point as its own profile file."""
+    from pygrind.engine.profile import LiggghtsProfile, ProfileError, resolve_profile
+    from pygrind.scaleup.sweep import PROFILE_FILE, point_command, point_profile
+    spec = parse_sweep({"name": "s", "procs_per_point": 2, "cores": 4, "vary": {"balls.filling_J": [0.2]}})
+    mine = LiggghtsProfile(executable="/opt/lig/liggghts", extractor_core=False)
+    p = point_profile(spec, mine, launcher="srun -n {n}")
+    assert p == LiggghtsProfile(executable="/opt/lig/liggghts", launcher="srun -n {n}", n_ranks=2,
+                                extractor_core=False, progress=False)
+    with pytest.raises(ProfileError, match="--launcher"):
+        point_profile(spec, mine, launcher="srun -n {n}; rm -rf ~")
+    argv = point_command(tmp_path / "c.toml", tmp_path / "pt", "python", p)
+    assert argv[argv.index("--profile") + 1] == str(tmp_path / "pt" / PROFILE_FILE)
+    assert argv[argv.index("--np") + 1] == "2" and "--no-progress" in argv and "--set" not in argv
+    (tmp_path / "pt").mkdir()
+    (tmp_path / "pt" / PROFILE_FILE).write_text(p.to_toml())
+    assert resolve_profile(tmp_path / "pt" / PROFILE_FILE, n_ranks=2) == p   # what the point resolves
+
+
+def test_sweep_np_overrides_procs_per_point_in_the_jobs(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "jobs"\nprocs_per_point = 1\ncores = 4\n[vary]\n"mill.speed_fraction" = [0.6, 0.7]\n')
+    ap = argparse.ArgumentParser()
+    register(ap.add_subparsers(dest="command"))
+    a = ap.parse_args(["sweep", str(f), "--out", str(tmp_path / "sw"), "--emit-jobs", str(tmp_path / "jobs"),
+                       "--np", "2"])
+    assert a.func(a) == 0
+    line = (tmp_path / "jobs" / "commands.txt").read_text().splitlines()[0]
+    argv = shlex.split(line)
+    assert argv[argv.index("--np") + 1] == "2" and argv[argv.index("--cores") + 1] == "2"
+    assert "#SBATCH --ntasks=2" in (tmp_path / "jobs" / "sweep_array.sbatch").read_text()
+
+
 # ----------------------------------------------------------------------------- analysis
 def _synthetic_sweep(tmp_path, median_for, lifters=None, reference=0.2, **spec_kw):
     data = {"name": "syn", "vary": {"balls.filling_J": [0.2, 0.3, 0.4]}, "reference": {"balls.filling_J": reference},
