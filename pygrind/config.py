@@ -174,7 +174,7 @@ class MillConfig:
         d = self.to_dict()
         for k, v in sections.items():
             if k not in d:
-                raise ConfigError(f"unknown section {k!r}; allowed: name, {', '.join(_SECTION_CLASSES)}")
+                raise ConfigError(f"unknown section {k!r}; allowed: name, {', '.join(SECTION_CLASSES)}")
             if isinstance(v, dict):
                 d[k].update(v)
             else:
@@ -183,10 +183,10 @@ class MillConfig:
 
 
 SECTIONS = {f.name: f.type for f in fields(MillConfig) if f.name != "name"}
-_SECTION_CLASSES = {"mill": Mill, "balls": Balls, "rock": Rock, "contact": Contact, "packing": Packing,
+SECTION_CLASSES = {"mill": Mill, "balls": Balls, "rock": Rock, "contact": Contact, "packing": Packing,
                     "sim": Simulation, "energy": Energy}
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 
 def field_bound(f: dataclasses.Field) -> Bound | None:
@@ -209,9 +209,9 @@ def _check_range(where: str, value, f: dataclasses.Field) -> None:
 
 def validate(cfg: MillConfig) -> None:
     """Check every field's range and the cross-field rules; raise ConfigError naming the field."""
-    if not _NAME_RE.match(cfg.name):
+    if not NAME_RE.match(cfg.name):
         raise ConfigError(f"name = {cfg.name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
-    for sname, cls in _SECTION_CLASSES.items():
+    for sname, cls in SECTION_CLASSES.items():
         sec = getattr(cfg, sname)
         for f in fields(cls):
             _check_range(f"{sname}.{f.name}", getattr(sec, f.name), f)
@@ -314,9 +314,9 @@ def from_dict(d: dict[str, Any]) -> MillConfig:
             for msg in legacy_run_section(val):
                 warnings.warn(msg, ConfigWarning, stacklevel=2)
             continue
-        if key not in _SECTION_CLASSES:
-            raise ConfigError(f"unknown section [{key}]; allowed: name, {', '.join(_SECTION_CLASSES)}")
-        cls = _SECTION_CLASSES[key]
+        if key not in SECTION_CLASSES:
+            raise ConfigError(f"unknown section [{key}]; allowed: name, {', '.join(SECTION_CLASSES)}")
+        cls = SECTION_CLASSES[key]
         if not isinstance(val, dict):
             raise ConfigError(f"[{key}] must be a table")
         known = {f.name: f for f in fields(cls)}
@@ -354,9 +354,9 @@ def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str,
         if sec == "run":
             raise ConfigError(f"--set {ov!r}: machine settings are not part of the condition any more; "
                               f"use --np N, --no-progress or {_PROFILE_HINT}")
-        if sec not in _SECTION_CLASSES:
-            raise ConfigError(f"--set {ov!r}: unknown section {sec!r}; allowed: {', '.join(_SECTION_CLASSES)}")
-        known = {f.name for f in fields(_SECTION_CLASSES[sec])}
+        if sec not in SECTION_CLASSES:
+            raise ConfigError(f"--set {ov!r}: unknown section {sec!r}; allowed: {', '.join(SECTION_CLASSES)}")
+        known = {f.name for f in fields(SECTION_CLASSES[sec])}
         if key not in known:
             raise ConfigError(f"--set {ov!r}: unknown key {sec}.{key}; allowed: {', '.join(sorted(known))}")
         d.setdefault(sec, {})[key] = value
@@ -392,7 +392,7 @@ def dump_toml(cfg: MillConfig | None = None, comments: bool = True) -> str:
     cfg = cfg or MillConfig()
     out = ["# pygrind operating condition (defaults: Lee 2022 thesis base case, Tables 3.1-3.2)",
            f"name = {_toml_value(cfg.name)}", ""]
-    for sname, cls in _SECTION_CLASSES.items():
+    for sname, cls in SECTION_CLASSES.items():
         out.append(f"[{sname}]")
         sec = getattr(cfg, sname)
         for f in fields(cls):

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..fileio import atomic_write_json
 from .histories import load_histories
 from .params import Material
 from .report import analysis_dir, analyse_rate
@@ -113,7 +114,7 @@ def cmd_replay(a) -> int:
               "t_min": (t / 60).tolist(), "w_simulated": res.w_simulated.tolist(),
               "w_expected": res.w_expected.tolist(), "figure": str(png)}
     js = out / f"replay_seed{a.seed}.json"
-    js.write_text(json.dumps(result, indent=2))
+    atomic_write_json(js, result)
     if a.json:
         print(json.dumps(result, indent=2))
     else:

@@ -24,6 +24,7 @@ import pandas as pd
 
 from ..energy.store import ENERGY_FILE, EnergyData
 from ..errors import UserError
+from ..fileio import atomic_write_text
 from .histories import Histories, histories_from_energy, load_run_energy
 from .params import Material
 from .rate import ClassRate, class_rates
@@ -163,7 +164,7 @@ class RateResult:
         if figures:
             self.figures = self.plot(folder)
         path = folder / RATE_FILE
-        path.write_text(self.to_json())
+        atomic_write_text(path, self.to_json())
         return path
 
     # ------------------------------------------------------------------ figures and text

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import MillConfig
 from ..errors import UserError
+from ..fileio import atomic_write_json, atomic_write_text
 from ..derived import Derived, derive
 from ..geometry import DRUM_AXIS_DECK, GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
@@ -88,11 +89,11 @@ class Deck:
         out = []
         for name, text in self.decks.items():
             p = run_dir / name
-            p.write_text(text)
+            atomic_write_text(p, text)
             out.append(p)
-        (run_dir / "deck_columns.json").write_text(json.dumps(
-            {"dt_s": self.dt, "steps": self.steps, "files": self.files, "columns": self.columns,
-             "energy": self.energy}, indent=2))
+        atomic_write_json(run_dir / "deck_columns.json",
+                          {"dt_s": self.dt, "steps": self.steps, "files": self.files, "columns": self.columns,
+                           "energy": self.energy})
         return out
 
 

@@ -44,8 +44,7 @@ _TS = b"ITEM: TIMESTEP\n"
 CHUNK_BYTES = 1 << 20
 
 
-class DumpFormatError(ValueError):
-    """Malformed dump text; the message names the file and the 1-based line."""
+from ..errors import DumpFormatError  # noqa: F401  (malformed dump text; re-exported)
 
 
 @dataclass

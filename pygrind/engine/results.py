@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import MillConfig
+from ..fileio import atomic_write_json
 from .deck import stage_ranks
 from .profile import LiggghtsProfile
 from ..derived import derive
@@ -45,12 +46,11 @@ def run_status(run_dir: str | Path, require_energy: bool | None = None) -> str:
     if require_energy is None:
         require_energy = s.get("condition", {}).get("energy", {}).get("mode", "off") != "off"
     if require_energy:
+        from ..energy.store import EnergyDataError, read_energy_header
         try:
-            import h5py
-            with h5py.File(d / "energy.h5", "r") as f:
-                if not bool(f.attrs.get("complete", False)):
-                    return "energy-incomplete"
-        except (FileNotFoundError, OSError):
+            if not bool(read_energy_header(d).get("complete", False)):
+                return "energy-incomplete"
+        except (EnergyDataError, OSError):
             return "energy-incomplete"
     return "complete"
 
@@ -255,10 +255,13 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
     energy_info = None
     eh5 = run_dir / "energy.h5"
     if eh5.exists():
-        import h5py
-        with h5py.File(eh5, "r") as f:
-            energy_info = {"events": int(f["events"]["particle_id"].shape[0]),
-                           "complete": bool(f.attrs.get("complete", False)), "mode": str(f.attrs.get("mode", ""))}
+        from ..energy.store import EnergyDataError, read_energy_header
+        try:
+            h = read_energy_header(eh5)
+            energy_info = {"events": h["n_events"], "complete": bool(h.get("complete", False)),
+                           "mode": str(h.get("mode", ""))}
+        except EnergyDataError as e:      # a damaged file is reported, never fatal to the summary
+            energy_info = {"events": 0, "complete": False, "mode": "", "error": str(e)}
     g_inside = None
     if snap is not None:
         from ..geometry import DrumGeometry
@@ -292,7 +295,5 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab)
     except Exception as e:  # a figure must never cost the run's results
         summary["figures_error"] = repr(e)
-    tmp = run_dir / "summary.json.part"
-    tmp.write_text(json.dumps(summary, indent=2, default=float))
-    tmp.replace(run_dir / "summary.json")
+    atomic_write_json(run_dir / "summary.json", summary, default=float)
     return RunResult(run_dir=run_dir, summary=summary, wall_time_s=walls)

@@ -24,6 +24,8 @@ from pathlib import Path
 
 from ..config import MillConfig, dump_toml
 from ..derived import derive
+from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
+from ..signals import Terminated, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
 from ..errors import EngineError, UserError
 from .deck import Deck, build_deck, stage_ranks
 from .logparse import find_error, is_thermo_header
@@ -70,7 +72,7 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
     run_dir = Path(run_dir)
     for sub in ("meshes", "post", "figures"):
         (run_dir / sub).mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.toml").write_text(dump_toml(cfg))
+    atomic_write_text(run_dir / "config.toml", dump_toml(cfg))
     write_stl(drum_mesh(cfg), run_dir / "meshes" / "drum.stl")
     write_stl(shell_mesh(cfg), run_dir / "meshes" / "shell.stl")
     lm = lifter_mesh(cfg)
@@ -79,9 +81,9 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
     derived = None
     if population is not None:
         derived = derive(cfg, population=population)
-        (run_dir / POPULATION_FILE).write_text(json.dumps(
-            {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
-                       for k, (dm, n, b) in enumerate(population)]}, indent=1))
+        atomic_write_json(run_dir / POPULATION_FILE,
+                          {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
+                                     for k, (dm, n, b) in enumerate(population)]}, indent=1)
     deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters=lm is not None,
                       ranks=stage_ranks(cfg, profile))
     deck.write(run_dir)
@@ -167,7 +169,7 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
     prog = _Progress(profile.progress, n_steps * dt, dt, desc)
     t0 = time.perf_counter()
     in_thermo = False
-    with open(screen_path, "w") as screen:
+    with safe_open_for_write(screen_path) as screen:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, errors="replace", bufsize=1, env=_engine_env(),
                                 start_new_session=True)   # LIGGGHTS can print non-UTF-8 bytes on errors
@@ -228,7 +230,7 @@ def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
         if p.exists():
             p.unlink()
         os.mkfifo(p)
-    log = open(run_dir / "extract.log", "w")
+    log = safe_open_for_write(run_dir / "extract.log")
     # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
     return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(Path(run_dir).resolve())], cwd=run_dir,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
@@ -249,22 +251,6 @@ def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, 
     except subprocess.TimeoutExpired:
         _terminate(proc)
         return proc.returncode
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (a scheduler, `kill`, a sweep stopping its points) handled like Ctrl-C: the engine is
-    stopped, the extractor closes energy.h5 with complete = False, summary.json says 'interrupted'."""
-
-
-def _sigterm_as_interrupt():
-    """Install a SIGTERM handler raising Terminated (main thread only); returns the old handler."""
-    import threading as _t
-    if _t.current_thread() is not _t.main_thread():
-        return None
-
-    def handler(signum, frame):
-        raise Terminated()
-    return signal.signal(signal.SIGTERM, handler)
 
 
 def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> None:
@@ -306,7 +292,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     walls: dict[str, float] = {}
     status = "failed"
     extractor = None
-    old_handler = _sigterm_as_interrupt()
+    restore_sigterm = install_sigterm_as_interrupt()   # SIGTERM handled like Ctrl-C
     try:
         walls["settle"] = execute_stage(profile, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle", n_ranks=ranks["settle"])
@@ -325,6 +311,5 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
         result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile)
-        if old_handler is not None:
-            signal.signal(signal.SIGTERM, old_handler)
+        restore_sigterm()
     return result

@@ -50,7 +50,7 @@ def cmd_grind(a) -> int:
                    stop_after_cycles=a.stop_after, profile=profile_from_args(a))
     s = json.loads((out / "summary.json").read_text())
     _print(out, s)
-    return 0 if st["status"] == "complete" or a.stop_after else 1
+    return 0 if st.status == "complete" or a.stop_after else 1
 
 
 def _print(out: Path, s: dict) -> None:

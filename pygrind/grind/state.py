@@ -102,10 +102,6 @@ class GrindState:
         """Write GRIND_DIR/state.json atomically."""
         return atomic_write_json(Path(grind_dir) / STATE_FILE, self.to_json(), indent=1)
 
-    def __getitem__(self, key: str):
-        """The state.json value of key: for readers of the former dict form (st["status"])."""
-        return self.to_json()[key]
-
 
 def load_state(grind_dir: str | Path) -> GrindState | None:
     """The state of a grind folder, None if it has none; GrindStateError if it is unreadable."""

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..fileio import atomic_write_json
 from .spec import KineticsSpec
 
 
@@ -40,9 +41,7 @@ def output_dir(folder, source: Path | None, suffix: str) -> Path:
 
 def write_json(path: Path, obj) -> None:
     """JSON written to path.part first, then renamed (a reader never sees half a file)."""
-    tmp = path.with_suffix(path.suffix + ".part")
-    tmp.write_text(json.dumps(obj, indent=2, default=float))
-    tmp.replace(path)
+    atomic_write_json(path, obj, default=float)
 
 
 def conventions_line(c: dict) -> str:

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config import ConfigError, MillConfig, _NAME_RE, _SECTION_CLASSES, dump_toml, from_dict
+from ..config import ConfigError, MillConfig, NAME_RE, SECTION_CLASSES, dump_toml, from_dict
 from ..derived import derive
 from ..engine.profile import LiggghtsProfile, check_field, resolve_profile
 from ..engine.results import run_status
@@ -142,9 +142,9 @@ def _split_key(where: str, key: str) -> tuple[str, str]:
     if sec == "run":
         raise ConfigError(f"{where}: {key!r}: machine settings are not part of a condition and cannot vary "
                           f"between points; use cores, procs_per_point, [cluster] and the LIGGGHTS profile")
-    if sec not in _SECTION_CLASSES:
-        raise ConfigError(f"{where}: unknown section {sec!r} in {key!r}; allowed: {', '.join(_SECTION_CLASSES)}")
-    known = _SECTION_CLASSES[sec].__dataclass_fields__
+    if sec not in SECTION_CLASSES:
+        raise ConfigError(f"{where}: unknown section {sec!r} in {key!r}; allowed: {', '.join(SECTION_CLASSES)}")
+    known = SECTION_CLASSES[sec].__dataclass_fields__
     if k not in known:
         raise ConfigError(f"{where}: unknown key {key!r}; allowed in [{sec}]: {', '.join(known)}")
     return sec, k
@@ -190,7 +190,7 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     if unknown:
         raise ConfigError(f"sweep: unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(TOP_KEYS))}")
     name = data.get("name", sp.stem if sp else "sweep")
-    if not isinstance(name, str) or not _NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.match(name):
         raise ConfigError(f"sweep name = {name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
     cores = check("cores", data.get("cores", 2), integer(1, 100000), ConfigError)
     ppp = check("procs_per_point", data.get("procs_per_point", 1), integer(1, 4096), ConfigError)
