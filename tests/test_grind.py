@@ -384,7 +384,7 @@ def test_grind_state_round_trip_and_refusals(tmp_path):
     back = GrindState.from_json(doc)
     assert isinstance(back.curve, TopCurve) and back.population.n_rocks == st.population.n_rocks
     assert json.loads(json.dumps(back.to_json())) == doc                    # exact round trip
-    assert back["status"] == doc["status"] and back.cycles_done == 1      # the former dict reading still works
+    assert back.status == doc["status"] and back.cycles_done == 1
     fresh = _new_state(small_cfg(), _settings())
     assert fresh.last_record_s is None and "last_record_s" not in fresh.to_json()
     assert GrindState.from_json(json.loads(json.dumps(fresh.to_json()))).curve == fresh.curve

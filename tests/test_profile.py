@@ -204,9 +204,11 @@ def test_set_run_is_refused_with_the_new_options():
 def test_resume_compare_ignores_machine_settings(tmp_path):
     """A grind state written with the [run] section resumes with the same physics."""
     from pygrind.grind.cycle import GrindSettings, _check_same
+    from pygrind.grind.state import GrindState, TopCurve
     cfg = load_config(None, ["rock.top_size_mm=9.44"])
     old = dump_toml(cfg, comments=False) + '\n[run]\nn_procs = 1\nprogress = false\n'
-    state = {"settings": json.loads(json.dumps(GrindSettings().to_dict())), "config_toml": old}
+    state = GrindState(settings=json.loads(json.dumps(GrindSettings().to_dict())), config_toml=old, top0_kg=1.0,
+                       n_eff_top=1.0, population=None, curve=TopCurve([0.0], [1.0]), psd=[])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConfigWarning)
         _check_same(state, cfg, GrindSettings(), tmp_path)
