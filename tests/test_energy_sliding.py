@@ -28,6 +28,7 @@ from pygrind.config import MillConfig
 from pygrind.derived import derive
 from pygrind.energy import extract as X
 from pygrind.energy import reconstruct as RC
+from pygrind.energy.extract import episodes as tracker_module
 from pygrind.energy.impact import Impact, run_liggghts, write_impact_deck
 
 pytestmark = pytest.mark.liggghts
@@ -186,7 +187,7 @@ def _limit_ratios(rd, e, monkeypatch, accelerations=True):
         seen.append(np.asarray(kt) * np.linalg.norm(shear, axis=1) / (np.asarray(mu) * np.abs(fn_dyn)))
         return orig(fn_dump, fn_dyn, ft, shear, kt, ct, mu, **kw)
 
-    monkeypatch.setattr(X, "tangential_state", spy)
+    monkeypatch.setattr(tracker_module, "tangential_state", spy)
     spec = dict(e["spec"])
     if not accelerations:
         spec.pop("gravity_m_s2")

@@ -1,4 +1,5 @@
-"""Contact dissipation between dump samples, from the known linear spring-dashpot law (§2.2, §3.3).
+"""Contact dissipation between dump samples, from the known linear spring-dashpot law (§2.2, §3.3;
+its constants and force law: :mod:`pygrind.contact_law`).
 
 Normal direction, per contact (LIGGGHTS hooke/stiffness with absolute damping):
     F_n = k_n δ + C_n u,   u = dδ/dt (approach speed)            (Eq. 2.40 with Eqs. 2.41, 2.44)
@@ -32,42 +33,13 @@ slips at every sample has no anchor and its friction work is reported as 0 (coun
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-#: tangential effective mass of two solid spheres (or a sphere and a wall), m_t = M_T_FACTOR * m*
-M_T_FACTOR = 2.0 / 7.0
+from ..contact_law import M_T_FACTOR, Law, approach_speed   # noqa: F401 (re-exported: the law's constants)
+
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)   # partial intervals (< one sample interval)
-
-
-@dataclass(frozen=True)
-class Law:
-    """Linear spring-dashpot constants of one type pair (SI): kn (N/m), cn (N s/m), m* (kg)."""
-    kn: float
-    cn: float
-    m_star: float
-
-    @property
-    def a(self) -> float:
-        """Decay rate C_n / (2 m*) (1/s)."""
-        return self.cn / (2 * self.m_star)
-
-    @property
-    def w2(self) -> float:
-        """kn/m* - a² (1/s²): > 0 underdamped (the normal law always is), < 0 overdamped."""
-        return self.kn / self.m_star - self.a ** 2
-
-    @property
-    def omega_d(self) -> float:
-        """Damped angular frequency sqrt(|kn/m* - a²|) (rad/s); a normal contact lasts pi/omega_d."""
-        return math.sqrt(max(abs(self.w2), 1e-300))
-
-
-def approach_speed(fn_signed, delta, kn, cn):
-    """u = dδ/dt = (F_n - k_n δ) / C_n (m/s): the normal law solved for the damping term."""
-    return (np.asarray(fn_signed) - np.asarray(kn) * np.asarray(delta)) / np.asarray(cn)
 
 
 def _basis(t, a, w, h, w2=None):

@@ -1,0 +1,136 @@
+"""The contact law of the deck, in one place: linear spring-dashpot normal force, tangential spring
+with history, viscous damping and a Coulomb cap, constant-directional-torque rolling friction (§2.2).
+
+The LIGGGHTS deck uses ``pair_style gran model hooke/stiffness tangential history rolling_friction cdt``
+with ``absolute_damping on``, ``tangential_damping on`` and ``limitForce off``
+(:mod:`pygrind.engine.contactlaw`; LIGGGHTS-PUBLIC normal_model_hooke_stiffness.h,
+tangential_model_history.h, rolling_model_cdt.h, surface_model_default.h). Both users evaluate it
+from here: the reduced numpy DEM (:mod:`pygrind.refdem.engine`, every step) and the energy
+extractor, which rebuilds the forces of the short pair dump from the atoms' positions and velocities
+(:mod:`pygrind.energy.extract.rebuild`) and inverts the normal law for the approach speed
+(:mod:`pygrind.energy.extract.episodes`).
+
+Constants per type pair (SI; built once per run by :func:`pygrind.derived.contact_table`, whose
+formulas are re-exported here): effective modulus E* (Eq. 2.42), k_n = 0.094 E* R* (Eq. 2.41),
+C_n = sqrt(4 m* k_n / (1 + beta²)) with beta = pi / ln e from the restitution e (Eqs. 2.44-2.46),
+k_t = (kt/kn) k_n, C_t = (ct/cn) C_n, friction mu and rolling friction mu_r; contact duration Eq. 3.3.
+
+Per contact, with ``en`` the unit normal from the partner j (or the wall) to particle i:
+
+* overlap ``delta = R_i + R_j - |x_i - x_j|``, contact radii ``cr = R - delta/2``;
+* relative velocity of the contact point ``v_rel = v_i - v_j - (cr_i w_i + cr_j w_j) x en``,
+  ``vn = v_rel . en`` (negative while approaching), ``vt = v_rel - vn en``;
+* normal force on i, Eq. (2.39)-(2.40): ``F_n = k_n delta - C_n vn`` along en (may turn attractive at
+  the end of a contact: limitForce off); inverted, the approach speed ``u = -vn = (F_n - k_n delta) / C_n``;
+* tangential force on i: ``F_t = -k_t s - C_t vt`` from the shear history s; where
+  ``k_t |s| > mu |F_n|`` the spring force is scaled to ``mu |F_n|`` and the viscous part dropped
+  (Coulomb slider; the history is then rescaled to ``s = -F_t / k_t`` by the integrator);
+* rolling friction, Eq. (2.49): ``M_r = -mu_r R* k_n delta w_rel/|w_rel|`` without its component
+  along en (LIGGGHTS uses the elastic part k_n delta as |F_n|).
+
+All array functions take one row per contact.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .derived import contact_duration, damping_coefficient, effective_modulus, kn_linear
+
+__all__ = ["M_T_FACTOR", "Law", "approach_speed", "contact_duration", "cross3", "damping_coefficient",
+           "effective_modulus", "kn_linear", "normal_force", "relative_velocity", "rolling_torque_cdt",
+           "tangential_force"]
+
+#: tangential effective mass of two solid spheres (or a sphere and a wall), m_t = M_T_FACTOR * m*
+M_T_FACTOR = 2.0 / 7.0
+
+
+@dataclass(frozen=True)
+class Law:
+    """Linear spring-dashpot constants of one type pair (SI): kn (N/m), cn (N s/m), m* (kg)."""
+    kn: float
+    cn: float
+    m_star: float
+
+    @property
+    def a(self) -> float:
+        """Decay rate C_n / (2 m*) (1/s)."""
+        return self.cn / (2 * self.m_star)
+
+    @property
+    def w2(self) -> float:
+        """kn/m* - a² (1/s²): > 0 underdamped (the normal law always is), < 0 overdamped."""
+        return self.kn / self.m_star - self.a ** 2
+
+    @property
+    def omega_d(self) -> float:
+        """Damped angular frequency sqrt(|kn/m* - a²|) (rad/s); a normal contact lasts pi/omega_d."""
+        return math.sqrt(max(abs(self.w2), 1e-300))
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (m, 3) arrays (faster than np.cross for this shape)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def normal_force(kn, cn, delta_m, vn_m_s):
+    """Eq. (2.39)-(2.40) linear spring-dashpot, signed magnitude along en (N): k_n delta - C_n vn.
+
+    kn (N/m), cn (N s/m, absolute damping, Eq. 2.44), delta (m, > 0 in contact), vn (m/s) the
+    normal relative velocity, negative while the surfaces approach.
+    """
+    return kn * delta_m - cn * vn_m_s
+
+
+def approach_speed(fn_signed, delta, kn, cn):
+    """u = dδ/dt = -vn = (F_n - k_n δ) / C_n (m/s): the normal law solved for the damping term."""
+    return (np.asarray(fn_signed) - np.asarray(kn) * np.asarray(delta)) / np.asarray(cn)
+
+
+def relative_velocity(v_i: np.ndarray, v_j: np.ndarray, w_i: np.ndarray, w_j: np.ndarray,
+                      cr_i: np.ndarray, cr_j: np.ndarray, en: np.ndarray):
+    """Velocity of i's contact point relative to j's: returns (vn, vt) with vt the tangential vector.
+
+    cr_i, cr_j are the contact radii (m); w are angular velocities (rad/s); for a wall pass w_j = 0,
+    cr_j = 0 and v_j = the wall velocity at the contact point.
+    """
+    w = cr_i[:, None] * w_i + cr_j[:, None] * w_j
+    vrel = v_i - v_j - cross3(w, en)
+    vn = np.einsum("ij,ij->i", vrel, en)
+    vt = vrel - vn[:, None] * en
+    return vn, vt
+
+
+def tangential_force(shear_m: np.ndarray, vt_m_s: np.ndarray, kt, ct, mu, fn_N):
+    """Tangential force on i (N) of the history law for the spring displacement `shear_m` (n, 3):
+    F_t = -k_t s - C_t vt in stick; -mu|F_n| s/|s| (no viscous term) where k_t|s| > mu|F_n|.
+
+    Returns (F_t, sliding mask, scale): scale = mu|F_n| / (k_t|s|) where sliding, else 1; the
+    integrator's rescaled history is then scale * s.
+    """
+    spring = kt * np.sqrt((shear_m ** 2).sum(axis=1))
+    cap = mu * np.abs(fn_N)
+    slide = spring > cap
+    scale = np.where(slide, cap / np.where(slide, spring, 1.0), 1.0)
+    ft = -(kt * scale)[:, None] * shear_m - np.where(slide, 0.0, ct)[:, None] * vt_m_s
+    return ft, slide, scale
+
+
+def rolling_torque_cdt(w_rel: np.ndarray, en: np.ndarray, mu_r: np.ndarray, kn: np.ndarray,
+                       delta_m: np.ndarray, r_star_m: np.ndarray) -> np.ndarray:
+    """Eq. (2.49) constant directional torque (Ai et al. 2011) on particle i (N m); j gets the opposite.
+
+    M_r = -mu_r R* (kn delta) w_rel/|w_rel|, minus its component along en (no torsion torque).
+    Zero where |w_rel| = 0.
+    """
+    wmag = np.sqrt(np.einsum("ij,ij->i", w_rel, w_rel))
+    scale = np.where(wmag > 0, mu_r * kn * delta_m * r_star_m / np.where(wmag > 0, wmag, 1.0), 0.0)
+    m = scale[:, None] * w_rel
+    m = m - np.einsum("ij,ij->i", m, en)[:, None] * en
+    return -m

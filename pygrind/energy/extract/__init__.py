@@ -1,0 +1,57 @@
+"""Contact dumps of a LIGGGHTS run -> collision events per rock particle -> energy.h5.
+
+    python -m pygrind.energy.extract RUN_DIR
+
+reads RUN_DIR/deck_columns.json ('energy' = the spec of :func:`pygrind.energy.dumps.contact_dump_lines`),
+RUN_DIR/config.toml and RUN_DIR/post/initial.dump (id -> type, radius, mass), consumes the contact
+dumps (FIFOs or files; one reader thread per file, so two FIFOs cannot block each other) and writes
+RUN_DIR/energy.h5 through :class:`pygrind.energy.store.EnergyWriter` (atomic).
+
+Contact episodes. A pair episode is one uninterrupted run of frames in which the pair (id_a < id_b)
+is listed. A wall episode is one per (particle, mesh id): when a particle touches several triangles
+of one mesh in a frame, the row with the largest overlap carries the episode's time series (it moves
+from triangle to triangle as the particle rolls over edges) and the other rows (a second face, e.g.
+an end cap and the shell) add their instantaneous dissipation power times the sample interval.
+Energies per episode: :mod:`pygrind.energy.reconstruct` (normal damping work, Eq. 3.4; tangential
+viscous work; friction work while sliding).
+
+Frames are processed in batches (all complete frames of a read chunk) with vectorised numpy: rows of
+the batch plus one carried row per contact still open are sorted by (contact, frame), episodes are
+the runs of consecutive frames, and every per-row and per-interval quantity is an array operation.
+Only open contacts are kept between batches; completed events wait in a buffer until no open contact
+can still produce an earlier start time, then go to disk, so memory does not grow with run length.
+
+Stages (modules of this package): `spec` (the typed deck_columns.json entry), `tables` (particles,
+law constants), `reading` (reader threads, parsers, frame aligner, chunking, heap trimming),
+`kinematics` (atoms' kinematics, accelerations, relative velocities), `rebuild` (short pair rows ->
+full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker), `allocation`
+(energies to rocks, §3.3), `buffer` (time-ordered writing) and `driver` (`extract_streams`,
+`extract_run`, `main`).
+
+End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
+complete = False keeping every complete frame's events. Contacts still open at the last frame are
+closed there and flagged (`open_at_end` = True; their t_end_s is that frame's time).
+"""
+from __future__ import annotations
+
+from .allocation import allocate
+from .buffer import EVENT_BUFFER_ROWS, EventBuffer
+from .driver import ExtractResult, extract_run, extract_streams, main
+from .episodes import SLIP_DEAD_ZONE, VT_CHECK_TOL, ContactTracker
+from .kinematics import (APPLIED_SLIP_BAND, Accelerations, DumpRows, Kinematics, dump_rows, frame_accelerations,
+                         frame_kinematics, in_step_speed, relative_acceleration, set_exact_radii,
+                         tangential_velocity_parts)
+from .reading import (BATCH_FRAMES, CHUNK_FRAMES, MIN_READ_BYTES, PIPE_BYTES, READ_BYTES, TRIM_EVERY_CHUNKS,
+                      DumpStreams, FrameAligner, _reader, chunk_bytes)
+from .rebuild import complete_pair_frames, rebuild_pair_rows
+from .rows import ContactRows, Episodes, OpenContacts
+from .spec import KIN_ROLE, DumpSpec
+from .tables import ExtractError, LawTable, Particles
+
+__all__ = ["APPLIED_SLIP_BAND", "Accelerations", "BATCH_FRAMES", "CHUNK_FRAMES", "ContactRows", "ContactTracker",
+           "DumpRows", "DumpSpec", "DumpStreams", "EVENT_BUFFER_ROWS", "Episodes", "EventBuffer", "ExtractError",
+           "ExtractResult", "FrameAligner", "KIN_ROLE", "Kinematics", "LawTable", "MIN_READ_BYTES", "OpenContacts",
+           "PIPE_BYTES", "Particles", "READ_BYTES", "SLIP_DEAD_ZONE", "TRIM_EVERY_CHUNKS", "VT_CHECK_TOL",
+           "allocate", "chunk_bytes", "complete_pair_frames", "dump_rows", "extract_run", "extract_streams",
+           "frame_accelerations", "frame_kinematics", "in_step_speed", "main", "rebuild_pair_rows",
+           "relative_acceleration", "set_exact_radii", "tangential_velocity_parts"]

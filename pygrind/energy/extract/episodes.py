@@ -1,0 +1,620 @@
+"""Episode tracking: the frames of one contact dump -> completed contact episodes with their normal and
+tangential work, vectorised per batch.
+
+A batch's rows plus one carried row per contact still open are sorted by (contact, frame); an episode
+is a run of consecutive frames of one contact. The steps of `ContactTracker.feed`, in order:
+merge with the open contacts, fold secondary wall rows, find the runs, the normal state per row (sign
+of F_n, approach speed), the normal work per sample interval (Eq. 3.4), the tangential state and
+velocities per row, the tangential work per interval, the sums per episode, the episodes' starts
+(extrapolated back to the touch) and ends, and the new open state.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...contact_law import M_T_FACTOR, approach_speed, normal_force
+from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, hermite_peak, interval_energy,
+                           spring_steps, step_dissipation, tangential_state)
+from .kinematics import dump_rows, in_step_speed, relative_acceleration, tangential_velocity_parts
+from .rows import ContactRows, Episodes, OpenContacts
+from .spec import WALL_ROLE
+from .tables import LawTable, Particles
+
+#: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
+#: interval's tangential path counts as the trapezoid's error for an oscillation at the contact's
+#: own frequency omega_d (3x its relative error (h omega)^2/12), capped at 0.5
+SLIP_DEAD_ZONE = 0.05
+
+#: relative tolerance of the check measured v_t (atoms dump) = law v_t (stick rows); the dump's 6
+#: digits and the half-step lever arms keep it ~1e-4 on the base case
+VT_CHECK_TOL = 0.01
+
+
+@dataclass
+class Merged:
+    """A batch's rows merged with the open contacts' carried rows, sorted by (key, frame)."""
+    rows: ContactRows
+    carried: np.ndarray              # the row is an open contact's carried last row
+    open_index: np.ndarray           # per carried row its index in the open state (-1 for new rows)
+    secondary_energy: np.ndarray | None = None   # per row: dissipation of the folded secondary rows (J)
+
+
+@dataclass
+class Runs:
+    """The episodes of a merged batch: runs of consecutive frames of the same contact."""
+    start: np.ndarray        # the row starts a run
+    seg: np.ndarray          # run index of each row
+    n_seg: int
+    starts: np.ndarray       # first row of each run
+    ends: np.ndarray         # last row of each run
+    inner: np.ndarray        # rows with a previous row in their run (index b of interval (b-1, b))
+    prev_row: np.ndarray     # previous row of the run (the row itself at a start)
+    next_row: np.ndarray     # next row of the run (the row itself at an end)
+    span: np.ndarray         # time between prev_row and next_row (s)
+    continued: np.ndarray    # per run: it continues an episode of the previous batch
+
+    @classmethod
+    def of(cls, merged: Merged, h: float) -> "Runs":
+        key, frame = merged.rows.key, merged.rows.frame
+        n = len(key)
+        start = np.ones(n, bool)
+        start[1:] = (key[1:] != key[:-1]) | (frame[1:] != frame[:-1] + 1)
+        seg = np.cumsum(start) - 1
+        starts = np.nonzero(start)[0]
+        has_next = np.zeros(n, bool)
+        has_next[:-1] = ~start[1:]
+        prev_row = np.where(~start, np.arange(n) - 1, np.arange(n))
+        next_row = np.where(has_next, np.arange(n) + 1, np.arange(n))
+        t_rows = frame * h
+        return cls(start, seg, int(seg[-1]) + 1, starts, np.append(starts[1:], n) - 1, np.nonzero(~start)[0],
+                   prev_row, next_row, t_rows[next_row] - t_rows[prev_row], merged.carried[starts])
+
+
+@dataclass
+class RowLaw:
+    """The contact law's constants per row."""
+    kn: np.ndarray
+    cn: np.ndarray
+    kt: np.ndarray
+    ct: np.ndarray
+    mu: np.ndarray
+    m_star: np.ndarray
+    m_t: np.ndarray          # tangential effective mass M_T_FACTOR m*
+
+    @classmethod
+    def of(cls, laws: LawTable, law: np.ndarray) -> "RowLaw":
+        return cls(laws.kn[law], laws.cn[law], laws.kt[law], laws.ct[law], laws.mu[law], laws.m_star[law],
+                   M_T_FACTOR * laws.m_star[law])
+
+
+@dataclass
+class NormalRows:
+    """Normal state per row."""
+    fn_mag: np.ndarray       # |F_n| of the dump (N)
+    sign: np.ndarray         # sign of F_n chosen for the row (carried rows: re-chosen, not used for F_n)
+    fn_signed: np.ndarray    # signed F_n (N)
+    u: np.ndarray            # approach speed dδ/dt (m/s)
+    e_line: np.ndarray       # (n, 3) line-of-centres unit vector from a to b (0 where F_n = 0)
+
+
+@dataclass
+class TangentialRows:
+    """Tangential state per row."""
+    slip: np.ndarray         # the row slid in its step
+    known: np.ndarray        # the dumped F_t took the stick branch (v_t exact)
+    pvisc: np.ndarray        # viscous power of the stick rows (W)
+    ffric: np.ndarray        # friction force of the sliding rows (N)
+    impulse: np.ndarray      # friction impulse since the episode's start (N s)
+    speed: np.ndarray        # |v_t| (m/s): exact, measured, or carried from the anchoring stick row
+    unanchored: np.ndarray   # a sliding row with no stick row in its run and no measured v_t
+    v_stick: np.ndarray      # (n, 3) v_t of the law's stick branch, -(F_t + k_t s) / C_t (m/s)
+    v_tan: np.ndarray        # (n, 3) relative tangential velocity used for the row (m/s)
+    v_measured: np.ndarray   # (n, 3) v_t of the atoms dump (NaN without it)
+    measured: np.ndarray     # new row whose speed the force hides, measured instead
+    p_tan: np.ndarray        # tangential dissipation power (W)
+    stick_ok: np.ndarray     # new row in stick with a known v_t
+    acc_tan: np.ndarray      # (n, 3) relative tangential acceleration of the contact point (m/s²)
+    p_discrete: np.ndarray   # viscous power at LIGGGHTS' discrete rate C_t w . v (W)
+    has_kin: bool            # the batch has measured velocities
+
+
+@dataclass
+class EpisodeSums:
+    """Per run of the batch."""
+    e_n: np.ndarray
+    e_t: np.ndarray
+    dmax: np.ndarray
+    unanchored: np.ndarray
+    t_start: np.ndarray
+    v_imp: np.ndarray
+    t_end: np.ndarray
+    ended: np.ndarray        # the run's last row is before the batch's last frame: the episode ended
+
+
+class ContactTracker:
+    """Streams frames of one contact dump into completed episodes (vectorised per batch)."""
+
+    def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
+                 type_ball: int = 1, type_wall: int | None = None, wall_omega_vec=(0.0, 0.0, 0.0),
+                 wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None):
+        self.role = role
+        self.shell = shell                                         # the faceted shell (spec "shell")
+        self.wall_omega_vec = np.asarray(wall_omega_vec, float)   # walls' angular velocity (rad/s)
+        self.wall_velocity = np.asarray(wall_velocity, float)     # and translation (m/s)
+        self.wall = role == WALL_ROLE
+        self.p = parts
+        self.laws = laws
+        self.every = every
+        self.dt = dt
+        self.h = every * dt
+        self.first_step = first_step
+        self.type_ball = type_ball
+        self.type_wall = laws.n if type_wall is None else type_wall
+        self.open = OpenContacts.empty()
+        self.last_g: int | None = None
+        self.n_frames = 0
+        self.n_rows = 0
+        self.n_unanchored = 0
+        self.n_secondary = 0
+        self.max_open = 0
+        self.n_fallback = 0
+        self.n_vt_checked = 0       # stick rows where the atoms dump's v_t was compared with the law's
+        self.n_vt_agree = 0         # ... and agreed within VT_CHECK_TOL
+        self.check_vt = True        # False where the rows' F_t was itself built from the atoms dump
+
+    def _frame_time(self, frame: np.ndarray) -> np.ndarray:
+        """Time of frame numbers (s), (frame every) dt (episode starts and ends)."""
+        return frame * self.every * self.dt
+
+    # -- rows of a batch -> canonical per-row arrays
+    def _rows(self, frames, acc=None, kin=None) -> ContactRows | None:
+        d = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
+        if d is None:
+            return None
+        frame_no = np.array([f.step // self.every for f in frames if len(f.data)], np.int64)
+        types = self.p.type_by_id
+        ida, idb, mesh = d.ida, d.idb, d.mesh
+        if d.wall:
+            keep = types[ida] != self.type_ball
+            key = ida * 64 + mesh
+        else:
+            keep = ~((types[ida] == self.type_ball) & (types[idb] == self.type_ball))
+            key = ida * (1 << 31) + idb
+        rel_acc, rot_acc = relative_acceleration(acc, d.step, ida, idb, self.p.radius_by_id)
+        vt_trans, vt_rot, vn_meas = tangential_velocity_parts(kin, d.step, ida, idb, d.fn, d.delta, self.p.radius_by_id,
+                                                              self.wall_omega_vec, self.wall_velocity, mesh, self.shell)
+        rows = ContactRows(key, ida, idb, d.li, frame_no[d.frame], d.fn, d.ft, d.shear, rel_acc, rot_acc, d.delta,
+                           vt_trans, vt_rot, vn_meas)
+        return rows.take(keep)
+
+    def feed(self, frames, acc=None, kin=None) -> Episodes | None:
+        """Process a batch of consecutive frames; returns the episodes that ended in it.
+
+        `acc` = the accelerations of every particle at these steps (`frame_accelerations`); without
+        it the in-step normal force is the binary-contact estimate. `kin` = the particles' positions
+        and velocities at these steps (`frame_kinematics`): the tangential speed of sliding rows;
+        without it, carried over from the contact's stick samples.
+        """
+        if not frames:
+            return None
+        self.n_frames += len(frames)
+        last_frame = frames[-1].step // self.every
+        new = self._rows(frames, acc, kin)
+        n_new = 0 if new is None else len(new)
+        self.n_rows += n_new
+        if n_new == 0 and self.open.n == 0:
+            self.last_g = last_frame
+            return None
+        merged = self._merge_with_open(new)
+        if self.wall and len(merged.rows) > 1:
+            merged = self._fold_secondary_wall_rows(merged)
+            if merged.secondary_energy is not None and acc is None:
+                acc = np.zeros(1)   # as before: the fold's energy array took the name of the accelerations
+        runs = Runs.of(merged, self.h)
+        law = RowLaw.of(self.laws, merged.rows.law)
+        normal = self._normal_rows(merged, runs, law)
+        e_normal_rows = self._normal_interval_work(merged, runs, normal, law)
+        tang = self._tangential_rows(merged, runs, normal, law, acc)
+        e_tangential_rows = self._tangential_interval_work(merged.rows, runs, normal, tang, law)
+        sums = self._episode_sums(merged, runs, normal, tang, e_normal_rows, e_tangential_rows)
+        self._start_episodes(merged, runs, normal, tang, law, sums)
+        self._end_episodes(merged.rows, runs, normal, tang, law, sums, last_frame)
+        self._keep_open(merged.rows, runs, normal, tang, sums)
+        self.last_g = last_frame
+        self.max_open = max(self.max_open, self.open.n)
+        ended = sums.ended
+        if not ended.any():
+            return None
+        self.n_unanchored += int(sums.unanchored[ended].sum())
+        last = runs.ends[ended]
+        return Episodes(merged.rows.ida[last], merged.rows.idb[last], sums.t_start[ended], sums.t_end[ended],
+                        sums.e_n[ended], sums.e_t[ended], sums.v_imp[ended], sums.dmax[ended],
+                        np.zeros(int(ended.sum()), bool), sums.unanchored[ended])
+
+    # ---- merge and fold
+    def _merge_with_open(self, new: ContactRows | None) -> Merged:
+        """New rows plus the open contacts' last rows, sorted by (key, frame)."""
+        held = self.open
+        n_open = held.n
+        if new is None:
+            new = held.rows.take(slice(0, 0))
+        carried = np.concatenate([np.ones(n_open, bool), np.zeros(len(new), bool)])
+        rows = ContactRows.concat(held.rows, new)
+        order = np.lexsort((rows.frame, rows.key))
+        rows = rows.take(order)
+        carried = carried[order]
+        # carried rows come out ordered by key; so does the open state sorted by key: map them back
+        rank = np.where(carried, np.cumsum(carried) - 1, -1)
+        by_key = np.argsort(held.rows.key, kind="stable")
+        open_index = np.full(len(carried), -1)
+        open_index[carried] = by_key[rank[carried]]
+        return Merged(rows, carried, open_index)
+
+    def _fold_secondary_wall_rows(self, merged: Merged) -> Merged:
+        """Rows of one wall contact in one frame (a second face of the same mesh): the row with the
+        largest overlap stays, the others add their instantaneous dissipation power times h."""
+        rows, n = merged.rows, len(merged.rows)
+        same = np.zeros(n, bool)
+        same[1:] = (rows.key[1:] == rows.key[:-1]) & (rows.frame[1:] == rows.frame[:-1])
+        if not same.any():
+            return merged
+        group = np.cumsum(~same) - 1
+        # primary = max delta in each group; carried rows are unique, so groups only have new rows
+        by_delta = np.lexsort((-rows.delta, group))
+        first = np.ones(n, bool)
+        first[1:] = group[by_delta][1:] != group[by_delta][:-1]
+        primary, secondary = by_delta[first], by_delta[~first]
+        law = RowLaw.of(self.laws, rows.law[secondary])
+        fn_mag = np.linalg.norm(rows.fn[secondary], axis=1)
+        u_sec = approach_speed(fn_mag, rows.delta[secondary], law.kn, law.cn)
+        _, _, p_visc, _, _ = tangential_state(fn_mag, fn_mag, rows.ft[secondary], rows.shear[secondary], law.kt,
+                                              law.ct, law.mu)
+        e_sec = (law.cn * u_sec ** 2 + p_visc) * self.h
+        self.n_secondary += len(secondary)
+        primary_of_group = np.empty(group.max() + 1, np.int64)
+        primary_of_group[group[primary]] = primary
+        keep = np.zeros(n, bool)
+        keep[primary] = True
+        energy = np.zeros(n)
+        np.add.at(energy, primary_of_group[group[secondary]], e_sec)
+        return Merged(rows.take(keep), merged.carried[keep], merged.open_index[keep], energy[keep])
+
+    # ---- normal direction
+    def _normal_rows(self, merged: Merged, runs: Runs, law: RowLaw) -> NormalRows:
+        """Sign of F_n and the approach speed per row.
+
+        The dump's force vector is the projection on the line of centres, its sign is lost. Of the
+        two candidates u = (±|F_n| - kn δ)/C_n take the one closer to the finite-difference rate of δ
+        within the episode (central where possible); they differ by 2|F_n|/C_n, far more than the
+        difference error unless |F_n| ~ 0, where either is right. (Following the vector's direction
+        instead fails: it can reverse at the first frame of a restarted run while the force stays
+        repulsive.) With the atoms dump the approach speed is measured, u = -sign (v_a - v_b).fn/|fn|:
+        take the sign it agrees with (the difference of δ over a long interval can pick the wrong one).
+        Carried rows keep their exact state (u, sign were computed when they were new).
+        """
+        rows, carried, held = merged.rows, merged.carried, self.open
+        fn_mag = np.sqrt((rows.fn ** 2).sum(axis=1))
+        delta, span = rows.delta, runs.span
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v_fd = np.where(span > 0, (delta[runs.next_row] - delta[runs.prev_row]) / span, np.nan)
+        u_pos = approach_speed(fn_mag, delta, law.kn, law.cn)
+        u_neg = approach_speed(-fn_mag, delta, law.kn, law.cn)
+        sign = np.where(np.isfinite(v_fd) & (np.abs(u_neg - v_fd) < np.abs(u_pos - v_fd)), -1.0, 1.0)
+        kin_ok = np.isfinite(rows.vn_meas) & (fn_mag > 0)
+        sign = np.where(kin_ok, np.where(np.abs(u_neg - rows.vn_meas) < np.abs(u_pos + rows.vn_meas), -1.0, 1.0), sign)
+        fn_signed = sign * fn_mag
+        u = approach_speed(fn_signed, delta, law.kn, law.cn)
+        if carried.any():
+            held_row = merged.open_index[carried]
+            u[carried] = held.u[held_row]
+            fn_signed[carried] = held.sign[held_row] * fn_mag[carried]
+        nonzero = fn_signed != 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e_line = np.where(nonzero[:, None], -rows.fn / np.where(nonzero, fn_signed, 1.0)[:, None], 0.0)
+        return NormalRows(fn_mag, sign, fn_signed, u, e_line)
+
+    def _normal_interval_work(self, merged: Merged, runs: Runs, normal: NormalRows, law: RowLaw) -> np.ndarray:
+        """Normal damping work per row's preceding sample interval (Eq. 3.4, the law's discrete form).
+
+        Data the law cannot join (a wall contact moving to another triangle, a sudden load) falls
+        back to the trapezoid of C_n u² when the fit is negative or exceeds 1.5 x the largest end
+        power times h."""
+        b = runs.inner
+        delta, u, cn = merged.rows.delta, normal.u, law.cn
+        work = np.zeros(len(delta))
+        if not len(b):
+            return work
+        work[b] = interval_energy(self.laws.Q[merged.rows.law[b]], cn[b], delta[b - 1], u[b - 1], delta[b], u[b])
+        cap = 1.5 * cn[b] * self.h * np.maximum(u[b - 1] ** 2, u[b] ** 2) + 1e-30
+        bad = ~((work[b] >= 0) & (work[b] <= cap))
+        if bad.any():
+            jb = b[bad]
+            work[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
+            self.n_fallback += int(bad.sum())
+        return work
+
+    # ---- tangential direction
+    def _slip_state(self, merged: Merged, runs: Runs, normal: NormalRows, law: RowLaw, acc):
+        """(slip, known, viscous power, |v_t| or NaN, friction force, friction impulse) per row, the
+        slip test against the in-step normal force (carried rows: their stored state)."""
+        rows, carried, held = merged.rows, merged.carried, self.open
+        if acc is None:
+            w_n = half_step_speed(rows.delta, normal.u, law.kn, law.cn, law.m_star, self.dt)
+        else:
+            w_n = in_step_speed(normal.u, normal.e_line, rows.rel_acc, rows.delta, law.kn, law.cn, law.m_star, self.dt)
+        fn_dyn = normal_force(law.kn, law.cn, rows.delta, -w_n)
+        slip, known, pvisc, vt, ffric = tangential_state(normal.fn_signed, fn_dyn, rows.ft, rows.shear, law.kt,
+                                                         law.ct, law.mu)
+        if carried.any():
+            held_row = merged.open_index[carried]
+            slip[carried] = held.slip[held_row]
+            vt[carried] = held.vt[held_row]
+            pvisc[carried] = held.pvisc[held_row]
+            ffric[carried] = held.ffric[held_row]
+        b = runs.inner
+        d_impulse = np.zeros(len(rows))
+        d_impulse[b] = 0.5 * (ffric[b] + ffric[b - 1]) * self.h
+        impulse = np.cumsum(d_impulse)
+        impulse0 = np.zeros(runs.n_seg)
+        cont = runs.continued
+        if cont.any():
+            impulse0[cont] = held.J[merged.open_index[runs.starts[cont]]]
+        impulse = impulse - impulse[runs.starts][runs.seg] + impulse0[runs.seg]
+        return slip, known, pvisc, vt, ffric, impulse
+
+    def _check_vt(self, v_measured, v_stick, rows_checked) -> None:
+        """Count the stick rows where the atoms dump's v_t agrees with the law's (VT_CHECK_TOL)."""
+        if not (rows_checked.any() and self.check_vt):
+            return
+        vref = np.sqrt((v_stick[rows_checked] ** 2).sum(axis=1))
+        big = vref > 1e-3
+        dev = np.sqrt(((v_measured[rows_checked] - v_stick[rows_checked]) ** 2).sum(axis=1))[big] / vref[big]
+        self.n_vt_checked += int(big.sum())
+        self.n_vt_agree += int((dev <= VT_CHECK_TOL).sum())
+
+    def _tangential_velocity(self, merged: Merged, known, speed, anchor_row, measured, v_measured, law: RowLaw):
+        """(v_stick, v_tan) per row: the law's stick-branch v_t, and the relative tangential velocity
+        vector used: exact where the dump took the stick branch, measured where the atoms dump has
+        it, else the speed in the direction of the anchoring row's velocity (the spring's direction
+        when there is none: a sliding spring is stretched along the slip); carried rows their stored one."""
+        rows, carried = merged.rows, merged.carried
+        v_stick = -(rows.ft + law.kt[:, None] * rows.shear) / np.maximum(law.ct, 1e-300)[:, None]
+        self._check_vt(v_measured, v_stick, ~carried & np.isfinite(v_measured[:, 0]) & known)
+        if carried.any():
+            v_stick[carried] = self.open.vv[merged.open_index[carried]]
+        shear_mag = np.sqrt((rows.shear ** 2).sum(axis=1))
+        direction = rows.shear / np.maximum(shear_mag, 1e-300)[:, None]
+        v_anchor = v_stick[np.maximum(anchor_row, 0)]
+        v_anchor_mag = np.sqrt((v_anchor ** 2).sum(axis=1))
+        use_anchor = (anchor_row >= 0) & (v_anchor_mag > 0)
+        direction = np.where(use_anchor[:, None], v_anchor / np.maximum(v_anchor_mag, 1e-300)[:, None], direction)
+        v_tan = np.where(known[:, None], v_stick, speed[:, None] * direction)
+        v_tan = np.where(measured[:, None], v_measured, v_tan)
+        if carried.any():
+            v_tan[carried] = self.open.vv[merged.open_index[carried]]
+        return v_stick, v_tan
+
+    def _discrete_viscous_power(self, rows: ContactRows, runs: Runs, normal: NormalRows, law: RowLaw, acc,
+                                v_tan, slip, has_kin):
+        """(relative tangential acceleration of the contact point, viscous power per row).
+
+        The acceleration comes from the particles' accelerations (translation and rotation,
+        `frame_accelerations`), or without them from finite differences of the sampled velocities.
+        The power is at LIGGGHTS' discrete rate C_t w_n . v_n: the damping force uses the half-step
+        velocity w_n = v_n - dt a_n / 2 (this contact's own damping change solved for) and acts over
+        the drift (w_n + w_{n+1}) / 2 = v_n; ~8 % above C_t v_n² in an impact. A row in the clipped
+        (slip) branch had no dashpot force in its step: no viscous power there (with measured
+        velocities; the carried-over speeds of the fallback are calibrated without)."""
+        if acc is not None:
+            e = normal.e_line
+            acc_tan = rows.rel_acc + np.cross(rows.rot_acc, e)
+            acc_tan -= (acc_tan * e).sum(axis=1)[:, None] * e
+        else:
+            span = runs.span
+            with np.errstate(divide="ignore", invalid="ignore"):
+                acc_tan = np.where((span > 0)[:, None], (v_tan[runs.next_row] - v_tan[runs.prev_row]) /
+                                   np.where(span > 0, span, 1.0)[:, None], 0.0)
+        w_half = v_tan - (0.5 * self.dt / (1 - 0.5 * self.dt * law.ct / law.m_t))[:, None] * acc_tan
+        power = law.ct * (w_half * v_tan).sum(axis=1)
+        if has_kin:
+            power = np.where(slip, 0.0, power)
+        return acc_tan, power
+
+    def _tangential_rows(self, merged: Merged, runs: Runs, normal: NormalRows, law: RowLaw, acc) -> TangentialRows:
+        """Tangential state, speeds and powers per row. Rows with a known speed (stick branch in the
+        dump, or a carried estimate) anchor the others (`fill_slip_speeds`); a new row whose speed
+        the force hides takes the atoms dump's measured v_t."""
+        rows, carried = merged.rows, merged.carried
+        slip, known, pvisc, vt, ffric, impulse = self._slip_state(merged, runs, normal, law, acc)
+        anchor = ~np.isnan(vt)
+        speed, unanchored, anchor_row = fill_slip_speeds(runs.start, ~anchor, np.where(np.isnan(vt), 0.0, vt),
+                                                         impulse, law.m_t)
+        v_measured = rows.vt_trans - normal.sign[:, None] * rows.vt_rot
+        measured = ~carried & np.isfinite(v_measured[:, 0]) & ~known
+        if measured.any():
+            speed = np.where(measured, np.sqrt((v_measured ** 2).sum(axis=1)), speed)
+            unanchored = unanchored & ~measured
+        p_tan = np.where(slip, ffric * speed, pvisc)
+        v_stick, v_tan = self._tangential_velocity(merged, known, speed, anchor_row, measured, v_measured, law)
+        has_kin = bool(np.isfinite(v_measured[:, 0]).any())
+        acc_tan, p_discrete = self._discrete_viscous_power(rows, runs, normal, law, acc, v_tan, slip, has_kin)
+        return TangentialRows(slip, known, pvisc, ffric, impulse, speed, unanchored, v_stick, v_tan, v_measured,
+                              measured, p_tan, ~slip & known & ~carried, acc_tan, p_discrete, has_kin)
+
+    def _tangential_interval_work(self, rows: ContactRows, runs: Runs, normal: NormalRows, tang: TangentialRows,
+                                  law: RowLaw) -> np.ndarray:
+        """Tangential work per row's preceding sample interval.
+
+        Slip over each interval comes from the spring's own bookkeeping, not from the Coulomb test of
+        its end samples (which the estimate of F_n,dyn can blur in a dense flow): in stick the spring
+        takes up all relative motion, s_b = P_b(s_a + ∫v_t dt); what it did not take up is the slip,
+        slipvec = P_b(s_a + ∫v_t dt) - s_b, P_b the projection on the tangent plane at b (LIGGGHTS
+        projects the history every step); ∫v_t dt by the cubic Hermite rule with the contact point's
+        relative acceleration (the trapezoid alone is off by ~20 % of the path over a strongly damped
+        interval), minus dt²/6 (a_b - a_a): velocity Verlet moves by the half-step velocities, whose
+        sum over the steps differs from the continuous ∫v dt by that telescoped term. Below the dead
+        zone z the mismatch is the trapezoid's own error (a stick contact's v_t turns within an
+        impact): stick. Above it the stuck fraction falls to 0 at frac = 1.
+        """
+        work = np.zeros(len(rows))
+        b = runs.inner
+        if not len(b):
+            return work
+        h, a = self.h, b - 1
+        e_b = normal.e_line[b]
+        vv, acc_tan, pvv = tang.v_tan, tang.acc_tan, tang.p_discrete
+        spring_path = rows.shear[a] + 0.5 * h * (vv[a] + vv[b]) + (h * h / 12.0 - self.dt ** 2 / 6.0) * (acc_tan[a] - acc_tan[b])
+        spring_path -= (spring_path * e_b).sum(axis=1)[:, None] * e_b
+        slipvec = spring_path - rows.shear[b]
+        v_mag = np.sqrt((vv ** 2).sum(axis=1))
+        path = 0.5 * h * (v_mag[a] + v_mag[b])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(path > 0, np.clip(np.sqrt((slipvec ** 2).sum(axis=1)) / path, 0.0, 1.0), 0.0)
+        z = np.clip((h * self.laws.w[rows.law[b]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
+        slid = (frac >= z) | tang.slip[a] | tang.slip[b]
+        f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
+        # the steps a+1 .. b of the interval: the trapezoid shifted by half a step
+        work[b] = f_stick * (0.5 * (pvv[a] + pvv[b]) * h + 0.5 * (pvv[b] - pvv[a]) * self.dt)
+        self._stick_oscillator_work(work, rows, b[tang.stick_ok[a] & tang.stick_ok[b] & ~slid], tang, law)
+        self._friction_work(work, rows, b, slid, spring_path, slipvec, e_b, tang, law)
+        return work
+
+    def _stick_oscillator_work(self, work, rows: ContactRows, sk, tang: TangentialRows, law: RowLaw) -> None:
+        """Intervals with stick at both ends and no slip in between (the spring took up the motion):
+        the tangential motion is the law's damped oscillator, like delta(t) (guard: the estimate no
+        larger than twice the end powers' rectangle). In place."""
+        if not len(sk):
+            return
+        vvec, pvv = tang.v_stick, tang.p_discrete
+        eq = sum(interval_energy(self.laws.Qt[rows.law[sk]], law.ct[sk], rows.shear[sk - 1, c], vvec[sk - 1, c],
+                                 rows.shear[sk, c], vvec[sk, c]) for c in range(3))
+        ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * self.h)
+        work[sk[ok]] = eq[ok]
+
+    def _friction_work(self, work, rows: ContactRows, b, slid, spring_path, slipvec, e_b, tang: TangentialRows,
+                       law: RowLaw) -> None:
+        """Intervals that slid: the work of the spring force on the relative motion minus the change
+        of its energy, -∫F_s.v_t dt - ΔU = k_t s̄ . slipvec, the friction force times the slip. It
+        covers a steady slide (mu|F_n||v_t| h), a contact that only just reaches the limit (the
+        overshoot, not |v_t| h) and the energy a clipped spring gives up as F_n falls. LIGGGHTS
+        applies each step's clipped force -k_t s_{k+1} over that step's motion (a right-endpoint sum,
+        not the trapezoid): + k_t (s_b - s_a) . ∫v_t dt (dt / h) / 2. (No clipping per interval: the
+        slip term of a stick interval is zero-mean noise; the episode's sum is clipped.) In place."""
+        a = b - 1
+        sl = np.nonzero(slid)[0]
+        s_mean = 0.5 * (rows.shear[a[sl]] + rows.shear[b[sl]])
+        motion = spring_path[sl] - rows.shear[a[sl]]
+        motion -= (motion * e_b[sl]).sum(axis=1)[:, None] * e_b[sl]
+        right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
+        work[b[sl]] += law.kt[b[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
+            (rows.shear[b[sl]] - rows.shear[a[sl]]) * motion).sum(axis=1))
+
+    # ---- episodes
+    def _episode_sums(self, merged: Merged, runs: Runs, normal: NormalRows, tang: TangentialRows,
+                      e_normal_rows, e_tangential_rows) -> EpisodeSums:
+        """Sums per run, the peak overlap (between samples: the cubic Hermite of the sampled δ, dδ/dt)
+        and, for runs continuing an open episode, that episode's sums so far."""
+        seg, n_seg, b = runs.seg, runs.n_seg, runs.inner
+        delta, u = merged.rows.delta, normal.u
+        e_n = np.bincount(seg, e_normal_rows, n_seg)
+        e_t = np.bincount(seg, e_tangential_rows, n_seg)
+        if merged.secondary_energy is not None:
+            e_n += np.bincount(seg, merged.secondary_energy, n_seg)
+        dmax = np.full(n_seg, -np.inf)
+        np.maximum.at(dmax, seg, delta)
+        peak = b[(u[b - 1] > 0) & (u[b] <= 0)] if len(b) else b
+        if len(peak):
+            np.maximum.at(dmax, seg[peak], hermite_peak(delta[peak - 1], u[peak - 1], delta[peak], u[peak], self.h))
+        unanchored = np.bincount(seg, tang.unanchored & ~merged.carried, n_seg) > 0
+        sums = EpisodeSums(e_n, e_t, dmax, unanchored, np.empty(n_seg), np.empty(n_seg), None, None)
+        cont = runs.continued
+        if cont.any():
+            held, held_row = self.open, merged.open_index[runs.starts[cont]]
+            e_n[cont] += held.e_n[held_row]
+            e_t[cont] += held.e_t[held_row]
+            dmax[cont] = np.maximum(dmax[cont], held.dmax[held_row])
+            sums.t_start[cont] = held.t_start[held_row]
+            sums.v_imp[cont] = held.v_imp[held_row]
+            unanchored[cont] |= held.unanch[held_row]
+        return sums
+
+    def _start_episodes(self, merged: Merged, runs: Runs, normal: NormalRows, tang: TangentialRows,
+                        law: RowLaw, sums: EpisodeSums) -> None:
+        """New episodes are extrapolated back to the touch with a discrete leapfrog (LIGGGHTS' own
+        steps, see reconstruct.discrete_end) plus the first sample's own step; contacts present in
+        the stream's first frame began before the recording: nothing to extrapolate (a resting
+        contact would otherwise be run back as a free oscillator). The tangential work of the steps
+        before the first sample and of its own step, in LIGGGHTS' steps like the normal part: in
+        stick the free tangential oscillator back over those steps plus the own step at the discrete
+        power C_t w.v; sliding, the friction power rising from 0 at the touch. In place."""
+        fresh = ~runs.continued
+        if not fresh.any():
+            return
+        rows, r0, dt = merged.rows, runs.starts[fresh], self.dt
+        delta, u = rows.delta[r0], normal.u[r0]
+        kn, cn, m_star = law.kn[r0], law.cn[r0], law.m_star[r0]
+        n_before, e_before, w_touch, tau = discrete_end(delta, u, kn, cn, m_star, dt, self.every + 1, backward=True)
+        pre = rows.frame[r0] * self.every <= self.first_step
+        n_before = np.where(pre, 0, n_before)
+        e_before = np.where(pre, 0.0, e_before)
+        tau = np.where(pre, 0.0, tau)
+        sums.t_start[fresh] = self._frame_time(rows.frame)[r0] - tau
+        sums.v_imp[fresh] = np.maximum(w_touch, 0.0)
+        sums.e_n[fresh] += e_before + np.where(pre, 0.0, step_dissipation(delta, u, kn, cn, m_star, dt))
+        stick = tang.stick_ok[r0]
+        p_tan = tang.p_tan[r0]
+        own = np.where(pre, 0.0, np.where(stick, tang.p_discrete[r0], p_tan) * dt)
+        before, _ = spring_steps(rows.shear[r0], tang.v_stick[r0], law.kt[r0], law.ct[r0], law.m_t[r0], dt, n_before,
+                                 backward=True)
+        sums.e_t[fresh] += own + np.where(stick, before, 0.5 * p_tan * n_before * dt)
+
+    def _end_episodes(self, rows: ContactRows, runs: Runs, normal: NormalRows, tang: TangentialRows,
+                      law: RowLaw, sums: EpisodeSums, last_frame: int) -> None:
+        """Episodes whose last row is before this batch's last frame ended in it: run forward to the
+        separation; the spring energy left when the contact opens is lost with the history. Then
+        the sums are clipped at 0. In place."""
+        last = runs.ends
+        ended = rows.frame[last] < last_frame
+        sums.ended = ended
+        sums.t_end = self._frame_time(rows.frame)[last].copy()
+        if ended.any():
+            re_, dt = last[ended], self.dt
+            n_after, e_after, _, tau = discrete_end(rows.delta[re_], normal.u[re_], law.kn[re_], law.cn[re_],
+                                                    law.m_star[re_], dt, self.every + 1, backward=False)
+            sums.t_end[ended] += tau
+            sums.e_n[ended] += e_after
+            after, s_end = spring_steps(rows.shear[re_], tang.v_stick[re_], law.kt[re_], law.ct[re_], law.m_t[re_],
+                                        dt, n_after, backward=False)
+            spring_end = 0.5 * law.kt[re_] * (s_end ** 2).sum(axis=1)
+            spring_last = 0.5 * law.kt[re_] * (rows.shear[re_] ** 2).sum(axis=1)
+            sums.e_t[ended] += np.where(tang.stick_ok[re_], after + spring_end,
+                                        0.5 * tang.p_tan[re_] * n_after * dt + spring_last)
+        np.maximum(sums.e_n, 0.0, out=sums.e_n)
+        np.maximum(sums.e_t, 0.0, out=sums.e_t)
+
+    def _keep_open(self, rows: ContactRows, runs: Runs, normal: NormalRows, tang: TangentialRows,
+                   sums: EpisodeSums) -> None:
+        """The new open state: the last row of every episode that did not end."""
+        still = ~sums.ended
+        last = runs.ends[still]
+        self.open = OpenContacts(rows.take(last), normal.u[last], normal.sign[last], tang.slip[last],
+                                 np.where(tang.unanchored[last], np.nan, tang.speed[last]), tang.v_tan[last],
+                                 tang.pvisc[last], tang.ffric[last], tang.impulse[last], sums.t_start[still],
+                                 sums.e_n[still], sums.e_t[still], sums.v_imp[still], sums.dmax[still],
+                                 sums.unanchored[still])
+
+    def min_open_start(self) -> float:
+        return float(self.open.t_start.min()) if len(self.open.t_start) else np.inf
+
+    def close(self) -> Episodes | None:
+        """End of stream: contacts still open end at their last sample, flagged open_at_end."""
+        held = self.open
+        if not held.n:
+            return None
+        t_end = self._frame_time(held.rows.frame)
+        self.open = OpenContacts.empty()
+        self.n_unanchored += int(held.unanch.sum())
+        return Episodes(held.rows.ida, held.rows.idb, held.t_start, t_end, held.e_n, held.e_t, held.v_imp, held.dmax,
+                        np.ones(len(t_end), bool), held.unanch)

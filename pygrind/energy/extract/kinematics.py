@@ -1,0 +1,294 @@
+"""Kinematics of the sampled steps: the decoded rows of a contact dump, every particle's position,
+velocity and angular velocity (the atoms dump), its linear and angular acceleration (summed from the
+contact dumps themselves), and per contact row the relative acceleration and the relative tangential
+velocity of the contact point."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..reconstruct import half_step_speed
+from .spec import WALL_ROLE
+from .tables import ExtractError, LawTable, Particles
+
+#: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
+#: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
+APPLIED_SLIP_BAND = 0.03
+
+
+@dataclass
+class DumpRows:
+    """The rows of a batch of contact-dump frames, decoded once (layout of pygrind.energy.dumps:
+    id_a id_b fn(3) ft(3) shear(3) delta). Pair rows are put in canonical order, ida < idb, their
+    vectors (on a) sign-flipped where swapped; wall rows have idb = -1 and their mesh index."""
+    A: np.ndarray            # (rows, 12)
+    frame: np.ndarray        # index of each row's frame in the batch's frames with rows
+    step: np.ndarray         # LIGGGHTS step of each row
+    ida: np.ndarray
+    idb: np.ndarray
+    mesh: np.ndarray | None  # wall rows: mesh index in fix wall/gran
+    li: np.ndarray           # type-pair index into the LawTable
+
+    @property
+    def wall(self) -> bool:
+        return self.mesh is not None
+
+    @property
+    def fn(self) -> np.ndarray:
+        """Dumped normal force on a (N), (rows, 3)."""
+        return self.A[:, 2:5]
+
+    @property
+    def ft(self) -> np.ndarray:
+        """Dumped tangential force on a (N), (rows, 3)."""
+        return self.A[:, 5:8]
+
+    @property
+    def shear(self) -> np.ndarray:
+        """Shear history, the tangential spring's displacement (m), (rows, 3)."""
+        return self.A[:, 8:11]
+
+    @property
+    def delta(self) -> np.ndarray:
+        """Normal overlap (m)."""
+        return self.A[:, 11]
+
+
+def dump_rows(frames, role: str, type_by_id: np.ndarray, n_law_types: int, type_wall: int) -> DumpRows | None:
+    """Decode the rows of `frames` of one contact dump (role contacts_pair or contacts_wall); None
+    if no frame has rows. Raises ExtractError for an atom id not in initial.dump."""
+    full = [f for f in frames if len(f.data)]
+    if not full:
+        return None
+    counts = [len(f.data) for f in full]
+    data = np.concatenate([f.data for f in full])
+    frame = np.repeat(np.arange(len(full)), counts)
+    step = np.repeat(np.array([f.step for f in full], np.int64), counts)
+    if role == WALL_ROLE:
+        ida = data[:, 1].astype(np.int64)
+        idb = np.full(len(ida), -1, np.int64)
+        mesh = data[:, 0].astype(np.int64)
+    else:
+        id1, id2 = data[:, 0].astype(np.int64), data[:, 1].astype(np.int64)
+        swap = id1 > id2
+        ida, idb = np.where(swap, id2, id1), np.where(swap, id1, id2)
+        data = data.copy()
+        data[:, 2:11] *= np.where(swap, -1.0, 1.0)[:, None]
+        mesh = None
+    if max(ida.max(initial=0), idb.max(initial=0)) >= len(type_by_id):
+        raise ExtractError(f"{role}: atom id {max(ida.max(), idb.max())} not in initial.dump")
+    type_b = (type_wall - 1) if mesh is not None else (type_by_id[np.maximum(idb, 0)] - 1)
+    law = (type_by_id[ida] - 1) * n_law_types + type_b
+    return DumpRows(data, frame, step, ida, idb, mesh, law)
+
+
+@dataclass
+class Accelerations:
+    """Every particle's acceleration at the sampled steps (`frame_accelerations`)."""
+    steps: np.ndarray        # (k,) LIGGGHTS steps
+    linear: np.ndarray       # (k, n_ids, 3) m/s²
+    angular: np.ndarray      # (k, n_ids, 3) rad/s²
+
+
+def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray, np.ndarray]:
+    """Per row the force on a that LIGGGHTS applied in the step (N) and e x F_t (N; the torque per
+    unit lever arm, the same for both particles of a pair: lever -R_b e, force -F_t on b)."""
+    law = rows.li
+    fn, ft, shear = rows.fn, rows.ft, rows.shear
+    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
+    spring = laws.kt[law] * np.sqrt((shear ** 2).sum(axis=1))
+    slid = spring >= (1 - APPLIED_SLIP_BAND) * laws.mu[law] * fn_mag
+    ft = np.where(slid[:, None], -laws.kt[law][:, None] * shear, ft)
+    e_unit = -fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
+    return fn + ft, np.cross(e_unit, ft)
+
+
+def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, gravity_m_s2,
+                        type_wall: int, rotation: bool = True) -> Accelerations:
+    """Linear and angular acceleration of every particle at the sampled steps, from the contact
+    dumps themselves (m/s², rad/s²).
+
+    Every contact of every particle is in the two dumps (both computes are of group all), so the
+    net force on particle i at a sampled step is the sum of its contact forces (on id1 of a pair
+    row, minus that on id2; on the particle of a wall row) plus m_i g, and the torque the sum of
+    R_i e x F_t (e the unit vector from the centre to the contact point, -fn/|fn|; solid sphere
+    I = 2/5 m R²). The dump re-evaluates each contact at the end of the step, which for a contact
+    that slid in the step adds a viscous term LIGGGHTS did not apply: there the applied tangential
+    force is the clipped spring -k_t s (rows with k_t|s| >= (1 - APPLIED_SLIP_BAND) mu|F_n|).
+    Not in the dumps: the rolling-friction torque (mu_r R* F_n against up to R mu F_n of the
+    tangential force) and the damping change over half a step (second order, ~(C dt / 2m)^2).
+    `rotation=False` for decks integrated with `fix nve` (no rotation): alpha = 0.
+    """
+    steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
+    n_ids = len(parts.mass_by_id)
+    n_bins = len(steps) * n_ids
+    force = np.zeros((n_bins, 3))
+    torque = np.zeros((n_bins, 3))
+    radius = parts.radius_by_id
+    for role, frames in frames_by_role.items():
+        rows = dump_rows(frames, role, parts.type_by_id, laws.n, type_wall)
+        if rows is None:
+            continue
+        frame_of_row = np.searchsorted(steps, rows.step)
+        f_on_a, e_cross_ft = _applied_contact_forces(rows, laws)
+        on = [(rows.ida, 1.0)] if rows.wall else [(rows.ida, 1.0), (rows.idb, -1.0)]
+        for ids, sign in on:
+            bins = frame_of_row * n_ids + ids
+            for c in range(3):
+                force[:, c] += np.bincount(bins, sign * f_on_a[:, c], n_bins)
+                if rotation:
+                    torque[:, c] += np.bincount(bins, radius[ids] * e_cross_ft[:, c], n_bins)
+    force = force.reshape(len(steps), n_ids, 3)
+    torque = torque.reshape(len(steps), n_ids, 3)
+    mass = parts.mass_by_id
+    inertia = 0.4 * mass * radius ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        acc = np.where(mass[None, :, None] > 0, force / mass[None, :, None], 0.0)
+        alpha = np.where(inertia[None, :, None] > 0, torque / inertia[None, :, None], 0.0)
+    acc += np.asarray(gravity_m_s2, float)[None, None, :]
+    return Accelerations(steps, acc, alpha)
+
+
+def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
+    """Per row wa per_id[k, ida] + wb per_id[k, idb] of a per-frame, per-id field (k, n_ids, 3); the
+    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays."""
+    out = np.asarray(wa, float).reshape(-1, 1) * per_id[frame_of_row, ida]
+    pair = idb >= 0
+    out[pair] += np.broadcast_to(np.asarray(wb, float), pair.shape)[pair][:, None] * \
+        per_id[frame_of_row[pair], idb[pair]]
+    return out
+
+
+def relative_acceleration(acc, row_steps, ida, idb, radius_by_id) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: a_a - a_b (m/s²) and R_a alpha_a + R_b alpha_b (m/s²; the rotational part of the
+    contact point's relative acceleration is that x e); idb = -1 is a wall, taken at rest. Zeros
+    without `acc` (`frame_accelerations`)."""
+    zero = np.zeros((len(ida), 3))
+    if acc is None:
+        return zero, zero.copy()
+    steps = acc.steps
+    frame_of_row = np.searchsorted(steps, row_steps)
+    if len(frame_of_row) and (frame_of_row.max() >= len(steps) or np.any(steps[frame_of_row] != row_steps)):
+        raise ExtractError("contact rows at a step without particle accelerations")
+    rel_acc = _row_ab(acc.linear, frame_of_row, ida, idb, 1.0, -1.0)
+    rot_acc = _row_ab(acc.angular, frame_of_row, ida, idb, radius_by_id[ida], radius_by_id[np.maximum(idb, 0)])
+    return rel_acc, rot_acc
+
+
+@dataclass
+class Kinematics:
+    """Every particle's state at the sampled steps, from the atoms dump (`frame_kinematics`)."""
+    steps: np.ndarray        # (k,) LIGGGHTS steps
+    x: np.ndarray            # (k, n_ids, 3) position (m)
+    v: np.ndarray            # (k, n_ids, 3) velocity (m/s)
+    omega: np.ndarray        # (k, n_ids, 3) angular velocity (rad/s)
+
+
+def frame_kinematics(frames, parts: Particles) -> Kinematics:
+    """Positions, velocities and angular velocities of every particle at the sampled steps, from the
+    per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order); particles missing from a frame (none
+    should be) stay at zero."""
+    frames = [f for f in frames if len(f.data)]
+    n_ids = len(parts.mass_by_id)
+    steps = np.array([f.step for f in frames], np.int64)
+    state = np.zeros((3, len(frames), n_ids, 3))
+    for k, f in enumerate(frames):
+        ids = f.data[:, 0].astype(np.int64)
+        if ids.max(initial=0) >= n_ids:
+            raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
+        state[:, k, ids] = f.data[:, 1:10].reshape(-1, 3, 3).transpose(1, 0, 2)   # x, v, omega
+    return Kinematics(steps, state[0], state[1], state[2])
+
+
+def set_exact_radii(parts: Particles, ids, radius_m) -> None:
+    """Replace the radii read from initial.dump (6 digits) by the atoms dump's doubles, in place (the
+    rotate stage does not change them; the trackers share `parts`)."""
+    ids = np.asarray(ids).astype(np.int64)
+    if ids.max(initial=0) >= len(parts.radius_by_id):
+        raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
+    old = parts.radius_by_id[ids]
+    if np.any(np.abs(radius_m - old) > 1e-5 * np.maximum(old, 1e-300)):
+        raise ExtractError("atoms dump: radii differ from initial.dump beyond its 6 digits (a different run?)")
+    parts.radius_by_id[ids] = radius_m
+
+
+def _shell_rows(wall, mesh, e_hat, omega_vec, shell) -> np.ndarray:
+    """Wall rows on the cylinder of the faceted shell: its mesh index, normal radial."""
+    on_shell = np.zeros(len(wall), bool)
+    if shell is not None and mesh is not None:
+        axis = omega_vec / np.linalg.norm(omega_vec)
+        on_shell = wall & (mesh == shell["mesh"]) & (np.abs(e_hat @ axis) < 0.5)
+    return on_shell
+
+
+def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell):
+    """Take the moving walls' contact-point velocity out of dv and their spin out of the lever term
+    (in place): rigid rotation W x x_a, or the facet's mid-line velocity on the shell's cylinder."""
+    rigid = wall & ~on_shell
+    dv[rigid] -= np.cross(omega_vec[None, :], x_a[rigid])
+    lever_omega[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * omega_vec[None, :]
+    if on_shell.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
+        facet_angle = 2 * np.pi / int(shell["n_facets"])
+        theta = np.mod(np.arctan2(x_a[on_shell, 2], x_a[on_shell, 0]), 2 * np.pi)
+        theta_mid = (np.floor(theta / facet_angle) + 0.5) * facet_angle
+        mid_line = np.c_[shell["radius_m"] * np.cos(theta_mid), x_a[on_shell, 1], shell["radius_m"] * np.sin(theta_mid)]
+        dv[on_shell] -= np.cross(omega_vec[None, :], mid_line)
+
+
+def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, delta, radius_by_id,
+                              wall_omega_vec, wall_velocity=(0.0, 0.0, 0.0), mesh=None, shell=None):
+    """Per row, the relative tangential velocity of the contact point (particle a against b or the
+    wall) as vk0 - sign * vk1 (m/s), with sign that of the normal force (the dump's fn vector only
+    gives the line of centres up to it): e = -sign fn/|fn| runs from a to b, and
+      pair  v_t = P(v_a - v_b) + (c_a w_a + c_b w_b) x e
+      wall  v_t = P(v_a - U - W x x_a) + (c_a w_a - (R_a - δ) W) x e   (the walls move with
+              U + W x r: W their angular velocity vector about the origin, U a translation;
+              the wall's contact point x_a + (R_a - δ) e)
+    with the lever arms c = R - δ/2 of LIGGGHTS' surface model (surface_model_default.h) and
+    P = 1 - e e^T: the relative velocity of LIGGGHTS' tangential law (end-of-step velocities, like
+    the dump's forces). On the cylinder of the shell (`shell` = {mesh, radius_m, n_facets}, rows of
+    that mesh index whose normal is radial) the wall moves instead like W x r_m, r_m the facet's
+    mid-line at radius R: LIGGGHTS' surface_ang_vel sets the facet's node velocities tangent to the
+    facet with magnitude |W| R (fix_mesh_surface.cpp, setAngVel). Returns (vk0, vk1, vkn = the
+    normal component of v_a - v_b along fn/|fn|); NaN rows without `kin`."""
+    n = len(ida)
+    if kin is None or not len(kin.steps):
+        nan = np.full((n, 3), np.nan)
+        return nan, nan.copy(), np.full(n, np.nan)
+    steps = kin.steps
+    frame_of_row = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
+    missing = steps[frame_of_row] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
+    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
+    e_hat = fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
+    wall = idb < 0
+    dv = _row_ab(kin.v, frame_of_row, ida, idb, 1.0, -1.0)
+    lever_omega = _row_ab(kin.omega, frame_of_row, ida, idb, radius_by_id[ida] - 0.5 * delta,
+                          radius_by_id[np.maximum(idb, 0)] - 0.5 * delta)
+    omega_vec = np.asarray(wall_omega_vec, float)
+    dv[wall] -= np.asarray(wall_velocity, float)[None, :]
+    if wall.any() and np.any(omega_vec != 0):
+        x_a = kin.x[frame_of_row, ida]
+        on_shell = _shell_rows(wall, mesh, e_hat, omega_vec, shell)
+        _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell)
+    vkn = (dv * e_hat).sum(axis=1)
+    vk0 = dv - vkn[:, None] * e_hat
+    vk1 = np.cross(lever_omega, e_hat)
+    vk0[missing] = np.nan
+    vkn[missing] = np.nan
+    return vk0, vk1, vkn
+
+
+def in_step_speed(u, e, rel_acc, delta, kn, cn, m_star, dt):
+    """w = approach speed at the step's half-step velocities (the one LIGGGHTS' damping used, m/s).
+
+    Velocity Verlet evaluates the forces with v_{n+1/2} = v_{n+1} - dt a_{n+1} / 2, so with the
+    line-of-centres unit vector e (from particle a to b; the force on a is -F_n e) and the relative
+    acceleration rel_acc = a_a - a_b at the step, w = u - dt (rel_acc . e) / 2. rel_acc is summed from
+    the dumped (full-step) forces; correcting this contact's own damping term gives the factor
+    1 / (1 - C_n dt / 2m*), which makes it the exact binary result (`reconstruct.half_step_speed`)
+    when this is the only force. Rows without a direction (F_n = 0, e = 0) take the binary estimate.
+    """
+    binary = half_step_speed(delta, u, kn, cn, m_star, dt)
+    w = u - 0.5 * dt * (rel_acc * e).sum(axis=1) / (1 - cn * dt / (2 * m_star))
+    return np.where(np.any(e != 0, axis=1), w, binary)

@@ -1,0 +1,74 @@
+"""Contact rebuild: pair rows of the short layout (ids and shear history) -> rows of the full layout
+(forces and overlap), from the atoms dump and the shared contact law (:mod:`pygrind.contact_law`)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ...contact_law import normal_force, tangential_force
+from .kinematics import Kinematics, tangential_velocity_parts
+from .spec import PAIR_ROLE
+from .tables import ExtractError, LawTable, Particles
+
+
+def _rows_at_steps(frames, steps_with_atoms: set):
+    """The frames with rows whose step the atoms dump has, their rows stacked, and each row's step;
+    plus the number of frames without an atoms frame (a truncated end)."""
+    keep = [f for f in frames if len(f.data) and f.step in steps_with_atoms]
+    dropped = len([f for f in frames if f.step not in steps_with_atoms])
+    if not keep:
+        return keep, None, None, dropped
+    data = np.concatenate([f.data for f in keep])
+    row_steps = np.repeat(np.array([f.step for f in keep], np.int64), [len(f.data) for f in keep])
+    return keep, data, row_steps, dropped
+
+
+def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinematics, parts: Particles,
+                      laws: LawTable) -> np.ndarray:
+    """Full-layout rows [id1, id2, fn(3), ft(3), shear(3), delta] of short rows [id1, id2, shear(3)]
+    at the steps `row_steps` of `kin` (see `complete_pair_frames`)."""
+    frame_of_row = np.searchsorted(kin.steps, row_steps)
+    i, j = short_rows[:, 0].astype(np.int64), short_rows[:, 1].astype(np.int64)
+    if max(i.max(initial=0), j.max(initial=0)) >= kin.x.shape[1]:
+        raise ExtractError(f"{PAIR_ROLE}: atom id {max(i.max(), j.max())} not in initial.dump")
+    shear = short_rows[:, 2:5]
+    centres = kin.x[frame_of_row, i] - kin.x[frame_of_row, j]
+    distance = np.sqrt((centres ** 2).sum(axis=1))
+    en = centres / np.where(distance > 0, distance, 1.0)[:, None]
+    radius = parts.radius_by_id
+    delta = radius[i] + radius[j] - distance
+    law = laws.pair_index(parts.type_by_id[i], parts.type_by_id[j])
+    vt_trans, vt_rot, vn = tangential_velocity_parts(kin, row_steps, i, j, en, delta, radius, (0.0, 0.0, 0.0))
+    vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
+    fn = normal_force(laws.kn[law], laws.cn[law], delta, vn)
+    ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
+    return np.concatenate([short_rows[:, :2], fn[:, None] * en, ft, shear, delta[:, None]], axis=1)
+
+
+def complete_pair_frames(frames, kin: Kinematics, parts: Particles, laws: LawTable) -> tuple[list, int]:
+    """Pair frames of the short layout (pygrind.energy.dumps.PAIR_SHEAR_COLUMNS: id1 id2 shear(3))
+    -> frames of the full layout (PAIR_COLUMNS), from the atoms dump at the same steps (`kin`, of
+    `frame_kinematics`) and the contact law, as the compute re-evaluates each contact at the end of
+    the step (LIGGGHTS 3.8 source):
+      d = x_i - x_j, e_n = d/|d|, delta = R_i + R_j - |d|                (pair_gran, surface_model_default.h)
+      v_n = (v_i - v_j) . e_n, F_n = k_n delta - C_n v_n, fn = F_n e_n   (normal_model_hooke_stiffness.h)
+      v_tr = (v_i - v_j) - v_n e_n + e_n x ((R_i - delta/2) w_i + (R_j - delta/2) w_j)
+      ft = -k_t s - C_t v_tr, or -k_t s mu|F_n| / (k_t|s|) where k_t|s| > mu|F_n|   (tangential_model_history.h)
+    (v_n and v_tr by `tangential_velocity_parts`, with fn = e_n; F_n and F_t by
+    pygrind.contact_law). The positions and velocities are the binary dump's doubles, so fn and
+    delta are exact; s has the text dump's 6 digits, as before. Returns (frames, number of frames
+    dropped because the atoms dump has no frame at their step: a truncated end)."""
+    if not any(len(f.data) for f in frames):
+        return list(frames), 0
+    have = set(int(s) for s in kin.steps)
+    keep, short_rows, row_steps, dropped = _rows_at_steps(frames, have)
+    if not keep:
+        return [], dropped
+    full_rows = rebuild_pair_rows(short_rows, row_steps, kin, parts, laws)
+    out, k0 = [], 0
+    for f in frames:
+        if f.step not in have:
+            continue
+        k1 = k0 + len(f.data)
+        out.append(type(f)(f.step, full_rows[k0:k1] if len(f.data) else np.zeros((0, full_rows.shape[1]))))
+        k0 = k1
+    return out, dropped
