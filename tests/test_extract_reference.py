@@ -109,5 +109,28 @@ def test_extractor_process_bit_identical(tmp_path):
     assert_matches_expected(run_dir)
 
 
+def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, monkeypatch):
+    """A spec without gravity (dumps before the wall compute covered every particle) has no particle
+    accelerations: the in-step normal speed is the binary-contact estimate in every batch, also in
+    those where secondary wall rows were folded (the fold once left an array in the accelerations'
+    name, and such batches took the in-step formula with zero accelerations)."""
+    from pygrind.config import load_config
+    from pygrind.energy.extract import Particles, extract_streams
+    from pygrind.energy.extract import episodes
+
+    def no_in_step(*a, **k):
+        raise AssertionError("in_step_speed called without accelerations")
+
+    monkeypatch.setattr(episodes, "in_step_speed", no_in_step)
+    run_dir = materialize(tmp_path / "run")
+    spec = json.loads((run_dir / "deck_columns.json").read_text())["energy"]
+    spec.pop("gravity_m_s2")
+    spec["pair_layout"] = "full"         # wall dump only: no pair rows to rebuild
+    cfg = load_config(run_dir / "config.toml")
+    parts = Particles.from_dump(run_dir / "post" / "initial.dump")
+    res = extract_streams({"contacts_wall": run_dir / spec["files"]["contacts_wall"]}, spec, cfg, parts, None)
+    assert res.stats["secondary_wall_rows"] > 0 and len(res.events["particle_id"]) > 0
+
+
 if __name__ == "__main__":
     pytest.main([__file__])

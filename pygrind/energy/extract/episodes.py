@@ -210,8 +210,6 @@ class ContactTracker:
         merged = self._merge_with_open(new)
         if self.wall and len(merged.rows) > 1:
             merged = self._fold_secondary_wall_rows(merged)
-            if merged.secondary_energy is not None and acc is None:
-                acc = np.zeros(1)   # as before: the fold's energy array took the name of the accelerations
         runs = Runs.of(merged, self.h)
         law = RowLaw.of(self.laws, merged.rows.law)
         normal = self._normal_rows(merged, runs, law)
