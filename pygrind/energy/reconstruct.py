@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from ..contact_law import M_T_FACTOR, Law, approach_speed   # noqa: F401 (re-exported: the law's constants)
+from ..contact_law import Law
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)   # partial intervals (< one sample interval)

@@ -124,6 +124,53 @@ class _ContactState:
 
 
 @dataclass
+class _PairHits:
+    """Pairs of the Verlet list in contact this step."""
+    c: np.ndarray            # index into the pair list
+    i: np.ndarray
+    j: np.ndarray
+    delta: np.ndarray        # overlap (m)
+    en: np.ndarray           # (m, 3) unit normal from j to i
+
+
+@dataclass
+class _WallHits:
+    """Particle-drum contacts this step, sorted by (particle, surface) key."""
+    pid: np.ndarray
+    delta: np.ndarray
+    en: np.ndarray           # (m, 3) unit normal from the wall into the particle
+    point: np.ndarray        # (m, 3) contact point on the wall
+    v_wall: np.ndarray       # (m, 3) wall velocity there
+
+
+@dataclass
+class _ContactRows:
+    """Pair rows then wall rows, as the contact law takes them."""
+    n_pair: int
+    idx: np.ndarray          # particle i of each row
+    delta: np.ndarray
+    en: np.ndarray
+    cr_i: np.ndarray         # contact radii R - delta/2 (0 for the wall)
+    cr_j: np.ndarray
+    v_j: np.ndarray          # partner (or wall point) velocity
+    w_j: np.ndarray          # partner angular velocity (0 for the wall)
+    coef: np.ndarray         # (7, rows): kn, cn, kt, ct, mu, mu_r, R*
+    pairs: _PairHits
+    walls: _WallHits
+
+
+@dataclass
+class _LawResult:
+    """The contact law's output per row."""
+    vn: np.ndarray           # normal relative velocity (m/s)
+    vt: np.ndarray           # (m, 3) tangential relative velocity (m/s)
+    f_on_i: np.ndarray       # (m, 3) contact force on i (N)
+    ft: np.ndarray           # (m, 3) its tangential part (N)
+    mr: np.ndarray           # (m, 3) rolling-friction torque on i (N m)
+    wrel: np.ndarray         # (m, 3) w_i - w_j (rad/s)
+
+
+@dataclass
 class Totals:
     """Cumulative energy terms (J) since the engine was built, all contacts (ball-ball included)."""
     e_normal: float = 0.0        # normal dashpot work, Eq. (3.4)
@@ -272,15 +319,27 @@ class RefDEM:
 
     # ------------------------------------------------------------------ forces
     def _forces(self) -> None:
-        p, dt, t = self.p, self.dt, self.t
-        x, v, w, rad = p.x, p.v, p.w, p.radius
-        n = p.n
-        f = np.zeros((n, 3))
+        """Forces and torques at the current positions and half-step velocities (self.f, self.tq),
+        with the contacts' episode bookkeeping and exact work."""
+        p, t_prev = self.p, self.t - self.dt
+        f = np.zeros((p.n, 3))
         f += p.mass[:, None] * self.g
-        tq = np.zeros((n, 3))
-        t_prev = t - dt
+        tq = np.zeros((p.n, 3))
+        pairs = self._touching_pairs(t_prev)
+        walls = self._touching_walls(t_prev)
+        self.torque_drum = 0.0
+        if len(pairs.c) + len(walls.pid):
+            rows = self._contact_rows(pairs, walls)
+            law = self._apply_law(rows)
+            ft6 = self._scatter(rows, law)
+            f += ft6[:, :3]
+            tq += ft6[:, 3:]
+            self._exact_work(rows, law, f, tq)
+        self.f, self.tq = f, tq
 
-        # ---------------- particle-particle
+    def _touching_pairs(self, t_prev: float) -> "_PairHits":
+        """Pairs of the Verlet list in contact now; the episodes of those that separated end at t_prev."""
+        x, rad = self.p.x, self.p.radius
         st = self.pstate
         pi, pj = self.pi, self.pj
         dvec = x[pi] - x[pj]
@@ -294,52 +353,50 @@ class RefDEM:
             st.shear[ended] = 0.0
         # (shear is zero for every pair not in contact: it is only accumulated in contact and reset here)
         c = np.nonzero(touch)[0]
-        i, j = pi[c], pj[c]
-        nP = len(c)
+        return _PairHits(c, pi[c], pj[c], delta[c], dvec[c] / dist[c][:, None])
 
-        # ---------------- particle-wall detection and episode bookkeeping
+    def _touching_walls(self, t_prev: float) -> "_WallHits":
+        """Particle-drum contacts now, keyed by (particle, surface); the state follows the keys and the
+        episodes of contacts that ended end at t_prev."""
         wst = self.wstate
-        if self.drum is not None:
-            wc = self.drum.contacts(x, rad, self.rot, self.omega, self.wall_cand)
-            keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
-            order = np.argsort(keys)
-            keys = keys[order]
-            wst, lost = self.wstate.remap(keys)
-            lost = lost[self.wstate.active[lost]]
-            if len(lost):
-                k = self.wstate.keys[lost]
-                self._emit(self.wstate, lost, k // self.n_elem, -1, k % self.n_elem, t_prev)
-            self.wstate = wst
-            pid = wc.pid[order]
-            dlw, enw, pt, vw = wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order]
-        else:
+        if self.drum is None:
             if len(wst.keys):      # the drum was removed: its contacts end now
                 a = np.nonzero(wst.active)[0]
                 self._emit(wst, a, wst.keys[a] // self.n_elem, -1, wst.keys[a] % self.n_elem, t_prev)
-                wst = self.wstate = _ContactState.empty(np.zeros(0, np.int64))
-            pid = np.zeros(0, int)
-            dlw, enw, pt, vw = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-        nW = len(pid)
-        self.torque_drum = 0.0
-        if nP + nW == 0:
-            self.f, self.tq = f, tq
-            return
+                self.wstate = _ContactState.empty(np.zeros(0, np.int64))
+            z3 = np.zeros((0, 3))
+            return _WallHits(np.zeros(0, int), np.zeros(0), z3, z3, z3)
+        wc = self.drum.contacts(self.p.x, self.p.radius, self.rot, self.omega, self.wall_cand)
+        keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
+        order = np.argsort(keys)
+        keys = keys[order]
+        new_state, lost = wst.remap(keys)
+        lost = lost[wst.active[lost]]
+        if len(lost):
+            k = wst.keys[lost]
+            self._emit(wst, lost, k // self.n_elem, -1, k % self.n_elem, t_prev)
+        self.wstate = new_state
+        return _WallHits(wc.pid[order], wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order])
 
-        # ---------------- one pass of the contact law over pair and wall contacts together
-        # walls: partner velocity = wall velocity at the contact point, no partner spin or contact radius;
-        # rolling uses the particle's own w and R* = R_i (LIGGGHTS' wall branch)
-        I = np.concatenate([i, pid])
-        dl = np.concatenate([delta[c], dlw])
-        en = np.concatenate([dvec[c] / dist[c][:, None], enw])
-        cri = rad[I] - 0.5 * dl
-        crj = np.concatenate([rad[j] - 0.5 * delta[c], np.zeros(nW)])
-        vj = np.concatenate([v[j], vw])
-        wj = np.concatenate([w[j], np.zeros((nW, 3))])
+    def _contact_rows(self, pairs: "_PairHits", walls: "_WallHits") -> "_ContactRows":
+        """Pair and wall contacts as one set of rows (pairs first) for one pass of the contact law.
+        Walls: partner velocity = wall velocity at the contact point, no partner spin or contact
+        radius; rolling uses the particle's own w and R* = R_i (LIGGGHTS' wall branch)."""
+        v, w, rad = self.p.v, self.p.w, self.p.radius
+        c, j, pid = pairs.c, pairs.j, walls.pid
+        n_wall = len(pid)
+        idx = np.concatenate([pairs.i, pid])
+        delta = np.concatenate([pairs.delta, walls.delta])
         coef = np.concatenate([self.pair_coef[:, c], np.vstack([self.wall_coef[:, self.ti[pid]], rad[pid]])],
                               axis=1)                       # kn, cn, kt, ct, mu, mu_r, R*
-        kn, cn = coef[0], coef[1]
-        vi, wi = v[I], w[I]
-        vn, vt = relative_velocity(vi, vj, wi, wj, cri, crj, en)
+        return _ContactRows(len(c), idx, delta, np.concatenate([pairs.en, walls.en]), rad[idx] - 0.5 * delta,
+                            np.concatenate([rad[j] - 0.5 * pairs.delta, np.zeros(n_wall)]),
+                            np.concatenate([v[j], walls.v_wall]), np.concatenate([w[j], np.zeros((n_wall, 3))]),
+                            coef, pairs, walls)
+
+    def _open_episodes(self, rows: "_ContactRows", vn: np.ndarray) -> None:
+        """Contacts new this step start an episode (start time, impact speed); peak overlaps."""
+        n_pair, st, wst, c, t = rows.n_pair, self.pstate, self.wstate, rows.pairs.c, self.t
         newp = ~st.active[c]
         if newp.any():
             cn_ = c[newp]
@@ -347,61 +404,75 @@ class RefDEM:
             st.t0[cn_] = t
             st.e_n[cn_] = 0.0
             st.e_t[cn_] = 0.0
-            st.vimp[cn_] = -vn[:nP][newp]
+            st.vimp[cn_] = -vn[:n_pair][newp]
             st.dmax[cn_] = 0.0
             st.shear[cn_] = 0.0
-        st.dmax[c] = np.maximum(st.dmax[c], dl[:nP])
-        if nW:
+        st.dmax[c] = np.maximum(st.dmax[c], rows.delta[:n_pair])
+        if len(rows.walls.pid):
             neww = ~wst.active
             if neww.any():
                 wst.active[neww] = True
                 wst.t0[neww] = t
-                wst.vimp[neww] = -vn[nP:][neww]
-            wst.dmax = np.maximum(wst.dmax, dlw)
-        fn = normal_force(kn, cn, dl, vn)
-        ft, shear, slide = tangential_force(np.concatenate([st.shear[c], wst.shear]), vt, en, dt,
-                                            coef[2], coef[3], coef[4], fn)
-        st.shear[c] = shear[:nP]
-        wst.shear = shear[nP:]
-        self.totals.sliding_contact_steps += int(slide.sum())
-        wrel = wi - wj
-        mr = rolling_torque_cdt(wrel, en, coef[5], kn, dl, coef[6])
-        fi = fn[:, None] * en + ft
-        enxft = cross3(en, ft)
-        vals = np.empty((nP + nW + nP, 6))
-        vals[:nP + nW, :3] = fi
-        vals[:nP + nW, 3:] = -cri[:, None] * enxft + mr
-        vals[nP + nW:, :3] = -fi[:nP]
-        vals[nP + nW:, 3:] = -crj[:nP, None] * enxft[:nP] - mr[:nP]
-        ft6 = _scatter6(np.concatenate([I, j]), vals, n)
-        f += ft6[:, :3]
-        tq += ft6[:, 3:]
-        fw = fi[nP:]
-        if nW:
-            # torque on the drum about +y from the reaction -fw at the contact point
-            self.torque_drum = float(-(pt[:, 2] * fw[:, 0] - pt[:, 0] * fw[:, 2]).sum())
+                wst.vimp[neww] = -vn[n_pair:][neww]
+            wst.dmax = np.maximum(wst.dmax, rows.walls.delta)
 
-        # ---------------- exact work with the central velocities
-        vh = v + dt * f * self.inv_m[:, None]
-        wh = w + dt * tq * self.inv_I[:, None]
+    def _apply_law(self, rows: "_ContactRows") -> "_LawResult":
+        """The contact law (pygrind.contact_law) over all rows; the shear histories move on."""
+        st, wst, c, n_pair = self.pstate, self.wstate, rows.pairs.c, rows.n_pair
+        kn, cn = rows.coef[0], rows.coef[1]
+        vi, wi = self.p.v[rows.idx], self.p.w[rows.idx]
+        vn, vt = relative_velocity(vi, rows.v_j, wi, rows.w_j, rows.cr_i, rows.cr_j, rows.en)
+        self._open_episodes(rows, vn)
+        fn = normal_force(kn, cn, rows.delta, vn)
+        ft, shear, slide = tangential_force(np.concatenate([st.shear[c], wst.shear]), vt, rows.en, self.dt,
+                                            rows.coef[2], rows.coef[3], rows.coef[4], fn)
+        st.shear[c] = shear[:n_pair]
+        wst.shear = shear[n_pair:]
+        self.totals.sliding_contact_steps += int(slide.sum())
+        wrel = wi - rows.w_j
+        mr = rolling_torque_cdt(wrel, rows.en, rows.coef[5], kn, rows.delta, rows.coef[6])
+        return _LawResult(vn, vt, fn[:, None] * rows.en + ft, ft, mr, wrel)
+
+    def _scatter(self, rows: "_ContactRows", law: "_LawResult") -> np.ndarray:
+        """Forces and torques of every row on its particles, summed per particle, (n, 6); the drum's
+        torque about +y from the reactions at the wall contact points."""
+        n_pair, n_rows = rows.n_pair, len(rows.idx)
+        fi, mr = law.f_on_i, law.mr
+        enxft = cross3(rows.en, law.ft)
+        vals = np.empty((n_rows + n_pair, 6))
+        vals[:n_rows, :3] = fi
+        vals[:n_rows, 3:] = -rows.cr_i[:, None] * enxft + mr
+        vals[n_rows:, :3] = -fi[:n_pair]
+        vals[n_rows:, 3:] = -rows.cr_j[:n_pair, None] * enxft[:n_pair] - mr[:n_pair]
+        if len(rows.walls.pid):
+            pt, fw = rows.walls.point, fi[n_pair:]
+            self.torque_drum = float(-(pt[:, 2] * fw[:, 0] - pt[:, 0] * fw[:, 2]).sum())
+        return _scatter6(np.concatenate([rows.idx, rows.pairs.j]), vals, self.p.n)
+
+    def _exact_work(self, rows: "_ContactRows", law: "_LawResult", f: np.ndarray, tq: np.ndarray) -> None:
+        """The work of every contact force this step with the central velocities (module docstring)."""
+        dt, n_pair, j, n_wall = self.dt, rows.n_pair, rows.pairs.j, len(rows.walls.pid)
+        st, wst, c = self.pstate, self.wstate, rows.pairs.c
+        vh = self.p.v + dt * f * self.inv_m[:, None]
+        wh = self.p.w + dt * tq * self.inv_I[:, None]
+        vw = rows.walls.v_wall
         vj2 = np.concatenate([vh[j], vw])
-        wj2 = np.concatenate([wh[j], np.zeros((nW, 3))])
-        whi = wh[I]
-        vn2, vt2 = relative_velocity(vh[I], vj2, whi, wj2, cri, crj, en)
-        den = cn * vn * 0.5 * (vn + vn2) * dt
-        det = -np.einsum("ij,ij->i", ft, vt + vt2) * (0.5 * dt)
-        st.e_n[c] += den[:nP]
-        st.e_t[c] += det[:nP]
-        if nW:
-            wst.e_n += den[nP:]
-            wst.e_t += det[nP:]
+        wj2 = np.concatenate([wh[j], np.zeros((n_wall, 3))])
+        whi = wh[rows.idx]
+        vn2, vt2 = relative_velocity(vh[rows.idx], vj2, whi, wj2, rows.cr_i, rows.cr_j, rows.en)
+        den = rows.coef[1] * law.vn * 0.5 * (law.vn + vn2) * dt
+        det = -np.einsum("ij,ij->i", law.ft, law.vt + vt2) * (0.5 * dt)
+        st.e_n[c] += den[:n_pair]
+        st.e_t[c] += det[:n_pair]
+        if n_wall:
+            wst.e_n += den[n_pair:]
+            wst.e_t += det[n_pair:]
         tot = self.totals
         tot.e_normal += float(den.sum())
         tot.e_tangential += float(det.sum())
-        tot.e_rolling -= float(np.einsum("ij,ij->i", mr, wrel + whi - wj2).sum() * (0.5 * dt))
-        if nW:
-            tot.drum_work += float(np.einsum("ij,ij->i", fw, vw).sum() * dt)
-        self.f, self.tq = f, tq
+        tot.e_rolling -= float(np.einsum("ij,ij->i", law.mr, law.wrel + whi - wj2).sum() * (0.5 * dt))
+        if n_wall:
+            tot.drum_work += float(np.einsum("ij,ij->i", law.f_on_i[n_pair:], vw).sum() * dt)
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
