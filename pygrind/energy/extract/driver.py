@@ -105,8 +105,8 @@ class Extraction:
 
     def _add(self, episodes) -> None:
         if episodes is not None:
-            e = self.cfg.energy
-            self.buffer.add(allocate(episodes, self.parts, e.ball_share_rock, e.wall_share_rock,
+            shares = self.cfg.energy
+            self.buffer.add(allocate(episodes, self.parts, shares.ball_share_rock, shares.wall_share_rock,
                                      self.spec.t_stabilization_s))
 
     def finish(self) -> None:
@@ -210,27 +210,28 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
     raw_spec, cfg, paths = _read_run_spec(run_dir)
     spec = DumpSpec.from_dict(raw_spec)
     from ...engine.runner import load_population
-    d = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
+    derived = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
     parts = _wait_initial(run_dir / "post" / "initial.dump", paths)
     attrs = {"engine": "liggghts", "mode": spec.mode or cfg.energy.mode, "config_toml": dump_toml(cfg),
              "t_stabilization_s": spec.t_stabilization_s, "t_record_start_s": spec.t_stabilization_s,
              "dt_s": spec.dt_s, "sample_every_steps": spec.every,
              "notes": ("events from LIGGGHTS contact dumps, reconstructed with the linear spring-dashpot law "
                        "(pygrind.energy.reconstruct); open_at_end marks contacts closed at the last frame")}
-    w = EnergyWriter(run_dir / "energy.h5", parts.table(cfg.rock.top_size_mm * 1e-3, d.type_ball), attrs)
+    writer = EnergyWriter(run_dir / "energy.h5", parts.table(cfg.rock.top_size_mm * 1e-3, derived.type_ball), attrs)
     try:
-        res = extract_streams(paths, spec, cfg, parts, w, d, progress)
+        res = extract_streams(paths, spec, cfg, parts, writer, derived, progress)
     except BaseException:
-        w.close(complete=False, t_record_end_s=spec.t_record_end_s or 0.0, n_frames=0, truncated_frames=0)
+        writer.close(complete=False, t_record_end_s=spec.t_record_end_s or 0.0, n_frames=0, truncated_frames=0)
         raise
     t_end = (res.last_step or 0) * spec.dt_s
-    res.path = w.close(complete=res.complete, t_record_end_s=t_end if not res.complete else float(spec.t_record_end_s),
-                       n_frames=int(max(res.n_frames.values(), default=0)),
-                       truncated_frames=int(res.truncated_frames),
-                       unanchored_slip_contacts=int(res.stats["unanchored_slip_contacts"]),
-                       extract_peak_rss_mb=float(res.stats["peak_rss_mb"]),
-                       extract_cpu_s=float(res.stats["cpu_total_s"]),
-                       extract_stats=json.dumps({k: v for k, v in res.stats.items()}, default=str))
+    stats = res.stats
+    res.path = writer.close(complete=res.complete,
+                            t_record_end_s=t_end if not res.complete else float(spec.t_record_end_s),
+                            n_frames=int(max(res.n_frames.values(), default=0)),
+                            truncated_frames=int(res.truncated_frames),
+                            unanchored_slip_contacts=int(stats["unanchored_slip_contacts"]),
+                            extract_peak_rss_mb=float(stats["peak_rss_mb"]), extract_cpu_s=float(stats["cpu_total_s"]),
+                            extract_stats=json.dumps(dict(stats), default=str))
     return res
 
 
@@ -248,9 +249,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pygrind.energy.extract",
                                  description="LIGGGHTS contact dumps of RUN_DIR -> RUN_DIR/energy.h5")
     ap.add_argument("run_dir")
-    a = ap.parse_args(argv)
+    args = ap.parse_args(argv)
     try:
-        res = extract_run(a.run_dir)
+        res = extract_run(args.run_dir)
     except (UserError, DumpFormatError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

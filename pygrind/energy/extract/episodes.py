@@ -20,7 +20,7 @@ from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, herm
 from .kinematics import dump_rows, in_step_speed, relative_acceleration, tangential_velocity_parts
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
-from .tables import LawTable, Particles
+from .tables import LawConstants, LawTable, Particles
 
 #: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
 #: interval's tangential path counts as the trapezoid's error for an oscillation at the contact's
@@ -49,7 +49,7 @@ class Runs:
     n_seg: int
     starts: np.ndarray       # first row of each run
     ends: np.ndarray         # last row of each run
-    inner: np.ndarray        # rows with a previous row in their run (index b of interval (b-1, b))
+    inner: np.ndarray        # rows with a previous row in their run: i1, ending the interval (i0 = i1 - 1, i1)
     prev_row: np.ndarray     # previous row of the run (the row itself at a start)
     next_row: np.ndarray     # next row of the run (the row itself at an end)
     span: np.ndarray         # time between prev_row and next_row (s)
@@ -73,14 +73,8 @@ class Runs:
 
 
 @dataclass
-class RowLaw:
+class RowLaw(LawConstants):
     """The contact law's constants per row."""
-    kn: np.ndarray
-    cn: np.ndarray
-    kt: np.ndarray
-    ct: np.ndarray
-    mu: np.ndarray
-    m_star: np.ndarray
     m_t: np.ndarray          # tangential effective mass M_T_FACTOR m*
 
     @classmethod
@@ -170,23 +164,24 @@ class ContactTracker:
 
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames, acc=None, kin=None) -> ContactRows | None:
-        d = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
-        if d is None:
+        decoded = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
+        if decoded is None:
             return None
         frame_no = np.array([f.step // self.every for f in frames if len(f.data)], np.int64)
         types = self.p.type_by_id
-        ida, idb, mesh = d.ida, d.idb, d.mesh
-        if d.wall:
+        ida, idb, mesh = decoded.ida, decoded.idb, decoded.mesh
+        if decoded.wall:
             keep = types[ida] != self.type_ball
             key = ida * 64 + mesh
         else:
             keep = ~((types[ida] == self.type_ball) & (types[idb] == self.type_ball))
             key = ida * (1 << 31) + idb
-        rel_acc, rot_acc = relative_acceleration(acc, d.step, ida, idb, self.p.radius_by_id)
-        vt_trans, vt_rot, vn_meas = tangential_velocity_parts(kin, d.step, ida, idb, d.fn, d.delta, self.p.radius_by_id,
-                                                              self.wall_omega_vec, self.wall_velocity, mesh, self.shell)
-        rows = ContactRows(key, ida, idb, d.li, frame_no[d.frame], d.fn, d.ft, d.shear, rel_acc, rot_acc, d.delta,
-                           vt_trans, vt_rot, vn_meas)
+        rel_acc, rot_acc = relative_acceleration(acc, decoded.step, ida, idb, self.p.radius_by_id)
+        vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
+            kin, decoded.step, ida, idb, decoded.fn, decoded.delta, self.p.radius_by_id, self.wall_omega_vec,
+            self.wall_velocity, mesh, self.shell)
+        rows = ContactRows(key, ida, idb, decoded.li, frame_no[decoded.frame], decoded.fn, decoded.ft, decoded.shear,
+                           rel_acc, rot_acc, decoded.delta, vt_trans, vt_rot, vn_meas)
         return rows.take(keep)
 
     def feed(self, frames, acc=None, kin=None) -> Episodes | None:
@@ -319,16 +314,16 @@ class ContactTracker:
         Data the law cannot join (a wall contact moving to another triangle, a sudden load) falls
         back to the trapezoid of C_n u² when the fit is negative or exceeds 1.5 x the largest end
         power times h."""
-        b = runs.inner
+        i1 = runs.inner
         delta, u, cn = merged.rows.delta, normal.u, law.cn
         work = np.zeros(len(delta))
-        if not len(b):
+        if not len(i1):
             return work
-        work[b] = interval_energy(self.laws.Q[merged.rows.law[b]], cn[b], delta[b - 1], u[b - 1], delta[b], u[b])
-        cap = 1.5 * cn[b] * self.h * np.maximum(u[b - 1] ** 2, u[b] ** 2) + 1e-30
-        bad = ~((work[b] >= 0) & (work[b] <= cap))
+        work[i1] = interval_energy(self.laws.Q[merged.rows.law[i1]], cn[i1], delta[i1 - 1], u[i1 - 1], delta[i1], u[i1])
+        cap = 1.5 * cn[i1] * self.h * np.maximum(u[i1 - 1] ** 2, u[i1] ** 2) + 1e-30
+        bad = ~((work[i1] >= 0) & (work[i1] <= cap))
         if bad.any():
-            jb = b[bad]
+            jb = i1[bad]
             work[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
             self.n_fallback += int(bad.sum())
         return work
@@ -351,9 +346,9 @@ class ContactTracker:
             vt[carried] = held.vt[held_row]
             pvisc[carried] = held.pvisc[held_row]
             ffric[carried] = held.ffric[held_row]
-        b = runs.inner
+        i1 = runs.inner
         d_impulse = np.zeros(len(rows))
-        d_impulse[b] = 0.5 * (ffric[b] + ffric[b - 1]) * self.h
+        d_impulse[i1] = 0.5 * (ffric[i1] + ffric[i1 - 1]) * self.h
         impulse = np.cumsum(d_impulse)
         impulse0 = np.zeros(runs.n_seg)
         cont = runs.continued
@@ -406,9 +401,9 @@ class ContactTracker:
         (slip) branch had no dashpot force in its step: no viscous power there (with measured
         velocities; the carried-over speeds of the fallback are calibrated without)."""
         if acc is not None:
-            e = normal.e_line
-            acc_tan = rows.rel_acc + np.cross(rows.rot_acc, e)
-            acc_tan -= (acc_tan * e).sum(axis=1)[:, None] * e
+            e_line = normal.e_line
+            acc_tan = rows.rel_acc + np.cross(rows.rot_acc, e_line)
+            acc_tan -= (acc_tan * e_line).sum(axis=1)[:, None] * e_line
         else:
             span = runs.span
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -457,26 +452,27 @@ class ContactTracker:
         impact): stick. Above it the stuck fraction falls to 0 at frac = 1.
         """
         work = np.zeros(len(rows))
-        b = runs.inner
-        if not len(b):
+        i1 = runs.inner
+        if not len(i1):
             return work
-        h, a = self.h, b - 1
-        e_b = normal.e_line[b]
+        h, i0 = self.h, i1 - 1
+        e_b = normal.e_line[i1]
         vv, acc_tan, pvv = tang.v_tan, tang.acc_tan, tang.p_discrete
-        spring_path = rows.shear[a] + 0.5 * h * (vv[a] + vv[b]) + (h * h / 12.0 - self.dt ** 2 / 6.0) * (acc_tan[a] - acc_tan[b])
+        spring_path = (rows.shear[i0] + 0.5 * h * (vv[i0] + vv[i1])
+                       + (h * h / 12.0 - self.dt ** 2 / 6.0) * (acc_tan[i0] - acc_tan[i1]))
         spring_path -= (spring_path * e_b).sum(axis=1)[:, None] * e_b
-        slipvec = spring_path - rows.shear[b]
+        slipvec = spring_path - rows.shear[i1]
         v_mag = np.sqrt((vv ** 2).sum(axis=1))
-        path = 0.5 * h * (v_mag[a] + v_mag[b])
+        path = 0.5 * h * (v_mag[i0] + v_mag[i1])
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.where(path > 0, np.clip(np.sqrt((slipvec ** 2).sum(axis=1)) / path, 0.0, 1.0), 0.0)
-        z = np.clip((h * self.laws.w[rows.law[b]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
-        slid = (frac >= z) | tang.slip[a] | tang.slip[b]
+        z = np.clip((h * self.laws.w[rows.law[i1]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
+        slid = (frac >= z) | tang.slip[i0] | tang.slip[i1]
         f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
         # the steps a+1 .. b of the interval: the trapezoid shifted by half a step
-        work[b] = f_stick * (0.5 * (pvv[a] + pvv[b]) * h + 0.5 * (pvv[b] - pvv[a]) * self.dt)
-        self._stick_oscillator_work(work, rows, b[tang.stick_ok[a] & tang.stick_ok[b] & ~slid], tang, law)
-        self._friction_work(work, rows, b, slid, spring_path, slipvec, e_b, tang, law)
+        work[i1] = f_stick * (0.5 * (pvv[i0] + pvv[i1]) * h + 0.5 * (pvv[i1] - pvv[i0]) * self.dt)
+        self._stick_oscillator_work(work, rows, i1[tang.stick_ok[i0] & tang.stick_ok[i1] & ~slid], tang, law)
+        self._friction_work(work, rows, i1, slid, spring_path, slipvec, e_b, tang, law)
         return work
 
     def _stick_oscillator_work(self, work, rows: ContactRows, sk, tang: TangentialRows, law: RowLaw) -> None:
@@ -491,7 +487,7 @@ class ContactTracker:
         ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * self.h)
         work[sk[ok]] = eq[ok]
 
-    def _friction_work(self, work, rows: ContactRows, b, slid, spring_path, slipvec, e_b, tang: TangentialRows,
+    def _friction_work(self, work, rows: ContactRows, i1, slid, spring_path, slipvec, e_b, tang: TangentialRows,
                        law: RowLaw) -> None:
         """Intervals that slid: the work of the spring force on the relative motion minus the change
         of its energy, -∫F_s.v_t dt - ΔU = k_t s̄ . slipvec, the friction force times the slip. It
@@ -500,21 +496,21 @@ class ContactTracker:
         applies each step's clipped force -k_t s_{k+1} over that step's motion (a right-endpoint sum,
         not the trapezoid): + k_t (s_b - s_a) . ∫v_t dt (dt / h) / 2. (No clipping per interval: the
         slip term of a stick interval is zero-mean noise; the episode's sum is clipped.) In place."""
-        a = b - 1
+        i0 = i1 - 1
         sl = np.nonzero(slid)[0]
-        s_mean = 0.5 * (rows.shear[a[sl]] + rows.shear[b[sl]])
-        motion = spring_path[sl] - rows.shear[a[sl]]
+        s_mean = 0.5 * (rows.shear[i0[sl]] + rows.shear[i1[sl]])
+        motion = spring_path[sl] - rows.shear[i0[sl]]
         motion -= (motion * e_b[sl]).sum(axis=1)[:, None] * e_b[sl]
         right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
-        work[b[sl]] += law.kt[b[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
-            (rows.shear[b[sl]] - rows.shear[a[sl]]) * motion).sum(axis=1))
+        work[i1[sl]] += law.kt[i1[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
+            (rows.shear[i1[sl]] - rows.shear[i0[sl]]) * motion).sum(axis=1))
 
     # ---- episodes
     def _episode_sums(self, merged: Merged, runs: Runs, normal: NormalRows, tang: TangentialRows,
                       e_normal_rows, e_tangential_rows) -> EpisodeSums:
         """Sums per run, the peak overlap (between samples: the cubic Hermite of the sampled δ, dδ/dt)
         and, for runs continuing an open episode, that episode's sums so far."""
-        seg, n_seg, b = runs.seg, runs.n_seg, runs.inner
+        seg, n_seg, i1 = runs.seg, runs.n_seg, runs.inner
         delta, u = merged.rows.delta, normal.u
         e_n = np.bincount(seg, e_normal_rows, n_seg)
         e_t = np.bincount(seg, e_tangential_rows, n_seg)
@@ -522,7 +518,7 @@ class ContactTracker:
             e_n += np.bincount(seg, merged.secondary_energy, n_seg)
         dmax = np.full(n_seg, -np.inf)
         np.maximum.at(dmax, seg, delta)
-        peak = b[(u[b - 1] > 0) & (u[b] <= 0)] if len(b) else b
+        peak = i1[(u[i1 - 1] > 0) & (u[i1] <= 0)] if len(i1) else i1
         if len(peak):
             np.maximum.at(dmax, seg[peak], hermite_peak(delta[peak - 1], u[peak - 1], delta[peak], u[peak], self.h))
         unanchored = np.bincount(seg, tang.unanchored & ~merged.carried, n_seg) > 0

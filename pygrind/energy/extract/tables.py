@@ -53,15 +53,20 @@ class Particles:
 
 
 @dataclass
-class LawTable:
+class LawConstants:
+    """The contact law's constants (SI), one entry per type pair or per contact row."""
+    kn: np.ndarray       # normal stiffness (N/m)
+    cn: np.ndarray       # normal damping (N s/m)
+    kt: np.ndarray       # tangential stiffness (N/m)
+    ct: np.ndarray       # tangential damping (N s/m)
+    mu: np.ndarray       # friction coefficient
+    m_star: np.ndarray   # effective mass (kg)
+
+
+@dataclass
+class LawTable(LawConstants):
     """Per type pair (flat index (ti-1)*n + tj-1) constants and interval forms for step h."""
     n: int
-    kn: np.ndarray
-    cn: np.ndarray
-    kt: np.ndarray
-    ct: np.ndarray
-    mu: np.ndarray
-    m_star: np.ndarray
     a: np.ndarray
     w: np.ndarray
     Q: np.ndarray        # (n*n, 4, 4) normal, discrete-step form
@@ -79,8 +84,9 @@ class LawTable:
         tangential_forms = np.stack([interval_form_discrete(
             Law(float(kt[k]), float(max(ct[k], 1e-300)), float(M_T_FACTOR * m_star[k])), dt, every)
             for k in range(n * n)])
-        return cls(n, kn, cn, kt, ct, table.friction.ravel(), m_star, np.array([law.a for law in laws]),
-                   np.array([law.omega_d for law in laws]), normal_forms, tangential_forms)
+        return cls(kn=kn, cn=cn, kt=kt, ct=ct, mu=table.friction.ravel(), m_star=m_star, n=n,
+                   a=np.array([law.a for law in laws]), w=np.array([law.omega_d for law in laws]), Q=normal_forms,
+                   Qt=tangential_forms)
 
     def pair_index(self, type_a: np.ndarray, type_b: np.ndarray) -> np.ndarray:
         """Flat type-pair index of atom types (1-based) a and b."""
