@@ -14,9 +14,9 @@ def allocate(ep: Episodes, parts: Particles, ball_share_rock: float, wall_share_
     `ball_share_rock` (0.9) to the rock, rock-wall `wall_share_rock` (documented choice: 1.0, the
     liner does not break). Ball-ball and ball-wall episodes are not stored."""
     wall = ep.idb < 0
-    ta = parts.type_by_id[ep.ida]
-    tb = np.where(wall, 0, parts.type_by_id[np.maximum(ep.idb, 0)])
-    ba, bb = ta == type_ball, tb == type_ball
+    type_a = parts.type_by_id[ep.ida]
+    type_b = np.where(wall, 0, parts.type_by_id[np.maximum(ep.idb, 0)])
+    ball_a, ball_b = type_a == type_ball, type_b == type_ball
     pieces = []
 
     def add(sel, rock, partner, kind, share):
@@ -25,12 +25,12 @@ def allocate(ep: Episodes, parts: Particles, ball_share_rock: float, wall_share_
             pieces.append((idx, rock[idx], partner[idx], np.full(len(idx), kind, np.int8),
                            np.full(len(idx), share)))
 
-    rr = ~wall & ~ba & ~bb
-    add(rr, ep.ida, ep.idb, KIND_ROCK, 0.5)
-    add(rr, ep.idb, ep.ida, KIND_ROCK, 0.5)
-    add(~wall & ba & ~bb, ep.idb, ep.ida, KIND_BALL, ball_share_rock)
-    add(~wall & ~ba & bb, ep.ida, ep.idb, KIND_BALL, ball_share_rock)
-    add(wall & ~ba, ep.ida, np.full(len(wall), -1, np.int64), KIND_WALL, wall_share_rock)
+    rock_rock = ~wall & ~ball_a & ~ball_b
+    add(rock_rock, ep.ida, ep.idb, KIND_ROCK, 0.5)
+    add(rock_rock, ep.idb, ep.ida, KIND_ROCK, 0.5)
+    add(~wall & ball_a & ~ball_b, ep.idb, ep.ida, KIND_BALL, ball_share_rock)
+    add(~wall & ~ball_a & ball_b, ep.ida, ep.idb, KIND_BALL, ball_share_rock)
+    add(wall & ~ball_a, ep.ida, np.full(len(wall), -1, np.int64), KIND_WALL, wall_share_rock)
     if not pieces:
         return {c: np.zeros(0, dt) for c, dt in EVENT_COLUMNS.items()}
     src = np.concatenate([p[0] for p in pieces])

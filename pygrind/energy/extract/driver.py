@@ -186,18 +186,21 @@ def extract_streams(paths: dict[str, Path], spec: dict | DumpSpec, cfg: MillConf
                          truncated, last_step, stats, extraction.kept_events() if writer is None else None)
 
 
-def _read_run_spec(run_dir: Path) -> tuple[dict, MillConfig, dict]:
+def _read_run_spec(run_dir: Path) -> tuple[DumpSpec, MillConfig, dict]:
     """(the 'energy' spec of deck_columns.json, the run's config, role -> dump path), checked."""
     columns = run_dir / "deck_columns.json"
     if not columns.exists():
         raise ExtractError(f"{columns} does not exist: not a pygrind run folder (deck not written)")
-    spec = json.loads(columns.read_text()).get("energy") or {}
-    if not spec:
+    raw = json.loads(columns.read_text()).get("energy") or {}
+    if not raw:
         raise ExtractError(f"{columns} has no 'energy' spec: the run was made with energy.mode = 'off'")
     cfg_path = run_dir / "config.toml"
     if not cfg_path.exists():
         raise ExtractError(f"{cfg_path} does not exist (the runner writes the resolved config there)")
-    paths = {r: run_dir / p for r, p in spec["files"].items()}
+    spec = DumpSpec.from_dict(raw)
+    if not spec.files:
+        raise ExtractError(f"{columns}: the 'energy' spec lists no dump files")
+    paths = {r: run_dir / p for r, p in spec.files.items()}
     for r, p in paths.items():
         if not p.exists():
             raise ExtractError(f"contact dump {p} ({r}) does not exist")
@@ -207,8 +210,7 @@ def _read_run_spec(run_dir: Path) -> tuple[dict, MillConfig, dict]:
 def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
     """The runner's entry point: RUN_DIR -> RUN_DIR/energy.h5 (see the package docstring)."""
     run_dir = Path(run_dir)
-    raw_spec, cfg, paths = _read_run_spec(run_dir)
-    spec = DumpSpec.from_dict(raw_spec)
+    spec, cfg, paths = _read_run_spec(run_dir)
     from ...engine.runner import load_population
     derived = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
     parts = _wait_initial(run_dir / "post" / "initial.dump", paths)

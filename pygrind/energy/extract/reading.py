@@ -147,7 +147,7 @@ class DumpStreams:
     spec: DumpSpec
     parsers: dict = field(init=False)
     aligner: FrameAligner = field(init=False)
-    queue: queue.Queue = field(init=False)
+    pieces: queue.Queue = field(init=False)           # (role, bytes | exception | None at the end)
     done: set = field(default_factory=set)              # dumps that reached their end
     errors: list = field(default_factory=list)          # read errors, "path: message"
     parse_s: float = 0.0                                 # CPU in the parsers
@@ -158,11 +158,11 @@ class DumpStreams:
         if kin:       # binary (*.bin) since pygrind writes it so, text in older run folders
             self.parsers[kin] = stream_parser(self.paths[kin], len(self.spec.columns[kin]), kind="custom")
         self.aligner = FrameAligner(list(self.paths), self.spec.every)
-        self.queue = queue.Queue(maxsize=8)
+        self.pieces = queue.Queue(maxsize=8)
         self._stop = threading.Event()
         self._want = {r: READ_BYTES for r in self.paths}   # piece size per dump
         self._seen = {r: [0, 0] for r in self.paths}       # bytes, frames parsed per dump
-        self._threads = [threading.Thread(target=_reader, args=(Path(p), r, self.queue, self._stop, self._want),
+        self._threads = [threading.Thread(target=_reader, args=(Path(p), r, self.pieces, self._stop, self._want),
                                           daemon=True) for r, p in self.paths.items()]
 
     def start(self) -> None:
@@ -175,7 +175,7 @@ class DumpStreams:
     def ready_batches(self):
         """Yield, after each piece read, {role: the frames every unfinished dump has reached}."""
         while len(self.done) < len(self.paths):
-            role, piece = self.queue.get()
+            role, piece = self.pieces.get()
             if piece is None:
                 self.done.add(role)
                 continue
