@@ -443,3 +443,21 @@ def test_reader_pieces_follow_the_wanted_size(tmp_path):
     assert b"".join(items) == f.read_bytes() and [len(b) for b in items[:-1]] == [70000] * (len(items) - 1)
     assert chunk_bytes(15e3) == CHUNK_FRAMES * 15000 and chunk_bytes(1.0) == MIN_READ_BYTES
     assert chunk_bytes(1e9) == READ_BYTES
+
+
+def test_dump_spec_types_the_deck_columns_entry():
+    """DumpSpec reads the spec contact_dump_lines writes, with the old run folders' defaults, and
+    names a missing required key."""
+    from pygrind.energy.extract import DumpSpec, ExtractError
+    raw = _spec(5, 1000, wall=True)
+    spec = DumpSpec.from_dict(raw)
+    assert (spec.every, spec.dt_s, spec.last_step, spec.pair_layout) == (5, raw["dt_s"], 1000, "full")
+    assert spec.gravity_m_s2 == tuple(raw["gravity_m_s2"]) and spec.shell == raw["shell"]
+    np.testing.assert_array_equal(spec.wall_omega_vector, raw["wall_omega_rad_s"] * np.asarray(raw["wall_axis"]))
+    assert spec.n_columns_of("contacts_wall") == 12 and spec.atom_column("vx") == raw["columns"]["atoms"].index("vx")
+    assert spec.atom_column("no such column") is None
+    old = DumpSpec.from_dict({"every": 2, "dt_s": 1e-6, "t_stabilization_s": 0.0})
+    assert (old.first_step, old.gravity_m_s2, old.rotation, old.last_step) == (0, None, True, None)
+    assert not old.short_pairs and not np.any(old.wall_omega_vector)
+    with pytest.raises(ExtractError, match="lacks dt_s"):
+        DumpSpec.from_dict({"every": 2, "t_stabilization_s": 0.0})

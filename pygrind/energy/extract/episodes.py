@@ -123,8 +123,8 @@ class EpisodeSums:
     unanchored: np.ndarray
     t_start: np.ndarray
     v_imp: np.ndarray
-    t_end: np.ndarray
-    ended: np.ndarray        # the run's last row is before the batch's last frame: the episode ended
+    t_end: np.ndarray | None = None   # set by _end_episodes
+    ended: np.ndarray | None = None   # the run's last row is before the batch's last frame: the episode ended
 
 
 class ContactTracker:
@@ -522,7 +522,7 @@ class ContactTracker:
         if len(peak):
             np.maximum.at(dmax, seg[peak], hermite_peak(delta[peak - 1], u[peak - 1], delta[peak], u[peak], self.h))
         unanchored = np.bincount(seg, tang.unanchored & ~merged.carried, n_seg) > 0
-        sums = EpisodeSums(e_n, e_t, dmax, unanchored, np.empty(n_seg), np.empty(n_seg), None, None)
+        sums = EpisodeSums(e_n, e_t, dmax, unanchored, np.empty(n_seg), np.empty(n_seg))
         cont = runs.continued
         if cont.any():
             held, held_row = self.open, merged.open_index[runs.starts[cont]]
