@@ -19,12 +19,13 @@ EXAMPLES = Path(__file__).resolve().parent
 TINY = dict(name="walkthrough", rock={"top_size_mm": 9.44, "filling_U": 0.5},
             sim={"settle_time_s": 0.15, "stabilization_time_s": 0.02, "record_time_s": 0.06,
                  "snapshot_interval_s": 0.05, "thermo_interval_s": 0.01},
-            run={"n_procs": 1, "progress": False}, energy={"mode": "default"})
+            energy={"mode": "default"})
+ONE_RANK = pygrind.LiggghtsProfile(n_ranks=1, progress=False)    # machine settings: not part of the condition
 
 
 def main(out="runs/api-walkthrough"):
     out = Path(out)
-    run = pygrind.run(pygrind.MillConfig().replace(**TINY), out / "run")      # LIGGGHTS -> RunFolder
+    run = pygrind.run(pygrind.MillConfig().replace(**TINY), out / "run", ONE_RANK)   # LIGGGHTS -> RunFolder
     events = run.energy().recorded()                                          # collision energies
     print(f"{run.path}: {run.summary['status']}, {len(events)} recorded collisions, {len(run.series)} thermo "
           f"rows, mean power {run.summary['mean_power_W_after_stabilization']:.1f} W")

@@ -40,6 +40,7 @@ _LAZY = {
     "solve_liberation": "pygrind.liberation.batch", "LiberationResult": "pygrind.liberation.batch",
     "KineticsSpec": "pygrind.kinetics.spec", "LiberateSpec": "pygrind.kinetics.spec",
     "load_kinetics_spec": "pygrind.kinetics.spec", "load_liberate_spec": "pygrind.kinetics.spec",
+    "LiggghtsProfile": "pygrind.engine.profile", "resolve_profile": "pygrind.engine.profile",
 }
 
 __all__ = ["MillConfig", "load_config", "ConfigError", "UserError", *_LAZY]
@@ -60,6 +61,7 @@ def __dir__():
 if TYPE_CHECKING:   # for type checkers and editors: the same names, imported eagerly
     from .api import rate, run  # noqa: F401
     from .breakage.histories import Histories  # noqa: F401
+    from .engine.profile import LiggghtsProfile, resolve_profile  # noqa: F401
     from .breakage.params import Material  # noqa: F401
     from .breakage.report import RateResult  # noqa: F401
     from .kinetics.batch import KineticsResult, solve_kinetics  # noqa: F401

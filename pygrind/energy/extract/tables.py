@@ -15,8 +15,7 @@ from ..reconstruct import interval_form_discrete
 from ..store import KIND_BALL, KIND_ROCK, size_class_of
 
 
-class ExtractError(UserError):
-    """The run folder lacks what the extractor needs, or the dump does not match its column map."""
+from ...errors import ExtractError  # noqa: F401  (re-exported: the run folder or dump does not fit)
 
 
 @dataclass
