@@ -22,8 +22,9 @@ The names below other than the configuration are imported when first used, so ``
 """
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from ._lazy import lazy_exports
 
 from .config import ConfigError, MillConfig, load_config  # noqa: F401
 from .errors import UserError  # noqa: F401
@@ -46,16 +47,7 @@ _LAZY = {
 __all__ = ["MillConfig", "load_config", "ConfigError", "UserError", *_LAZY]
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pygrind' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, globals())
 
 
 if TYPE_CHECKING:   # for type checkers and editors: the same names, imported eagerly

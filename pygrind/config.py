@@ -55,11 +55,10 @@ class Mill:
                                       0.0, 20.0, True)
     lifter_top_ratio: float = _f(0.8, "lifter top width / base width (-), Fig. 3.1", 0.0, 1.0, True)
     mesh_max_edge_mm: float = _f(8.0, "longest triangle edge along the shell circumference and the lifter "
-                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle. "
-                                 "The still shell carries a surface velocity, so the charge slides over "
-                                 "its facet corners: 24 mm facets (14 deg corners at R = 100 mm) lowered "
-                                 "the shoulder by 8 deg and moved the collision statistics 10-30 % from "
-                                 "the numpy DEM's analytic circle, 8 mm matched it (pygrind crosscheck)",
+                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle, "
+                                 "and the charge slides over its facet corners (the still shell carries a "
+                                 "surface velocity): coarse facets change the charge motion "
+                                 "(docs/validation.md, design measurements)",
                                  1.0, 100.0)
     mesh_cap_edge_mm: float = _f(40.0, "target triangle edge inside the end caps (mm); LIGGGHTS' wall cost "
                                  "grows with the triangle count", 1.0, 200.0)
@@ -136,11 +135,9 @@ class Energy:
                    "'reference' (every step, slow) or 'off'", choices=("default", "reference", "off"))
     samples_per_contact: float = _f(6.0, "dump samples per shortest contact duration in default mode (-)",
                                     1.0, 60.0)
-    kinematics: bool = _f(True, "also dump every atom's position and velocity at the contact samples: the "
-                          "tangential speed of sliding contacts, which the forces hide (base case, every 5 "
-                          "steps, against the every-step reference: total energy 0.995 instead of 0.93, "
-                          "per-rock within 5 % for 83 % of rocks instead of 46 %; the rotate stage takes "
-                          "~1.5x as long: scripts/bench_energy.py)")
+    kinematics: bool = _f(True, "also dump every atom's position and velocity at the contact samples: they "
+                          "give the tangential speed of sliding contacts, which the forces hide (accuracy "
+                          "and cost: docs/validation.md, design measurements)")
     wall_share_rock: float = _f(1.0, "fraction of rock-wall dissipation given to the rock (-): the liner "
                                 "does not break, so all of it", 0.0, 1.0)
     ball_share_rock: float = _f(0.9, "fraction of ball-rock dissipation given to the rock (-), §3.3 "

@@ -117,9 +117,8 @@ def jackknife_S(h: Histories, mat: Material, block_s: float, size_basis: str = "
     Each S_(b) is S_dem on the record with block b cut out (:func:`without_block`), on the same grid
     spacing (N_GRID points per block), with weakening walked along the shortened real history.
     Why not a bootstrap with replacement: a block drawn twice doubles, for every rock at once, that
-    block's share of its history; the rocks' dispersion grows and S comes out biased low (by ~10 % in
-    tests/test_breakage_direct.py's Poisson case, with an interval that covered the truth 60 % of
-    the time).  Cutting blocks out never repeats a history, so the values stay unbiased."""
+    block's share of its history; the rocks' dispersion grows and S comes out biased low (docs/rate.md).
+    Cutting blocks out never repeats a history, so the values stay unbiased."""
     nb = int(math.floor(h.T_rec_s / block_s + 1e-9))
     if nb < 3:
         raise ValueError(f"block length {block_s} s leaves {nb} block(s) in the {h.T_rec_s} s window; "

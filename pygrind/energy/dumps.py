@@ -16,11 +16,11 @@ With the atoms dump (below, the default) the pair dump writes only [id_a, id_b, 
 the two particles' exact positions, velocities and radii and the contact law
 (`pygrind.energy.extract.complete_pair_frames`, checked row by row against LIGGGHTS' own rows in
 tests/test_energy_pair_rows.py), and only the shear history is a path integral the atoms do not
-hold. Pair rows are ~3/4 of all rows; the short layout writes 43 % fewer numbers. It is also
+hold. Pair rows are most of all rows, so the short layout writes far fewer numbers. It is also
 independent of the rank layout: on 2 or more ranks the compute re-evaluates a pair whose partner
 is a ghost atom with the ghost's velocity from the step's forward communication (the half-step
-velocity), so ~1.6 % of the full layout's pair rows had an F_n off by up to a factor 2 at 2 ranks
-(base case; none at 1 rank). Wall rows keep the full layout: their normal is the mesh's.
+velocity), so some of the full layout's pair rows carry a wrong F_n at 2 ranks (none at 1 rank;
+docs/validation.md, design measurements). Wall rows keep the full layout: their normal is the mesh's.
 
 From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
 :mod:`pygrind.derived`) the extractor recovers, at each sample,
@@ -49,18 +49,10 @@ duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-d
 motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
 Reference mode dumps every step.
 
-Cost (base case, 20000 rotation steps from the settled bed, 2 cores, every 10 steps): a frame holds
-~1900 pair and ~670 wall rows. `scripts/bench_energy.py --floor` splits LIGGGHTS' side on 1 rank:
-its output time (re-evaluating every contact for the two computes, the binary atoms dump and the
-text rows, ~35 ns per number; `dump local` has no binary form in LIGGGHTS 3.8) is 0.9-1.1 ms per
-frame with the short pair layout, 1.2-1.4 ms with the full one. The extractor keeps up on a core of
-its own (run.extractor_core) at 2.6-3.1 ms CPU per frame. The floor: LIGGGHTS alone on 1 rank takes
-1.24-1.60x its 2-rank time, with the contacts re-evaluated and the atoms dumped but nothing formatted
-1.37-2.05x (README, "Cost of the extraction"). The normal damping work is insensitive to the
-interval (reconstruction with the law); the tangential work per contact is what degrades
-(scripts/compare_energy_modes.py --stream over the 2 s recording window: every 5 steps, total 0.990
-of the every-step reference and per-rock totals within 5 % for 99.1 % of rocks; every 10 steps,
-0.993 and 94.9 %).
+Cost and accuracy against the every-step reference are measured by `scripts/bench_energy.py` and
+`scripts/compare_energy_modes.py` (figures in docs/validation.md, design measurements, and in
+docs/energy.md). The normal damping work is insensitive to the interval (reconstruction with the
+law); the tangential work per contact is what degrades as the interval grows.
 """
 from __future__ import annotations
 

@@ -41,7 +41,7 @@ THERMO_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total k
 
 #: meaning of the columns of post/torque.txt (fix ave/time of the rotate deck): the torques averaged
 #: over every step of each thermo interval. The thermo columns are single-step values, which scatter
-#: (sd ~ 1.4x the mean on the crosscheck condition) because ball impacts on the lifters are spikes.
+#: strongly because ball impacts on the lifters are spikes.
 TORQUE_COLUMNS = {"TimeStep": "last step of the averaging interval",
                   "f_shell[5]": "torque on shell + end caps about y, mean over the thermo interval's steps (N m)",
                   "f_lifters[5]": "torque on the lifters about y, mean over the thermo interval's steps (N m)"}
@@ -115,8 +115,8 @@ def _prime_seed(seed: int, k: int) -> int:
 def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
     """MPI grid "nx ny 1": split along the drum axis y first, where the charge is uniform, keeping each
     slab at least two communication cutoffs (largest particle + skin) thick; the rest of the ranks
-    split x. (An x-only split left one of 2 ranks with 86 % of the particles on the base case: the
-    charge lies on the rising side. z would be worse: the charge lies in the lower half.)"""
+    split x. (An x-only split leaves the ranks unbalanced: the charge lies on the rising side. z would
+    be worse: the charge lies in the lower half.)"""
     ny = max(k for k in range(1, n + 1) if n % k == 0 and (k == 1 or length_m / k >= 2 * cutoff_m))
     return f"{n // ny} {ny} 1"
 

@@ -1,8 +1,7 @@
 """Run small dense linear algebra with a single BLAS thread (threadpoolctl).
 
 The matrices here are at most a few hundred wide; OpenBLAS's threads only add overhead, and on a
-busy 2-core machine they made ``scipy.linalg.expm`` of a 156 x 156 matrix ~50x slower
-(0.5 s instead of 0.01 s).
+busy machine they slow ``scipy.linalg.expm`` down by orders of magnitude.
 """
 from __future__ import annotations
 

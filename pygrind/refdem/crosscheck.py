@@ -7,9 +7,8 @@ weakening). The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for e
 
 The default condition is chosen so the numpy DEM finishes in a few minutes: the base mill with a
 coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s stabilization, 1 s recording. Both
-engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump.
-(Settled on its own, the numpy lattice insertion left rocks above the balls: 15 % of rocks next to a
-ball against 19 % over the recording, and ball-rock collisions 1.4x fewer.)
+engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump
+(settled on its own, the numpy lattice insertion leaves rocks above the balls).
 """
 from __future__ import annotations
 

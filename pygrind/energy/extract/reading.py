@@ -35,10 +35,9 @@ TRIM_EVERY_CHUNKS = 128
 def _heap_trimmer():
     """glibc's malloc_trim, or None. The extractor frees its arrays every batch, but glibc raises its
     mmap threshold as large blocks are freed (up to 32 MB), after which they come from the heap,
-    whose freed pages stay resident. Base case, every-step extraction of 120000 steps: the resident
-    memory crept from 212 to 268 MB; with malloc_trim(0) every TRIM_EVERY_CHUNKS chunks it stays
-    within 171-186 MB after the first 6000 frames, at a few % of CPU (a fixed MALLOC_MMAP_THRESHOLD_
-    of 128 kB did the same at +45 % CPU)."""
+    whose freed pages stay resident, so the resident memory would creep with run length. Calling
+    malloc_trim(0) every TRIM_EVERY_CHUNKS chunks keeps it flat at little CPU cost (measured in
+    docs/validation.md, design measurements)."""
     try:
         import ctypes
         return ctypes.CDLL("libc.so.6").malloc_trim
@@ -99,8 +98,7 @@ def chunk_bytes(bytes_per_frame: float) -> int:
 
 #: frames per tracker batch: batches are cut at fixed steps (multiples of BATCH_FRAMES x every), not
 #: where the reader threads happen to be, so that a run's events do not depend on thread timing (an
-#: episode that spans a batch boundary is reconstructed slightly differently from one inside a batch:
-#: two batchings of the same dumps differed by 0.3 % at the 90th percentile of the per-rock totals)
+#: episode that spans a batch boundary is reconstructed slightly differently from one inside a batch)
 BATCH_FRAMES = 32
 #: frames per reader piece of every dump (`chunk_bytes`)
 CHUNK_FRAMES = BATCH_FRAMES
