@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import MillConfig
+from .geometry import DrumGeometry
 
 G_ACC = 9.81  # m/s2
 
@@ -126,6 +127,8 @@ class Derived:
     type_ball: int = 1
     type_wall: int = 0
     rock_types: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    #: the drum and lifter geometry of the condition, built once here and passed down (mesh, deck, results)
+    geometry: DrumGeometry | None = None
 
     @property
     def n_rocks(self) -> int:
@@ -256,4 +259,5 @@ def derive(cfg: MillConfig, population=None) -> Derived:
                    rock_mass_total=float((counts * sphere_mass(sizes, rho_r)).sum()),
                    critical_rpm=crit, rpm=rpm, omega=rpm * 2 * math.pi / 60, period=60.0 / rpm,
                    contacts=table, dt=time_step(table, cfg.sim.dt_fraction),
-                   type_ball=1, type_wall=table.n_types, rock_types=np.arange(2, 2 + len(sizes)))
+                   type_ball=1, type_wall=table.n_types, rock_types=np.arange(2, 2 + len(sizes)),
+                   geometry=DrumGeometry.from_config(cfg))

@@ -178,3 +178,19 @@ def test_insertion_shortfall_is_an_error_naming_the_type():
     # a deck records what each of its insert/pack fixes must place: the rocks (the balls are on a lattice)
     d = derive(MillConfig())
     assert build_deck(MillConfig()).inserted == {t: int(c) for t, c in enumerate(d.rock_counts, start=2)}
+
+
+def test_prepare_run_builds_the_geometry_once(tmp_path, monkeypatch):
+    """Derive once: meshes, deck and dump spec share the one DrumGeometry of derive()."""
+    from pygrind.engine.runner import prepare_run
+    from pygrind.geometry import DrumGeometry
+    calls = []
+    orig = DrumGeometry.from_config.__func__
+
+    def counting(cls, cfg):
+        calls.append(cfg.name)
+        return orig(cls, cfg)
+    monkeypatch.setattr(DrumGeometry, "from_config", classmethod(counting))
+    deck = prepare_run(MillConfig(), tmp_path / "run")
+    assert len(calls) == 1
+    assert (tmp_path / "run" / "meshes" / "lifters.stl").exists() and "rotate.in" in deck.decks

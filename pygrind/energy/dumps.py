@@ -172,8 +172,8 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "wall_velocity_m_s": [0.0, 0.0, 0.0],   # a translation of the walls (test decks)
         # the shell (mesh 0) with its surface velocity: LIGGGHTS sets each facet's node velocities
         # tangent to the facet at |W| R, so a cylinder facet moves as a whole like its mid-line
-        "shell": ({"mesh": 0, "radius_m": DrumGeometry.from_config(cfg).radius_m,
-                   "n_facets": shell_facet_count(cfg)} if shell else None),
+        "shell": ({"mesh": 0, "radius_m": derived.geometry.radius_m,
+                   "n_facets": shell_facet_count(cfg, derived.geometry)} if shell else None),
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

@@ -171,7 +171,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     ranks: MPI ranks per stage ({"settle": n, "rotate": m}, the processor grids; the engine must run
     each stage on that many), default stage_ranks(cfg) of the default profile."""
     d = derived or derive(cfg)
-    g = DrumGeometry.from_config(cfg)
+    g = d.geometry
     ct = d.contacts
     dt = d.dt
     steps = stage_steps(cfg, dt)

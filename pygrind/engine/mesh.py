@@ -185,9 +185,10 @@ def _closed_prism(section: np.ndarray, length: float, nz: int, cap2d: np.ndarray
     return mesh
 
 
-def drum_mesh(cfg: MillConfig) -> trimesh.Trimesh:
-    """Watertight drum with end caps and lifters; metres; normals into the free space."""
-    g = DrumGeometry.from_config(cfg)
+def drum_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
+    """Watertight drum with end caps and lifters; metres; normals into the free space.
+    geometry: the condition's DrumGeometry if already built (Derived.geometry)."""
+    g = geometry or DrumGeometry.from_config(cfg)
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     sec = g.cross_section(h)                     # (M, 2) in x-z
     cap2d, cap_t = _cap(g, sec, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
@@ -224,21 +225,21 @@ def _extrude_polyline(pts2d: np.ndarray, length: float, nz: int, closed: bool):
     return verts, np.array(faces)
 
 
-def shell_facet_count(cfg: MillConfig) -> int:
+def shell_facet_count(cfg: MillConfig, geometry: DrumGeometry | None = None) -> int:
     """Facets around the shell: its vertices sit at polar angles 2 pi k / n (atan2(z, x)), radius R."""
-    g = DrumGeometry.from_config(cfg)
+    g = geometry or DrumGeometry.from_config(cfg)
     return max(12, math.ceil(2 * math.pi * g.radius_m / (cfg.mill.mesh_max_edge_mm * 1e-3)))
 
 
-def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
+def shell_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
     """Engine mesh 1: the bare shell cylinder with both end caps (no lifters), normals inward.
 
     LIGGGHTS keeps it still and gives it the drum's surface angular velocity (`surface_ang_vel`), which
     is exact for a surface of revolution and avoids moving its triangles every step.
     """
-    g = DrumGeometry.from_config(cfg)
+    g = geometry or DrumGeometry.from_config(cfg)
     h = cfg.mill.mesh_max_edge_mm * 1e-3
-    n = shell_facet_count(cfg)
+    n = shell_facet_count(cfg, g)
     a = 2 * math.pi * np.arange(n) / n
     circle = np.c_[g.radius_m * np.cos(a), g.radius_m * np.sin(a)]
     cap2d, cap_t = _disk(circle, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
@@ -249,13 +250,13 @@ def shell_mesh(cfg: MillConfig) -> trimesh.Trimesh:
 LIFTER_PROFILE_EDGE_M = 0.024
 
 
-def lifter_mesh(cfg: MillConfig) -> trimesh.Trimesh | None:
+def lifter_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh | None:
     """Engine mesh 2: the lifters' exposed faces (two sides and the top), rotated by `move/mesh`.
 
     The sides are extended 1 mm beyond the shell so no gap opens between the faceted shell and a lifter.
     Normals point away from the lifter body. None if the mill has no lifters.
     """
-    g = DrumGeometry.from_config(cfg)
+    g = geometry or DrumGeometry.from_config(cfg)
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
         return None
     nz = _n_axial(cfg, g)

@@ -150,7 +150,7 @@ def particles_inside(df: pd.DataFrame, radius_m: float, length_m: float, tol_m: 
 
 
 def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | None, cfg: MillConfig,
-                 t_stab: float) -> list[str]:
+                 t_stab: float, geometry=None) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -185,7 +185,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
             plt.close(fig)
             figs.append("figures/power.png")
     if snapshot is not None and len(snapshot):
-        g = DrumGeometry.from_config(cfg)
+        g = geometry or DrumGeometry.from_config(cfg)
         fig, ax = plt.subplots(figsize=(5, 5))
         order = np.argsort(snapshot["y"].to_numpy())
         s = snapshot.iloc[order]
@@ -215,15 +215,16 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
 
 
 def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None,
-            profile: LiggghtsProfile | None = None):
+            profile: LiggghtsProfile | None = None, derived=None):
     """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult.
-    profile: the LIGGGHTS profile the run used (summary "engine" entry; default LiggghtsProfile())."""
+    profile: the LIGGGHTS profile the run used (summary "engine" entry; default LiggghtsProfile()).
+    derived: the run's derive(cfg, population) (default derive(cfg))."""
     from .logparse import liggghts_version
     from .runner import RunResult
 
     run_dir = Path(run_dir)
     profile = profile or LiggghtsProfile()
-    d = derive(cfg)
+    d = derived or derive(cfg)
     t_settle = deck.steps["settle"] * d.dt
     t_stab = t_settle + cfg.sim.stabilization_time_s
     series = thermo_series(run_dir, deck.files, d.dt, d.omega)
@@ -264,9 +265,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
             energy_info = {"events": 0, "complete": False, "mode": "", "error": str(e)}
     g_inside = None
     if snap is not None:
-        from ..geometry import DrumGeometry
-        g = DrumGeometry.from_config(cfg)
-        g_inside = particles_inside(snap, g.radius_m, g.length_m)
+        g_inside = particles_inside(snap, d.geometry.radius_m, d.geometry.length_m)
     summary = {
         "status": status,
         "condition": cfg.to_dict(),
@@ -292,7 +291,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         "host": platform.node(), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     try:
-        summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab)
+        summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab, d.geometry)
     except Exception as e:  # a figure must never cost the run's results
         summary["figures_error"] = repr(e)
     atomic_write_json(run_dir / "summary.json", summary, default=float)

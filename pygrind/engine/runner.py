@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..config import MillConfig, dump_toml
-from ..derived import derive
+from ..derived import Derived, derive
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..signals import Terminated, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
 from ..errors import EngineError, UserError
@@ -61,26 +61,27 @@ POPULATION_FILE = "population.json"
 
 
 def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
-                profile: LiggghtsProfile | None = None) -> Deck:
+                profile: LiggghtsProfile | None = None, derived: Derived | None = None) -> Deck:
     """Write config.toml, the meshes and both decks into run_dir (created); return the Deck.
 
     population (optional): list of (diameter_m, count, is_ball) per atom type overriding the feed
     split (pygrind.derived.derive); it is written to run_dir/population.json as well.
     profile: the ranks per stage the decks' processor grids are written for (deck.stage_ranks;
-    default LiggghtsProfile())."""
+    default LiggghtsProfile()). derived: derive(cfg, population) if the caller has it already (the
+    meshes, the deck and the results all use this one object and its geometry)."""
     cfg.validate()
     run_dir = Path(run_dir)
     for sub in ("meshes", "post", "figures"):
         (run_dir / sub).mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.toml", dump_toml(cfg))
-    write_stl(drum_mesh(cfg), run_dir / "meshes" / "drum.stl")
-    write_stl(shell_mesh(cfg), run_dir / "meshes" / "shell.stl")
-    lm = lifter_mesh(cfg)
+    derived = derived or derive(cfg, population=population)
+    g = derived.geometry
+    write_stl(drum_mesh(cfg, g), run_dir / "meshes" / "drum.stl")
+    write_stl(shell_mesh(cfg, g), run_dir / "meshes" / "shell.stl")
+    lm = lifter_mesh(cfg, g)
     if lm is not None:
         write_stl(lm, run_dir / "meshes" / "lifters.stl")
-    derived = None
     if population is not None:
-        derived = derive(cfg, population=population)
         atomic_write_json(run_dir / POPULATION_FILE,
                           {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
                                      for k, (dm, n, b) in enumerate(population)]}, indent=1)
@@ -286,8 +287,8 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
             json.loads((run_dir / "summary.json").read_text()).get("status") == "complete":
         raise UserError(f"{run_dir} already holds a finished run; choose another --out")
     profile = profile or resolve_profile()
-    deck = prepare_run(cfg, run_dir, population=population, profile=profile)
-    d = derive(cfg, population=population)
+    d = derive(cfg, population=population)     # derived once: meshes, decks, results
+    deck = prepare_run(cfg, run_dir, population=population, profile=profile, derived=d)
     ranks = stage_ranks(cfg, profile)
     walls: dict[str, float] = {}
     status = "failed"
@@ -310,6 +311,6 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         rc = _finish_extractor(extractor, run_dir, deck)
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
-        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile)
+        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile, derived=d)
         restore_sigterm()
     return result
