@@ -1,7 +1,8 @@
 """Sweeps with the real LIGGGHTS engine: a tiny J sweep end to end, and kill-and-resume.
 
-Tiny points: coarse feed (9.44 mm), settle 0.15 s, stabilization 0.05 s, record 0.15 s, one rank each,
-two at a time.  Without LIGGGHTS skipped, or failed with an install hint under PYGRIND_REQUIRE_LIGGGHTS=1
+Tiny points: half the base mill's length (80 mm: half the charge; J and U are fractions, so the
+sweep's physics is the same), coarse feed (9.44 mm), settle 0.15 s, stabilization 0.05 s, record
+0.15 s, one rank each, two at a time.  Without LIGGGHTS skipped, or failed with an install hint under PYGRIND_REQUIRE_LIGGGHTS=1
 (conftest.require_liggghts).
 """
 from __future__ import annotations
@@ -27,6 +28,8 @@ TINY = """
 name = "tinyJ"
 cores = 2
 procs_per_point = 1
+[base.mill]
+length_mm = 80.0
 [base.rock]
 top_size_mm = 9.44
 [base.sim]
