@@ -23,12 +23,15 @@ from .runfolder import RunFolder
 __all__ = ["run", "rate", "RunFolder", "RateResult"]
 
 
-def run(condition, out=None, profile=None) -> RunFolder:
+def run(condition, out=None, profile=None, overwrite: bool = False, force: bool = False) -> RunFolder:
     """Run the DEM (LIGGGHTS) on one condition and open the run folder it wrote.
 
     condition: a MillConfig or the path of a condition TOML; out: the run folder (default
-    runs/NAME-TIMESTAMP); profile: how the engine is launched (ranks per stage), if the runner
-    takes one.  A failed or interrupted run keeps its folder; the error propagates."""
+    runs/NAME-TIMESTAMP), refused if it holds anything unless overwrite (pygrind's own outputs in
+    it are removed first, :func:`pygrind.runfolder.claim_run_dir`); profile: how the engine is
+    launched (ranks per stage); force: start a condition beyond the size limits
+    (:func:`pygrind.engine.runner.check_size`).  A failed or interrupted run keeps its folder;
+    the error propagates."""
     from .engine.runner import run_condition
     if isinstance(condition, (str, Path)):
         cfg = load_config(condition)
@@ -36,8 +39,7 @@ def run(condition, out=None, profile=None) -> RunFolder:
         cfg = condition
     else:
         raise UserError(f"condition: a MillConfig or the path of a condition TOML, not {type(condition).__name__}")
-    kw = {} if profile is None else {"profile": profile}
-    return RunFolder(run_condition(cfg, out, **kw).run_dir)
+    return RunFolder(run_condition(cfg, out, profile=profile, overwrite=overwrite, force=force).run_dir)
 
 
 def rate(source, material=None, classes=None, block_s=None, **kw) -> RateResult:

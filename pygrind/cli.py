@@ -79,9 +79,10 @@ _FORMAT_WARNING = warnings.formatwarning
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
              interrupted: str = "interrupted; everything written so far is kept") -> int:
     """Parse argv, run the chosen command; user errors become one-line messages and exit codes
-    (2 configuration, 1 other error, 130 interrupted). Shared by stand-alone entry points."""
+    (2 bad input: a configuration, file, folder or argument to change; 1 the engine or the
+    extractor failed; 130 interrupted). Shared by stand-alone entry points."""
     from .config import ConfigError
-    from .errors import UserError
+    from .errors import EngineError, ExtractError, UserError
     warnings.formatwarning = _format_warning
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -95,9 +96,16 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     except KeyboardInterrupt:
         print(f"pygrind: {interrupted}", file=sys.stderr)
         return 130
-    except UserError as e:
+    except (EngineError, ExtractError) as e:
         print(f"pygrind: error: {e}", file=sys.stderr)
         return 1
+    except UserError as e:
+        print(f"pygrind: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:            # a file system refusal: permission, space, a file where a folder goes
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"pygrind: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 2
 
 
 def main(argv: list[str] | None = None, commands: Iterable[Registrar] = COMMAND_MODULES,

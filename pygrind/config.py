@@ -117,7 +117,7 @@ class Packing:
 @dataclass
 class Simulation:
     dt_fraction: float = _f(1.0 / 30.0, "time step / shortest contact duration (-), Eq. 3.3 and §3.2",
-                            0.0, 0.2, True)
+                            1e-3, 0.2)
     settle_time_s: float = _f(0.6, "free fall and settling before the drum turns (s), §3.3 stage 1", 0.05, 60.0)
     stabilization_time_s: float = _f(5.0, "rotation time before energies count (s), §3.3 (thesis: 5 s)",
                                      0.0, 600.0)
@@ -360,17 +360,57 @@ def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str,
     return d
 
 
+#: largest condition file read (bytes): a condition is a few kB; more is not a condition file
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def read_config_text(path: str | Path, what: str = "configuration file", limit: int = MAX_CONFIG_BYTES) -> str:
+    """The UTF-8 text of a small TOML file, read with a bounded read; ConfigError naming the file
+    if it is missing, not a regular file (a folder, a device such as /dev/zero), larger than
+    limit bytes, or not UTF-8 text (binary, UTF-16)."""
+    import os
+    import stat
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} {p} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{what} {p} is a folder, not a TOML file") from None
+    except OSError as e:
+        raise ConfigError(f"{what} {p} cannot be opened ({e.strerror})") from None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if stat.S_ISDIR(st.st_mode):
+            raise ConfigError(f"{what} {p} is a folder, not a TOML file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{what} {p} is not a regular file (a device or pipe); give a TOML file")
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise ConfigError(f"{what} {p} is larger than {limit // 1024} kB; a condition file is a few kB of TOML")
+    if b"\0" in data:
+        raise ConfigError(f"{what} {p} is not a text file (it holds NUL bytes; UTF-16 or binary?); "
+                          f"save it as UTF-8 TOML")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{what} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:
-    """Defaults, then the TOML file (if any), then `--set` overrides."""
+    """Defaults, then the TOML file (if any; :func:`read_config_text`), then `--set` overrides.
+    An empty file is the defaults (a ConfigWarning says so)."""
     d: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
+        text = read_config_text(p)
         try:
-            d = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"configuration file {p} does not exist") from None
+            d = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{p}: invalid TOML: {e}") from None
+        if not d:
+            warnings.warn(f"{p} is empty (no TOML key): using the defaults (thesis base case)", ConfigWarning,
+                          stacklevel=2)
     return from_dict(apply_overrides(d, overrides))
 
 

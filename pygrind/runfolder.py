@@ -88,3 +88,150 @@ class RunFolder:
         """``pygrind.rate`` of this run (see :func:`pygrind.breakage.report.analyse_rate`)."""
         from .breakage.report import analyse_rate
         return analyse_rate(self, material, **kw)
+
+
+# ---------------------------------------------------------------------------- claiming a folder
+#: the marker `pygrind run` keeps in its folder while it runs: pid, host, start time.  Its presence
+#: after the run means the run was killed (SIGKILL, power loss) before it could write summary.json.
+LOCK_FILE = "run.lock"
+#: what the sweep writes into a point's folder before it runs `pygrind run --out` there
+COMPANION_FILES = frozenset({"profile.toml", "sweep-point.log", ".sweep-lock.json"})
+#: what `pygrind run` (and LIGGGHTS, the extractor and `pygrind rate|energy|replay` on the run)
+#: writes into a run folder: the only entries ``--overwrite`` removes
+OUTPUT_FILES = frozenset({
+    "config.toml", "summary.json", "settle.in", "rotate.in", "deck_columns.json", "population.json",
+    "log.settle", "log.rotate", "log.settle.screen", "log.rotate.screen", "log.liggghts", "series.csv",
+    "energy.h5", "energy.h5.part", "extract.log", LOCK_FILE})
+OUTPUT_DIRS = frozenset({"meshes", "post", "figures", "analysis"})
+#: LIGGGHTS writes restart_forced_liggghts_<step>.data when a signal stops it; atomic writes leave
+#: .<name>.<pid>.<token>.part only if the process dies in the middle
+OUTPUT_PATTERNS = ("restart_forced_liggghts_*.data", ".*.part")
+
+
+class RunFolderBusy(UserError):
+    """The folder is in use by a running pygrind (its run.lock names a live process)."""
+
+
+def _pid_alive(pid) -> bool:
+    import os
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def read_lock(path) -> dict | None:
+    """The run.lock of a folder ({"pid", "host", "started_at", "state": 'running'|'killed'}), None
+    if there is none.  A lock of this host whose pid is gone is 'killed'; one of another host is
+    taken as 'running' (its process cannot be checked from here)."""
+    import socket
+    f = Path(path) / LOCK_FILE
+    if not f.is_file() or f.is_symlink():
+        return None
+    try:
+        d = json.loads(f.read_text(errors="replace")[:10000])
+    except (OSError, json.JSONDecodeError):
+        d = None
+    if not isinstance(d, dict):
+        return {"pid": None, "host": None, "started_at": None, "state": "killed"}
+    same_host = d.get("host") == socket.gethostname()
+    alive = _pid_alive(d.get("pid")) if same_host else True
+    return {**d, "state": "running" if alive else "killed"}
+
+
+def killed_message(path, lock: dict) -> str:
+    """One line saying a folder's run was killed (or still runs), for readers of the folder."""
+    who = f"pygrind pid {lock.get('pid')}" + (f" on {lock['host']}" if lock.get("host") else "")
+    since = f", started {lock['started_at']}" if lock.get("started_at") else ""
+    if lock["state"] == "running":
+        return f"{path} is in use: a run is going on in it ({who}{since}); wait for it or stop it"
+    return (f"{path} holds a killed run: {who}{since} died before writing summary.json (SIGKILL or a "
+            f"crash); its results are incomplete. Re-run it with `pygrind run --overwrite --out {path}`")
+
+
+def check_not_killed(path) -> None:
+    """UserError if the folder holds a run that is going on or was killed (:func:`read_lock`)."""
+    p = Path(path)
+    lock = read_lock(p if p.is_dir() else p.parent)
+    if lock is not None:
+        raise (RunFolderBusy if lock["state"] == "running" else UserError)(killed_message(p, lock))
+
+
+def _is_output(name: str) -> bool:
+    import fnmatch
+    return name in OUTPUT_FILES or name in OUTPUT_DIRS or any(fnmatch.fnmatch(name, pat) for pat in OUTPUT_PATTERNS)
+
+
+def _describe(p: Path, entries: list[str]) -> str:
+    from .engine.results import run_status
+    st = run_status(p)
+    what = "a run folder (status: " + st + ")" if "config.toml" in entries or "summary.json" in entries \
+        else f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'} ({', '.join(sorted(entries)[:4])}" \
+             f"{', ...' if len(entries) > 4 else ''})"
+    return what
+
+
+def claim_run_dir(path, overwrite: bool = False) -> Path:
+    """Make ``path`` the folder of a new run and mark it with run.lock (removed by
+    :func:`release_run_dir`).
+
+    A folder that holds anything (besides the sweep's COMPANION_FILES) is refused with a one-line
+    UserError, so a new run never mixes with or replaces an old one, unless ``overwrite``: then
+    pygrind's own outputs (OUTPUT_FILES, OUTPUT_DIRS, OUTPUT_PATTERNS) are removed first.  Symbolic
+    links among them are removed, never followed; a folder holding anything else is refused even
+    with ``overwrite`` (nothing pygrind did not write is deleted).  A folder in use by a live run is
+    always refused (RunFolderBusy)."""
+    import os
+    import shutil
+    import socket
+    import time
+    from .fileio import atomic_write_json
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"--out {p} is a file, not a folder")
+    if p.is_dir():
+        lock = read_lock(p)
+        if lock is not None and lock["state"] == "running":
+            raise RunFolderBusy(killed_message(p, lock))
+        entries = [e for e in os.listdir(p) if e not in COMPANION_FILES]
+        if entries and not overwrite:
+            raise UserError(f"--out {p} already holds {_describe(p, entries)}; choose another --out, or "
+                            f"--overwrite to remove pygrind's outputs from it first")
+        foreign = [e for e in entries if not _is_output(e)]
+        if foreign:
+            raise UserError(f"--out {p} holds files pygrind did not write ({', '.join(sorted(foreign)[:4])}"
+                            f"{', ...' if len(foreign) > 4 else ''}); --overwrite removes only pygrind's "
+                            f"outputs: move them away or choose another --out")
+        for e in entries:
+            q = p / e
+            if q.is_symlink() or not q.is_dir():
+                q.unlink()
+            else:
+                shutil.rmtree(q)
+    p.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(p / LOCK_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
+                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=None)
+    return p
+
+
+def release_run_dir(path) -> None:
+    """Remove the run.lock :func:`claim_run_dir` wrote (after summary.json is written)."""
+    (Path(path) / LOCK_FILE).unlink(missing_ok=True)
+
+
+def safe_subdir(parent, name: str) -> Path:
+    """parent/name created as a folder; a UserError if it is a symbolic link (or a file), so that
+    outputs meant for a run folder are never written through a link to elsewhere."""
+    d = Path(parent) / name
+    if d.is_symlink():
+        raise UserError(f"{d} is a symbolic link; pygrind writes only into real folders of the run "
+                        f"(remove the link)")
+    if d.exists() and not d.is_dir():
+        raise UserError(f"{d} is a file, not a folder")
+    d.mkdir(parents=True, exist_ok=True)
+    return d

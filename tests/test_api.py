@@ -180,7 +180,7 @@ def test_cli_runs_a_chosen_set_of_commands(tmp_path, capsys):
     assert set(p._subparsers._group_actions[0].choices) == {"grind"}
     assert set(cli.build_parser()._subparsers._group_actions[0].choices) >= {"run", "rate", "grind", "kinetics"}
     before = cli.build_parser
-    assert grind_commands.main(["grind", "--report", "--out", str(tmp_path)]) == 1
+    assert grind_commands.main(["grind", "--report", "--out", str(tmp_path)]) == 2
     assert cli.build_parser is before
     err = capsys.readouterr().err
     assert err.startswith("pygrind: error: --report needs --out") and err.count("\n") == 1

@@ -71,11 +71,15 @@ def cmd_rate(a) -> int:
     if res.warning:
         print(f"warning: {a.run_dir}: {res.warning}", file=sys.stderr)
     path = res.save(analysis_dir(a.run_dir))
+    if res.replaced_tag is not None and res.replaced_tag != res.tag:
+        print(f"note: {path} held another analysis (kept as rate-{res.replaced_tag}.json); it now holds "
+              f"this one (rate-{res.tag}.json)", file=sys.stderr)
     if a.json:
         print(json.dumps({k: v for k, v in res.to_dict().items() if k != "curves"}, indent=2))
     else:
         print(res.report())
-        print(f"wrote {path}, " + ", ".join(res.figures))
+        print(f"wrote {path.with_name(f'rate-{res.tag}.json')} and, as the latest analysis, {path}, "
+              + ", ".join(res.figures))
     return 0
 
 

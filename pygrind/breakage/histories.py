@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..energy.store import KIND_ROCK, KIND_WALL, EnergyData, load_energy
+from ..energy.store import KIND_ROCK, KIND_WALL, RATE_EVENT_COLUMNS, EnergyData, load_energy
 from ..errors import UserError
 from ..validation import check, choice, interval
 
@@ -154,14 +154,20 @@ def histories_from_energy(data: EnergyData, basis: str = "total", wall_share: fl
 
 def load_histories(run_dir: str | Path, basis: str = "total", wall_share: float | None = None) -> Histories:
     """Histories of a run folder (or energy.h5 path); a UserError naming the path if there is none."""
-    return histories_from_energy(load_run_energy(run_dir), basis, wall_share)
+    return histories_from_energy(load_run_energy(run_dir, RATE_EVENT_COLUMNS, recorded_only=True), basis,
+                                 wall_share)
 
 
-def load_run_energy(run_dir: str | Path) -> EnergyData:
+def load_run_energy(run_dir: str | Path, columns=None, recorded_only: bool = False) -> EnergyData:
     """energy.h5 of a run folder (or the file itself), read once so several bases can be drawn from it;
-    a UserError naming the path if there is none or it cannot be read (EnergyDataError, or its
-    EnergyFileError for a truncated, foreign-schema or malformed file)."""
+    a UserError naming the path if there is none, if the folder holds a killed run
+    (pygrind.runfolder.check_not_killed) or if it cannot be read (EnergyDataError, or its
+    EnergyFileError for a truncated, foreign-schema or malformed file).  columns, recorded_only:
+    what of the events to read (:func:`pygrind.energy.store.load_energy`; RATE_EVENT_COLUMNS and
+    recorded_only are all the histories need)."""
+    from ..runfolder import check_not_killed
     p = Path(run_dir)
     if not p.exists():
         raise UserError(f"run folder {p} does not exist (no energy.h5 to analyse)")
-    return load_energy(run_dir)
+    check_not_killed(p)
+    return load_energy(run_dir, columns=columns, recorded_only=recorded_only)

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..energy.store import ENERGY_FILE, EnergyData
+from ..energy.store import ENERGY_FILE, RATE_EVENT_COLUMNS, EnergyData
 from ..errors import UserError
-from ..fileio import atomic_write_text
+from ..fileio import atomic_write_bytes, atomic_write_text
 from .histories import Histories, histories_from_energy, load_run_energy
 from .params import Material
 from .rate import ClassRate, class_rates
@@ -35,11 +35,11 @@ HEADLINE_KEYS = ("no_weakening", "weakening")
 
 
 def analysis_dir(run_dir) -> Path:
-    """RUN_DIR/analysis, created (RUN_DIR may also be given as its energy.h5 file)."""
+    """RUN_DIR/analysis, created (RUN_DIR may also be given as its energy.h5 file); a UserError if
+    it is a symbolic link or a file (pygrind.runfolder.safe_subdir)."""
+    from ..runfolder import safe_subdir
     run_dir = Path(run_dir)
-    d = (run_dir.parent if run_dir.is_file() else run_dir) / "analysis"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+    return safe_subdir(run_dir.parent if run_dir.is_file() else run_dir, "analysis")
 
 
 def headline_rates(h: Histories, mat: Material, classes, size_basis: str, block_s: float | None) -> list[dict]:
@@ -80,6 +80,19 @@ class RateResult:
     classes: list[ClassRate]         # secondary estimators per class
     rival: dict | None = None        # top-class headline on the other energy basis, no weakening
     figures: list[str] = field(default_factory=list)   # written by save()
+    block_s: float | None = None     # the headline's time-block length asked for (None: default)
+    replaced_tag: str | None = None  # set by save(): the tag of the analysis rate.json held before
+
+    @property
+    def tag(self) -> str:
+        """8 hex digits naming the parameters of this analysis (material, bases, wall share, classes,
+        block length): save() writes rate-<tag>.json, so analyses with other parameters never
+        replace each other."""
+        import hashlib
+        key = {"material": self.material.to_dict(), "size_basis": self.size_basis,
+               "energy_basis": self.energy_basis, "wall_share": self.wall_share, "block_s": self.block_s,
+               "classes": [r["size_class"] for r in self.headline]}
+        return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
     # ------------------------------------------------------------------ access
     def S(self, size_class: int | None = None, weakening: bool = False) -> float:
@@ -134,7 +147,8 @@ class RateResult:
     # ------------------------------------------------------------------ rate.json
     def to_dict(self) -> dict:
         """The content of rate.json."""
-        return {"run_dir": self.run_dir, "material": self.material.to_dict(), "size_basis": self.size_basis,
+        return {"run_dir": self.run_dir, "tag": self.tag, "material": self.material.to_dict(),
+                "size_basis": self.size_basis, "block_s": self.block_s,
                 "energy_basis": self.energy_basis, "wall_share": self.wall_share, "T_rec_s": self.T_rec_s,
                 "energy_complete": self.energy_complete, "units": dict(UNITS),
                 "headline": [{k: v for k, v in r.items() if not k.endswith("_curve")} for r in self.headline],
@@ -153,19 +167,40 @@ class RateResult:
         return json.dumps(self.to_dict(), indent=2)
 
     def save(self, folder=None, figures: bool = True) -> Path:
-        """Write rate.json (and, with figures, first_order.png and survival.png) into ``folder``
-        (default RUN_DIR/analysis); returns the path of rate.json."""
+        """Write rate-<tag>.json (and, with figures, first_order-<tag>.png, survival-<tag>.png) into
+        ``folder`` (default RUN_DIR/analysis), and the same as rate.json, first_order.png and
+        survival.png: the latest analysis, which scripts read.  An analysis with other parameters
+        keeps its own rate-<tag>.json.  Returns the path of rate.json; ``replaced_tag`` is
+        then the tag of the analysis rate.json held before (None: none, or one without a tag)."""
         if folder is None:
             if self.run_dir is None:
                 raise UserError("RateResult.save: give a folder (these S were computed from bare histories)")
             folder = analysis_dir(self.run_dir)
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
+        self.replaced_tag = _tag_of(folder / RATE_FILE)
+        tag = self.tag
+        latest = []
         if figures:
-            self.figures = self.plot(folder)
+            tagged = self.plot_files(folder, tag)
+            for f in tagged:
+                q = Path(f)
+                plain = q.with_name(q.name.replace(f"-{tag}", ""))
+                atomic_write_bytes(plain, q.read_bytes())
+                latest.append(str(plain))
+            self.figures = tagged
+        atomic_write_text(folder / f"rate-{tag}.json", self.to_json())
+        self.figures = latest if figures else self.figures
         path = folder / RATE_FILE
         atomic_write_text(path, self.to_json())
         return path
+
+    def plot_files(self, folder, suffix: str = "") -> list[str]:
+        """The two figures as PNGs in folder (first_order[-suffix].png, survival[-suffix].png)."""
+        from ..figures import render
+        sfx = f"-{suffix}" if suffix else ""
+        return render(folder, [(f"first_order{sfx}.png", (5.5, 4), 1, lambda ax: draw_first_order(ax, self)),
+                               (f"survival{sfx}.png", (5.5, 4), 1, lambda ax: draw_survival(ax, self))])
 
     # ------------------------------------------------------------------ figures and text
     def plot(self, target=None):
@@ -179,6 +214,15 @@ class RateResult:
     def report(self) -> str:
         """The text ``pygrind rate`` prints: headline per class, the other basis, the secondary table."""
         return "\n".join(_report_lines(self))
+
+
+def _tag_of(rate_json: Path) -> str | None:
+    """The tag of the analysis a rate.json holds (None: none, unreadable, or older without a tag)."""
+    try:
+        d = json.loads(rate_json.read_text())
+        return d.get("tag") if isinstance(d, dict) else None
+    except (OSError, ValueError):
+        return None
 
 
 def draw_first_order(ax, res: RateResult) -> None:
@@ -272,9 +316,10 @@ def _resolve(source, energy_basis: str | None, wall_share: float | None):
     if isinstance(source, EnergyData):
         data, run_dir = source, str(Path(source.path).parent)
     elif hasattr(source, "energy") and hasattr(source, "path"):       # a RunFolder
-        data, run_dir = source.energy(), str(source.path)
+        data, run_dir = load_run_energy(source.path, RATE_EVENT_COLUMNS, recorded_only=True), str(source.path)
     else:
-        data, run_dir = load_run_energy(source), str(source)
+        data = load_run_energy(source, RATE_EVENT_COLUMNS, recorded_only=True)
+        run_dir = str(Path(source).parent if Path(source).is_file() else Path(source))
     return data, histories_from_energy(data, energy_basis or "total", wall_share), run_dir
 
 
@@ -304,4 +349,5 @@ def analyse_rate(source, material: Material | None = None, classes=None, block_s
                                                       mat.replace(gamma_D=None), [min(classes)], size_basis,
                                                       block_s)[0]}
     return RateResult(mat, size_basis, energy_basis, wall_share, h.T_rec_s, h.top_size_mm,
-                      None if data is None else bool(data.attrs.get("complete", False)), run_dir, heads, rates, rival)
+                      None if data is None else bool(data.attrs.get("complete", False)), run_dir, heads, rates, rival,
+                      block_s=block_s)

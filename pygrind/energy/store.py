@@ -182,8 +182,10 @@ class EnergyData:
         return float(self.attr("t_record_end_s")) - float(self.attr("t_record_start_s"))
 
     def recorded(self) -> pd.DataFrame:
-        """Events after stabilization only (the ones that count, §3.3)."""
-        return self.events[self.events["stabilized"].to_numpy()]
+        """Events after stabilization only (the ones that count, §3.3); the table itself (no copy)
+        if every event is (as :func:`load_energy` with recorded_only gives it)."""
+        st = self.events["stabilized"].to_numpy()
+        return self.events if st.all() else self.events[st]
 
     def rocks(self) -> pd.DataFrame:
         return self.particles[self.particles["kind"] == KIND_ROCK]
@@ -277,7 +279,7 @@ def open_energy_file(path: str | Path) -> Iterator[h5py.File]:
 
 
 def _read_table(f: h5py.File, p: Path, group: str, columns: Mapping[str, str],
-                optional: Mapping[str, Any] | None = None) -> pd.DataFrame:
+                optional: Mapping[str, Any] | None = None, rows: int | None = None) -> pd.DataFrame:
     """The 1-D datasets of /group as a DataFrame; EnergyFileError naming the file and the column if
     one is missing (and not optional), not 1-D, of a dtype that does not cast to its declared one,
     or of another length than the first."""
@@ -297,10 +299,10 @@ def _read_table(f: h5py.File, p: Path, group: str, columns: Mapping[str, str],
         n = len(ds) if n is None else n
         if len(ds) != n:
             raise EnergyFileError(f"{p}: /{group}/{col} has {len(ds)} rows, /{group}/{next(iter(out))} {n}")
-        out[col] = ds[...].astype(want, copy=False)
+        out[col] = (ds[...] if rows is None else ds[:rows]).astype(want, copy=False)
     for col, default in (optional or {}).items():
-        if col not in out:
-            out[col] = np.full(n or 0, default, dtype=columns[col])
+        if col not in out and col in columns:
+            out[col] = np.full((n or 0) if rows is None else 0, default, dtype=columns[col])
     return pd.DataFrame(out)
 
 
@@ -321,18 +323,56 @@ def _attrs(f: h5py.File) -> dict[str, Any]:
     return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
 
 
-def load_energy(run_dir_or_file: str | Path, require_complete: bool = False) -> EnergyData:
+#: event columns the breakage-rate analysis reads (pygrind.breakage.histories): a rate loads
+#: only these, and only the recorded events (load_energy's columns and recorded_only)
+RATE_EVENT_COLUMNS = ("particle_id", "partner_kind", "t_start_s", "e_normal_J", "e_tangential_J", "share",
+                      "energy_J_per_kg", "stabilized")
+#: rows read at a time when events are filtered while loading
+READ_CHUNK = 1 << 20
+
+
+def _read_events(f: h5py.File, p: Path, columns, recorded_only: bool, attrs: dict) -> pd.DataFrame:
+    """/events with only ``columns`` (None: all), and with recorded_only only the stabilised events
+    starting inside [t_record_start_s, t_record_end_s), read READ_CHUNK rows at a time so memory
+    holds only what is kept."""
+    cols = ALL_EVENT_COLUMNS if columns is None else {c: ALL_EVENT_COLUMNS[c] for c in ALL_EVENT_COLUMNS
+                                                      if c in set(columns) | ({"stabilized", "t_start_s"}
+                                                                               if recorded_only else set())}
+    opt = {c: v for c, v in OPTIONAL_EVENT_DEFAULTS.items() if c in cols}
+    if not recorded_only:
+        return _read_table(f, p, "events", cols, opt)
+    _read_table(f, p, "events", cols, opt, rows=0)          # the checks of a full read, no rows
+    t0, t1 = (float(attrs[k]) if k in attrs else None for k in ("t_record_start_s", "t_record_end_s"))
+    if t0 is None or t1 is None:
+        raise EnergyFileError(f"{p}: attribute 't_record_start_s' or 't_record_end_s' is missing")
+    g = f["events"]
+    n = len(g["t_start_s"])
+    parts: dict[str, list] = {c: [] for c in cols}
+    for a in range(0, n, READ_CHUNK):
+        b = min(n, a + READ_CHUNK)
+        t = g["t_start_s"][a:b]
+        keep = g["stabilized"][a:b].astype(bool) & (t >= t0) & (t < t1)
+        for c, dt in cols.items():
+            v = g[c][a:b] if c in g else np.full(b - a, opt[c], dtype=dt)
+            parts[c].append(np.asarray(v).astype(dt, copy=False)[keep])
+    return pd.DataFrame({c: (np.concatenate(v) if v else np.zeros(0, cols[c])) for c, v in parts.items()})
+
+
+def load_energy(run_dir_or_file: str | Path, require_complete: bool = False, columns=None,
+                recorded_only: bool = False) -> EnergyData:
     """Load energy.h5 of a run folder (or the file itself) as pandas DataFrames.
 
+    columns: the event columns to read (None: all; e.g. RATE_EVENT_COLUMNS); recorded_only: only
+    the events that count (stabilised, starting inside the recording window), read in chunks.
     Raises EnergyDataError naming the path if the file is missing (e.g. the run was made with
     `energy.mode = "off"`) or, with require_complete, if the run was interrupted; EnergyFileError
     if it is unreadable, of an unknown schema version or malformed (module docstring).
     """
     p = energy_path(run_dir_or_file)
     with open_energy_file(p) as f:
-        parts = _read_table(f, p, "particles", PARTICLE_COLUMNS)
-        events = _read_table(f, p, "events", ALL_EVENT_COLUMNS, OPTIONAL_EVENT_DEFAULTS)
         attrs = _attrs(f)
+        parts = _read_table(f, p, "particles", PARTICLE_COLUMNS)
+        events = _read_events(f, p, columns, recorded_only, attrs)
     if require_complete and not attrs.get("complete", False):
         raise EnergyDataError(f"{p} is from an interrupted run (complete = False)")
     return EnergyData(parts, events, attrs, p)

@@ -17,7 +17,7 @@ def cmd_run(args) -> int:
     from ..cli import profile_from_args
     from .runner import run_condition
     cfg = load_config(args.config, args.set)
-    res = run_condition(cfg, args.out, profile=profile_from_args(args))
+    res = run_condition(cfg, args.out, profile=profile_from_args(args), overwrite=args.overwrite, force=args.force)
     s = res.summary
     print(f"run folder: {res.run_dir}")
     print(f"status: {s['status']}; balls {s['counts']['n_balls_expected']}, rocks {s['counts']['n_rocks_expected']}; "
@@ -44,7 +44,13 @@ def add_config_args(p, help_config: str = "operating condition TOML (default: th
 def register(sub) -> None:
     p = sub.add_parser("run", help="run the DEM (LIGGGHTS) on one operating condition")
     add_config_args(p)
-    p.add_argument("--out", help="run folder (default runs/NAME-TIMESTAMP)")
+    p.add_argument("--out", help="run folder (default runs/NAME-TIMESTAMP); one that holds anything is refused "
+                   "unless --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="clear pygrind's own outputs from --out first (a folder holding other files is still "
+                        "refused; links are removed, never followed); a run cannot be resumed")
+    p.add_argument("--force", action="store_true",
+                   help="start even a condition beyond the size limits (particles, mesh triangles)")
     from ..cli import add_profile_args
     add_profile_args(p)
     p.add_argument("--json", action="store_true", help="print summary.json")

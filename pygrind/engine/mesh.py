@@ -202,10 +202,27 @@ def mesh_quality(mesh: trimesh.Trimesh) -> dict:
 
 
 def write_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
-    """ASCII STL (LIGGGHTS cannot read binary STL)."""
-    path = Path(path)
-    mesh.export(path, file_type="stl_ascii")
-    return path
+    """ASCII STL (LIGGGHTS cannot read binary STL), written atomically (a link at path is replaced,
+    never followed: pygrind.fileio)."""
+    from ..fileio import atomic_write_text
+    text = mesh.export(file_type="stl_ascii")
+    return atomic_write_text(path, text if isinstance(text, str) else text.decode("utf-8"))
+
+
+def estimate_triangles(cfg: MillConfig) -> int:
+    """About how many triangles the shell, drum and lifter meshes of cfg have together, from the
+    edge lengths alone (nothing is built): a guard against conditions whose meshes would take
+    minutes to build and LIGGGHTS hours to use."""
+    g = DrumGeometry.from_config(cfg)
+    n_shell, nz = shell_facet_count(cfg), _n_axial(cfg, g)
+    h_cap = max(cfg.mill.mesh_max_edge_mm, cfg.mill.mesh_cap_edge_mm) * 1e-3
+    cap = n_shell + 2.5 * math.pi * g.radius_m ** 2 / h_cap ** 2           # rings of equilateral triangles
+    side = 2 * n_shell * nz
+    lifters = 0
+    if g.n_lifters and g.lifter_height_m > 0:
+        per = 2 * (2 * g.lifter_height_m + 2 * g.radius_m * math.radians(cfg.mill.lifter_half_angle_deg))
+        lifters = g.n_lifters * 2 * nz * max(3, math.ceil(per / LIFTER_PROFILE_EDGE_M))
+    return int(2 * (side + 2 * cap) + lifters)        # drum and shell meshes, each with two caps
 
 
 def _extrude_polyline(pts2d: np.ndarray, length: float, nz: int, closed: bool):

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import MillConfig
-from ..fileio import atomic_write_json
+from ..fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
 from .deck import stage_ranks
 from .profile import LiggghtsProfile
 from ..derived import derive
@@ -95,9 +95,9 @@ def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> p
         if not p.exists():
             continue
         th = parse_thermo_file(p)
-        if th.empty:
-            continue
         cols = list(th.columns)
+        if th.empty or len(cols) < 5:      # a stage that failed before its first thermo line
+            continue
         # header names are truncated by LIGGGHTS; the deck's order is: step atoms ke vball vrock torque(s)
         df = pd.DataFrame({"t_s": th[cols[0]].to_numpy() * dt, "stage": stage,
                            "atoms": th[cols[1]].to_numpy(), "kinetic_energy_J": th[cols[2]].to_numpy(),
@@ -129,9 +129,31 @@ def write_vtk(run_dir: Path, snapshot_file: Path, out_sub: str = "post/vtk") -> 
         pdata = {"radius": df["radius"].to_numpy(float), "type": df["type"].to_numpy(np.int32),
                  "velocity": df[["vx", "vy", "vz"]].to_numpy(float)}
         name = f"particles_{step:010d}.vtu"
-        meshio.write(out / name, meshio.Mesh(pts, cells, point_data=pdata))
+        _replace_with(out / name, lambda tmp: meshio.write(tmp, meshio.Mesh(pts, cells, point_data=pdata),
+                                                           file_format="vtu"))
         written.append(str(Path(out_sub) / name))
     return written
+
+
+def _replace_with(path: Path, write) -> None:
+    """write(tmp) into a fresh hidden file beside path, then rename it onto path: a link at path is
+    replaced, never written through (as pygrind.fileio's atomic writer)."""
+    import os
+    import secrets
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _save_png(fig, path: Path) -> None:
+    """fig as a PNG at path, through the atomic writer (a link at path is replaced, not followed)."""
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _last_frame(path: Path):
@@ -169,7 +191,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
         ax.set_title("Mean ball and rock speed (cf. thesis Fig. 3.3)")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(fdir / "mean_speed.png", dpi=120)
+        _save_png(fig, fdir / "mean_speed.png")
         plt.close(fig)
         figs.append("figures/mean_speed.png")
         rot = series[series["stage"] == "rotate"]
@@ -181,7 +203,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
             ax.set_ylabel("power draw (W)")
             ax.set_title("Mill power draw from the torque on the drum")
             fig.tight_layout()
-            fig.savefig(fdir / "power.png", dpi=120)
+            _save_png(fig, fdir / "power.png")
             plt.close(fig)
             figs.append("figures/power.png")
     if snapshot is not None and len(snapshot):
@@ -208,38 +230,40 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
         ax.set_ylabel("z (m)")
         ax.set_title(f"Charge at t = {t:.2f} s by radius (cf. Figs. 3.2, 3.6)", fontsize=9)
         fig.tight_layout()
-        fig.savefig(fdir / "charge_snapshot.png", dpi=120)
+        _save_png(fig, fdir / "charge_snapshot.png")
         plt.close(fig)
         figs.append("figures/charge_snapshot.png")
     return figs
 
 
-def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None,
-            profile: LiggghtsProfile | None = None):
-    """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult.
-    profile: the LIGGGHTS profile the run used (summary "engine" entry; default LiggghtsProfile())."""
-    from .logparse import liggghts_version
-    from .runner import RunResult
+def _tolerant(problems: dict, what: str, fn, default):
+    """fn(), or default if it raises: a damaged or missing log, dump or snapshot of a failed run must
+    never cost summary.json; the fault is recorded in problems[what]."""
+    try:
+        return fn()
+    except Exception as e:  # noqa: BLE001
+        problems[what] = f"{type(e).__name__}: {e}"
+        return default
 
-    run_dir = Path(run_dir)
-    profile = profile or LiggghtsProfile()
-    d = derive(cfg)
-    t_settle = deck.steps["settle"] * d.dt
-    t_stab = t_settle + cfg.sim.stabilization_time_s
-    series = thermo_series(run_dir, deck.files, d.dt, d.omega)
+
+def _read_stage_outputs(run_dir: Path, deck, d, t_settle: float, problems: dict):
+    """(series, last snapshot or None, VTU paths, LIGGGHTS version, per-type counts) of a run
+    folder, each part tolerant of missing or damaged files (:func:`_tolerant`)."""
+    from .logparse import liggghts_version
+    series = _tolerant(problems, "series", lambda: thermo_series(run_dir, deck.files, d.dt, d.omega),
+                       pd.DataFrame(columns=list(SERIES_COLUMNS)))
     if not series.empty:
-        series.to_csv(run_dir / "series.csv", index=False)
-    snap = None
+        _tolerant(problems, "series_csv", lambda: atomic_write_text(run_dir / "series.csv",
+                                                                      series.to_csv(index=False)), None)
+    snap, vtk = None, []
     snap_path = run_dir / deck.files["snapshots"]
-    vtk = []
     if snap_path.exists():
-        fr = _last_frame(snap_path)
+        fr = _tolerant(problems, "snapshots", lambda: _last_frame(snap_path), None)
         if fr is not None:
             step, snap = fr
             snap.attrs["t_s"] = step * d.dt
             snap.attrs["drum_angle_rad"] = (step * d.dt - t_settle) * d.omega
-        vtk = write_vtk(run_dir, snap_path)
-    rot = series[(series["stage"] == "rotate") & (series["t_s"] >= t_stab)] if not series.empty else series
+        vtk = _tolerant(problems, "vtk", lambda: write_vtk(run_dir, snap_path), [])
     version = None
     for key in ("log_settle", "log_rotate"):
         p = run_dir / deck.files[key]
@@ -248,10 +272,29 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
     counts = {}
     init = run_dir / deck.files["initial"]
     if init.exists():
-        fr = _last_frame(init)
-        if fr is not None:
+        fr = _tolerant(problems, "initial", lambda: _last_frame(init), None)
+        if fr is not None and "type" in fr[1]:
             vc = fr[1]["type"].value_counts().sort_index()
             counts = {int(k): int(v) for k, v in vc.items()}
+    return series, snap, vtk, version, counts
+
+
+def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extractor_rc=None,
+            profile: LiggghtsProfile | None = None, error: str | None = None):
+    """Write series.csv, VTK snapshots, figures and summary.json; return a RunResult.
+    profile: the LIGGGHTS profile the run used (summary "engine" entry; default LiggghtsProfile()).
+    error: why the run failed (the EngineError's message, with LIGGGHTS' ERROR line), kept in
+    summary.json "error".  Missing or damaged logs and dumps are tolerated (summary "collect_problems")."""
+    from .runner import RunResult
+
+    run_dir = Path(run_dir)
+    profile = profile or LiggghtsProfile()
+    d = derive(cfg)
+    t_settle = deck.steps["settle"] * d.dt
+    t_stab = t_settle + cfg.sim.stabilization_time_s
+    problems: dict[str, str] = {}
+    series, snap, vtk, version, counts = _read_stage_outputs(run_dir, deck, d, t_settle, problems)
+    rot = series[(series["stage"] == "rotate") & (series["t_s"] >= t_stab)] if not series.empty else series
     energy_info = None
     eh5 = run_dir / "energy.h5"
     if eh5.exists():
@@ -266,9 +309,10 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
     if snap is not None:
         from ..geometry import DrumGeometry
         g = DrumGeometry.from_config(cfg)
-        g_inside = particles_inside(snap, g.radius_m, g.length_m)
+        g_inside = _tolerant(problems, "snapshot_inside", lambda: particles_inside(snap, g.radius_m, g.length_m),
+                             None)
     summary = {
-        "status": status,
+        "status": status, "error": error,
         "condition": cfg.to_dict(),
         "engine": {"name": "LIGGGHTS", "version": version, "profile": profile.to_dict(),
                    "launcher": profile.launcher.replace("{n}", str(profile.n_ranks)),
@@ -295,5 +339,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab)
     except Exception as e:  # a figure must never cost the run's results
         summary["figures_error"] = repr(e)
+    if problems:
+        summary["collect_problems"] = problems
     atomic_write_json(run_dir / "summary.json", summary, default=float)
     return RunResult(run_dir=run_dir, summary=summary, wall_time_s=walls)

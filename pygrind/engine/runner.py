@@ -11,6 +11,7 @@ A failed or interrupted run keeps its folder: config, decks, meshes, logs and ev
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import shutil
@@ -26,10 +27,11 @@ from ..config import MillConfig, dump_toml
 from ..derived import derive
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..signals import Terminated, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
-from ..errors import EngineError, UserError
+from ..errors import ConfigError, EngineError, UserError
+from ..runfolder import claim_run_dir, release_run_dir
 from .deck import Deck, build_deck, stage_ranks
 from .logparse import find_error, is_thermo_header
-from .mesh import drum_mesh, lifter_mesh, shell_mesh, write_stl
+from .mesh import drum_mesh, estimate_triangles, lifter_mesh, shell_mesh, write_stl
 from .profile import LiggghtsProfile, resolve_profile
 
 INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "
@@ -58,6 +60,39 @@ def _energy_lines_fn(cfg: MillConfig):
 
 
 POPULATION_FILE = "population.json"
+
+#: largest particle count and mesh triangle count `pygrind run` starts without --force: beyond
+#: them LIGGGHTS (and building the meshes) takes hours to days on a workstation (docs/validation.md)
+MAX_PARTICLES = 500_000
+MAX_TRIANGLES = 200_000
+
+
+def check_size(cfg: MillConfig, population=None, force: bool = False) -> dict:
+    """The particle and mesh triangle counts of a condition (estimated before anything is built);
+    a ConfigError naming the count and the limit if one exceeds MAX_PARTICLES or MAX_TRIANGLES,
+    unless force."""
+    d = derive(cfg, population=population)
+    n = {"particles": int(d.n_balls + d.n_rocks), "triangles": estimate_triangles(cfg)}
+    if not force:
+        for what, limit, hint in (("particles", MAX_PARTICLES, "balls + rocks"),
+                                  ("triangles", MAX_TRIANGLES, "mesh triangles; raise mill.mesh_*_edge_mm")):
+            if n[what] > limit:
+                raise ConfigError(f"this condition needs about {n[what]:.3g} {what} ({hint}, {d.n_balls} balls, "
+                                  f"{d.n_rocks} rocks); allowed at most {limit:,} without --force")
+    return n
+
+
+def _child_setup(sig: int):
+    """preexec_fn of the engine's and the extractor's processes: `sig` (default action restored)
+    reaches them if pygrind dies, even by SIGKILL (prctl PR_SET_PDEATHSIG), so nothing runs on
+    without the runner."""
+    def setup():  # pragma: no cover - runs in the child between fork and exec
+        signal.signal(sig, signal.SIG_DFL)
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)   # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    return setup
 
 
 def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
@@ -172,7 +207,7 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
     with safe_open_for_write(screen_path) as screen:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, errors="replace", bufsize=1, env=_engine_env(),
-                                start_new_session=True)   # LIGGGHTS can print non-UTF-8 bytes on errors
+                                start_new_session=True, preexec_fn=_child_setup(signal.SIGTERM))   # LIGGGHTS can print non-UTF-8 bytes on errors
         died = threading.Event()
         if companion is not None:
             threading.Thread(target=_watch, args=(companion, proc, died), daemon=True).start()
@@ -233,7 +268,8 @@ def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
     log = safe_open_for_write(run_dir / "extract.log")
     # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
     return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(Path(run_dir).resolve())], cwd=run_dir,
-                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            preexec_fn=_child_setup(signal.SIGINT))
 
 
 def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, timeout_s: float = 600) -> int | None:
@@ -269,28 +305,45 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
 
 
 def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None,
-                  profile: LiggghtsProfile | None = None) -> RunResult:
+                  profile: LiggghtsProfile | None = None, *, overwrite: bool = False,
+                  force: bool = False) -> RunResult:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
 
-    Returns the RunResult; the run folder holds everything even if a stage fails.
+    Returns the RunResult; the run folder holds everything even if a stage fails, and its
+    summary.json quotes the error.
+    out_dir: the run folder (default runs/NAME-TIMESTAMP). One that holds anything is refused
+    (UserError) unless overwrite, which removes pygrind's own outputs from it first
+    (:func:`pygrind.runfolder.claim_run_dir`); run.lock marks the folder while the run goes on.
+    force: start even if the condition exceeds MAX_PARTICLES or MAX_TRIANGLES (:func:`check_size`).
     population (optional): explicit (diameter_m, count, is_ball) per atom type, see prepare_run; the
     extractor reads it back from population.json for the contact law.
     profile: how LIGGGHTS is launched (executable, launcher, ranks, progress); None resolves the
     user's (pygrind.engine.profile.resolve_profile: profile file, environment). summary.json's
     "engine" entry records it.
     """
-    from .results import collect
-
+    cfg.validate()
+    check_size(cfg, population, force)
     run_dir = Path(out_dir) if out_dir else default_run_dir(cfg)
-    if (run_dir / "summary.json").exists() and \
-            json.loads((run_dir / "summary.json").read_text()).get("status") == "complete":
-        raise UserError(f"{run_dir} already holds a finished run; choose another --out")
     profile = profile or resolve_profile()
-    deck = prepare_run(cfg, run_dir, population=population, profile=profile)
+    claim_run_dir(run_dir, overwrite)
+    try:
+        deck = prepare_run(cfg, run_dir, population=population, profile=profile)
+    except BaseException:
+        release_run_dir(run_dir)
+        raise
+    try:
+        return _run_stages(cfg, run_dir, deck, population, profile)
+    finally:
+        release_run_dir(run_dir)
+
+
+def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, population, profile: LiggghtsProfile) -> RunResult:
+    """Both stages of a prepared run folder, then collect (also after a failure or interrupt)."""
+    from .results import collect
     d = derive(cfg, population=population)
     ranks = stage_ranks(cfg, profile)
     walls: dict[str, float] = {}
-    status = "failed"
+    status, error = "failed", None
     extractor = None
     restore_sigterm = install_sigterm_as_interrupt()   # SIGTERM handled like Ctrl-C
     try:
@@ -305,11 +358,22 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     except KeyboardInterrupt:
         status = "interrupted"
         raise
+    except Exception as e:
+        error = str(e) or type(e).__name__
+        raise
     finally:
         t_ex = time.perf_counter()
         rc = _finish_extractor(extractor, run_dir, deck)
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
-        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile)
+        _remove_forced_restarts(run_dir)
+        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile, error=error)
         restore_sigterm()
     return result
+
+
+def _remove_forced_restarts(run_dir: Path) -> None:
+    """LIGGGHTS writes restart_forced_liggghts_<step>.data when a signal stops it; pygrind never
+    resumes a stage from it, so it is removed (post/settled.restart is the restart a run keeps)."""
+    for f in Path(run_dir).glob("restart_forced_liggghts_*.data"):
+        f.unlink(missing_ok=True)          # a link is removed itself, never followed
