@@ -379,13 +379,15 @@ def read_config_text(path: str | Path, what: str = "configuration file", limit: 
         raise ConfigError(f"{what} {p} is a folder, not a TOML file") from None
     except OSError as e:
         raise ConfigError(f"{what} {p} cannot be opened ({e.strerror})") from None
-    with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
+    try:
+        st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
             raise ConfigError(f"{what} {p} is a folder, not a TOML file")
         if not stat.S_ISREG(st.st_mode):
             raise ConfigError(f"{what} {p} is not a regular file (a device or pipe); give a TOML file")
-        data = f.read(limit + 1)
+        data = os.read(fd, limit + 1)
+    finally:
+        os.close(fd)
     if len(data) > limit:
         raise ConfigError(f"{what} {p} is larger than {limit // 1024} kB; a condition file is a few kB of TOML")
     if b"\0" in data:

@@ -22,10 +22,15 @@ def new_axes(figsize=(5.5, 4), ncols: int = 1):
 
 
 def save(fig, path) -> Path:
-    """Lay out and write one figure (PNG, 120 dpi)."""
+    """Lay out and write one figure (PNG, 120 dpi) through the atomic writer: a link at path is
+    replaced, never written through (pygrind.fileio)."""
+    import io
+
+    from .fileio import atomic_write_bytes
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    return Path(path)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def is_axes(obj) -> bool:

@@ -167,13 +167,16 @@ def _is_output(name: str) -> bool:
     return name in OUTPUT_FILES or name in OUTPUT_DIRS or any(fnmatch.fnmatch(name, pat) for pat in OUTPUT_PATTERNS)
 
 
-def _describe(p: Path, entries: list[str]) -> str:
+def _describe(p: Path, entries: list[str], lock: dict | None) -> str:
+    """What a non-empty folder holds, for the refusal: a killed run, a run folder and its status,
+    or its first entries."""
     from .engine.results import run_status
-    st = run_status(p)
-    what = "a run folder (status: " + st + ")" if "config.toml" in entries or "summary.json" in entries \
-        else f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'} ({', '.join(sorted(entries)[:4])}" \
-             f"{', ...' if len(entries) > 4 else ''})"
-    return what
+    if lock is not None:
+        return f"a killed run (pygrind pid {lock.get('pid')} died before it finished)"
+    if "config.toml" in entries or "summary.json" in entries:
+        return f"a run folder (status: {run_status(p)})"
+    return (f"{len(entries)} entr{'y' if len(entries) == 1 else 'ies'} ({', '.join(sorted(entries)[:4])}"
+            f"{', ...' if len(entries) > 4 else ''})")
 
 
 def claim_run_dir(path, overwrite: bool = False) -> Path:
@@ -190,7 +193,6 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
     import shutil
     import socket
     import time
-    from .fileio import atomic_write_json
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UserError(f"--out {p} is a file, not a folder")
@@ -200,7 +202,7 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
             raise RunFolderBusy(killed_message(p, lock))
         entries = [e for e in os.listdir(p) if e not in COMPANION_FILES]
         if entries and not overwrite:
-            raise UserError(f"--out {p} already holds {_describe(p, entries)}; choose another --out, or "
+            raise UserError(f"--out {p} already holds {_describe(p, entries, lock)}; choose another --out, or "
                             f"--overwrite to remove pygrind's outputs from it first")
         foreign = [e for e in entries if not _is_output(e)]
         if foreign:
@@ -214,8 +216,14 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
             else:
                 shutil.rmtree(q)
     p.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(p / LOCK_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
-                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=None)
+    text = json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                       "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    try:        # O_EXCL: of two runs claiming one folder at once, only one gets it
+        fd = os.open(p / LOCK_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except FileExistsError:
+        raise RunFolderBusy(killed_message(p, read_lock(p) or {"state": "running"})) from None
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
     return p
 
 
@@ -224,14 +232,15 @@ def release_run_dir(path) -> None:
     (Path(path) / LOCK_FILE).unlink(missing_ok=True)
 
 
-def safe_subdir(parent, name: str) -> Path:
-    """parent/name created as a folder; a UserError if it is a symbolic link (or a file), so that
-    outputs meant for a run folder are never written through a link to elsewhere."""
+def safe_subdir(parent, name: str, create: bool = True) -> Path:
+    """parent/name created (with create) as a folder; a UserError if it is a symbolic link (or a
+    file), so that outputs meant for a run folder are never written through a link to elsewhere."""
     d = Path(parent) / name
     if d.is_symlink():
         raise UserError(f"{d} is a symbolic link; pygrind writes only into real folders of the run "
                         f"(remove the link)")
     if d.exists() and not d.is_dir():
         raise UserError(f"{d} is a file, not a folder")
-    d.mkdir(parents=True, exist_ok=True)
+    if create:
+        d.mkdir(parents=True, exist_ok=True)
     return d

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -66,6 +67,10 @@ def material_from_args(a) -> Material:
 
 
 def cmd_rate(a) -> int:
+    if a.block_s is not None and not math.isfinite(a.block_s):
+        raise UserError(f"--block-s = {a.block_s}; allowed a finite length in s (0, T/3]")
+    from ..runfolder import safe_subdir
+    safe_subdir(a.run_dir.parent if a.run_dir.is_file() else a.run_dir, "analysis", create=False)
     res = analyse_rate(a.run_dir, material_from_args(a), None if a.size_class is None else [a.size_class],
                        a.block_s, size_basis=a.size_basis, energy_basis=a.energy_basis, wall_share=a.wall_share)
     if res.warning:
@@ -83,10 +88,18 @@ def cmd_rate(a) -> int:
     return 0
 
 
+#: most points of the replay's time grid (each costs a pass over every rock's history)
+MAX_REPLAY_TIMES = 100_000
+
+
 def cmd_replay(a) -> int:
+    from ..errors import ValidationError
     from ..figures import new_axes, save
+    from ..validation import check, integer
     from .rate import time_grid_s
     from .replay import replay, weakening_measure
+    check("--n-times", a.n_times, integer(2, MAX_REPLAY_TIMES), ValidationError)
+    check("--seed", a.seed, integer(0, 2 ** 63, hi_open=True), ValidationError)
     mat = material_from_args(a)
     h = load_histories(a.run_dir, a.energy_basis, a.wall_share).of_class(a.size_class)
     t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)

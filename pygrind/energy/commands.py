@@ -15,6 +15,11 @@ from .analysis import energy_spectrum, log_edges, particle_mean_energy, summary
 from .store import EnergyDataError, load_energy
 
 
+#: event columns the summary and figures read (energy loads only these)
+SUMMARY_EVENT_COLUMNS = ("particle_id", "partner_kind", "t_start_s", "energy_J", "energy_J_per_kg", "stabilized",
+                         "open_at_end")
+
+
 def plot_spectrum(data, path: Path, size_class: int = 0) -> Path:
     """Fig. 3.7 style: collision frequency per particle per second vs mass-specific energy, log-log."""
     from ..figures import new_axes, save
@@ -69,16 +74,23 @@ def format_summary(s: dict) -> str:
 
 
 def cmd_energy(args) -> int:
+    from ..runfolder import check_not_killed, safe_subdir
     run_dir = Path(args.run_dir)
+    if not run_dir.exists():
+        raise UserError(f"run folder {run_dir} does not exist (no energy.h5 to summarise)")
+    check_not_killed(run_dir)
     try:
-        data = load_energy(run_dir)
+        data = load_energy(run_dir, columns=SUMMARY_EVENT_COLUMNS)
     except EnergyDataError as e:
         raise UserError(str(e)) from None
+    classes = sorted(set(data.rocks()["size_class"].tolist()))
+    if args.size_class not in classes:
+        raise UserError(f"--size-class = {args.size_class}: no rocks of that class in {data.path}; allowed "
+                        f"{', '.join(map(str, classes)) or 'none (no rocks)'}")
     s = summary(data)
     print(format_summary(s))
     if not args.no_figures:
-        fig_dir = (run_dir if run_dir.is_dir() else run_dir.parent) / "figures"
-        fig_dir.mkdir(exist_ok=True)
+        fig_dir = safe_subdir(run_dir if run_dir.is_dir() else run_dir.parent, "figures")
         made = []
         if s["n_events_recorded"]:
             made.append(plot_spectrum(data, fig_dir / "energy_spectrum.png", args.size_class))

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import MillConfig
-from ..fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
+from ..fileio import atomic_write_json, atomic_write_text
 from .deck import stage_ranks
 from .profile import LiggghtsProfile
 from ..derived import derive
@@ -148,14 +148,6 @@ def _replace_with(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _save_png(fig, path: Path) -> None:
-    """fig as a PNG at path, through the atomic writer (a link at path is replaced, not followed)."""
-    import io
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def _last_frame(path: Path):
     last = None
     for frame in read_snapshots(path):
@@ -176,6 +168,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from ..figures import save as save_png
     from ..geometry import DrumGeometry
 
     figs = []
@@ -191,7 +184,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
         ax.set_title("Mean ball and rock speed (cf. thesis Fig. 3.3)")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        _save_png(fig, fdir / "mean_speed.png")
+        save_png(fig, fdir / "mean_speed.png")
         plt.close(fig)
         figs.append("figures/mean_speed.png")
         rot = series[series["stage"] == "rotate"]
@@ -203,7 +196,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
             ax.set_ylabel("power draw (W)")
             ax.set_title("Mill power draw from the torque on the drum")
             fig.tight_layout()
-            _save_png(fig, fdir / "power.png")
+            save_png(fig, fdir / "power.png")
             plt.close(fig)
             figs.append("figures/power.png")
     if snapshot is not None and len(snapshot):
@@ -230,7 +223,7 @@ def make_figures(run_dir: Path, series: pd.DataFrame, snapshot: pd.DataFrame | N
         ax.set_ylabel("z (m)")
         ax.set_title(f"Charge at t = {t:.2f} s by radius (cf. Figs. 3.2, 3.6)", fontsize=9)
         fig.tight_layout()
-        _save_png(fig, fdir / "charge_snapshot.png")
+        save_png(fig, fdir / "charge_snapshot.png")
         plt.close(fig)
         figs.append("figures/charge_snapshot.png")
     return figs

@@ -118,18 +118,26 @@ class BreakageParams:
 # Size grid
 # --------------------------------------------------------------------------
 
+#: most size classes a spec may have: 64 sqrt(2) classes span 2^31.5 in size (the solvers' cost
+#: grows with the cube of the class count, the liberate outputs with its square)
+MAX_CLASSES = 64
+
+
 def sqrt2_sieves(top_mm: float, n_classes: int) -> np.ndarray:
     """Upper sieve sizes (mm) of ``n_classes`` sqrt(2)-spaced classes, the last being the sink."""
     check("sizes.top_mm", top_mm, interval("(0, inf) mm"))
-    n = check("sizes.n (classes, the last one the sink)", n_classes, integer(2))
+    n = check("sizes.n (classes, the last one the sink)", n_classes, integer(2, MAX_CLASSES))
     return float(top_mm) / SQRT2 ** np.arange(n)
 
 
 def check_sieves(sieves_mm, name: str = "sizes.sieves_mm") -> np.ndarray:
-    """Validate upper sieve sizes: finite, positive, strictly decreasing, at least 2."""
-    x = np.asarray(sieves_mm, dtype=float)
-    if x.ndim != 1 or x.size < 2:
-        raise UserError(f"{name} must list at least 2 sieve sizes (mm), got {sieves_mm!r}")
+    """Validate upper sieve sizes: finite, positive, strictly decreasing, 2 to MAX_CLASSES."""
+    try:
+        x = np.asarray(sieves_mm, dtype=float)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} = {sieves_mm!r} must be a list of sieve sizes (mm)") from None
+    if x.ndim != 1 or not 2 <= x.size <= MAX_CLASSES:
+        raise UserError(f"{name} must list 2 to {MAX_CLASSES} sieve sizes (mm), got {sieves_mm!r}"[:300])
     if not np.all(np.isfinite(x)) or np.any(x <= 0):
         raise UserError(f"{name} = {x.tolist()} must be finite and > 0 mm")
     d = np.diff(x)

@@ -49,12 +49,15 @@ from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RatePa
 
 
 def read_toml(path) -> dict:
+    """A spec file's TOML (bounded read: pygrind.config.read_config_text), SpecError if unreadable."""
+    from ..config import ConfigError, read_config_text
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"spec file {p} does not exist")
     try:
-        with open(p, "rb") as fh:
-            return tomllib.load(fh)
+        text = read_config_text(p, "spec file")
+    except ConfigError as e:
+        raise SpecError(str(e)) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"{p}: not valid TOML: {e}") from None
 
@@ -83,6 +86,21 @@ def _number(sec: dict, sec_name: str, key: str, default: float) -> float:
     return float(check(f"{sec_name}.{key}", sec.get(key, default), interval("(-inf, inf)"), SpecError))
 
 
+#: most points of a spec's time grid: every point is a row per size (and grade) class of the outputs
+MAX_TIMES = 20_000
+
+
+def _floats(where: str, v) -> np.ndarray:
+    """v as a 1-D float array, a SpecError naming where if it is not a list of numbers."""
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim != 1:
+        raise SpecError(f"spec: {where} = {v!r} must be a list of numbers"[:300])
+    return a
+
+
 def _check_top(d: dict, allowed: set[str]):
     unknown = set(d) - allowed
     if unknown:
@@ -101,7 +119,9 @@ def parse_sizes(d: dict) -> np.ndarray:
 def parse_times(d: dict, default_end: float = 64.0) -> np.ndarray:
     sec = _section(d, "time", {"times_min", "t_end_min", "dt_min"}, required=False)
     if "times_min" in sec:
-        t = np.asarray(sec["times_min"], float)
+        t = _floats("time.times_min", sec["times_min"])
+        if t.size > MAX_TIMES:
+            raise SpecError(f"spec: time.times_min has {t.size} times; the time grid allows at most {MAX_TIMES}")
         if t.ndim != 1 or t.size == 0 or np.any(~np.isfinite(t)) or np.any(t < 0):
             raise UserError(f"spec: time.times_min = {sec['times_min']!r} must be times >= 0 (min)")
         if np.any(np.diff(t) <= 0):
@@ -109,6 +129,9 @@ def parse_times(d: dict, default_end: float = 64.0) -> np.ndarray:
         return t
     end = float(check("time.t_end_min", sec.get("t_end_min", default_end), interval("(0, inf) min"), SpecError))
     dt = float(check("time.dt_min", sec.get("dt_min", 1.0), Bound(0, end, lo_open=True, unit="min"), SpecError))
+    if end / dt + 1 > MAX_TIMES:
+        raise SpecError(f"spec: time.t_end_min / time.dt_min = {end:g} / {dt:g} gives {end / dt + 1:.3g} times; the "
+                        f"time grid allows at most {MAX_TIMES} (raise dt_min or give times_min)")
     return np.arange(0.0, end + 0.5 * dt, dt)
 
 
@@ -203,6 +226,8 @@ def load_liberate_spec(path) -> LiberateSpec:
     keys = {"name", "grade", "A_per_min", "alpha", "Phi", "gamma", "beta"}
     samples = []
     for i, s in enumerate(raw):
+        if not isinstance(s, dict):
+            raise SpecError(f"spec: breakage.samples[{i}] = {s!r} must be a table of {sorted(keys)}")
         unknown = set(s) - keys
         missing = keys - set(s) - {"name"}
         if unknown or missing:
@@ -221,14 +246,15 @@ def load_liberate_spec(path) -> LiberateSpec:
     if "D_lib_um" in lib or "D_lib_mm" in lib:
         if "grain_passing" in lib:
             raise UserError("spec: [liberation] give either D_lib or a grain size distribution")
-        D = (np.asarray(lib["D_lib_um"], float) / 1000.0 if "D_lib_um" in lib
-             else np.asarray(lib["D_lib_mm"], float))
+        D = (_floats("liberation.D_lib_um", lib["D_lib_um"]) / 1000.0 if "D_lib_um" in lib
+             else _floats("liberation.D_lib_mm", lib["D_lib_mm"]))
         w = lib.get("weights")
     elif "grain_passing" in lib:
-        gs = (np.asarray(lib["grain_size_um"], float) / 1000.0 if "grain_size_um" in lib
-              else np.asarray(_need(lib, "liberation", "grain_size_mm"), float))
-        D, w = liberation_sizes(gs, lib["grain_passing"])
-        grain_table = (gs, np.asarray(lib["grain_passing"], float))
+        gs = (_floats("liberation.grain_size_um", lib["grain_size_um"]) / 1000.0 if "grain_size_um" in lib
+              else _floats("liberation.grain_size_mm", _need(lib, "liberation", "grain_size_mm")))
+        passing = _floats("liberation.grain_passing", lib["grain_passing"])
+        D, w = liberation_sizes(gs, passing)
+        grain_table = (gs, passing)
     else:
         raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
     D = np.asarray(D, float).ravel()

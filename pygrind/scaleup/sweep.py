@@ -165,10 +165,10 @@ def _base_dict(raw, sweep_path: Path | None) -> dict:
         p = Path(raw)
         if not p.is_absolute() and sweep_path is not None:
             p = sweep_path.parent / p
+        from ..config import read_config_text
+        text = read_config_text(p, f"base = {raw!r}: condition file")
         try:
-            return tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"base = {raw!r}: condition file {p} does not exist") from None
+            return tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"base = {raw!r}: {p} is not valid TOML: {e}") from None
     if isinstance(raw, dict):
@@ -308,11 +308,9 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
 
 
 def load_sweep(path: str | Path, quick: bool = False, base_overrides: dict[str, Any] | None = None) -> SweepSpec:
+    from ..config import read_config_text
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"sweep file {p} does not exist") from None
+    text = read_config_text(p, "sweep file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -340,10 +338,13 @@ def default_sweep_dir(spec: SweepSpec, root: str | Path = "sweeps") -> Path:
 
 # ----------------------------------------------------------------------------- point state
 def _read_json(p: Path) -> dict | None:
+    """A JSON object file of the sweep (sweep.json, a lock, a summary), None if it is missing,
+    unreadable or not an object (a damaged file is rewritten from the point folders)."""
     try:
-        return json.loads(p.read_text())
-    except (FileNotFoundError, json.JSONDecodeError, OSError):
+        d = json.loads(p.read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError, OSError):
         return None
+    return d if isinstance(d, dict) else None
 
 
 def _pid_alive(pid: int) -> bool:
