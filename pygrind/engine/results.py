@@ -30,15 +30,23 @@ SERIES_COLUMNS = {"t_s": "simulation time (s)", "stage": "settle or rotate",
 
 
 def run_status(run_dir: str | Path, require_energy: bool | None = None) -> str:
-    """'complete', or why a run folder is not: 'no-summary', the summary's own status ('interrupted',
-    'failed', ...) or 'energy-incomplete' (energy.h5 missing or without its `complete` flag).
+    """'complete', or why a run folder is not: 'running' or 'killed' (its run.lock names a live or
+    a dead pygrind: pygrind.runfolder.read_lock), 'no-summary', the summary's own status
+    ('interrupted', 'failed', ...) or 'energy-incomplete' (energy.h5 missing or without its
+    `complete` flag).
 
     require_energy: whether energy.h5 must be complete; None takes it from the run's condition
     (energy.mode != 'off')."""
+    from ..runfolder import read_lock
     d = Path(run_dir)
+    lock = read_lock(d) if d.is_dir() else None
+    if lock is not None:
+        return lock["state"]
     try:
         s = json.loads((d / "summary.json").read_text())
-    except (FileNotFoundError, json.JSONDecodeError, OSError):
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError, OSError):
+        return "no-summary"
+    if not isinstance(s, dict):
         return "no-summary"
     st = s.get("status", "unknown")
     if st != "complete":

@@ -45,9 +45,14 @@ def cmd_sweep(a) -> int:
 
 
 def cmd_scaleup(a) -> int:
+    from ..errors import UserError
     from .analysis import analyse_sweep
-    res = analyse_sweep(a.sweep_dir, xE0=a.xE0, Eb=a.Eb, c=a.c, gamma_D=a.gammaD, out_dir=a.out,
-                        reference_lifter_mm=a.reference_lifter, figures=not a.no_figures)
+    try:
+        res = analyse_sweep(a.sweep_dir, xE0=a.xE0, Eb=a.Eb, c=a.c, gamma_D=a.gammaD, out_dir=a.out,
+                            reference_lifter_mm=a.reference_lifter, figures=not a.no_figures)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:     # a damaged sweep.json or point summary
+        raise UserError(f"{a.sweep_dir}: a sweep file is not valid JSON ({e}); `pygrind sweep` rewrites "
+                        f"sweep.json from the point folders") from None
     if a.json:
         print(json.dumps(res.summary(), indent=2, default=float))
     else:
