@@ -30,7 +30,8 @@ from .validation import Bound, check, unit_of
 
 
 class ConfigWarning(UserWarning):
-    """A condition file holds something pygrind ignores (the former [run] section)."""
+    """A condition file holds something pygrind ignores (the former [run] section), or nothing at
+    all (an empty file: the defaults)."""
 
 
 # --------------------------------------------------------------------------

@@ -3,6 +3,11 @@
 :class:`RunFolder` reads what the run wrote, each file when first asked for: the condition
 (config.toml), summary.json, the thermo series (series.csv), the collision energies (energy.h5)
 and the per-rock collision histories drawn from them.  Nothing in the folder is modified.
+
+:func:`claim_run_dir` is how a run takes its folder: a folder holding anything is refused unless
+overwrite (then only pygrind's own outputs are removed, links never followed), and ``run.lock``
+marks it while the run goes on; :func:`read_lock` and :func:`check_not_killed` let the next
+command recognise a run that was killed before it wrote summary.json (docs/robustness.md).
 """
 from __future__ import annotations
 

@@ -115,6 +115,8 @@ def world(tmp_path_factory):
     (w / "grind" / "state.json").write_text("{not json")
     (w / "grind2").mkdir()
     (w / "grind2" / "state.json").write_text('["a list"]')
+    (w / "sw").mkdir()
+    (w / "sw" / "sweep.json").write_text("{not json")
     (w / "sweepdir.toml").mkdir()
     (w / "sweepbad.toml").write_text("[[points\n")
     return w
@@ -246,6 +248,7 @@ def _cases():
     c.append(("sweep spec bad TOML", ["sweep", "{w}/sweepbad.toml", "--list"], "invalid TOML"))
     c.append(("sweep spec missing", ["sweep", "{w}/nosweep.toml", "--list"], "does not exist"))
     c.append(("scaleup not a sweep", ["scaleup", "{w}/run"], "sweep"))
+    c.append(("scaleup corrupt sweep.json", ["scaleup", "{w}/sw"], "not valid JSON"))
     return c
 
 
@@ -405,6 +408,20 @@ def test_a_settle_failure_keeps_the_engines_error_in_summary_json(tmp_path, caps
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "failed" and "Illegal time step" in s["error"]
     assert not (out / LOCK_FILE).exists()
+
+
+def test_overwrite_leaves_nothing_of_the_old_run(tmp_path, capsys):
+    """The old run's rate.json, figures and VTUs never sit beside a new run's results."""
+    prof = _fake_engine(tmp_path, 'echo "ERROR: stop here (fake)"\nexit 1\n')
+    run = _finished_copy(tmp_path)
+    (run / "post" / "vtk").mkdir(parents=True)
+    (run / "post" / "vtk" / "particles_0000000001.vtu").write_text("old")
+    rc, o, err = cli(["run", *SMALL[:-3], "--set", "energy.mode=off", "--profile", prof, "--overwrite",
+                      "--out", run], capsys)
+    assert rc == 1 and "Traceback" not in err
+    assert not (run / "analysis").exists() and not (run / "energy.h5").exists()
+    assert not (run / "post" / "vtk").exists() and not (run / "figures" / "power.png").exists()
+    assert json.loads((run / "summary.json").read_text())["status"] == "failed"
 
 
 def test_symlinked_outputs_are_replaced_not_followed(tmp_path):

@@ -355,7 +355,12 @@ def _read_events(f: h5py.File, p: Path, columns, recorded_only: bool, attrs: dic
         for c, dt in cols.items():
             v = g[c][a:b] if c in g else np.full(b - a, opt[c], dtype=dt)
             parts[c].append(np.asarray(v).astype(dt, copy=False)[keep])
-    return pd.DataFrame({c: (np.concatenate(v) if v else np.zeros(0, cols[c])) for c, v in parts.items()})
+    out = {}
+    for c in cols:              # one column at a time, its chunks freed as it is joined
+        v = parts.pop(c)
+        out[c] = np.concatenate(v) if v else np.zeros(0, cols[c])
+        del v
+    return pd.DataFrame(out, copy=False)
 
 
 def load_energy(run_dir_or_file: str | Path, require_complete: bool = False, columns=None,
