@@ -39,11 +39,6 @@ def output_dir(folder, source: Path | None, suffix: str) -> Path:
     return d
 
 
-def write_json(path: Path, obj) -> None:
-    """JSON written to path.part first, then renamed (a reader never sees half a file)."""
-    atomic_write_json(path, obj, default=float)
-
-
 def conventions_line(c: dict) -> str:
     """One line naming the size conventions of a result's ``summary["conventions"]``."""
     ref = (f"the top class ({c['rate_reference_mm']:.4g} mm)" if c["rate_reference"] == "top"
@@ -88,8 +83,8 @@ class KineticsResult:
         d = output_dir(folder, self.source, "_kinetics")
         self.table.to_csv(d / "size_distribution.csv", index=False)
         if self.fit is not None:
-            write_json(d / "fit.json", self.fit)
-        write_json(d / "summary.json", self.summary)
+            atomic_write_json(d / "fit.json", self.fit, default=float)
+        atomic_write_json(d / "summary.json", self.summary, default=float)
         if figures:
             self.plot(d)
         return d

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..kinetics.batch import as_spec, conventions_line, output_dir, write_json
+from ..fileio import atomic_write_json
+from ..kinetics.batch import as_spec, conventions_line, output_dir
 from ..kinetics.spec import LiberateSpec
 from .model import SizeGradeModel, TargetResult
 
@@ -82,7 +83,7 @@ class LiberationResult:
         d = output_dir(folder, self.source, "_liberate")
         self.size_grade.to_csv(d / "size_grade.csv", index=False)
         self.table.to_csv(d / "liberation.csv", index=False)
-        write_json(d / "summary.json", self.summary)
+        atomic_write_json(d / "summary.json", self.summary, default=float)
         if figures:
             self.plot(d)
         return d
