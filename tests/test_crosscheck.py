@@ -4,15 +4,21 @@ import math
 
 import pytest
 
-from pygrind.refdem.crosscheck import CROSSCHECK_RANKS, ROWS, crosscheck_config, format_table, run_crosscheck
+from pygrind.errors import UserError
+from pygrind.refdem.crosscheck import (CROSSCHECK_RANKS, QUICK_RECORD_S, ROWS, crosscheck_config, format_table,
+                                       recompute, run_crosscheck)
+from pygrind.refdem.ratio_intervals import VERDICTS
 
 pytestmark = pytest.mark.liggghts
 
-TINY = ["sim.settle_time_s=0.15", "sim.stabilization_time_s=0.05", "sim.record_time_s=0.1"]
+# --quick, shortened further; snapshots often enough for a few in each of the 4 record blocks
+TINY = ["sim.settle_time_s=0.15", "sim.stabilization_time_s=0.05", "sim.record_time_s=0.1",
+        "sim.snapshot_interval_s=0.005"]
 
 
 def test_crosscheck_tiny(tmp_path, liggghts):
-    cfg = crosscheck_config(None, TINY)
+    assert crosscheck_config(None, quick=True).sim.record_time_s == QUICK_RECORD_S
+    cfg = crosscheck_config(None, TINY, quick=True)
     assert cfg.rock.top_size_mm == 9.44 and CROSSCHECK_RANKS == 1
     res = run_crosscheck(cfg, tmp_path, progress=False)       # the user's profile on CROSSCHECK_RANKS ranks
     assert json.loads((tmp_path / "liggghts" / "summary.json").read_text())["engine"]["n_ranks"] == 1
@@ -32,8 +38,28 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     with h5py.File(tmp_path / "liggghts" / "energy.h5") as f:
         st = json.loads(f.attrs["extract_stats"])
     assert st["vt_check_rows"] > 1000 and st["vt_check_agree_fraction"] > 0.999
-    assert "ratio" in format_table(res)
+    # every row has a 95 % interval (or says why not) and a verdict; the table prints both
+    for r in res["rows"]:
+        assert r["verdict"] in VERDICTS
+        lo, hi = r["ci95"]
+        if r["metric"] in ("power_W", "ball_speed_m_s", "rock_speed_m_s", "rocks_next_to_balls",
+                           "rate_per_rock_per_s", "S_per_min"):
+            assert 0 < lo <= r["ratio"] <= hi < math.inf
+        assert r["verdict"] == "agrees" or r["note"]
+    text = format_table(res)
+    assert "95 % interval" in text and "verdict" in text
+    assert f"inconclusive of {len(ROWS)}" in text.splitlines()[-1]
+    # the per-block values of both runs are kept, and the table recomputes from them alone
+    for eng in ("liggghts", "numpy"):
+        b = saved["blocks"][eng]
+        assert b["n_blocks"] == 4 and min(b["n_snapshots"]) >= 3
+        assert all(len(m["num"]) == 4 for m in b["metrics"].values()) and len(b["S"]["loo_per_min"]) == 4
+    again = recompute(tmp_path)
+    assert json.dumps([r["ci95"] for r in again["rows"]]) == json.dumps([r["ci95"] for r in res["rows"]])
     # finished runs are reused, not re-run
     mtime = (tmp_path / "liggghts" / "summary.json").stat().st_mtime
     run_crosscheck(cfg, tmp_path, progress=False)
     assert (tmp_path / "liggghts" / "summary.json").stat().st_mtime == mtime
+    # ...but only for the same condition
+    with pytest.raises(UserError, match="another condition"):
+        run_crosscheck(crosscheck_config(None, TINY[:2] + ["sim.record_time_s=0.2"]), tmp_path, progress=False)

@@ -12,19 +12,33 @@ engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's 
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..config import MillConfig, load_config
+from ..errors import UserError
 from ..fileio import atomic_write_json, atomic_write_text
+from .metrics import MIN_SNAPSHOTS_PER_BLOCK
+from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band, bootstrap_ratio_interval, bootstrap_weights,
+                              half_width_rel, jackknife_ratio_interval, poisson_ratio_interval, ratio_of_sums,
+                              record_needed_s, replicates, verdict)
 
-#: overrides that make the base mill a small, quick cross-check condition
-QUICK = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
-         "sim.stabilization_time_s=1.0", "sim.record_time_s=1.0", "sim.snapshot_interval_s=0.05"]
+#: overrides that make the base mill a small cross-check condition (the record length is set below)
+CONDITION = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
+             "sim.stabilization_time_s=1.0", "sim.snapshot_interval_s=0.05"]
+#: the default record (s): long enough that every row's interval is precise (docs/validation.md)
+DEFAULT_RECORD_S = 6.0
+#: --quick: a smoke-test record; its rows come out mostly inconclusive
+QUICK_RECORD_S = 1.0
+DEFAULT = CONDITION + [f"sim.record_time_s={DEFAULT_RECORD_S:g}"]
+QUICK = CONDITION + [f"sim.record_time_s={QUICK_RECORD_S:g}"]
 #: LIGGGHTS ranks of the cross-check run unless --np (or an explicit profile) says otherwise
 CROSSCHECK_RANKS = 1
+#: rows computed from snapshots (they need MIN_SNAPSHOTS_PER_BLOCK snapshots in every block)
+SNAPSHOT_ROWS = ("shoulder_deg", "toe_deg", "rocks_next_to_balls")
 
 ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder angle (deg)"),
         ("toe_deg", "charge toe angle (deg)"), ("ball_speed_m_s", "mean ball speed (m/s)"),
@@ -38,8 +52,15 @@ ROWS = [("power_W", "mill power draw (W)"), ("shoulder_deg", "charge shoulder an
         ("S_per_min", "S of the top size class (1/min)")]
 
 
-def crosscheck_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:
-    return load_config(path, QUICK + list(overrides or []))
+def crosscheck_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                      quick: bool = False) -> MillConfig:
+    """The cross-check condition (DEFAULT, or QUICK's smoke-test record) with path and overrides applied."""
+    return load_config(path, (QUICK if quick else DEFAULT) + list(overrides or []))
+
+
+def _material(xE0: float = 2.0, Eb: float = 8.1):
+    from ..breakage.params import Material
+    return Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)
 
 
 def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
@@ -47,30 +68,140 @@ def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
     real record (:func:`pygrind.breakage.direct.S_dem`)."""
     from ..breakage.direct import S_dem
     from ..breakage.histories import load_histories
-    from ..breakage.params import Material
-    h = load_histories(run_dir)
-    return float(S_dem(h.of_class(0), Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)))
+    return float(S_dem(load_histories(run_dir).of_class(0), _material(xE0, Eb)))
 
 
-def compare(liggghts_dir: Path, numpy_dir: Path) -> dict:
-    from .metrics import run_metrics
-    a, b = run_metrics(liggghts_dir), run_metrics(numpy_dir)
-    a["S_per_min"], b["S_per_min"] = top_class_S(liggghts_dir), top_class_S(numpy_dir)
-    rows = []
-    for key, label in ROWS:
-        la, nb = a.get(key, math.nan), b.get(key, math.nan)
-        ratio = la / nb if nb not in (0, 0.0) and np.isfinite(nb) else math.nan
-        rows.append({"metric": key, "label": label, "liggghts": la, "numpy": nb, "ratio": ratio,
-                     "within_0.85_1.15": bool(0.85 <= ratio <= 1.15) if np.isfinite(ratio) else False})
-    return {"rows": rows, "liggghts_dir": str(liggghts_dir), "numpy_dir": str(numpy_dir)}
+def top_class_S_blocks(run_dir: Path, block_s: float, xE0: float = 2.0, Eb: float = 8.1) -> dict:
+    """Headline S (1/min) of the top size class on the record cut to whole blocks of block_s and its
+    delete-one-block values (:func:`pygrind.breakage.direct.jackknife_S`), JSON-ready."""
+    from ..breakage.direct import jackknife_S
+    from ..breakage.histories import load_histories
+    S, loo, nb = jackknife_S(load_histories(run_dir).of_class(0), _material(xE0, Eb), block_s)
+    return {"S_per_min": float(S), "loo_per_min": [float(v) for v in loo], "n_blocks": int(nb),
+            "block_s": float(block_s)}
+
+
+def run_blocks(run_dir: Path) -> dict:
+    """One run's per-block metrics (:func:`pygrind.refdem.metrics.block_metrics`) and its top-class S
+    with the delete-one-block values, on the same blocks: what crosscheck.json keeps per run."""
+    from .metrics import block_metrics
+    b = block_metrics(run_dir)
+    b["S"] = top_class_S_blocks(run_dir, b["block_s"])
+    return b
+
+
+def _width(ci) -> float:
+    return ci[1] - ci[0] if ci is not None and all(math.isfinite(v) for v in ci) else math.inf
+
+
+def _row(key: str, label: str, va: float, vb: float, ci, method: str, record_s: float, band: Band,
+         note: str = "") -> dict:
+    """A table row: values, ratio, interval, verdict and (undecided rows) the record that would decide it."""
+    ratio = va / vb if vb != 0 and math.isfinite(vb) and math.isfinite(va) else math.nan
+    lo, hi = (math.nan, math.nan) if ci is None else (float(ci[0]), float(ci[1]))
+    v = verdict(ratio, lo, hi, band)
+    if v == "inconclusive" and not note:
+        need = record_needed_s(record_s, ratio, lo, hi, band)
+        if math.isfinite(need):
+            note = f"needs ~{need:.2g} s of record" if need < 10 else f"needs ~{need:.0f} s of record"
+        elif math.isfinite(half_width_rel(ratio, lo, hi)):
+            note = "ratio on the band edge: no record decides it"
+        else:
+            note = "too few events or snapshots for an interval"
+    return {"metric": key, "label": label, "liggghts": va, "numpy": vb, "ratio": ratio, "ci95": [lo, hi],
+            "half_width_rel": half_width_rel(ratio, lo, hi), "interval_method": method, "verdict": v,
+            "note": note}
+
+
+def metric_row(key: str, label: str, a: dict, b: dict, wa: np.ndarray, wb: np.ndarray,
+               band: Band = BAND) -> dict:
+    """The row of one block metric: whole-record values, the block-bootstrap interval of the ratio
+    (resample weights wa, wb of the two runs), for counts and rates also the Poisson one (the wider
+    is used), and the verdict."""
+    ma, mb = a["metrics"][key], b["metrics"][key]
+    va, vb = ratio_of_sums(ma["num"], ma["den"]), ratio_of_sums(mb["num"], mb["den"])
+    n = min(a["n_blocks"], b["n_blocks"])
+    boot = bootstrap_ratio_interval(replicates(ma["num"], ma["den"], wa), replicates(mb["num"], mb["den"], wb), n)
+    ci, method, pois, note = boot, "block bootstrap", None, ""
+    if ma["kind"] in ("count", "rate"):
+        pois = poisson_ratio_interval(sum(ma["num"]), sum(ma["den"]), sum(mb["num"]), sum(mb["den"]))
+        if _width(pois) > _width(boot) or not math.isfinite(_width(boot)):
+            ci, method = pois, "Poisson"
+    few = min(min(a["n_snapshots"]), min(b["n_snapshots"]))
+    if key in SNAPSHOT_ROWS and few < MIN_SNAPSHOTS_PER_BLOCK:
+        ci, method = None, "block bootstrap"
+        note = (f"{few} snapshot(s) in a block, {MIN_SNAPSHOTS_PER_BLOCK} needed: lower "
+                f"sim.snapshot_interval_s")
+    row = _row(key, label, va, vb, ci, method, min(a["record_s"], b["record_s"]), band, note)
+    row["ci95_bootstrap"] = list(boot)
+    row["ci95_poisson"] = None if pois is None else list(pois)
+    return row
+
+
+def S_row(a: dict, b: dict, band: Band = BAND) -> dict:
+    """The S row: headline S of each run, the ratio's interval from the two jackknives."""
+    sa, sb = a["S"], b["S"]
+    ci = jackknife_ratio_interval(sa["S_per_min"], sa["loo_per_min"], sb["S_per_min"], sb["loo_per_min"])
+    return _row("S_per_min", dict(ROWS)["S_per_min"], sa["S_per_min"], sb["S_per_min"], ci,
+                "jackknife", min(a["record_s"], b["record_s"]), band)
+
+
+def table_from_blocks(a: dict, b: dict, band: Band = BAND, seed: int = SEED) -> list[dict]:
+    """Every row of the table from the two runs' saved block data (:func:`run_blocks`)."""
+    ra, rb = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+    wa, wb = bootstrap_weights(a["n_blocks"], N_BOOT, ra), bootstrap_weights(b["n_blocks"], N_BOOT, rb)
+    return [S_row(a, b, band) if key == "S_per_min" else metric_row(key, label, a, b, wa, wb, band)
+            for key, label in ROWS]
+
+
+def summary_of(rows: list[dict], a: dict, band: Band = BAND) -> dict:
+    counts = {v: sum(r["verdict"] == v for r in rows) for v in VERDICTS}
+    return {**counts, "n_rows": len(rows), "record_s": a["record_s"], "n_blocks": a["n_blocks"],
+            "block_s": a["block_s"], "band": [band.low, band.high],
+            "max_half_width_rel": band.max_half_width_rel}
+
+
+def result_from_blocks(blocks: dict, band: Band = BAND) -> dict:
+    """The cross-check result (rows, summary, the block data) from {"liggghts": ..., "numpy": ...}."""
+    rows = table_from_blocks(blocks["liggghts"], blocks["numpy"], band)
+    return {"rows": rows, "summary": summary_of(rows, blocks["liggghts"], band), "blocks": blocks}
+
+
+def compare(liggghts_dir: Path, numpy_dir: Path, band: Band = BAND) -> dict:
+    """The cross-check of two finished run folders of the same condition."""
+    res = result_from_blocks({"liggghts": run_blocks(Path(liggghts_dir)), "numpy": run_blocks(Path(numpy_dir))},
+                             band)
+    return {**res, "liggghts_dir": str(liggghts_dir), "numpy_dir": str(numpy_dir)}
 
 
 def format_table(result: dict) -> str:
-    lines = [f"{'metric':<32} {'LIGGGHTS':>12} {'numpy DEM':>12} {'ratio':>7}"]
+    """The table (ratio, 95 % interval, how it was formed, verdict, note) and a summary line."""
+    lines = [f"{'metric':<32} {'LIGGGHTS':>10} {'numpy DEM':>10} {'ratio':>6}  {'95 % interval':<15} "
+             f"{'interval':<15} {'verdict':<12} note"]
     for r in result["rows"]:
-        flag = "" if r["within_0.85_1.15"] else "  <- outside 0.85-1.15"
-        lines.append(f"{r['label']:<32} {r['liggghts']:12.4g} {r['numpy']:12.4g} {r['ratio']:7.3f}{flag}")
+        lo, hi = r["ci95"]
+        ci = f"[{lo:.3f}, {hi:.3f}]" if math.isfinite(lo) and math.isfinite(hi) else "-"
+        lines.append(f"{r['label']:<32} {r['liggghts']:10.4g} {r['numpy']:10.4g} {r['ratio']:6.3f}  {ci:<15} "
+                     f"{r['interval_method']:<15} {r['verdict']:<12} {r['note']}".rstrip())
+    s = result["summary"]
+    lines.append(f"{s['agrees']} agree, {s['disagrees']} disagree, {s['inconclusive']} inconclusive of "
+                 f"{s['n_rows']} (band {s['band'][0]:g}-{s['band'][1]:g}; decided when the 95 % interval's "
+                 f"half-width <= {s['max_half_width_rel']:.0%} of the ratio); record {s['record_s']:.3g} s "
+                 f"per engine in {s['n_blocks']} blocks of {s['block_s']:.3g} s")
     return "\n".join(lines)
+
+
+def recompute(out_dir: str | Path, band: Band = BAND) -> dict:
+    """The result from a saved out_dir/crosscheck.json without rerunning either engine (its block
+    data; a file without them is recomputed from the two run folders it names)."""
+    p = Path(out_dir) / "crosscheck.json"
+    if not p.exists():
+        raise UserError(f"--from {out_dir}: no crosscheck.json there")
+    saved = json.loads(p.read_text())
+    if "blocks" not in saved:
+        return compare(Path(saved["liggghts_dir"]), Path(saved["numpy_dir"]), band)
+    return {**result_from_blocks(saved["blocks"], band),
+            **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure") if k in saved}}
 
 
 def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
@@ -95,10 +226,19 @@ def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
     return path
 
 
+def _check_same_condition(run_dir: Path, cfg: MillConfig) -> None:
+    """A finished run folder is reused only for the same condition (a quick record is not a default one)."""
+    from .metrics import run_config
+    if run_config(run_dir) != cfg:
+        raise UserError(f"{run_dir} holds a finished run of another condition (e.g. another record "
+                        f"length); give another --out or remove it")
+
+
 def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None = None, profile=None) -> dict:
-    """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs), compare.
-    profile: the LiggghtsProfile of the LIGGGHTS run (None: resolve_profile() on CROSSCHECK_RANKS
-    ranks); progress (None: the profile's) applies to both engines."""
+    """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs of the same
+    condition), compare, and write crosscheck.json (with every metric per block of both runs),
+    crosscheck.txt and spectra.png.  profile: the LiggghtsProfile of the LIGGGHTS run (None:
+    resolve_profile() on CROSSCHECK_RANKS ranks); progress (None: the profile's) applies to both engines."""
     from ..engine.results import run_status
     from ..engine.runner import run_condition
     from .run import particles_from_dump, run_refdem
@@ -112,10 +252,14 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     lig, nump = out / "liggghts", out / "numpy"
     if run_status(lig, require_energy=True) != "complete":
         run_condition(cfg, lig, profile=profile)
+    else:
+        _check_same_condition(lig, cfg)
     if run_status(nump, require_energy=True) != "complete":
         # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
         # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
         run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
+    else:
+        _check_same_condition(nump, cfg)
     res = compare(lig, nump)
     res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
     atomic_write_json(out / "crosscheck.json", res, default=float)
@@ -124,20 +268,31 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
 
 
 def cmd_crosscheck(args) -> int:
+    if args.from_dir:
+        res = recompute(args.from_dir)
+        print(format_table(res))
+        return 0
     from ..cli import profile_from_args
-    cfg = crosscheck_config(args.config, args.set)
-    res = run_crosscheck(cfg, args.out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
+    cfg = crosscheck_config(args.config, args.set, quick=args.quick)
+    out = args.out or ("runs/crosscheck-quick" if args.quick else "runs/crosscheck")
+    res = run_crosscheck(cfg, out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
     print(format_table(res))
-    print(f"wrote {Path(args.out) / 'crosscheck.json'}, {res['figure']}")
+    print(f"wrote {Path(out) / 'crosscheck.json'}, {res['figure']}")
     return 0
 
 
 def register(sub) -> None:
     p = sub.add_parser("crosscheck", help="run LIGGGHTS and the numpy reference DEM on a small condition "
-                       "and compare power, charge angles, speeds, collision statistics and S")
+                       "and compare power, charge angles, speeds, collision statistics and S, each ratio "
+                       "with a 95 %% interval and a verdict")
     from ..engine.commands import add_config_args
     add_config_args(p, "condition TOML (default: base mill with a coarse feed; --set applies after)")
-    p.add_argument("--out", default="runs/crosscheck", help="folder for both runs and the table")
+    p.add_argument("--out", help="folder for both runs and the table (default runs/crosscheck, "
+                   "runs/crosscheck-quick with --quick)")
+    p.add_argument("--quick", action="store_true", help=f"a {QUICK_RECORD_S:g} s record instead of "
+                   f"{DEFAULT_RECORD_S:g} s: a smoke test (most rows come out inconclusive)")
+    p.add_argument("--from", dest="from_dir", metavar="DIR", help="recompute the table from DIR/crosscheck.json "
+                   "(its per-block values) without running either engine")
     from ..cli import add_profile_args
     add_profile_args(p, np_help=f"MPI ranks of the LIGGGHTS run (default {CROSSCHECK_RANKS})")
     p.set_defaults(func=cmd_crosscheck)

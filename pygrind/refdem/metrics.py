@@ -211,3 +211,133 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
            "rocks_next_to_balls": rocks_next_to_balls(run_dir, d.dt)}
     out.update(collision_stats(run_dir))
     return out
+
+
+# ----------------------------------------------------------------------------- per time block
+#: fewest snapshots a block needs before its snapshot metrics (charge angles, mixing) count
+MIN_SNAPSHOTS_PER_BLOCK = 3
+#: metric kinds: "mean" (sum of values / number of values), "count" (events; den = the block's share
+#: of the record, so the whole-record value is the total count), "rate" (events / exposure in
+#: rock-seconds), "share" (a ratio of two sums: tangential / total dissipation)
+BLOCK_KINDS = ("mean", "count", "rate", "share")
+
+
+@dataclass(frozen=True)
+class RecordBlocks:
+    """The recording window [t0_s, t1_s) of a run cut into n equal time blocks of block_s; tol_s
+    (a couple of time steps) absorbs the step rounding of sample times at the window's ends."""
+    t0_s: float
+    t1_s: float
+    block_s: float
+    n_blocks: int
+    tol_s: float = 0.0
+
+    def index(self, t_s) -> np.ndarray:
+        """Block of each time (-1 outside the window; the window's end belongs to the last block)."""
+        t = np.asarray(t_s, float)
+        b = np.floor((t - self.t0_s + self.tol_s) / self.block_s).astype(int)
+        b = np.where((b == self.n_blocks) & (t <= self.t1_s + self.tol_s), self.n_blocks - 1, b)
+        return np.where((b >= 0) & (b < self.n_blocks), b, -1)
+
+
+def record_blocks(run_dir: str | Path, block_s: float | None = None, data=None) -> RecordBlocks:
+    """The run's recording window cut into time blocks of about one drum revolution
+    (:func:`pygrind.breakage.direct.default_block_s`: at least 4, filling the window exactly);
+    data: the run's loaded energy.h5 if at hand."""
+    from ..breakage.direct import default_block_s
+    from ..derived import derive
+    data = load_energy(run_dir) if data is None else data
+    t0, t1 = float(data.attr("t_record_start_s")), float(data.attr("t_record_end_s"))
+    if not t1 > t0:
+        raise ValueError(f"{run_dir}: recording window [{t0}, {t1}] s is empty")
+    d = derive(run_config(run_dir))
+    L = default_block_s(t1 - t0, d.period) if block_s is None else float(block_s)
+    n = int(math.floor((t1 - t0) / L + 1e-9))
+    if n < 2:
+        raise ValueError(f"block_s = {L} s leaves {n} block(s) in the {t1 - t0} s record; allowed: at least 2")
+    return RecordBlocks(t0, t0 + n * L, L, n, 2.0 * d.dt)
+
+
+def _sums(idx: np.ndarray, values, n: int) -> np.ndarray:
+    ok = idx >= 0
+    return np.bincount(idx[ok], weights=np.asarray(values, float)[ok], minlength=n)
+
+
+def _block(kind: str, num, den) -> dict:
+    return {"kind": kind, "num": [float(v) for v in num], "den": [float(v) for v in den]}
+
+
+def series_blocks(run_dir: str | Path, rb: RecordBlocks) -> dict[str, dict]:
+    """Per block: sums and counts of the finite power and mean-speed rows of series.csv (kind "mean")."""
+    s = load_series(run_dir)
+    idx = rb.index(s["t_s"].to_numpy())
+    out = {}
+    for key, col in (("power_W", "power_W"), ("ball_speed_m_s", "mean_ball_speed_m_s"),
+                     ("rock_speed_m_s", "mean_rock_speed_m_s")):
+        v = s[col].to_numpy(float)
+        ok = np.isfinite(v)
+        out[key] = _block("mean", _sums(idx, np.where(ok, v, 0.0), rb.n_blocks), _sums(idx, ok, rb.n_blocks))
+    return out
+
+
+def snapshot_blocks(run_dir: str | Path, rb: RecordBlocks, radius_m: float, ball_diameter_m: float,
+                    dt_s: float, gap: float = 0.05) -> tuple[dict[str, dict], list[int]]:
+    """Per block: sums and counts of the charge angles and of the fraction of rocks next to a ball
+    over the snapshots in the block (kind "mean"), and the number of snapshots in each block."""
+    from scipy.spatial import cKDTree
+    n = rb.n_blocks
+    acc = {k: np.zeros((2, n)) for k in ("shoulder_deg", "toe_deg", "rocks_next_to_balls")}
+    n_snap = np.zeros(n, int)
+    for step, fr in read_dump(Path(run_dir) / "post" / "particles.dump"):
+        b = int(rb.index(step * dt_s)[()])
+        if b < 0:
+            continue
+        n_snap[b] += 1
+        sh, to = charge_angles_deg(fr, radius_m, ball_diameter_m)
+        if not math.isnan(sh):
+            acc["shoulder_deg"][:, b] += (sh, 1.0)
+            acc["toe_deg"][:, b] += (to, 1.0)
+        x, r = fr[["x", "y", "z"]].to_numpy(), fr["radius"].to_numpy()
+        ball = (fr["type"] == 1).to_numpy()
+        if ball.any() and not ball.all():
+            d, k = cKDTree(x[ball]).query(x[~ball])
+            acc["rocks_next_to_balls"][:, b] += (float((d < (1 + gap) * (r[ball][k] + r[~ball])).mean()), 1.0)
+    return {k: _block("mean", v[0], v[1]) for k, v in acc.items()}, n_snap.tolist()
+
+
+def event_blocks(data, rb: RecordBlocks, thresholds=THRESHOLDS_J_PER_KG) -> dict[str, dict]:
+    """Per block of a run's energy data (:class:`~pygrind.energy.store.EnergyData`): event rows per
+    rock-second ("rate"), rows above each energy threshold ("count"), and tangential and total
+    dissipation per partner kind ("share"); see :func:`collision_stats`."""
+    ev = data.recorded()
+    n, L = rb.n_blocks, rb.block_s
+    idx = rb.index(ev["t_start_s"].to_numpy())
+    ones = np.ones(len(ev))
+    out = {"rate_per_rock_per_s": _block("rate", _sums(idx, ones, n), np.full(n, len(data.rocks()) * L))}
+    e = ev["energy_J_per_kg"].to_numpy()
+    for th in thresholds:
+        out[f"n_above_{th:g}_J_per_kg"] = _block("count", _sums(idx, e > th, n), np.full(n, 1.0 / n))
+    en, et = ev["e_normal_J"].to_numpy(), ev["e_tangential_J"].to_numpy()
+    for kind, name in ((KIND_ROCK, "rock"), (KIND_BALL, "ball"), (KIND_WALL, "wall")):
+        m = (ev["partner_kind"] == kind).to_numpy()
+        out[f"tangential_share_{name}"] = _block("share", _sums(idx, np.where(m, et, 0.0), n),
+                                                 _sums(idx, np.where(m, en + et, 0.0), n))
+    return out
+
+
+def block_metrics(run_dir: str | Path, block_s: float | None = None) -> dict:
+    """Every cross-check metric of one run folder per time block of the record (JSON-ready).
+
+    Returns {"t_record_start_s", "block_s", "n_blocks", "record_s", "n_rocks", "n_snapshots" (per
+    block), "metrics": {key: {"kind", "num", "den"}}}; a metric's value over any set of blocks is
+    sum(num) / sum(den) over them (:data:`BLOCK_KINDS`), and over all blocks it is
+    :func:`run_metrics`' value on the record cut to whole blocks."""
+    from ..derived import derive
+    data = load_energy(run_dir)
+    rb = record_blocks(run_dir, block_s, data)
+    d = derive(run_config(run_dir))
+    snap, n_snap = snapshot_blocks(run_dir, rb, d.D / 2, d.d_ball, d.dt)
+    metrics = {**series_blocks(run_dir, rb), **snap, **event_blocks(data, rb)}
+    return {"t_record_start_s": rb.t0_s, "block_s": rb.block_s, "n_blocks": rb.n_blocks,
+            "record_s": rb.n_blocks * rb.block_s, "n_rocks": len(data.rocks()),
+            "n_snapshots": n_snap, "metrics": metrics}

@@ -1,0 +1,172 @@
+"""95 % intervals and verdicts for the cross-check's LIGGGHTS / numpy ratios (`pygrind crosscheck`).
+
+Data.  Each run's record is cut into time blocks of about one drum revolution
+(:func:`pygrind.refdem.metrics.block_metrics`); a metric is kept per block as a numerator and a
+denominator sum, and its value over any set of blocks is sum(num) / sum(den).  The two runs are
+independent simulations of the same condition.
+
+Block bootstrap (every row but S).  The blocks of each run are resampled with replacement,
+independently for the two runs, and each replicate's ratio is the ratio of the two resampled
+values.  The interval is the percentile interval of the replicates, expanded for the small number
+of blocks: the tail probability alpha/2 becomes Phi(-sqrt(n/(n-1)) t_{n-1}(1 - alpha/2)), n the
+smaller block count (Hesterberg's expanded percentile interval).  Percentile, because it follows the
+ratio's skewness without a normal approximation and is the same on the log scale.  Not BCa: its
+bias and acceleration corrections are estimated from the same 4-10 blocks, and neither corrects the
+error that dominates with so few blocks -- a bootstrap distribution is narrower than the sampling
+distribution by about sqrt((n-1)/n) and has normal instead of Student tails -- which is what the
+expansion corrects (tests/test_crosscheck_intervals.py checks the coverage).  Blocks keep a
+revolution's worth of correlated charge motion together, so slow fluctuations widen the interval.
+
+Poisson (count and rate rows).  Given the total N = n_a + n_b, n_a is binomial with
+p = rho e_a / (rho e_a + e_b) (rho the ratio of the rates, e the exposures); the Clopper-Pearson
+interval of p maps to an exact interval of rho.  It assumes independent events; the bootstrap sees
+clustering (a rock-rock contact gives two rows, collisions come in cascades) but only through a few
+blocks.  The wider of the two intervals is reported, and the row says which.
+
+S (the headline :func:`pygrind.breakage.direct.S_dem`).  A block bootstrap biases S_dem low
+(docs/rate.md), so each run's delete-one-block jackknife (:func:`pygrind.breakage.direct.jackknife_S`)
+gives its standard error, and the ratio's interval is R exp(+-t_nu sqrt((se_a/S_a)^2 + (se_b/S_b)^2))
+with the Welch-Satterthwaite degrees of freedom nu.
+
+Verdict (:func:`verdict`).  A row is decided only when its interval is precise: half-width at most
+``max_half_width_rel`` (10 %) of the ratio.  Then it "agrees" if the whole interval lies inside the
+band (0.85-1.15), "disagrees" if it lies entirely outside, and is "inconclusive" if it straddles an
+edge; an imprecise interval is "inconclusive" whatever its position (the interval itself comes from
+few blocks, so only a precise one is trusted to sit on one side of an edge).  Half-widths shrink as
+1/sqrt(record), so an undecided row's note gives the record that would decide it
+(:func:`record_needed_s`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+LEVEL = 0.95
+N_BOOT = 10000
+SEED = 20261217
+VERDICTS = ("agrees", "disagrees", "inconclusive")
+
+
+@dataclass(frozen=True)
+class Band:
+    """The agreement band of a LIGGGHTS / numpy ratio and the precision a decision needs."""
+    low: float = 0.85
+    high: float = 1.15
+    max_half_width_rel: float = 0.10
+
+
+BAND = Band()
+
+
+def ratio_of_sums(num, den) -> float:
+    """sum(num) / sum(den); NaN when the denominator sums to zero."""
+    d = float(np.sum(den))
+    return float(np.sum(num)) / d if d != 0 else math.nan
+
+
+def bootstrap_weights(n_blocks: int, n_boot: int, rng: np.random.Generator) -> np.ndarray:
+    """(n_boot, n_blocks) how often each block is drawn in each bootstrap resample of n_blocks."""
+    if n_blocks < 2:
+        raise ValueError(f"n_blocks = {n_blocks}; allowed: at least 2 blocks")
+    return rng.multinomial(n_blocks, np.full(n_blocks, 1.0 / n_blocks), size=n_boot)
+
+
+def replicates(num, den, weights: np.ndarray) -> np.ndarray:
+    """The metric sum(num) / sum(den) of every bootstrap resample (rows of weights)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (weights @ np.asarray(num, float)) / (weights @ np.asarray(den, float))
+
+
+def expanded_tail(n: int, level: float = LEVEL) -> float:
+    """Tail probability of the expanded percentile interval for n blocks:
+    Phi(-sqrt(n / (n - 1)) t_{n-1}(1/2 + level/2)); (1 - level) / 2 as n grows."""
+    from scipy.stats import norm
+    from scipy.stats import t as student_t
+    if n < 2:
+        raise ValueError(f"n = {n}; allowed: at least 2 blocks")
+    return float(norm.cdf(-math.sqrt(n / (n - 1)) * student_t.ppf(0.5 + level / 2, n - 1)))
+
+
+def bootstrap_ratio_interval(rep_a: np.ndarray, rep_b: np.ndarray, n_blocks: int,
+                             level: float = LEVEL, expand: bool = True) -> tuple[float, float]:
+    """Percentile interval of the ratio rep_a / rep_b of two runs' independent bootstrap replicates,
+    expanded for n_blocks (:func:`expanded_tail`) unless expand is False; NaN if more than 1 % of
+    the replicates are undefined."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.asarray(rep_a, float) / np.asarray(rep_b, float)
+    if np.mean(~np.isfinite(r)) > 0.01:
+        return math.nan, math.nan
+    a = expanded_tail(n_blocks, level) if expand else (1 - level) / 2
+    r = r[np.isfinite(r)]
+    return float(np.quantile(r, a)), float(np.quantile(r, 1 - a))
+
+
+def poisson_ratio_interval(n_a: float, exposure_a: float, n_b: float, exposure_b: float,
+                           level: float = LEVEL) -> tuple[float, float]:
+    """Exact interval of the ratio of two Poisson rates (n_a / exposure_a) / (n_b / exposure_b):
+    n_a given n_a + n_b is binomial; its Clopper-Pearson interval mapped to the rate ratio."""
+    from scipy.stats import beta
+    na, nb = int(round(n_a)), int(round(n_b))
+    if na < 0 or nb < 0 or not (exposure_a > 0 and exposure_b > 0):
+        raise ValueError(f"counts ({n_a}, {n_b}) and exposures ({exposure_a}, {exposure_b}); allowed: "
+                         f"counts >= 0, exposures > 0")
+    if na + nb == 0:
+        return math.nan, math.nan
+    a = (1 - level) / 2
+    p_lo = float(beta.ppf(a, na, nb + 1)) if na > 0 else 0.0
+    p_hi = float(beta.ppf(1 - a, na + 1, nb)) if nb > 0 else 1.0
+    f = exposure_b / exposure_a
+    return p_lo / (1 - p_lo) * f, (p_hi / (1 - p_hi) * f if p_hi < 1 else math.inf)
+
+
+def jackknife_ratio_interval(S_a: float, loo_a, S_b: float, loo_b, level: float = LEVEL
+                             ) -> tuple[float, float]:
+    """Interval of S_a / S_b from each run's delete-one-block values (module docstring)."""
+    from scipy.stats import t as student_t
+
+    from ..breakage.direct import jackknife_interval
+    if not (S_a > 0 and S_b > 0):
+        return math.nan, math.nan
+    loo_a, loo_b = np.asarray(loo_a, float), np.asarray(loo_b, float)
+    va = (jackknife_interval(S_a, loo_a, level)[2] / S_a) ** 2
+    vb = (jackknife_interval(S_b, loo_b, level)[2] / S_b) ** 2
+    if va + vb == 0:
+        return S_a / S_b, S_a / S_b
+    nu = (va + vb) ** 2 / (va ** 2 / (len(loo_a) - 1) + vb ** 2 / (len(loo_b) - 1))
+    h = float(student_t.ppf(0.5 + level / 2, nu)) * math.sqrt(va + vb)
+    R = S_a / S_b
+    return R * math.exp(-h), R * math.exp(h)
+
+
+def half_width_rel(ratio: float, lo: float, hi: float) -> float:
+    """(hi - lo) / 2 / ratio; inf when undefined."""
+    if not all(math.isfinite(v) for v in (ratio, lo, hi)) or ratio <= 0:
+        return math.inf
+    return (hi - lo) / 2 / ratio
+
+
+def verdict(ratio: float, lo: float, hi: float, band: Band = BAND) -> str:
+    """"agrees", "disagrees" or "inconclusive" (module docstring)."""
+    if half_width_rel(ratio, lo, hi) > band.max_half_width_rel:
+        return "inconclusive"
+    if band.low <= lo and hi <= band.high:
+        return "agrees"
+    if hi < band.low or lo > band.high:
+        return "disagrees"
+    return "inconclusive"
+
+
+def record_needed_s(record_s: float, ratio: float, lo: float, hi: float, band: Band = BAND) -> float:
+    """Record length (s) at which the interval, shrinking as 1/sqrt(record) about the same ratio,
+    would be precise enough and clear of the nearest band edge; inf if the ratio sits on an edge
+    (within 0.5 %) or the interval is undefined."""
+    hw = half_width_rel(ratio, lo, hi)
+    if not math.isfinite(hw):
+        return math.inf
+    margin = min(abs(ratio - band.low), abs(ratio - band.high)) / ratio
+    target = min(band.max_half_width_rel, margin)
+    if target < 0.005:
+        return math.inf
+    return record_s * max(1.0, (hw / target) ** 2)
