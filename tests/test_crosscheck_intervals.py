@@ -159,3 +159,14 @@ def test_a_real_disagreement_is_found():
     rows = {r["metric"]: r for r in result_from_blocks({"liggghts": a, "numpy": b})["rows"]}
     assert rows["power_W"]["verdict"] == "disagrees"
     assert rows["n_above_1_J_per_kg"]["verdict"] == "disagrees"
+
+
+def test_projection_counts_the_blocks_a_longer_record_brings():
+    # 1 s in 4 blocks -> 8 s in 9 blocks of a 0.85 s revolution: 1/sqrt(8) and t_8 / t_3
+    from scipy.stats import t
+    hw = ri.projected_half_width_rel(0.3, 1.0, 4, 8.0, 0.85)
+    assert hw == pytest.approx(0.3 / math.sqrt(8) * t.ppf(0.975, 8) / t.ppf(0.975, 3))
+    assert ri.projected_half_width_rel(0.3, 1.0, 4, 8.0, 0.85, student=False) == pytest.approx(0.3 / math.sqrt(8))
+    T = ri.record_needed_s(1.0, 1.0, 0.7, 1.3, n_blocks=4, revolution_s=0.85, student=True)
+    assert T < ri.record_needed_s(1.0, 1.0, 0.7, 1.3) == pytest.approx(9.0)
+    assert ri.projected_half_width_rel(0.3, 1.0, 4, T, 0.85) == pytest.approx(0.1, rel=1e-3)

@@ -1,12 +1,22 @@
 """`pygrind crosscheck`: the same small mill in LIGGGHTS and in the reduced numpy DEM, side by side.
 
 Both runs write the common run-folder outputs (series.csv, post/particles.dump, energy.h5), so every
-metric comes from the same functions (`pygrind.refdem.metrics.run_metrics`) and S from the same
-breakage code (`pygrind.breakage`, Eq. 3.20, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no
-weakening). The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
+metric comes from the same functions (`pygrind.refdem.metrics`) and S from the same breakage code
+(`pygrind.breakage.direct.S_dem`, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no weakening).
+The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
 
-The default condition is chosen so the numpy DEM finishes in a few minutes: the base mill with a
-coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s stabilization, 1 s recording. Both
+Each ratio carries a 95 % interval and a verdict (:mod:`pygrind.refdem.ratio_intervals`): each run's
+record is cut into time blocks of about one drum revolution, every metric is computed per block
+(:func:`pygrind.refdem.metrics.block_metrics`; snapshot metrics from the snapshots inside each block),
+and the ratio's interval comes from resampling each run's blocks (counts and rates: also the exact
+Poisson interval, the wider used; S: each run's delete-one-block jackknife).  A row "agrees" when its
+interval is inside the band, "disagrees" when entirely outside, and is "inconclusive" otherwise or
+when the interval's half-width exceeds 10 % of the ratio; then its note gives the record that would
+decide it.  crosscheck.json keeps the per-block values of both runs: ``--from DIR`` recomputes the
+table from it without running either engine.
+
+The condition: the base mill with a coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s
+stabilization and a record of DEFAULT_RECORD_S (``--quick``: QUICK_RECORD_S, a smoke test).  Both
 engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump
 (settled on its own, the numpy lattice insertion leaves rocks above the balls).
 """
@@ -94,14 +104,16 @@ def _width(ci) -> float:
     return ci[1] - ci[0] if ci is not None and all(math.isfinite(v) for v in ci) else math.inf
 
 
-def _row(key: str, label: str, va: float, vb: float, ci, method: str, record_s: float, band: Band,
+def _row(key: str, label: str, va: float, vb: float, ci, method: str, a: dict, band: Band,
          note: str = "") -> dict:
-    """A table row: values, ratio, interval, verdict and (undecided rows) the record that would decide it."""
+    """A table row: values, ratio, interval, verdict and (undecided rows) the record that would decide
+    it (a: the LIGGGHTS run's block data: record, blocks, revolution)."""
     ratio = va / vb if vb != 0 and math.isfinite(vb) and math.isfinite(va) else math.nan
     lo, hi = (math.nan, math.nan) if ci is None else (float(ci[0]), float(ci[1]))
     v = verdict(ratio, lo, hi, band)
     if v == "inconclusive" and not note:
-        need = record_needed_s(record_s, ratio, lo, hi, band)
+        need = record_needed_s(a["record_s"], ratio, lo, hi, band, a["n_blocks"], a.get("revolution_s"),
+                               student=method != "Poisson")
         if math.isfinite(need):
             note = f"needs ~{need:.2g} s of record" if need < 10 else f"needs ~{need:.0f} s of record"
         elif math.isfinite(half_width_rel(ratio, lo, hi)):
@@ -132,7 +144,7 @@ def metric_row(key: str, label: str, a: dict, b: dict, wa: np.ndarray, wb: np.nd
         ci, method = None, "block bootstrap"
         note = (f"{few} snapshot(s) in a block, {MIN_SNAPSHOTS_PER_BLOCK} needed: lower "
                 f"sim.snapshot_interval_s")
-    row = _row(key, label, va, vb, ci, method, min(a["record_s"], b["record_s"]), band, note)
+    row = _row(key, label, va, vb, ci, method, a, band, note)
     row["ci95_bootstrap"] = list(boot)
     row["ci95_poisson"] = None if pois is None else list(pois)
     return row
@@ -143,7 +155,7 @@ def S_row(a: dict, b: dict, band: Band = BAND) -> dict:
     sa, sb = a["S"], b["S"]
     ci = jackknife_ratio_interval(sa["S_per_min"], sa["loo_per_min"], sb["S_per_min"], sb["loo_per_min"])
     return _row("S_per_min", dict(ROWS)["S_per_min"], sa["S_per_min"], sb["S_per_min"], ci,
-                "jackknife", min(a["record_s"], b["record_s"]), band)
+                "jackknife", a, band)
 
 
 def table_from_blocks(a: dict, b: dict, band: Band = BAND, seed: int = SEED) -> list[dict]:

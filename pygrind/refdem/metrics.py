@@ -328,7 +328,7 @@ def event_blocks(data, rb: RecordBlocks, thresholds=THRESHOLDS_J_PER_KG) -> dict
 def block_metrics(run_dir: str | Path, block_s: float | None = None) -> dict:
     """Every cross-check metric of one run folder per time block of the record (JSON-ready).
 
-    Returns {"t_record_start_s", "block_s", "n_blocks", "record_s", "n_rocks", "n_snapshots" (per
+    Returns {"t_record_start_s", "block_s", "n_blocks", "revolution_s", "record_s", "n_rocks", "n_snapshots" (per
     block), "metrics": {key: {"kind", "num", "den"}}}; a metric's value over any set of blocks is
     sum(num) / sum(den) over them (:data:`BLOCK_KINDS`), and over all blocks it is
     :func:`run_metrics`' value on the record cut to whole blocks."""
@@ -338,6 +338,6 @@ def block_metrics(run_dir: str | Path, block_s: float | None = None) -> dict:
     d = derive(run_config(run_dir))
     snap, n_snap = snapshot_blocks(run_dir, rb, d.D / 2, d.d_ball, d.dt)
     metrics = {**series_blocks(run_dir, rb), **snap, **event_blocks(data, rb)}
-    return {"t_record_start_s": rb.t0_s, "block_s": rb.block_s, "n_blocks": rb.n_blocks,
+    return {"t_record_start_s": rb.t0_s, "block_s": rb.block_s, "n_blocks": rb.n_blocks, "revolution_s": d.period,
             "record_s": rb.n_blocks * rb.block_s, "n_rocks": len(data.rocks()),
             "n_snapshots": n_snap, "metrics": metrics}

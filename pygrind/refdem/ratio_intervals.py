@@ -158,10 +158,32 @@ def verdict(ratio: float, lo: float, hi: float, band: Band = BAND) -> str:
     return "inconclusive"
 
 
-def record_needed_s(record_s: float, ratio: float, lo: float, hi: float, band: Band = BAND) -> float:
-    """Record length (s) at which the interval, shrinking as 1/sqrt(record) about the same ratio,
-    would be precise enough and clear of the nearest band edge; inf if the ratio sits on an edge
-    (within 0.5 %) or the interval is undefined."""
+def n_blocks_for(record_s: float, revolution_s: float | None) -> int:
+    """Blocks of a record of record_s (:func:`pygrind.breakage.direct.default_block_s`'s count)."""
+    if revolution_s is None or not revolution_s > 0:
+        return 4
+    return max(4, int(math.floor(record_s / revolution_s + 1e-9)))
+
+
+def projected_half_width_rel(hw_rel: float, record_s: float, n_blocks: int, new_record_s: float,
+                             revolution_s: float | None = None, student: bool = True) -> float:
+    """The relative half-width an interval of hw_rel on record_s (n_blocks blocks) would have on
+    new_record_s: the standard error shrinks as 1/sqrt(record); with student, the quantile also
+    follows the block count, t_{n-1}(0.975) (the expanded bootstrap and the jackknife both use it)."""
+    from scipy.stats import t as student_t
+    f = math.sqrt(record_s / new_record_s)
+    if student:
+        n = n_blocks_for(new_record_s, revolution_s)
+        f *= float(student_t.ppf(0.975, n - 1) / student_t.ppf(0.975, n_blocks - 1))
+    return hw_rel * f
+
+
+def record_needed_s(record_s: float, ratio: float, lo: float, hi: float, band: Band = BAND,
+                    n_blocks: int | None = None, revolution_s: float | None = None, student: bool = False
+                    ) -> float:
+    """Record length (s) at which the interval, shrinking about the same ratio
+    (:func:`projected_half_width_rel`; student needs n_blocks), would be precise enough and clear of
+    the nearest band edge; inf if the ratio sits on an edge (within 0.5 %) or the interval is undefined."""
     hw = half_width_rel(ratio, lo, hi)
     if not math.isfinite(hw):
         return math.inf
@@ -169,4 +191,16 @@ def record_needed_s(record_s: float, ratio: float, lo: float, hi: float, band: B
     target = min(band.max_half_width_rel, margin)
     if target < 0.005:
         return math.inf
-    return record_s * max(1.0, (hw / target) ** 2)
+    if hw <= target:
+        return record_s
+    T_hi = record_s * (hw / target) ** 2            # 1/sqrt(T) alone; the Student factor only shrinks it
+    if not student or n_blocks is None:
+        return T_hi
+    T_lo = record_s
+    for _ in range(60):
+        T = 0.5 * (T_lo + T_hi)
+        if projected_half_width_rel(hw, record_s, n_blocks, T, revolution_s) <= target:
+            T_hi = T
+        else:
+            T_lo = T
+    return T_hi
