@@ -170,3 +170,22 @@ def test_projection_counts_the_blocks_a_longer_record_brings():
     T = ri.record_needed_s(1.0, 1.0, 0.7, 1.3, n_blocks=4, revolution_s=0.85, student=True)
     assert T < ri.record_needed_s(1.0, 1.0, 0.7, 1.3) == pytest.approx(9.0)
     assert ri.projected_half_width_rel(0.3, 1.0, 4, T, 0.85) == pytest.approx(0.1, rel=1e-3)
+
+
+def test_jackknife_se_rel_of_a_mean_is_the_standard_error():
+    rng = np.random.default_rng(9)
+    v = 10 + rng.standard_normal(12)
+    se = ri.jackknife_se_rel(v, np.ones(12))
+    assert se == pytest.approx(v.std(ddof=1) / math.sqrt(12) / v.mean())
+
+
+def test_projected_half_widths_shrink_with_the_record():
+    from pygrind.refdem.crosscheck import projected_half_widths
+    run = _run_blocks(np.random.default_rng(10), 8)
+    run["revolution_s"] = 0.85
+    now, later = projected_half_widths(run, run["record_s"]), projected_half_widths(run, 4 * run["record_s"])
+    assert set(now) == {k for k, _ in ROWS}
+    for k in now:
+        assert 0 < later[k] < now[k]
+    # 3200 counts of >3 J/kg per run: Poisson alone gives 1.96 sqrt(2/3200) ~ 4.9 %
+    assert now["n_above_3_J_per_kg"] >= 1.96 * math.sqrt(2 / sum(run["metrics"]["n_above_3_J_per_kg"]["num"]))

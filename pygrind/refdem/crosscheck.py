@@ -186,6 +186,34 @@ def compare(liggghts_dir: Path, numpy_dir: Path, band: Band = BAND) -> dict:
     return {**res, "liggghts_dir": str(liggghts_dir), "numpy_dir": str(numpy_dir)}
 
 
+def projected_half_widths(run: dict, record_s: float) -> dict[str, float]:
+    """Relative 95 % half-width each row's ratio would have on a record of record_s, projected from
+    one run's block data (either engine) alone: the ratio of two like runs has sqrt(2) times one run's
+    relative standard error (:func:`~pygrind.refdem.ratio_intervals.jackknife_se_rel`; S: its
+    delete-one-block jackknife), shrinking as 1/sqrt(record), times Student's t of the new block
+    count; counts and rates at least the Poisson 1.96 sqrt(2 / N)."""
+    from scipy.stats import t as student_t
+
+    from ..breakage.direct import jackknife_interval
+    from .ratio_intervals import jackknife_se_rel, n_blocks_for
+    shrink = math.sqrt(run["record_s"] / record_s)
+    q = float(student_t.ppf(0.975, n_blocks_for(record_s, run.get("revolution_s")) - 1))
+    out = {}
+    for key, _ in ROWS:
+        if key == "S_per_min":
+            S = run["S"]["S_per_min"]
+            se = jackknife_interval(S, np.asarray(run["S"]["loo_per_min"]))[2] / S if S > 0 else math.inf
+        else:
+            m = run["metrics"][key]
+            se = jackknife_se_rel(m["num"], m["den"])
+        hw = q * math.sqrt(2.0) * se * shrink
+        if key != "S_per_min" and run["metrics"][key]["kind"] in ("count", "rate"):
+            n = sum(run["metrics"][key]["num"]) * record_s / run["record_s"]
+            hw = max(hw, 1.96 * math.sqrt(2.0 / n) if n > 0 else math.inf)
+        out[key] = hw
+    return out
+
+
 def format_table(result: dict) -> str:
     """The table (ratio, 95 % interval, how it was formed, verdict, note) and a summary line."""
     lines = [f"{'metric':<32} {'LIGGGHTS':>10} {'numpy DEM':>10} {'ratio':>6}  {'95 % interval':<15} "

@@ -79,6 +79,19 @@ def replicates(num, den, weights: np.ndarray) -> np.ndarray:
         return (weights @ np.asarray(num, float)) / (weights @ np.asarray(den, float))
 
 
+def jackknife_se_rel(num, den) -> float:
+    """Relative standard error of sum(num) / sum(den) over blocks from its delete-one-block values
+    (one run's share of a ratio's uncertainty: the ratio of two like runs has about sqrt(2) times it)."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    n = len(num)
+    if n < 2:
+        raise ValueError(f"{n} block(s); allowed: at least 2")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        loo = (num.sum() - num) / (den.sum() - den)
+    v = ratio_of_sums(num, den)
+    return float(math.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2)) / abs(v)) if v else math.inf
+
+
 def expanded_tail(n: int, level: float = LEVEL) -> float:
     """Tail probability of the expanded percentile interval for n blocks:
     Phi(-sqrt(n / (n - 1)) t_{n-1}(1/2 + level/2)); (1 - level) / 2 as n grows."""
