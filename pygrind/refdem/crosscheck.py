@@ -290,8 +290,8 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     profile = profile.with_(progress=progress)
     progress = profile.progress
     lig, nump = out / "liggghts", out / "numpy"
-    if run_status(lig, require_energy=True) != "complete":
-        run_condition(cfg, lig, profile=profile)
+    if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
+        run_condition(cfg, lig, profile=profile, overwrite=True)
     else:
         _check_same_condition(lig, cfg)
     if run_status(nump, require_energy=True) != "complete":
