@@ -1,5 +1,7 @@
 """Collision-energy statistics of one run (energy.h5): spectrum (Fig. 3.7), per-particle mean energy
-(Fig. 3.17) and a summary per partner kind. Pure functions on `EnergyData`."""
+(Fig. 3.17), a summary per partner kind (pure functions on `EnergyData`), and the energy balance of
+the run (drum work against all dissipation and the change of the charge's energy; `balance_report`,
+shared by both engines, and `run_energy_balance` for a LIGGGHTS run folder)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData
+from .store import (BALANCE_KINDS, BALANCE_TERMS, KIND_BALL, KIND_ROCK, KIND_WALL, BalanceBooks, EnergyData,
+                    read_balance)
 
 KIND_NAMES = {KIND_ROCK: "rock", KIND_BALL: "ball", KIND_WALL: "wall"}
 
@@ -105,3 +108,100 @@ def summary(data: EnergyData, percentiles=(10, 50, 90, 99)) -> dict:
             d.update({f"p{p}_J_per_kg": float(v) for p, v in zip(percentiles, np.percentile(e, percentiles))})
         out["by_partner"][name] = d
     return out
+
+
+# ---- the energy books: drum work = Σ dissipation + Δ(kinetic + potential + elastic energy)
+
+#: documented closure tolerance |Σ terms / drum work - 1| per engine (docs/energy.md, "Energy balance")
+BALANCE_TOLERANCE = {"liggghts": 0.03, "refdem": 0.01}
+#: the sinks of the identity (dissipation) and the changes of stored energy, in report order
+DISSIPATION_TERMS = BALANCE_TERMS
+STORED_TERMS = ("delta_kinetic", "delta_potential", "delta_elastic")
+
+
+def balance_report(terms_J: dict, drum_work_J: float, window_s, tolerance: float,
+                   by_kind_J: dict | None = None) -> dict:
+    """The `energy_balance` entry of summary.json (both engines): each term (J) and its share of the
+    drum work, closure = Σ terms / drum work, and a warning when |closure - 1| > tolerance."""
+    total = float(sum(terms_J.values()))
+    w = float(drum_work_J)
+    closure = total / w if w != 0 else float("nan")
+    out = {"window_s": [float(window_s[0]), float(window_s[1])], "drum_work_J": w,
+           "terms_J": {k: float(v) for k, v in terms_J.items()},
+           "shares_of_drum_work": {k: (float(v) / w if w != 0 else float("nan")) for k, v in terms_J.items()},
+           "sum_of_terms_J": total, "closure": closure, "tolerance": float(tolerance), "warning": None}
+    if by_kind_J is not None:
+        out["by_kind_J"] = by_kind_J
+    if not np.isfinite(closure) or abs(closure - 1.0) > tolerance:
+        out["warning"] = (f"energy books do not close: Σ terms / drum work = {closure:.4g} over "
+                          f"{window_s[0]:.4g}-{window_s[1]:.4g} s (tolerance {tolerance:.0%})")
+    return out
+
+
+def drum_work_from_torque(torque_Nm: pd.Series, interval_steps: int, omega_rad_s: float, dt_s: float,
+                          step_from: int, step_to: int) -> float:
+    """Work of the drum on the charge over steps (step_from, step_to] (J): torque x omega x time,
+    from the interval means of post/torque.txt (index = last step of an interval of `interval_steps`
+    steps; intervals cut by the window count in proportion)."""
+    ends = torque_Nm.index.to_numpy(np.int64)
+    starts = ends - int(interval_steps)
+    overlap = np.clip(np.minimum(ends, step_to) - np.maximum(starts, step_from), 0, None)
+    return float((torque_Nm.to_numpy(float) * overlap).sum() * dt_s * omega_rad_s)
+
+
+def books_window(books: BalanceBooks, step_lo: int, step_hi: int) -> tuple[np.ndarray, int, np.ndarray, int, np.ndarray]:
+    """The window of the books inside steps [step_lo, step_hi]: (mask of its blocks, the step and the
+    mechanical energies of its start frame (the first block end or the stream's first frame at or after
+    step_lo), and of its end frame (the last block end at or before step_hi)). ValueError if empty."""
+    ref_step = np.concatenate([[books.initial_step], books.last_step])
+    ref_mech = np.vstack([books.initial_mech[None, :], books.mech])
+    seen = ref_step >= 0
+    start = np.nonzero(seen & (ref_step >= step_lo))[0]
+    end = np.nonzero(seen & (ref_step <= step_hi))[0]
+    if not len(start) or not len(end) or end[-1] <= start[0]:
+        raise ValueError(f"energy books: no block ends between steps {step_lo} and {step_hi}")
+    a, b = int(start[0]), int(end[-1])
+    sel = np.zeros(len(books.block_index), bool)
+    sel[a:b] = True                      # blocks after the start frame's block up to the end frame's
+    return sel, int(ref_step[a]), ref_mech[a], int(ref_step[b]), ref_mech[b]
+
+
+def liggghts_balance(books: BalanceBooks, torque_Nm: pd.Series, interval_steps: int, omega_rad_s: float,
+                     dt_s: float, t_from_s: float, tolerance: float = BALANCE_TOLERANCE["liggghts"]) -> dict:
+    """The energy balance of a LIGGGHTS run from the books of energy.h5 and post/torque.txt: from the
+    first block end at or after t_from_s (the recording window) to the last block end that the torque
+    file covers (its intervals start after the rotation does and end at the last full interval)."""
+    ends = torque_Nm.index.to_numpy(np.int64)
+    lo = max(int(np.ceil(t_from_s / dt_s - 1e-6)), int(ends.min()) - int(interval_steps))
+    sel, step_a, mech_a, step_b, mech_b = books_window(books, lo, int(ends.max()))
+    per_kind = books.terms[sel].sum(axis=0)               # (kinds, terms)
+    terms = {t: float(per_kind[:, k].sum()) for k, t in enumerate(BALANCE_TERMS)}
+    d = mech_b - mech_a
+    terms.update(delta_kinetic=float(d[0] + d[1]), delta_potential=float(d[2]),
+                 delta_elastic=float(d[3]) if np.isfinite(d[3]) else 0.0)
+    by_kind = {kind: {t: float(per_kind[i, k]) for k, t in enumerate(BALANCE_TERMS)}
+               for i, kind in enumerate(BALANCE_KINDS)}
+    work = drum_work_from_torque(torque_Nm, interval_steps, omega_rad_s, dt_s, step_a, step_b)
+    out = balance_report(terms, work, (step_a * dt_s, step_b * dt_s), tolerance, by_kind)
+    if books.wall_work is not None:      # the check: the walls' work summed from the contact rows
+        w_rows = float(books.wall_work[sel].sum())
+        out["drum_work_from_contacts_J"] = w_rows
+        out["closure_from_contacts"] = out["sum_of_terms_J"] / w_rows if w_rows else float("nan")
+    return out
+
+
+def run_energy_balance(run_dir, omega_rad_s: float, dt_s: float, t_from_s: float) -> dict | None:
+    """The energy balance of a LIGGGHTS run folder (energy.h5 /balance + post/torque.txt); None if the
+    run has no books (energy.h5 written before them) or no torque file."""
+    from pathlib import Path
+    from ..engine.results import read_torque
+    run_dir = Path(run_dir)
+    books = read_balance(run_dir)
+    tq = run_dir / "post" / "torque.txt"
+    if books is None or not tq.exists():
+        return None
+    torque = read_torque(tq).sort_index()
+    if len(torque) < 2:
+        return None
+    interval = int(np.median(np.diff(torque.index.to_numpy(np.int64))))
+    return liggghts_balance(books, torque, interval, omega_rad_s, dt_s, t_from_s)

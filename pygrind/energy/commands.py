@@ -5,13 +5,15 @@ Register with `pygrind.energy.commands.register(subparsers)`.
 """
 from __future__ import annotations
 
+import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserError
 from ..fileio import atomic_write_json
-from .analysis import energy_spectrum, log_edges, particle_mean_energy, summary
+from .analysis import energy_spectrum, log_edges, particle_mean_energy, run_energy_balance, summary
 from .store import EnergyDataError, load_energy
 
 
@@ -68,6 +70,40 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+def energy_balance_of(run_dir: Path, data) -> dict | None:
+    """The run's energy balance: from the books of energy.h5 and post/torque.txt (LIGGGHTS), else the
+    `energy_balance` entry of the folder's summary.json (the numpy DEM's exact books); None if neither."""
+    folder = run_dir if run_dir.is_dir() else run_dir.parent
+    a = data.attrs
+    if a.get("engine") == "liggghts" and a.get("config_toml"):
+        from ..config import from_dict
+        from ..derived import derive
+        omega = derive(from_dict(tomllib.loads(a["config_toml"]))).omega
+        bal = run_energy_balance(folder, omega, float(a["dt_s"]), float(a["t_record_start_s"]))
+        if bal is not None:
+            return bal
+    sj = folder / "summary.json"
+    if sj.exists():
+        try:
+            return json.loads(sj.read_text()).get("energy_balance")
+        except ValueError:
+            return None
+    return None
+
+
+def format_balance(b: dict) -> str:
+    """The energy balance as lines: each term (J) with its share of the drum work, the closure."""
+    lines = [f"energy balance {b['window_s'][0]:.4g} - {b['window_s'][1]:.4g} s: drum work {b['drum_work_J']:.5g} J, "
+             f"closure (Σ terms / drum work) {b['closure']:.4f} (tolerance {b['tolerance']:.0%})"]
+    for k, v in b["terms_J"].items():
+        lines.append(f"  {k:20s} {v:12.5g} J  {b['shares_of_drum_work'][k]:8.2%}")
+    for kind, terms in (b.get("by_kind_J") or {}).items():
+        lines.append(f"  {kind:10s} " + "  ".join(f"{t} {v:.4g}" for t, v in terms.items()) + " (J)")
+    if b.get("warning"):
+        lines.append(f"warning: {b['warning']}")
+    return "\n".join(lines)
+
+
 def cmd_energy(args) -> int:
     run_dir = Path(args.run_dir)
     try:
@@ -76,6 +112,10 @@ def cmd_energy(args) -> int:
         raise UserError(str(e)) from None
     s = summary(data)
     print(format_summary(s))
+    balance = energy_balance_of(run_dir, data)
+    if balance is not None and "closure" in balance:
+        s["energy_balance"] = balance
+        print(format_balance(balance))
     if not args.no_figures:
         fig_dir = (run_dir if run_dir.is_dir() else run_dir.parent) / "figures"
         fig_dir.mkdir(exist_ok=True)

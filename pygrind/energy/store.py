@@ -19,6 +19,10 @@ Layout (h5py; every dataset 1-D, one row per particle or per event)::
                  stabilized (bool)        t_start_s >= stabilization time (events before are kept)
                  open_at_end (bool)       the contact was still going on at the last frame of the run
                                           (closed there); optional for writers, default False
+    /balance/    optional (files before it lack it; same schema version): the energy books, totals not
+                 events (pygrind.energy.extract.balance, `read_balance`): terms (blocks, kinds, terms) J,
+                 mech (blocks, 4) J at each block's last frame, block_index, last_step, initial_mech;
+                 attrs kinds, terms, mech_columns (JSON), block_steps, initial_step
     attrs:       schema_version (int), engine, mode, config_toml, units (JSON), t_stabilization_s,
                  t_record_start_s, t_record_end_s, dt_s, sample_every_steps, n_frames, complete (bool),
                  truncated_frames, notes
@@ -72,8 +76,27 @@ UNITS: dict[str, str] = {
 }
 KIND_ROCK, KIND_BALL, KIND_WALL = 0, 1, 2
 ENERGY_FILE = "energy.h5"
+#: /balance (optional group, the energy books of pygrind.energy.extract.balance): contact kinds, terms
+#: and the mechanical-energy columns at each block's last frame
+BALANCE_KINDS = ("rock_rock", "ball_rock", "rock_wall", "ball_ball", "ball_wall")
+BALANCE_TERMS = ("normal", "tangential_viscous", "tangential_friction", "rolling")
+BALANCE_MECH_COLUMNS = ("kinetic_J", "rotational_J", "potential_J", "elastic_J")
 SCHEMA_VERSION = 1                     # the layout above
 SUPPORTED_SCHEMA_VERSIONS = (1,)
+
+
+@dataclass
+class BalanceBooks:
+    """The energy books of a run (/balance): dissipation totals per block, kind and term, and the
+    charge's mechanical energy at each block's last frame (J)."""
+    block_steps: int                 # steps per block: block k holds the sample intervals ending in [k B, (k+1) B)
+    block_index: np.ndarray          # (b,) block numbers k
+    last_step: np.ndarray            # (b,) step of the block's last frame (-1: none seen)
+    terms: np.ndarray                # (b, len(BALANCE_KINDS), len(BALANCE_TERMS)) J
+    mech: np.ndarray                 # (b, len(BALANCE_MECH_COLUMNS)) J at the block's last frame
+    initial_step: int                # the stream's first frame
+    initial_mech: np.ndarray         # (len(BALANCE_MECH_COLUMNS),) J at the first frame
+    wall_work: np.ndarray | None = None   # (b,) the walls' work on the particles from the contact rows (J)
 
 
 def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:
@@ -140,6 +163,20 @@ class EnergyWriter:
         n = merge_late_events(self.f, late)
         self.n_events += n
         return n
+
+    def write_balance(self, books: BalanceBooks) -> None:
+        """Write the energy books as the /balance group (replacing one written before)."""
+        if "balance" in self.f:
+            del self.f["balance"]
+        g = self.f.create_group("balance")
+        g.attrs.update(kinds=json.dumps(BALANCE_KINDS), terms=json.dumps(BALANCE_TERMS),
+                       mech_columns=json.dumps(BALANCE_MECH_COLUMNS), block_steps=int(books.block_steps),
+                       initial_step=int(books.initial_step))
+        for name, dt in (("block_index", "int64"), ("last_step", "int64"), ("terms", "float64"),
+                         ("mech", "float64"), ("initial_mech", "float64")):
+            g.create_dataset(name, data=np.asarray(getattr(books, name)).astype(dt))
+        if books.wall_work is not None:
+            g.create_dataset("wall_work", data=np.asarray(books.wall_work, float))
 
     def set_attrs(self, **attrs) -> None:
         for k, v in attrs.items():
@@ -319,6 +356,29 @@ def read_energy_header(run_dir_or_file: str | Path) -> dict[str, Any]:
 
 def _attrs(f: h5py.File) -> dict[str, Any]:
     return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+
+
+def read_balance(run_dir_or_file: str | Path) -> BalanceBooks | None:
+    """The /balance group of energy.h5 (None for files written without it, e.g. before it existed);
+    EnergyFileError if it is malformed."""
+    p = energy_path(run_dir_or_file)
+    with open_energy_file(p) as f:
+        if "balance" not in f:
+            return None
+        g = f["balance"]
+        try:
+            kinds, terms = json.loads(g.attrs["kinds"]), json.loads(g.attrs["terms"])
+            data = {k: g[k][...] for k in ("block_index", "last_step", "terms", "mech", "initial_mech")}
+            block_steps, initial_step = int(g.attrs["block_steps"]), int(g.attrs["initial_step"])
+            wall_work = g["wall_work"][...] if "wall_work" in g else None
+        except (KeyError, ValueError) as e:
+            raise EnergyFileError(f"{p}: /balance is malformed ({e})") from None
+    if tuple(kinds) != BALANCE_KINDS or tuple(terms) != BALANCE_TERMS or \
+            data["terms"].shape[1:] != (len(BALANCE_KINDS), len(BALANCE_TERMS)):
+        raise EnergyFileError(f"{p}: /balance has kinds {kinds} and terms {terms}; expected "
+                              f"{list(BALANCE_KINDS)} and {list(BALANCE_TERMS)}")
+    return BalanceBooks(block_steps, data["block_index"], data["last_step"], data["terms"], data["mech"],
+                        initial_step, data["initial_mech"], wall_work)
 
 
 def load_energy(run_dir_or_file: str | Path, require_complete: bool = False) -> EnergyData:

@@ -87,6 +87,17 @@ def read_torque(path: str | Path) -> pd.Series:
     return pd.Series(rows, dtype=float)
 
 
+def _energy_balance(run_dir: Path, d, t_stab: float) -> dict | None:
+    """The run's energy balance over the recording window (pygrind.energy.analysis.run_energy_balance);
+    None without the books, an error entry if they cannot be read (never fatal to the summary)."""
+    from ..energy.analysis import run_energy_balance
+    from ..energy.store import EnergyDataError
+    try:
+        return run_energy_balance(run_dir, d.omega, d.dt, t_stab)
+    except (EnergyDataError, ValueError) as e:
+        return {"error": str(e)}
+
+
 def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> pd.DataFrame:
     from .logparse import parse_thermo_file
     frames = []
@@ -262,6 +273,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
                            "mode": str(h.get("mode", ""))}
         except EnergyDataError as e:      # a damaged file is reported, never fatal to the summary
             energy_info = {"events": 0, "complete": False, "mode": "", "error": str(e)}
+    energy_balance = _energy_balance(run_dir, d, t_stab) if energy_info and "error" not in energy_info else None
     g_inside = None
     if snap is not None:
         from ..geometry import DrumGeometry
@@ -286,7 +298,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         "mean_ball_speed_m_s_after_stabilization": float(rot["mean_ball_speed_m_s"].mean()) if len(rot) else None,
         "mean_rock_speed_m_s_after_stabilization": float(rot["mean_rock_speed_m_s"].mean()) if len(rot) else None,
         "final_snapshot_inside_drum": g_inside,
-        "energy": energy_info, "extractor_exit_code": extractor_rc,
+        "energy": energy_info, "energy_balance": energy_balance, "extractor_exit_code": extractor_rc,
         "files": {"series": "series.csv", "vtk": vtk[-3:], "vtk_count": len(vtk), **deck.files},
         "series_columns": SERIES_COLUMNS,
         "host": platform.node(), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -88,3 +88,20 @@ class EventBuffer:
         self.n_written += n_ok
         rest = {c: a[n_ok:] for c, a in allrows.items()}
         self.parts = [rest] if len(rest["particle_id"]) else []
+
+
+def refdem_balance(start: dict, end: dict, tolerance: float | None = None) -> dict:
+    """The `energy_balance` entry of a numpy-DEM run (the keys of the LIGGGHTS runs',
+    pygrind.energy.analysis.balance_report) from two `RefDEM.energy_books()` snapshots: the exact
+    per-step work of every contact kind and of the drum between them, and the change of the charge's
+    kinetic, potential and stored elastic energy."""
+    from ..energy.analysis import BALANCE_TOLERANCE, balance_report
+    from ..energy.store import BALANCE_KINDS, BALANCE_TERMS
+    per_kind = end["by_kind_J"] - start["by_kind_J"]
+    terms = {t: float(per_kind[:, k].sum()) for k, t in enumerate(BALANCE_TERMS)}
+    terms.update(delta_kinetic=end["kinetic"] - start["kinetic"], delta_potential=end["potential"] - start["potential"],
+                 delta_elastic=end["elastic"] - start["elastic"])
+    by_kind = {kind: {t: float(per_kind[i, k]) for k, t in enumerate(BALANCE_TERMS)}
+               for i, kind in enumerate(BALANCE_KINDS)}
+    tol = BALANCE_TOLERANCE["refdem"] if tolerance is None else tolerance
+    return balance_report(terms, end["drum_work"] - start["drum_work"], (start["t_s"], end["t_s"]), tol, by_kind)

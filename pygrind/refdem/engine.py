@@ -168,6 +168,7 @@ class _LawResult:
     ft: np.ndarray           # (m, 3) its tangential part (N)
     mr: np.ndarray           # (m, 3) rolling-friction torque on i (N m)
     wrel: np.ndarray         # (m, 3) w_i - w_j (rad/s)
+    slide: np.ndarray | None = None   # (m,) the row is in the Coulomb-sliding branch
 
 
 @dataclass
@@ -179,6 +180,10 @@ class Totals:
     drum_work: float = 0.0       # work done by the drum on the particles
     sliding_contact_steps: int = 0   # contact-steps in the Coulomb-sliding regime (diagnostic)
     by_kind: dict = field(default_factory=dict)
+    #: the same terms per contact kind (rows: pygrind.energy.store.BALANCE_KINDS; columns BALANCE_TERMS:
+    #: normal, tangential viscous (the dashpot -C_t v_t of sticking rows), tangential friction (the rest
+    #: of the tangential work: sliding rows and the spring energy lost with the history), rolling)
+    by_kind_J: np.ndarray = field(default_factory=lambda: np.zeros((5, 4)))
 
 
 class RefDEM:
@@ -431,7 +436,7 @@ class RefDEM:
         self.totals.sliding_contact_steps += int(slide.sum())
         wrel = wi - rows.w_j
         mr = rolling_torque_cdt(wrel, rows.en, rows.coef[5], kn, rows.delta, rows.coef[6])
-        return _LawResult(vn, vt, fn[:, None] * rows.en + ft, ft, mr, wrel)
+        return _LawResult(vn, vt, fn[:, None] * rows.en + ft, ft, mr, wrel, slide)
 
     def _scatter(self, rows: "_ContactRows", law: "_LawResult") -> np.ndarray:
         """Forces and torques of every row on its particles, summed per particle, (n, 6); the drum's
@@ -470,9 +475,48 @@ class RefDEM:
         tot = self.totals
         tot.e_normal += float(den.sum())
         tot.e_tangential += float(det.sum())
-        tot.e_rolling -= float(np.einsum("ij,ij->i", law.mr, law.wrel + whi - wj2).sum() * (0.5 * dt))
+        der = -np.einsum("ij,ij->i", law.mr, law.wrel + whi - wj2) * (0.5 * dt)
+        tot.e_rolling += float(der.sum())
+        self._book_by_kind(rows, law, den, det, der, vt2)
         if n_wall:
             tot.drum_work += float(np.einsum("ij,ij->i", law.f_on_i[n_pair:], vw).sum() * dt)
+
+    def _book_by_kind(self, rows: "_ContactRows", law: "_LawResult", den, det, der, vt2) -> None:
+        """Per contact kind, this step's normal, viscous, friction and rolling work (Totals.by_kind_J)."""
+        ball = self.p.ptype == 1
+        n_pair = rows.n_pair
+        bi = ball[rows.idx]
+        bj = np.concatenate([ball[rows.pairs.j], np.zeros(len(rows.idx) - n_pair, bool)])
+        wall = np.arange(len(rows.idx)) >= n_pair
+        n_ball = bi.astype(np.int64) + bj
+        kind = np.where(wall, np.where(bi, 4, 2), np.where(n_ball == 2, 3, n_ball))
+        stick = ~law.slide if law.slide is not None else np.ones(len(kind), bool)
+        visc = np.where(stick, rows.coef[3] * np.einsum("ij,ij->i", law.vt, law.vt + vt2) * (0.5 * self.dt), 0.0)
+        for col, e in enumerate((den, visc, det - visc, der)):
+            self.totals.by_kind_J[:, col] += np.bincount(kind, e, 5)
+
+    def elastic_energy(self) -> float:
+        """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
+        tb, p = self.table, self.p
+        c = np.nonzero(self.pstate.active)[0]
+        i, j = self.pi[c], self.pj[c]
+        dl = p.radius[i] + p.radius[j] - np.linalg.norm(p.x[i] - p.x[j], axis=1)
+        ti, tj = self.ti[i], self.ti[j]
+        e = 0.5 * (tb.kn[ti, tj] * dl ** 2).sum() + 0.5 * (tb.kt[ti, tj] * (self.pstate.shear[c] ** 2).sum(1)).sum()
+        if self.drum is not None:
+            wc = self.drum.contacts(p.x, p.radius, self.rot, self.omega)
+            e += 0.5 * (tb.kn[self.ti[wc.pid], -1] * wc.delta ** 2).sum()
+            if len(self.wstate.keys):
+                e += 0.5 * (tb.kt[self.ti[self.wstate.keys // self.n_elem], -1] * (self.wstate.shear ** 2).sum(1)).sum()
+        return float(e)
+
+    def energy_books(self) -> dict:
+        """A snapshot of the cumulative terms and the charge's energy now, for a window's balance
+        (`pygrind.refdem.run.refdem_balance`): by_kind_J, drum_work, kinetic (half-step velocities,
+        the exact-balance measure), potential and elastic energy (J)."""
+        return {"by_kind_J": self.totals.by_kind_J.copy(), "drum_work": self.totals.drum_work,
+                "kinetic": self.half_step_kinetic_energy(), "potential": self.potential_energy(),
+                "elastic": self.elastic_energy(), "t_s": self.t}
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:

@@ -34,7 +34,7 @@ from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
 from ..fileio import atomic_write_json
 from ..geometry import DrumGeometry
-from .energy import EventBuffer, allocate
+from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
 from .walls import AnalyticDrum, shell_facet_deviation_m
 
@@ -208,11 +208,15 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     series = []
     torque_acc, n_acc = 0.0, 0
     complete = False
+    # energy books at the recording window's ends (the whole run if it starts inside the window)
+    books = {"start": eng.energy_books() if eng.t >= sch.t_record_start_s - 0.5 * d.dt else None, "end": None}
     try:
         with open(run_dir / "post" / "particles.dump", "w") as dump:
             write_dump_frame(dump, k0, p, bounds)
             for k in range(1, n_steps + 1):
                 eng.step()
+                if books["start"] is None and eng.t >= sch.t_record_start_s - 0.5 * d.dt:
+                    books["start"] = eng.energy_books()
                 torque_acc += eng.torque_drum
                 n_acc += 1
                 if k % sch.thermo_every == 0 or k == n_steps:
@@ -231,6 +235,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                         bar.update(sch.thermo_every)
                 if k % sch.snap_every == 0:
                     write_dump_frame(dump, k0 + k, p, bounds)
+        if books["start"] is not None:
+            books["end"] = eng.energy_books()
         eng.flush_active()
         buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
                          cfg.energy.wall_share_rock, sch.t_record_start_s))
@@ -272,6 +278,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             "mean_rock_speed_m_s_after_stabilization": after("mean_rock_speed_m_s"),
             "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
                                 "rolling": tot.e_rolling, "drum_work": tot.drum_work},
+            "energy_balance": refdem_balance(books["start"], books["end"]) if books["end"] is not None else None,
         }
         if writer is not None:
             writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)

@@ -17,6 +17,7 @@ from ...engine.dumpfiles import DumpFormatError
 from ...errors import UserError
 from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, EnergyWriter
 from .allocation import allocate
+from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
 from .episodes import ContactTracker
 from .kinematics import frame_accelerations, frame_kinematics, set_exact_radii
@@ -36,6 +37,7 @@ class ExtractResult:
     last_step: int | None
     stats: dict = field(default_factory=dict)
     events: dict | None = None       # in-memory result (writer None)
+    balance: BalanceTotals | None = None   # the energy books (pygrind.energy.extract.balance)
 
 
 class Extraction:
@@ -48,14 +50,21 @@ class Extraction:
         # the per-atom kinematics dump (optional: run folders before it, synthetic tests) has no tracker
         self.kin_role = KIN_ROLE if KIN_ROLE in roles else None
         contact_roles = [r for r in roles if r != self.kin_role]
-        self.trackers = {r: ContactTracker(r, parts, self.laws, spec.every, spec.dt_s, spec.first_step,
-                                           derived.type_ball, derived.type_wall, spec.wall_omega_vector,
-                                           spec.wall_velocity, spec.shell) for r in contact_roles}
+        self.book = BalanceBook(parts, derived.type_ball, spec.every, spec.dt_s, spec.gravity_m_s2)
+
+        def tracker(role, select):
+            return ContactTracker(role, parts, self.laws, spec.every, spec.dt_s, spec.first_step, derived.type_ball,
+                                  derived.type_wall, spec.wall_omega_vector, spec.wall_velocity, spec.shell,
+                                  select=select, book=self.book)
+        self.trackers = {r: tracker(r, "rock") for r in contact_roles}
+        # ball-ball and ball-wall contacts: energy books only (no events), apart from the event trackers
+        self.ball_trackers = {r: tracker(r, "ball") for r in contact_roles}
         if spec.short_pairs and not self.kin_role:
             raise ExtractError("the pair dump has the short layout (ids and shear history), which needs the atoms "
                                "dump (spec files['atoms']) to rebuild its forces and overlaps")
         if spec.short_pairs and PAIR_ROLE in self.trackers:
             self.trackers[PAIR_ROLE].check_vt = False     # its F_t is rebuilt from the atoms' v_t
+            self.ball_trackers[PAIR_ROLE].check_vt = False
         self.buffer = EventBuffer(writer)
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
@@ -88,6 +97,7 @@ class Extraction:
         if not any(batch.values()):
             return
         kin = self._kinematics(batch.pop(self.kin_role) if self.kin_role else None)
+        self.book.add_kinematics(kin)
         if self.spec.short_pairs and PAIR_ROLE in batch:
             batch[PAIR_ROLE], n_dropped = complete_pair_frames(batch[PAIR_ROLE], kin, self.parts, self.laws)
             self.pair_frames_without_atoms += n_dropped
@@ -98,6 +108,7 @@ class Extraction:
                                                                self.derived.type_wall, self.spec.rotation)
         for r, frames in batch.items():
             self._add(self.trackers[r].feed(frames, acc, kin))
+            self.ball_trackers[r].feed(frames, acc, kin)
             if frames:
                 self.frontier[r] = frames[-1].step * self.spec.dt_s
         safe = min(min(self.frontier.values()), min(tr.min_open_start() for tr in self.trackers.values()))
@@ -113,6 +124,8 @@ class Extraction:
         """End of the streams: close the open contacts, write everything, merge the late events."""
         for tr in self.trackers.values():
             self._add(tr.close())
+        for tr in self.ball_trackers.values():
+            tr.close()
         self.buffer.flush(np.inf, force=True)
         self.buffer.merge_late()
 
@@ -182,8 +195,12 @@ def extract_streams(paths: dict[str, Path], spec: dict | DumpSpec, cfg: MillConf
     stats = extraction.stats(reports, streams.errors, rss_trace, cpu)
     buf = extraction.buffer
     n_events = buf.n + sum(len(p["particle_id"]) for p in buf.kept) if writer is None else writer.n_events
+    balance = extraction.book.totals()
+    if writer is not None and balance is not None:
+        writer.write_balance(balance)
     return ExtractResult(None, complete, {r: tr.n_frames for r, tr in extraction.trackers.items()}, n_events,
-                         truncated, last_step, stats, extraction.kept_events() if writer is None else None)
+                         truncated, last_step, stats, extraction.kept_events() if writer is None else None,
+                         balance)
 
 
 def _read_run_spec(run_dir: Path) -> tuple[DumpSpec, MillConfig, dict]:

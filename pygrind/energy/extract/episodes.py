@@ -17,7 +17,9 @@ import numpy as np
 from ...contact_law import M_T_FACTOR, approach_speed, normal_force
 from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, hermite_peak, interval_energy,
                            spring_steps, step_dissipation, tangential_state)
-from .kinematics import dump_rows, in_step_speed, relative_acceleration, tangential_velocity_parts
+from .balance import BalanceBook, rolling_power
+from .kinematics import (APPLIED_SLIP_BAND, dump_rows, in_step_speed, relative_acceleration,
+                         tangential_velocity_parts)
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
 from .tables import LawConstants, LawTable, Particles
@@ -125,15 +127,26 @@ class EpisodeSums:
     v_imp: np.ndarray
     t_end: np.ndarray | None = None   # set by _end_episodes
     ended: np.ndarray | None = None   # the run's last row is before the batch's last frame: the episode ended
+    e_fric: np.ndarray | None = None  # friction part of this batch's tangential work (the energy books)
 
 
 class ContactTracker:
-    """Streams frames of one contact dump into completed episodes (vectorised per batch)."""
+    """Streams frames of one contact dump into completed episodes (vectorised per batch).
+
+    `select` = "rock": the contacts with a rock (the events); "ball": ball-ball pairs and ball-wall
+    contacts (only for the energy books). `book` (optional) receives the energy totals per kind and
+    block (:mod:`.balance`)."""
 
     def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
                  type_ball: int = 1, type_wall: int | None = None, wall_omega_vec=(0.0, 0.0, 0.0),
-                 wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None):
+                 wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None, select: str = "rock",
+                 book: BalanceBook | None = None):
+        if select not in ("rock", "ball"):
+            raise ValueError(f"select = {select!r}; allowed 'rock' or 'ball'")
         self.role = role
+        self.select = select
+        self.book = book
+        self._first_frame_booked = False
         self.shell = shell                                         # the faceted shell (spec "shell")
         self.wall_omega_vec = np.asarray(wall_omega_vec, float)   # walls' angular velocity (rad/s)
         self.wall_velocity = np.asarray(wall_velocity, float)     # and translation (m/s)
@@ -171,11 +184,12 @@ class ContactTracker:
         types = self.p.type_by_id
         ida, idb, mesh = decoded.ida, decoded.idb, decoded.mesh
         if decoded.wall:
-            keep = types[ida] != self.type_ball
+            only_balls = types[ida] == self.type_ball
             key = ida * 64 + mesh
         else:
-            keep = ~((types[ida] == self.type_ball) & (types[idb] == self.type_ball))
+            only_balls = (types[ida] == self.type_ball) & (types[idb] == self.type_ball)
             key = ida * (1 << 31) + idb
+        keep = only_balls if self.select == "ball" else ~only_balls
         rel_acc, rot_acc = relative_acceleration(acc, decoded.step, ida, idb, self.p.radius_by_id)
         vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
             kin, decoded.step, ida, idb, decoded.fn, decoded.delta, self.p.radius_by_id, self.wall_omega_vec,
@@ -201,6 +215,7 @@ class ContactTracker:
         self.n_rows += n_new
         if n_new == 0 and self.open.n == 0:
             self.last_g = last_frame
+            self._book_elastic(None, frames)
             return None
         merged = self._merge_with_open(new)
         if self.wall and len(merged.rows) > 1:
@@ -210,10 +225,13 @@ class ContactTracker:
         normal = self._normal_rows(merged, runs, law)
         e_normal_rows = self._normal_interval_work(merged, runs, normal, law)
         tang = self._tangential_rows(merged, runs, normal, law, acc)
-        e_tangential_rows = self._tangential_interval_work(merged.rows, runs, normal, tang, law)
+        e_tangential_rows, e_friction_rows = self._tangential_interval_work(merged.rows, runs, normal, tang, law)
         sums = self._episode_sums(merged, runs, normal, tang, e_normal_rows, e_tangential_rows)
+        sums.e_fric = np.bincount(runs.seg, e_friction_rows, runs.n_seg)
         self._start_episodes(merged, runs, normal, tang, law, sums)
         self._end_episodes(merged.rows, runs, normal, tang, law, sums, last_frame)
+        if self.book is not None:
+            self._book(merged, runs, normal, law, sums, kin, frames)
         self._keep_open(merged.rows, runs, normal, tang, sums)
         self.last_g = last_frame
         self.max_open = max(self.max_open, self.open.n)
@@ -452,9 +470,10 @@ class ContactTracker:
         impact): stick. Above it the stuck fraction falls to 0 at frac = 1.
         """
         work = np.zeros(len(rows))
+        fric = np.zeros(len(rows))
         i1 = runs.inner
         if not len(i1):
-            return work
+            return work, fric
         h, i0 = self.h, i1 - 1
         e_b = normal.e_line[i1]
         vv, acc_tan, pvv = tang.v_tan, tang.acc_tan, tang.p_discrete
@@ -472,8 +491,8 @@ class ContactTracker:
         # the steps a+1 .. b of the interval: the trapezoid shifted by half a step
         work[i1] = f_stick * (0.5 * (pvv[i0] + pvv[i1]) * h + 0.5 * (pvv[i1] - pvv[i0]) * self.dt)
         self._stick_oscillator_work(work, rows, i1[tang.stick_ok[i0] & tang.stick_ok[i1] & ~slid], tang, law)
-        self._friction_work(work, rows, i1, slid, spring_path, slipvec, e_b, tang, law)
-        return work
+        self._friction_work(work, fric, rows, i1, slid, spring_path, slipvec, e_b, tang, law)
+        return work, fric
 
     def _stick_oscillator_work(self, work, rows: ContactRows, sk, tang: TangentialRows, law: RowLaw) -> None:
         """Intervals with stick at both ends and no slip in between (the spring took up the motion):
@@ -487,23 +506,26 @@ class ContactTracker:
         ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * self.h)
         work[sk[ok]] = eq[ok]
 
-    def _friction_work(self, work, rows: ContactRows, i1, slid, spring_path, slipvec, e_b, tang: TangentialRows,
-                       law: RowLaw) -> None:
+    def _friction_work(self, work, fric, rows: ContactRows, i1, slid, spring_path, slipvec, e_b,
+                       tang: TangentialRows, law: RowLaw) -> None:
         """Intervals that slid: the work of the spring force on the relative motion minus the change
         of its energy, -∫F_s.v_t dt - ΔU = k_t s̄ . slipvec, the friction force times the slip. It
         covers a steady slide (mu|F_n||v_t| h), a contact that only just reaches the limit (the
         overshoot, not |v_t| h) and the energy a clipped spring gives up as F_n falls. LIGGGHTS
         applies each step's clipped force -k_t s_{k+1} over that step's motion (a right-endpoint sum,
         not the trapezoid): + k_t (s_b - s_a) . ∫v_t dt (dt / h) / 2. (No clipping per interval: the
-        slip term of a stick interval is zero-mean noise; the episode's sum is clipped.) In place."""
+        slip term of a stick interval is zero-mean noise; the episode's sum is clipped.) In place; `fric`
+        gets the same term alone (the energy books' friction part)."""
         i0 = i1 - 1
         sl = np.nonzero(slid)[0]
         s_mean = 0.5 * (rows.shear[i0[sl]] + rows.shear[i1[sl]])
         motion = spring_path[sl] - rows.shear[i0[sl]]
         motion -= (motion * e_b[sl]).sum(axis=1)[:, None] * e_b[sl]
         right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
-        work[i1[sl]] += law.kt[i1[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
+        added = law.kt[i1[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
             (rows.shear[i1[sl]] - rows.shear[i0[sl]]) * motion).sum(axis=1))
+        work[i1[sl]] += added
+        fric[i1[sl]] = added
 
     # ---- episodes
     def _episode_sums(self, merged: Merged, runs: Runs, normal: NormalRows, tang: TangentialRows,
@@ -563,6 +585,8 @@ class ContactTracker:
         before, _ = spring_steps(rows.shear[r0], tang.v_stick[r0], law.kt[r0], law.ct[r0], law.m_t[r0], dt, n_before,
                                  backward=True)
         sums.e_t[fresh] += own + np.where(stick, before, 0.5 * p_tan * n_before * dt)
+        slid = tang.slip[r0] & ~stick
+        sums.e_fric[fresh] += np.where(slid, np.where(pre, 0.0, p_tan * dt) + 0.5 * p_tan * n_before * dt, 0.0)
 
     def _end_episodes(self, rows: ContactRows, runs: Runs, normal: NormalRows, tang: TangentialRows,
                       law: RowLaw, sums: EpisodeSums, last_frame: int) -> None:
@@ -585,6 +609,8 @@ class ContactTracker:
             spring_last = 0.5 * law.kt[re_] * (rows.shear[re_] ** 2).sum(axis=1)
             sums.e_t[ended] += np.where(tang.stick_ok[re_], after + spring_end,
                                         0.5 * tang.p_tan[re_] * n_after * dt + spring_last)
+            sums.e_fric[ended] += np.where(tang.slip[re_] & ~tang.stick_ok[re_], 0.5 * tang.p_tan[re_] * n_after * dt,
+                                           0.0)
         np.maximum(sums.e_n, 0.0, out=sums.e_n)
         np.maximum(sums.e_t, 0.0, out=sums.e_t)
 
@@ -598,6 +624,80 @@ class ContactTracker:
                                  tang.pvisc[last], tang.ffric[last], tang.impulse[last], sums.t_start[still],
                                  sums.e_n[still], sums.e_t[still], sums.v_imp[still], sums.dmax[still],
                                  sums.unanchored[still])
+
+    # ---- the energy books
+    def _book(self, merged: Merged, runs: Runs, normal: NormalRows, law: RowLaw, sums: EpisodeSums, kin,
+              frames) -> None:
+        """Book this batch's growth of every contact's sums (before `_keep_open` replaces the open
+        state), the rolling-friction work of its new rows and the stored spring energy at its last frame."""
+        rows, cont = merged.rows, runs.continued
+        base_n, base_t = np.zeros(runs.n_seg), np.zeros(runs.n_seg)
+        if cont.any():
+            held_row = merged.open_index[runs.starts[cont]]
+            base_n[cont], base_t[cont] = self.open.e_n[held_row], self.open.e_t[held_row]
+        last = runs.ends
+        d_t = sums.e_t - base_t
+        self.book.add_contacts(rows.ida[last], rows.idb[last], rows.frame[last], sums.e_n - base_n,
+                               d_t - sums.e_fric, sums.e_fric)
+        if kin is not None and len(kin.steps):
+            new = np.nonzero(~merged.carried & (rows.frame * self.every > self.first_step))[0]
+            ok, power = rolling_power(kin, rows.frame[new] * self.every, rows.ida[new], rows.idb[new],
+                                      normal.e_line[new], self.laws.mu_r[rows.law[new]], law.kn[new], rows.delta[new],
+                                      self.p.radius_by_id)
+            new = new[ok]
+            self.book.add_rolling(rows.ida[new], rows.idb[new], rows.frame[new], power * self.h)
+            if self.wall:
+                self._book_wall_work(rows, new, normal, law, kin)
+        self._book_elastic(merged, frames, law)
+
+    def _book_wall_work(self, rows: ContactRows, new: np.ndarray, normal: NormalRows, law: RowLaw, kin) -> None:
+        """The walls' work on the particles F . v_wall over each new row's sample interval (a check of
+        the torque file's drum work): F the applied force on the particle (dumped F_n, and F_t or, where
+        the spring is at the Coulomb limit, the clipped spring -k_t s), v_wall at the contact point
+        x + (R - δ) e (rigid rotation; the shell's facets move with their mid-line, see
+        kinematics.tangential_velocity_parts)."""
+        if not len(new):
+            return
+        k = np.searchsorted(kin.steps, rows.frame[new] * self.every)
+        e = normal.e_line[new]
+        x_c = kin.x[k, rows.ida[new]] + (self.p.radius_by_id[rows.ida[new]] - rows.delta[new])[:, None] * e
+        fn, ft, shear = rows.fn[new], rows.ft[new], rows.shear[new]
+        kt = law.kt[new]
+        spring = kt * np.sqrt((shear ** 2).sum(axis=1))
+        slid = spring >= (1 - APPLIED_SLIP_BAND) * law.mu[new] * np.sqrt((fn ** 2).sum(axis=1))
+        force = fn + np.where(slid[:, None], -kt[:, None] * shear, ft)
+        omega = self.wall_omega_vec
+        on_shell = np.zeros(len(new), bool)
+        if self.shell is not None and np.any(omega != 0):
+            axis = omega / np.linalg.norm(omega)
+            on_shell = (rows.key[new] % 64 == self.shell["mesh"]) & (np.abs(e @ axis) < 0.5)
+        point = x_c.copy()
+        if on_shell.any():     # (drum axis y: polar angle atan2(z, x), as in engine.mesh)
+            facet = 2 * np.pi / int(self.shell["n_facets"])
+            xs = x_c[on_shell]
+            theta_mid = (np.floor(np.mod(np.arctan2(xs[:, 2], xs[:, 0]), 2 * np.pi) / facet) + 0.5) * facet
+            point[on_shell] = np.c_[self.shell["radius_m"] * np.cos(theta_mid), xs[:, 1],
+                                    self.shell["radius_m"] * np.sin(theta_mid)]
+        v_wall = np.cross(omega[None, :], point) + self.wall_velocity[None, :]
+        self.book.add_wall_work(rows.frame[new], (force * v_wall).sum(axis=1) * self.h)
+
+    def _book_elastic(self, merged: Merged | None, frames, law: RowLaw | None = None) -> None:
+        """The spring energy ½ k_n δ² + ½ k_t |s|² of the contacts at the batch's last frame (and at
+        the stream's first frame)."""
+        if self.book is None:
+            return
+        checks = [(frames[-1].step, False)]
+        if not self._first_frame_booked:
+            checks.insert(0, (frames[0].step, True))
+            self._first_frame_booked = True
+        for step, first in checks:
+            energy = 0.0
+            if merged is not None:
+                rows = merged.rows
+                at = np.nonzero(rows.frame * self.every == step)[0]
+                energy = 0.5 * float((law.kn[at] * rows.delta[at] ** 2).sum()
+                                     + (law.kt[at] * (rows.shear[at] ** 2).sum(axis=1)).sum())
+            self.book.add_elastic(f"{self.role}:{self.select}", int(step), energy, first)
 
     def min_open_start(self) -> float:
         return float(self.open.t_start.min()) if len(self.open.t_start) else np.inf

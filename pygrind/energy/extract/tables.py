@@ -70,6 +70,7 @@ class LawTable(LawConstants):
     w: np.ndarray
     Q: np.ndarray        # (n*n, 4, 4) normal, discrete-step form
     Qt: np.ndarray       # (n*n, 4, 4) tangential stick motion (k_t, C_t, m_t = 2/7 m*)
+    mu_r: np.ndarray | None = None   # rolling friction coefficient (cdt, Eq. 2.49)
 
     @classmethod
     def build(cls, derived: Derived, dt: float, every: int) -> "LawTable":
@@ -85,7 +86,7 @@ class LawTable(LawConstants):
             for k in range(n * n)])
         return cls(kn=kn, cn=cn, kt=kt, ct=ct, mu=table.friction.ravel(), m_star=m_star, n=n,
                    a=np.array([law.a for law in laws]), w=np.array([law.omega_d for law in laws]), Q=normal_forms,
-                   Qt=tangential_forms)
+                   Qt=tangential_forms, mu_r=table.rolling_friction.ravel())
 
     def pair_index(self, type_a: np.ndarray, type_b: np.ndarray) -> np.ndarray:
         """Flat type-pair index of atom types (1-based) a and b."""
