@@ -45,7 +45,7 @@ def test_slice_books_are_non_negative_and_match_the_events(slice_run):
         want = e_rows.sum() / (2 if kind == "rock_rock" else 1)   # two rows per rock-rock contact
         assert dissipated[i] == pytest.approx(want, rel=1e-9), kind
     # the charge's energy at the first frame and at each block's last frame
-    assert books.initial_step == books.last_step.min() - (books.last_step.min() - books.initial_step)
+    assert books.initial_step < books.last_step.min()
     assert np.all(np.isfinite(books.mech)) and np.all(books.mech[:, 0] > 0)
 
 

@@ -190,13 +190,16 @@ class ContactTracker:
             only_balls = (types[ida] == self.type_ball) & (types[idb] == self.type_ball)
             key = ida * (1 << 31) + idb
         keep = only_balls if self.select == "ball" else ~only_balls
-        rel_acc, rot_acc = relative_acceleration(acc, decoded.step, ida, idb, self.p.radius_by_id)
+        # the tracker's rows only (the per-row kinematics are row-wise: the same values as for all rows)
+        ida, idb, key, step = ida[keep], idb[keep], key[keep], decoded.step[keep]
+        mesh = None if mesh is None else mesh[keep]
+        fn, delta = decoded.fn[keep], decoded.delta[keep]
+        rel_acc, rot_acc = relative_acceleration(acc, step, ida, idb, self.p.radius_by_id)
         vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
-            kin, decoded.step, ida, idb, decoded.fn, decoded.delta, self.p.radius_by_id, self.wall_omega_vec,
-            self.wall_velocity, mesh, self.shell)
-        rows = ContactRows(key, ida, idb, decoded.li, frame_no[decoded.frame], decoded.fn, decoded.ft, decoded.shear,
-                           rel_acc, rot_acc, decoded.delta, vt_trans, vt_rot, vn_meas)
-        return rows.take(keep)
+            kin, step, ida, idb, fn, delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity, mesh,
+            self.shell)
+        return ContactRows(key, ida, idb, decoded.li[keep], frame_no[decoded.frame[keep]], fn, decoded.ft[keep],
+                           decoded.shear[keep], rel_acc, rot_acc, delta, vt_trans, vt_rot, vn_meas)
 
     def feed(self, frames, acc=None, kin=None) -> Episodes | None:
         """Process a batch of consecutive frames; returns the episodes that ended in it.
