@@ -98,12 +98,14 @@ def test_refdem_books_close_within_1_percent(tmp_path):
 @pytest.mark.liggghts
 def test_liggghts_books_close_on_a_tiny_mill(tmp_path, liggghts):
     from pygrind.engine.runner import run_condition
-    cfg = tiny_config(energy={"mode": "default"}, sim={"stabilization_time_s": 0.05, "record_time_s": 0.2})
-    run_condition(cfg, tmp_path / "run", profile=TINY_PROFILE)
+    run_condition(tiny_config(energy={"mode": "default"}), tmp_path / "run", profile=TINY_PROFILE)
     b = json.loads((tmp_path / "run" / "summary.json").read_text())["energy_balance"]
-    assert b["window_s"][1] - b["window_s"][0] > 0.15
+    assert b["window_s"][1] - b["window_s"][0] > 0.06      # record 0.1 s, to the torque file's last full interval
     assert all(b["by_kind_J"][k]["normal"] > 0 for k in BALANCE_KINDS)
     # the walls' work summed from the contact rows closes the books within 1 %
     assert abs(b["closure_from_contacts"] - 1) < 0.01, b
-    # the torque file's drum work: see docs/validation.md ("Energy balance") for why this is looser
+    # the torque file's drum work is torque x ω, which for the static faceted shell (surface_ang_vel)
+    # is not the work its contacts do (1.5 % more here; docs/validation.md, "Energy balance"): the
+    # documented LIGGGHTS tolerance of 3 %, not 1 %
     assert abs(b["closure"] - 1) < 0.03, b
+    assert b["drum_work_from_contacts_torque_J"] == pytest.approx(b["drum_work_J"], rel=0.01)

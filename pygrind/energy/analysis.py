@@ -184,8 +184,9 @@ def liggghts_balance(books: BalanceBooks, torque_Nm: pd.Series, interval_steps: 
     work = drum_work_from_torque(torque_Nm, interval_steps, omega_rad_s, dt_s, step_a, step_b)
     out = balance_report(terms, work, (step_a * dt_s, step_b * dt_s), tolerance, by_kind)
     if books.wall_work is not None:      # the check: the walls' work summed from the contact rows
-        w_rows = float(books.wall_work[sel].sum())
+        w_rows = float(books.wall_work[sel, 0].sum())
         out["drum_work_from_contacts_J"] = w_rows
+        out["drum_work_from_contacts_torque_J"] = float(books.wall_work[sel, 1].sum())
         out["closure_from_contacts"] = out["sum_of_terms_J"] / w_rows if w_rows else float("nan")
     return out
 

@@ -99,6 +99,10 @@ def format_balance(b: dict) -> str:
         lines.append(f"  {k:20s} {v:12.5g} J  {b['shares_of_drum_work'][k]:8.2%}")
     for kind, terms in (b.get("by_kind_J") or {}).items():
         lines.append(f"  {kind:10s} " + "  ".join(f"{t} {v:.4g}" for t, v in terms.items()) + " (J)")
+    if "drum_work_from_contacts_J" in b:
+        lines.append(f"  check: the walls' work from the wall contact rows {b['drum_work_from_contacts_J']:.5g} J, "
+                     f"closure against it {b['closure_from_contacts']:.4f}; as torque x ω of those rows "
+                     f"{b.get('drum_work_from_contacts_torque_J', float('nan')):.5g} J")
     if b.get("warning"):
         lines.append(f"warning: {b['warning']}")
     return "\n".join(lines)

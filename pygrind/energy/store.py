@@ -96,7 +96,8 @@ class BalanceBooks:
     mech: np.ndarray                 # (b, len(BALANCE_MECH_COLUMNS)) J at the block's last frame
     initial_step: int                # the stream's first frame
     initial_mech: np.ndarray         # (len(BALANCE_MECH_COLUMNS),) J at the first frame
-    wall_work: np.ndarray | None = None   # (b,) the walls' work on the particles from the contact rows (J)
+    wall_work: np.ndarray | None = None   # (b, 2) the walls' work on the particles from the contact rows:
+    #                                       F . v_wall, and Ω . (x_c x F) as the meshes' torque counts it (J)
 
 
 def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:

@@ -25,8 +25,9 @@ Stages (modules of this package): `spec` (the typed deck_columns.json entry), `t
 law constants), `reading` (reader threads, parsers, frame aligner, chunking, heap trimming),
 `kinematics` (atoms' kinematics, accelerations, relative velocities), `rebuild` (short pair rows ->
 full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker), `allocation`
-(energies to rocks, §3.3), `buffer` (time-ordered writing) and `driver` (`extract_streams`,
-`extract_run`, `main`).
+(energies to rocks, §3.3), `balance` (the energy books: dissipation totals per contact kind and
+block, rolling-friction work, the charge's energy; energy.h5 /balance), `buffer` (time-ordered
+writing) and `driver` (`extract_streams`, `extract_run`, `main`).
 
 End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
 complete = False keeping every complete frame's events. Contacts still open at the last frame are
@@ -35,6 +36,7 @@ closed there and flagged (`open_at_end` = True; their t_end_s is that frame's ti
 from __future__ import annotations
 
 from .allocation import allocate
+from .balance import BLOCK_TARGET_S, BalanceBook, contact_kind, mechanical_energy, rolling_power
 from .buffer import EVENT_BUFFER_ROWS, EventBuffer
 from .driver import ExtractResult, extract_run, extract_streams, main
 from .episodes import SLIP_DEAD_ZONE, VT_CHECK_TOL, ContactTracker
@@ -48,10 +50,10 @@ from .rows import ContactRows, Episodes, OpenContacts
 from .spec import KIN_ROLE, DumpSpec
 from .tables import ExtractError, LawTable, Particles
 
-__all__ = ["APPLIED_SLIP_BAND", "Accelerations", "BATCH_FRAMES", "CHUNK_FRAMES", "ContactRows", "ContactTracker",
+__all__ = ["APPLIED_SLIP_BAND", "Accelerations", "BATCH_FRAMES", "BLOCK_TARGET_S", "BalanceBook", "CHUNK_FRAMES", "ContactRows", "ContactTracker",
            "DumpRows", "DumpSpec", "DumpStreams", "EVENT_BUFFER_ROWS", "Episodes", "EventBuffer", "ExtractError",
            "ExtractResult", "FrameAligner", "KIN_ROLE", "Kinematics", "LawTable", "MIN_READ_BYTES", "OpenContacts",
            "PIPE_BYTES", "Particles", "READ_BYTES", "SLIP_DEAD_ZONE", "TRIM_EVERY_CHUNKS", "VT_CHECK_TOL",
-           "allocate", "chunk_bytes", "complete_pair_frames", "dump_rows", "extract_run", "extract_streams",
+           "allocate", "chunk_bytes", "complete_pair_frames", "contact_kind", "mechanical_energy", "rolling_power", "dump_rows", "extract_run", "extract_streams",
            "frame_accelerations", "frame_kinematics", "in_step_speed", "main", "rebuild_pair_rows",
            "relative_acceleration", "set_exact_radii", "tangential_velocity_parts"]

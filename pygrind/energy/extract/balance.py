@@ -90,7 +90,7 @@ class BalanceBook:
         self.elastic: dict[tuple, tuple] = {}    # (tracker, block) -> (step, J)
         self.initial: list | None = None         # [step, ke, kr, pe]
         self.initial_elastic: dict = {}          # tracker -> J at the stream's first frame
-        self.wall_work: dict[int, float] = {}     # block -> the walls' work F . v_wall on the particles (J)
+        self.wall_work: dict[int, tuple] = {}     # block -> the walls' work F . v_wall, Ω . (x_c x F) (J)
 
     def _add(self, frame: np.ndarray, kind: np.ndarray, term: int, energy: np.ndarray) -> None:
         if not len(energy):
@@ -111,11 +111,14 @@ class BalanceBook:
         """Rolling-friction work of rows (J), booked at each row's frame."""
         self._add(frame, contact_kind(self.parts.type_by_id, ida, idb, self.type_ball), 3, energy)
 
-    def add_wall_work(self, frame, energy) -> None:
-        """The walls' work on the particles over rows' sample intervals (J), booked at each row's frame."""
+    def add_wall_work(self, frame, energy, torque_energy) -> None:
+        """The walls' work on the particles over rows' sample intervals (J), and the same from the
+        torque about the axis at the contact point, booked at each row's frame."""
         block = frame * self.every // self.block_steps
         for b in np.unique(block):
-            self.wall_work[int(b)] = self.wall_work.get(int(b), 0.0) + float(energy[block == b].sum())
+            sel = block == b
+            old = self.wall_work.get(int(b), (0.0, 0.0))
+            self.wall_work[int(b)] = (old[0] + float(energy[sel].sum()), old[1] + float(torque_energy[sel].sum()))
 
     def add_elastic(self, tracker: str, step: int, energy_J: float, first: bool) -> None:
         """The stored spring energy of a tracker's contacts at `step` (the batch's last frame, or the
@@ -155,5 +158,5 @@ class BalanceBook:
         init = self.initial or [-1, np.nan, np.nan, np.nan]
         init_mech = np.array([*init[1:], float(sum(self.initial_elastic.values())) if self.initial_elastic
                               else np.nan])
-        wall = np.array([self.wall_work.get(int(b), 0.0) for b in index]) if self.wall_work else None
+        wall = np.array([self.wall_work.get(int(b), (0.0, 0.0)) for b in index]) if self.wall_work else None
         return BalanceTotals(self.block_steps, index, last, terms, mech, int(init[0]), init_mech, wall)

@@ -658,7 +658,8 @@ class ContactTracker:
         the torque file's drum work): F the applied force on the particle (dumped F_n, and F_t or, where
         the spring is at the Coulomb limit, the clipped spring -k_t s), v_wall at the contact point
         x + (R - δ) e (rigid rotation; the shell's facets move with their mid-line, see
-        kinematics.tangential_velocity_parts)."""
+        kinematics.tangential_velocity_parts); also Ω . (x_c x F), the same work as the meshes' torque
+        about the axis counts it."""
         if not len(new):
             return
         k = np.searchsorted(kin.steps, rows.frame[new] * self.every)
@@ -682,7 +683,9 @@ class ContactTracker:
             point[on_shell] = np.c_[self.shell["radius_m"] * np.cos(theta_mid), xs[:, 1],
                                     self.shell["radius_m"] * np.sin(theta_mid)]
         v_wall = np.cross(omega[None, :], point) + self.wall_velocity[None, :]
-        self.book.add_wall_work(rows.frame[new], (force * v_wall).sum(axis=1) * self.h)
+        # and what the mesh's torque (r x F about the axis, r the contact point) makes of it: Ω . (x_c x F)
+        torque_power = (np.cross(x_c, force) @ omega) + force @ self.wall_velocity
+        self.book.add_wall_work(rows.frame[new], (force * v_wall).sum(axis=1) * self.h, torque_power * self.h)
 
     def _book_elastic(self, merged: Merged | None, frames, law: RowLaw | None = None) -> None:
         """The spring energy ½ k_n δ² + ½ k_t |s|² of the contacts at the batch's last frame (and at
