@@ -20,7 +20,7 @@ from .allocation import allocate
 from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
 from .episodes import ContactTracker
-from .kinematics import frame_accelerations, frame_kinematics, set_exact_radii
+from .kinematics import dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
 from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb
 from .rebuild import complete_pair_frames
 from .spec import KIN_ROLE, PAIR_ROLE, WALL_ROLE, DumpSpec
@@ -104,11 +104,13 @@ class Extraction:
         gravity = self.spec.gravity_m_s2
         # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
         # ball-wall forces: their in-step normal force stays the binary estimate
+        types = self.parts.type_by_id
+        decoded = {r: dump_rows(frames, r, types, self.laws.n, self.derived.type_wall) for r, frames in batch.items()}
         acc = None if gravity is None else frame_accelerations(batch, self.parts, self.laws, gravity,
-                                                               self.derived.type_wall, self.spec.rotation)
+                                                               self.derived.type_wall, self.spec.rotation, decoded)
         for r, frames in batch.items():
-            self._add(self.trackers[r].feed(frames, acc, kin))
-            self.ball_trackers[r].feed(frames, acc, kin)
+            self._add(self.trackers[r].feed(frames, acc, kin, decoded[r]))
+            self.ball_trackers[r].feed(frames, acc, kin, decoded[r])
             if frames:
                 self.frontier[r] = frames[-1].step * self.spec.dt_s
         safe = min(min(self.frontier.values()), min(tr.min_open_start() for tr in self.trackers.values()))

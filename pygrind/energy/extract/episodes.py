@@ -176,8 +176,9 @@ class ContactTracker:
         return frame * self.every * self.dt
 
     # -- rows of a batch -> canonical per-row arrays
-    def _rows(self, frames, acc=None, kin=None) -> ContactRows | None:
-        decoded = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
+    def _rows(self, frames, acc=None, kin=None, decoded=False) -> ContactRows | None:
+        if decoded is False:       # (None: decoded, no rows)
+            decoded = dump_rows(frames, self.role, self.p.type_by_id, self.laws.n, self.type_wall)
         if decoded is None:
             return None
         frame_no = np.array([f.step // self.every for f in frames if len(f.data)], np.int64)
@@ -201,19 +202,20 @@ class ContactTracker:
         return ContactRows(key, ida, idb, decoded.li[keep], frame_no[decoded.frame[keep]], fn, decoded.ft[keep],
                            decoded.shear[keep], rel_acc, rot_acc, delta, vt_trans, vt_rot, vn_meas)
 
-    def feed(self, frames, acc=None, kin=None) -> Episodes | None:
+    def feed(self, frames, acc=None, kin=None, decoded=False) -> Episodes | None:
         """Process a batch of consecutive frames; returns the episodes that ended in it.
 
         `acc` = the accelerations of every particle at these steps (`frame_accelerations`); without
         it the in-step normal force is the binary-contact estimate. `kin` = the particles' positions
         and velocities at these steps (`frame_kinematics`): the tangential speed of sliding rows;
-        without it, carried over from the contact's stick samples.
+        without it, carried over from the contact's stick samples. `decoded` (optional): the frames'
+        `dump_rows`, decoded once for every tracker of the batch.
         """
         if not frames:
             return None
         self.n_frames += len(frames)
         last_frame = frames[-1].step // self.every
-        new = self._rows(frames, acc, kin)
+        new = self._rows(frames, acc, kin, decoded)
         n_new = 0 if new is None else len(new)
         self.n_rows += n_new
         if n_new == 0 and self.open.n == 0:

@@ -105,7 +105,7 @@ def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray,
 
 
 def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, gravity_m_s2,
-                        type_wall: int, rotation: bool = True) -> Accelerations:
+                        type_wall: int, rotation: bool = True, decoded: dict | None = None) -> Accelerations:
     """Linear and angular acceleration of every particle at the sampled steps, from the contact
     dumps themselves (m/s², rad/s²).
 
@@ -118,7 +118,8 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
     force is the clipped spring -k_t s (rows with k_t|s| >= (1 - APPLIED_SLIP_BAND) mu|F_n|).
     Not in the dumps: the rolling-friction torque (mu_r R* F_n against up to R mu F_n of the
     tangential force) and the damping change over half a step (second order, ~(C dt / 2m)^2).
-    `rotation=False` for decks integrated with `fix nve` (no rotation): alpha = 0.
+    `rotation=False` for decks integrated with `fix nve` (no rotation): alpha = 0. `decoded` (optional):
+    role -> the frames' `dump_rows`, decoded once for every user of the batch.
     """
     steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
     n_ids = len(parts.mass_by_id)
@@ -127,7 +128,7 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
     torque = np.zeros((n_bins, 3))
     radius = parts.radius_by_id
     for role, frames in frames_by_role.items():
-        rows = dump_rows(frames, role, parts.type_by_id, laws.n, type_wall)
+        rows = decoded[role] if decoded is not None else dump_rows(frames, role, parts.type_by_id, laws.n, type_wall)
         if rows is None:
             continue
         frame_of_row = np.searchsorted(steps, rows.step)
