@@ -14,6 +14,7 @@ Hierarchy::
         EnergyDataError                 a run folder has no usable energy.h5
             EnergyFileError             energy.h5 unreadable, of an unknown schema, or malformed
         GrindStateError                 a grind folder's state.json is unreadable or foreign
+        RunFolderBusy                   a run folder is in use by a running pygrind (run.lock)
     DumpFormatError (ValueError)        malformed LIGGGHTS dump text (file and line named)
     MassBalanceError (RuntimeError)     a regeneration's mass ledger does not close (a bug)
     ConvergenceWarning (UserWarning)    the headline S drifts between half the window and all of it
@@ -47,6 +48,10 @@ class SpecError(ValidationError):
 
 class EngineError(UserError):
     """LIGGGHTS (or the launcher) failed; the message quotes its ERROR line and the log path."""
+
+
+class RunFolderBusy(UserError):
+    """The folder is in use by a running pygrind (its run.lock names a live process)."""
 
 
 class ExtractError(UserError):

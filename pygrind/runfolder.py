@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .errors import UserError
+from .errors import RunFolderBusy, UserError  # noqa: F401  (RunFolderBusy re-exported)
 
 RUN_FILES = ("config.toml", "summary.json", "energy.h5")
 
@@ -113,11 +113,8 @@ OUTPUT_DIRS = frozenset({"meshes", "post", "figures", "analysis"})
 OUTPUT_PATTERNS = ("restart_forced_liggghts_*.data", ".*.part")
 
 
-class RunFolderBusy(UserError):
-    """The folder is in use by a running pygrind (its run.lock names a live process)."""
-
-
-def _pid_alive(pid) -> bool:
+def pid_alive(pid) -> bool:
+    """Whether a process of this host with that pid exists (a lock's owner is still running)."""
     import os
     if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
         return False
@@ -145,7 +142,7 @@ def read_lock(path) -> dict | None:
     if not isinstance(d, dict):
         return {"pid": None, "host": None, "started_at": None, "state": "killed"}
     same_host = d.get("host") == socket.gethostname()
-    alive = _pid_alive(d.get("pid")) if same_host else True
+    alive = pid_alive(d.get("pid")) if same_host else True
     return {**d, "state": "running" if alive else "killed"}
 
 

@@ -67,6 +67,7 @@ from ..derived import derive
 from ..engine.profile import LiggghtsProfile, check_field, resolve_profile
 from ..engine.results import run_status
 from ..errors import UserError
+from ..runfolder import pid_alive
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..signals import install_sigterm_as_interrupt
 from ..validation import check, choice, integer
@@ -347,16 +348,6 @@ def _read_json(p: Path) -> dict | None:
     return d if isinstance(d, dict) else None
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 LOCK = ".sweep-lock.json"
 
 
@@ -368,7 +359,7 @@ def lock_holder(point_dir: Path) -> dict | None:
     if lk.get("host") != socket.gethostname():
         return lk if not (point_dir / "summary.json").exists() else None
     pid = int(lk.get("pid", -1))
-    if pid > 0 and _pid_alive(pid):
+    if pid > 0 and pid_alive(pid):
         try:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
         except OSError:
