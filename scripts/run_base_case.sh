@@ -15,8 +15,14 @@ OUT="${1:-runs/base-case}"
 shift || true
 # energy.samples_per_contact=3 dumps contacts every 10 steps instead of 5: about 2x instead of 2.9x
 # the plain run time (scripts/bench_energy.py), normal damping work unchanged, sliding friction coarser.
-"$PY" -m pygrind run --out "$OUT" \
-  --set sim.stabilization_time_s=2.0 --set sim.record_time_s=2.0 --set energy.samples_per_contact=3 "$@"
+# a finished run in OUT is kept (the analysis below is redone); anything else there is refused by
+# `pygrind run` (use another OUT_DIR, or add --overwrite)
+if [ "$("$PY" -c 'import sys; from pygrind.engine.results import run_status; print(run_status(sys.argv[1]))' "$OUT")" = "complete" ]; then
+  echo "[run_base_case] $OUT holds a finished run: keeping it, redoing the analysis" >&2
+else
+  "$PY" -m pygrind run --out "$OUT" \
+    --set sim.stabilization_time_s=2.0 --set sim.record_time_s=2.0 --set energy.samples_per_contact=3 "$@"
+fi
 "$PY" -m pygrind energy "$OUT"
 "$PY" -m pygrind rate "$OUT" --xE0 2 --Eb 8.1
 echo "results: $OUT (summary.json, energy.h5, figures/, analysis/)"
