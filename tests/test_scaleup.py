@@ -110,7 +110,10 @@ def test_example_sweeps_cover_the_thesis_ranges():
             sec, k = key.split(".")
             assert getattr(getattr(p.cfg, sec), k) == p.overrides[key]
             assert "run" not in p.cfg.to_dict()        # machine settings are the points' profile's
-        assert spec.points[0].cfg.sim.record_time_s == 5.0
+        # the main job's validated stage times (scripts/run_base_case.sh), stated in base.toml
+        c0 = spec.points[0].cfg
+        assert (c0.sim.settle_time_s, c0.sim.stabilization_time_s, c0.sim.record_time_s) == (0.6, 2.0, 2.0)
+        assert c0.energy.samples_per_contact == 3
         q = quick.points[0].cfg.sim
         assert (q.settle_time_s, q.stabilization_time_s, q.record_time_s) == (0.5, 1.5, 2.0)
     # D sweep keeps the lifter width constant: R sin(half angle) the same for all D
@@ -166,13 +169,17 @@ def test_base_file_relative_to_sweep_and_set_overrides(tmp_path):
 
 
 # ----------------------------------------------------------------------------- sweep folder state
-def _fake_complete(pdir: Path, cfg, energy: SyntheticSpec | None = None, status: str = "complete") -> None:
+def _fake_complete(pdir: Path, cfg, energy: SyntheticSpec | None = None, status: str = "complete",
+                   run_code: str | None = "0123456789abcdef") -> None:
     """A run folder as the runner leaves it (summary.json, energy.h5 from known synthetic energies)."""
     pdir.mkdir(parents=True, exist_ok=True)
     if energy is not None:
         write_synthetic(pdir, energy)
-    (pdir / "summary.json").write_text(json.dumps({"status": status, "condition": cfg.to_dict(),
-                                                   "wall_time_s": {"settle": 1.0, "rotate": 2.0}}))
+    summ = {"status": status, "condition": cfg.to_dict(), "wall_time_s": {"settle": 1.0, "rotate": 2.0},
+            "durations_s": {"settle": 0.5, "stabilization": 1.0, "record": 2.0}}
+    if run_code is not None:
+        summ["code"] = {"pygrind": "0.1.0", "engine": "liggghts", "run_code": run_code, "git": None}
+    (pdir / "summary.json").write_text(json.dumps(summ))
 
 
 def test_point_status_move_aside_and_status_file(tmp_path):
@@ -395,3 +402,41 @@ def test_top_class_by_diameter_not_by_stored_label(tmp_path):
     after = analyse_sweep(sd, figures=False).table.set_index(["point", "xE0", "Eb"])
     assert (after["n_rocks"] == 5 * 30).all()
     np.testing.assert_allclose(after["S_per_min"], before["S_per_min"], rtol=1e-12)
+
+
+def test_analysis_refuses_points_of_different_run_code(tmp_path):
+    """A table compares points of one run-code version (pygrind.provenance): a point run by other
+    code, or one whose summary records none, is refused with the points named; the fingerprint and
+    each point's wall time and stabilisation reach the table."""
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    res = analyse_sweep(sd, figures=False)
+    assert set(res.table["run_code"]) == {"0123456789abcdef"}
+    assert (res.table["wall_time_s"] == 3.0).all() and (res.table["stabilization_s"] == 1.0).all()
+    assert "+-" in res.report() and "1/min" in res.report()
+    p = spec.points[1]
+    _fake_complete(sd / "points" / p.name, p.cfg, run_code="fedcba9876543210")
+    with pytest.raises(UserError, match=rf"different versions.*fedcba9876543210: {p.name}"):
+        analyse_sweep(sd, figures=False)
+    _fake_complete(sd / "points" / p.name, p.cfg, run_code=None)
+    with pytest.raises(UserError, match=rf"none recorded: {p.name}"):
+        analyse_sweep(sd, figures=False)
+
+
+def test_run_code_fingerprint_follows_the_engines_files(tmp_path, monkeypatch):
+    """The fingerprint changes with a run-code file of its engine, not with the other engine's."""
+    import shutil
+
+    import pygrind.provenance as prov
+    pkg = tmp_path / "pygrind"
+    shutil.copytree(prov.PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(prov, "PACKAGE", pkg)
+    prov.run_code_fingerprint.cache_clear()
+    lig, ref = prov.run_code_fingerprint("liggghts"), prov.run_code_fingerprint("refdem")
+    assert lig != ref and len(lig) == 16
+    (pkg / "refdem" / "engine.py").write_text((pkg / "refdem" / "engine.py").read_text() + "\n# changed\n")
+    prov.run_code_fingerprint.cache_clear()
+    assert prov.run_code_fingerprint("liggghts") == lig and prov.run_code_fingerprint("refdem") != ref
+    (pkg / "energy" / "store.py").write_text((pkg / "energy" / "store.py").read_text() + "\n# changed\n")
+    prov.run_code_fingerprint.cache_clear()
+    assert prov.run_code_fingerprint("liggghts") != lig
+    prov.run_code_fingerprint.cache_clear()

@@ -71,7 +71,11 @@ def test_tiny_J_sweep_end_to_end(tmp_path):
         # the sweep's profile on procs_per_point ranks, written beside the run and used by it
         assert s["engine"]["n_ranks"] == 1 and s["engine"]["profile"]["progress"] is False
         assert "n_ranks = 1" in (tmp_path / "sw" / "points" / p.name / "profile.toml").read_text()
+        # the run code that made it (pygrind.provenance), which scaleup requires to be one version
+        from pygrind.provenance import run_code_fingerprint
+        assert s["code"]["run_code"] == run_code_fingerprint("liggghts") and s["code"]["engine"] == "liggghts"
     out = analyse_sweep(tmp_path / "sw")
+    assert set(out.table["run_code"]) == {run_code_fingerprint("liggghts")}
     t = out.table
     assert set(t["point"]) == {"J0.2", "J0.3", "J0.4"} and len(t) == 3 * 6
     ref = t[t["point"] == "J0.2"]

@@ -16,6 +16,7 @@ import pandas as pd
 
 from ..config import MillConfig
 from ..fileio import atomic_write_json, atomic_write_text
+from ..provenance import code_version
 from .deck import stage_ranks
 from .profile import LiggghtsProfile
 from ..derived import derive
@@ -346,6 +347,7 @@ def collect(run_dir: Path, cfg: MillConfig, deck, walls: dict, status: str, extr
         "files": {"series": "series.csv", "vtk": vtk[-3:], "vtk_count": len(vtk), **deck.files},
         "series_columns": SERIES_COLUMNS,
         "host": platform.node(), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "code": code_version(),
     }
     try:
         summary["figures"] = make_figures(run_dir, series, snap, cfg, t_stab, d.geometry)

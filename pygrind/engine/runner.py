@@ -22,6 +22,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
@@ -307,7 +308,7 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
 
 def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None,
                   profile: LiggghtsProfile | None = None, *, overwrite: bool = False,
-                  force: bool = False) -> RunResult:
+                  force: bool = False, on_settled: Callable[[Path], None] | None = None) -> RunResult:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
 
     Returns the RunResult; the run folder holds everything even if a stage fails, and its
@@ -321,6 +322,9 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     profile: how LIGGGHTS is launched (executable, launcher, ranks, progress); None resolves the
     user's (pygrind.engine.profile.resolve_profile: profile file, environment). summary.json's
     "engine" entry records it.
+    on_settled: called with the run folder once the settled bed is complete (post/initial.dump
+    written and every particle inserted), before the drum turns; it runs while LIGGGHTS waits, so it
+    should only start work (the cross-check starts the numpy DEM from that bed here).
     """
     cfg.validate()
     d = derive(cfg, population=population)     # derived once: size check, meshes, decks, results
@@ -334,12 +338,13 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         release_run_dir(run_dir)
         raise
     try:
-        return _run_stages(cfg, run_dir, deck, d, profile)
+        return _run_stages(cfg, run_dir, deck, d, profile, on_settled)
     finally:
         release_run_dir(run_dir)
 
 
-def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, d: Derived, profile: LiggghtsProfile) -> RunResult:
+def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, d: Derived, profile: LiggghtsProfile,
+                on_settled: Callable[[Path], None] | None = None) -> RunResult:
     """Both stages of a prepared run folder, then collect (also after a failure or interrupt)."""
     from .results import collect
     ranks = stage_ranks(cfg, profile)
@@ -351,6 +356,8 @@ def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, d: Derived, profile:
         walls["settle"] = execute_stage(profile, run_dir, "settle.in", deck.files["log_settle"], deck.steps["settle"],
                                         0, d.dt, "settle", n_ranks=ranks["settle"])
         check_insertion(run_dir / deck.files["log_settle"], deck.inserted, d.type_diameter())
+        if on_settled is not None:
+            on_settled(run_dir)
         extractor = _start_extractor(run_dir, deck)
         walls["rotate"] = execute_stage(profile, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
                                         deck.steps["settle"], d.dt, "rotate", companion=extractor,

@@ -33,6 +33,7 @@ from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
 from ..fileio import atomic_write_json
+from ..provenance import code_version
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
@@ -279,6 +280,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
                                 "rolling": tot.e_rolling, "drum_work": tot.drum_work},
             "energy_balance": refdem_balance(books["start"], books["end"]) if books["end"] is not None else None,
+            "code": code_version("refdem"),
         }
         if writer is not None:
             writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)

@@ -125,6 +125,10 @@ class PointData:
     overrides: dict[str, Any]
     condition: Condition
     hist: Histories
+    run_code: str | None = None          # summary.json "code" -> "run_code" (pygrind.provenance)
+    git: str | None = None
+    wall_s: float = math.nan             # wall time of the point's run (settle + rotate, s)
+    durations_s: dict = field(default_factory=dict)   # settle, stabilization, record (summary.json)
 
 
 @dataclass
@@ -165,13 +169,27 @@ class ScaleupResult:
                 row = gp.set_index(["xE0", "Eb"])
                 cells = [_rel_cell(row.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg)])
                          if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in row.index else f"{'-':>17}" for m in mats]
-                lines.append(f"{name:>22} {gp['austin_rel'].iloc[0]:7.3f} " + " ".join(cells))
+                lines.append(f"{name:>22} {gp['austin_rel'].iloc[0]:7.3f} " + " ".join(cells)
+                             + _point_note(gp, _main_material(mats)))
             lines.append("")
         if self.skipped:
             lines.append("skipped: " + "; ".join(f"{k}: {v}" for k, v in self.skipped.items()))
         lines.append(f"wrote {self.out_dir / 'scaleup.csv'}, {self.out_dir / 'scaleup.json'}, "
                      f"{len(self.figures)} figure(s) in {self.out_dir}")
         return "\n".join(lines)
+
+
+def _point_note(gp: pd.DataFrame, m: "MaterialSet") -> str:
+    """'  S 11.4 1/min +-7.6 %, 14 min' of one point: the main material's headline S, its 95 %
+    half-width and the point's wall time."""
+    row = gp[(gp["xE0"] == m.xE0_Jmm_per_kg) & (gp["Eb"] == m.Eb_J_per_kg)]
+    if row.empty or not {"S_ci95_lo", "S_ci95_hi"} <= set(row):
+        return ""
+    r = row.iloc[0]
+    hw = (r["S_ci95_hi"] - r["S_ci95_lo"]) / 2 / r["S_per_min"] if r["S_per_min"] > 0 else math.nan
+    wall = r.get("wall_time_s", math.nan)
+    return (f"  S {r['S_per_min']:.3g} 1/min +-{hw:.1%}" + (f", {wall / 60:.0f} min" if wall == wall and wall > 0
+                                                              else ""))
 
 
 def _rel_cell(r) -> str:
@@ -212,9 +230,29 @@ def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str,
         if why:
             skipped[p["name"]] = why
             continue
+        summ = json.loads((pdir / "summary.json").read_text())
+        code = summ.get("code") or {}
+        walls = summ.get("wall_time_s") or {}
         pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
-                             Condition.from_config(cfg), top_class(h)))
+                             Condition.from_config(cfg), top_class(h), code.get("run_code"), code.get("git"),
+                             float(sum(v for k, v in walls.items() if k in ("settle", "rotate",
+                                                                         "extract_after_engine"))),
+                             summ.get("durations_s") or {}))
     return pts, skipped
+
+
+def check_same_code(points: list[PointData]) -> str:
+    """The one run-code fingerprint of all points (pygrind.provenance); UserError naming the points
+    of each fingerprint when they differ, or when a point's summary.json records none."""
+    groups: dict[str, list[str]] = {}
+    for p in points:
+        groups.setdefault(p.run_code or "none recorded", []).append(p.name)
+    if len(groups) == 1 and "none recorded" not in groups:
+        return next(iter(groups))
+    desc = "; ".join(f"{k}: {', '.join(v[:6])}{' ...' if len(v) > 6 else ''}" for k, v in groups.items())
+    raise UserError(f"the points were run by different versions of pygrind's run code ({desc}); a "
+                    f"table compares only points of one version: rerun the others (move their folders "
+                    f"aside and `pygrind sweep` again)")
 
 
 def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: float | None = None) -> pd.DataFrame:
@@ -233,7 +271,8 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
                  "S_per_min": hr.S_per_min, "S_ci95_lo": hr.ci95_per_min[0], "S_ci95_hi": hr.ci95_per_min[1],
                  "S_se": hr.se_per_min, "S_drift": hr.drift, "S_converged": hr.converged,
                  "S_eq320_per_min": float(s), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
-                 "T_rec_s": p.hist.T_rec_s,
+                 "T_rec_s": p.hist.T_rec_s, "stabilization_s": p.durations_s.get("stabilization", np.nan),
+                 "wall_time_s": p.wall_s, "run_code": p.run_code, "git": p.git,
                  "eff_energy_rate_J_per_kg_s": effective_energy_rate(p.hist, m.xE0_Jmm_per_kg /
                                                                      float(p.hist.class_size_mm(0)))}
             if gamma_D is not None:
@@ -336,6 +375,7 @@ def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: flo
     if not points:
         raise UserError(f"{sd}: no point with an analysable reference point: "
                         + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
+    check_same_code(points)
     lifts = {p.lifter_mm for p in points}
     ref_lift = ref_lift if ref_lift in lifts else (sorted(lifts)[len(lifts) // 2] if lifts else None)
     rates = point_rates(points, mats, gamma_D)
