@@ -48,3 +48,18 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         restore()
+
+
+def child_setup(sig: int) -> Callable[[], None]:
+    """preexec_fn of a child pygrind starts (a sweep point's run, the cross-check's numpy DEM): the
+    child gets the default action for `sig` back (a shell starting pygrind in the background leaves
+    SIGINT ignored, and Python then never raises KeyboardInterrupt), and `sig` reaches it if pygrind
+    dies, even by SIGKILL (prctl PR_SET_PDEATHSIG), so nothing runs on without its parent."""
+    def setup():  # pragma: no cover - runs in the child between fork and exec
+        signal.signal(sig, signal.SIG_DFL)
+        try:
+            import ctypes
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)   # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    return setup

@@ -3,9 +3,12 @@
 
     python scripts/run_sweep.py J phi --quick            # about an hour per sweep on 2 cores
     python scripts/run_sweep.py J --tiny                 # CI size: a few minutes
-    python scripts/run_sweep.py J U D d phi              # full thesis times (5 s + 5 s per point)
-    python scripts/run_sweep.py phi --quick --lifters 12 # only the 12 mm lifter points
+    python scripts/run_sweep.py J U D d phi              # base.toml's validated times (2 s + 2 s per point)
+    python scripts/run_sweep.py phi --lifters 12         # only the 12 mm lifter points
     python scripts/run_sweep.py J --quick --analyse-only # re-analyse what is there
+    python scripts/run_sweep.py J phi D --estimate sweeps/phi --cores 2 32 256
+                                                         # run nothing: each sweep's cost, projected from
+                                                         # the throughput of the finished points in sweeps/phi
 
 Each sweep goes to OUT_ROOT/NAME[-quick|-tiny]; killing the script and running it again re-runs only
 unfinished points.  Prints the relative-S tables next to Austin's relations and the wall time.
@@ -37,7 +40,10 @@ def main(argv=None) -> int:
     g.add_argument("--quick", action="store_true", help="the sweeps' [quick] times (0.5 + 1.5 + 2 s)")
     g.add_argument("--tiny", action="store_true", help="CI size: 9.44 mm feed, 0.15 + 0.1 + 0.2 s")
     ap.add_argument("--lifters", type=float, nargs="+", help="only these lifter heights (mm)")
-    ap.add_argument("--cores", type=int, help="core budget (default: the sweep file's)")
+    ap.add_argument("--cores", type=int, nargs="+", help="core budget (default: the sweep file's); with "
+                    "--estimate, every budget to project for")
+    ap.add_argument("--estimate", metavar="MEASURED_SWEEP_DIR", help="run nothing: print each sweep's work and "
+                    "wall time on --cores, at the throughput the finished points of this folder achieved")
     ap.add_argument("--out-root", default="sweeps", help="parent folder of the sweep folders (default ./sweeps)")
     ap.add_argument("--analyse-only", action="store_true", help="do not run, only analyse")
     ap.add_argument("--no-progress", action="store_true")
@@ -52,9 +58,12 @@ def main(argv=None) -> int:
                 data["lifters"] = a.lifters
             spec = parse_sweep(data, path, quick=a.quick, base_overrides=TINY if a.tiny else None, source=text)
             out = Path(a.out_root) / (spec.name + ("-quick" if a.quick else "-tiny" if a.tiny else ""))
+            if a.estimate:
+                print(estimate(spec, a.estimate, a.cores or [spec.cores]))
+                continue
             t0 = time.perf_counter()
             if not a.analyse_only:
-                res = run_sweep(spec, out, cores=a.cores, progress=not a.no_progress,
+                res = run_sweep(spec, out, cores=a.cores[0] if a.cores else None, progress=not a.no_progress,
                                 profile=resolve_profile(a.profile))
                 print(f"sweep {spec.name}: ran {len(res.ran)}, skipped {len(res.skipped)}, "
                       f"status {res.doc['counts']}, wall {time.perf_counter() - t0:.0f} s")
@@ -71,6 +80,20 @@ def main(argv=None) -> int:
         print("interrupted; finished points are kept, run again to resume", file=sys.stderr)
         return 130
     return 0
+
+
+def estimate(spec, measured_dir: str, cores: list[int]) -> str:
+    """Work per point and the sweep's projected wall time on each core budget (pygrind.scaleup.cost)."""
+    from pygrind.scaleup.cost import makespan_s, measured_throughput, point_work
+    thr = measured_throughput(measured_dir)
+    works = [point_work(p.cfg) for p in spec.points]
+    lines = [f"sweep {spec.name}: {len(works)} points, {sum(works):.3g} particle-steps "
+             f"({min(works):.3g}-{max(works):.3g} per point), {spec.procs_per_point} rank(s) per point; "
+             f"{thr.describe()}"]
+    for c in cores:
+        slots = max(1, c // spec.procs_per_point)
+        lines.append(f"  on {c} cores ({slots} points at a time): {makespan_s(works, thr.per_slot, slots) / 3600:.2f} h")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,13 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     assert cfg.rock.top_size_mm == 9.44 and CROSSCHECK_RANKS == 1
     res = run_crosscheck(cfg, tmp_path, progress=False)       # the user's profile on CROSSCHECK_RANKS ranks
     assert json.loads((tmp_path / "liggghts" / "summary.json").read_text())["engine"]["n_ranks"] == 1
+    # on 2 cores the numpy DEM turned LIGGGHTS' settled bed beside LIGGGHTS' rotation, as a child
+    # process with its own log; the wall times of both and of the whole are kept
+    w = res["wall_time_s"]
+    assert w["concurrent"] is True and (tmp_path / "numpy.log").exists()
+    assert 0 < w["liggghts"] < w["crosscheck"] and 0 < w["numpy"] < w["crosscheck"]
+    ns = json.loads((tmp_path / "numpy" / "summary.json").read_text())
+    assert ns["t_settle_s"] == pytest.approx(cfg.sim.settle_time_s, abs=1e-4) and ns["complete"]
     rows = {r["metric"]: r for r in res["rows"]}
     assert set(rows) == {k for k, _ in ROWS}
     for key in ("power_W", "ball_speed_m_s", "rock_speed_m_s", "rate_per_rock_per_s"):

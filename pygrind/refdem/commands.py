@@ -1,4 +1,5 @@
-"""CLI: `pygrind refdem [CONFIG.toml] [--set k=v ...] [--out DIR] [--max-steps N]` - the reference numpy DEM."""
+"""CLI: `pygrind refdem [CONFIG.toml] [--set k=v ...] [--out DIR] [--max-steps N] [--settled DUMP]` - the
+reference numpy DEM."""
 from __future__ import annotations
 
 import json
@@ -14,8 +15,18 @@ def cmd_refdem(args) -> int:
     cfg = load_config(args.config, args.set)
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps = {args.max_steps}; allowed [1, inf)")
+    settled = None
+    if args.settled:
+        from .run import particles_from_dump
+        settled = particles_from_dump(args.settled)
+        from ..derived import derive
+        n_types = derive(cfg).contacts.n_types - 1          # the last type of the table is the wall
+        if settled.ptype.min() < 1 or settled.ptype.max() > n_types:
+            raise UserError(f"--settled {args.settled}: atom types {settled.ptype.min()}-{settled.ptype.max()}, "
+                            f"but this condition has types 1-{n_types}: give the dump of a run of this condition")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
-    s = run_refdem(cfg, out, max_steps=args.max_steps, progress=False if args.no_progress else None)
+    s = run_refdem(cfg, out, max_steps=args.max_steps, progress=False if args.no_progress else None,
+                   settled=settled)
     print(f"run folder: {out}")
     print(f"status: {s['status']}; balls {s['n_balls']}, rocks {s['n_rocks']}; dt {s['dt_s']:.3g} s; "
           f"{s['n_steps']} steps in {s['wall_time_s']['run']:.0f} s "
@@ -34,6 +45,8 @@ def register(sub) -> None:
     add_config_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-refdem-TIMESTAMP)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")
+    p.add_argument("--settled", metavar="DUMP", help="start the rotation from this settled bed (the last "
+                   "frame of a LIGGGHTS dump, e.g. a run's post/initial.dump) instead of inserting and settling")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.set_defaults(func=cmd_refdem)

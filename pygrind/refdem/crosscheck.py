@@ -24,6 +24,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -241,7 +247,7 @@ def recompute(out_dir: str | Path, band: Band = BAND) -> dict:
     if "blocks" not in saved:
         return compare(Path(saved["liggghts_dir"]), Path(saved["numpy_dir"]), band)
     return {**result_from_blocks(saved["blocks"], band),
-            **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure") if k in saved}}
+            **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure", "wall_time_s") if k in saved}}
 
 
 def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
@@ -274,11 +280,58 @@ def _check_same_condition(run_dir: Path, cfg: MillConfig) -> None:
                         f"length); give another --out or remove it")
 
 
-def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None = None, profile=None) -> dict:
+class _NumpyChild:
+    """The numpy DEM of the cross-check as a child process (`pygrind refdem --settled`), started from
+    the LIGGGHTS run's settled bed as soon as it exists, so it turns while LIGGGHTS does; its output
+    goes to out/numpy.log."""
+
+    def __init__(self, cfg: MillConfig, out: Path, nump: Path):
+        self.cfg, self.out, self.nump = cfg, out, nump
+        self.proc: subprocess.Popen | None = None
+        self.log = out / "numpy.log"
+
+    def start(self, lig: Path) -> None:
+        from ..config import dump_toml
+        from ..signals import child_setup
+        cond = self.out / "numpy-condition.toml"
+        atomic_write_text(cond, dump_toml(self.cfg))
+        if self.nump.exists():
+            shutil.rmtree(self.nump)            # an unfinished numpy run of its own is redone
+        cmd = [sys.executable, "-m", "pygrind", "refdem", str(cond), "--out", str(self.nump), "--settled",
+               str(lig / "post" / "initial.dump"), "--no-progress"]
+        with open(self.log, "wb") as log:
+            self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                         preexec_fn=child_setup(signal.SIGINT))
+
+    def wait(self) -> None:
+        """Wait for the child; EngineError (with the log's last lines) if it failed."""
+        from ..errors import EngineError
+        if self.proc is None:
+            return
+        rc = self.proc.wait()
+        if rc != 0:
+            tail = self.log.read_text(errors="replace").strip().splitlines()[-3:] if self.log.exists() else []
+            raise EngineError(f"the numpy DEM stopped with exit code {rc}: {' / '.join(tail)} (see {self.log})")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None = None, profile=None,
+                   concurrent: bool | None = None) -> dict:
     """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs of the same
     condition), compare, and write crosscheck.json (with every metric per block of both runs),
     crosscheck.txt and spectra.png.  profile: the LiggghtsProfile of the LIGGGHTS run (None:
-    resolve_profile() on CROSSCHECK_RANKS ranks); progress (None: the profile's) applies to both engines."""
+    resolve_profile() on CROSSCHECK_RANKS ranks); progress (None: the profile's) applies to the
+    LIGGGHTS run (and to the numpy DEM when it runs alone).
+    concurrent (None: when the machine has 2 cores or more): the numpy DEM runs as a child process
+    from the moment LIGGGHTS' bed has settled, beside LIGGGHTS' rotation, instead of after it."""
     from ..engine.results import run_status
     from ..engine.runner import run_condition
     from .run import particles_from_dump, run_refdem
@@ -289,22 +342,48 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
         profile = resolve_profile(n_ranks=CROSSCHECK_RANKS)
     profile = profile.with_(progress=progress)
     progress = profile.progress
+    if concurrent is None:
+        concurrent = (os.cpu_count() or 1) >= 2
     lig, nump = out / "liggghts", out / "numpy"
-    if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
-        run_condition(cfg, lig, profile=profile, overwrite=True)
-    else:
-        _check_same_condition(lig, cfg)
-    if run_status(nump, require_energy=True) != "complete":
-        # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
-        # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
-        run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
-    else:
+    t0 = time.perf_counter()
+    numpy_done = run_status(nump, require_energy=True) == "complete"
+    if numpy_done:
         _check_same_condition(nump, cfg)
+    child = _NumpyChild(cfg, out, nump) if concurrent and not numpy_done else None
+    try:
+        if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
+            run_condition(cfg, lig, profile=profile, overwrite=True,
+                          on_settled=child.start if child is not None else None)
+        else:
+            _check_same_condition(lig, cfg)
+        if child is not None and child.proc is not None:
+            child.wait()
+        elif not numpy_done:
+            # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
+            # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
+            run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
+    finally:
+        if child is not None:
+            child.stop()
     res = compare(lig, nump)
     res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
+    res["wall_time_s"] = {**_wall_times(lig, nump), "crosscheck": time.perf_counter() - t0,
+                          "concurrent": bool(child is not None)}
     atomic_write_json(out / "crosscheck.json", res, default=float)
     atomic_write_text(out / "crosscheck.txt", format_table(res) + "\n")
     return res
+
+
+def _wall_times(lig: Path, nump: Path) -> dict:
+    """Wall time (s) of each engine's run, from the summaries."""
+    out = {}
+    for name, d in (("liggghts", lig), ("numpy", nump)):
+        try:
+            w = json.loads((d / "summary.json").read_text()).get("wall_time_s") or {}
+        except (OSError, ValueError):
+            w = {}
+        out[name] = float(sum(v for v in w.values() if isinstance(v, (int, float))))
+    return out
 
 
 def cmd_crosscheck(args) -> int:
@@ -315,8 +394,12 @@ def cmd_crosscheck(args) -> int:
     from ..cli import profile_from_args
     cfg = crosscheck_config(args.config, args.set, quick=args.quick)
     out = args.out or ("runs/crosscheck-quick" if args.quick else "runs/crosscheck")
-    res = run_crosscheck(cfg, out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
+    res = run_crosscheck(cfg, out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS),
+                         concurrent=False if args.sequential else None)
     print(format_table(res))
+    w = res["wall_time_s"]
+    print(f"wall time {w['crosscheck'] / 60:.1f} min (LIGGGHTS run {w['liggghts'] / 60:.1f} min, numpy DEM "
+          f"{w['numpy'] / 60:.1f} min, {'side by side' if w['concurrent'] else 'one after the other'})")
     print(f"wrote {Path(out) / 'crosscheck.json'}, {res['figure']}")
     return 0
 
@@ -331,6 +414,8 @@ def register(sub) -> None:
                    "runs/crosscheck-quick with --quick)")
     p.add_argument("--quick", action="store_true", help=f"a {QUICK_RECORD_S:g} s record instead of "
                    f"{DEFAULT_RECORD_S:g} s: a smoke test (most rows come out inconclusive)")
+    p.add_argument("--sequential", action="store_true", help="run the numpy DEM after LIGGGHTS instead of "
+                   "beside its rotation (the default on a machine with 2 cores or more)")
     p.add_argument("--from", dest="from_dir", metavar="DIR", help="recompute the table from DIR/crosscheck.json "
                    "(its per-block values) without running either engine")
     from ..cli import add_profile_args

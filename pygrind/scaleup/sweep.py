@@ -46,7 +46,6 @@ carry machine settings.
 """
 from __future__ import annotations
 
-import ctypes
 import fcntl
 import itertools
 import json
@@ -69,7 +68,7 @@ from ..engine.results import run_status
 from ..errors import UserError
 from ..runfolder import pid_alive
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
-from ..signals import install_sigterm_as_interrupt
+from ..signals import child_setup, install_sigterm_as_interrupt
 from ..validation import check, choice, integer
 
 LIFTER_KEY = "mill.lifter_height_mm"
@@ -474,17 +473,6 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
 
 
 # ----------------------------------------------------------------------------- running
-def _child_setup():  # pragma: no cover - runs in the child between fork and exec
-    """Default SIGINT in the point's `pygrind run` (a sweep started in the background by a shell
-    inherits SIGINT ignored, and Python then never raises KeyboardInterrupt), and SIGINT to it if
-    the sweep process dies (PR_SET_PDEATHSIG), so its runner stops LIGGGHTS and writes 'interrupted'."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGINT)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
 def _descendants(pid: int) -> list[int]:
     """All processes below pid (Linux /proc), e.g. the LIGGGHTS and extractor sessions of a runner."""
     children: dict[int, list[int]] = {}
@@ -614,7 +602,7 @@ def _start(p: Point, sd: Path, python: str, profile: LiggghtsProfile) -> tuple[s
     cmd = point_command((sd / "conditions" / f"{p.name}.toml").resolve(), pdir.resolve(), python, profile)
     env = {k: v for k, v in os.environ.items() if k not in _PROFILE_ENV}
     proc = subprocess.Popen(cmd, cwd=sd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            start_new_session=True, preexec_fn=_child_setup, env=env)
+                            start_new_session=True, preexec_fn=child_setup(signal.SIGINT), env=env)
     atomic_write_json(pdir / LOCK, {"pid": proc.pid, "host": socket.gethostname(),
                                     "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "command": cmd},
                       indent=None)

@@ -1,0 +1,78 @@
+"""What a sweep costs: particle-steps per point, the throughput finished points achieved, and the
+wall time a sweep would take on a given number of cores.
+
+A point's work is (balls + rocks) x time steps (settling, stabilisation and record at the condition's
+time step, :func:`pygrind.derived.derive`); the collision-energy extraction and the contact count grow
+with it too.  The throughput is measured, never assumed: particle-steps per wall-second of each
+finished point of a sweep folder (its summary.json: counts, steps, wall time), on the ranks and the
+core sharing that sweep ran with.  The projection schedules the points longest first onto
+``cores // procs_per_point`` slots (list scheduling) at that throughput per slot; it holds where each
+slot gets what a slot had in the measured sweep (on 2 cores: one rank and its extractor sharing the
+machine with another point; one core per point and extractor on a cluster is faster, so the estimate
+is an upper bound there).
+"""
+from __future__ import annotations
+
+import heapq
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import MillConfig
+from ..errors import UserError
+
+
+def point_work(cfg: MillConfig) -> float:
+    """Particle-steps of one point: (balls + rocks) x (settle + stabilisation + record) / dt."""
+    from ..derived import derive
+    d = derive(cfg)
+    s = cfg.sim
+    return float((d.n_balls + d.n_rocks) * (s.settle_time_s + s.stabilization_time_s + s.record_time_s) / d.dt)
+
+
+@dataclass(frozen=True)
+class Throughput:
+    """Particle-steps per wall-second and slot, from the finished points of a sweep folder."""
+    per_slot: float            # median over the points
+    spread: tuple[float, float]  # min, max over the points
+    n_points: int
+    source: str
+
+    def describe(self) -> str:
+        return (f"{self.per_slot:.3g} particle-steps/s per point slot (median of {self.n_points} finished "
+                f"points of {self.source}; {self.spread[0]:.3g}-{self.spread[1]:.3g})")
+
+
+def measured_throughput(sweep_dir: str | Path) -> Throughput:
+    """The throughput of the complete points of a sweep folder (summary.json of points/*)."""
+    sd = Path(sweep_dir)
+    rates = []
+    for s_path in sorted(sd.glob("points/*/summary.json")):
+        try:
+            s = json.loads(s_path.read_text())
+        except (OSError, ValueError):
+            continue
+        if s.get("status") != "complete":
+            continue
+        steps = sum((s.get("steps") or {}).values())
+        n = (s.get("counts") or {}).get("n_balls_expected", 0) + (s.get("counts") or {}).get("n_rocks_expected", 0)
+        wall = sum(v for k, v in (s.get("wall_time_s") or {}).items() if k in ("settle", "rotate",
+                                                                           "extract_after_engine"))
+        if steps > 0 and n > 0 and wall > 0:
+            rates.append(n * steps / wall)
+    if not rates:
+        raise UserError(f"{sd}: no complete point with counts, steps and wall time to measure a throughput on")
+    return Throughput(float(np.median(rates)), (float(min(rates)), float(max(rates))), len(rates), str(sd))
+
+
+def makespan_s(works: list[float], per_slot: float, slots: int) -> float:
+    """Wall time (s) of running jobs of the given work (particle-steps) on `slots` slots, longest first,
+    each slot at per_slot particle-steps per second."""
+    if slots < 1:
+        raise UserError(f"slots = {slots}; allowed [1, inf)")
+    heap = [0.0] * slots
+    for w in sorted(works, reverse=True):
+        heapq.heappush(heap, heapq.heappop(heap) + w / per_slot)
+    return max(heap)

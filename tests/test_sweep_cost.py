@@ -1,0 +1,42 @@
+"""Sweep cost projection (pygrind.scaleup.cost): work per point, measured throughput, scheduling."""
+import json
+
+import pytest
+
+from pygrind.config import load_config
+from pygrind.derived import derive
+from pygrind.errors import UserError
+from pygrind.scaleup.cost import makespan_s, measured_throughput, point_work
+
+
+def test_point_work_is_particles_times_steps_and_grows_with_J():
+    cfg = load_config(None, ["sim.settle_time_s=0.5", "sim.stabilization_time_s=1", "sim.record_time_s=2"])
+    d = derive(cfg)
+    assert point_work(cfg) == pytest.approx((d.n_balls + d.n_rocks) * 3.5 / d.dt)
+    # J = 0.4 at the same U: twice the balls and twice the rocks in the interstices, same time step
+    assert point_work(load_config(None, ["balls.filling_J=0.4", "sim.settle_time_s=0.5",
+                                         "sim.stabilization_time_s=1", "sim.record_time_s=2"])) == \
+        pytest.approx(2 * point_work(cfg), rel=0.05)
+
+
+def test_makespan_schedules_longest_first():
+    assert makespan_s([10, 10, 10, 10], 1.0, 2) == 20
+    assert makespan_s([30, 10, 10, 10], 1.0, 2) == 30        # the long job alone on one slot
+    assert makespan_s([5, 4, 3, 3, 3], 2.0, 1) == pytest.approx(9.0)
+    with pytest.raises(UserError, match="slots"):
+        makespan_s([1], 1.0, 0)
+
+
+def test_measured_throughput_from_finished_points(tmp_path):
+    for name, wall, status in (("a", 100.0, "complete"), ("b", 300.0, "complete"), ("c", 1.0, "failed")):
+        d = tmp_path / "points" / name
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps({
+            "status": status, "steps": {"settle": 1000, "rotate": 9000},
+            "counts": {"n_balls_expected": 70, "n_rocks_expected": 30},
+            "wall_time_s": {"settle": wall * 0.1, "rotate": wall * 0.9, "extract_after_engine": 0.0}}))
+    t = measured_throughput(tmp_path)
+    assert t.n_points == 2 and t.spread == (pytest.approx(1e6 / 300), pytest.approx(1e6 / 100))
+    assert t.per_slot == pytest.approx((1e6 / 300 + 1e6 / 100) / 2)
+    with pytest.raises(UserError, match="no complete point"):
+        measured_throughput(tmp_path / "nothing")
