@@ -196,7 +196,19 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     ppp = check("procs_per_point", data.get("procs_per_point", 1), integer(1, 4096), ConfigError)
     if ppp > cores:
         raise ConfigError(f"procs_per_point = {ppp} exceeds cores = {cores}; allowed [1, {cores}]")
-    grid = check("grid", data.get("grid", "product"), choice("product", "zip"), ConfigError)
+    base = _sweep_base(data, sp, quick, base_overrides)
+    rows, keys = _point_rows(data)
+    vary_keys = [k for k in keys if k != LIFTER_KEY]
+    ref = _reference(data, rows, vary_keys)
+    points = _build_points(rows, base, name)
+    _assign_references(points, ref)
+    return SweepSpec(name, points, vary_keys, dict(ref), sorted({p.lifter_mm for p in points}), cores, ppp,
+                     quick, _analysis(data), _cluster(data), source, str(sp.resolve()) if sp else "",
+                     dict(base_overrides or {}))
+
+
+def _sweep_base(data: dict, sp: Path | None, quick: bool, base_overrides: dict[str, Any] | None) -> dict:
+    """The base condition as a dict: the base file, then --set overrides, then [quick] if quick."""
     base = _base_dict(data.get("base"), sp)
     if "name" in base:
         base = {k: v for k, v in base.items() if k != "name"}
@@ -206,17 +218,26 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
             raise ConfigError("[quick] must be a table of 'section.key' = value")
         quick_ov = dict(data["quick"])
     base = _apply(base, base_overrides or {}, "--set")
-    if quick:
-        base = _apply(base, quick_ov, "[quick]")
-    # points
+    return _apply(base, quick_ov, "[quick]") if quick else base
+
+
+def _lifters(data: dict) -> list[float] | None:
+    lifters = data.get("lifters")
+    if lifters is None:
+        return None
+    lifters = _number_list("lifters", lifters)
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in lifters):
+        raise ConfigError(f"lifters = {lifters!r}: expected lifter heights in mm (numbers)")
+    return [float(x) for x in lifters]
+
+
+def _point_rows(data: dict) -> tuple[list[dict], list[str]]:
+    """Every point's overrides ([vary] as a product or zip grid, or points = [...]; times lifters) and
+    the keys that vary."""
     if "vary" in data and "points" in data:
         raise ConfigError("sweep: give either [vary] or points = [...], not both")
-    lifters = data.get("lifters")
-    if lifters is not None:
-        lifters = _number_list("lifters", lifters)
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in lifters):
-            raise ConfigError(f"lifters = {lifters!r}: expected lifter heights in mm (numbers)")
-        lifters = [float(x) for x in lifters]
+    grid = check("grid", data.get("grid", "product"), choice("product", "zip"), ConfigError)
+    lifters = _lifters(data)
     if "vary" in data:
         vary = data["vary"]
         if not isinstance(vary, dict) or not vary:
@@ -246,8 +267,11 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         rows, keys = [{}], []
     if lifters is not None:
         rows = [{**r, LIFTER_KEY: h} for h in lifters for r in rows]
-    vary_keys = [k for k in keys if k != LIFTER_KEY]
-    # reference
+    return rows, keys
+
+
+def _reference(data: dict, rows: list[dict], vary_keys: list[str]) -> dict:
+    """[reference] (default: the first point's varied values), checked against the varied keys."""
     ref = data.get("reference")
     if ref is None:
         ref = {k: rows[0][k] for k in vary_keys if k in rows[0]}
@@ -256,14 +280,18 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     for k in ref:
         if k not in vary_keys:
             raise ConfigError(f"[reference] key {k!r} is not varied; allowed: {', '.join(vary_keys) or '(none)'}")
-    # configs
+    return ref
+
+
+def _build_points(rows: list[dict], base: dict, name: str) -> list[Point]:
+    """One validated MillConfig per row (named SWEEP-POINT), duplicates refused."""
     points: list[Point] = []
-    seen: dict[str, int] = {}
+    seen: set[str] = set()
     for r in rows:
         pname = point_name(r)
         if pname in seen:
             raise ConfigError(f"two points have the same overrides {r}")
-        seen[pname] = 1
+        seen.add(pname)
         d = _apply(base, r, f"point {pname}")
         d["name"] = (f"{name}-{pname}")[:64]
         try:
@@ -271,6 +299,11 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         except ConfigError as e:
             raise ConfigError(f"point {pname}: {e}") from None
         points.append(Point(pname, dict(r), cfg))
+    return points
+
+
+def _assign_references(points: list[Point], ref: dict) -> None:
+    """Each point's reference: the point with its overrides and the [reference] values."""
     by_over = {json.dumps(p.overrides, sort_keys=True): p.name for p in points}
     for p in points:
         want = {**p.overrides, **ref}
@@ -278,6 +311,10 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         if rn is None:
             raise ConfigError(f"[reference] {ref}: point {p.name} has no reference point with overrides {want}")
         p.reference = rn
+
+
+def _analysis(data: dict) -> dict:
+    """[analysis] over its defaults (the material grid as float lists)."""
     analysis = dict(DEFAULT_ANALYSIS)
     an = data.get("analysis", {})
     if not isinstance(an, dict):
@@ -291,6 +328,11 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals):
             raise ConfigError(f"analysis.{k} = {vals!r}: expected numbers")
         analysis[k] = [float(x) for x in vals]
+    return analysis
+
+
+def _cluster(data: dict) -> dict:
+    """[cluster] checked (launcher validated like the profile's, one-line sbatch options)."""
     cluster = data.get("cluster", {})
     if not isinstance(cluster, dict) or set(cluster) - CLUSTER_KEYS:
         raise ConfigError(f"[cluster] unknown key(s) {', '.join(sorted(set(cluster) - CLUSTER_KEYS))}; "
@@ -302,9 +344,7 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     if "sbatch" in cluster and (not isinstance(cluster["sbatch"], list)
                                 or not all(isinstance(x, str) and "\n" not in x for x in cluster["sbatch"])):
         raise ConfigError(f"cluster.sbatch = {cluster['sbatch']!r}: expected a list of one-line strings")
-    return SweepSpec(name, points, vary_keys, dict(ref), sorted({p.lifter_mm for p in points}), cores, ppp,
-                     quick, analysis, dict(cluster), source, str(sp.resolve()) if sp else "",
-                     dict(base_overrides or {}))
+    return dict(cluster)
 
 
 def load_sweep(path: str | Path, quick: bool = False, base_overrides: dict[str, Any] | None = None) -> SweepSpec:
