@@ -43,7 +43,7 @@ from scipy.spatial import cKDTree
 from ..derived import ContactTable
 from ..geometry import GRAVITY_M_S2
 from .contact import cross3, normal_force, relative_velocity, rolling_torque_cdt, tangential_force
-from .walls import AnalyticDrum
+from .walls import AnalyticDrum, WallContacts
 
 G_VEC = np.array(GRAVITY_M_S2)
 
@@ -88,9 +88,18 @@ class Particles:
                    np.broadcast_to(np.asarray(ptype, int), (n,)).copy())
 
 
+#: columns of the contact-state table (_StateTable.vals): shear history (3), then the episode's accumulators
+SHEAR, T0, E_N, E_T, VIMP, DMAX = slice(0, 3), 3, 4, 5, 6, 7
+N_STATE = 8
+#: columns of the per-row constants (RefDEM.pair_coef rows, RefDEM.wall_coef rows)
+KN, CN, KT, CT, MU, MU_R, R_STAR, RAD_I, RAD_J, KIND = range(10)
+#: bincount offsets of the four BALANCE_TERMS columns of Totals.by_kind_J (5 kinds each)
+_KIND_OFFSETS = 5 * np.arange(4)[:, None]
+
+
 @dataclass
 class _ContactState:
-    """Per-contact state aligned with a sorted key array."""
+    """Per-contact state aligned with a sorted key array (views into the engine's state table)."""
     keys: np.ndarray
     shear: np.ndarray
     active: np.ndarray
@@ -100,75 +109,51 @@ class _ContactState:
     vimp: np.ndarray
     dmax: np.ndarray
 
-    @classmethod
-    def empty(cls, keys: np.ndarray) -> "_ContactState":
-        n = len(keys)
-        return cls(keys, np.zeros((n, 3)), np.zeros(n, bool), np.zeros(n), np.zeros(n), np.zeros(n),
-                   np.zeros(n), np.zeros(n))
 
-    def remap(self, new_keys: np.ndarray) -> tuple["_ContactState", np.ndarray]:
-        """State for new_keys (sorted); returns it and the indices of old entries not carried over."""
-        new = _ContactState.empty(new_keys)
-        if len(self.keys) and len(new_keys):
-            pos = np.minimum(np.searchsorted(self.keys, new_keys), len(self.keys) - 1)
-            found = self.keys[pos] == new_keys
+class _StateTable:
+    """State of every possible contact, one row each: the pairs of the Verlet list (sorted by key
+    i * n + j), then every (particle, drum surface) key p * n_elem + elem.
+
+    vals (rows, N_STATE): shear history and episode accumulators (columns SHEAR .. DMAX); active:
+    the contact is on; who (rows, 3): i, j (-1 for the drum) and elem (-1 for a pair) of its episodes.
+    A contact's shear is zero while it is off; its accumulators are reset when it starts.
+    """
+
+    def __init__(self, pair_keys: np.ndarray, pi: np.ndarray, pj: np.ndarray, n: int, n_elem: int):
+        self.pair_keys, self.n_pair = pair_keys, len(pair_keys)
+        rows = self.n_pair + n * n_elem
+        self.vals = np.zeros((rows, N_STATE))
+        self.active = np.zeros(rows, bool)
+        wk = np.arange(n * n_elem)
+        who = np.empty((rows, 3), np.int64)
+        who[:self.n_pair, 0], who[:self.n_pair, 1], who[:self.n_pair, 2] = pi, pj, -1
+        who[self.n_pair:, 0], who[self.n_pair:, 1], who[self.n_pair:, 2] = wk // n_elem, -1, wk % n_elem
+        self.who = who
+
+    def carry_from(self, old: "_StateTable") -> np.ndarray:
+        """Take over old's state (pairs by key, drum contacts as they are); returns the rows of old's
+        pairs not carried over."""
+        n_new, n_old = self.n_pair, old.n_pair
+        self.vals[n_new:] = old.vals[n_old:]
+        self.active[n_new:] = old.active[n_old:]
+        if n_old and n_new:
+            pos = np.minimum(np.searchsorted(old.pair_keys, self.pair_keys), n_old - 1)
+            found = old.pair_keys[pos] == self.pair_keys
             src = pos[found]
-            for name in ("shear", "active", "t0", "e_n", "e_t", "vimp", "dmax"):
-                getattr(new, name)[found] = getattr(self, name)[src]
-            kept = np.zeros(len(self.keys), bool)
+            self.vals[:n_new][found] = old.vals[src]
+            self.active[:n_new][found] = old.active[src]
+            kept = np.zeros(n_old, bool)
             kept[src] = True
-            lost = np.nonzero(~kept)[0]
-        else:
-            lost = np.arange(len(self.keys))
-        return new, lost
+            return np.nonzero(~kept)[0]
+        return np.arange(n_old)
 
-
-@dataclass
-class _PairHits:
-    """Pairs of the Verlet list in contact this step."""
-    c: np.ndarray            # index into the pair list
-    i: np.ndarray
-    j: np.ndarray
-    delta: np.ndarray        # overlap (m)
-    en: np.ndarray           # (m, 3) unit normal from j to i
-
-
-@dataclass
-class _WallHits:
-    """Particle-drum contacts this step, sorted by (particle, surface) key."""
-    pid: np.ndarray
-    delta: np.ndarray
-    en: np.ndarray           # (m, 3) unit normal from the wall into the particle
-    point: np.ndarray        # (m, 3) contact point on the wall
-    v_wall: np.ndarray       # (m, 3) wall velocity there
-
-
-@dataclass
-class _ContactRows:
-    """Pair rows then wall rows, as the contact law takes them."""
-    n_pair: int
-    idx: np.ndarray          # particle i of each row
-    delta: np.ndarray
-    en: np.ndarray
-    cr_i: np.ndarray         # contact radii R - delta/2 (0 for the wall)
-    cr_j: np.ndarray
-    v_j: np.ndarray          # partner (or wall point) velocity
-    w_j: np.ndarray          # partner angular velocity (0 for the wall)
-    coef: np.ndarray         # (7, rows): kn, cn, kt, ct, mu, mu_r, R*
-    pairs: _PairHits
-    walls: _WallHits
-
-
-@dataclass
-class _LawResult:
-    """The contact law's output per row."""
-    vn: np.ndarray           # normal relative velocity (m/s)
-    vt: np.ndarray           # (m, 3) tangential relative velocity (m/s)
-    f_on_i: np.ndarray       # (m, 3) contact force on i (N)
-    ft: np.ndarray           # (m, 3) its tangential part (N)
-    mr: np.ndarray           # (m, 3) rolling-friction torque on i (N m)
-    wrel: np.ndarray         # (m, 3) w_i - w_j (rad/s)
-    slide: np.ndarray | None = None   # (m,) the row is in the Coulomb-sliding branch
+    def view(self, part: str) -> _ContactState:
+        """The pair ("pair") or drum ("wall") rows as a _ContactState of views."""
+        sl = slice(0, self.n_pair) if part == "pair" else slice(self.n_pair, len(self.active))
+        v = self.vals[sl]
+        keys = self.pair_keys if part == "pair" else np.arange(len(self.active) - self.n_pair)
+        return _ContactState(keys, v[:, SHEAR], self.active[sl], v[:, T0], v[:, E_N], v[:, E_T], v[:, VIMP],
+                             v[:, DMAX])
 
 
 @dataclass
@@ -205,14 +190,21 @@ class RefDEM:
         self.nstep = 0
         self.inv_m = 1.0 / p.mass
         self.inv_I = 1.0 / p.inertia
+        self._inv_m_col, self._inv_I_col = self.inv_m[:, None], self.inv_I[:, None]
+        self._weight = p.mass[:, None] * self.g
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
-        tw = self.wall_t
-        self.wall_coef = np.array([table.kn[:, tw], table.cn[:, tw], table.kt[:, tw], table.ct[:, tw],
-                                   table.friction[:, tw], table.rolling_friction[:, tw]])
+        tw, r = self.wall_t, p.radius
+        ball = p.ptype == 1
+        self._ball = ball
+        # per particle, the constants of its drum contacts (columns KN .. KIND; R* = R_i, RAD_J unused)
+        ti = self.ti
+        self.wall_coef = np.column_stack([table.kn[ti, tw], table.cn[ti, tw], table.kt[ti, tw], table.ct[ti, tw],
+                                          table.friction[ti, tw], table.rolling_friction[ti, tw], r, r,
+                                          np.zeros(p.n), np.where(ball, 4, 2)])
         self.totals = Totals()
-        self.ended: list[dict[str, np.ndarray]] = []  # finished contact episodes, raw
+        self.ended: list[tuple] = []                  # finished contact episodes, raw (see _emit)
         self.torque_drum = 0.0                        # N m, positive opposes rotation
         self.n_builds = 0
         self.rot, self.omega = self.drum_motion(self.t)
@@ -220,11 +212,21 @@ class RefDEM:
             drum.set_max_radius(float(p.radius.max()))
         n_elem = drum.n_elem if drum else 1
         self.n_elem = n_elem
-        self.wstate = _ContactState.empty(np.zeros(0, np.int64))
+        self.state: _StateTable | None = None
         self._build_neighbours()
         self.f = np.zeros((p.n, 3))
         self.tq = np.zeros((p.n, 3))
         self._forces()
+
+    @property
+    def pstate(self) -> _ContactState:
+        """State of the Verlet-list pairs (views), aligned with pi, pj."""
+        return self.state.view("pair")
+
+    @property
+    def wstate(self) -> _ContactState:
+        """State of the particle-drum contacts (views), one row per key particle * n_elem + surface."""
+        return self.state.view("wall")
 
     # ------------------------------------------------------------------ neighbours
     def _build_neighbours(self) -> None:
@@ -261,253 +263,206 @@ class RefDEM:
         else:
             keys = np.zeros(0, np.int64)
             lo = hi = np.zeros(0, int)
-        old = getattr(self, "pstate", None)
-        if old is None:
-            self.pstate = _ContactState.empty(keys)
-        else:
-            self.pstate, lost = old.remap(keys)
+        old = self.state
+        self.state = _StateTable(keys, lo, hi, n, self.n_elem)
+        if old is not None:
+            lost = self.state.carry_from(old)
             lost = lost[old.active[lost]]
             if len(lost):   # cannot happen with skin/2 rebuilds, kept for safety
-                self._emit(old, lost, old.keys[lost] // n, old.keys[lost] % n, -1, self.t)
+                self._emit(old, lost, self.t)
         self.pi, self.pj = lo, hi
         self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
         tb, ti, tj = self.table, self.pair_ti, self.pair_tj
-        self.pair_coef = np.array([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj], tb.friction[ti, tj],
-                                   tb.rolling_friction[ti, tj], r[lo] * r[hi] / (r[lo] + r[hi])]).reshape(7, -1)
+        bl = self._ball
+        # per pair: kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j and the contact kind (BALANCE_KINDS row:
+        # 0 rock-rock, 1 ball-rock, 3 ball-ball)
+        n_ball = bl[lo].astype(int) + bl[hi]
+        self.pair_coef = np.column_stack([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj],
+                                          tb.friction[ti, tj], tb.rolling_friction[ti, tj],
+                                          r[lo] * r[hi] / (r[lo] + r[hi]), r[lo], r[hi],
+                                          np.where(n_ball == 2, 3, n_ball)]).reshape(-1, 10)
+        self._pair_rsum = r[lo] + r[hi]
         self.x_built = x.copy()
         # particles that can touch the drum before the next rebuild (they move < skin/2 until then)
         self.wall_cand = self.drum.candidates(x, r, s) if self.drum is not None else None
+        self._wall_set = self.drum.candidate_set(self.wall_cand, r) if self.drum is not None else None
         self.n_builds += 1
 
     # ------------------------------------------------------------------ episodes
-    def _emit(self, st: _ContactState, idx: np.ndarray, i, j, elem, t_end: float, open_at_end: bool = False) -> None:
-        m = len(idx)
-        self.ended.append({
-            "i": np.broadcast_to(np.asarray(i), (m,)).astype(np.int64),
-            "j": np.broadcast_to(np.asarray(j), (m,)).astype(np.int64),
-            "elem": np.broadcast_to(np.asarray(elem), (m,)).astype(np.int64),
-            "t_start": st.t0[idx].copy(), "t_end": np.full(m, t_end),
-            "e_n": st.e_n[idx].copy(), "e_t": st.e_t[idx].copy(),
-            "v_impact": st.vimp[idx].copy(), "delta_max": st.dmax[idx].copy(),
-            "open_at_end": np.full(m, bool(open_at_end))})
+    def _emit(self, st: _StateTable, rows: np.ndarray, t_end: float, open_at_end: bool = False) -> None:
+        """Record the episodes of state rows `rows` of st as finished at t_end."""
+        self.ended.append((st.who.take(rows, axis=0), st.vals.take(rows, axis=0), float(t_end), bool(open_at_end)))
 
     def pop_episodes(self) -> dict[str, np.ndarray]:
         """Finished contact episodes since the last call (raw: i, j (-1 wall), elem (-1 pair), ...)."""
         if not self.ended:
             return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else bool if k == "open_at_end" else float)
                     for k in EPISODE_FIELDS}
-        out = {k: np.concatenate([e[k] for e in self.ended]) for k in EPISODE_FIELDS}
+        who = np.concatenate([e[0] for e in self.ended])
+        vals = np.concatenate([e[1] for e in self.ended])
+        cnt = [len(e[0]) for e in self.ended]
+        out = {"i": who[:, 0], "j": who[:, 1], "elem": who[:, 2], "t_start": vals[:, T0],
+               "t_end": np.repeat([e[2] for e in self.ended], cnt), "e_n": vals[:, E_N], "e_t": vals[:, E_T],
+               "v_impact": vals[:, VIMP], "delta_max": vals[:, DMAX],
+               "open_at_end": np.repeat(np.array([e[3] for e in self.ended], bool), cnt)}
         self.ended = []
-        return out
+        return {k: np.ascontiguousarray(out[k]) for k in EPISODE_FIELDS}
 
     def active_t_start_min(self) -> float:
         """Earliest start time of a contact still going on (inf if none)."""
-        t = np.inf
-        for st in (self.pstate, self.wstate):
-            if st.active.any():
-                t = min(t, float(st.t0[st.active].min()))
-        return t
+        st = self.state
+        return float(st.vals[st.active, T0].min()) if st.active.any() else np.inf
 
     def flush_active(self) -> None:
         """End every ongoing contact now (end of the run), so its episode is reported."""
-        n = self.p.n
-        a = np.nonzero(self.pstate.active)[0]
+        st = self.state
+        a = np.nonzero(st.active)[0]
         if len(a):
-            self._emit(self.pstate, a, self.pi[a], self.pj[a], -1, self.t, open_at_end=True)
-            self.pstate.active[a] = False
-        a = np.nonzero(self.wstate.active)[0]
-        if len(a):
-            k = self.wstate.keys[a]
-            self._emit(self.wstate, a, k // self.n_elem, -1, k % self.n_elem, self.t, open_at_end=True)
-            self.wstate.active[a] = False
-        del n
+            self._emit(st, a, self.t, open_at_end=True)
+            st.active[a] = False
 
     # ------------------------------------------------------------------ forces
     def _forces(self) -> None:
         """Forces and torques at the current positions and half-step velocities (self.f, self.tq),
-        with the contacts' episode bookkeeping and exact work."""
-        p, t_prev = self.p, self.t - self.dt
-        f = np.zeros((p.n, 3))
-        f += p.mass[:, None] * self.g
-        tq = np.zeros((p.n, 3))
-        pairs = self._touching_pairs(t_prev)
-        walls = self._touching_walls(t_prev)
-        self.torque_drum = 0.0
-        if len(pairs.c) + len(walls.pid):
-            rows = self._contact_rows(pairs, walls)
-            law = self._apply_law(rows)
-            ft6 = self._scatter(rows, law)
-            f += ft6[:, :3]
-            tq += ft6[:, 3:]
-            self._exact_work(rows, law, f, tq)
-        self.f, self.tq = f, tq
+        with the contacts' episode bookkeeping and exact work.
 
-    def _touching_pairs(self, t_prev: float) -> "_PairHits":
-        """Pairs of the Verlet list in contact now; the episodes of those that separated end at t_prev."""
-        x, rad = self.p.x, self.p.radius
-        st = self.pstate
-        pi, pj = self.pi, self.pj
-        dvec = x[pi] - x[pj]
-        dist = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
-        delta = rad[pi] + rad[pj] - dist
-        touch = delta > 0
-        ended = np.nonzero(st.active & ~touch)[0]
+        One pass over all contacts of the step: pair rows (in Verlet-list order) then drum rows (in key
+        order), their state rows gathered from the state table, updated and written back."""
+        p, st, t_prev = self.p, self.state, self.t - self.dt
+        c, pdelta, pen = self._touching_pairs()
+        wc = self._touching_walls()
+        n_pair = len(c)
+        if wc is None:
+            srow = c
+        else:
+            srow = np.concatenate([c, st.n_pair + wc.key])
+        # contacts that were on and are not any more end at t_prev; their shear is dropped
+        now = np.zeros(len(st.active), bool)
+        now[srow] = True
+        ended = np.flatnonzero(st.active > now)
         if len(ended):
-            self._emit(st, ended, pi[ended], pj[ended], -1, t_prev)
-            st.active[ended] = False
-            st.shear[ended] = 0.0
-        # (shear is zero for every pair not in contact: it is only accumulated in contact and reset here)
-        c = np.nonzero(touch)[0]
-        return _PairHits(c, pi[c], pj[c], delta[c], dvec[c] / dist[c][:, None])
+            self._emit(st, ended, t_prev)
+            st.vals[ended, SHEAR] = 0.0
+        self.torque_drum = 0.0
+        if len(srow):
+            self._contacts_step(srow, c, pdelta, pen, wc, n_pair)
+        else:
+            self.f, self.tq = self._weight.copy(), np.zeros((p.n, 3))
+        st.active = now
 
-    def _touching_walls(self, t_prev: float) -> "_WallHits":
-        """Particle-drum contacts now, keyed by (particle, surface); the state follows the keys and the
-        episodes of contacts that ended end at t_prev."""
-        wst = self.wstate
+    def _touching_pairs(self):
+        """Pairs of the Verlet list in contact now: their list indices, overlaps (m) and unit normals
+        from j to i."""
+        x = self.p.x
+        dvec = x.take(self.pi, axis=0)
+        dvec -= x.take(self.pj, axis=0)
+        dist = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
+        delta = self._pair_rsum - dist
+        c = np.flatnonzero(delta > 0)
+        return c, delta.take(c), dvec.take(c, axis=0) / dist.take(c)[:, None]
+
+    def _touching_walls(self) -> WallContacts | None:
+        """Particle-drum contacts now (None without a drum), sorted by key (particle, surface)."""
         if self.drum is None:
-            if len(wst.keys):      # the drum was removed: its contacts end now
-                a = np.nonzero(wst.active)[0]
-                self._emit(wst, a, wst.keys[a] // self.n_elem, -1, wst.keys[a] % self.n_elem, t_prev)
-                self.wstate = _ContactState.empty(np.zeros(0, np.int64))
-            z3 = np.zeros((0, 3))
-            return _WallHits(np.zeros(0, int), np.zeros(0), z3, z3, z3)
-        wc = self.drum.contacts(self.p.x, self.p.radius, self.rot, self.omega, self.wall_cand)
-        keys = wc.pid.astype(np.int64) * self.n_elem + wc.elem
-        order = np.argsort(keys)
-        keys = keys[order]
-        new_state, lost = wst.remap(keys)
-        lost = lost[wst.active[lost]]
-        if len(lost):
-            k = wst.keys[lost]
-            self._emit(wst, lost, k // self.n_elem, -1, k % self.n_elem, t_prev)
-        self.wstate = new_state
-        return _WallHits(wc.pid[order], wc.delta[order], wc.en[order], wc.point[order], wc.v_wall[order])
+            return None
+        return self.drum.contacts_in(self._wall_set, self.p.x, self.rot, self.omega)
 
-    def _contact_rows(self, pairs: "_PairHits", walls: "_WallHits") -> "_ContactRows":
-        """Pair and wall contacts as one set of rows (pairs first) for one pass of the contact law.
-        Walls: partner velocity = wall velocity at the contact point, no partner spin or contact
-        radius; rolling uses the particle's own w and R* = R_i (LIGGGHTS' wall branch)."""
-        v, w, rad = self.p.v, self.p.w, self.p.radius
-        c, j, pid = pairs.c, pairs.j, walls.pid
-        n_wall = len(pid)
-        idx = np.concatenate([pairs.i, pid])
-        delta = np.concatenate([pairs.delta, walls.delta])
-        coef = np.concatenate([self.pair_coef[:, c], np.vstack([self.wall_coef[:, self.ti[pid]], rad[pid]])],
-                              axis=1)                       # kn, cn, kt, ct, mu, mu_r, R*
-        return _ContactRows(len(c), idx, delta, np.concatenate([pairs.en, walls.en]), rad[idx] - 0.5 * delta,
-                            np.concatenate([rad[j] - 0.5 * pairs.delta, np.zeros(n_wall)]),
-                            np.concatenate([v[j], walls.v_wall]), np.concatenate([w[j], np.zeros((n_wall, 3))]),
-                            coef, pairs, walls)
-
-    def _open_episodes(self, rows: "_ContactRows", vn: np.ndarray) -> None:
-        """Contacts new this step start an episode (start time, impact speed); peak overlaps."""
-        n_pair, st, wst, c, t = rows.n_pair, self.pstate, self.wstate, rows.pairs.c, self.t
-        newp = ~st.active[c]
-        if newp.any():
-            cn_ = c[newp]
-            st.active[cn_] = True
-            st.t0[cn_] = t
-            st.e_n[cn_] = 0.0
-            st.e_t[cn_] = 0.0
-            st.vimp[cn_] = -vn[:n_pair][newp]
-            st.dmax[cn_] = 0.0
-            st.shear[cn_] = 0.0
-        st.dmax[c] = np.maximum(st.dmax[c], rows.delta[:n_pair])
-        if len(rows.walls.pid):
-            neww = ~wst.active
-            if neww.any():
-                wst.active[neww] = True
-                wst.t0[neww] = t
-                wst.vimp[neww] = -vn[n_pair:][neww]
-            wst.dmax = np.maximum(wst.dmax, rows.walls.delta)
-
-    def _apply_law(self, rows: "_ContactRows") -> "_LawResult":
-        """The contact law (pygrind.contact_law) over all rows; the shear histories move on."""
-        st, wst, c, n_pair = self.pstate, self.wstate, rows.pairs.c, rows.n_pair
-        kn, cn = rows.coef[0], rows.coef[1]
-        vi, wi = self.p.v[rows.idx], self.p.w[rows.idx]
-        vn, vt = relative_velocity(vi, rows.v_j, wi, rows.w_j, rows.cr_i, rows.cr_j, rows.en)
-        self._open_episodes(rows, vn)
-        fn = normal_force(kn, cn, rows.delta, vn)
-        ft, shear, slide = tangential_force(np.concatenate([st.shear[c], wst.shear]), vt, rows.en, self.dt,
-                                            rows.coef[2], rows.coef[3], rows.coef[4], fn)
-        st.shear[c] = shear[:n_pair]
-        wst.shear = shear[n_pair:]
-        self.totals.sliding_contact_steps += int(slide.sum())
-        wrel = wi - rows.w_j
-        mr = rolling_torque_cdt(wrel, rows.en, rows.coef[5], kn, rows.delta, rows.coef[6])
-        return _LawResult(vn, vt, fn[:, None] * rows.en + ft, ft, mr, wrel, slide)
-
-    def _scatter(self, rows: "_ContactRows", law: "_LawResult") -> np.ndarray:
-        """Forces and torques of every row on its particles, summed per particle, (n, 6); the drum's
-        torque about +y from the reactions at the wall contact points."""
-        n_pair, n_rows = rows.n_pair, len(rows.idx)
-        fi, mr = law.f_on_i, law.mr
-        enxft = cross3(rows.en, law.ft)
-        vals = np.empty((n_rows + n_pair, 6))
-        vals[:n_rows, :3] = fi
-        vals[:n_rows, 3:] = -rows.cr_i[:, None] * enxft + mr
-        vals[n_rows:, :3] = -fi[:n_pair]
-        vals[n_rows:, 3:] = -rows.cr_j[:n_pair, None] * enxft[:n_pair] - mr[:n_pair]
-        if len(rows.walls.pid):
-            pt, fw = rows.walls.point, fi[n_pair:]
+    def _contacts_step(self, srow, c, pdelta, pen, wc: WallContacts | None, n_pair: int) -> None:
+        """The contact law over all rows, the resulting forces and torques (self.f, self.tq), the drum
+        torque, and each contact's episode state and exact work (module docstring)."""
+        p, st, dt, tot = self.p, self.state, self.dt, self.totals
+        v, w = p.v, p.w
+        i_p, j = self.pi.take(c), self.pj.take(c)
+        if wc is None or not len(wc.pid):
+            idx, delta, en, coef, v_wall = i_p, pdelta, pen, self.pair_coef.take(c, axis=0), None
+            v_j, w_j = v.take(j, axis=0), w.take(j, axis=0)
+        else:
+            pid, v_wall = wc.pid, wc.v_wall
+            z = np.zeros((len(pid), 3))
+            idx = np.concatenate([i_p, pid])
+            delta = np.concatenate([pdelta, wc.delta])
+            en = np.concatenate([pen, wc.en])
+            coef = np.concatenate([self.pair_coef.take(c, axis=0), self.wall_coef.take(pid, axis=0)])
+            v_j = np.concatenate([v.take(j, axis=0), v_wall])
+            w_j = np.concatenate([w.take(j, axis=0), z])
+        m = len(idx)
+        kn, cn = coef[:, KN], coef[:, CN]
+        cr_i = coef[:, RAD_I] - 0.5 * delta            # contact radii R - delta/2 (0 on the drum's side)
+        cr_j = coef[:, RAD_J] - 0.5 * delta
+        cr_j[n_pair:] = 0.0
+        vi, wi = v.take(idx, axis=0), w.take(idx, axis=0)
+        srows = st.vals.take(srow, axis=0)              # this step's state rows, written back at the end
+        # the law (pygrind.contact_law); contacts new this step start an episode (start, impact speed)
+        vn, vt = relative_velocity(vi, v_j, wi, w_j, cr_i, cr_j, en)
+        new = np.flatnonzero(~st.active.take(srow))
+        if len(new):
+            srows[new] = 0.0
+            srows[new, T0] = self.t
+            srows[new, VIMP] = -vn.take(new)
+        np.maximum(srows[:, DMAX], delta, out=srows[:, DMAX])
+        fn = normal_force(kn, cn, delta, vn)
+        ft, shear, slide = tangential_force(srows[:, SHEAR], vt, en, dt, coef[:, KT], coef[:, CT], coef[:, MU], fn)
+        srows[:, SHEAR] = shear
+        tot.sliding_contact_steps += int(np.count_nonzero(slide))
+        wrel = wi - w_j
+        mr = rolling_torque_cdt(wrel, en, coef[:, MU_R], kn, delta, coef[:, R_STAR])
+        f_on_i = fn[:, None] * en + ft
+        # forces and torques on i (all rows) and on j (pair rows), summed per particle
+        enxft = cross3(en, ft)
+        vals = np.empty((m + n_pair, 6))
+        vals[:m, :3] = f_on_i
+        vals[:m, 3:] = -cr_i[:, None] * enxft + mr
+        vals[m:, :3] = -f_on_i[:n_pair]
+        vals[m:, 3:] = -cr_j[:n_pair, None] * enxft[:n_pair] - mr[:n_pair]
+        if v_wall is not None:
+            pt, fw = wc.point, f_on_i[n_pair:]
             self.torque_drum = float(-(pt[:, 2] * fw[:, 0] - pt[:, 0] * fw[:, 2]).sum())
-        return _scatter6(np.concatenate([rows.idx, rows.pairs.j]), vals, self.p.n)
-
-    def _exact_work(self, rows: "_ContactRows", law: "_LawResult", f: np.ndarray, tq: np.ndarray) -> None:
-        """The work of every contact force this step with the central velocities (module docstring)."""
-        dt, n_pair, j, n_wall = self.dt, rows.n_pair, rows.pairs.j, len(rows.walls.pid)
-        st, wst, c = self.pstate, self.wstate, rows.pairs.c
-        vh = self.p.v + dt * f * self.inv_m[:, None]
-        wh = self.p.w + dt * tq * self.inv_I[:, None]
-        vw = rows.walls.v_wall
-        vj2 = np.concatenate([vh[j], vw])
-        wj2 = np.concatenate([wh[j], np.zeros((n_wall, 3))])
-        whi = wh[rows.idx]
-        vn2, vt2 = relative_velocity(vh[rows.idx], vj2, whi, wj2, rows.cr_i, rows.cr_j, rows.en)
-        den = rows.coef[1] * law.vn * 0.5 * (law.vn + vn2) * dt
-        det = -np.einsum("ij,ij->i", law.ft, law.vt + vt2) * (0.5 * dt)
-        st.e_n[c] += den[:n_pair]
-        st.e_t[c] += det[:n_pair]
-        if n_wall:
-            wst.e_n += den[n_pair:]
-            wst.e_t += det[n_pair:]
-        tot = self.totals
-        tot.e_normal += float(den.sum())
-        tot.e_tangential += float(det.sum())
-        der = -np.einsum("ij,ij->i", law.mr, law.wrel + whi - wj2) * (0.5 * dt)
-        tot.e_rolling += float(der.sum())
-        self._book_by_kind(rows, law, den, det, der, vt2)
-        if n_wall:
-            tot.drum_work += float(np.einsum("ij,ij->i", law.f_on_i[n_pair:], vw).sum() * dt)
-
-    def _book_by_kind(self, rows: "_ContactRows", law: "_LawResult", den, det, der, vt2) -> None:
-        """Per contact kind, this step's normal, viscous, friction and rolling work (Totals.by_kind_J)."""
-        ball = self.p.ptype == 1
-        n_pair = rows.n_pair
-        bi = ball[rows.idx]
-        bj = np.concatenate([ball[rows.pairs.j], np.zeros(len(rows.idx) - n_pair, bool)])
-        wall = np.arange(len(rows.idx)) >= n_pair
-        n_ball = bi.astype(np.int64) + bj
-        kind = np.where(wall, np.where(bi, 4, 2), np.where(n_ball == 2, 3, n_ball))
-        stick = ~law.slide if law.slide is not None else np.ones(len(kind), bool)
-        visc = np.where(stick, rows.coef[3] * np.einsum("ij,ij->i", law.vt, law.vt + vt2) * (0.5 * self.dt), 0.0)
-        for col, e in enumerate((den, visc, det - visc, der)):
-            self.totals.by_kind_J[:, col] += np.bincount(kind, e, 5)
+        ft6 = _scatter6(np.concatenate([idx, j]), vals, p.n)
+        f = self._weight + ft6[:, :3]
+        tq = ft6[:, 3:]
+        self.f, self.tq = f, tq
+        # exact work with the central velocities: v(n+1/2) = v(n-1/2) + dt F/m
+        vh = v + dt * f * self._inv_m_col
+        wh = w + dt * tq * self._inv_I_col
+        whi = wh.take(idx, axis=0)
+        vh_j, wh_j = vh.take(j, axis=0), wh.take(j, axis=0)
+        if v_wall is not None:
+            vh_j, wh_j = np.concatenate([vh_j, v_wall]), np.concatenate([wh_j, z])
+        vn2, vt2 = relative_velocity(vh.take(idx, axis=0), vh_j, whi, wh_j, cr_i, cr_j, en)
+        vts = vt + vt2
+        # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
+        work = np.empty((5, m))
+        work[0] = cn * vn * 0.5 * (vn + vn2) * dt
+        work[4] = -np.einsum("ij,ij->i", ft, vts) * (0.5 * dt)
+        work[3] = -np.einsum("ij,ij->i", mr, wrel + whi - wh_j) * (0.5 * dt)
+        work[1] = np.where(slide, 0.0, coef[:, CT] * np.einsum("ij,ij->i", vt, vts) * (0.5 * dt))
+        np.subtract(work[4], work[1], out=work[2])
+        srows[:, E_N] += work[0]
+        srows[:, E_T] += work[4]
+        st.vals[srow] = srows
+        sums = work.sum(axis=1)
+        tot.e_normal += float(sums[0])
+        tot.e_tangential += float(sums[4])
+        tot.e_rolling += float(sums[3])
+        kind = coef[:, KIND].astype(np.intp)
+        tot.by_kind_J += np.bincount((kind + _KIND_OFFSETS).ravel(), work[:4].ravel(), 20).reshape(4, 5).T
+        if v_wall is not None:
+            tot.drum_work += float(np.einsum("ij,ij->i", f_on_i[n_pair:], v_wall).sum() * dt)
 
     def elastic_energy(self) -> float:
         """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
         tb, p = self.table, self.p
-        c = np.nonzero(self.pstate.active)[0]
+        pst = self.pstate
+        c = np.nonzero(pst.active)[0]
         i, j = self.pi[c], self.pj[c]
         dl = p.radius[i] + p.radius[j] - np.linalg.norm(p.x[i] - p.x[j], axis=1)
         ti, tj = self.ti[i], self.ti[j]
-        e = 0.5 * (tb.kn[ti, tj] * dl ** 2).sum() + 0.5 * (tb.kt[ti, tj] * (self.pstate.shear[c] ** 2).sum(1)).sum()
+        e = 0.5 * (tb.kn[ti, tj] * dl ** 2).sum() + 0.5 * (tb.kt[ti, tj] * (pst.shear[c] ** 2).sum(1)).sum()
         if self.drum is not None:
             wc = self.drum.contacts(p.x, p.radius, self.rot, self.omega)
             e += 0.5 * (tb.kn[self.ti[wc.pid], -1] * wc.delta ** 2).sum()
-            if len(self.wstate.keys):
-                e += 0.5 * (tb.kt[self.ti[self.wstate.keys // self.n_elem], -1] * (self.wstate.shear ** 2).sum(1)).sum()
+            wst = self.wstate          # (the shear of a drum contact is zero while it is off)
+            e += 0.5 * (tb.kt[self.ti[wst.keys // self.n_elem], -1] * (wst.shear ** 2).sum(1)).sum()
         return float(e)
 
     def energy_books(self) -> dict:
@@ -522,19 +477,20 @@ class RefDEM:
     def step(self, n: int = 1) -> None:
         p, dt = self.p, self.dt
         half = 0.5 * dt
+        lim = (0.5 * self.skin) ** 2
         for _ in range(n):
-            p.v += half * self.f * self.inv_m[:, None]
-            p.w += half * self.tq * self.inv_I[:, None]
+            p.v += half * self.f * self._inv_m_col
+            p.w += half * self.tq * self._inv_I_col
             p.x += dt * p.v
             self.nstep += 1
             self.t += dt
             self.rot, self.omega = self.drum_motion(self.t)
             disp = p.x - self.x_built
-            if np.einsum("ij,ij->i", disp, disp).max() > (0.5 * self.skin) ** 2:
+            if np.einsum("ij,ij->i", disp, disp).max() > lim:
                 self._build_neighbours()
             self._forces()
-            p.v += half * self.f * self.inv_m[:, None]
-            p.w += half * self.tq * self.inv_I[:, None]
+            p.v += half * self.f * self._inv_m_col
+            p.w += half * self.tq * self._inv_I_col
 
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:
@@ -554,4 +510,5 @@ class RefDEM:
         return float(-(self.p.mass[:, None] * self.g * self.p.x).sum())
 
     def n_contacts(self) -> tuple[int, int]:
-        return int(self.pstate.active.sum()), int(self.wstate.active.sum())
+        st = self.state
+        return int(st.active[:st.n_pair].sum()), int(st.active[st.n_pair:].sum())

@@ -42,6 +42,7 @@ class WallContacts:
     en: np.ndarray         # (M, 3) unit normal from the wall into the particle
     point: np.ndarray      # (M, 3) contact point on the wall surface
     v_wall: np.ndarray     # (M, 3) wall velocity at the contact point
+    key: np.ndarray | None = None   # pid * n_elem + elem (the engine's contact-state key)
 
     @property
     def n(self) -> int:
@@ -69,6 +70,7 @@ class AnalyticDrum:
         self._loc_r, self._loc_s = loc[:, 0], loc[:, 1]
         self._ang = geom.lifter_angles()
         self.n_near = geom.n_lifters
+        self._seg_rot, self._seg = None, None
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -98,74 +100,122 @@ class AnalyticDrum:
             (g.length_m - x[:, 1] - radius < margin_m)
         return np.nonzero(near)[0]
 
+    def lifter_segments(self, rotation_rad: float) -> np.ndarray:
+        """The touchable faces of every lifter at rotation_rad: (N, 5, 3) with, for faces 0-1, 1-2, 2-3 of
+        lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
+        The last rotation's result is kept (the drum stands still while the bed settles)."""
+        if self._seg_rot != rotation_rad:
+            poly = self.lifter_polygons(rotation_rad)
+            a, b = poly[:, :3, :], poly[:, 1:, :]
+            abx, abz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+            self._seg = np.stack([a[..., 0], a[..., 1], abx, abz, abx * abx + abz * abz], axis=1)
+            self._seg_rot = rotation_rad
+        return self._seg
+
+    def candidate_set(self, subset: np.ndarray | None, radius: np.ndarray) -> "CandidateSet":
+        """What contacts_in needs about particles `subset` (indices into the full arrays; None: all)."""
+        return CandidateSet(self, subset, radius)
+
     def contacts(self, x: np.ndarray, radius: np.ndarray, rotation_rad: float,
                  omega_rad_s: float, subset: np.ndarray | None = None) -> WallContacts:
-        """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays)."""
-        if subset is not None:
-            wc = self.contacts(x[subset], radius[subset], rotation_rad, omega_rad_s)
-            wc.pid = subset[wc.pid]
-            return wc
+        """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays),
+        sorted by (pid, elem)."""
+        return self.contacts_in(self.candidate_set(subset, radius), x, rotation_rad, omega_rad_s)
+
+    def contacts_in(self, cs: "CandidateSet", x: np.ndarray, rotation_rad: float,
+                    omega_rad_s: float) -> WallContacts:
+        """Contacts of the particles of candidate set cs at positions x (all particles), sorted by
+        (pid, elem).
+
+        Every candidate is tested against every surface it can reach at once: a (candidates, surfaces)
+        table of overlaps (columns: shell, cap y = 0, cap y = L, then the nearest lifter(s) in angle,
+        in ascending lifter id) and one of the normal and contact point each would have; the rows in
+        contact are read off where the overlap is positive.  Per lifter only the nearest of its faces
+        counts (the distance to the prism is the distance to its nearest face)."""
         g = self.g
         R, L = g.radius_m, g.length_m
-        px, py, pz = x[:, 0], x[:, 1], x[:, 2]
+        xs = x if cs.pid is None else x.take(cs.pid, axis=0)
+        px, py, pz = xs[:, 0], xs[:, 1], xs[:, 2]
+        radius = cs.radius
         rho = np.hypot(px, pz)
-        pid, elem, delta, en, pt = [], [], [], [], []
-
-        # shell: overlap r - (R - rho)
-        d = radius + rho - R
-        i = np.nonzero(d > 0)[0]
-        if len(i):
-            ux, uz = px[i] / rho[i], pz[i] / rho[i]
-            m = len(i)
-            n_ = np.zeros((m, 3)); n_[:, 0] = -ux; n_[:, 2] = -uz
-            q = np.empty((m, 3)); q[:, 0] = R * ux; q[:, 1] = py[i]; q[:, 2] = R * uz
-            pid.append(i); elem.append(np.full(m, SHELL)); delta.append(d[i]); en.append(n_); pt.append(q)
-        # end caps
-        for e, dd, ny, yw in ((CAP0, radius - py, 1.0, 0.0), (CAP1, radius - (L - py), -1.0, L)):
-            i = np.nonzero(dd > 0)[0]
-            if len(i):
-                m = len(i)
-                n_ = np.zeros((m, 3)); n_[:, 1] = ny
-                q = x[i].copy(); q[:, 1] = yw
-                pid.append(i); elem.append(np.full(m, e)); delta.append(dd[i]); en.append(n_); pt.append(q)
+        D, G = cs.overlap, cs.geom                 # (c, K) overlaps, (c, K, 6) normal and point
+        # shell: overlap r - (R - rho), normal towards the axis, point on the circle
+        D[:, SHELL] = radius + rho - R
+        rs = np.where(rho > 0, rho, 1.0)           # (a particle on the axis cannot touch the shell)
+        ux, uz = px / rs, pz / rs
+        G[:, SHELL, 0] = -ux
+        G[:, SHELL, 2] = -uz
+        G[:, SHELL, 3] = R * ux
+        G[:, SHELL, 4] = py
+        G[:, SHELL, 5] = R * uz
+        # end caps: normals +y and -y (fixed in cs), the point below the centre
+        D[:, CAP0] = radius - py
+        D[:, CAP1] = radius - (L - py)
+        G[:, CAP0:CAP1 + 1, 3] = px[:, None]
+        G[:, CAP0:CAP1 + 1, 5] = pz[:, None]
+        key = cs.key0
         # lifters: two sides and the top of each trapezoid (segments 0-1, 1-2, 2-3 of lifter_polygons);
         # only the lifters nearest in angle can be reached (see self.n_near)
         if self.has_lifters:
-            cand = np.nonzero(rho + radius > self.r_top)[0]
-            if len(cand):
-                poly = self.lifter_polygons(rotation_rad)         # (N, 4, 2)
-                nl = g.n_lifters
-                if self.n_near < nl:
-                    theta = np.arctan2(pz[cand], px[cand]) - rotation_rad
-                    u = theta / (2 * math.pi / nl)
-                    if self.n_near == 1:
-                        lif = np.mod(np.rint(u).astype(int), nl)[:, None]
-                    else:
-                        lif = np.mod(np.floor(u).astype(int)[:, None] + np.arange(2)[None, :], nl)
-                else:
-                    lif = np.broadcast_to(np.arange(nl), (len(cand), nl))
-                pl = poly[lif]                                     # (c, nn, 4, 2)
-                a, b = pl[:, :, :3, :], pl[:, :, 1:, :]
-                abx, abz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-                qx0 = px[cand][:, None, None] - a[..., 0]
-                qz0 = pz[cand][:, None, None] - a[..., 1]
-                t = np.clip((qx0 * abx + qz0 * abz) / (abx * abx + abz * abz), 0.0, 1.0)
-                cx, cz = a[..., 0] + t * abx, a[..., 1] + t * abz
-                dist = np.hypot(px[cand][:, None, None] - cx, pz[cand][:, None, None] - cz)
-                kf = np.argmin(dist, axis=2)                       # nearest face of each lifter
-                ci, li = np.nonzero(np.take_along_axis(dist, kf[..., None], 2)[..., 0] < radius[cand][:, None])
-                if len(ci):
-                    f = kf[ci, li]
-                    qx, qz, dm = cx[ci, li, f], cz[ci, li, f], dist[ci, li, f]
-                    p = cand[ci]
-                    m = len(p)
-                    n_ = np.zeros((m, 3)); n_[:, 0] = (px[p] - qx) / dm; n_[:, 2] = (pz[p] - qz) / dm
-                    q = np.empty((m, 3)); q[:, 0] = qx; q[:, 1] = py[p]; q[:, 2] = qz
-                    pid.append(p); elem.append(LIFTER0 + lif[ci, li]); delta.append(radius[p] - dm)
-                    en.append(n_); pt.append(q)
-        if not pid:
-            z = np.zeros((0, 3))
-            return WallContacts(np.zeros(0, int), np.zeros(0, int), np.zeros(0), z, z, z)
-        point = np.vstack(pt)
-        return WallContacts(np.concatenate(pid), np.concatenate(elem).astype(int), np.concatenate(delta),
-                            np.vstack(en), point, wall_velocity(point, omega_rad_s))
+            nl, nn = g.n_lifters, cs.n_near
+            if nn < nl:
+                u = (np.arctan2(pz, px) - rotation_rad) / (2 * math.pi / nl)
+                if nn == 1:
+                    lif = np.mod(np.rint(u).astype(int), nl)[:, None]
+                else:   # the two around the particle, in ascending id (keys stay sorted)
+                    lif = np.sort(np.mod(np.floor(u).astype(int)[:, None] + np.arange(2)[None, :], nl), axis=1)
+            else:
+                lif = cs.all_lifters
+            seg = self.lifter_segments(rotation_rad).take(lif, axis=0)        # (c, nn, 5, 3)
+            ax, az, abx, abz = seg[:, :, 0], seg[:, :, 1], seg[:, :, 2], seg[:, :, 3]
+            pxc, pzc = px[:, None, None], pz[:, None, None]
+            t = (pxc - ax) * abx
+            t += (pzc - az) * abz
+            t /= seg[:, :, 4]
+            np.clip(t, 0.0, 1.0, out=t)
+            cx, cz = ax + t * abx, az + t * abz        # nearest point of each face
+            dx, dz = pxc - cx, pzc - cz
+            dist = np.hypot(dx, dz)
+            near = cs.face0 + np.argmin(dist, axis=2).ravel()     # nearest face of each lifter (flat)
+            sh = lif.shape
+            dm = dist.take(near).reshape(sh)
+            D[:, LIFTER0:] = radius[:, None] - dm
+            G[:, LIFTER0:, 0] = dx.take(near).reshape(sh) / dm
+            G[:, LIFTER0:, 2] = dz.take(near).reshape(sh) / dm
+            G[:, LIFTER0:, 3] = cx.take(near).reshape(sh)
+            G[:, LIFTER0:, 4] = py[:, None]
+            G[:, LIFTER0:, 5] = cz.take(near).reshape(sh)
+            key = key.copy()
+            key[:, LIFTER0:] += lif
+        hit = np.flatnonzero(D > 0)                    # row-major: ascending pid, then ascending elem
+        k = key.take(hit)
+        rows = G.reshape(-1, 6).take(hit, axis=0)
+        point = rows[:, 3:]
+        v_wall = np.empty_like(point)
+        np.multiply(point[:, 2], -omega_rad_s, out=v_wall[:, 0])
+        v_wall[:, 1] = 0.0
+        np.multiply(point[:, 0], omega_rad_s, out=v_wall[:, 2])
+        return WallContacts(k // self.n_elem, k % self.n_elem, D.take(hit), rows[:, :3], point, v_wall, k)
+
+
+class CandidateSet:
+    """The particles a drum's contact search looks at (the wall candidates of one neighbour-list build)
+    and the work tables of :meth:`AnalyticDrum.contacts_in` for them, with their constant entries."""
+
+    def __init__(self, drum: AnalyticDrum, subset: np.ndarray | None, radius: np.ndarray):
+        self.pid = None if subset is None else np.asarray(subset, np.intp)
+        self.radius = np.asarray(radius, float) if subset is None else np.asarray(radius, float)[self.pid]
+        c = len(self.radius)
+        nl = drum.g.n_lifters if drum.has_lifters else 0
+        self.n_near = min(drum.n_near, nl)
+        n_col = LIFTER0 + self.n_near
+        self.overlap = np.empty((c, n_col))
+        geom = np.zeros((c, n_col, 6))                 # normal (x, y, z), contact point (x, y, z)
+        geom[:, CAP0, 1] = 1.0
+        geom[:, CAP1, 1] = -1.0
+        geom[:, CAP1, 4] = drum.g.length_m
+        self.geom = geom
+        ids = np.arange(c) if self.pid is None else self.pid
+        self.key0 = ids[:, None] * drum.n_elem + np.minimum(np.arange(n_col), LIFTER0)[None, :]
+        self.all_lifters = np.broadcast_to(np.arange(nl), (c, nl))
+        self.face0 = 3 * np.arange(c * self.n_near)    # flat index of face 0 of each (candidate, lifter)
