@@ -6,7 +6,9 @@ import pytest
 
 from pygrind.config import MillConfig
 from pygrind.geometry import DrumGeometry
-from pygrind.refdem.contact import normal_force, relative_velocity, rolling_torque_cdt, tangential_force
+from pygrind.refdem.contact import (cross3, cross_rows, dot_rows, normal_force, relative_velocity,
+                                    relative_velocity_rows, rolling_torque_cdt, rolling_torque_rows,
+                                    tangential_force, tangential_force_rows)
 from pygrind.refdem.walls import CAP0, CAP1, LIFTER0, SHELL, AnalyticDrum, shell_facet_deviation_m
 
 
@@ -78,6 +80,56 @@ def test_rolling_torque_constant_directional_without_torsion():
     np.testing.assert_allclose(mt, 0, atol=1e-20)
     assert np.all(rolling_torque_cdt(a1(0, 0, 0), en, np.array([0.02]), np.array([1e4]), np.array([1e-4]),
                                      np.array([5e-3])) == 0)
+
+
+def test_component_major_law_equals_the_row_per_contact_law():
+    """The integrator's (3, m) versions give what pygrind.contact_law gives for (m, 3) rows."""
+    rng = np.random.default_rng(11)
+    m = 500
+    vi, vj, wi, wj, sh = (rng.standard_normal((m, 3)) for _ in range(5))
+    en = rng.standard_normal((m, 3))
+    en /= np.linalg.norm(en, axis=1)[:, None]
+    wi[:5] = 0.0                                   # no spin: no rolling torque
+    cr_i, cr_j, kt, ct, mu, kn, mu_r, delta, r_star = (rng.uniform(0.1, 1.0, m) for _ in range(9))
+    fn = rng.uniform(-1.0, 3.0, m)                 # some rows slide, some stick
+    T = lambda a: np.ascontiguousarray(a.T)
+    tight = dict(rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(dot_rows(T(vi), T(en)), np.einsum("ij,ij->i", vi, en), **tight)
+    np.testing.assert_allclose(cross_rows(T(vi), T(en)).T, cross3(vi, en), **tight)
+    vn, vt = relative_velocity(vi, vj, wi, wj, cr_i, cr_j, en)
+    vn_r, vt_r = relative_velocity_rows(T(vi), T(vj), T(wi), T(wj), cr_i, cr_j, T(en))
+    np.testing.assert_allclose(vn_r, vn, **tight)
+    np.testing.assert_allclose(vt_r.T, vt, **tight)
+    ft, s, slide = tangential_force(sh, vt, en, 1e-3, kt, ct, mu, fn)
+    ft_r, s_r, slide_r = tangential_force_rows(T(sh), T(vt), T(en), 1e-3, kt, ct, mu, fn)
+    assert 0 < slide.sum() < m and np.array_equal(slide_r, slide)
+    np.testing.assert_allclose(ft_r.T, ft, **tight)
+    np.testing.assert_allclose(s_r.T, s, **tight)
+    mr = rolling_torque_cdt(wi - wj, en, mu_r, kn, delta, r_star)
+    np.testing.assert_allclose(rolling_torque_rows(T(wi - wj), T(en), mu_r, kn, delta, r_star).T, mr, **tight)
+
+
+def test_drum_contacts_of_a_subset_are_those_of_all_particles_in_key_order():
+    g = DrumGeometry.from_config(MillConfig())
+    drum = AnalyticDrum(g)
+    rng = np.random.default_rng(5)
+    n = 3000
+    ang, rho = rng.uniform(-np.pi, np.pi, n), rng.uniform(0.0, 0.1, n)
+    x = np.c_[rho * np.cos(ang), rng.uniform(0.0, 0.16, n), rho * np.sin(ang)]
+    r = rng.uniform(0.002, 0.0127, n)
+    x[0] = [0.0, 0.001, 0.0]                       # on the axis, touching the cap y = 0
+    drum.set_max_radius(r.max())
+    every = drum.contacts(x, r, 0.7, 1.5)
+    key = every.pid * drum.n_elem + every.elem
+    assert np.all(np.diff(key) > 0) and (0, CAP0) in set(zip(every.pid, every.elem))
+    sub = np.sort(rng.choice(n, 1000, replace=False))
+    part = drum.contacts(x, r, 0.7, 1.5, subset=sub)
+    keep = np.isin(every.pid, sub)
+    np.testing.assert_array_equal(part.pid, every.pid[keep])
+    np.testing.assert_array_equal(part.elem, every.elem[keep])
+    for f in ("delta", "en", "point", "v_wall"):
+        np.testing.assert_array_equal(getattr(part, f), getattr(every, f)[keep])
+    np.testing.assert_allclose(np.linalg.norm(every.en, axis=1), 1.0, rtol=1e-12)
 
 
 def test_drum_shell_caps_and_lifter_contacts():

@@ -27,10 +27,17 @@ work of the turning drum, and the O(kn v^2 dt^2) elastic residue of a contact's 
 closes.
 
 Neighbours: a Verlet list from scipy.spatial.cKDTree with a skin, rebuilt when a particle has moved more
-than skin/2; contact state (shear history and episode accumulators) is keyed by the pair and carried
-across rebuilds.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among the
-particles within a skin of a drum surface at the last rebuild, and keyed by (particle, surface).  Pair and
-wall contacts go through the contact law in one vectorised pass.
+than skin/2.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among the
+particles within a skin of a drum surface at the last rebuild.  Contact state (shear history and episode
+accumulators) lives in one table with a row for every pair of the Verlet list (carried across rebuilds
+by the pair's key) and one for every (particle, drum surface) key; each step gathers the rows of the
+contacts that touch, updates them and writes them back.  Pair and wall contacts go through the contact
+law in one vectorised pass, pairs first, then wall contacts in key order.
+
+Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, so the step is
+written for few calls on contiguous data: vectors are component-major (3, m) arrays (the particles'
+x, v, w are stored so that ``p.x.T`` is contiguous), and the law is :mod:`pygrind.contact_law`'s in that
+layout (:mod:`.contact`), rounding as the row-per-contact form does.
 """
 from __future__ import annotations
 
@@ -42,21 +49,13 @@ from scipy.spatial import cKDTree
 
 from ..derived import ContactTable
 from ..geometry import GRAVITY_M_S2
-from .contact import cross3, normal_force, relative_velocity, rolling_torque_cdt, tangential_force
-from .walls import AnalyticDrum, WallContacts
+from .contact import (cross_rows, dot_rows, normal_force, relative_velocity_rows, rolling_torque_rows,
+                      tangential_force_rows)
+from .walls import AnalyticDrum, WallRows
 
 G_VEC = np.array(GRAVITY_M_S2)
 
 EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max", "open_at_end")
-
-
-_AR6 = np.arange(6)
-
-
-def _scatter6(idx: np.ndarray, vals: np.ndarray, n: int) -> np.ndarray:
-    """Sum rows of vals (m, 6) into an (n, 6) array at rows idx (one bincount)."""
-    flat = (idx[:, None] * 6 + _AR6).ravel()
-    return np.bincount(flat, vals.ravel(), 6 * n).reshape(n, 6)
 
 
 @dataclass
@@ -88,10 +87,10 @@ class Particles:
                    np.broadcast_to(np.asarray(ptype, int), (n,)).copy())
 
 
-#: columns of the contact-state table (_StateTable.vals): shear history (3), then the episode's accumulators
+#: fields of the contact-state table (_StateTable.vals): shear history (3), then the episode's accumulators
 SHEAR, T0, E_N, E_T, VIMP, DMAX = slice(0, 3), 3, 4, 5, 6, 7
 N_STATE = 8
-#: columns of the per-row constants (RefDEM.pair_coef rows, RefDEM.wall_coef rows)
+#: rows of the per-contact constants (RefDEM.pair_coef per pair, RefDEM.wall_coef per particle)
 KN, CN, KT, CT, MU, MU_R, R_STAR, RAD_I, RAD_J, KIND = range(10)
 #: bincount offsets of the four BALANCE_TERMS columns of Totals.by_kind_J (5 kinds each)
 _KIND_OFFSETS = 5 * np.arange(4)[:, None]
@@ -111,44 +110,42 @@ class _ContactState:
 
 
 class _StateTable:
-    """State of every possible contact, one row each: the pairs of the Verlet list (sorted by key
+    """State of every possible contact, one entry each: the pairs of the Verlet list (sorted by key
     i * n + j), then every (particle, drum surface) key p * n_elem + elem.
 
-    vals (rows, N_STATE): shear history and episode accumulators (columns SHEAR .. DMAX); active:
-    the contact is on; who (rows, 3): i, j (-1 for the drum) and elem (-1 for a pair) of its episodes.
-    A contact's shear is zero while it is off; its accumulators are reset when it starts.
+    vals (entries, N_STATE): shear history and episode accumulators (SHEAR .. DMAX); active: the
+    contact is on; who (3, entries): i, j (-1 for the drum) and elem (-1 for a pair) of its
+    episodes.  A contact's shear is zero while it is off; its accumulators are reset when it starts.
     """
 
     def __init__(self, pair_keys: np.ndarray, pi: np.ndarray, pj: np.ndarray, n: int, n_elem: int):
         self.pair_keys, self.n_pair = pair_keys, len(pair_keys)
-        rows = self.n_pair + n * n_elem
-        self.vals = np.zeros((rows, N_STATE))
-        self.active = np.zeros(rows, bool)
+        size = self.n_pair + n * n_elem
+        self.vals = np.zeros((size, N_STATE))
+        self.active = np.zeros(size, bool)
         wk = np.arange(n * n_elem)
-        who = np.empty((rows, 3), np.int64)
-        who[:self.n_pair, 0], who[:self.n_pair, 1], who[:self.n_pair, 2] = pi, pj, -1
-        who[self.n_pair:, 0], who[self.n_pair:, 1], who[self.n_pair:, 2] = wk // n_elem, -1, wk % n_elem
-        self.who = who
+        self.who = np.vstack([np.concatenate([pi, wk // n_elem]), np.concatenate([pj, np.full(n * n_elem, -1)]),
+                              np.concatenate([np.full(self.n_pair, -1), wk % n_elem])]).astype(np.int64)
 
     def carry_from(self, old: "_StateTable") -> np.ndarray:
-        """Take over old's state (pairs by key, drum contacts as they are); returns the rows of old's
+        """Take over old's state (pairs by key, drum contacts as they are); returns the entries of old's
         pairs not carried over."""
         n_new, n_old = self.n_pair, old.n_pair
         self.vals[n_new:] = old.vals[n_old:]
         self.active[n_new:] = old.active[n_old:]
         if n_old and n_new:
             pos = np.minimum(np.searchsorted(old.pair_keys, self.pair_keys), n_old - 1)
-            found = old.pair_keys[pos] == self.pair_keys
+            found = np.nonzero(old.pair_keys[pos] == self.pair_keys)[0]
             src = pos[found]
-            self.vals[:n_new][found] = old.vals[src]
-            self.active[:n_new][found] = old.active[src]
+            self.vals[found] = old.vals[src]
+            self.active[found] = old.active[src]
             kept = np.zeros(n_old, bool)
             kept[src] = True
             return np.nonzero(~kept)[0]
         return np.arange(n_old)
 
     def view(self, part: str) -> _ContactState:
-        """The pair ("pair") or drum ("wall") rows as a _ContactState of views."""
+        """The pair ("pair") or drum ("wall") contacts as a _ContactState of views ((m, 3) shear)."""
         sl = slice(0, self.n_pair) if part == "pair" else slice(self.n_pair, len(self.active))
         v = self.vals[sl]
         keys = self.pair_keys if part == "pair" else np.arange(len(self.active) - self.n_pair)
@@ -176,6 +173,9 @@ class RefDEM:
 
     drum_motion(t) -> (rotation angle (rad), angular speed omega (rad/s)) of the drum at time t;
     the angular velocity vector is -omega y_hat.  gravity: (3,) m/s^2.
+
+    The engine works on p in place; p.x, p.v and p.w are replaced by copies stored component-major
+    (``np.asfortranarray``: same (n, 3) values, ``p.x.T`` is contiguous), as f and tq are.
     """
 
     def __init__(self, p: Particles, table: ContactTable, dt_s: float, drum: AnalyticDrum | None = None,
@@ -183,6 +183,7 @@ class RefDEM:
                  gravity=G_VEC, skin_m: float | None = None, t0_s: float = 0.0):
         if dt_s <= 0:
             raise ValueError(f"dt_s = {dt_s!r}; allowed (0, inf)")
+        p.x, p.v, p.w = (np.asfortranarray(a, dtype=float) for a in (p.x, p.v, p.w))
         self.p, self.table, self.dt, self.drum = p, table, float(dt_s), drum
         self.drum_motion = drum_motion or (lambda t: (0.0, 0.0))
         self.g = np.asarray(gravity, float)
@@ -190,19 +191,17 @@ class RefDEM:
         self.nstep = 0
         self.inv_m = 1.0 / p.mass
         self.inv_I = 1.0 / p.inertia
-        self._inv_m_col, self._inv_I_col = self.inv_m[:, None], self.inv_I[:, None]
-        self._weight = p.mass[:, None] * self.g
+        self._weight = np.ascontiguousarray((p.mass[:, None] * self.g).T)      # (3, n) N
+        self._off6 = p.n * np.arange(6)[:, None]      # bincount offsets of the 6 force/torque components
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
-        tw, r = self.wall_t, p.radius
-        ball = p.ptype == 1
-        self._ball = ball
-        # per particle, the constants of its drum contacts (columns KN .. KIND; R* = R_i, RAD_J unused)
-        ti = self.ti
-        self.wall_coef = np.column_stack([table.kn[ti, tw], table.cn[ti, tw], table.kt[ti, tw], table.ct[ti, tw],
-                                          table.friction[ti, tw], table.rolling_friction[ti, tw], r, r,
-                                          np.zeros(p.n), np.where(ball, 4, 2)])
+        tw, r, ti = self.wall_t, p.radius, self.ti
+        self._ball = p.ptype == 1
+        # per particle, the constants of its drum contacts (rows KN .. KIND; R* = R_i, RAD_J unused)
+        self.wall_coef = np.vstack([table.kn[ti, tw], table.cn[ti, tw], table.kt[ti, tw], table.ct[ti, tw],
+                                    table.friction[ti, tw], table.rolling_friction[ti, tw], r, r,
+                                    np.zeros(p.n), np.where(self._ball, 4, 2)])
         self.totals = Totals()
         self.ended: list[tuple] = []                  # finished contact episodes, raw (see _emit)
         self.torque_drum = 0.0                        # N m, positive opposes rotation
@@ -214,8 +213,8 @@ class RefDEM:
         self.n_elem = n_elem
         self.state: _StateTable | None = None
         self._build_neighbours()
-        self.f = np.zeros((p.n, 3))
-        self.tq = np.zeros((p.n, 3))
+        self.f = np.zeros((3, p.n)).T
+        self.tq = np.zeros((3, p.n)).T
         self._forces()
 
     @property
@@ -274,39 +273,40 @@ class RefDEM:
         self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
         tb, ti, tj = self.table, self.pair_ti, self.pair_tj
         bl = self._ball
-        # per pair: kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j and the contact kind (BALANCE_KINDS row:
-        # 0 rock-rock, 1 ball-rock, 3 ball-ball)
+        # per pair (rows KN .. KIND): kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j and the contact kind
+        # (BALANCE_KINDS row: 0 rock-rock, 1 ball-rock, 3 ball-ball)
         n_ball = bl[lo].astype(int) + bl[hi]
-        self.pair_coef = np.column_stack([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj],
-                                          tb.friction[ti, tj], tb.rolling_friction[ti, tj],
-                                          r[lo] * r[hi] / (r[lo] + r[hi]), r[lo], r[hi],
-                                          np.where(n_ball == 2, 3, n_ball)]).reshape(-1, 10)
+        self.pair_coef = np.vstack([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj],
+                                    tb.friction[ti, tj], tb.rolling_friction[ti, tj],
+                                    r[lo] * r[hi] / (r[lo] + r[hi]), r[lo], r[hi],
+                                    np.where(n_ball == 2, 3, n_ball)]).reshape(10, -1)
         self._pair_rsum = r[lo] + r[hi]
-        self.x_built = x.copy()
+        self.x_built = np.array(x.T)
         # particles that can touch the drum before the next rebuild (they move < skin/2 until then)
         self.wall_cand = self.drum.candidates(x, r, s) if self.drum is not None else None
         self._wall_set = self.drum.candidate_set(self.wall_cand, r) if self.drum is not None else None
         self.n_builds += 1
 
     # ------------------------------------------------------------------ episodes
-    def _emit(self, st: _StateTable, rows: np.ndarray, t_end: float, open_at_end: bool = False) -> None:
-        """Record the episodes of state rows `rows` of st as finished at t_end."""
-        self.ended.append((st.who.take(rows, axis=0), st.vals.take(rows, axis=0), float(t_end), bool(open_at_end)))
+    def _emit(self, st: _StateTable, entries: np.ndarray, t_end: float, open_at_end: bool = False) -> None:
+        """Record the episodes of the contacts `entries` of st as finished at t_end."""
+        self.ended.append((st.who.take(entries, axis=1), st.vals.take(entries, axis=0).T, float(t_end),
+                           bool(open_at_end)))
 
     def pop_episodes(self) -> dict[str, np.ndarray]:
         """Finished contact episodes since the last call (raw: i, j (-1 wall), elem (-1 pair), ...)."""
         if not self.ended:
             return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else bool if k == "open_at_end" else float)
                     for k in EPISODE_FIELDS}
-        who = np.concatenate([e[0] for e in self.ended])
-        vals = np.concatenate([e[1] for e in self.ended])
-        cnt = [len(e[0]) for e in self.ended]
-        out = {"i": who[:, 0], "j": who[:, 1], "elem": who[:, 2], "t_start": vals[:, T0],
-               "t_end": np.repeat([e[2] for e in self.ended], cnt), "e_n": vals[:, E_N], "e_t": vals[:, E_T],
-               "v_impact": vals[:, VIMP], "delta_max": vals[:, DMAX],
+        who = np.concatenate([e[0] for e in self.ended], axis=1)
+        vals = np.concatenate([e[1] for e in self.ended], axis=1)
+        cnt = [e[0].shape[1] for e in self.ended]
+        out = {"i": who[0], "j": who[1], "elem": who[2], "t_start": vals[T0],
+               "t_end": np.repeat([e[2] for e in self.ended], cnt), "e_n": vals[E_N], "e_t": vals[E_T],
+               "v_impact": vals[VIMP], "delta_max": vals[DMAX],
                "open_at_end": np.repeat(np.array([e[3] for e in self.ended], bool), cnt)}
         self.ended = []
-        return {k: np.ascontiguousarray(out[k]) for k in EPISODE_FIELDS}
+        return {k: out[k] for k in EPISODE_FIELDS}
 
     def active_t_start_min(self) -> float:
         """Earliest start time of a contact still going on (inf if none)."""
@@ -326,128 +326,129 @@ class RefDEM:
         """Forces and torques at the current positions and half-step velocities (self.f, self.tq),
         with the contacts' episode bookkeeping and exact work.
 
-        One pass over all contacts of the step: pair rows (in Verlet-list order) then drum rows (in key
-        order), their state rows gathered from the state table, updated and written back."""
-        p, st, t_prev = self.p, self.state, self.t - self.dt
+        One pass over all contacts of the step: pair contacts (in Verlet-list order) then drum
+        contacts (in key order), their state gathered from the state table and written back."""
+        st, t_prev = self.state, self.t - self.dt
         c, pdelta, pen = self._touching_pairs()
-        wc = self._touching_walls()
-        n_pair = len(c)
-        if wc is None:
-            srow = c
-        else:
-            srow = np.concatenate([c, st.n_pair + wc.key])
+        wr = self._touching_walls()
+        srow = c if wr is None else np.concatenate([c, st.n_pair + wr.key])
         # contacts that were on and are not any more end at t_prev; their shear is dropped
         now = np.zeros(len(st.active), bool)
         now[srow] = True
-        ended = np.flatnonzero(st.active > now)
+        ended = (st.active > now).nonzero()[0]
         if len(ended):
             self._emit(st, ended, t_prev)
             st.vals[ended, SHEAR] = 0.0
         self.torque_drum = 0.0
         if len(srow):
-            self._contacts_step(srow, c, pdelta, pen, wc, n_pair)
+            self._contacts_step(srow, c, pdelta, pen, wr)
         else:
-            self.f, self.tq = self._weight.copy(), np.zeros((p.n, 3))
+            self.f, self.tq = self._weight.copy().T, np.zeros((3, self.p.n)).T
         st.active = now
 
     def _touching_pairs(self):
         """Pairs of the Verlet list in contact now: their list indices, overlaps (m) and unit normals
-        from j to i."""
-        x = self.p.x
-        dvec = x.take(self.pi, axis=0)
-        dvec -= x.take(self.pj, axis=0)
-        dist = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
+        from j to i (3, m)."""
+        xt = self.p.x.T
+        dvec = xt.take(self.pi, axis=1)
+        dvec -= xt.take(self.pj, axis=1)
+        dist = np.sqrt(dot_rows(dvec, dvec))
         delta = self._pair_rsum - dist
-        c = np.flatnonzero(delta > 0)
-        return c, delta.take(c), dvec.take(c, axis=0) / dist.take(c)[:, None]
+        c = (delta > 0).nonzero()[0]
+        return c, delta.take(c), dvec.take(c, axis=1) / dist.take(c)
 
-    def _touching_walls(self) -> WallContacts | None:
+    def _touching_walls(self) -> WallRows | None:
         """Particle-drum contacts now (None without a drum), sorted by key (particle, surface)."""
         if self.drum is None:
             return None
-        return self.drum.contacts_in(self._wall_set, self.p.x, self.rot, self.omega)
+        return self.drum.contact_rows(self._wall_set, self.p.x.T, self.rot, self.omega)
 
-    def _contacts_step(self, srow, c, pdelta, pen, wc: WallContacts | None, n_pair: int) -> None:
-        """The contact law over all rows, the resulting forces and torques (self.f, self.tq), the drum
-        torque, and each contact's episode state and exact work (module docstring)."""
+    def _contacts_step(self, srow: np.ndarray, c: np.ndarray, pdelta: np.ndarray, pen: np.ndarray,
+                       wr: WallRows | None) -> None:
+        """The contact law over all contacts (pairs c, then the drum's wr; state entries srow), the
+        resulting forces and torques (self.f, self.tq), the drum torque, and each contact's episode
+        state and exact work (module docstring).  Vectors are (3, m), one column per contact."""
         p, st, dt, tot = self.p, self.state, self.dt, self.totals
-        v, w = p.v, p.w
+        vt_, wt_ = p.v.T, p.w.T
+        n_pair = len(c)
         i_p, j = self.pi.take(c), self.pj.take(c)
-        if wc is None or not len(wc.pid):
-            idx, delta, en, coef, v_wall = i_p, pdelta, pen, self.pair_coef.take(c, axis=0), None
-            v_j, w_j = v.take(j, axis=0), w.take(j, axis=0)
+        pc = self.pair_coef.take(c, axis=1)
+        if wr is None or not len(wr.pid):
+            idx, delta, en, coef, v_wall = i_p, pdelta, pen, pc, None
+            v_j, w_j = vt_.take(j, axis=1), wt_.take(j, axis=1)
         else:
-            pid, v_wall = wc.pid, wc.v_wall
-            z = np.zeros((len(pid), 3))
+            pid, v_wall = wr.pid, wr.v_wall
+            z = np.zeros((3, len(pid)))
             idx = np.concatenate([i_p, pid])
-            delta = np.concatenate([pdelta, wc.delta])
-            en = np.concatenate([pen, wc.en])
-            coef = np.concatenate([self.pair_coef.take(c, axis=0), self.wall_coef.take(pid, axis=0)])
-            v_j = np.concatenate([v.take(j, axis=0), v_wall])
-            w_j = np.concatenate([w.take(j, axis=0), z])
+            delta = np.concatenate([pdelta, wr.delta])
+            en = np.concatenate([pen, wr.en], axis=1)
+            coef = np.concatenate([pc, self.wall_coef.take(pid, axis=1)], axis=1)
+            v_j = np.concatenate([vt_.take(j, axis=1), v_wall], axis=1)
+            w_j = np.concatenate([wt_.take(j, axis=1), z], axis=1)
         m = len(idx)
-        kn, cn = coef[:, KN], coef[:, CN]
-        cr_i = coef[:, RAD_I] - 0.5 * delta            # contact radii R - delta/2 (0 on the drum's side)
-        cr_j = coef[:, RAD_J] - 0.5 * delta
+        kn, cn = coef[KN], coef[CN]
+        cr_i = coef[RAD_I] - 0.5 * delta               # contact radii R - delta/2 (0 on the drum's side)
+        cr_j = coef[RAD_J] - 0.5 * delta
         cr_j[n_pair:] = 0.0
-        vi, wi = v.take(idx, axis=0), w.take(idx, axis=0)
-        srows = st.vals.take(srow, axis=0)              # this step's state rows, written back at the end
+        vi, wi = vt_.take(idx, axis=1), wt_.take(idx, axis=1)
+        rows = st.vals.take(srow, axis=0)               # this step's contact state, written back at the end
+        srows = rows.T
         # the law (pygrind.contact_law); contacts new this step start an episode (start, impact speed)
-        vn, vt = relative_velocity(vi, v_j, wi, w_j, cr_i, cr_j, en)
-        new = np.flatnonzero(~st.active.take(srow))
+        vn, vt = relative_velocity_rows(vi, v_j, wi, w_j, cr_i, cr_j, en)
+        new = (~st.active.take(srow)).nonzero()[0]
         if len(new):
-            srows[new] = 0.0
-            srows[new, T0] = self.t
-            srows[new, VIMP] = -vn.take(new)
-        np.maximum(srows[:, DMAX], delta, out=srows[:, DMAX])
+            srows[:, new] = 0.0
+            srows[T0, new] = self.t
+            srows[VIMP, new] = -vn.take(new)
+        np.maximum(srows[DMAX], delta, out=srows[DMAX])
         fn = normal_force(kn, cn, delta, vn)
-        ft, shear, slide = tangential_force(srows[:, SHEAR], vt, en, dt, coef[:, KT], coef[:, CT], coef[:, MU], fn)
-        srows[:, SHEAR] = shear
+        ft, shear, slide = tangential_force_rows(srows[SHEAR], vt, en, dt, coef[KT], coef[CT], coef[MU], fn)
+        srows[SHEAR] = shear
         tot.sliding_contact_steps += int(np.count_nonzero(slide))
         wrel = wi - w_j
-        mr = rolling_torque_cdt(wrel, en, coef[:, MU_R], kn, delta, coef[:, R_STAR])
-        f_on_i = fn[:, None] * en + ft
-        # forces and torques on i (all rows) and on j (pair rows), summed per particle
-        enxft = cross3(en, ft)
-        vals = np.empty((m + n_pair, 6))
-        vals[:m, :3] = f_on_i
-        vals[:m, 3:] = -cr_i[:, None] * enxft + mr
-        vals[m:, :3] = -f_on_i[:n_pair]
-        vals[m:, 3:] = -cr_j[:n_pair, None] * enxft[:n_pair] - mr[:n_pair]
+        mr = rolling_torque_rows(wrel, en, coef[MU_R], kn, delta, coef[R_STAR])
+        f_on_i = fn * en + ft
+        # forces and torques on i (all contacts) and on j (pairs), summed per particle
+        enxft = cross_rows(en, ft)
+        vals = np.empty((6, m + n_pair))
+        vals[:3, :m] = f_on_i
+        vals[3:, :m] = -cr_i * enxft + mr
+        vals[:3, m:] = -f_on_i[:, :n_pair]
+        vals[3:, m:] = -cr_j[:n_pair] * enxft[:, :n_pair] - mr[:, :n_pair]
         if v_wall is not None:
-            pt, fw = wc.point, f_on_i[n_pair:]
-            self.torque_drum = float(-(pt[:, 2] * fw[:, 0] - pt[:, 0] * fw[:, 2]).sum())
-        ft6 = _scatter6(np.concatenate([idx, j]), vals, p.n)
-        f = self._weight + ft6[:, :3]
-        tq = ft6[:, 3:]
-        self.f, self.tq = f, tq
+            pt, fw = wr.point, f_on_i[:, n_pair:]
+            self.torque_drum = float(-(pt[2] * fw[0] - pt[0] * fw[2]).sum())
+        flat = (np.concatenate([idx, j]) + self._off6).ravel()
+        ft6 = np.bincount(flat, vals.ravel(), 6 * p.n).reshape(6, p.n)
+        f, tq = self._weight + ft6[:3], ft6[3:]
+        self.f, self.tq = f.T, tq.T
         # exact work with the central velocities: v(n+1/2) = v(n-1/2) + dt F/m
-        vh = v + dt * f * self._inv_m_col
-        wh = w + dt * tq * self._inv_I_col
-        whi = wh.take(idx, axis=0)
-        vh_j, wh_j = vh.take(j, axis=0), wh.take(j, axis=0)
+        vh = vt_ + dt * f * self.inv_m
+        wh = wt_ + dt * tq * self.inv_I
+        whi = wh.take(idx, axis=1)
+        vh_j, wh_j = vh.take(j, axis=1), wh.take(j, axis=1)
         if v_wall is not None:
-            vh_j, wh_j = np.concatenate([vh_j, v_wall]), np.concatenate([wh_j, z])
-        vn2, vt2 = relative_velocity(vh.take(idx, axis=0), vh_j, whi, wh_j, cr_i, cr_j, en)
+            vh_j, wh_j = np.concatenate([vh_j, v_wall], axis=1), np.concatenate([wh_j, z], axis=1)
+        vn2, vt2 = relative_velocity_rows(vh.take(idx, axis=1), vh_j, whi, wh_j, cr_i, cr_j, en)
         vts = vt + vt2
         # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
         work = np.empty((5, m))
         work[0] = cn * vn * 0.5 * (vn + vn2) * dt
-        work[4] = -np.einsum("ij,ij->i", ft, vts) * (0.5 * dt)
-        work[3] = -np.einsum("ij,ij->i", mr, wrel + whi - wh_j) * (0.5 * dt)
-        work[1] = np.where(slide, 0.0, coef[:, CT] * np.einsum("ij,ij->i", vt, vts) * (0.5 * dt))
+        work[4] = -dot_rows(ft, vts) * (0.5 * dt)
+        work[3] = -dot_rows(mr, wrel + whi - wh_j) * (0.5 * dt)
+        work[1] = np.where(slide, 0.0, coef[CT] * dot_rows(vt, vts) * (0.5 * dt))
         np.subtract(work[4], work[1], out=work[2])
-        srows[:, E_N] += work[0]
-        srows[:, E_T] += work[4]
-        st.vals[srow] = srows
+        srows[E_N] += work[0]
+        srows[E_T] += work[4]
+        st.vals[srow] = rows
         sums = work.sum(axis=1)
         tot.e_normal += float(sums[0])
         tot.e_tangential += float(sums[4])
         tot.e_rolling += float(sums[3])
-        kind = coef[:, KIND].astype(np.intp)
+        kind = coef[KIND].astype(np.intp)
         tot.by_kind_J += np.bincount((kind + _KIND_OFFSETS).ravel(), work[:4].ravel(), 20).reshape(4, 5).T
         if v_wall is not None:
-            tot.drum_work += float(np.einsum("ij,ij->i", f_on_i[n_pair:], v_wall).sum() * dt)
+            tot.drum_work += float(dot_rows(f_on_i[:, n_pair:], v_wall).sum() * dt)
 
     def elastic_energy(self) -> float:
         """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
@@ -478,36 +479,37 @@ class RefDEM:
         p, dt = self.p, self.dt
         half = 0.5 * dt
         lim = (0.5 * self.skin) ** 2
+        inv_m, inv_I = self.inv_m, self.inv_I
         for _ in range(n):
-            p.v += half * self.f * self._inv_m_col
-            p.w += half * self.tq * self._inv_I_col
-            p.x += dt * p.v
+            x, v, w = p.x.T, p.v.T, p.w.T
+            v += half * self.f.T * inv_m
+            w += half * self.tq.T * inv_I
+            x += dt * v
             self.nstep += 1
             self.t += dt
             self.rot, self.omega = self.drum_motion(self.t)
-            disp = p.x - self.x_built
-            if np.einsum("ij,ij->i", disp, disp).max() > lim:
+            disp = x - self.x_built
+            if dot_rows(disp, disp).max() > lim:
                 self._build_neighbours()
             self._forces()
-            p.v += half * self.f * self._inv_m_col
-            p.w += half * self.tq * self._inv_I_col
+            v += half * self.f.T * inv_m
+            w += half * self.tq.T * inv_I
 
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:
         p = self.p
-        return float(0.5 * (p.mass * np.einsum("ij,ij->i", p.v, p.v)).sum()
-                     + 0.5 * (p.inertia * np.einsum("ij,ij->i", p.w, p.w)).sum())
+        v, w = p.v.T, p.w.T
+        return float(0.5 * (p.mass * dot_rows(v, v)).sum() + 0.5 * (p.inertia * dot_rows(w, w)).sum())
 
     def half_step_kinetic_energy(self) -> float:
         """Kinetic energy with the velocities v(n+1/2) = v(n) + dt/2 F/m (the exact-balance measure)."""
         p = self.p
-        vh = p.v + 0.5 * self.dt * self.f * self.inv_m[:, None]
-        wh = p.w + 0.5 * self.dt * self.tq * self.inv_I[:, None]
-        return float(0.5 * (p.mass * np.einsum("ij,ij->i", vh, vh)).sum()
-                     + 0.5 * (p.inertia * np.einsum("ij,ij->i", wh, wh)).sum())
+        vh = p.v.T + 0.5 * self.dt * self.f.T * self.inv_m
+        wh = p.w.T + 0.5 * self.dt * self.tq.T * self.inv_I
+        return float(0.5 * (p.mass * dot_rows(vh, vh)).sum() + 0.5 * (p.inertia * dot_rows(wh, wh)).sum())
 
     def potential_energy(self) -> float:
-        return float(-(self.p.mass[:, None] * self.g * self.p.x).sum())
+        return float(-(self.p.mass[:, None] * self.g * np.ascontiguousarray(self.p.x)).sum())
 
     def n_contacts(self) -> tuple[int, int]:
         st = self.state

@@ -101,58 +101,63 @@ class AnalyticDrum:
         return np.nonzero(near)[0]
 
     def lifter_segments(self, rotation_rad: float) -> np.ndarray:
-        """The touchable faces of every lifter at rotation_rad: (N, 5, 3) with, for faces 0-1, 1-2, 2-3 of
+        """The touchable faces of every lifter at rotation_rad, (5, 3, N): for faces 0-1, 1-2, 2-3 of
         lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
         The last rotation's result is kept (the drum stands still while the bed settles)."""
         if self._seg_rot != rotation_rad:
-            poly = self.lifter_polygons(rotation_rad)
-            a, b = poly[:, :3, :], poly[:, 1:, :]
-            abx, abz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-            self._seg = np.stack([a[..., 0], a[..., 1], abx, abz, abx * abx + abz * abz], axis=1)
+            th = self._ang + rotation_rad
+            c, s = np.cos(th), np.sin(th)
+            lr, ls = self._loc_r[:, None], self._loc_s[:, None]
+            px, pz = lr * c - ls * s, lr * s + ls * c             # (4, N) corners, as lifter_polygons
+            abx, abz = px[1:] - px[:3], pz[1:] - pz[:3]
+            self._seg = np.stack([px[:3], pz[:3], abx, abz, abx * abx + abz * abz])
             self._seg_rot = rotation_rad
         return self._seg
 
     def candidate_set(self, subset: np.ndarray | None, radius: np.ndarray) -> "CandidateSet":
-        """What contacts_in needs about particles `subset` (indices into the full arrays; None: all)."""
+        """What contact_rows needs about particles `subset` (indices into the full arrays; None: all)."""
         return CandidateSet(self, subset, radius)
 
     def contacts(self, x: np.ndarray, radius: np.ndarray, rotation_rad: float,
                  omega_rad_s: float, subset: np.ndarray | None = None) -> WallContacts:
         """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays),
         sorted by (pid, elem)."""
-        return self.contacts_in(self.candidate_set(subset, radius), x, rotation_rad, omega_rad_s)
+        r = self.contact_rows(self.candidate_set(subset, radius), np.asarray(x, float).T, rotation_rad,
+                              omega_rad_s)
+        return WallContacts(r.key // self.n_elem, r.key % self.n_elem, r.delta, r.en.T, r.point.T, r.v_wall.T,
+                            r.key)
 
-    def contacts_in(self, cs: "CandidateSet", x: np.ndarray, rotation_rad: float,
-                    omega_rad_s: float) -> WallContacts:
-        """Contacts of the particles of candidate set cs at positions x (all particles), sorted by
-        (pid, elem).
+    def contact_rows(self, cs: "CandidateSet", xt: np.ndarray, rotation_rad: float,
+                     omega_rad_s: float) -> "WallRows":
+        """Contacts of the particles of candidate set cs, positions xt (3, n) of all particles
+        (component-major), sorted by key pid * n_elem + elem.
 
         Every candidate is tested against every surface it can reach at once: a (candidates, surfaces)
         table of overlaps (columns: shell, cap y = 0, cap y = L, then the nearest lifter(s) in angle,
-        in ascending lifter id) and one of the normal and contact point each would have; the rows in
-        contact are read off where the overlap is positive.  Per lifter only the nearest of its faces
-        counts (the distance to the prism is the distance to its nearest face)."""
+        in ascending lifter id) and one of the normal and contact point each would have; the contacts
+        are read off where the overlap is positive.  Per lifter only the nearest of its faces counts
+        (the distance to the prism is the distance to its nearest face)."""
         g = self.g
         R, L = g.radius_m, g.length_m
-        xs = x if cs.pid is None else x.take(cs.pid, axis=0)
-        px, py, pz = xs[:, 0], xs[:, 1], xs[:, 2]
+        xs = xt if cs.pid is None else xt.take(cs.pid, axis=1)
+        px, py, pz = xs[0], xs[1], xs[2]
         radius = cs.radius
         rho = np.hypot(px, pz)
-        D, G = cs.overlap, cs.geom                 # (c, K) overlaps, (c, K, 6) normal and point
+        D, G = cs.overlap, cs.geom                 # (c, K) overlaps, (6, c, K) normal and point
         # shell: overlap r - (R - rho), normal towards the axis, point on the circle
         D[:, SHELL] = radius + rho - R
-        rs = np.where(rho > 0, rho, 1.0)           # (a particle on the axis cannot touch the shell)
+        rs = np.maximum(rho, 1e-300)               # (a particle on the axis cannot touch the shell)
         ux, uz = px / rs, pz / rs
-        G[:, SHELL, 0] = -ux
-        G[:, SHELL, 2] = -uz
-        G[:, SHELL, 3] = R * ux
-        G[:, SHELL, 4] = py
-        G[:, SHELL, 5] = R * uz
+        G[0, :, SHELL] = -ux
+        G[2, :, SHELL] = -uz
+        G[3, :, SHELL] = R * ux
+        G[4, :, SHELL] = py
+        G[5, :, SHELL] = R * uz
         # end caps: normals +y and -y (fixed in cs), the point below the centre
         D[:, CAP0] = radius - py
         D[:, CAP1] = radius - (L - py)
-        G[:, CAP0:CAP1 + 1, 3] = px[:, None]
-        G[:, CAP0:CAP1 + 1, 5] = pz[:, None]
+        G[3, :, CAP0:CAP1 + 1] = px[:, None]
+        G[5, :, CAP0:CAP1 + 1] = pz[:, None]
         key = cs.key0
         # lifters: two sides and the top of each trapezoid (segments 0-1, 1-2, 2-3 of lifter_polygons);
         # only the lifters nearest in angle can be reached (see self.n_near)
@@ -161,61 +166,76 @@ class AnalyticDrum:
             if nn < nl:
                 u = (np.arctan2(pz, px) - rotation_rad) / (2 * math.pi / nl)
                 if nn == 1:
-                    lif = np.mod(np.rint(u).astype(int), nl)[:, None]
+                    lif = np.mod(np.rint(u).astype(int), nl)[None, :]
                 else:   # the two around the particle, in ascending id (keys stay sorted)
-                    lif = np.sort(np.mod(np.floor(u).astype(int)[:, None] + np.arange(2)[None, :], nl), axis=1)
+                    lif = np.sort(np.mod(np.floor(u).astype(int)[None, :] + np.arange(2)[:, None], nl), axis=0)
             else:
                 lif = cs.all_lifters
-            seg = self.lifter_segments(rotation_rad).take(lif, axis=0)        # (c, nn, 5, 3)
-            ax, az, abx, abz = seg[:, :, 0], seg[:, :, 1], seg[:, :, 2], seg[:, :, 3]
-            pxc, pzc = px[:, None, None], pz[:, None, None]
-            t = (pxc - ax) * abx
-            t += (pzc - az) * abz
-            t /= seg[:, :, 4]
-            np.clip(t, 0.0, 1.0, out=t)
+            seg = self.lifter_segments(rotation_rad).take(lif, axis=2)        # (5, 3 faces, nn, c)
+            ax, az, abx, abz = seg[0], seg[1], seg[2], seg[3]
+            t = (px - ax) * abx
+            t += (pz - az) * abz
+            t /= seg[4]
+            np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
             cx, cz = ax + t * abx, az + t * abz        # nearest point of each face
-            dx, dz = pxc - cx, pzc - cz
+            dx, dz = px - cx, pz - cz
             dist = np.hypot(dx, dz)
-            near = cs.face0 + np.argmin(dist, axis=2).ravel()     # nearest face of each lifter (flat)
-            sh = lif.shape
-            dm = dist.take(near).reshape(sh)
-            D[:, LIFTER0:] = radius[:, None] - dm
-            G[:, LIFTER0:, 0] = dx.take(near).reshape(sh) / dm
-            G[:, LIFTER0:, 2] = dz.take(near).reshape(sh) / dm
-            G[:, LIFTER0:, 3] = cx.take(near).reshape(sh)
-            G[:, LIFTER0:, 4] = py[:, None]
-            G[:, LIFTER0:, 5] = cz.take(near).reshape(sh)
+            # nearest face of each lifter (the first of equals, as argmin), as a flat index into dist
+            d0, d1, d2 = dist[0], dist[1], dist[2]
+            face = (d1 < d0).astype(np.intp)
+            face[d2 < np.minimum(d0, d1)] = 2
+            near = cs.face_stride * face + cs.lifter_slot
+            dm = dist.take(near)                       # (nn, c)
+            D[:, LIFTER0:] = (radius - dm).T
+            G[0, :, LIFTER0:] = (dx.take(near) / dm).T
+            G[2, :, LIFTER0:] = (dz.take(near) / dm).T
+            G[3, :, LIFTER0:] = cx.take(near).T
+            G[4, :, LIFTER0:] = py[:, None]
+            G[5, :, LIFTER0:] = cz.take(near).T
             key = key.copy()
-            key[:, LIFTER0:] += lif
-        hit = np.flatnonzero(D > 0)                    # row-major: ascending pid, then ascending elem
-        k = key.take(hit)
-        rows = G.reshape(-1, 6).take(hit, axis=0)
-        point = rows[:, 3:]
+            key[:, LIFTER0:] += lif.T
+        hit = (D > 0).ravel().nonzero()[0]             # row-major: ascending pid, then ascending elem
+        rows = G.reshape(6, -1).take(hit, axis=1)
+        point = rows[3:]
         v_wall = np.empty_like(point)
-        np.multiply(point[:, 2], -omega_rad_s, out=v_wall[:, 0])
-        v_wall[:, 1] = 0.0
-        np.multiply(point[:, 0], omega_rad_s, out=v_wall[:, 2])
-        return WallContacts(k // self.n_elem, k % self.n_elem, D.take(hit), rows[:, :3], point, v_wall, k)
+        np.multiply(point[2], -omega_rad_s, out=v_wall[0])
+        v_wall[1] = 0.0
+        np.multiply(point[0], omega_rad_s, out=v_wall[2])
+        k = key.take(hit)
+        return WallRows(k, k // self.n_elem, D.take(hit), rows[:3], point, v_wall)
+
+
+@dataclass
+class WallRows:
+    """Particle-wall contacts of one step in the integrator's component-major layout (SI)."""
+    key: np.ndarray        # pid * n_elem + elem, ascending
+    pid: np.ndarray        # particle index
+    delta: np.ndarray      # overlap (m), > 0
+    en: np.ndarray         # (3, M) unit normal from the wall into the particle
+    point: np.ndarray      # (3, M) contact point on the wall surface
+    v_wall: np.ndarray     # (3, M) wall velocity at the contact point
 
 
 class CandidateSet:
     """The particles a drum's contact search looks at (the wall candidates of one neighbour-list build)
-    and the work tables of :meth:`AnalyticDrum.contacts_in` for them, with their constant entries."""
+    and the work tables of :meth:`AnalyticDrum.contact_rows` for them, with their constant entries."""
 
     def __init__(self, drum: AnalyticDrum, subset: np.ndarray | None, radius: np.ndarray):
         self.pid = None if subset is None else np.asarray(subset, np.intp)
         self.radius = np.asarray(radius, float) if subset is None else np.asarray(radius, float)[self.pid]
         c = len(self.radius)
         nl = drum.g.n_lifters if drum.has_lifters else 0
-        self.n_near = min(drum.n_near, nl)
-        n_col = LIFTER0 + self.n_near
+        self.n_near = nn = min(drum.n_near, nl)
+        n_col = LIFTER0 + nn
         self.overlap = np.empty((c, n_col))
-        geom = np.zeros((c, n_col, 6))                 # normal (x, y, z), contact point (x, y, z)
-        geom[:, CAP0, 1] = 1.0
-        geom[:, CAP1, 1] = -1.0
-        geom[:, CAP1, 4] = drum.g.length_m
+        geom = np.zeros((6, c, n_col))                 # normal (x, y, z), contact point (x, y, z)
+        geom[1, :, CAP0] = 1.0
+        geom[1, :, CAP1] = -1.0
+        geom[4, :, CAP1] = drum.g.length_m
         self.geom = geom
         ids = np.arange(c) if self.pid is None else self.pid
         self.key0 = ids[:, None] * drum.n_elem + np.minimum(np.arange(n_col), LIFTER0)[None, :]
-        self.all_lifters = np.broadcast_to(np.arange(nl), (c, nl))
-        self.face0 = 3 * np.arange(c * self.n_near)    # flat index of face 0 of each (candidate, lifter)
+        self.all_lifters = np.broadcast_to(np.arange(nl)[:, None], (nl, c))
+        # flat index into a (3 faces, nn, c) table: face * face_stride + lifter_slot
+        self.face_stride = nn * c
+        self.lifter_slot = np.arange(nn * c).reshape(nn, c)
