@@ -82,7 +82,8 @@ def tangential_force_rows(shear_m, vt_m_s, en, dt_s: float, kt, ct, mu, fn_N):
 def rolling_torque_rows(w_rel, en, mu_r, kn, delta_m, r_star_m):
     """:func:`pygrind.contact_law.rolling_torque_cdt` for (3, m) vectors: the torque on i, (3, m)."""
     wmag = np.sqrt(dot_rows(w_rel, w_rel))
-    scale = np.where(wmag > 0, mu_r * kn * delta_m * r_star_m / np.where(wmag > 0, wmag, 1.0), 0.0)
+    spin = wmag > 0
+    scale = np.where(spin, mu_r * kn * delta_m * r_star_m / np.where(spin, wmag, 1.0), 0.0)
     m = scale * w_rel
     m = m - dot_rows(m, en) * en
     return -m

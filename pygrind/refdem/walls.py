@@ -70,7 +70,8 @@ class AnalyticDrum:
         self._loc_r, self._loc_s = loc[:, 0], loc[:, 1]
         self._ang = geom.lifter_angles()
         self.n_near = geom.n_lifters
-        self._seg_rot, self._seg = None, None
+        self._seg_rot, self._seg = None, np.empty((5, 3, geom.n_lifters))
+        self._corners = np.empty((2, 4, geom.n_lifters))
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -103,14 +104,19 @@ class AnalyticDrum:
     def lifter_segments(self, rotation_rad: float) -> np.ndarray:
         """The touchable faces of every lifter at rotation_rad, (5, 3, N): for faces 0-1, 1-2, 2-3 of
         lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
-        The last rotation's result is kept (the drum stands still while the bed settles)."""
+        One buffer, kept while the rotation stays the same (the drum stands still while the bed
+        settles) and overwritten by a call at another rotation."""
         if self._seg_rot != rotation_rad:
             th = self._ang + rotation_rad
             c, s = np.cos(th), np.sin(th)
             lr, ls = self._loc_r[:, None], self._loc_s[:, None]
-            px, pz = lr * c - ls * s, lr * s + ls * c             # (4, N) corners, as lifter_polygons
-            abx, abz = px[1:] - px[:3], pz[1:] - pz[:3]
-            self._seg = np.stack([px[:3], pz[:3], abx, abz, abx * abx + abz * abz])
+            corners, seg = self._corners, self._seg           # (2, 4, N) x and z of lifter_polygons
+            np.subtract(lr * c, ls * s, out=corners[0])
+            np.add(lr * s, ls * c, out=corners[1])
+            seg[:2] = corners[:, :3]
+            np.subtract(corners[:, 1:], corners[:, :3], out=seg[2:4])
+            np.multiply(seg[2], seg[2], out=seg[4])
+            seg[4] += seg[3] * seg[3]
             self._seg_rot = rotation_rad
         return self._seg
 
