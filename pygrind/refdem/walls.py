@@ -42,6 +42,7 @@ class WallContacts:
     en: np.ndarray         # (M, 3) unit normal from the wall into the particle
     point: np.ndarray      # (M, 3) contact point on the wall surface
     v_wall: np.ndarray     # (M, 3) wall velocity at the contact point
+    key: np.ndarray | None = None   # pid * n_elem + elem (the engine's contact-state key)
 
     @property
     def n(self) -> int:
@@ -69,6 +70,8 @@ class AnalyticDrum:
         self._loc_r, self._loc_s = loc[:, 0], loc[:, 1]
         self._ang = geom.lifter_angles()
         self.n_near = geom.n_lifters
+        self._seg_rot, self._seg = None, np.empty((5, 3, geom.n_lifters))
+        self._corners = np.empty((2, 4, geom.n_lifters))
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -98,74 +101,147 @@ class AnalyticDrum:
             (g.length_m - x[:, 1] - radius < margin_m)
         return np.nonzero(near)[0]
 
+    def lifter_segments(self, rotation_rad: float) -> np.ndarray:
+        """The touchable faces of every lifter at rotation_rad, (5, 3, N): for faces 0-1, 1-2, 2-3 of
+        lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
+        One buffer, kept while the rotation stays the same (the drum stands still while the bed
+        settles) and overwritten by a call at another rotation."""
+        if self._seg_rot != rotation_rad:
+            th = self._ang + rotation_rad
+            c, s = np.cos(th), np.sin(th)
+            lr, ls = self._loc_r[:, None], self._loc_s[:, None]
+            corners, seg = self._corners, self._seg           # (2, 4, N) x and z of lifter_polygons
+            np.subtract(lr * c, ls * s, out=corners[0])
+            np.add(lr * s, ls * c, out=corners[1])
+            seg[:2] = corners[:, :3]
+            np.subtract(corners[:, 1:], corners[:, :3], out=seg[2:4])
+            np.multiply(seg[2], seg[2], out=seg[4])
+            seg[4] += seg[3] * seg[3]
+            self._seg_rot = rotation_rad
+        return self._seg
+
+    def candidate_set(self, subset: np.ndarray | None, radius: np.ndarray) -> "CandidateSet":
+        """What contact_rows needs about particles `subset` (indices into the full arrays; None: all)."""
+        return CandidateSet(self, subset, radius)
+
     def contacts(self, x: np.ndarray, radius: np.ndarray, rotation_rad: float,
                  omega_rad_s: float, subset: np.ndarray | None = None) -> WallContacts:
-        """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays)."""
-        if subset is not None:
-            wc = self.contacts(x[subset], radius[subset], rotation_rad, omega_rad_s)
-            wc.pid = subset[wc.pid]
-            return wc
+        """Contacts of all particles (or of particles `subset` only; pid refers to the full arrays),
+        sorted by (pid, elem)."""
+        r = self.contact_rows(self.candidate_set(subset, radius), np.asarray(x, float).T, rotation_rad,
+                              omega_rad_s)
+        return WallContacts(r.key // self.n_elem, r.key % self.n_elem, r.delta, r.en.T, r.point.T, r.v_wall.T,
+                            r.key)
+
+    def contact_rows(self, cs: "CandidateSet", xt: np.ndarray, rotation_rad: float,
+                     omega_rad_s: float) -> "WallRows":
+        """Contacts of the particles of candidate set cs, positions xt (3, n) of all particles
+        (component-major), sorted by key pid * n_elem + elem.
+
+        Every candidate is tested against every surface it can reach at once: a (candidates, surfaces)
+        table of overlaps (columns: shell, cap y = 0, cap y = L, then the nearest lifter(s) in angle,
+        in ascending lifter id) and one of the normal and contact point each would have; the contacts
+        are read off where the overlap is positive.  Per lifter only the nearest of its faces counts
+        (the distance to the prism is the distance to its nearest face)."""
         g = self.g
         R, L = g.radius_m, g.length_m
-        px, py, pz = x[:, 0], x[:, 1], x[:, 2]
+        xs = xt if cs.pid is None else xt.take(cs.pid, axis=1)
+        px, py, pz = xs[0], xs[1], xs[2]
+        radius = cs.radius
         rho = np.hypot(px, pz)
-        pid, elem, delta, en, pt = [], [], [], [], []
-
-        # shell: overlap r - (R - rho)
-        d = radius + rho - R
-        i = np.nonzero(d > 0)[0]
-        if len(i):
-            ux, uz = px[i] / rho[i], pz[i] / rho[i]
-            m = len(i)
-            n_ = np.zeros((m, 3)); n_[:, 0] = -ux; n_[:, 2] = -uz
-            q = np.empty((m, 3)); q[:, 0] = R * ux; q[:, 1] = py[i]; q[:, 2] = R * uz
-            pid.append(i); elem.append(np.full(m, SHELL)); delta.append(d[i]); en.append(n_); pt.append(q)
-        # end caps
-        for e, dd, ny, yw in ((CAP0, radius - py, 1.0, 0.0), (CAP1, radius - (L - py), -1.0, L)):
-            i = np.nonzero(dd > 0)[0]
-            if len(i):
-                m = len(i)
-                n_ = np.zeros((m, 3)); n_[:, 1] = ny
-                q = x[i].copy(); q[:, 1] = yw
-                pid.append(i); elem.append(np.full(m, e)); delta.append(dd[i]); en.append(n_); pt.append(q)
+        D, G = cs.overlap, cs.geom                 # (c, K) overlaps, (6, c, K) normal and point
+        # shell: overlap r - (R - rho), normal towards the axis, point on the circle
+        D[:, SHELL] = radius + rho - R
+        rs = np.maximum(rho, 1e-300)               # (a particle on the axis cannot touch the shell)
+        ux, uz = px / rs, pz / rs
+        G[0, :, SHELL] = -ux
+        G[2, :, SHELL] = -uz
+        G[3, :, SHELL] = R * ux
+        G[4, :, SHELL] = py
+        G[5, :, SHELL] = R * uz
+        # end caps: normals +y and -y (fixed in cs), the point below the centre
+        D[:, CAP0] = radius - py
+        D[:, CAP1] = radius - (L - py)
+        G[3, :, CAP0:CAP1 + 1] = px[:, None]
+        G[5, :, CAP0:CAP1 + 1] = pz[:, None]
+        key = cs.key0
         # lifters: two sides and the top of each trapezoid (segments 0-1, 1-2, 2-3 of lifter_polygons);
         # only the lifters nearest in angle can be reached (see self.n_near)
         if self.has_lifters:
-            cand = np.nonzero(rho + radius > self.r_top)[0]
-            if len(cand):
-                poly = self.lifter_polygons(rotation_rad)         # (N, 4, 2)
-                nl = g.n_lifters
-                if self.n_near < nl:
-                    theta = np.arctan2(pz[cand], px[cand]) - rotation_rad
-                    u = theta / (2 * math.pi / nl)
-                    if self.n_near == 1:
-                        lif = np.mod(np.rint(u).astype(int), nl)[:, None]
-                    else:
-                        lif = np.mod(np.floor(u).astype(int)[:, None] + np.arange(2)[None, :], nl)
-                else:
-                    lif = np.broadcast_to(np.arange(nl), (len(cand), nl))
-                pl = poly[lif]                                     # (c, nn, 4, 2)
-                a, b = pl[:, :, :3, :], pl[:, :, 1:, :]
-                abx, abz = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-                qx0 = px[cand][:, None, None] - a[..., 0]
-                qz0 = pz[cand][:, None, None] - a[..., 1]
-                t = np.clip((qx0 * abx + qz0 * abz) / (abx * abx + abz * abz), 0.0, 1.0)
-                cx, cz = a[..., 0] + t * abx, a[..., 1] + t * abz
-                dist = np.hypot(px[cand][:, None, None] - cx, pz[cand][:, None, None] - cz)
-                kf = np.argmin(dist, axis=2)                       # nearest face of each lifter
-                ci, li = np.nonzero(np.take_along_axis(dist, kf[..., None], 2)[..., 0] < radius[cand][:, None])
-                if len(ci):
-                    f = kf[ci, li]
-                    qx, qz, dm = cx[ci, li, f], cz[ci, li, f], dist[ci, li, f]
-                    p = cand[ci]
-                    m = len(p)
-                    n_ = np.zeros((m, 3)); n_[:, 0] = (px[p] - qx) / dm; n_[:, 2] = (pz[p] - qz) / dm
-                    q = np.empty((m, 3)); q[:, 0] = qx; q[:, 1] = py[p]; q[:, 2] = qz
-                    pid.append(p); elem.append(LIFTER0 + lif[ci, li]); delta.append(radius[p] - dm)
-                    en.append(n_); pt.append(q)
-        if not pid:
-            z = np.zeros((0, 3))
-            return WallContacts(np.zeros(0, int), np.zeros(0, int), np.zeros(0), z, z, z)
-        point = np.vstack(pt)
-        return WallContacts(np.concatenate(pid), np.concatenate(elem).astype(int), np.concatenate(delta),
-                            np.vstack(en), point, wall_velocity(point, omega_rad_s))
+            nl, nn = g.n_lifters, cs.n_near
+            if nn < nl:
+                u = (np.arctan2(pz, px) - rotation_rad) / (2 * math.pi / nl)
+                if nn == 1:
+                    lif = np.mod(np.rint(u).astype(int), nl)[None, :]
+                else:   # the two around the particle, in ascending id (keys stay sorted)
+                    lif = np.sort(np.mod(np.floor(u).astype(int)[None, :] + np.arange(2)[:, None], nl), axis=0)
+            else:
+                lif = cs.all_lifters
+            seg = self.lifter_segments(rotation_rad).take(lif, axis=2)        # (5, 3 faces, nn, c)
+            ax, az, abx, abz = seg[0], seg[1], seg[2], seg[3]
+            t = (px - ax) * abx
+            t += (pz - az) * abz
+            t /= seg[4]
+            np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+            cx, cz = ax + t * abx, az + t * abz        # nearest point of each face
+            dx, dz = px - cx, pz - cz
+            dist = np.hypot(dx, dz)
+            # nearest face of each lifter (the first of equals, as argmin), as a flat index into dist
+            d0, d1, d2 = dist[0], dist[1], dist[2]
+            face = (d1 < d0).astype(np.intp)
+            face[d2 < np.minimum(d0, d1)] = 2
+            near = cs.face_stride * face + cs.lifter_slot
+            dm = dist.take(near)                       # (nn, c)
+            D[:, LIFTER0:] = (radius - dm).T
+            G[0, :, LIFTER0:] = (dx.take(near) / dm).T
+            G[2, :, LIFTER0:] = (dz.take(near) / dm).T
+            G[3, :, LIFTER0:] = cx.take(near).T
+            G[4, :, LIFTER0:] = py[:, None]
+            G[5, :, LIFTER0:] = cz.take(near).T
+            key = key.copy()
+            key[:, LIFTER0:] += lif.T
+        hit = (D > 0).ravel().nonzero()[0]             # row-major: ascending pid, then ascending elem
+        rows = G.reshape(6, -1).take(hit, axis=1)
+        point = rows[3:]
+        v_wall = np.empty_like(point)
+        np.multiply(point[2], -omega_rad_s, out=v_wall[0])
+        v_wall[1] = 0.0
+        np.multiply(point[0], omega_rad_s, out=v_wall[2])
+        k = key.take(hit)
+        return WallRows(k, k // self.n_elem, D.take(hit), rows[:3], point, v_wall)
+
+
+@dataclass
+class WallRows:
+    """Particle-wall contacts of one step in the integrator's component-major layout (SI)."""
+    key: np.ndarray        # pid * n_elem + elem, ascending
+    pid: np.ndarray        # particle index
+    delta: np.ndarray      # overlap (m), > 0
+    en: np.ndarray         # (3, M) unit normal from the wall into the particle
+    point: np.ndarray      # (3, M) contact point on the wall surface
+    v_wall: np.ndarray     # (3, M) wall velocity at the contact point
+
+
+class CandidateSet:
+    """The particles a drum's contact search looks at (the wall candidates of one neighbour-list build)
+    and the work tables of :meth:`AnalyticDrum.contact_rows` for them, with their constant entries."""
+
+    def __init__(self, drum: AnalyticDrum, subset: np.ndarray | None, radius: np.ndarray):
+        self.pid = None if subset is None else np.asarray(subset, np.intp)
+        self.radius = np.asarray(radius, float) if subset is None else np.asarray(radius, float)[self.pid]
+        c = len(self.radius)
+        nl = drum.g.n_lifters if drum.has_lifters else 0
+        self.n_near = nn = min(drum.n_near, nl)
+        n_col = LIFTER0 + nn
+        self.overlap = np.empty((c, n_col))
+        geom = np.zeros((6, c, n_col))                 # normal (x, y, z), contact point (x, y, z)
+        geom[1, :, CAP0] = 1.0
+        geom[1, :, CAP1] = -1.0
+        geom[4, :, CAP1] = drum.g.length_m
+        self.geom = geom
+        ids = np.arange(c) if self.pid is None else self.pid
+        self.key0 = ids[:, None] * drum.n_elem + np.minimum(np.arange(n_col), LIFTER0)[None, :]
+        self.all_lifters = np.broadcast_to(np.arange(nl)[:, None], (nl, c))
+        # flat index into a (3 faces, nn, c) table: face * face_stride + lifter_slot
+        self.face_stride = nn * c
+        self.lifter_slot = np.arange(nn * c).reshape(nn, c)
