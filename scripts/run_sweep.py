@@ -92,7 +92,8 @@ def estimate(spec, measured_dir: str, cores: list[int]) -> str:
              f"{thr.describe()}"]
     for c in cores:
         slots = max(1, c // spec.procs_per_point)
-        lines.append(f"  on {c} cores ({slots} points at a time): {makespan_s(works, thr.per_slot, slots) / 3600:.2f} h")
+        h = makespan_s(works, thr.per_core * spec.procs_per_point, slots) / 3600
+        lines.append(f"  on {c} cores ({min(slots, len(works))} points at a time): {h:.2f} h")
     return "\n".join(lines)
 
 

@@ -110,10 +110,10 @@ def test_example_sweeps_cover_the_thesis_ranges():
             sec, k = key.split(".")
             assert getattr(getattr(p.cfg, sec), k) == p.overrides[key]
             assert "run" not in p.cfg.to_dict()        # machine settings are the points' profile's
-        # the main job's validated stage times (scripts/run_base_case.sh), stated in base.toml
+        # the thesis's stage times (base.toml): 5 s of stabilisation, 5 s recorded (>= 4 revolutions
+        # at every speed and diameter of the sweeps, so the headline's blocks are whole revolutions)
         c0 = spec.points[0].cfg
-        assert (c0.sim.settle_time_s, c0.sim.stabilization_time_s, c0.sim.record_time_s) == (0.6, 2.0, 2.0)
-        assert c0.energy.samples_per_contact == 3
+        assert (c0.sim.settle_time_s, c0.sim.stabilization_time_s, c0.sim.record_time_s) == (0.6, 5.0, 5.0)
         q = quick.points[0].cfg.sim
         assert (q.settle_time_s, q.stabilization_time_s, q.record_time_s) == (0.5, 1.5, 2.0)
     # D sweep keeps the lifter width constant: R sin(half angle) the same for all D

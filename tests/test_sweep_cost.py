@@ -28,15 +28,18 @@ def test_makespan_schedules_longest_first():
 
 
 def test_measured_throughput_from_finished_points(tmp_path):
+    """Two points of 1e6 particle-steps side by side (100 s and 300 s, both ending at the same time)
+    and a failed one: the machine did 2e6 particle-steps in the 300 s span."""
     for name, wall, status in (("a", 100.0, "complete"), ("b", 300.0, "complete"), ("c", 1.0, "failed")):
         d = tmp_path / "points" / name
         d.mkdir(parents=True)
         (d / "summary.json").write_text(json.dumps({
             "status": status, "steps": {"settle": 1000, "rotate": 9000},
             "counts": {"n_balls_expected": 70, "n_rocks_expected": 30},
-            "wall_time_s": {"settle": wall * 0.1, "rotate": wall * 0.9, "extract_after_engine": 0.0}}))
-    t = measured_throughput(tmp_path)
-    assert t.n_points == 2 and t.spread == (pytest.approx(1e6 / 300), pytest.approx(1e6 / 100))
-    assert t.per_slot == pytest.approx((1e6 / 300 + 1e6 / 100) / 2)
+            "wall_time_s": {"settle": wall * 0.1, "rotate": wall * 0.9, "extract_after_engine": 0.0},
+            "finished_at": "2026-12-17T11:00:00+0000"}))
+    t = measured_throughput(tmp_path, cores=2)
+    assert t.n_points == 2 and t.per_point == pytest.approx((1e6 / 300 + 1e6 / 100) / 2)
+    assert t.machine == pytest.approx(2e6 / 300) and t.per_core == pytest.approx(1e6 / 300)
     with pytest.raises(UserError, match="no complete point"):
         measured_throughput(tmp_path / "nothing")

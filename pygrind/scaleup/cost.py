@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import heapq
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,21 +35,27 @@ def point_work(cfg: MillConfig) -> float:
 
 @dataclass(frozen=True)
 class Throughput:
-    """Particle-steps per wall-second and slot, from the finished points of a sweep folder."""
-    per_slot: float            # median over the points
-    spread: tuple[float, float]  # min, max over the points
+    """What the finished points of a sweep folder achieved on the machine they ran on."""
+    per_point: float             # particle-steps per wall-second of one point (median over the points)
+    machine: float               # particle-steps per second of the whole machine: all the points' work
+                                 # over the span from the first start to the last finish
+    per_core: float              # machine / cores
+    cores: int                   # cores of that machine
     n_points: int
     source: str
 
     def describe(self) -> str:
-        return (f"{self.per_slot:.3g} particle-steps/s per point slot (median of {self.n_points} finished "
-                f"points of {self.source}; {self.spread[0]:.3g}-{self.spread[1]:.3g})")
+        return (f"measured on {self.n_points} finished points of {self.source}: {self.machine:.3g} particle-steps/s "
+                f"on {self.cores} cores ({self.per_core:.3g} per core; one point {self.per_point:.3g})")
 
 
-def measured_throughput(sweep_dir: str | Path) -> Throughput:
-    """The throughput of the complete points of a sweep folder (summary.json of points/*)."""
+def measured_throughput(sweep_dir: str | Path, cores: int | None = None) -> Throughput:
+    """The throughput of the complete points of a sweep folder (summary.json of points/*: counts,
+    steps, wall time, finish time), run on one machine of `cores` cores (default: this machine's)."""
+    import datetime as _dt
+    import os
     sd = Path(sweep_dir)
-    rates = []
+    rates, works, starts, ends = [], [], [], []
     for s_path in sorted(sd.glob("points/*/summary.json")):
         try:
             s = json.loads(s_path.read_text())
@@ -57,14 +64,25 @@ def measured_throughput(sweep_dir: str | Path) -> Throughput:
         if s.get("status") != "complete":
             continue
         steps = sum((s.get("steps") or {}).values())
-        n = (s.get("counts") or {}).get("n_balls_expected", 0) + (s.get("counts") or {}).get("n_rocks_expected", 0)
+        c = s.get("counts") or {}
+        n = c.get("n_balls_expected", 0) + c.get("n_rocks_expected", 0)
         wall = sum(v for k, v in (s.get("wall_time_s") or {}).items() if k in ("settle", "rotate",
                                                                            "extract_after_engine"))
         if steps > 0 and n > 0 and wall > 0:
             rates.append(n * steps / wall)
+            works.append(n * steps)
+            try:
+                end = _dt.datetime.strptime(s["finished_at"], "%Y-%m-%dT%H:%M:%S%z").timestamp()
+            except (KeyError, ValueError):
+                end = math.nan
+            starts.append(end - wall)
+            ends.append(end)
     if not rates:
         raise UserError(f"{sd}: no complete point with counts, steps and wall time to measure a throughput on")
-    return Throughput(float(np.median(rates)), (float(min(rates)), float(max(rates))), len(rates), str(sd))
+    span = max(ends) - min(starts) if all(map(math.isfinite, ends)) else sum(works) / min(rates)
+    cores = int(cores or os.cpu_count() or 1)
+    machine = sum(works) / span
+    return Throughput(float(np.median(rates)), machine, machine / cores, cores, len(rates), str(sd))
 
 
 def makespan_s(works: list[float], per_slot: float, slots: int) -> float:
