@@ -18,7 +18,10 @@ table from it without running either engine.
 The condition: the base mill with a coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s
 stabilization and a record of DEFAULT_RECORD_S (``--quick``: QUICK_RECORD_S, a smoke test).  Both
 engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump
-(settled on its own, the numpy lattice insertion leaves rocks above the balls).
+(settled on its own, the numpy lattice insertion leaves rocks above the balls).  On a machine with 2
+cores or more the numpy DEM runs as a child process beside LIGGGHTS' rotation (``pygrind refdem
+--settled``, its output in numpy.log), from the moment the bed has settled; ``--sequential`` runs it
+after LIGGGHTS instead.
 """
 from __future__ import annotations
 
@@ -45,7 +48,9 @@ from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band, bootstrap_rati
 #: overrides that make the base mill a small cross-check condition (the record length is set below)
 CONDITION = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
              "sim.stabilization_time_s=1.0", "sim.snapshot_interval_s=0.05"]
-#: the default record (s): long enough that every row's interval is precise (docs/validation.md)
+#: the default record (s): the one at which the bulk rows (power, angles, speeds, collision rates,
+#: tangential shares) are decided; the tail rows (rare strong collisions, S) need longer records and
+#: their notes say how long (docs/validation.md gives the table and what it cost)
 DEFAULT_RECORD_S = 6.0
 #: --quick: a smoke-test record; its rows come out mostly inconclusive
 QUICK_RECORD_S = 1.0
