@@ -11,7 +11,6 @@ A failed or interrupted run keeps its folder: config, decks, meshes, logs and ev
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import shutil
@@ -27,7 +26,7 @@ from typing import Callable
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
-from ..signals import Terminated, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
+from ..signals import Terminated, child_setup, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
 from ..errors import ConfigError, EngineError, UserError
 from ..runfolder import claim_run_dir, release_run_dir
 from .deck import Deck, build_deck, stage_ranks
@@ -81,19 +80,6 @@ def check_size(cfg: MillConfig, population=None, force: bool = False, derived: D
                 raise ConfigError(f"this condition needs about {n[what]:.3g} {what} ({hint}, {d.n_balls} balls, "
                                   f"{d.n_rocks} rocks); allowed at most {limit:,} without --force")
     return n
-
-
-def _child_setup(sig: int):
-    """preexec_fn of the engine's and the extractor's processes: `sig` (default action restored)
-    reaches them if pygrind dies, even by SIGKILL (prctl PR_SET_PDEATHSIG), so nothing runs on
-    without the runner."""
-    def setup():  # pragma: no cover - runs in the child between fork and exec
-        signal.signal(sig, signal.SIG_DFL)
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)   # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    return setup
 
 
 def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
@@ -209,7 +195,7 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
     with safe_open_for_write(screen_path) as screen:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, errors="replace", bufsize=1, env=_engine_env(),
-                                start_new_session=True, preexec_fn=_child_setup(signal.SIGTERM))   # LIGGGHTS can print non-UTF-8 bytes on errors
+                                start_new_session=True, preexec_fn=child_setup(signal.SIGTERM))   # LIGGGHTS can print non-UTF-8 bytes on errors
         died = threading.Event()
         if companion is not None:
             threading.Thread(target=_watch, args=(companion, proc, died), daemon=True).start()
@@ -271,7 +257,7 @@ def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
     # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
     return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(Path(run_dir).resolve())], cwd=run_dir,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                            preexec_fn=_child_setup(signal.SIGINT))
+                            preexec_fn=child_setup(signal.SIGINT))
 
 
 def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, timeout_s: float = 600) -> int | None:
