@@ -3,7 +3,7 @@
 
     python scripts/run_sweep.py J phi --quick            # about an hour per sweep on 2 cores
     python scripts/run_sweep.py J --tiny                 # CI size: a few minutes
-    python scripts/run_sweep.py J U D d phi              # base.toml's validated times (2 s + 2 s per point)
+    python scripts/run_sweep.py J U D d phi              # base.toml's thesis times (5 s + 5 s per point)
     python scripts/run_sweep.py phi --lifters 12         # only the 12 mm lifter points
     python scripts/run_sweep.py J --quick --analyse-only # re-analyse what is there
     python scripts/run_sweep.py J phi D --estimate sweeps/phi --cores 2 32 256
