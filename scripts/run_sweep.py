@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Run the example scale-up sweeps (scripts/sweeps/*.toml) and analyse them (thesis §3.4.5-3.4.6).
 
-    python scripts/run_sweep.py J phi --quick            # about an hour per sweep on 2 cores
+    python scripts/run_sweep.py J phi --quick            # a smoke test (records under 4 revolutions)
     python scripts/run_sweep.py J --tiny                 # CI size: a few minutes
     python scripts/run_sweep.py J U D d phi              # base.toml's thesis times (5 s + 5 s per point)
     python scripts/run_sweep.py phi --lifters 12         # only the 12 mm lifter points
