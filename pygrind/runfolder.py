@@ -22,6 +22,13 @@ from .errors import RunFolderBusy, UserError  # noqa: F401  (RunFolderBusy re-ex
 RUN_FILES = ("config.toml", "summary.json", "energy.h5")
 
 
+def wall_time_s(summary: dict) -> float:
+    """Total wall time (s) of a run from its summary.json: the sum of its ``wall_time_s`` entries
+    (LIGGGHTS: settle, rotate, extract_after_engine; the numpy DEM: run); 0 when it has none."""
+    w = summary.get("wall_time_s") or {}
+    return float(sum(v for v in w.values() if isinstance(v, (int, float)) and not isinstance(v, bool)))
+
+
 class RunFolder:
     """One run folder.  ``RunFolder(path)`` raises a UserError if ``path`` is not a run folder (none
     of config.toml, summary.json, energy.h5 in it)."""

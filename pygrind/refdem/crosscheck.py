@@ -380,14 +380,14 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
 
 
 def _wall_times(lig: Path, nump: Path) -> dict:
-    """Wall time (s) of each engine's run, from the summaries."""
+    """Wall time (s) of each engine's run, from the summaries (0 where a summary cannot be read)."""
+    from ..runfolder import wall_time_s
     out = {}
     for name, d in (("liggghts", lig), ("numpy", nump)):
         try:
-            w = json.loads((d / "summary.json").read_text()).get("wall_time_s") or {}
+            out[name] = wall_time_s(json.loads((d / "summary.json").read_text()))
         except (OSError, ValueError):
-            w = {}
-        out[name] = float(sum(v for v in w.values() if isinstance(v, (int, float))))
+            out[name] = 0.0
     return out
 
 

@@ -38,6 +38,7 @@ from ..breakage.rate import S_eq320_many, class_rates, survival_no_weakening, ti
 from ..config import load_config
 from ..errors import UserError
 from ..fileio import atomic_write_json, atomic_write_text
+from ..runfolder import wall_time_s
 from .austin import Condition, austin_factor, wet_dry_coefficient
 
 AUSTIN_VAR = {"balls.filling_J": ("J", 1.0), "rock.filling_U": ("U", 1.0), "mill.diameter_mm": ("D_m", 1e-3),
@@ -232,12 +233,9 @@ def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str,
             continue
         summ = json.loads((pdir / "summary.json").read_text())
         code = summ.get("code") or {}
-        walls = summ.get("wall_time_s") or {}
         pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
                              Condition.from_config(cfg), top_class(h), code.get("run_code"), code.get("git"),
-                             float(sum(v for k, v in walls.items() if k in ("settle", "rotate",
-                                                                         "extract_after_engine"))),
-                             summ.get("durations_s") or {}))
+                             wall_time_s(summ), summ.get("durations_s") or {}))
     return pts, skipped
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..config import MillConfig
 from ..errors import UserError
+from ..runfolder import wall_time_s
 
 
 def point_work(cfg: MillConfig) -> float:
@@ -66,8 +67,7 @@ def measured_throughput(sweep_dir: str | Path, cores: int | None = None) -> Thro
         steps = sum((s.get("steps") or {}).values())
         c = s.get("counts") or {}
         n = c.get("n_balls_expected", 0) + c.get("n_rocks_expected", 0)
-        wall = sum(v for k, v in (s.get("wall_time_s") or {}).items() if k in ("settle", "rotate",
-                                                                           "extract_after_engine"))
+        wall = wall_time_s(s)
         if steps > 0 and n > 0 and wall > 0:
             rates.append(n * steps / wall)
             works.append(n * steps)

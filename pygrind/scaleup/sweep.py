@@ -66,7 +66,7 @@ from ..derived import derive
 from ..engine.profile import LiggghtsProfile, check_field, resolve_profile
 from ..engine.results import run_status
 from ..errors import UserError
-from ..runfolder import pid_alive
+from ..runfolder import pid_alive, wall_time_s
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..signals import child_setup, install_sigterm_as_interrupt
 from ..validation import check, choice, integer
@@ -484,7 +484,7 @@ def write_status(spec: SweepSpec, sweep_dir: str | Path, extra: dict[str, dict] 
             row = {"name": p.name, "dir": f"points/{p.name}", "condition": f"conditions/{p.name}.toml",
                    "overrides": p.overrides, "lifter_mm": p.lifter_mm, "reference": p.reference,
                    "status": st, "attempts": [f"points/{a}" for a in attempts(pd_)],
-                   "wall_time_s": sum((s.get("wall_time_s") or {}).values()) if st == COMPLETE else None}
+                   "wall_time_s": wall_time_s(s) if st == COMPLETE else None}
             prev = old_pts.get(p.name, {})
             for k in ("error",):
                 if k in prev and st != COMPLETE:
