@@ -251,3 +251,16 @@ def test_run_metrics_bundle(run_dir):
     assert m["power_W"] == pytest.approx(metrics.mean_power_W(run_dir))
     assert m["rate_per_rock_per_s"] == pytest.approx(metrics.collision_stats(run_dir)["rate_per_rock_per_s"])
     assert set(m) >= {"ball_speed_m_s", "rock_speed_m_s", "shoulder_deg", "toe_deg", "n_above_3_J_per_kg"}
+
+
+def test_a_settled_bed_of_other_atom_types_is_refused_before_anything_is_written(tmp_path):
+    """run_refdem(settled=...) (and so `pygrind refdem --settled`) checks the bed's atom types
+    against the condition's contact table and writes nothing when they do not fit."""
+    from pygrind.errors import UserError
+    from pygrind.refdem.engine import Particles
+    n_types = derive(TINY).contacts.n_types - 1
+    bed = Particles.make(np.zeros((2, 3)), 0.005, 0.001, [1, n_types + 1])
+    with pytest.raises(UserError, match=rf"settled bed: atom types 1-{n_types + 1}, but this condition has "
+                                        rf"types 1-{n_types}"):
+        run_refdem(TINY, tmp_path / "run", progress=False, settled=bed)
+    assert not (tmp_path / "run").exists()

@@ -18,12 +18,7 @@ def cmd_refdem(args) -> int:
     settled = None
     if args.settled:
         from .run import particles_from_dump
-        settled = particles_from_dump(args.settled)
-        from ..derived import derive
-        n_types = derive(cfg).contacts.n_types - 1          # the last type of the table is the wall
-        if settled.ptype.min() < 1 or settled.ptype.max() > n_types:
-            raise UserError(f"--settled {args.settled}: atom types {settled.ptype.min()}-{settled.ptype.max()}, "
-                            f"but this condition has types 1-{n_types}: give the dump of a run of this condition")
+        settled = particles_from_dump(args.settled)        # run_refdem checks its atom types
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
     s = run_refdem(cfg, out, max_steps=args.max_steps, progress=False if args.no_progress else None,
                    settled=settled)

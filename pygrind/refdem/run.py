@@ -178,6 +178,11 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     """
     cfg.validate()
     d = derive(cfg)
+    if settled is not None:
+        n_types = d.contacts.n_types - 1          # the last type of the contact table is the wall
+        if settled.ptype.min() < 1 or settled.ptype.max() > n_types:
+            raise UserError(f"settled bed: atom types {settled.ptype.min()}-{settled.ptype.max()}, but this "
+                            f"condition has types 1-{n_types}: give the dump of a run of this condition")
     sch = Schedule.from_config(cfg, d)
     run_dir = Path(run_dir)
     (run_dir / "post").mkdir(parents=True, exist_ok=True)
