@@ -1,10 +1,30 @@
-"""The extractor over a committed slice of real LIGGGHTS dumps gives bit-identical events.
+"""The extractor over a committed slice of real LIGGGHTS dumps gives the events it gave when the
+slice was made.
 
 tests/fixtures/extract_slice/ holds a short default-mode run (1 rank, 304 frames of the short pair
 dump, the wall dump and the binary atoms dump, with its initial.dump, config.toml and
 deck_columns.json; made by make_slice.py there) and the events energy.h5 held when it was made.
-Any change to the extractor that moves a bit of an event (order included) fails here; a deliberate
-change of the physics regenerates the expected file with make_slice.py and says why in its commit.
+
+What is exact and what has a tolerance:
+  * exact on every machine: the event count and order, every integer and boolean column, the
+    columns taken from the dumps unchanged (t_start_s, t_end_s, share, v_impact_m_s, delta_max_m)
+    and the dump-determined attributes and statistics;
+  * to FLOAT_RTOL (relative) with the floor FLOAT_ATOL_OF_SCALE x the column's largest |value|: the
+    energy columns. They are quadratic forms dᵀQd over each sample interval
+    (pygrind.energy.reconstruct), and Q comes from a 4x4 inverse and matrix products, which
+    OpenBLAS computes with kernels it picks by CPU at run time; the forms cancel, so the last bits
+    of Q move the events' last ~12 bits. Measured on the committed slice: at most 1.02e-12 relative
+    (3.2e-14 of the column's largest value) over OPENBLAS_CORETYPE = Prescott, Core2, Atom, Nehalem,
+    Sandybridge, Haswell, Zen, SkylakeX, Cooperlake, SapphireRapids, each with and without numpy's
+    AVX-512 kernels (NPY_DISABLE_CPU_FEATURES) (docs/validation.md, portable suite). FLOAT_RTOL is
+    ten times that, and nine orders of magnitude below the extraction's own accuracy (2 % against
+    exact impacts), so what passes is rounding, not a change of the arithmetic.
+
+Strict mode for refactors on the machine that wrote the fixture: PYGRIND_STRICT_SLICE=1 compares
+every column bit for bit. A deliberate change of the physics regenerates the expected files
+(`PYTHONPATH=. python tests/fixtures/extract_slice/make_slice.py`, which reruns LIGGGHTS;
+`write_expected()` below only reruns the extractor over the committed dumps) and says why in its
+commit.
 """
 from __future__ import annotations
 
@@ -25,6 +45,16 @@ from pygrind.energy.store import load_energy
 SLICE = Path(__file__).parent / "fixtures" / "extract_slice"
 EXPECTED_EVENTS = SLICE / "expected_events.npz"
 EXPECTED_ATTRS = SLICE / "expected_attrs.json"
+#: relative tolerance of the energy columns: 10x the largest CPU-kernel spread measured (module docstring)
+FLOAT_RTOL = 1e-11
+#: absolute floor, as a fraction of the column's largest |value|, for events near 0 J (at most 3.2e-14
+#: measured; the floor is never what passes an event of the committed slice, whose smallest relative
+#: spread is covered by FLOAT_RTOL alone)
+FLOAT_ATOL_OF_SCALE = 1e-14
+#: PYGRIND_STRICT_SLICE=1: every column bit for bit (the machine that wrote the fixture, refactors)
+STRICT = os.environ.get("PYGRIND_STRICT_SLICE", "") == "1"
+#: columns copied from the dumps or counted: exact on every machine
+EXACT_FLOAT_COLUMNS = ("t_start_s", "t_end_s", "share", "v_impact_m_s", "delta_max_m")
 #: energy.h5 attributes and extractor statistics that depend on the dumps only (not on timing)
 ATTR_KEYS = ("complete", "n_events", "n_frames", "truncated_frames", "unanchored_slip_contacts",
              "t_stabilization_s", "t_record_end_s", "dt_s", "sample_every_steps", "mode")
@@ -69,14 +99,42 @@ def write_expected(work: Path | None = None) -> None:
     EXPECTED_ATTRS.write_text(json.dumps(attrs, indent=1, sort_keys=True) + "\n")
 
 
+def assert_events_match(events: dict, want) -> None:
+    """events (column -> array) against the expectation `want` (column -> array), as the module
+    docstring says: exact where the machine cannot matter, energies to FLOAT_RTOL / FLOAT_ATOL_OF_SCALE."""
+    assert list(events) == list(want)
+    for c in want:
+        got, exp = events[c], want[c]
+        assert got.dtype == exp.dtype and got.shape == exp.shape, c
+        if STRICT or exp.dtype.kind != "f" or c in EXACT_FLOAT_COLUMNS:
+            assert np.array_equal(got, exp), f"events column {c} differs"
+        else:
+            atol = FLOAT_ATOL_OF_SCALE * float(np.abs(exp).max(initial=0.0))
+            bad = ~np.isclose(got, exp, rtol=FLOAT_RTOL, atol=atol)
+            assert not bad.any(), (f"events column {c} differs beyond rtol {FLOAT_RTOL:g} / atol {atol:.3g} in "
+                                   f"{int(bad.sum())} of {len(exp)} events (first at {int(np.argmax(bad))})")
+
+
 def assert_matches_expected(run_dir: Path) -> None:
     events, attrs = summary(run_dir)
-    want = np.load(EXPECTED_EVENTS)
-    assert list(events) == list(want.files)
-    for c in want.files:
-        assert events[c].dtype == want[c].dtype, c
-        assert np.array_equal(events[c], want[c]), f"events column {c} differs"
+    with np.load(EXPECTED_EVENTS) as f:
+        want = {c: f[c] for c in f.files}
+    assert_events_match(events, want)
     assert attrs == json.loads(EXPECTED_ATTRS.read_text())
+
+
+def test_tolerance_catches_a_change_far_below_the_physics():
+    """The comparison is not vacuous: the expectation itself passes, and one event's energy moved by
+    1e-9 relative (far below any physical significance), or one event's partner id, fails."""
+    with np.load(EXPECTED_EVENTS) as f:
+        want = {c: f[c] for c in f.files}
+    assert_events_match({c: v.copy() for c, v in want.items()}, want)
+    for col, change in (("energy_J_per_kg", lambda v: v.__setitem__(7, v[7] * (1 + 1e-9))),
+                        ("partner_id", lambda v: v.__setitem__(3, v[3] + 1))):
+        moved = {c: v.copy() for c, v in want.items()}
+        change(moved[col])
+        with pytest.raises(AssertionError, match=col):
+            assert_events_match(moved, want)
 
 
 def test_slice_is_a_real_multi_frame_run():
@@ -90,14 +148,14 @@ def test_slice_is_a_real_multi_frame_run():
     assert want["open_at_end"].any() and not want["open_at_end"].all()
 
 
-def test_extract_run_bit_identical(tmp_path):
+def test_extract_run_matches_expected(tmp_path):
     run_dir = materialize(tmp_path / "run")
     res = extract_run(run_dir)
     assert res.complete
     assert_matches_expected(run_dir)
 
 
-def test_extractor_process_bit_identical(tmp_path):
+def test_extractor_process_matches_expected(tmp_path):
     """`python -m pygrind.energy.extract RUN_DIR`, as the runner launches it."""
     run_dir = materialize(tmp_path / "run")
     root = str(Path(__file__).resolve().parents[1])

@@ -88,18 +88,50 @@ def test_cli_config_defaults(capsys):
     assert "speed_fraction = 0.7" in out and "filling_J = 0.2" in out
 
 
-def test_engine_stopped_when_extractor_dies(tmp_path, liggghts):
-    """LIGGGHTS would block forever on a FIFO nobody reads: a dead extractor stops the engine."""
+def _processes_in(folder) -> list[int]:
+    """Pids of this machine's processes whose working directory is `folder` (LIGGGHTS runs there)."""
+    import os
+    want, pids = os.path.realpath(folder), []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                if os.path.realpath(f"/proc/{d}/cwd") == want:
+                    pids.append(int(d))
+            except OSError:
+                pass
+    return pids
+
+
+@pytest.mark.parametrize("when", ["before_start", "while_running"])
+def test_engine_stopped_when_extractor_dies(tmp_path, liggghts, when):
+    """LIGGGHTS would block forever on a FIFO nobody reads: a dead extractor stops the engine, with an
+    error naming the extractor, and the folder keeps what was written. The companion dies either
+    before LIGGGHTS has written anything (the watcher may stop it before its log exists: only the
+    screen file, which pygrind opens first, is certain) or once LIGGGHTS has written its log (which
+    then stays). Nothing here depends on which process reaches the disk first."""
     import subprocess
     import sys
     from pygrind.engine import runner
     cfg = tiny_config(sim={"settle_time_s": 2.0})
-    deck = runner.prepare_run(cfg, tmp_path / "w", profile=TINY_PROFILE)
-    dead = subprocess.Popen([sys.executable, "-c", "import sys; sys.exit(3)"])
-    with pytest.raises(EngineError, match="extractor exited"):
-        runner.execute_stage(TINY_PROFILE, tmp_path / "w", "settle.in", "log.settle", deck.steps["settle"], 0,
-                             1e-5, "settle", companion=dead)
-    assert (tmp_path / "w" / "log.settle").exists()
+    run = tmp_path / "w"
+    deck = runner.prepare_run(cfg, run, profile=TINY_PROFILE)
+    code = ("import sys" if when == "before_start" else
+            "import os, sys, time\n"
+            "t = time.time() + 120\n"
+            "while time.time() < t and not (os.path.exists('log.settle') and os.path.getsize('log.settle') > 0):\n"
+            "    time.sleep(0.05)")
+    companion = subprocess.Popen([sys.executable, "-c", code + "\nsys.exit(3)"], cwd=run)
+    if when == "before_start":
+        companion.wait()
+    with pytest.raises(EngineError, match=r"extractor exited \(code 3\)"):
+        runner.execute_stage(TINY_PROFILE, run, "settle.in", "log.settle", deck.steps["settle"], 0,
+                             1e-5, "settle", companion=companion)
+    assert companion.returncode == 3
+    assert not _processes_in(run)                                  # LIGGGHTS was stopped
+    assert not (run / "post" / "settled.restart").exists()         # ... before the stage ended
+    assert (run / "settle.in").exists() and (run / "log.settle.screen").exists()
+    if when == "while_running":
+        assert (run / "log.settle").stat().st_size > 0              # the log written so far is kept
 
 
 def test_sigterm_keeps_everything(tmp_path, liggghts):
