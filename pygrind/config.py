@@ -55,11 +55,14 @@ class Mill:
     lifter_half_angle_deg: float = _f(1.8, "half-angle spanned by the lifter base at the shell (deg), Fig. 3.1",
                                       0.0, 20.0, True)
     lifter_top_ratio: float = _f(0.8, "lifter top width / base width (-), Fig. 3.1", 0.0, 1.0, True)
+    shell_wall: str = _f("cylinder", "the drum shell in LIGGGHTS: 'cylinder' (an exact turning cylinder, "
+                         "LIGGGHTS' primitive wall; the end caps and lifters are meshes) or 'facets' (a still "
+                         "polygonal mesh with the drum's surface velocity, over whose facet corners the charge "
+                         "slides; slower, kept for comparison: docs/performance.md)",
+                         choices=("cylinder", "facets"))
     mesh_max_edge_mm: float = _f(8.0, "longest triangle edge along the shell circumference and the lifter "
-                                 "profile (mm); the shell polygon deviates R(1-cos(pi/n)) from the circle, "
-                                 "and the charge slides over its facet corners (the still shell carries a "
-                                 "surface velocity): coarse facets change the charge motion "
-                                 "(docs/validation.md, design measurements)",
+                                 "profile (mm); the shell polygon (the end caps' rim; the whole shell with "
+                                 "shell_wall = 'facets') deviates R(1-cos(pi/n)) from the circle",
                                  1.0, 100.0)
     mesh_cap_edge_mm: float = _f(40.0, "target triangle edge inside the end caps (mm); LIGGGHTS' wall cost "
                                  "grows with the triangle count", 1.0, 200.0)
@@ -228,6 +231,10 @@ def validate(cfg: MillConfig) -> None:
         raise ConfigError(f"mill.n_lifters = {m.n_lifters} lifters of base "
                           f"2 x {m.lifter_half_angle_deg} deg overlap; allowed n_lifters < "
                           f"{int(180 / m.lifter_half_angle_deg)}")
+    if m.shell_wall == "cylinder" and cfg.energy.mode != "off" and not cfg.energy.kinematics:
+        raise ConfigError("energy.kinematics = false: the contacts with the shell cylinder (mill.shell_wall = "
+                          "'cylinder') are rebuilt from the atoms dump; allowed with mill.shell_wall = 'facets' "
+                          "only")
 
 
 def _parse_number(text: str, typ: type):

@@ -104,8 +104,11 @@ def test_liggghts_books_close_on_a_tiny_mill(tmp_path, liggghts):
     assert all(b["by_kind_J"][k]["normal"] > 0 for k in BALANCE_KINDS)
     # the walls' work summed from the contact rows closes the books within 1 %
     assert abs(b["closure_from_contacts"] - 1) < 0.01, b
-    # the torque file's drum work is torque x ω, which for the static faceted shell (surface_ang_vel)
-    # is not the work its contacts do (1.5 % more here; docs/validation.md, "Energy balance"): the
-    # documented LIGGGHTS tolerance of 3 %, not 1 %
-    assert abs(b["closure"] - 1) < 0.03, b
-    assert b["drum_work_from_contacts_torque_J"] == pytest.approx(b["drum_work_J"], rel=0.01)
+    # and so does the torque file's drum work (torque x ω: the shell cylinder's torque is summed from
+    # its wall forces at every step; with the faceted still shell it was not the work its contacts do,
+    # 1.5 % more, and this took the 3 % of docs/validation.md, "Energy balance")
+    assert abs(b["closure"] - 1) < 0.01, b
+    # the two drum works: sampled every `every` steps from the contact rows, and every step in the
+    # torque file. Over this 0.07 s window the sampling differs by ~1 % (1.07 % measured), over the
+    # base case's 1 s record by 0.04 %: 2 %
+    assert b["drum_work_from_contacts_torque_J"] == pytest.approx(b["drum_work_J"], rel=0.02)

@@ -22,7 +22,9 @@ from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interva
                                         interval_form, interval_form_discrete)
 from pygrind.energy.store import load_energy
 
-CFG = MillConfig()
+#: the synthetic dump streams below have no atoms dump, which the shell cylinder's rows need: the
+#: faceted shell's deck (mill.shell_wall = 'facets'), whose wall rows all come from the wall dump
+CFG = MillConfig().replace(mill={"shell_wall": "facets"})
 D = derive(CFG)
 CT = D.contacts
 

@@ -12,8 +12,8 @@ import pytest
 
 from pygrind.config import load_config
 from pygrind.derived import derive
-from pygrind.energy.dumps import (ATOM_COLUMNS, PAIR_COLUMNS, PAIR_DUMP_INDICES, PAIR_SHEAR_COLUMNS,
-                                  contact_dump_lines)
+from pygrind.energy.dumps import (ATOM_COLUMNS, PAIR_COLUMNS, PAIR_SHEAR_COLUMNS, contact_dump_lines,
+                                  dump_indices)
 from pygrind.energy.extract import (ExtractError, LawTable, Particles, complete_pair_frames, extract_streams,
                                     frame_kinematics, set_exact_radii)
 from pygrind.engine.dumpfiles import BinaryCustomParser, LocalFrame, parse_local_text
@@ -58,15 +58,22 @@ def test_short_layout_dumps_the_history_columns():
     d = derive(cfg)
     e = contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": 100}, every=10)
     pair = [ln for ln in e["dump_lines"] if ln.startswith("dump dcpair")][0]
-    # LIGGGHTS' order (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1)
-    assert pair.split()[-5:] == ["c_cpgl[1]", "c_cpgl[2]", "c_cpgl[10]", "c_cpgl[11]", "c_cpgl[12]"]
-    assert [PAIR_DUMP_INDICES[i] for i in SHORT] == [1, 2, 10, 11, 12]
+    # LIGGGHTS' order (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1);
+    # the engine frame's components (x_e, y_e, z_e) = world (y, z, x) are listed in world order
+    assert pair.split()[-5:] == ["c_cpgl[1]", "c_cpgl[2]", "c_cpgl[12]", "c_cpgl[10]", "c_cpgl[11]"]
+    assert [dump_indices()[0][i] for i in SHORT] == dump_indices()[1] == [1, 2, 12, 10, 11]
+    assert dump_indices(engine_frame=False)[1] == [1, 2, 10, 11, 12]
+    assert dump_indices()[2] == [1, 3, 6, 4, 5, 9, 7, 8, 12, 10, 11, 13]
     assert e["spec"]["pair_layout"] == "shear" and e["spec"]["columns"]["contacts_pair"] == list(PAIR_SHEAR_COLUMNS)
-    assert "radius" in e["spec"]["columns"]["atoms"]
-    full = contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": 100}, every=10, kinematics=False)
+    assert "radius" in e["spec"]["columns"]["atoms"] and e["spec"]["cylinder"]["mesh"] == 2
+    facets = cfg.replace(mill={"shell_wall": "facets"})
+    full = contact_dump_lines(facets, d, d.dt, {"settle": 0, "rotate": 100}, every=10, kinematics=False)
     assert full["spec"]["pair_layout"] == "full" and len(full["spec"]["columns"]["contacts_pair"]) == 12
+    assert full["spec"]["cylinder"] is None and full["spec"]["shell"]["mesh"] == 0
     with pytest.raises(ValueError, match="pair_layout"):
-        contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": 100}, kinematics=False, pair_layout="shear")
+        contact_dump_lines(facets, d, d.dt, {"settle": 0, "rotate": 100}, kinematics=False, pair_layout="shear")
+    with pytest.raises(ValueError, match="atoms dump"):     # the cylinder's rows come from the atoms dump
+        contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": 100}, kinematics=False)
 
 
 def test_rebuilt_rows_equal_liggghts_rows(mill):
@@ -114,7 +121,7 @@ def test_radii_of_another_run_are_refused(mill):
 
 def test_short_layout_without_atoms_dump_is_an_error(mill, tmp_path):
     e = contact_dump_lines(mill["cfg"], mill["d"], mill["d"].dt, {"settle": 0, "rotate": 10}, every=10, fifo=False,
-                           wall=False)
+                           wall=False, shell=False)
     (tmp_path / "p.dump").write_text("")
     with pytest.raises(ExtractError, match="needs the atoms"):
         extract_streams({"contacts_pair": tmp_path / "p.dump"}, e["spec"], mill["cfg"],

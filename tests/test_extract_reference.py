@@ -4,6 +4,10 @@ slice was made.
 tests/fixtures/extract_slice/ holds a short default-mode run (1 rank, 304 frames of the short pair
 dump, the wall dump and the binary atoms dump, with its initial.dump, config.toml and
 deck_columns.json; made by make_slice.py there) and the events energy.h5 held when it was made.
+tests/fixtures/extract_slice_facets/ is the same slice as pygrind made it before the shell cylinder
+and the engine frame (commit 581872a: the still faceted shell, mill.shell_wall = 'facets', decks in
+the world frame): a run folder of an earlier version, which the extractor keeps reading alike. It
+cannot be made again and is not regenerated.
 
 What is exact and what has a tolerance:
   * exact on every machine: the event count and order, every integer and boolean column, the
@@ -43,8 +47,10 @@ from pygrind.energy.extract import extract_run
 from pygrind.energy.store import load_energy
 
 SLICE = Path(__file__).parent / "fixtures" / "extract_slice"
+FACETS = Path(__file__).parent / "fixtures" / "extract_slice_facets"
 EXPECTED_EVENTS = SLICE / "expected_events.npz"
 EXPECTED_ATTRS = SLICE / "expected_attrs.json"
+SLICES = pytest.mark.parametrize("slice_dir", [SLICE, FACETS], ids=["cylinder", "facets"])
 #: relative tolerance of the energy columns: 10x the largest CPU-kernel spread measured (module docstring)
 FLOAT_RTOL = 1e-11
 #: absolute floor, as a fraction of the column's largest |value|, for events near 0 J (at most 3.2e-14
@@ -63,13 +69,13 @@ STAT_KEYS = ("rows", "unanchored_slip_contacts", "normal_fit_fallbacks", "vt_che
              "secondary_wall_rows", "late_events_merged", "open_contacts_max", "errors", "messages")
 
 
-def materialize(dst: Path) -> Path:
+def materialize(dst: Path, slice_dir: Path = SLICE) -> Path:
     """The slice as a run folder at dst: the dumps decompressed under the spec's names (regular
     files where the runner would make FIFOs; the extractor reads either)."""
     dst.mkdir(parents=True, exist_ok=True)
     for name in ("deck_columns.json", "config.toml"):
-        shutil.copy(SLICE / name, dst / name)
-    for src in (SLICE / "post").glob("*.xz"):
+        shutil.copy(slice_dir / name, dst / name)
+    for src in (slice_dir / "post").glob("*.xz"):
         (dst / "post").mkdir(exist_ok=True)
         with lzma.open(src, "rb") as f, open(dst / "post" / src.name[:-3], "wb") as g:
             shutil.copyfileobj(f, g)
@@ -115,12 +121,12 @@ def assert_events_match(events: dict, want) -> None:
                                    f"{int(bad.sum())} of {len(exp)} events (first at {int(np.argmax(bad))})")
 
 
-def assert_matches_expected(run_dir: Path) -> None:
+def assert_matches_expected(run_dir: Path, slice_dir: Path = SLICE) -> None:
     events, attrs = summary(run_dir)
-    with np.load(EXPECTED_EVENTS) as f:
+    with np.load(slice_dir / EXPECTED_EVENTS.name) as f:
         want = {c: f[c] for c in f.files}
     assert_events_match(events, want)
-    assert attrs == json.loads(EXPECTED_ATTRS.read_text())
+    assert attrs == json.loads((slice_dir / EXPECTED_ATTRS.name).read_text())
 
 
 def test_tolerance_catches_a_change_far_below_the_physics():
@@ -137,9 +143,10 @@ def test_tolerance_catches_a_change_far_below_the_physics():
             assert_events_match(moved, want)
 
 
-def test_slice_is_a_real_multi_frame_run():
-    want = np.load(EXPECTED_EVENTS)
-    spec = json.loads((SLICE / "deck_columns.json").read_text())["energy"]
+@SLICES
+def test_slice_is_a_real_multi_frame_run(slice_dir):
+    want = np.load(slice_dir / EXPECTED_EVENTS.name)
+    spec = json.loads((slice_dir / "deck_columns.json").read_text())["energy"]
     assert spec["mode"] == "default" and spec["pair_layout"] == "shear" and set(spec["files"]) == \
         {"contacts_pair", "contacts_wall", "atoms"}
     assert (spec["last_step"] - spec["first_step"]) // spec["every"] >= 300
@@ -148,23 +155,25 @@ def test_slice_is_a_real_multi_frame_run():
     assert want["open_at_end"].any() and not want["open_at_end"].all()
 
 
-def test_extract_run_matches_expected(tmp_path):
-    run_dir = materialize(tmp_path / "run")
+@SLICES
+def test_extract_run_matches_expected(tmp_path, slice_dir):
+    run_dir = materialize(tmp_path / "run", slice_dir)
     res = extract_run(run_dir)
     assert res.complete
-    assert_matches_expected(run_dir)
+    assert_matches_expected(run_dir, slice_dir)
 
 
-def test_extractor_process_matches_expected(tmp_path):
+@SLICES
+def test_extractor_process_matches_expected(tmp_path, slice_dir):
     """`python -m pygrind.energy.extract RUN_DIR`, as the runner launches it."""
-    run_dir = materialize(tmp_path / "run")
+    run_dir = materialize(tmp_path / "run", slice_dir)
     root = str(Path(__file__).resolve().parents[1])
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
     p = subprocess.run([sys.executable, "-m", "pygrind.energy.extract", str(run_dir)], env=env,
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "complete=True" in p.stdout
-    assert_matches_expected(run_dir)
+    assert_matches_expected(run_dir, slice_dir)
 
 
 def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, monkeypatch):
@@ -180,7 +189,7 @@ def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, m
         raise AssertionError("in_step_speed called without accelerations")
 
     monkeypatch.setattr(episodes, "in_step_speed", no_in_step)
-    run_dir = materialize(tmp_path / "run")
+    run_dir = materialize(tmp_path / "run", FACETS)     # the faceted shell: secondary wall rows
     spec = json.loads((run_dir / "deck_columns.json").read_text())["energy"]
     spec.pop("gravity_m_s2")
     spec["pair_layout"] = "full"         # wall dump only: no pair rows to rebuild

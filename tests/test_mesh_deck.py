@@ -3,12 +3,16 @@ import re
 
 import numpy as np
 import pytest
+import trimesh
 
 from pygrind.errors import UserError
 from pygrind.config import MillConfig
 from pygrind.derived import derive
-from pygrind.engine.deck import build_deck
-from pygrind.engine.mesh import drum_mesh, lifter_mesh, mesh_quality, shell_mesh
+from pygrind.energy.dumps import contact_dump_lines
+from pygrind.engine.deck import RECORD_LEAD_S, build_deck
+from pygrind.engine.frame import to_world
+from pygrind.engine.mesh import (LIFTER_MAX_ASPECT, caps_mesh, drum_mesh, engine_meshes, lifter_mesh, mesh_quality,
+                                 shell_facet_count, shell_mesh, write_engine_stl)
 from pygrind.geometry import DrumGeometry
 
 
@@ -52,9 +56,11 @@ def test_engine_meshes():
     assert s.is_watertight and s.volume < 0  # normals inward
     r = np.hypot(s.vertices[:, 0], s.vertices[:, 2])
     assert r.max() == pytest.approx(0.1)
-    assert mesh_quality(s)["min_angle_deg"] > 3 and mesh_quality(l)["min_angle_deg"] > 3
-    # the moving triangles are the wall cost (the shell stands still): the lifters keep a coarse profile
-    assert len(l.faces) <= 200
+    assert mesh_quality(s)["min_angle_deg"] > 3
+    # the moving triangles are a wall cost: the lifters keep a coarse profile and run along the axis
+    # in as few segments as keep the aspect ratio at most LIFTER_MAX_ASPECT (above LIGGGHTS' 0.5 deg)
+    assert mesh_quality(l)["min_angle_deg"] > math.degrees(math.atan(1 / LIFTER_MAX_ASPECT)) - 0.01 > 0.5
+    assert len(l.faces) == 48
     # the still shell is fine enough that the charge does not ride over facet corners (< 0.1 mm flats)
     rim = s.vertices[r > 0.1 - 1e-9]
     n_facets = len(np.unique(np.round(np.arctan2(rim[:, 2], rim[:, 0]), 9)))
@@ -64,11 +70,36 @@ def test_engine_meshes():
     g = DrumGeometry.from_config(cfg)
     assert rl.min() == pytest.approx(math.hypot(g.base_distance_m - 0.012, g.top_width_m / 2), abs=1e-9)
     assert lifter_mesh(cfg.replace(mill={"n_lifters": 0})) is None
+    assert len(lifter_mesh(cfg.replace(mill={"length_mm": 1000.0})).faces) == 48 * 5   # 1000 / (40 x 5.03 mm)
     # lifter top faces face the axis (free space)
     c = l.triangles_center
     top = np.isclose(np.hypot(c[:, 0], c[:, 2]), np.hypot(c[:, 0], c[:, 2]).min(), atol=2e-3)
     radial = c[top][:, [0, 2]]
     assert (np.einsum("ij,ij->i", l.face_normals[top][:, [0, 2]], radial) < 0).all()
+
+
+def test_caps_mesh_and_the_engine_frame(tmp_path):
+    """shell_wall = 'cylinder': LIGGGHTS is given the end caps as a mesh (the cylinder is its primitive
+    wall), their rim circumscribing the circle; engine meshes are written in the engine frame."""
+    cfg = MillConfig()
+    g = DrumGeometry.from_config(cfg)
+    caps = caps_mesh(cfg, g)
+    y = caps.vertices[:, 1]
+    assert set(np.round(y, 12)) == {0.0, 0.16}
+    n = shell_facet_count(cfg, g)
+    r = np.hypot(caps.vertices[:, 0], caps.vertices[:, 2])
+    assert r.max() == pytest.approx(0.1 / math.cos(math.pi / n), rel=1e-12)   # rim outside the circle
+    rim = caps.vertices[r > 0.1]
+    assert len(rim) == 2 * n                                                  # every rim vertex, both caps
+    at0 = caps.triangles_center[:, 1] < 0.08
+    assert (caps.face_normals[at0, 1] > 0.999).all() and (caps.face_normals[~at0, 1] < -0.999).all()
+    assert set(engine_meshes(cfg, g)) == {"shell", "lifters"}
+    assert len(engine_meshes(cfg, g)["shell"].faces) == len(caps.faces)
+    assert len(engine_meshes(cfg.replace(mill={"shell_wall": "facets"}), g)["shell"].faces) == len(shell_mesh(cfg, g).faces)
+    write_engine_stl(caps, tmp_path / "caps.stl")
+    back = trimesh.load(tmp_path / "caps.stl")
+    assert np.allclose(np.sort(back.vertices[:, 0]), np.sort(caps.vertices[:, 1]), atol=1e-12)   # x_e = y
+    assert np.allclose(to_world(back.triangles_center).mean(axis=0), caps.triangles_center.mean(axis=0), atol=1e-6)
 
 
 def _matrix(deck_text, name):
@@ -97,7 +128,7 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     # balls first, on a lattice (no two closer than a diameter, whole balls inside the clear
     # cylinder), then the rocks from large to small with insert/pack; particles_in_region is cumulative
     st = deck.decks["settle.in"]
-    xyz = np.array(re.findall(r"create_atoms 1 single (\S+) (\S+) (\S+) units box", st), float)
+    xyz = to_world(np.array(re.findall(r"create_atoms 1 single (\S+) (\S+) (\S+) units box", st), float))
     assert len(xyz) == d.n_balls == 70 and f"set type 1 diameter {d.type_diameter()[0]:.8g}" in st
     from scipy.spatial.distance import pdist
     from pygrind.geometry import DrumGeometry
@@ -118,6 +149,24 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     assert float(soft.group(1)) == pytest.approx(1.0 * d.dt, rel=1e-5)
     assert int(soft.group(2)) == round(0.01 / d.dt) and int(soft.group(2)) + int(soft.group(3)) == deck.steps["settle"]
     assert deck.columns["snapshots"]["radius"] == "m"
+    # the shell cylinder, one primitive wall per type turning at omega R / (R - r) (engine axis -x);
+    # contact dumps only in the second run, from RECORD_LEAD_S before the end of the stabilisation
+    assert len(re.findall(r"^run\s", deck.decks["rotate.in"], re.M)) == 1      # no contact dumps: one run
+    deck = build_deck(cfg, energy_lines=contact_dump_lines)
+    rot = deck.decks["rotate.in"]
+    walls = re.findall(r"fix\s+cyl(\d+) wall_t\1 wall/gran .* xcylinder 0.1 0.0 0.0 shear y (\S+)", rot)
+    assert [int(t) for t, _ in walls] == list(range(1, len(d.type_diameter()) + 1))
+    assert [float(w) for _, w in walls] == pytest.approx(-d.omega * 0.1 / (0.1 - d.type_diameter() / 2), rel=1e-9)
+    assert "shear" not in "".join(ln for ln in st.splitlines() if "xcylinder" in ln)          # still in the settle
+    assert st.count("group           wall_t1 type 1") == 2          # again after the particles exist
+    runs = [int(n) for n in re.findall(r"^run\s+(\d+)$", rot, re.M)]
+    assert len(runs) == 2 and sum(runs) == deck.steps["rotate"]
+    assert rot.index(f"run             {runs[0]}") < rot.index("dump dcpair") < rot.index(f"run             {runs[1]}")
+    first = deck.energy["first_step"]
+    assert first == deck.steps["settle"] + runs[0] and first % deck.energy["every"] == 0
+    t_first = first * d.dt - deck.energy["t_stabilization_s"]
+    assert -RECORD_LEAD_S - deck.energy["every"] * d.dt < t_first <= -RECORD_LEAD_S + deck.energy["every"] * d.dt
+    assert "variable        x atom z" in rot and "id type radius mass v_x v_y v_z v_vx v_vy v_vz" in rot
 
 
 def test_deck_rejects_unsafe_text():
@@ -136,14 +185,15 @@ def test_processor_grid_splits_the_axis_first():
         cfg = MillConfig().replace(mill=mill or {}, energy={"mode": energy})
         text = build_deck(cfg, ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
         return re.search(r"^processors\s+(\d+) (\d+) (\d+)$", text, re.M).groups()
+    # the engine frame (pygrind.engine.frame): the drum axis is the engine's x, the world's x its z
     assert grid(1) == ("1", "1", "1")
-    assert grid(2) == ("1", "2", "1")
-    assert grid(8) == ("4", "2", "1")          # 180 mm box / 27 mm cutoff: at most 3 slabs
-    assert grid(2, length_mm=60.0) == ("2", "1", "1")   # too short to split
+    assert grid(2) == ("2", "1", "1")
+    assert grid(8) == ("2", "1", "4")          # 180 mm box / 27 mm cutoff: at most 3 slabs
+    assert grid(2, length_mm=60.0) == ("1", "1", "2")   # too short to split
     assert grid(2, "rotate.in") == ("1", "1", "1")      # 1 rank + the extractor
-    assert grid(2, "rotate.in", energy="off") == ("1", "2", "1")
+    assert grid(2, "rotate.in", energy="off") == ("2", "1", "1")
     assert grid(1, "rotate.in") == ("1", "1", "1")
-    assert grid(3, "rotate.in") == ("1", "2", "1")
+    assert grid(3, "rotate.in") == ("2", "1", "1")
 
 
 def test_stage_ranks():

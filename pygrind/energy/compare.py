@@ -40,15 +40,20 @@ def copy_settled_run(src: str | Path, dst: str | Path):
 
 def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps: int) -> str:
     """A run's rotate.in with its contact computes and dumps (and snapshots) replaced by the given
-    ones, and `steps` rotation steps."""
+    ones, and one run of `steps` rotation steps, dumping from its start (the deck's run without
+    dumps, before the recording, is left out)."""
     import re
+    lines = [ln for ln in text.splitlines()
+             if not re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap|"
+                             r"variable\s+cyl_sh)", ln)]
+    runs = [k for k, ln in enumerate(lines) if re.match(r"^run\s", ln)]
     out = []
-    for ln in text.splitlines():
-        if re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap)", ln):
-            continue
+    for k, ln in enumerate(lines):
         if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
             out += compute_lines
-        if re.match(r"^run\s", ln):
+        if k in runs:
+            if k != runs[-1]:
+                continue
             out += dump_lines
             ln = f"run {steps}"
         out.append(ln)

@@ -60,8 +60,10 @@ import math
 
 from ..config import MillConfig
 from ..derived import Derived
+from ..engine.deck import CYLINDER_FIX, cylinder_wall_omega
+from ..engine.frame import WORLD_OF_ENGINE, world_columns, world_order
 from ..engine.mesh import shell_facet_count
-from ..geometry import DRUM_AXIS, GRAVITY_M_S2, DrumGeometry
+from ..geometry import DRUM_AXIS, GRAVITY_M_S2
 
 PAIR_COMPUTE = "cpgl"
 WALL_COMPUTE = "cwgl"
@@ -97,12 +99,49 @@ ATOM_COLUMNS = {"id": "atom id (-)", "x": "position x (m)", "y": "position y (m)
 #: rest of PAIR_COLUMNS follows from the atoms' exact positions and velocities and the contact law
 #: (`pygrind.energy.extract.complete_pair_frames`); pair rows are ~3/4 of all contact rows
 PAIR_SHEAR_COLUMNS = {k: PAIR_COLUMNS[k] for k in ("id1", "id2", "shx", "shy", "shz")}
-#: compute columns (1-based c_ID[k]) written by the dumps, in dump order
-PAIR_DUMP_INDICES = [1, 2] + list(range(4, 14))
-PAIR_SHEAR_DUMP_INDICES = [PAIR_DUMP_INDICES[list(PAIR_COLUMNS).index(k)] for k in PAIR_SHEAR_COLUMNS]
-WALL_DUMP_INDICES = [1, 3] + list(range(4, 14))
 N_DUMP_COLUMNS = 12
 PAIR_LAYOUTS = ("full", "shear")
+#: the wall rows' mesh index of the shell cylinder (shell_wall = 'cylinder'): LIGGGHTS' primitive wall
+#: has no local compute, so its rows are rebuilt from the atoms dump
+#: (pygrind.energy.extract.rebuild.cylinder_frames); 0 and 1 are the meshes of fix wall/gran
+CYLINDER_MESH = 2
+#: the atoms dump's columns of the cylinder's shear history (shell_wall = 'cylinder'), world frame
+CYLINDER_HISTORY_COLUMNS = {"cyl_shx": "shear history of the particle's contact with the shell cylinder, x (m)",
+                            "cyl_shy": "... y (m)", "cyl_shz": "... z (m)"}
+
+
+def dump_indices(engine_frame: bool = True) -> tuple[list[int], list[int], list[int]]:
+    """1-based compute columns (c_ID[k]) the pair dump (full and short layout) and the wall dump
+    write, in dump order: the ids, then fn, ft and the shear history in world order
+    (pygrind.engine.frame) or, for decks in their own frame (engine_frame False), as they are."""
+    vec = (lambda first: world_order(first)) if engine_frame else (lambda first: [first, first + 1, first + 2])
+    body = vec(4) + vec(7) + vec(10) + [13]
+    pair = [1, 2] + body
+    short = [pair[list(PAIR_COLUMNS).index(k)] for k in PAIR_SHEAR_COLUMNS]
+    return pair, short, [1, 3] + body
+
+
+def atom_dump_columns(engine_frame: bool = True, cylinder_types: int = 0) -> tuple[list[str], list[str]]:
+    """(LIGGGHTS column names, ATOM_COLUMNS names) of the atoms dump: every vector in world order
+    (engine_frame) or as it is; with cylinder_types > 0 also the cylinder's shear history, the sum of
+    the per-type primitive walls' histories (`cylinder_history_lines`)."""
+    if engine_frame:
+        eng = ["id", *world_columns(""), *world_columns("v"), *world_columns("omega"), "radius"]
+    else:
+        eng = list(ATOM_COLUMNS)
+    names = list(ATOM_COLUMNS)
+    if cylinder_types:
+        eng += [f"v_cyl_sh{'xyz'[k]}" for k in WORLD_OF_ENGINE]
+        names += list(CYLINDER_HISTORY_COLUMNS)
+    return eng, names
+
+
+def cylinder_history_lines(n_types: int) -> list[str]:
+    """Atom-style variables cyl_shx .. cyl_shz (engine frame): the shear history of each atom's
+    contact with the shell cylinder, from the per-type walls' `history_cylK` (LIGGGHTS keeps it per
+    atom for a primitive wall; only the atom's own type's wall has it non-zero)."""
+    return [f"variable        cyl_sh{a} atom " + "+".join(f"f_history_{CYLINDER_FIX}{t}[{k + 1}]" for t in range(1, n_types + 1))
+            for k, a in enumerate("xyz")]
 
 
 def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
@@ -117,17 +156,21 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
                        fifo: bool = True, wall: bool = True, prefix: str = "post/",
                        gravity_m_s2=GRAVITY_M_S2, kinematics: bool | None = None,
                        wall_omega_rad_s: float | None = None, shell: bool = True,
-                       pair_layout: str | None = None) -> dict:
+                       pair_layout: str | None = None, engine_frame: bool = True) -> dict:
     """Compute and dump lines for the rotate deck (see module docstring), plus the extractor spec.
 
     Returns dict(compute_lines, dump_lines, files, columns, spec). `files` are relative to the run
     folder; with fifo=True the runner creates them as FIFOs (os.mkfifo) before starting LIGGGHTS.
     `steps` = stage step counts {settle, rotate} (pygrind.engine.deck.stage_steps); `gravity_m_s2` is
-    the deck's gravity vector (recorded for the extractor's particle accelerations). `kinematics`
-    (default cfg.energy.kinematics) adds the per-atom dump (ATOM_COLUMNS) at the same steps; `wall_omega_rad_s` is the angular speed of
-    the walls about DRUM_AXIS (default: the drum's, derived.omega; 0 for a still wall).
-    `pair_layout` = "shear" (PAIR_SHEAR_COLUMNS; the default with the atoms dump) or "full"
-    (PAIR_COLUMNS; the default and the only choice without it).
+    the world-frame gravity vector (recorded for the extractor's particle accelerations). `kinematics`
+    (default cfg.energy.kinematics) adds the per-atom dump (ATOM_COLUMNS) at the same steps;
+    `wall_omega_rad_s` is the angular speed of the walls about DRUM_AXIS (default: the drum's,
+    derived.omega; 0 for a still wall). `shell`: the deck has the mill's shell (mill.shell_wall: the
+    faceted mesh, or the primitive cylinder whose contacts are rebuilt from the atoms dump, which it
+    then needs); False for the test decks of pygrind.energy.impact. `pair_layout` = "shear"
+    (PAIR_SHEAR_COLUMNS; the default with the atoms dump) or "full" (PAIR_COLUMNS; the default and the
+    only choice without it). `engine_frame`: the deck is in the engine frame (pygrind.engine.frame)
+    and its vectors are dumped in world order; False for decks in their own frame (impact decks).
     """
     ev = sample_every(cfg, derived, dt) if every is None else int(every)
     if ev < 1:
@@ -136,28 +179,39 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
     layout = ("shear" if kin else "full") if pair_layout is None else pair_layout
     if layout not in PAIR_LAYOUTS or (layout == "shear" and not kin):
         raise ValueError(f"pair_layout = {layout!r}; allowed {PAIR_LAYOUTS} ('shear' needs the atoms dump)")
+    cylinder = shell and cfg.mill.shell_wall == "cylinder"
+    if cylinder and not (kin and wall):
+        raise ValueError("mill.shell_wall = 'cylinder' needs the atoms dump and the wall dump (its contacts "
+                         "are rebuilt from the atoms); set energy.kinematics = true")
+    pair_idx, short_idx, wall_idx = dump_indices(engine_frame)
     ext = ".fifo" if fifo else ".dump"
     files = {"contacts_pair": f"{prefix}contacts_pair{ext}"}
     compute_lines = [f"compute {PAIR_COMPUTE} all pair/gran/local {KEYWORDS}"]
     ncol = N_DUMP_COLUMNS
     short = layout == "shear"
-    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in (PAIR_SHEAR_DUMP_INDICES if short else PAIR_DUMP_INDICES))
+    cols_p = " ".join(f"c_{PAIR_COMPUTE}[{k}]" for k in (short_idx if short else pair_idx))
     dump_lines = [f"dump dcpair all local {ev} {files['contacts_pair']} {cols_p}"]
     columns = {"contacts_pair": PAIR_SHEAR_COLUMNS if short else PAIR_COLUMNS}
     if wall:
         files["contacts_wall"] = f"{prefix}contacts_wall{ext}"
         compute_lines += [f"compute {WALL_COMPUTE} all wall/gran/local {KEYWORDS}"]
-        cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in WALL_DUMP_INDICES)
+        cols_w = " ".join(f"c_{WALL_COMPUTE}[{k}]" for k in wall_idx)
         dump_lines.append(f"dump dcwall all local {ev} {files['contacts_wall']} {cols_w}")
         columns["contacts_wall"] = WALL_COLUMNS
+    n_types = len(derived.type_diameter())
     if kin:
         # binary (the ".bin" suffix): no text formatting in LIGGGHTS, np.frombuffer in the extractor
         files["atoms"] = f"{prefix}atoms{ext}.bin"
-        dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(ATOM_COLUMNS)}")
-        columns["atoms"] = ATOM_COLUMNS
+        eng, names = atom_dump_columns(engine_frame, n_types if cylinder else 0)
+        if cylinder:
+            dump_lines += cylinder_history_lines(n_types)
+        dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(eng)}")
+        columns["atoms"] = {k: {**ATOM_COLUMNS, **CYLINDER_HISTORY_COLUMNS}[k] for k in names}
     settle = int(steps.get("settle", 0))
     rotate = int(steps.get("rotate", 0))
     t_stab = settle * dt + cfg.sim.stabilization_time_s
+    omega = float(derived.omega if wall_omega_rad_s is None else wall_omega_rad_s)
+    R = derived.geometry.radius_m
     spec = {
         "format": "pygrind-contacts-1", "mode": cfg.energy.mode, "every": ev, "dt_s": dt,
         "fifo": fifo, "files": files, "n_columns": ncol, "pair_layout": layout,
@@ -167,13 +221,21 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "samples_per_contact": cfg.energy.samples_per_contact,
         "fifos": list(files.values()) if fifo else [],
         "gravity_m_s2": list(gravity_m_s2),
-        "wall_omega_rad_s": float(derived.omega if wall_omega_rad_s is None else wall_omega_rad_s),
+        "wall_omega_rad_s": omega,
         "wall_axis": list(DRUM_AXIS),
         "wall_velocity_m_s": [0.0, 0.0, 0.0],   # a translation of the walls (test decks)
-        # the shell (mesh 0) with its surface velocity: LIGGGHTS sets each facet's node velocities
-        # tangent to the facet at |W| R, so a cylinder facet moves as a whole like its mid-line
-        "shell": ({"mesh": 0, "radius_m": derived.geometry.radius_m,
-                   "n_facets": shell_facet_count(cfg, derived.geometry)} if shell else None),
+        # shell_wall = 'facets': the shell (mesh 0) with its surface velocity: LIGGGHTS sets each
+        # facet's node velocities tangent to the facet at |W| R, so a cylinder facet moves as a whole
+        # like its mid-line
+        "shell": ({"mesh": 0, "radius_m": R, "n_facets": shell_facet_count(cfg, derived.geometry)}
+                  if shell and not cylinder else None),
+        # shell_wall = 'cylinder': LIGGGHTS' primitive wall about the drum axis, radius R; it moves at
+        # W_t x r (r the radial vector of the particle's centre) with W_t = wall_omega_by_type[t - 1]
+        # about wall_axis (pygrind.engine.deck.cylinder_wall_omega)
+        "cylinder": ({"mesh": CYLINDER_MESH, "radius_m": R,
+                      "wall_omega_by_type_rad_s": [float(w) for w in
+                                                   cylinder_wall_omega(omega, R, derived.type_diameter() / 2)],
+                      "history_columns": list(CYLINDER_HISTORY_COLUMNS)} if cylinder else None),
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

@@ -21,30 +21,33 @@ from ..config import MillConfig
 from ..errors import UserError
 from ..fileio import atomic_write_json, atomic_write_text
 from ..derived import Derived, derive
-from ..geometry import DRUM_AXIS_DECK, GRAVITY_M_S2, DrumGeometry
+from ..geometry import DRUM_AXIS, GRAVITY_M_S2, DrumGeometry
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from .frame import snapshot_columns, snapshot_variable_lines, to_engine, vector_text
 from .profile import LiggghtsProfile
 
 #: the deck templates, package data (pygrind/data/liggghts_inputs; the repository's liggghts_inputs/
 #: is a link to it)
 TEMPLATE_FOLDER = ("data", "liggghts_inputs")
 
-#: meaning of every column of the particle snapshots (dump custom and write_dump share it)
+#: meaning of every column of the particle snapshots (dump custom and write_dump share it): the
+#: positions and velocities in the world frame, as the atom-style variables v_x ... v_vz of the
+#: decks (pygrind.engine.frame), which pygrind.engine.dumpfiles.read_custom names x ... vz
 SNAPSHOT_COLUMNS = {"id": "atom id", "type": "atom type (1 ball, 2.. rock sizes)", "radius": "m",
-                    "mass": "kg", "x": "m", "y": "m (drum axis)", "z": "m (up)",
-                    "vx": "m/s", "vy": "m/s", "vz": "m/s"}
-#: meaning of the thermo columns (the header names c_vball etc. are not self-explanatory)
-THERMO_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total kinetic energy (J)",
-                  "c_vball": "mean ball speed (m/s)", "c_vrock": "mean rock speed (m/s)",
-                  "f_shell[5]": "torque of the particles on shell + end caps about the y axis (N m)",
-                  "f_lifters[5]": "torque of the particles on the lifters about the y axis (N m)"}
+                    "mass": "kg", "v_x": "x (m)", "v_y": "y (m, drum axis)", "v_z": "z (m, up)",
+                    "v_vx": "vx (m/s)", "v_vy": "vy (m/s)", "v_vz": "vz (m/s)"}
+#: the torques of the particles on the drum's walls about its axis (N m; the engine's x axis, the
+#: world's y; positive opposing the rotation): the mesh fixes' torque component 4 (about x) and the
+#: cylinder's, summed from its per-atom wall forces (`cylinder_lines`)
+TORQUE_SOURCES = {"f_shell[4]": "the still mesh: end caps (shell_wall = 'cylinder') or shell + end caps ('facets')",
+                  "f_lifters[4]": "the lifters",
+                  "c_tq_cyl": "the shell cylinder (shell_wall = 'cylinder')"}
+#: meaning of the thermo columns before the torques (the header names c_vball etc. are not self-explanatory)
+THERMO_BASE_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total kinetic energy (J)",
+                       "c_vball": "mean ball speed (m/s)", "c_vrock": "mean rock speed (m/s)"}
 
-#: meaning of the columns of post/torque.txt (fix ave/time of the rotate deck): the torques averaged
-#: over every step of each thermo interval. The thermo columns are single-step values, which scatter
-#: strongly because ball impacts on the lifters are spikes.
-TORQUE_COLUMNS = {"TimeStep": "last step of the averaging interval",
-                  "f_shell[5]": "torque on shell + end caps about y, mean over the thermo interval's steps (N m)",
-                  "f_lifters[5]": "torque on the lifters about y, mean over the thermo interval's steps (N m)"}
+#: the atom-style variable of the cylinder's torque and the primitive wall fixes' id prefix
+CYLINDER_FIX = "cyl"
 
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
 
@@ -104,6 +107,26 @@ def stage_steps(cfg: MillConfig, dt: float) -> dict[str, int]:
             "rotate": max(1, int(round((s.stabilization_time_s + s.record_time_s) / dt)))}
 
 
+def rotate_runs(cfg: MillConfig, dt: float, steps: dict[str, int], every: int | None) -> tuple[int, int]:
+    """The rotate stage's two runs (steps): the first without contact dumps, up to the recording's
+    first frame RECORD_LEAD_S before the end of the stabilisation (a multiple of `every`, the dump
+    interval, on the step counter that continues from the settle stage), the second with them to the
+    end. (0, all) when nothing is dumped (`every` None) or the lead reaches back to the start."""
+    total = steps["rotate"]
+    if every is None:
+        return 0, total
+    t_first = max(0.0, cfg.sim.stabilization_time_s - RECORD_LEAD_S)
+    first = int(math.ceil((steps["settle"] + int(t_first / dt)) / every)) * every - steps["settle"]
+    first = max(0, min(first, total - 1))
+    return first, total - first
+
+
+#: the contact dumps start this long before the end of the stabilisation (s): contacts open at the
+#: first frame began earlier and are not counted (their start is before the stabilisation's end), and
+#: every contact that starts from then on is followed from its first sample
+RECORD_LEAD_S = 0.01
+
+
 def _prime_seed(seed: int, k: int) -> int:
     """LIGGGHTS wants prime seeds > 10000."""
     n = 10007 + (seed * 7919 + k * 104729) % 5_000_000
@@ -113,12 +136,13 @@ def _prime_seed(seed: int, k: int) -> int:
 
 
 def _processor_grid(n: int, length_m: float, cutoff_m: float) -> str:
-    """MPI grid "nx ny 1": split along the drum axis y first, where the charge is uniform, keeping each
-    slab at least two communication cutoffs (largest particle + skin) thick; the rest of the ranks
-    split x. (An x-only split leaves the ranks unbalanced: the charge lies on the rising side. z would
-    be worse: the charge lies in the lower half.)"""
-    ny = max(k for k in range(1, n + 1) if n % k == 0 and (k == 1 or length_m / k >= 2 * cutoff_m))
-    return f"{n // ny} {ny} 1"
+    """MPI grid of the engine frame: split along the drum axis (world y, the engine's x) first, where
+    the charge is uniform, keeping each slab at least two communication cutoffs (largest particle +
+    skin) thick; the rest of the ranks split the world's x (the engine's z). (An x-only split leaves
+    the ranks unbalanced: the charge lies on the rising side. z would be worse: the charge lies in
+    the lower half.)"""
+    n_axis = max(k for k in range(1, n + 1) if n % k == 0 and (k == 1 or length_m / k >= 2 * cutoff_m))
+    return f"{n_axis} 1 {n // n_axis}"
 
 
 #: soft start of the settle stage: `fix nve/limit` caps every particle's step at SOFT_START_SPEED_M_S
@@ -164,12 +188,51 @@ def stage_ranks(cfg: MillConfig, profile: LiggghtsProfile | None = None) -> dict
     return {"settle": n, "rotate": rot}
 
 
+def cylinder_wall_omega(omega_rad_s: float, radius_m: float, type_radius_m) -> np.ndarray:
+    """Per particle type, the angular speed (rad/s) to give LIGGGHTS' cylinder wall so that its
+    surface moves at omega R where a particle of that type touches it. `fix wall/gran primitive
+    xcylinder ... shear` moves the wall at W x r with r the radial vector of the particle's centre
+    (fix_wall_gran.cpp, post_force_primitive), |r| = R - r_p + delta, so W = omega R / (R - r_p)
+    makes it omega R (1 + delta / (R - r_p)), within 1e-4 for the overlaps of this law; the
+    extractor and the reference DEM use the same wall velocity."""
+    r = np.asarray(type_radius_m, float)
+    return omega_rad_s * radius_m / (radius_m - r)
+
+
+def cylinder_lines(d: Derived, omega_rad_s: float, torque: bool) -> tuple[list[str], str | None]:
+    """The shell cylinder as LIGGGHTS' primitive wall (engine axis x, radius R), one `fix wall/gran`
+    per particle type (`cylinder_wall_omega`; group wall_tK = type K), turning about the drum axis at
+    omega_rad_s (0: still). torque: also store each fix's wall force per atom and sum the torque of
+    the particles on the cylinder about the axis into `compute tq_cyl` (N m, positive opposing the
+    rotation, as the meshes' torque). Returns (lines, the torque compute's thermo name or None)."""
+    R = d.geometry.radius_m
+    diam = d.type_diameter()
+    w = cylinder_wall_omega(omega_rad_s, R, diam / 2) * float(np.dot(DRUM_AXIS, (0.0, 1.0, 0.0)))
+    lines = []
+    for t in range(1, len(diam) + 1):
+        shear = f" shear y {w[t - 1]:.10g}" if omega_rad_s else ""
+        store = " store_force yes" if torque else ""
+        lines += [f"group           wall_t{t} type {t}",
+                  f"fix             {CYLINDER_FIX}{t} wall_t{t} wall/gran {WALL_MODEL} primitive type {d.contacts.n_types} "
+                  f"xcylinder {R:.10g} 0.0 0.0{shear}{store} {WALL_MODEL_KEYWORDS}"]
+    if not torque:
+        return lines, None
+    # the particles' force on the wall is minus the stored wall force F on the particle, applied at
+    # the contact point R (y, z)/rho: its torque about x is -(R/rho) (y F_z - z F_y)
+    fy = "+".join(f"f_force_{CYLINDER_FIX}{t}[2]" for t in range(1, len(diam) + 1))
+    fz = "+".join(f"f_force_{CYLINDER_FIX}{t}[3]" for t in range(1, len(diam) + 1))
+    lines += [f"variable        tq_cyl atom -(y*({fz})-z*({fy}))*{R:.10g}/sqrt(y*y+z*z+1e-300)",
+              "compute         tq_cyl all reduce sum v_tq_cyl"]
+    return lines, "c_tq_cyl"
+
+
 def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = None,
                has_lifters: bool | None = None, ranks: dict[str, int] | None = None) -> Deck:
-    """Both stage decks. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,
-    dump_lines, files, columns, spec (see pygrind.energy.dumps); None writes no contact dumps.
-    ranks: MPI ranks per stage ({"settle": n, "rotate": m}, the processor grids; the engine must run
-    each stage on that many), default stage_ranks(cfg) of the default profile."""
+    """Both stage decks, in LIGGGHTS' engine frame (pygrind.engine.frame). `energy_lines(cfg, derived,
+    dt, steps)` -> dict with keys compute_lines, dump_lines, files, columns, spec (see
+    pygrind.energy.dumps); None writes no contact dumps. ranks: MPI ranks per stage ({"settle": n,
+    "rotate": m}, the processor grids; the engine must run each stage on that many), default
+    stage_ranks(cfg) of the default profile."""
     d = derived or derive(cfg)
     g = d.geometry
     ct = d.contacts
@@ -181,6 +244,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     last_rock = 1 + len(d.rock_sizes)
     if has_lifters is None:
         has_lifters = g.n_lifters > 0 and g.lifter_height_m > 0
+    cylinder = cfg.mill.shell_wall == "cylinder"
     nr = len(d.rock_sizes)
     youngs = [cfg.balls.youngs_modulus_MPa * 1e6] + [cfg.rock.youngs_modulus_MPa * 1e6] * nr + \
              [cfg.balls.youngs_modulus_MPa * 1e6]
@@ -195,7 +259,7 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
     # insert/pack; its overlap check sizes its search to the particles being inserted, so a rock much
     # smaller than a ball can land inside one: the settle deck's soft start (SOFT_START_*) pushes such
     # pairs apart slowly instead of shooting the rock out of the drum
-    balls = ball_lattice_positions(counts[0], diam[0], ins_radius, 5e-4, L - 5e-4, cfg.sim.seed)
+    balls = to_engine(ball_lattice_positions(counts[0], diam[0], ins_radius, 5e-4, L - 5e-4, cfg.sim.seed))
     inserts += [f"create_atoms 1 single {x:.8g} {y:.8g} {z:.8g} units box" for x, y, z in balls]
     inserts += [f"set type 1 diameter {diam[0]:.8g} density {rho[0]:.6g}"] if len(balls) else []
     cum = counts[0]
@@ -223,10 +287,6 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
              "torque": "post/torque.txt"}
     if has_lifters:
         files["lifter_mesh"] = "meshes/lifters.stl"
-    columns = {"snapshots": SNAPSHOT_COLUMNS, "snapshots_settle": SNAPSHOT_COLUMNS,
-               "initial": SNAPSHOT_COLUMNS, "thermo": THERMO_COLUMNS if has_lifters else
-               {k: v for k, v in THERMO_COLUMNS.items() if k != "f_lifters[5]"},
-               "torque": {k: v for k, v in TORQUE_COLUMNS.items() if has_lifters or k != "f_lifters[5]"}}
     energy = {}
     compute_lines, dump_lines = "", ""
     if energy_lines is not None:
@@ -234,16 +294,28 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         compute_lines = "\n".join(e["compute_lines"])
         dump_lines = "\n".join(e["dump_lines"])
         files.update(e["files"])
-        columns.update(e["columns"])
         energy = e.get("spec", {})
-    torque_cols = "f_shell[5] f_lifters[5]" if has_lifters else "f_shell[5]"
+    settle_cyl, _ = cylinder_lines(d, 0.0, torque=False) if cylinder else ([], None)
+    rotate_cyl, cyl_torque = cylinder_lines(d, d.omega, torque=True) if cylinder else ([], None)
+    torque_names = ["f_shell[4]"] + (["f_lifters[4]"] if has_lifters else []) + ([cyl_torque] if cyl_torque else [])
+    columns = {"snapshots": SNAPSHOT_COLUMNS, "snapshots_settle": SNAPSHOT_COLUMNS,
+               "initial": SNAPSHOT_COLUMNS,
+               "thermo": {**THERMO_BASE_COLUMNS,
+                          **{c: f"torque of the particles on {TORQUE_SOURCES[c]} about the drum axis, single step "
+                                "(N m)" for c in torque_names}},
+               "torque": {"TimeStep": "last step of the averaging interval",
+                          **{c: f"torque on {TORQUE_SOURCES[c]} about the drum axis, mean over the thermo "
+                                "interval's steps (N m)" for c in torque_names}}}
+    if energy_lines is not None:
+        columns.update(e["columns"])
+    torque_cols = " ".join(torque_names)
     thermo_lines = "\n".join([
         "group           balls type 1",
         f"group           rocks type 2:{last_rock}",
         "variable        spd atom sqrt(vx*vx+vy*vy+vz*vz)",
         "compute         vball balls reduce ave v_spd",
         "compute         vrock rocks reduce ave v_spd",
-        f"thermo_style    custom step atoms ke c_vball c_vrock {torque_cols}",
+        f"thermo_style    custom step atoms ke c_vball c_vrock {{torque}}",
         "thermo_modify   lost ignore norm no flush yes",   # the log is current when a run is stopped
         f"thermo          {thermo_every}"])
     common = "\n".join([
@@ -252,22 +324,33 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         "# contact law (§2.2): linear spring-dashpot, kn = 0.094 E* R* (Eq. 2.41), C_n from e (Eq. 2.44)",
         *property_lines(ct, np.array(youngs), np.array(poisson)),
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
-        gravity_line()])
+        gravity_line(to_engine(GRAVITY_M_S2))])
     ranks = ranks or stage_ranks(cfg)
     cutoff = 0.5 * float(d.rock_sizes.min()) + max(d.d_ball, float(d.rock_sizes.max()))  # skin + largest
     grid = {k: _processor_grid(n, L + 2 * margin, cutoff) for k, n in ranks.items()}
+    lo_world = np.array([-R - margin, -margin, -R - margin])
+    hi_world = np.array([R + margin, L + margin, R + margin])
+    lo, hi = to_engine(lo_world), to_engine(hi_world)
+    first, record = rotate_runs(cfg, dt, steps, energy.get("every") if energy else None)
+    if energy:
+        energy["first_step"] = steps["settle"] + first
     subs = dict(
         name=cfg.name, last_rock_type=last_rock, wall_type=n_types, n_types=n_types,
-        xlo=f"{-R - margin:.6g}", xhi=f"{R + margin:.6g}", ylo=f"{-margin:.6g}", yhi=f"{L + margin:.6g}",
-        zlo=f"{-R - margin:.6g}", zhi=f"{R + margin:.6g}", common_lines=common,
+        xlo=f"{lo[0]:.6g}", xhi=f"{hi[0]:.6g}", ylo=f"{lo[1]:.6g}", yhi=f"{hi[1]:.6g}",
+        zlo=f"{lo[2]:.6g}", zhi=f"{hi[2]:.6g}", common_lines=common,
         shell_file=_safe_path(files["shell_mesh"]),
+        shell_comment=("The shell is LIGGGHTS' primitive cylinder, turning; the end caps (a mesh, surfaces of "
+                       "revolution) stay still and carry the drum's surface angular velocity." if cylinder else
+                       "The shell (with end caps) is a surface of revolution: it stays still and carries the "
+                       "drum's surface angular velocity."),
         lifter_mesh_line=(f"fix             lifters all mesh/surface/stress file {_safe_path(files['lifter_mesh'])} "
                           f"type {n_types} reference_point 0.0 0.0 0.0") if has_lifters else "",
         n_meshes=2 if has_lifters else 1, mesh_ids="shell lifters" if has_lifters else "shell",
         wall_model=WALL_MODEL, wall_keywords=WALL_MODEL_KEYWORDS,
         template_lines="\n".join(templates), insert_lines="\n".join(inserts),
         ins_radius=f"{ins_radius:.6g}", ins_ylo="0.0005", ins_yhi=f"{L - 5e-4:.6g}",
-        thermo_lines=thermo_lines, snap_every=snap_every,
+        snap_every=snap_every, snapshot_variables="\n".join(snapshot_variable_lines()),
+        snapshot_columns=snapshot_columns(),
         torque_line=(f"fix             torq all ave/time 1 {thermo_every} {thermo_every} {torque_cols} "
                      f"file {_safe_path(files['torque'])}"),
         restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
@@ -275,14 +358,23 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         soft_steps=soft_steps, soft_xmax=f"{SOFT_START_SPEED_M_S * dt:.6g}",
         settle_steps=steps["settle"] - soft_steps,
         compute_lines=compute_lines, dump_lines=dump_lines,
-        rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis {DRUM_AXIS_DECK} "
-                     f"period {d.period:.10g}") if has_lifters else "",
-        drum_axis=DRUM_AXIS_DECK, rotate_steps=steps["rotate"], omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
+        rotate_line=(f"fix             rot all move/mesh mesh lifters rotate origin 0.0 0.0 0.0 axis "
+                     f"{vector_text(DRUM_AXIS)} period {d.period:.10g}") if has_lifters else "",
+        drum_axis=vector_text(DRUM_AXIS), omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
         speed_fraction=f"{cfg.mill.speed_fraction:.4g}",
+        stabilization_run=f"run             {first}" if first else "", record_steps=record,
     )
     decks = {
-        "settle.in": _template("settle.in.template").substitute(subs, processors=grid["settle"], snapshot_file=_safe_path(files["snapshots_settle"])),
-        "rotate.in": _template("rotate.in.template").substitute(subs, processors=grid["rotate"], snapshot_file=_safe_path(files["snapshots"])),
+        "settle.in": _template("settle.in.template").substitute(
+            subs, processors=grid["settle"], snapshot_file=_safe_path(files["snapshots_settle"]),
+            cylinder_lines="\n".join(settle_cyl),
+            # a group's atoms are those of its type when it is defined: the inserted ones join here
+            cylinder_groups="\n".join(ln for ln in settle_cyl if ln.startswith("group")),
+            thermo_lines=thermo_lines.replace(
+                "{torque}", " ".join(c for c in torque_names if c != cyl_torque))),
+        "rotate.in": _template("rotate.in.template").substitute(
+            subs, processors=grid["rotate"], snapshot_file=_safe_path(files["snapshots"]),
+            cylinder_lines="\n".join(rotate_cyl), thermo_lines=thermo_lines.replace("{torque}", torque_cols)),
     }
     return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy,
                 inserted=inserted)

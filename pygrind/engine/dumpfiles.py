@@ -45,6 +45,7 @@ CHUNK_BYTES = 1 << 20
 
 
 from ..errors import DumpFormatError  # noqa: F401  (malformed dump text; re-exported)
+from .frame import SNAPSHOT_RENAME
 
 
 @dataclass
@@ -374,11 +375,12 @@ def read_local(src, n_columns: int | None = None) -> tuple[list[LocalFrame], Par
 
 
 def read_custom(src, report: ParseReport | None = None) -> Iterator[CustomFrame]:
-    """Frames of a `dump custom` / `write_dump custom` file; columns named by the ATOMS header."""
+    """Frames of a `dump custom` / `write_dump custom` file; columns named by the ATOMS header, where
+    the world-frame variables of pygrind's decks (v_x ... v_vz, pygrind.engine.frame) are named x ... vz."""
     f, name, own = _open(src)
     p = LocalStreamParser(name, None, kind="custom")
     for fr in _frames(f, own, p, CHUNK_BYTES, report):
-        yield CustomFrame(fr.step, {c: fr.data[:, k] for k, c in enumerate(p.header_names)})
+        yield CustomFrame(fr.step, {SNAPSHOT_RENAME.get(c, c): fr.data[:, k] for k, c in enumerate(p.header_names)})
 
 
 def last_frame(src, need=(), error: type[Exception] = DumpFormatError, hint: str = "") -> dict[str, np.ndarray]:

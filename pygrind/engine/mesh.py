@@ -1,11 +1,15 @@
-"""Drum-and-lifter triangle mesh (trimesh), written as ASCII STL for `fix mesh/surface`.
+"""Drum-and-lifter triangle meshes (trimesh), written as ASCII STL for `fix mesh/surface`.
 
-The mesh is the closed boundary of the free space inside the mill: the shell with its lifters
+Built in the world frame (pygrind.geometry: drum axis y); the engine meshes a run folder gives
+LIGGGHTS (`engine_meshes`: meshes/shell.stl, meshes/lifters.stl) are written in the engine frame
+(pygrind.engine.frame, `write_engine_stl`), the viewing mesh meshes/drum.stl in the world frame.
+
+`drum_mesh` is the closed boundary of the free space inside the mill: the shell with its lifters
 (the cross-section of :mod:`pygrind.geometry` extruded along the axis y in [0, L]) and two end caps.
 Edges are at most `mill.mesh_max_edge_mm` in the cross-section and caps and `mill.mesh_axial_edge_mm`
-along the axis, and no angle is tiny, so LIGGGHTS accepts
-the mesh without `curvature_tolerant` (see LIGGGHTS-NOTES: long thin strips are refused).
-Normals point into the free space (towards the particles).
+along the axis, and no angle is tiny, so LIGGGHTS accepts the mesh without `curvature_tolerant`
+(see LIGGGHTS-NOTES: long thin strips are refused). Normals point into the free space (towards
+the particles).
 """
 from __future__ import annotations
 
@@ -249,7 +253,8 @@ def shell_facet_count(cfg: MillConfig, geometry: DrumGeometry | None = None) -> 
 
 
 def shell_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
-    """Engine mesh 1: the bare shell cylinder with both end caps (no lifters), normals inward.
+    """Engine mesh 1 with shell_wall = 'facets': the bare shell polygon with both end caps (no
+    lifters), normals inward.
 
     LIGGGHTS keeps it still and gives it the drum's surface angular velocity (`surface_ang_vel`), which
     is exact for a surface of revolution and avoids moving its triangles every step.
@@ -263,8 +268,54 @@ def shell_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh
     return _closed_prism(circle, g.length_m, _n_axial(cfg, g), cap2d, cap_t)
 
 
+def caps_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
+    """Engine mesh 1 with shell_wall = 'cylinder': the two end caps y = 0 and y = L, normals into the
+    mill. Their rim is the polygon of `shell_facet_count` sides circumscribing the shell circle, so
+    that the caps reach the cylinder wall everywhere (an inscribed rim would leave a sliver of
+    R(1 - cos(pi/n)) uncovered next to it)."""
+    g = geometry or DrumGeometry.from_config(cfg)
+    h = cfg.mill.mesh_max_edge_mm * 1e-3
+    n = shell_facet_count(cfg, g)
+    a = 2 * math.pi * np.arange(n) / n
+    r_rim = g.radius_m / math.cos(math.pi / n)
+    cap2d, cap_t = _disk(np.c_[r_rim * np.cos(a), r_rim * np.sin(a)], h, cfg.mill.mesh_cap_edge_mm * 1e-3)
+    verts, faces, nv = [], [], 0
+    for y, flip in ((0.0, True), (g.length_m, False)):
+        verts.append(np.c_[cap2d[:, 0], np.full(len(cap2d), y), cap2d[:, 1]])
+        faces.append((cap_t[:, ::-1] if flip else cap_t) + nv)
+        nv += len(cap2d)
+    mesh = _trimesh().Trimesh(np.vstack(verts), np.vstack(faces), process=True)
+    # the cap at y = 0 faces +y, the one at y = L faces -y (into the mill)
+    normals = mesh.face_normals[:, 1]
+    at0 = mesh.triangles_center[:, 1] < 0.5 * g.length_m
+    if not (np.all(normals[at0] > 0.99) and np.all(normals[~at0] < -0.99)):
+        raise RuntimeError("caps mesh: normals do not point into the mill (bug in mesh construction)")
+    return mesh
+
+
+def engine_meshes(cfg: MillConfig, geometry: DrumGeometry) -> dict[str, trimesh.Trimesh]:
+    """The meshes LIGGGHTS is given (world frame; `write_engine_stl` writes them): "shell" (the end
+    caps with shell_wall = 'cylinder', whose cylinder is LIGGGHTS' primitive wall; the faceted
+    shell with its caps with 'facets') and "lifters" (absent without lifters)."""
+    out = {"shell": caps_mesh(cfg, geometry) if cfg.mill.shell_wall == "cylinder" else shell_mesh(cfg, geometry)}
+    lm = lifter_mesh(cfg, geometry)
+    if lm is not None:
+        out["lifters"] = lm
+    return out
+
+
+def write_engine_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
+    """A world-frame mesh written as ASCII STL in LIGGGHTS' engine frame (pygrind.engine.frame)."""
+    from .frame import to_engine
+    return write_stl(_trimesh().Trimesh(to_engine(mesh.vertices), mesh.faces.copy(), process=False), path)
+
+
 #: longest edge of the lifter profile (m), whatever mill.mesh_max_edge_mm (see lifter_mesh)
 LIFTER_PROFILE_EDGE_M = 0.024
+#: longest / shortest edge of a lifter triangle: its smallest angle is then above atan(1/40) = 1.4 deg,
+#: clear of LIGGGHTS' 0.5 deg warning for skewed moving meshes (surface_mesh_I.h). Each triangle of a
+#: mesh costs LIGGGHTS every step, so the lifters' flat faces are not cut along the axis more than that
+LIFTER_MAX_ASPECT = 40.0
 
 
 def lifter_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh | None:
@@ -276,10 +327,13 @@ def lifter_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimes
     g = geometry or DrumGeometry.from_config(cfg)
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
         return None
-    nz = _n_axial(cfg, g)
     # the lifter faces are planes: finer edges add moving triangles (cost) and no geometry, so the
-    # profile keeps edges up to LIFTER_PROFILE_EDGE_M even when the shell facets are finer
+    # profile keeps edges up to LIFTER_PROFILE_EDGE_M even when the shell facets are finer, and the
+    # faces run along the axis in as few segments as keep every triangle's aspect ratio at most
+    # LIFTER_MAX_ASPECT
     h = max(cfg.mill.mesh_max_edge_mm * 1e-3, LIFTER_PROFILE_EDGE_M)
+    shortest = min(g.top_width_m, g.lifter_height_m, h)
+    nz = max(1, math.ceil(g.length_m / (LIFTER_MAX_ASPECT * shortest)))
     vl, fl, nv = [], [], 0
     for p in g.lifter_polygons():
         b0, t0, t1, b1 = p

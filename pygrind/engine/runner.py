@@ -31,7 +31,7 @@ from ..errors import ConfigError, EngineError, UserError
 from ..runfolder import claim_run_dir, release_run_dir
 from .deck import Deck, build_deck, stage_ranks
 from .logparse import find_error, is_thermo_header
-from .mesh import drum_mesh, estimate_triangles, lifter_mesh, shell_mesh, write_stl
+from .mesh import drum_mesh, engine_meshes, estimate_triangles, write_engine_stl, write_stl
 from .profile import LiggghtsProfile, resolve_profile
 
 INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "
@@ -98,16 +98,15 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
     atomic_write_text(run_dir / "config.toml", dump_toml(cfg))
     derived = derived or derive(cfg, population=population)
     g = derived.geometry
-    write_stl(drum_mesh(cfg, g), run_dir / "meshes" / "drum.stl")
-    write_stl(shell_mesh(cfg, g), run_dir / "meshes" / "shell.stl")
-    lm = lifter_mesh(cfg, g)
-    if lm is not None:
-        write_stl(lm, run_dir / "meshes" / "lifters.stl")
+    write_stl(drum_mesh(cfg, g), run_dir / "meshes" / "drum.stl")          # world frame, for viewing
+    engine = engine_meshes(cfg, g)                                         # LIGGGHTS' frame
+    for name, mesh in engine.items():
+        write_engine_stl(mesh, run_dir / "meshes" / f"{name}.stl")
     if population is not None:
         atomic_write_json(run_dir / POPULATION_FILE,
                           {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
                                      for k, (dm, n, b) in enumerate(population)]}, indent=1)
-    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters=lm is not None,
+    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters="lifters" in engine,
                       ranks=stage_ranks(cfg, profile))
     deck.write(run_dir)
     return deck

@@ -20,9 +20,9 @@ from .allocation import allocate
 from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
 from .episodes import ContactTracker
-from .kinematics import dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
+from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
 from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb
-from .rebuild import complete_pair_frames
+from .rebuild import add_cylinder_frames, complete_pair_frames
 from .spec import KIN_ROLE, PAIR_ROLE, WALL_ROLE, DumpSpec
 from .tables import ExtractError, LawTable, Particles
 
@@ -52,10 +52,15 @@ class Extraction:
         contact_roles = [r for r in roles if r != self.kin_role]
         self.book = BalanceBook(parts, derived.type_ball, spec.every, spec.dt_s, spec.gravity_m_s2)
 
+        self.cylinder = CylinderWall.from_spec(spec.cylinder, spec.wall_axis)
+        if self.cylinder is not None and not (self.kin_role and WALL_ROLE in roles):
+            raise ExtractError("the shell cylinder's contacts are rebuilt from the atoms dump into the wall "
+                               "dump's frames: the spec needs both")
+
         def tracker(role, select):
             return ContactTracker(role, parts, self.laws, spec.every, spec.dt_s, spec.first_step, derived.type_ball,
                                   derived.type_wall, spec.wall_omega_vector, spec.wall_velocity, spec.shell,
-                                  select=select, book=self.book)
+                                  select=select, book=self.book, cylinder=self.cylinder)
         self.trackers = {r: tracker(r, "rock") for r in contact_roles}
         # ball-ball and ball-wall contacts: energy books only (no events), apart from the event trackers
         self.ball_trackers = {r: tracker(r, "ball") for r in contact_roles}
@@ -69,6 +74,11 @@ class Extraction:
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
         self._radius_column = spec.atom_column("radius") if self.kin_role else None
+        self._history_columns = ([spec.atom_column(c) for c in spec.cylinder["history_columns"]]
+                                 if self.cylinder is not None else [])
+        if None in self._history_columns:
+            raise ExtractError(f"the atoms dump lacks the cylinder's shear history columns "
+                               f"{spec.cylinder['history_columns']}")
         self._exact_radii = False
 
     @property
@@ -96,11 +106,16 @@ class Extraction:
         """Feed one batch of frames to the trackers, with the particles' accelerations."""
         if not any(batch.values()):
             return
-        kin = self._kinematics(batch.pop(self.kin_role) if self.kin_role else None)
+        atom_frames = batch.pop(self.kin_role) if self.kin_role else None
+        kin = self._kinematics(atom_frames)
         self.book.add_kinematics(kin)
         if self.spec.short_pairs and PAIR_ROLE in batch:
             batch[PAIR_ROLE], n_dropped = complete_pair_frames(batch[PAIR_ROLE], kin, self.parts, self.laws)
             self.pair_frames_without_atoms += n_dropped
+        if self.cylinder is not None:
+            batch[WALL_ROLE] = add_cylinder_frames(batch[WALL_ROLE], atom_frames, kin, self._history_columns,
+                                                   self.parts, self.laws, self.cylinder, self.derived.type_wall,
+                                                   self.spec.wall_omega_vector)
         gravity = self.spec.gravity_m_s2
         # dumps written before the wall compute covered every particle (no gravity in the spec) lack the
         # ball-wall forces: their in-step normal force stays the binary estimate

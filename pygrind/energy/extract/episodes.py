@@ -18,7 +18,7 @@ from ...contact_law import M_T_FACTOR, approach_speed, normal_force
 from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, hermite_peak, interval_energy,
                            spring_steps, step_dissipation, tangential_state)
 from .balance import BalanceBook, rolling_power
-from .kinematics import (APPLIED_SLIP_BAND, dump_rows, in_step_speed, relative_acceleration,
+from .kinematics import (APPLIED_SLIP_BAND, CylinderWall, dump_rows, in_step_speed, relative_acceleration,
                          tangential_velocity_parts)
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
@@ -140,7 +140,7 @@ class ContactTracker:
     def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
                  type_ball: int = 1, type_wall: int | None = None, wall_omega_vec=(0.0, 0.0, 0.0),
                  wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None, select: str = "rock",
-                 book: BalanceBook | None = None):
+                 book: BalanceBook | None = None, cylinder: CylinderWall | None = None):
         if select not in ("rock", "ball"):
             raise ValueError(f"select = {select!r}; allowed 'rock' or 'ball'")
         self.role = role
@@ -148,6 +148,7 @@ class ContactTracker:
         self.book = book
         self._first_frame_booked = False
         self.shell = shell                                         # the faceted shell (spec "shell")
+        self.cylinder = cylinder                                   # the shell cylinder (spec "cylinder")
         self.wall_omega_vec = np.asarray(wall_omega_vec, float)   # walls' angular velocity (rad/s)
         self.wall_velocity = np.asarray(wall_velocity, float)     # and translation (m/s)
         self.wall = role == WALL_ROLE
@@ -198,7 +199,7 @@ class ContactTracker:
         rel_acc, rot_acc = relative_acceleration(acc, step, ida, idb, self.p.radius_by_id)
         vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
             kin, step, ida, idb, fn, delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity, mesh,
-            self.shell)
+            self.shell, self.cylinder, self.p.type_by_id)
         return ContactRows(key, ida, idb, decoded.li[keep], frame_no[decoded.frame[keep]], fn, decoded.ft[keep],
                            decoded.shear[keep], rel_acc, rot_acc, delta, vt_trans, vt_rot, vn_meas)
 
@@ -659,9 +660,9 @@ class ContactTracker:
         """The walls' work on the particles F . v_wall over each new row's sample interval (a check of
         the torque file's drum work): F the applied force on the particle (dumped F_n, and F_t or, where
         the spring is at the Coulomb limit, the clipped spring -k_t s), v_wall at the contact point
-        x + (R - δ) e (rigid rotation; the shell's facets move with their mid-line, see
-        kinematics.tangential_velocity_parts); also Ω . (x_c x F), the same work as the meshes' torque
-        about the axis counts it."""
+        x + (R - δ) e (rigid rotation; the shell's facets move with their mid-line, the shell cylinder
+        as LIGGGHTS moves it, see kinematics.tangential_velocity_parts); also Ω . (x_c x F), the same
+        work as the walls' torque about the axis counts it."""
         if not len(new):
             return
         k = np.searchsorted(kin.steps, rows.frame[new] * self.every)
@@ -685,6 +686,10 @@ class ContactTracker:
             point[on_shell] = np.c_[self.shell["radius_m"] * np.cos(theta_mid), xs[:, 1],
                                     self.shell["radius_m"] * np.sin(theta_mid)]
         v_wall = np.cross(omega[None, :], point) + self.wall_velocity[None, :]
+        if self.cylinder is not None:
+            on_cyl = rows.key[new] % 64 == self.cylinder.mesh
+            ida = rows.ida[new][on_cyl]
+            v_wall[on_cyl] = self.cylinder.velocity(kin.x[k[on_cyl], ida], self.p.type_by_id[ida])
         # and what the mesh's torque (r x F about the axis, r the contact point) makes of it: Ω . (x_c x F)
         torque_power = (np.cross(x_c, force) @ omega) + force @ self.wall_velocity
         self.book.add_wall_work(rows.frame[new], (force * v_wall).sum(axis=1) * self.h, torque_power * self.h)

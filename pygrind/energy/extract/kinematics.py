@@ -214,6 +214,35 @@ def set_exact_radii(parts: Particles, ids, radius_m) -> None:
     parts.radius_by_id[ids] = radius_m
 
 
+@dataclass(frozen=True)
+class CylinderWall:
+    """The shell cylinder of shell_wall = 'cylinder' (spec "cylinder"): LIGGGHTS' primitive wall about
+    `axis` through the origin, radius R, turning for a particle of type t at omega_by_type[t - 1]
+    (rad/s, about axis) and moving at that times the radial vector of the particle's centre
+    (pygrind.engine.deck.cylinder_wall_omega)."""
+    mesh: int
+    radius_m: float
+    axis: np.ndarray
+    omega_by_type: np.ndarray
+
+    @classmethod
+    def from_spec(cls, cylinder: dict | None, axis) -> "CylinderWall | None":
+        if not cylinder:
+            return None
+        a = np.asarray(axis, float)
+        return cls(int(cylinder["mesh"]), float(cylinder["radius_m"]), a / np.linalg.norm(a),
+                   np.asarray(cylinder["wall_omega_by_type_rad_s"], float))
+
+    def radial(self, x: np.ndarray) -> np.ndarray:
+        """The radial vectors (m) of points x (rows, 3) from the axis."""
+        return x - (x @ self.axis)[:, None] * self.axis[None, :]
+
+    def velocity(self, x_centre: np.ndarray, types: np.ndarray) -> np.ndarray:
+        """The wall velocity LIGGGHTS uses for particles of `types` centred at x_centre (m/s)."""
+        w = self.omega_by_type[np.asarray(types) - 1][:, None] * self.axis[None, :]
+        return np.cross(w, self.radial(x_centre))
+
+
 def _shell_rows(wall, mesh, e_hat, omega_vec, shell) -> np.ndarray:
     """Wall rows on the cylinder of the faceted shell: its mesh index, normal radial."""
     on_shell = np.zeros(len(wall), bool)
@@ -223,10 +252,15 @@ def _shell_rows(wall, mesh, e_hat, omega_vec, shell) -> np.ndarray:
     return on_shell
 
 
-def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell):
+def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell,
+                          on_cylinder=None, cylinder: CylinderWall | None = None, type_by_id=None):
     """Take the moving walls' contact-point velocity out of dv and their spin out of the lever term
-    (in place): rigid rotation W x x_a, or the facet's mid-line velocity on the shell's cylinder."""
+    (in place): rigid rotation W x x_a, the facet's mid-line velocity on the faceted shell, or the
+    cylinder's translation velocity at the particle's centre (LIGGGHTS' primitive wall has no spin)."""
     rigid = wall & ~on_shell
+    if on_cylinder is not None and on_cylinder.any():
+        rigid &= ~on_cylinder
+        dv[on_cylinder] -= cylinder.velocity(x_a[on_cylinder], type_by_id[ida[on_cylinder]])
     dv[rigid] -= np.cross(omega_vec[None, :], x_a[rigid])
     lever_omega[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * omega_vec[None, :]
     if on_shell.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
@@ -238,7 +272,8 @@ def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, 
 
 
 def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, delta, radius_by_id,
-                              wall_omega_vec, wall_velocity=(0.0, 0.0, 0.0), mesh=None, shell=None):
+                              wall_omega_vec, wall_velocity=(0.0, 0.0, 0.0), mesh=None, shell=None,
+                              cylinder: CylinderWall | None = None, type_by_id=None):
     """Per row, the relative tangential velocity of the contact point (particle a against b or the
     wall) as vk0 - sign * vk1 (m/s), with sign that of the normal force (the dump's fn vector only
     gives the line of centres up to it): e = -sign fn/|fn| runs from a to b, and
@@ -251,8 +286,10 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
     the dump's forces). On the cylinder of the shell (`shell` = {mesh, radius_m, n_facets}, rows of
     that mesh index whose normal is radial) the wall moves instead like W x r_m, r_m the facet's
     mid-line at radius R: LIGGGHTS' surface_ang_vel sets the facet's node velocities tangent to the
-    facet with magnitude |W| R (fix_mesh_surface.cpp, setAngVel). Returns (vk0, vk1, vkn = the
-    normal component of v_a - v_b along fn/|fn|); NaN rows without `kin`."""
+    facet with magnitude |W| R (fix_mesh_surface.cpp, setAngVel). On the shell cylinder (`cylinder`,
+    rows of its mesh index; `type_by_id` gives each particle's type) the wall moves at
+    `CylinderWall.velocity` of the particle's centre and has no spin term. Returns (vk0, vk1, vkn =
+    the normal component of v_a - v_b along fn/|fn|); NaN rows without `kin`."""
     n = len(ida)
     if kin is None or not len(kin.steps):
         nan = np.full((n, 3), np.nan)
@@ -271,7 +308,9 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
     if wall.any() and np.any(omega_vec != 0):
         x_a = kin.x[frame_of_row, ida]
         on_shell = _shell_rows(wall, mesh, e_hat, omega_vec, shell)
-        _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell)
+        on_cylinder = (wall & (mesh == cylinder.mesh)) if cylinder is not None and mesh is not None else None
+        _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell,
+                              on_cylinder, cylinder, type_by_id)
     vkn = (dv * e_hat).sum(axis=1)
     vk0 = dv - vkn[:, None] * e_hat
     vk1 = np.cross(lever_omega, e_hat)

@@ -38,6 +38,8 @@ class DumpSpec:
     wall_axis: tuple = tuple(DRUM_AXIS)
     wall_velocity_m_s: tuple = (0.0, 0.0, 0.0)
     shell: dict | None = None         # the faceted shell {mesh, radius_m, n_facets}
+    cylinder: dict | None = None      # the shell cylinder {mesh, radius_m, wall_omega_by_type_rad_s,
+    #                                   history_columns} (pygrind.energy.dumps.contact_dump_lines)
 
     @classmethod
     def from_dict(cls, spec: dict) -> "DumpSpec":
@@ -58,7 +60,7 @@ class DumpSpec:
                    wall_omega_rad_s=float(spec.get("wall_omega_rad_s", 0.0)),
                    wall_axis=tuple(spec.get("wall_axis", DRUM_AXIS)),
                    wall_velocity_m_s=tuple(spec.get("wall_velocity_m_s", (0.0, 0.0, 0.0))),
-                   shell=spec.get("shell"))
+                   shell=spec.get("shell"), cylinder=spec.get("cylinder"))
 
     @property
     def short_pairs(self) -> bool:
