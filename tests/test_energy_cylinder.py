@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pygrind.derived import derive
-from pygrind.energy.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines, cylinder_history_lines
+from pygrind.energy.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines
 from pygrind.energy.extract import LawTable, Particles, frame_kinematics
 from pygrind.energy.extract.kinematics import CylinderWall, Kinematics
 from pygrind.energy.extract.rebuild import cylinder_rows
@@ -74,7 +74,7 @@ def _deck(cfg, d, placed, run_dir):
     forces = [f"variable wf{a} atom " + "+".join(f"f_force_cyl{t}[{i + 1}]" for t in range(1, n_types))
               for i, a in enumerate("xyz")]
     world_force = " ".join(f"v_wf{'xyz'[k]}" for k in WORLD_OF_ENGINE)   # engine z, x, y = world x, y, z
-    lines += [*cyl, "fix integr all nve/sphere", *cylinder_history_lines(n_types - 1), *forces,
+    lines += [*cyl, "fix integr all nve/sphere", *forces,
               f"dump atoms all custom 1 atoms.bin {' '.join(eng)}",
               f"dump forces all custom 1 forces.dump id {world_force}", "dump_modify forces sort id",
               'dump_modify forces format "%d %.17g %.17g %.17g"',
@@ -119,7 +119,7 @@ def test_cylinder_rows_give_liggghts_wall_force(tmp_path, liggghts):
     laws = LawTable.build(d, d.dt, 1)
     spec = contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": N_STEPS})["spec"]
     cyl = CylinderWall.from_spec(spec["cylinder"], DRUM_AXIS)
-    hist_cols = [names.index(c) for c in spec["cylinder"]["history_columns"]]
+    hist_cols = [[names.index(c) for c in cols] for cols in spec["cylinder"]["history_columns"]]
     g = np.asarray(GRAVITY_M_S2)
     checked, worst, slid, n_band = 0, 0.0, 0, 0
     for k, fr in enumerate(frames):
@@ -142,9 +142,9 @@ def test_cylinder_rows_give_liggghts_wall_force(tmp_path, liggghts):
         w_half = kin.omega[k] - 0.5 * d.dt * torque / inertia[:, None]
         half = Kinematics(kin.steps[k:k + 1], kin.x[k:k + 1], v_half[None], w_half[None])
         history = np.zeros((n, 3))
-        history[ids] = fr.data[:, hist_cols]
-        rows = cylinder_rows(half, 0, history, parts, laws, cyl, d.type_wall, spec["wall_omega_rad_s"] *
-                             np.asarray(DRUM_AXIS))
+        history[ids] = sum(fr.data[:, cols] for cols in hist_cols)
+        rows, _ = cylinder_rows(half, history[None], parts, laws, cyl, d.type_wall, spec["wall_omega_rad_s"] *
+                                np.asarray(DRUM_AXIS))
         touching = np.nonzero(np.linalg.norm(F, axis=1) > 0)[0]
         assert sorted(rows[:, 1].astype(int)) == sorted(touching.tolist()), fr.step
         if not len(rows):

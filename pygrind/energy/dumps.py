@@ -105,9 +105,13 @@ PAIR_LAYOUTS = ("full", "shear")
 #: has no local compute, so its rows are rebuilt from the atoms dump
 #: (pygrind.energy.extract.rebuild.cylinder_frames); 0 and 1 are the meshes of fix wall/gran
 CYLINDER_MESH = 2
-#: the atoms dump's columns of the cylinder's shear history (shell_wall = 'cylinder'), world frame
-CYLINDER_HISTORY_COLUMNS = {"cyl_shx": "shear history of the particle's contact with the shell cylinder, x (m)",
-                            "cyl_shy": "... y (m)", "cyl_shz": "... z (m)"}
+#: the atoms dump's columns of the shell cylinder's shear history (shell_wall = 'cylinder'): LIGGGHTS
+#: keeps it per atom for each primitive wall (`history_cylK`, one wall per particle type K, world
+#: order), non-zero only in the atom's own type's wall; the extractor sums them
+def cylinder_history_columns(n_types: int) -> dict[str, str]:
+    """{column: meaning} of the cylinder's shear history in the atoms dump, for n_types particle types."""
+    return {f"cyl{t}_sh{a}": f"shear history of a type-{t} particle's contact with the shell cylinder, {a} (m)"
+            for t in range(1, n_types + 1) for a in "xyz"}
 
 
 def dump_indices(engine_frame: bool = True) -> tuple[list[int], list[int], list[int]]:
@@ -123,25 +127,17 @@ def dump_indices(engine_frame: bool = True) -> tuple[list[int], list[int], list[
 
 def atom_dump_columns(engine_frame: bool = True, cylinder_types: int = 0) -> tuple[list[str], list[str]]:
     """(LIGGGHTS column names, ATOM_COLUMNS names) of the atoms dump: every vector in world order
-    (engine_frame) or as it is; with cylinder_types > 0 also the cylinder's shear history, the sum of
-    the per-type primitive walls' histories (`cylinder_history_lines`)."""
+    (engine_frame) or as it is; with cylinder_types > 0 also the per-type walls' shear histories
+    (`cylinder_history_columns`), written as LIGGGHTS keeps them, without formulas to evaluate."""
     if engine_frame:
         eng = ["id", *world_columns(""), *world_columns("v"), *world_columns("omega"), "radius"]
     else:
         eng = list(ATOM_COLUMNS)
     names = list(ATOM_COLUMNS)
-    if cylinder_types:
-        eng += [f"v_cyl_sh{'xyz'[k]}" for k in WORLD_OF_ENGINE]
-        names += list(CYLINDER_HISTORY_COLUMNS)
+    for t in range(1, cylinder_types + 1):
+        eng += [f"f_history_{CYLINDER_FIX}{t}[{k + 1}]" for k in WORLD_OF_ENGINE]
+    names += list(cylinder_history_columns(cylinder_types))
     return eng, names
-
-
-def cylinder_history_lines(n_types: int) -> list[str]:
-    """Atom-style variables cyl_shx .. cyl_shz (engine frame): the shear history of each atom's
-    contact with the shell cylinder, from the per-type walls' `history_cylK` (LIGGGHTS keeps it per
-    atom for a primitive wall; only the atom's own type's wall has it non-zero)."""
-    return [f"variable        cyl_sh{a} atom " + "+".join(f"f_history_{CYLINDER_FIX}{t}[{k + 1}]" for t in range(1, n_types + 1))
-            for k, a in enumerate("xyz")]
 
 
 def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
@@ -203,10 +199,8 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         # binary (the ".bin" suffix): no text formatting in LIGGGHTS, np.frombuffer in the extractor
         files["atoms"] = f"{prefix}atoms{ext}.bin"
         eng, names = atom_dump_columns(engine_frame, n_types if cylinder else 0)
-        if cylinder:
-            dump_lines += cylinder_history_lines(n_types)
         dump_lines.append(f"dump dcatoms all custom {ev} {files['atoms']} {' '.join(eng)}")
-        columns["atoms"] = {k: {**ATOM_COLUMNS, **CYLINDER_HISTORY_COLUMNS}[k] for k in names}
+        columns["atoms"] = {k: {**ATOM_COLUMNS, **cylinder_history_columns(n_types)}[k] for k in names}
     settle = int(steps.get("settle", 0))
     rotate = int(steps.get("rotate", 0))
     t_stab = settle * dt + cfg.sim.stabilization_time_s
@@ -235,7 +229,9 @@ def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict
         "cylinder": ({"mesh": CYLINDER_MESH, "radius_m": R,
                       "wall_omega_by_type_rad_s": [float(w) for w in
                                                    cylinder_wall_omega(omega, R, derived.type_diameter() / 2)],
-                      "history_columns": list(CYLINDER_HISTORY_COLUMNS)} if cylinder else None),
+                      # per particle type, the atoms dump's three columns of its wall's shear history
+                      "history_columns": [list(cylinder_history_columns(n_types))[3 * k:3 * k + 3]
+                                          for k in range(n_types)]} if cylinder else None),
     }
     return {"compute_lines": compute_lines, "dump_lines": dump_lines, "files": files,
             "columns": columns, "spec": spec}

@@ -46,8 +46,13 @@ TORQUE_SOURCES = {"f_shell[4]": "the still mesh: end caps (shell_wall = 'cylinde
 THERMO_BASE_COLUMNS = {"Step": "time step", "Atoms": "atom count", "KinEng": "total kinetic energy (J)",
                        "c_vball": "mean ball speed (m/s)", "c_vrock": "mean rock speed (m/s)"}
 
-#: the atom-style variable of the cylinder's torque and the primitive wall fixes' id prefix
+#: the primitive wall fixes' id prefix (the shell cylinder, one fix per particle type)
 CYLINDER_FIX = "cyl"
+#: steps between the torque samples that post/torque.txt averages over each thermo interval: the
+#: cylinder's torque is an atom-style variable summed over every atom, which LIGGGHTS evaluates at
+#: the cost of ~40 % of a base-case step (callgrind); contacts last >= 30 steps, so samples 10 steps
+#: apart give the interval's mean torque without bias
+TORQUE_SAMPLE_EVERY = 10
 
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
 
@@ -278,7 +283,8 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
                     f"region insreg",
                     "run 1", f"unfix ins{t}"]
     soft_steps = min(steps["settle"] // 2, int(round(SOFT_START_S / dt)))
-    thermo_every = max(1, int(round(cfg.sim.thermo_interval_s / dt)))
+    # the torque file's means sample every TORQUE_SAMPLE_EVERY steps, so the thermo interval is a multiple
+    thermo_every = TORQUE_SAMPLE_EVERY * max(1, int(round(cfg.sim.thermo_interval_s / dt / TORQUE_SAMPLE_EVERY)))
     snap_every = max(1, int(round(cfg.sim.snapshot_interval_s / dt)))
     files = {"shell_mesh": "meshes/shell.stl", "snapshots_settle": "post/settle.dump",
              "snapshots": "post/particles.dump", "initial": "post/initial.dump",
@@ -320,7 +326,9 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         f"thermo          {thermo_every}"])
     common = "\n".join([
         f"neighbor        {0.5 * d.rock_sizes.min():.6g} bin",  # skin (m); also in the processor grid's cutoff
-        "neigh_modify    delay 0",
+        # page: LIGGGHTS clears a page of every mesh's contact history each step (its default, 100000
+        # entries, costs ~7 % of a step); 20000 is the least it takes with one = 2000, its default
+        "neigh_modify    delay 0 page 20000 one 2000",
         "# contact law (§2.2): linear spring-dashpot, kn = 0.094 E* R* (Eq. 2.41), C_n from e (Eq. 2.44)",
         *property_lines(ct, np.array(youngs), np.array(poisson)),
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
@@ -351,8 +359,8 @@ def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = Non
         ins_radius=f"{ins_radius:.6g}", ins_ylo="0.0005", ins_yhi=f"{L - 5e-4:.6g}",
         snap_every=snap_every, snapshot_variables="\n".join(snapshot_variable_lines()),
         snapshot_columns=snapshot_columns(),
-        torque_line=(f"fix             torq all ave/time 1 {thermo_every} {thermo_every} {torque_cols} "
-                     f"file {_safe_path(files['torque'])}"),
+        torque_line=(f"fix             torq all ave/time {TORQUE_SAMPLE_EVERY} {thermo_every // TORQUE_SAMPLE_EVERY} "
+                     f"{thermo_every} {torque_cols} file {_safe_path(files['torque'])}"),
         restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
         initial_file=_safe_path(files["initial"]),
         soft_steps=soft_steps, soft_xmax=f"{SOFT_START_SPEED_M_S * dt:.6g}",

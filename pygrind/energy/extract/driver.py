@@ -74,9 +74,9 @@ class Extraction:
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
         self._radius_column = spec.atom_column("radius") if self.kin_role else None
-        self._history_columns = ([spec.atom_column(c) for c in spec.cylinder["history_columns"]]
+        self._history_columns = ([[spec.atom_column(c) for c in cols] for cols in spec.cylinder["history_columns"]]
                                  if self.cylinder is not None else [])
-        if None in self._history_columns:
+        if any(None in cols for cols in self._history_columns):
             raise ExtractError(f"the atoms dump lacks the cylinder's shear history columns "
                                f"{spec.cylinder['history_columns']}")
         self._exact_radii = False

@@ -76,57 +76,60 @@ def complete_pair_frames(frames, kin: Kinematics, parts: Particles, laws: LawTab
     return out, dropped
 
 
-def cylinder_rows(kin: Kinematics, frame: int, history: np.ndarray, parts: Particles, laws: LawTable,
-                  cylinder: CylinderWall, type_wall: int, wall_omega_vec) -> np.ndarray:
+def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: LawTable, cylinder: CylinderWall,
+                  type_wall: int, wall_omega_vec) -> tuple[np.ndarray, np.ndarray]:
     """Full-layout wall rows [mesh, id, fn(3), ft(3), shear(3), delta] of every particle touching the
-    shell cylinder at frame `frame` of `kin`, as LIGGGHTS' primitive wall evaluates the contact at the
-    end of the step (fix_wall_gran.cpp post_force_primitive, primitive_wall_definitions.h Cylinder):
+    shell cylinder at every frame of `kin`, and each row's frame index, as LIGGGHTS' primitive wall
+    evaluates the contact at the end of the step (fix_wall_gran.cpp post_force_primitive,
+    primitive_wall_definitions.h Cylinder):
       r = radial vector of the centre, delta = R_p + |r| - R (> 0: touching), e_n = -r/|r| (the force on
       the particle points to the axis), the wall moving at W_t x r (CylinderWall.velocity), then the
       normal and tangential laws as for every wall row (`tangential_velocity_parts`, pygrind.contact_law).
-    `history`: (n_ids, 3) the cylinder's shear history of every atom at that frame (world frame)."""
-    x = kin.x[frame]
+    `history`: (frames, n_ids, 3) the cylinder's shear history of every atom (world frame)."""
     radius = parts.radius_by_id
-    r_vec = cylinder.radial(x)
-    rho = np.sqrt((r_vec ** 2).sum(axis=1))
-    delta = radius + rho - cylinder.radius_m
-    ids = np.nonzero((delta > 0) & (radius > 0) & (rho > 0))[0]
+    r_vec = kin.x - (kin.x @ cylinder.axis)[..., None] * cylinder.axis
+    rho = np.sqrt((r_vec ** 2).sum(axis=2))
+    delta = radius[None, :] + rho - cylinder.radius_m
+    frame, ids = np.nonzero((delta > 0) & (radius[None, :] > 0) & (rho > 0))
     if not len(ids):
-        return np.zeros((0, 12))
-    en = -r_vec[ids] / rho[ids][:, None]
-    d = delta[ids]
-    steps = np.full(len(ids), kin.steps[frame], np.int64)
+        return np.zeros((0, 12)), frame
+    en = -r_vec[frame, ids] / rho[frame, ids][:, None]
+    d = delta[frame, ids]
+    steps = kin.steps[frame]
     mesh = np.full(len(ids), cylinder.mesh, np.int64)
     law = laws.pair_index(parts.type_by_id[ids], np.full(len(ids), type_wall))
     vt_trans, vt_rot, vn = tangential_velocity_parts(kin, steps, ids, np.full(len(ids), -1), en, d, radius,
                                                      wall_omega_vec, mesh=mesh, cylinder=cylinder,
                                                      type_by_id=parts.type_by_id)
     vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
-    shear = history[ids]
+    shear = history[frame, ids]
     fn = normal_force(laws.kn[law], laws.cn[law], d, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
-    return np.concatenate([mesh[:, None].astype(float), ids[:, None].astype(float), fn[:, None] * en, ft, shear,
+    rows = np.concatenate([mesh[:, None].astype(float), ids[:, None].astype(float), fn[:, None] * en, ft, shear,
                            d[:, None]], axis=1)
+    return rows, frame
 
 
-def add_cylinder_frames(wall_frames, atom_frames, kin: Kinematics, history_columns: list[int], parts: Particles,
-                        laws: LawTable, cylinder: CylinderWall, type_wall: int, wall_omega_vec) -> list:
+def add_cylinder_frames(wall_frames, atom_frames, kin: Kinematics, history_columns: list[list[int]],
+                        parts: Particles, laws: LawTable, cylinder: CylinderWall, type_wall: int,
+                        wall_omega_vec) -> list:
     """The wall dump's frames with the shell cylinder's rows (`cylinder_rows`) appended at every step
-    the atoms dump has; `history_columns`: the atoms dump's columns of the cylinder's shear history."""
+    the atoms dump has; `history_columns`: per particle type, the atoms dump's three columns of its
+    wall's shear history (zero for the atoms of the other types, so their sum is every atom's)."""
     n_ids = kin.x.shape[1]
-    by_step = {f.step: f for f in atom_frames if len(f.data)}
-    index = {int(s): k for k, s in enumerate(kin.steps)}
+    atoms = [f for f in atom_frames if len(f.data)]
+    history = np.zeros((len(kin.steps), n_ids, 3))
+    index = {int(st): k for k, st in enumerate(kin.steps)}
+    for f in atoms:
+        history[index[f.step], f.data[:, 0].astype(np.int64)] = sum(f.data[:, cols] for cols in history_columns)
+    rows, frame = cylinder_rows(kin, history, parts, laws, cylinder, type_wall, wall_omega_vec)
+    bounds = np.searchsorted(frame, np.arange(len(kin.steps) + 1))
     out = []
     for f in wall_frames:
-        a = by_step.get(f.step)
-        if a is None or f.step not in index:
+        k = index.get(f.step)
+        if k is None:
             out.append(f)
             continue
-        history = np.zeros((n_ids, 3))
-        ids = a.data[:, 0].astype(np.int64)
-        history[ids] = a.data[:, history_columns]
-        rows = cylinder_rows(kin, index[f.step], history, parts, laws, cylinder, type_wall, wall_omega_vec)
-        data = np.concatenate([f.data.reshape(-1, rows.shape[1]), rows]) if len(f.data) else rows
-        out.append(type(f)(f.step, data))
+        mine = rows[bounds[k]:bounds[k + 1]]
+        out.append(type(f)(f.step, np.concatenate([f.data.reshape(-1, 12), mine]) if len(f.data) else mine))
     return out
-
