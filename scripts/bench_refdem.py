@@ -1,8 +1,12 @@
-"""Benchmark: particle-steps per second of the reference numpy DEM / single-rank LIGGGHTS, same case.
+"""Benchmark: particle-steps per second of the reference numpy DEM / single-rank LIGGGHTS, same case;
+or of two versions of the numpy DEM side by side.
 
     .venv/bin/python scripts/bench_refdem.py [CONFIG.toml] [--set section.key=value ...]
                                              [--steps N] [--numpy-steps N] [--out DIR]
     .venv/bin/python scripts/bench_refdem.py --numpy-only [--warmup N] [--rotate] ...
+    .venv/bin/python scripts/bench_refdem.py --against GITREV [--base] [--rounds N] [--chunk N]
+                                             [--state FILE.npz | --settle-steps N --spin-up-steps N]
+                                             [--save-state FILE.npz] [--check] [--nice N] ...
 
 The target is the ratio numpy DEM / single-rank LIGGGHTS on the same case, goal >= 0.1, measured
 in one invocation. The case is the cross-check condition (`pygrind crosscheck`'s coarse feed) unless
@@ -14,12 +18,32 @@ may be shared: the two halves run one after the other, so read the ratio with th
 
 `--numpy-only` times the numpy half alone from its own lattice insertion (`--warmup` steps first,
 not timed; `--rotate` turns the drum from t = 0).
+
+`--against GITREV` times the numpy DEM of this tree (the `pygrind` this script imports) against the
+one at GITREV (extracted with `git archive` into a temporary folder, removed afterwards), side by
+side: each version runs in its own child process, both start from the same particle state, and they
+alternate `--chunk`-step chunks for `--rounds` rounds (which one goes first alternates too); each
+chunk's CPU time is the child's own (time.process_time), so other load on the machine counts less than
+in wall time.  It prints both versions' steps and particle-steps per CPU-second (median and range
+over the rounds) and the median of the per-round ratios this tree / GITREV.  The state is a rotating
+bed: the cross-check condition (`--base`: the base mill, or CONFIG) inserted, settled with the drum
+still for `--settle-steps` and turned for `--spin-up-steps` by this tree's engine, or read from
+`--state` (an .npz written by `--save-state`).  `--check` compares the two versions' final states,
+forces, energy totals and episodes, and says whether they are bitwise identical.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
+
+import numpy as np
 
 from pygrind.config import MillConfig, load_config
 from pygrind.derived import derive
@@ -89,6 +113,191 @@ def numpy_from_settled(cfg: MillConfig, run_dir: Path, n_steps: int) -> dict:
             "n_steps": n_steps, "n_particles": eng.p.n}
 
 
+# ----------------------------------------------------------------------------------------------
+# Two versions side by side (--against).
+# ----------------------------------------------------------------------------------------------
+STATE_FIELDS = ("x", "v", "w", "radius", "mass", "ptype", "t", "t_settle")
+
+
+def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Path) -> dict:
+    """Insert cfg's charge, settle it with the drum still for settle_steps, turn the drum from then on
+    for spin_up_steps; save the particle state (STATE_FIELDS) to path (.npz)."""
+    d = derive(cfg)
+    eng = build_engine(cfg, d)
+    eng.drum_motion = drum_motion_fn(np.inf, d.omega)
+    eng.rot, eng.omega = eng.drum_motion(eng.t)
+    eng.step(settle_steps)
+    t_settle = eng.t
+    eng.drum_motion = drum_motion_fn(t_settle, d.omega)
+    eng.step(spin_up_steps)
+    p = eng.p
+    np.savez(path, x=np.array(p.x), v=np.array(p.v), w=np.array(p.w), radius=p.radius, mass=p.mass,
+             ptype=p.ptype, t=eng.t, t_settle=t_settle)
+    return {"n_particles": p.n, "t_s": eng.t, "t_settle_s": t_settle, "contacts": eng.n_contacts()}
+
+
+def _engine_from_state(cfg: MillConfig, path: str):
+    """The engine of cfg on the particle state saved at path, the drum turning since t_settle."""
+    from pygrind.refdem.engine import Particles
+    z = np.load(path)
+    d = derive(cfg)
+    p = Particles.make(z["x"], z["radius"], z["mass"], z["ptype"], v=z["v"], w=z["w"])
+    eng = build_engine(cfg, d, particles=p, t0_s=float(z["t"]))
+    eng.drum_motion = drum_motion_fn(float(z["t_settle"]), d.omega)
+    eng.rot, eng.omega = eng.drum_motion(eng.t)
+    return eng
+
+
+def worker() -> int:
+    """Child process of --against: JSON commands on stdin, one JSON answer per line on stdout.
+
+    {"cmd": "load", "config": ..., "set": [...], "base": bool, "state": path}; {"cmd": "run", "steps": N}
+    -> {"cpu_s", "wall_s"} of eng.step(N) alone (episodes are collected afterwards, untimed);
+    {"cmd": "dump", "path": ...} saves the final state, totals and episodes (pickle); {"cmd": "quit"}."""
+    import pickle
+    import pygrind
+    eng, episodes = None, []
+    for line in sys.stdin:
+        req = json.loads(line)
+        if req["cmd"] == "load":
+            cfg = _condition(req["config"], req["set"], req["base"])
+            eng = _engine_from_state(cfg, req["state"])
+            out = {"pygrind": pygrind.__file__, "n_particles": eng.p.n}
+        elif req["cmd"] == "run":
+            c0, w0 = time.process_time(), time.perf_counter()
+            eng.step(req["steps"])
+            out = {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0}
+            episodes.append(eng.pop_episodes())
+            out["contacts"] = eng.n_contacts()
+        elif req["cmd"] == "dump":
+            tot = eng.totals
+            books = eng.energy_books()
+            eng.flush_active()
+            episodes.append(eng.pop_episodes())
+            res = {"x": np.array(eng.p.x), "v": np.array(eng.p.v), "w": np.array(eng.p.w), "f": np.array(eng.f),
+                   "tq": np.array(eng.tq), "t": eng.t, "torque_drum": eng.torque_drum,
+                   "totals": np.array([tot.e_normal, tot.e_tangential, tot.e_rolling, tot.drum_work,
+                                       tot.sliding_contact_steps]), "by_kind_J": tot.by_kind_J.copy(),
+                   "books": books, "episodes": {k: np.concatenate([e[k] for e in episodes]) for k in episodes[0]},
+                   "n_steps": eng.nstep}
+            with open(req["path"], "wb") as fh:
+                pickle.dump(res, fh)
+            out = {"ok": True}
+        else:
+            return 0
+        print(json.dumps(out), flush=True)
+    return 0
+
+
+def _condition(config: str | None, overrides: list[str], base: bool) -> MillConfig:
+    from pygrind.refdem.crosscheck import crosscheck_config
+    return load_config(config, overrides) if base else crosscheck_config(config, overrides)
+
+
+class _Child:
+    """A worker process running the numpy DEM of the pygrind package under `root`."""
+
+    def __init__(self, root: Path, nice: int):
+        env = dict(os.environ, PYTHONPATH=str(root))
+        cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
+        pre = (lambda: os.nice(nice)) if nice else None
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, text=True,
+                                     preexec_fn=pre, cwd=str(root))
+
+    def ask(self, **req) -> dict:
+        self.proc.stdin.write(json.dumps(req) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"benchmark worker exited (code {self.proc.wait()})")
+        return json.loads(line)
+
+    def close(self) -> None:
+        try:
+            self.ask(cmd="quit") if self.proc.poll() is None else None
+        except (RuntimeError, BrokenPipeError, OSError):
+            pass
+        self.proc.wait()
+
+
+def compare_dumps(a: dict, b: dict) -> list[str]:
+    """Fields of two worker dumps that are not bitwise identical, with their largest relative difference."""
+    out = []
+
+    def cmp(name, x, y):
+        x, y = np.asarray(x), np.asarray(y)
+        if x.shape == y.shape and x.dtype == y.dtype and x.tobytes() == y.tobytes():
+            return
+        if x.shape == y.shape and x.dtype.kind == "f":
+            scale = max(float(np.abs(y).max()), 1e-300)
+            out.append(f"{name}: max |diff| {float(np.abs(x - y).max()):.3g} ({float(np.abs(x - y).max()) / scale:.3g} "
+                       f"of its largest value)")
+        else:
+            out.append(f"{name}: shapes {x.shape} / {y.shape}")
+    for k in ("x", "v", "w", "f", "tq", "t", "torque_drum", "totals", "by_kind_J", "n_steps"):
+        cmp(k, a[k], b[k])
+    for k in a["books"]:
+        cmp(f"energy_books.{k}", a["books"][k], b["books"][k])
+    for k in a["episodes"]:
+        cmp(f"episodes.{k}", a["episodes"][k], b["episodes"][k])
+    return out
+
+
+def side_by_side(cfg_args: dict, rev: str, rounds: int, chunk: int, state: Path, check: bool, nice: int) -> dict:
+    """Alternate chunk-step runs of this tree's engine and GITREV's from the same state (see the module
+    docstring); returns per-round CPU times and the ratio statistics."""
+    import pygrind
+    here = Path(pygrind.__file__).resolve().parent.parent
+    tmp = Path(tempfile.mkdtemp(prefix="bench_refdem_against_"))
+    kids = {}
+    try:
+        other = tmp / "tree"
+        other.mkdir()
+        arch = subprocess.run(["git", "-C", str(here), "archive", rev, "pygrind"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(other)], input=arch.stdout, check=True)
+        sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--short", rev], capture_output=True, text=True,
+                             check=True).stdout.strip()
+        kids = {"this": _Child(here, nice), "other": _Child(other, nice)}
+        for name, k in kids.items():
+            info = k.ask(cmd="load", state=str(state), **cfg_args)
+            print(f"  {name:5s}: {info['pygrind']}")
+            n = info["n_particles"]
+        cpu = {"this": [], "other": []}
+        wall = {"this": [], "other": []}
+        for r in range(rounds):
+            for name in (("this", "other") if r % 2 == 0 else ("other", "this")):
+                res = kids[name].ask(cmd="run", steps=chunk)
+                cpu[name].append(res["cpu_s"])
+                wall[name].append(res["wall_s"])
+            print(f"  round {r + 1:3d}/{rounds}: steps per CPU-second this {chunk / cpu['this'][-1]:8.1f}, "
+                  f"{sha} {chunk / cpu['other'][-1]:8.1f}, ratio {cpu['other'][-1] / cpu['this'][-1]:.3f}", flush=True)
+        diffs = None
+        if check:
+            dumps = {}
+            for name, k in kids.items():
+                k.ask(cmd="dump", path=str(tmp / f"{name}.pkl"))
+                import pickle
+                with open(tmp / f"{name}.pkl", "rb") as fh:
+                    dumps[name] = pickle.load(fh)
+            diffs = compare_dumps(dumps["this"], dumps["other"])
+            n_ep = len(dumps["this"]["episodes"]["i"])
+    finally:
+        for k in kids.values():
+            k.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    ratio = np.array(cpu["other"]) / np.array(cpu["this"])
+    sps = {k: chunk / np.array(v) for k, v in cpu.items()}
+    out = {"rev": sha, "n_particles": n, "rounds": rounds, "chunk": chunk, "ratio_median": float(np.median(ratio)),
+           "ratio_q": [float(q) for q in np.percentile(ratio, [0, 25, 75, 100])],
+           "wall_ratio_median": float(np.median(np.array(wall["other"]) / np.array(wall["this"]))),
+           "steps_per_cpu_s": {k: float(np.median(v)) for k, v in sps.items()},
+           "steps_per_cpu_s_range": {k: [float(v.min()), float(v.max())] for k, v in sps.items()},
+           "cpu_s": cpu, "wall_s": wall, "diffs": diffs}
+    if check:
+        out["n_episodes"] = n_ep
+    return out
+
+
 def main(argv=None) -> int:
     import tempfile
     from pathlib import Path
@@ -102,7 +311,24 @@ def main(argv=None) -> int:
     ap.add_argument("--numpy-only", action="store_true", help="time only the numpy DEM from its own insertion")
     ap.add_argument("--warmup", type=int, default=0, help="--numpy-only: untimed steps first (default 0)")
     ap.add_argument("--rotate", action="store_true", help="--numpy-only: turn the drum from t = 0")
+    ap.add_argument("--against", metavar="GITREV", help="time this tree's numpy DEM against GITREV's, side by side")
+    ap.add_argument("--base", action="store_true", help="--against: the base mill (or CONFIG), not the cross-check")
+    ap.add_argument("--rounds", type=int, default=20, help="--against: rounds (default 20)")
+    ap.add_argument("--chunk", type=int, default=300, help="--against: steps per chunk (default 300)")
+    ap.add_argument("--state", help="--against: start from this particle state (.npz of --save-state)")
+    ap.add_argument("--settle-steps", type=int, default=40000,
+                    help="--against without --state: steps of settling with the drum still (default 40000)")
+    ap.add_argument("--spin-up-steps", type=int, default=20000,
+                    help="--against without --state: steps of turning before the timing (default 20000)")
+    ap.add_argument("--save-state", help="--against: keep the state made here in this .npz")
+    ap.add_argument("--check", action="store_true", help="--against: are the two final states bitwise identical?")
+    ap.add_argument("--nice", type=int, default=0, help="--against: run the two children at this niceness")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.worker:
+        return worker()
+    if a.against:
+        return main_against(a)
     if a.numpy_only:
         cfg = load_config(a.config, a.set)
         r = numpy_particle_steps_per_s(cfg, a.numpy_steps, a.warmup, a.rotate)
@@ -124,6 +350,42 @@ def main(argv=None) -> int:
               f"bed in {nd['wall_s']:.2f} s -> {nd['particle_steps_per_s']:.4g} particle-steps/s")
     print(f"ratio numpy / LIGGGHTS (particle-steps per second): "
           f"{nd['particle_steps_per_s'] / lg['particle_steps_per_s']:.3f}   (goal >= 0.1)")
+    return 0
+
+
+def main_against(a) -> int:
+    cfg = _condition(a.config, a.set, a.base)
+    cfg_args = {"config": a.config, "set": a.set, "base": a.base}
+    with tempfile.TemporaryDirectory(prefix="bench_refdem_state_") as tmp:
+        state = Path(a.state) if a.state else Path(a.save_state or Path(tmp) / "state.npz")
+        if not a.state:
+            t0 = time.perf_counter()
+            info = make_state(cfg, a.settle_steps, a.spin_up_steps, state)
+            print(f"state: condition {cfg.name}, {info['n_particles']} particles, settled {a.settle_steps} steps, "
+                  f"turned {a.spin_up_steps} steps (t = {info['t_s']:.4f} s; contacts {info['contacts']}; "
+                  f"{time.perf_counter() - t0:.0f} s)")
+        else:
+            print(f"state: condition {cfg.name}, from {state}")
+        print(f"side by side: this tree against {a.against}, {a.rounds} rounds of {a.chunk} steps each")
+        r = side_by_side(cfg_args, a.against, a.rounds, a.chunk, state, a.check, a.nice)
+    n = r["n_particles"]
+    for k, label in (("other", r["rev"]), ("this", "this tree")):
+        lo, hi = r["steps_per_cpu_s_range"][k]
+        print(f"{label:>10s}: {r['steps_per_cpu_s'][k]:8.1f} steps per CPU-second (median; range {lo:.1f}-{hi:.1f}), "
+              f"{n * r['steps_per_cpu_s'][k]:.4g} particle-steps per CPU-second")
+    q = r["ratio_q"]
+    print(f"ratio this tree / {r['rev']} (particle-steps per CPU-second): median {r['ratio_median']:.3f} over "
+          f"{r['rounds']} rounds (min {q[0]:.3f}, quartiles {q[1]:.3f}-{q[2]:.3f}, max {q[3]:.3f}); "
+          f"wall-time ratio median {r['wall_ratio_median']:.3f}")
+    if r["diffs"] is not None:
+        steps = r["rounds"] * r["chunk"]
+        if r["diffs"]:
+            print(f"check after {steps} steps: NOT bitwise identical:")
+            for line in r["diffs"]:
+                print("  " + line)
+        else:
+            print(f"check after {steps} steps: bitwise identical (positions, velocities, spins, forces, torques, "
+                  f"energy totals, by_kind_J, energy books, {r['n_episodes']} episodes)")
     return 0
 
 
