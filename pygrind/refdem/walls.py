@@ -72,6 +72,11 @@ class AnalyticDrum:
         self.n_near = geom.n_lifters
         self._seg_rot, self._seg = None, np.empty((5, 3, geom.n_lifters))
         self._corners = np.empty((2, 4, geom.n_lifters))
+        # lifter_segments' constants, one per corner and lifter: the angle, (r, s) of the corner
+        nl = geom.n_lifters
+        self._ang4 = np.ascontiguousarray(np.broadcast_to(self._ang, (4, nl)))
+        self._lrs = np.ascontiguousarray(np.broadcast_to(np.stack([self._loc_r, self._loc_s])[:, :, None], (2, 4, nl)))
+        self._cs = np.empty((3, 4, nl))
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -107,16 +112,20 @@ class AnalyticDrum:
         One buffer, kept while the rotation stays the same (the drum stands still while the bed
         settles) and overwritten by a call at another rotation."""
         if self._seg_rot != rotation_rad:
-            th = self._ang + rotation_rad
-            c, s = np.cos(th), np.sin(th)
-            lr, ls = self._loc_r[:, None], self._loc_s[:, None]
-            corners, seg = self._corners, self._seg           # (2, 4, N) x and z of lifter_polygons
-            np.subtract(lr * c, ls * s, out=corners[0])
-            np.add(lr * s, ls * c, out=corners[1])
+            cs = self._cs                                   # (3, 4, N): cos, sin, cos of each corner's lifter angle
+            th = self._ang4 + rotation_rad
+            np.cos(th, out=cs[0])
+            np.sin(th, out=cs[1])
+            cs[2] = cs[0]
+            p = self._lrs * cs[0:2]                         # r cos, s sin
+            q = self._lrs * cs[1:3]                         # r sin, s cos
+            corners, seg = self._corners, self._seg         # (2, 4, N) x and z of lifter_polygons
+            np.subtract(p[0], p[1], out=corners[0])
+            np.add(q[0], q[1], out=corners[1])
             seg[:2] = corners[:, :3]
             np.subtract(corners[:, 1:], corners[:, :3], out=seg[2:4])
-            np.multiply(seg[2], seg[2], out=seg[4])
-            seg[4] += seg[3] * seg[3]
+            sq = seg[2:4] * seg[2:4]
+            np.add(sq[0], sq[1], out=seg[4])
             self._seg_rot = rotation_rad
         return self._seg
 
@@ -211,6 +220,155 @@ class AnalyticDrum:
         return WallRows(k, k // self.n_elem, D.take(hit), rows[:3], point, v_wall)
 
 
+    # ------------------------------------------------------------------ per-surface candidate lists
+    def lifter_reach_m(self) -> float:
+        """Largest distance of a lifter corner from the axis: a rotation by d rad moves no lifter point
+        farther than this times |d|."""
+        return float(np.hypot(self._loc_r, self._loc_s).max()) if self.has_lifters else 0.0
+
+    def lifter_face_distance(self, px: np.ndarray, pz: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        """Distance in the x-z plane from points (px, pz) to each face of seg ((5, 3, ...) face table
+        broadcast against the points, as :meth:`lifter_segments` gives it): (3, ...)."""
+        t = (px - seg[0]) * seg[2]
+        t += (pz - seg[1]) * seg[3]
+        t /= seg[4]
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+        return np.hypot(px - (seg[0] + t * seg[2]), pz - (seg[1] + t * seg[3]))
+
+    def surface_candidates(self, x: np.ndarray, radius: np.ndarray, margin_m: float,
+                           lifter_margin_m: float, rotation_rad: float) -> "SurfaceCandidates":
+        """The particles (positions x (n, 3), radii) that may touch each surface while they stay within
+        margin_m of x: the shell and end caps (rotation-invariant), and the (particle, lifter) pairs of
+        :meth:`lifter_candidates`."""
+        g = self.g
+        rho = np.hypot(x[:, 0], x[:, 2])
+        shell = np.nonzero(radius + rho - g.radius_m > -margin_m)[0]
+        cap0 = np.nonzero(radius - x[:, 1] > -margin_m)[0]
+        cap1 = np.nonzero(radius - (g.length_m - x[:, 1]) > -margin_m)[0]
+        cap = np.concatenate([cap0, cap1])
+        side = np.arange(len(cap)) >= len(cap0)             # True: the cap y = L
+        key = cap * self.n_elem + np.where(side, CAP1, CAP0)
+        o = np.argsort(key)
+        cap, side, key = cap[o], side[o], key[o]
+        sc = SurfaceCandidates(
+            shell_pid=shell, shell_r=radius[shell], shell_key=shell * self.n_elem + SHELL,
+            cap_pid=cap, cap_r=radius[cap], cap_side=side, cap_key=key,
+            cap_ny=np.where(side, -1.0, 1.0), cap_sgn=np.where(side, -1.0, 1.0), cap_off=np.where(side, g.length_m, 0.0))
+        self.lifter_candidates(sc, x, radius, margin_m + lifter_margin_m, rotation_rad)
+        return sc
+
+    def lifter_candidates(self, sc: "SurfaceCandidates", x: np.ndarray, radius: np.ndarray, margin_m: float,
+                          rotation_rad: float) -> None:
+        """Set sc's (particle, lifter) pairs: every lifter, at rotation_rad, closer to a particle's
+        centre x (n, 3) than its radius + margin_m (in ascending particle, then lifter id)."""
+        sc.lifter_rotation = rotation_rad
+        sc.lif_pid = sc.lif_id = sc.lif_key = np.zeros(0, np.intp)
+        sc.lif_fi = np.zeros((2, 3, 0), np.intp)
+        sc.lif_r = np.zeros(0)
+        if not self.has_lifters:
+            return
+        rho = np.hypot(x[:, 0], x[:, 2])
+        near = np.nonzero(rho + radius > self.r_top - margin_m)[0]
+        if not len(near):
+            return
+        seg = self.lifter_segments(rotation_rad)[:, :, :, None]           # (5, 3 faces, N, 1)
+        dist = self.lifter_face_distance(x[near, 0], x[near, 2], seg).min(axis=0)      # (N, k)
+        k, lif = np.nonzero((radius[near] - dist > -margin_m).T)           # row-major: particle, then lifter
+        pid = near[k]
+        sc.lif_pid, sc.lif_id, sc.lif_r = pid, lif, radius[pid]
+        sc.lif_key = pid * self.n_elem + LIFTER0 + lif
+        sc.lif_fi = np.repeat(np.stack([pid, 2 * len(x) + pid])[:, None, :], 3, axis=1)
+
+    def touching(self, sc: "SurfaceCandidates", xt: np.ndarray, rotation_rad: float):
+        """Contacts now among the candidates sc, positions xt (3, n) of all particles (C-contiguous):
+        (key, rows), key pid * n_elem + elem ascending, rows (6, M): overlap, unit normal from the wall
+        into the particle (x, y, z) and the contact point's x and z.  Each surface's overlap, normal
+        and point are computed with the operations of :meth:`contact_rows`, so both give the same
+        numbers."""
+        g = self.g
+        blocks, keys = [], []
+        # shell: overlap r - (R - rho), normal towards the axis, point on the circle
+        if len(sc.shell_pid):
+            xs = xt.take(sc.shell_pid, axis=1)
+            rho = np.hypot(xs[0], xs[2])
+            d = sc.shell_r + rho
+            d -= g.radius_m
+            h = (d > 0).nonzero()[0]
+            if len(h):
+                b = np.empty((6, len(h)))
+                d.take(h, out=b[0])
+                rs = rho.take(h)
+                np.maximum(rs, 1e-300, out=rs)         # (a particle on the axis cannot touch the shell)
+                ux = xs[0].take(h)
+                ux /= rs
+                uz = xs[2].take(h)
+                uz /= rs
+                np.negative(ux, out=b[1])
+                b[2] = 0.0
+                np.negative(uz, out=b[3])
+                np.multiply(ux, g.radius_m, out=b[4])
+                np.multiply(uz, g.radius_m, out=b[5])
+                blocks.append(b)
+                keys.append(sc.shell_key.take(h))
+        # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
+        if len(sc.cap_pid):
+            xc = xt.take(sc.cap_pid, axis=1)
+            q = xc[1] * sc.cap_sgn                     # y, or L - y as -y + L
+            q += sc.cap_off
+            d = sc.cap_r - q
+            h = (d > 0).nonzero()[0]
+            if len(h):
+                b = np.zeros((6, len(h)))
+                d.take(h, out=b[0])
+                sc.cap_ny.take(h, out=b[2])
+                xc[0].take(h, out=b[4])
+                xc[2].take(h, out=b[5])
+                blocks.append(b)
+                keys.append(sc.cap_key.take(h))
+        # lifters: the nearest of the two sides and the top of each candidate lifter
+        if len(sc.lif_pid):
+            k = len(sc.lif_pid)
+            pxz = xt.take(sc.lif_fi)                   # (2, 3 faces, k): the particle's x and z
+            seg = self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2)      # (5, 3 faces, k)
+            q = np.empty((5, 3, k))                    # distance, dx, dz, nearest point x, z of each face
+            tt = pxz - seg[0:2]
+            tt *= seg[2:4]
+            c = q[3:5]
+            t = c[0]
+            np.add(tt[0], tt[1], out=t)
+            t /= seg[4]
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            c[1] = t
+            c *= seg[2:4]
+            c += seg[0:2]
+            np.subtract(pxz, c, out=q[1:3])
+            np.hypot(q[1], q[2], out=q[0])
+            near = q[0].argmin(axis=0)                 # the first of equal distances
+            near *= k
+            near += sc.slot(k)
+            qn = q.reshape(5, 3 * k).take(near, axis=1)   # (5, k) of each lifter's nearest face
+            d = sc.lif_r - qn[0]
+            h = (d > 0).nonzero()[0]
+            if len(h):
+                qh = qn.take(h, axis=1)
+                b = np.empty((6, len(h)))
+                d.take(h, out=b[0])
+                np.divide(qh[1], qh[0], out=b[1])
+                b[2] = 0.0
+                np.divide(qh[2], qh[0], out=b[3])
+                b[4:6] = qh[3:5]
+                blocks.append(b)
+                keys.append(sc.lif_key.take(h))
+        if not blocks:
+            return np.zeros(0, np.intp), np.zeros((6, 0))
+        if len(blocks) == 1:
+            return keys[0], blocks[0]
+        key = np.concatenate(keys)
+        order = key.argsort()
+        return key.take(order), np.concatenate(blocks, axis=1).take(order, axis=1)
+
+
 @dataclass
 class WallRows:
     """Particle-wall contacts of one step in the integrator's component-major layout (SI)."""
@@ -245,3 +403,38 @@ class CandidateSet:
         # flat index into a (3 faces, nn, c) table: face * face_stride + lifter_slot
         self.face_stride = nn * c
         self.lifter_slot = np.arange(nn * c).reshape(nn, c)
+
+
+@dataclass
+class SurfaceCandidates:
+    """The candidates of :meth:`AnalyticDrum.touching`: per surface, the particles (and for the
+    lifters the (particle, lifter) pairs) that can touch it, their radii and contact-state keys
+    (particle * n_elem + surface)."""
+    shell_pid: np.ndarray
+    shell_r: np.ndarray
+    shell_key: np.ndarray
+    cap_pid: np.ndarray
+    cap_r: np.ndarray
+    cap_side: np.ndarray       # True: the cap y = L
+    cap_key: np.ndarray
+    cap_ny: np.ndarray         # the normal's y component (+1 at y = 0, -1 at y = L)
+    cap_sgn: np.ndarray        # the distance from the cap is cap_sgn * y + cap_off
+    cap_off: np.ndarray
+    lif_pid: np.ndarray = None
+    lif_id: np.ndarray = None
+    lif_r: np.ndarray = None
+    lif_key: np.ndarray = None
+    lif_fi: np.ndarray = None     # (2, 3, k) flat indices of the pairs' particles' x and z into (3, n) positions
+    lifter_rotation: float = 0.0   # drum rotation (rad) at which the lifter pairs were found
+    _slot: np.ndarray = None
+
+    @property
+    def n_max(self) -> int:
+        """Upper bound of the contacts of one step."""
+        return len(self.shell_pid) + len(self.cap_pid) + len(self.lif_pid)
+
+    def slot(self, k: int) -> np.ndarray:
+        """arange(k), kept."""
+        if self._slot is None or len(self._slot) != k:
+            self._slot = np.arange(k)
+        return self._slot
