@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -123,12 +124,11 @@ def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Pat
     """Insert cfg's charge, settle it with the drum still for settle_steps, turn the drum from then on
     for spin_up_steps; save the particle state (STATE_FIELDS) to path (.npz)."""
     d = derive(cfg)
-    eng = build_engine(cfg, d)
-    eng.drum_motion = drum_motion_fn(np.inf, d.omega)
-    eng.rot, eng.omega = eng.drum_motion(eng.t)
+    eng = build_engine(cfg, d)                   # the drum is still at t = 0 ...
+    eng.drum_motion = drum_motion_fn(math.inf, d.omega)      # ... and stays still while the bed settles
     eng.step(settle_steps)
     t_settle = eng.t
-    eng.drum_motion = drum_motion_fn(t_settle, d.omega)
+    eng.drum_motion = drum_motion_fn(t_settle, d.omega)      # (the drum's angle is 0 at t_settle: no jump)
     eng.step(spin_up_steps)
     p = eng.p
     np.savez(path, x=np.array(p.x), v=np.array(p.v), w=np.array(p.w), radius=p.radius, mass=p.mass,
@@ -140,12 +140,9 @@ def _engine_from_state(cfg: MillConfig, path: str):
     """The engine of cfg on the particle state saved at path, the drum turning since t_settle."""
     from pygrind.refdem.engine import Particles
     z = np.load(path)
-    d = derive(cfg)
+    cfg = cfg.replace(sim={"settle_time_s": float(z["t_settle"])})      # the engine's first forces at the right angle
     p = Particles.make(z["x"], z["radius"], z["mass"], z["ptype"], v=z["v"], w=z["w"])
-    eng = build_engine(cfg, d, particles=p, t0_s=float(z["t"]))
-    eng.drum_motion = drum_motion_fn(float(z["t_settle"]), d.omega)
-    eng.rot, eng.omega = eng.drum_motion(eng.t)
-    return eng
+    return build_engine(cfg, derive(cfg), particles=p, t0_s=float(z["t"]))
 
 
 def worker() -> int:

@@ -27,17 +27,30 @@ work of the turning drum, and the O(kn v^2 dt^2) elastic residue of a contact's 
 closes.
 
 Neighbours: a Verlet list from scipy.spatial.cKDTree with a skin, rebuilt when a particle has moved more
-than skin/2.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among the
-particles within a skin of a drum surface at the last rebuild.  Contact state (shear history and episode
-accumulators) lives in one table with a row for every pair of the Verlet list (carried across rebuilds
-by the pair's key) and one for every (particle, drum surface) key; each step gathers the rows of the
-contacts that touch, updates them and writes them back.  Pair and wall contacts go through the contact
-law in one vectorised pass, pairs first, then wall contacts in key order.
+than skin/2.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among
+per-surface candidates taken at the last rebuild: the particles within skin/2 of the shell or an end cap,
+and the (particle, lifter) pairs within skin/2 plus a lifter allowance of each other; the lifter pairs are
+taken again whenever the drum has turned so far that a lifter may have moved by more than that
+allowance.  Which pairs and candidates are tested does not change the results: the contacts found,
+their order and their arithmetic are the same.
 
-Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, so the step is
-written for few calls on contiguous data: vectors are component-major (3, m) arrays (the particles'
-x, v, w are stored so that ``p.x.T`` is contiguous), and the law is :mod:`pygrind.contact_law`'s in that
-layout (:mod:`.contact`), rounding as the row-per-contact form does.
+Contacts are numbered by their entry in the per-entry tables: the pairs of the Verlet list (sorted by
+key i * n + j), then every (particle, drum surface) key p * n_elem + elem.  Each step handles the
+contacts that touch in ascending entry (pairs, then drum contacts in key order) through the contact
+law in one vectorised pass.  Contact state (shear history and episode accumulators) is kept for the
+contacts on only, with a map from entry to state column; a contact that starts gets zeros, one that
+ends is reported as an episode.  At a rebuild the contacts on are renumbered by key.
+
+Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, and calls whose
+operands are not contiguous arrays of one shape (broadcasting, strided views) cost two to three times
+more, so the step is written for few calls on contiguous data.  Vectors are component-major (3, m)
+arrays; a per-contact factor of a vector is copied into the rows of a (3, m) scratch array first.  The
+particles' x is stored so that ``p.x.T`` is contiguous, and v and w are the rows of one (6, n) table
+(followed by zeros for the drum's side of a wall contact), gathered for both partners of every contact
+by one flat take; forces and torques are scattered back by one bincount over the same indices.  The
+law is :mod:`pygrind.contact_law`'s with every operation in the same order (:mod:`.contact` has it in
+the (3, m) layout, checked against the originals), so the trajectories are those of the
+row-per-contact form bit for bit.
 """
 from __future__ import annotations
 
@@ -49,9 +62,8 @@ from scipy.spatial import cKDTree
 
 from ..derived import ContactTable
 from ..geometry import GRAVITY_M_S2
-from .contact import (cross_rows, dot_rows, normal_force, relative_velocity_rows, rolling_torque_rows,
-                      tangential_force_rows)
-from .walls import AnalyticDrum, WallRows
+from .contact import dot_rows
+from .walls import AnalyticDrum
 
 G_VEC = np.array(GRAVITY_M_S2)
 
@@ -87,18 +99,27 @@ class Particles:
                    np.broadcast_to(np.asarray(ptype, int), (n,)).copy())
 
 
-#: fields of the contact-state table (_StateTable.vals): shear history (3), then the episode's accumulators
+#: fields of the contact state (rows of RefDEM's per-contact state and of _StateTable.vals): shear history
+#: (3), then the episode's accumulators
 SHEAR, T0, E_N, E_T, VIMP, DMAX = slice(0, 3), 3, 4, 5, 6, 7
 N_STATE = 8
-#: rows of the per-contact constants (RefDEM.pair_coef per pair, RefDEM.wall_coef per particle)
-KN, CN, KT, CT, MU, MU_R, R_STAR, RAD_I, RAD_J, KIND = range(10)
+#: rows of the per-contact constants (RefDEM.pair_coef per pair, RefDEM.wall_coef per particle):
+#: kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j, the contact kind, and the derived -kt, cn/2 and mu_r kn
+KN, CN, KT, CT, MU, MU_R, R_STAR, RAD_I, RAD_J, KIND, NEG_KT, HALF_CN, MUR_KN = range(13)
+N_COEF = 13
 #: bincount offsets of the four BALANCE_TERMS columns of Totals.by_kind_J (5 kinds each)
 _KIND_OFFSETS = 5 * np.arange(4)[:, None]
 
 
+def _coef_rows(kn, cn, kt, ct, mu, mu_r, r_star, rad_i, rad_j, kind) -> np.ndarray:
+    """The N_COEF rows of per-contact constants; the derived ones as the law's first operation on
+    them rounds (-kt and cn * 0.5 are exact, mu_r * kn is the law's first product)."""
+    return np.vstack([kn, cn, kt, ct, mu, mu_r, r_star, rad_i, rad_j, kind, -kt, 0.5 * cn, mu_r * kn])
+
+
 @dataclass
 class _ContactState:
-    """Per-contact state aligned with a sorted key array (views into the engine's state table)."""
+    """Per-contact state aligned with a sorted key array (views into a _StateTable)."""
     keys: np.ndarray
     shear: np.ndarray
     active: np.ndarray
@@ -113,44 +134,22 @@ class _StateTable:
     """State of every possible contact, one entry each: the pairs of the Verlet list (sorted by key
     i * n + j), then every (particle, drum surface) key p * n_elem + elem.
 
-    vals (entries, N_STATE): shear history and episode accumulators (SHEAR .. DMAX); active: the
-    contact is on; who (3, entries): i, j (-1 for the drum) and elem (-1 for a pair) of its
-    episodes.  A contact's shear is zero while it is off; its accumulators are reset when it starts.
+    vals (N_STATE, entries): shear history and episode accumulators (rows SHEAR .. DMAX), zero while a
+    contact is off; active: the contact is on.
     """
 
-    def __init__(self, pair_keys: np.ndarray, pi: np.ndarray, pj: np.ndarray, n: int, n_elem: int):
+    def __init__(self, pair_keys: np.ndarray, n: int, n_elem: int):
         self.pair_keys, self.n_pair = pair_keys, len(pair_keys)
         size = self.n_pair + n * n_elem
-        self.vals = np.zeros((size, N_STATE))
+        self.vals = np.zeros((N_STATE, size))
         self.active = np.zeros(size, bool)
-        wk = np.arange(n * n_elem)
-        self.who = np.vstack([np.concatenate([pi, wk // n_elem]), np.concatenate([pj, np.full(n * n_elem, -1)]),
-                              np.concatenate([np.full(self.n_pair, -1), wk % n_elem])]).astype(np.int64)
-
-    def carry_from(self, old: "_StateTable") -> np.ndarray:
-        """Take over old's state (pairs by key, drum contacts as they are); returns the entries of old's
-        pairs not carried over."""
-        n_new, n_old = self.n_pair, old.n_pair
-        self.vals[n_new:] = old.vals[n_old:]
-        self.active[n_new:] = old.active[n_old:]
-        if n_old and n_new:
-            pos = np.minimum(np.searchsorted(old.pair_keys, self.pair_keys), n_old - 1)
-            found = np.nonzero(old.pair_keys[pos] == self.pair_keys)[0]
-            src = pos[found]
-            self.vals[found] = old.vals[src]
-            self.active[found] = old.active[src]
-            kept = np.zeros(n_old, bool)
-            kept[src] = True
-            return np.nonzero(~kept)[0]
-        return np.arange(n_old)
 
     def view(self, part: str) -> _ContactState:
         """The pair ("pair") or drum ("wall") contacts as a _ContactState of views ((m, 3) shear)."""
         sl = slice(0, self.n_pair) if part == "pair" else slice(self.n_pair, len(self.active))
-        v = self.vals[sl]
+        v = self.vals[:, sl]
         keys = self.pair_keys if part == "pair" else np.arange(len(self.active) - self.n_pair)
-        return _ContactState(keys, v[:, SHEAR], self.active[sl], v[:, T0], v[:, E_N], v[:, E_T], v[:, VIMP],
-                             v[:, DMAX])
+        return _ContactState(keys, v[SHEAR].T, self.active[sl], v[T0], v[E_N], v[E_T], v[VIMP], v[DMAX])
 
 
 @dataclass
@@ -174,8 +173,14 @@ class RefDEM:
     drum_motion(t) -> (rotation angle (rad), angular speed omega (rad/s)) of the drum at time t;
     the angular velocity vector is -omega y_hat.  gravity: (3,) m/s^2.
 
-    The engine works on p in place; p.x, p.v and p.w are replaced by copies stored component-major
-    (``np.asfortranarray``: same (n, 3) values, ``p.x.T`` is contiguous), as f and tq are.
+    The engine works on p in place: p.x becomes the transpose of a contiguous (3, n) array, p.v and
+    p.w views of the engine's (6, n) velocity table (same (n, 3) values).  Arrays given to p.x, p.v
+    or p.w later are taken over at the next call of step().  f and tq are (n, 3) arrays, new each
+    step.
+
+    The contacts on at the last force evaluation are kept as a list of their entries in the
+    per-entry tables (the Verlet list's pairs, then every (particle, drum surface) key) and their
+    state (N_STATE rows); `state`, `pstate` and `wstate` give it as a table over those entries.
     """
 
     def __init__(self, p: Particles, table: ContactTable, dt_s: float, drum: AnalyticDrum | None = None,
@@ -183,7 +188,17 @@ class RefDEM:
                  gravity=G_VEC, skin_m: float | None = None, t0_s: float = 0.0):
         if dt_s <= 0:
             raise ValueError(f"dt_s = {dt_s!r}; allowed (0, inf)")
-        p.x, p.v, p.w = (np.asfortranarray(a, dtype=float) for a in (p.x, p.v, p.w))
+        n = p.n
+        self._n = n
+        self._X = np.array(np.asarray(p.x, float).T, order="C")        # (3, n) positions
+        # v (3) and w (3) as a (6, n) table, followed by as many zeros (gathered for the drum's side)
+        self._VWX = np.zeros(12 * n)
+        self._VW = self._VWX[:6 * n].reshape(6, n)
+        self._VWhX = np.zeros(12 * n)                                   # the same at the next half step (work)
+        self._VWh = self._VWhX[:6 * n].reshape(6, n)
+        self._VW[:3] = np.asarray(p.v, float).T
+        self._VW[3:] = np.asarray(p.w, float).T
+        self._link(p)
         self.p, self.table, self.dt, self.drum = p, table, float(dt_s), drum
         self.drum_motion = drum_motion or (lambda t: (0.0, 0.0))
         self.g = np.asarray(gravity, float)
@@ -191,40 +206,83 @@ class RefDEM:
         self.nstep = 0
         self.inv_m = 1.0 / p.mass
         self.inv_I = 1.0 / p.inertia
+        self._inv6 = np.vstack([np.broadcast_to(self.inv_m, (3, n)), np.broadcast_to(self.inv_I, (3, n))])
         self._weight = np.ascontiguousarray((p.mass[:, None] * self.g).T)      # (3, n) N
-        self._off6 = p.n * np.arange(6)[:, None]      # bincount offsets of the 6 force/torque components
+        self._weight6 = np.vstack([self._weight, np.zeros((3, n))])             # forces and torques
+        self._off6 = n * np.arange(6)[:, None]        # offsets of the 6 velocity/force components in (6, n)
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
         tw, r, ti = self.wall_t, p.radius, self.ti
         self._ball = p.ptype == 1
-        # per particle, the constants of its drum contacts (rows KN .. KIND; R* = R_i, RAD_J unused)
-        self.wall_coef = np.vstack([table.kn[ti, tw], table.cn[ti, tw], table.kt[ti, tw], table.ct[ti, tw],
+        # per particle, the constants of its drum contacts (rows KN .. MUR_KN; R* = R_i, RAD_J unused)
+        self.wall_coef = _coef_rows(table.kn[ti, tw], table.cn[ti, tw], table.kt[ti, tw], table.ct[ti, tw],
                                     table.friction[ti, tw], table.rolling_friction[ti, tw], r, r,
-                                    np.zeros(p.n), np.where(self._ball, 4, 2)])
+                                    np.zeros(n), np.where(self._ball, 4, 2))
         self.totals = Totals()
         self.ended: list[tuple] = []                  # finished contact episodes, raw (see _emit)
         self.torque_drum = 0.0                        # N m, positive opposes rotation
         self.n_builds = 0
+        self.n_lifter_builds = 0                      # lifter candidates taken again for the rotation alone
         self.rot, self.omega = self.drum_motion(self.t)
         if drum is not None:
             drum.set_max_radius(float(p.radius.max()))
         n_elem = drum.n_elem if drum else 1
         self.n_elem = n_elem
-        self.state: _StateTable | None = None
+        self._nn = n * n                              # the drum contacts' keys start here
+        # the drum's entries of the per-entry tables: constants; i, j (6n: the zeros after the (6, n)
+        # velocity table) and the by_kind_J bins; contact keys
+        wp = np.arange(n * n_elem) // n_elem
+        self._wall_coef_e = self.wall_coef[:, wp]
+        self._wall_idx_e = np.vstack([wp, np.full(n * n_elem, 6 * n), self.wall_coef[KIND].astype(np.intp)[wp]
+                                      + _KIND_OFFSETS])
+        self._wall_key_e = self._nn + np.arange(n * n_elem, dtype=np.int64)     # contact keys
+        # lifter candidates: a lifter may move by lifter_slack before they are taken again
+        self._lifter_slack = 0.5 * self.skin
+        reach = drum.lifter_reach_m() if drum is not None else 0.0
+        self._rot_lim = self._lifter_slack / reach if reach > 0 else np.inf
+        # the contacts on: their entries (ascending), their state after a zero column, and per entry
+        # its column in that state (0: off)
+        self._cent = np.zeros(0, np.intp)
+        self._zcol = np.zeros((N_STATE, 1))
+        self._cval = self._zcol
+        self._slot = None
+        self._cols = np.arange(1, 1 + 2 * n * (1 + n_elem), dtype=np.intp)
         self._build_neighbours()
-        self.f = np.zeros((3, p.n)).T
-        self.tq = np.zeros((3, p.n)).T
         self._forces()
+
+    def _link(self, p: Particles) -> None:
+        """Point p.x, p.v and p.w at the engine's tables."""
+        p.x, p.v, p.w = self._X.T, self._VW[:3].T, self._VW[3:].T
+        self._linked = (p.x, p.v, p.w)
+
+    def _adopt(self) -> None:
+        """Take over arrays assigned to p.x, p.v or p.w since the last step."""
+        p = self.p
+        x, v, w = (np.asarray(a, float) for a in (p.x, p.v, p.w))
+        self._X[:] = x.T
+        self._VW[:3] = v.T
+        self._VW[3:] = w.T
+        self._link(p)
+
+    # ------------------------------------------------------------------ contact state
+    @property
+    def state(self) -> _StateTable:
+        """The state of the contacts on, as a table over the Verlet list's pairs and the drum's
+        (particle, surface) keys (a snapshot: it does not follow later steps)."""
+        st = _StateTable(self._pair_keys, self._n, self.n_elem)
+        st.vals[:, self._cent] = self._cval[:, 1:]
+        st.active[self._cent] = True
+        return st
 
     @property
     def pstate(self) -> _ContactState:
-        """State of the Verlet-list pairs (views), aligned with pi, pj."""
+        """State of the Verlet-list pairs (a snapshot), aligned with pi, pj."""
         return self.state.view("pair")
 
     @property
     def wstate(self) -> _ContactState:
-        """State of the particle-drum contacts (views), one row per key particle * n_elem + surface."""
+        """State of the particle-drum contacts (a snapshot), one row per key particle * n_elem + surface."""
         return self.state.view("wall")
 
     # ------------------------------------------------------------------ neighbours
@@ -262,45 +320,88 @@ class RefDEM:
         else:
             keys = np.zeros(0, np.int64)
             lo = hi = np.zeros(0, int)
-        old = self.state
-        self.state = _StateTable(keys, lo, hi, n, self.n_elem)
-        if old is not None:
-            lost = self.state.carry_from(old)
-            lost = lost[old.active[lost]]
-            if len(lost):   # cannot happen with skin/2 rebuilds, kept for safety
-                self._emit(old, lost, self.t)
-        self.pi, self.pj = lo, hi
+        if self._slot is not None:       # the contacts on, by key, in the new list
+            old_keys = self._key_e.take(self._cent)
+            self._carry(old_keys, keys)
+        self.pi, self.pj, self._pair_keys = lo, hi, keys
         self.pair_ti, self.pair_tj = self.ti[lo], self.ti[hi]
         tb, ti, tj = self.table, self.pair_ti, self.pair_tj
         bl = self._ball
-        # per pair (rows KN .. KIND): kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j and the contact kind
-        # (BALANCE_KINDS row: 0 rock-rock, 1 ball-rock, 3 ball-ball)
+        # per pair (rows KN .. MUR_KN): kn, cn, kt, ct, mu, mu_r, R*, R_i, R_j, the contact kind
+        # (BALANCE_KINDS row: 0 rock-rock, 1 ball-rock, 3 ball-ball) and the derived constants
         n_ball = bl[lo].astype(int) + bl[hi]
-        self.pair_coef = np.vstack([tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj],
+        self.pair_coef = _coef_rows(tb.kn[ti, tj], tb.cn[ti, tj], tb.kt[ti, tj], tb.ct[ti, tj],
                                     tb.friction[ti, tj], tb.rolling_friction[ti, tj],
                                     r[lo] * r[hi] / (r[lo] + r[hi]), r[lo], r[hi],
-                                    np.where(n_ball == 2, 3, n_ball)]).reshape(10, -1)
+                                    np.where(n_ball == 2, 3, n_ball)).reshape(N_COEF, -1)
         self._pair_rsum = r[lo] + r[hi]
+        self._pair_fi = np.stack([lo, hi])[:, None, :] + self._off6[:3]     # (2, 3, L) into the (3, n) positions
+        # per entry (the pairs, then every drum key): constants; i, j and the by_kind_J bins; the
+        # contact key; the column of the contact's state (0: off)
+        self._coef_e = np.concatenate([self.pair_coef, self._wall_coef_e], axis=1)
+        pidx = np.vstack([lo, hi, self.pair_coef[KIND].astype(np.intp) + _KIND_OFFSETS])
+        self._idx_e = np.concatenate([pidx, self._wall_idx_e], axis=1)
+        self._key_e = np.concatenate([keys, self._wall_key_e])
+        self._slot = np.zeros(len(self._key_e), np.intp)
+        self._slot.put(self._cent, self._cols[:len(self._cent)])
         self.x_built = np.array(x.T)
-        # particles that can touch the drum before the next rebuild (they move < skin/2 until then)
-        self.wall_cand = self.drum.candidates(x, r, s) if self.drum is not None else None
-        self._wall_set = self.drum.candidate_set(self.wall_cand, r) if self.drum is not None else None
+        # drum surfaces each particle can touch before the next rebuild (it moves < skin/2 until then)
+        self._surf = None
+        if self.drum is not None:
+            self._surf = self.drum.surface_candidates(x, r, self._margin(), self._lifter_slack, self.rot)
         self.n_builds += 1
 
+    def _carry(self, old_keys: np.ndarray, keys: np.ndarray) -> None:
+        """Renumber the contacts on (keys old_keys) as entries of the new Verlet list `keys`; a pair
+        on that is not in it any more ends now."""
+        npl, nn = len(keys), self._nn
+        wall = old_keys >= nn
+        pos = np.minimum(np.searchsorted(keys, old_keys), max(npl - 1, 0))
+        found = wall | ((keys[pos] == old_keys) if npl else False)
+        ent = np.where(wall, npl + old_keys - nn, pos)
+        if not found.all():              # cannot happen with skin/2 rebuilds, kept for safety
+            lost = np.nonzero(~found)[0]
+            self._emit(old_keys[lost], self._cval[:, lost + 1], self.t)
+            self._cval = np.concatenate([self._zcol, self._cval[:, 1:][:, found]], axis=1)
+            ent = ent[found]
+        self._cent = ent
+
+    def _margin(self) -> float:
+        """How far a particle may be from its position at the last rebuild (skin/2, with a rounding allowance)."""
+        return 0.5 * self.skin * (1 + 1e-9) + 1e-12
+
+    def _rebuild_lifter_candidates(self) -> None:
+        """Take the (particle, lifter) candidates again at the current rotation (positions of the last rebuild)."""
+        self.drum.lifter_candidates(self._surf, self.x_built.T, self.p.radius, self._margin() + self._lifter_slack,
+                                    self.rot)
+        self.n_lifter_builds += 1
+
+    @property
+    def wall_cand(self) -> np.ndarray | None:
+        """Particles that may touch some drum surface before the next rebuild (None without a drum)."""
+        if self._surf is None:
+            return None
+        sc = self._surf
+        return np.unique(np.concatenate([sc.shell_pid, sc.cap_pid, sc.lif_pid]))
+
     # ------------------------------------------------------------------ episodes
-    def _emit(self, st: _StateTable, entries: np.ndarray, t_end: float, open_at_end: bool = False) -> None:
-        """Record the episodes of the contacts `entries` of st as finished at t_end."""
-        self.ended.append((st.who.take(entries, axis=1), st.vals.take(entries, axis=0).T, float(t_end),
-                           bool(open_at_end)))
+    def _emit(self, keys: np.ndarray, vals: np.ndarray, t_end: float, open_at_end: bool = False) -> None:
+        """Record the episodes of the contacts with keys `keys` and state vals (N_STATE, k) as finished at t_end."""
+        self.ended.append((keys, vals, float(t_end), bool(open_at_end)))
 
     def pop_episodes(self) -> dict[str, np.ndarray]:
         """Finished contact episodes since the last call (raw: i, j (-1 wall), elem (-1 pair), ...)."""
         if not self.ended:
             return {k: np.zeros(0, np.int64 if k in ("i", "j", "elem") else bool if k == "open_at_end" else float)
                     for k in EPISODE_FIELDS}
-        who = np.concatenate([e[0] for e in self.ended], axis=1)
+        keys = np.concatenate([e[0] for e in self.ended])
         vals = np.concatenate([e[1] for e in self.ended], axis=1)
-        cnt = [e[0].shape[1] for e in self.ended]
+        cnt = [len(e[0]) for e in self.ended]
+        n, ne = self._n, self.n_elem
+        wall = keys >= self._nn
+        k = np.where(wall, keys - self._nn, keys)
+        who = np.vstack([np.where(wall, k // ne, k // n), np.where(wall, -1, k % n),
+                         np.where(wall, k % ne, -1)]).astype(np.int64)
         out = {"i": who[0], "j": who[1], "elem": who[2], "t_start": vals[T0],
                "t_end": np.repeat([e[2] for e in self.ended], cnt), "e_n": vals[E_N], "e_t": vals[E_T],
                "v_impact": vals[VIMP], "delta_max": vals[DMAX],
@@ -310,16 +411,15 @@ class RefDEM:
 
     def active_t_start_min(self) -> float:
         """Earliest start time of a contact still going on (inf if none)."""
-        st = self.state
-        return float(st.vals[st.active, T0].min()) if st.active.any() else np.inf
+        return float(self._cval[T0, 1:].min()) if len(self._cent) else np.inf
 
     def flush_active(self) -> None:
         """End every ongoing contact now (end of the run), so its episode is reported."""
-        st = self.state
-        a = np.nonzero(st.active)[0]
-        if len(a):
-            self._emit(st, a, self.t, open_at_end=True)
-            st.active[a] = False
+        if len(self._cent):
+            self._emit(self._key_e.take(self._cent), self._cval[:, 1:], self.t, open_at_end=True)
+            self._slot.put(self._cent, 0)
+            self._cent = np.zeros(0, np.intp)
+            self._cval = self._zcol
 
     # ------------------------------------------------------------------ forces
     def _forces(self) -> None:
@@ -327,133 +427,275 @@ class RefDEM:
         with the contacts' episode bookkeeping and exact work.
 
         One pass over all contacts of the step: pair contacts (in Verlet-list order) then drum
-        contacts (in key order), their state gathered from the state table and written back."""
-        st, t_prev = self.state, self.t - self.dt
-        c, pdelta, pen = self._touching_pairs()
-        wr = self._touching_walls()
-        srow = c if wr is None else np.concatenate([c, st.n_pair + wr.key])
-        # contacts that were on and are not any more end at t_prev; their shear is dropped
-        now = np.zeros(len(st.active), bool)
-        now[srow] = True
-        ended = (st.active > now).nonzero()[0]
-        if len(ended):
-            self._emit(st, ended, t_prev)
-            st.vals[ended, SHEAR] = 0.0
+        contacts (in key order), i.e. in ascending entry and contact key; their state comes from the
+        contacts on at the last step (by entry; zero for a new contact)."""
+        npl = len(self.pi)
+        # pairs of the Verlet list in contact: overlap and unit normal from j to i
+        if npl:
+            xx = self._X.take(self._pair_fi)            # (2, 3, L): x_i, x_j
+            dv = xx[0]
+            dv -= xx[1]
+            sq = dv * dv
+            dist = sq[0] + sq[2]
+            dist += sq[1]
+            np.sqrt(dist, out=dist)
+            delta = self._pair_rsum - dist
+            c = (delta > 0).nonzero()[0]
+        else:
+            c = np.zeros(0, np.intp)
+        npc = len(c)
+        # drum contacts, in key order: overlap, normal, contact point (x, z)
+        if self._surf is not None:
+            wkey, wgeo = self.drum.touching(self._surf, self._X, self.rot)
+        else:
+            wkey, wgeo = np.zeros(0, np.intp), None
+        mw = len(wkey)
+        m = npc + mw
+        # state from the contacts on at the last step (by entry; column 0, zeros, for a new contact)
+        ent = np.concatenate([c, wkey + npl]) if mw else c
+        cent, cval = self._cent, self._cval
+        if m > len(self._cols):
+            self._cols = np.arange(1, 2 * m + 1, dtype=np.intp)
+        pos = self._slot.take(ent)
+        new = pos == 0
+        n_new = int(np.count_nonzero(new))
+        if m - n_new < len(cent):         # contacts that were on and are not any more end at the previous step
+            seen = np.zeros(len(cent) + 1, bool)
+            seen.put(pos, True)
+            ended = (~seen[1:]).nonzero()[0]
+            self._emit(self._key_e.take(cent.take(ended)), cval.take(ended + 1, axis=1), self.t - self.dt)
+        self._slot.put(cent, 0)
+        self._slot.put(ent, self._cols[:m])
+        self._cent = ent
         self.torque_drum = 0.0
-        if len(srow):
-            self._contacts_step(srow, c, pdelta, pen, wr)
+        if m:
+            geo = np.empty((6, m))       # overlap, unit normal (x, y, z, then x, y again: see _cross)
+            if npc:
+                gp = geo[0:4] if not mw else np.empty((4, npc))
+                delta.take(c, out=gp[0])
+                t3 = np.empty((3, npc))
+                t3[:] = dist.take(c)
+                np.divide(dv.take(c, axis=1), t3, out=gp[1:4])
+                if mw:
+                    np.concatenate([gp, wgeo[0:4]], axis=1, out=geo[0:4])
+            else:
+                geo[0:4] = wgeo[0:4]
+            geo[4:6] = geo[1:3]
+            rows = cval.take(pos, axis=1)
+            self._contacts_step(ent, npc, geo, wgeo, rows, new.nonzero()[0] if n_new else None)
+            self._cval = np.concatenate([self._zcol, rows], axis=1)
         else:
-            self.f, self.tq = self._weight.copy().T, np.zeros((3, self.p.n)).T
-        st.active = now
+            self._ft6 = np.vstack([self._weight, np.zeros((3, self._n))])
+            self.f, self.tq = self._ft6[:3].T, self._ft6[3:].T
+            self._kick = None
+            self._cval = self._zcol
 
-    def _touching_pairs(self):
-        """Pairs of the Verlet list in contact now: their list indices, overlaps (m) and unit normals
-        from j to i (3, m)."""
-        xt = self.p.x.T
-        dvec = xt.take(self.pi, axis=1)
-        dvec -= xt.take(self.pj, axis=1)
-        dist = np.sqrt(dot_rows(dvec, dvec))
-        delta = self._pair_rsum - dist
-        c = (delta > 0).nonzero()[0]
-        return c, delta.take(c), dvec.take(c, axis=1) / dist.take(c)
+    @staticmethod
+    def _relative_velocity(vw: np.ndarray, cr6: np.ndarray, en5: np.ndarray, t3: np.ndarray,
+                           vt: np.ndarray) -> np.ndarray:
+        """:func:`.contact.relative_velocity_rows` with the operations in the same order, on contiguous
+        arrays: vw (2, 6, m) velocities and spins of the i and the j sides, cr6 (6, m) the contact radii
+        cr_i (rows 0-2) and cr_j (rows 3-5), en5 the normals (rows x, y, z, x, y); t3 (3, m) is
+        scratch.  Writes vt into vt (3, m) and returns vn (m,)."""
+        w5 = np.empty(en5.shape)
+        np.multiply(cr6[0:3], vw[0, 3:6], out=w5[0:3])
+        np.multiply(cr6[3:6], vw[1, 3:6], out=t3)
+        w5[0:3] += t3
+        w5[3:5] = w5[0:2]
+        vrel = vw[0, 0:3] - vw[1, 0:3]
+        x = w5[1:4] * en5[2:5]                 # (cr_i w_i + cr_j w_j) x en, as contact.cross_rows
+        np.multiply(w5[2:5], en5[1:4], out=t3)
+        x -= t3
+        vrel -= x
+        en = en5[0:3]
+        np.multiply(vrel, en, out=t3)
+        vn = t3[0] + t3[2]
+        vn += t3[1]
+        t3[:] = vn
+        np.multiply(t3, en, out=vt)
+        np.subtract(vrel, vt, out=vt)
+        return vn
 
-    def _touching_walls(self) -> WallRows | None:
-        """Particle-drum contacts now (None without a drum), sorted by key (particle, surface)."""
-        if self.drum is None:
-            return None
-        return self.drum.contact_rows(self._wall_set, self.p.x.T, self.rot, self.omega)
+    def _contacts_step(self, ent: np.ndarray, npc: int, geo: np.ndarray, wgeo: np.ndarray | None,
+                       rows: np.ndarray, new: np.ndarray | None) -> None:
+        """The contact law over all contacts (npc pairs, then the drum's; per-entry table entries ent;
+        overlap and normal in geo, the drum contacts' rows of AnalyticDrum.touching in wgeo; their
+        state rows (N_STATE, m), updated in place; new: the contacts that start now), the resulting
+        forces and torques (self.f, self.tq), the drum torque, and each contact's episode state and
+        exact work (module docstring).
 
-    def _contacts_step(self, srow: np.ndarray, c: np.ndarray, pdelta: np.ndarray, pen: np.ndarray,
-                       wr: WallRows | None) -> None:
-        """The contact law over all contacts (pairs c, then the drum's wr; state entries srow), the
-        resulting forces and torques (self.f, self.tq), the drum torque, and each contact's episode
-        state and exact work (module docstring).  Vectors are (3, m), one column per contact."""
-        p, st, dt, tot = self.p, self.state, self.dt, self.totals
-        vt_, wt_ = p.v.T, p.w.T
-        n_pair = len(c)
-        i_p, j = self.pi.take(c), self.pj.take(c)
-        pc = self.pair_coef.take(c, axis=1)
-        if wr is None or not len(wr.pid):
-            idx, delta, en, coef, v_wall = i_p, pdelta, pen, pc, None
-            v_j, w_j = vt_.take(j, axis=1), wt_.take(j, axis=1)
-        else:
-            pid, v_wall = wr.pid, wr.v_wall
-            z = np.zeros((3, len(pid)))
-            idx = np.concatenate([i_p, pid])
-            delta = np.concatenate([pdelta, wr.delta])
-            en = np.concatenate([pen, wr.en], axis=1)
-            coef = np.concatenate([pc, self.wall_coef.take(pid, axis=1)], axis=1)
-            v_j = np.concatenate([vt_.take(j, axis=1), v_wall], axis=1)
-            w_j = np.concatenate([wt_.take(j, axis=1), z], axis=1)
-        m = len(idx)
-        kn, cn = coef[KN], coef[CN]
-        cr_i = coef[RAD_I] - 0.5 * delta               # contact radii R - delta/2 (0 on the drum's side)
-        cr_j = coef[RAD_J] - 0.5 * delta
-        cr_j[n_pair:] = 0.0
-        vi, wi = vt_.take(idx, axis=1), wt_.take(idx, axis=1)
-        rows = st.vals.take(srow, axis=0)               # this step's contact state, written back at the end
-        srows = rows.T
-        # the law (pygrind.contact_law); contacts new this step start an episode (start, impact speed)
-        vn, vt = relative_velocity_rows(vi, v_j, wi, w_j, cr_i, cr_j, en)
-        new = (~st.active.take(srow)).nonzero()[0]
-        if len(new):
-            srows[:, new] = 0.0
-            srows[T0, new] = self.t
-            srows[VIMP, new] = -vn.take(new)
-        np.maximum(srows[DMAX], delta, out=srows[DMAX])
-        fn = normal_force(kn, cn, delta, vn)
-        ft, shear, slide = tangential_force_rows(srows[SHEAR], vt, en, dt, coef[KT], coef[CT], coef[MU], fn)
-        srows[SHEAR] = shear
+        The arithmetic is pygrind.contact_law's (.contact's (3, m) form), each operation in the same
+        order; vectors are (3, m) arrays, and a per-contact factor of a vector is first copied into
+        the three rows of a (3, m) scratch array so that every operation works on contiguous arrays of
+        one shape (numpy's fast path)."""
+        dt, tot, n = self.dt, self.totals, self._n
+        m = len(ent)
+        mw = m - npc
+        delta, en, en5 = geo[0], geo[1:4], geo[1:6]
+        idx = self._idx_e.take(ent, axis=1)                      # i, j, by_kind_J bins
+        fi = idx[0:2, None, :] + self._off6                      # (2, 6, m) flat indices into (6, n) tables
+        coef = self._coef_e.take(ent, axis=1)
+        vw = self._VWX.take(fi)                                  # v, w of the i and the j sides
+        if mw:                                                   # the drum's side: the wall velocity
+            ptx, ptz = wgeo[4], wgeo[5]
+            np.multiply(ptz, -self.omega, out=vw[1, 0, npc:])
+            np.multiply(ptx, self.omega, out=vw[1, 2, npc:])
+        hd = delta * 0.5
+        cr6 = np.empty((6, m))                                   # contact radii R - delta/2 (0 on the drum's side)
+        cri = coef[RAD_I] - hd
+        crj = coef[RAD_J] - hd
+        crj[npc:] = 0.0
+        cr6[0:3] = cri
+        cr6[3:6] = crj
+        t3 = np.empty((3, m))
+        vt = np.empty((3, m))
+        vn = self._relative_velocity(vw, cr6, en5, t3, vt)
+        if new is not None:                                      # a new contact starts an episode
+            rows[T0].put(new, self.t)
+            rows[VIMP].put(new, -vn.take(new))
+        np.maximum(rows[DMAX], delta, out=rows[DMAX])
+        fn = coef[KN] * delta
+        fn -= coef[CN] * vn
+        # tangential force, Eq. (2.40), and the shear history (contact.tangential_force_rows)
+        s = rows[SHEAR]
+        np.multiply(vt, dt, out=t3)
+        s += t3
+        np.multiply(s, en, out=t3)
+        sn = t3[0] + t3[2]
+        sn += t3[1]
+        t3[:] = sn
+        t3 *= en
+        s -= t3
+        np.multiply(s, s, out=t3)
+        spring = t3[0] + t3[1]
+        spring += t3[2]
+        np.sqrt(spring, out=spring)
+        spring *= coef[KT]
+        cap = np.abs(fn)
+        cap *= coef[MU]
+        slide = spring > cap
+        scale = np.empty(m)
+        scale.fill(1.0)
+        np.divide(cap, spring, out=scale, where=slide)
+        ct_eff = np.where(slide, 0.0, coef[CT])
+        ft5 = np.empty((5, m))                                   # F_t, rows x, y, z, x, y
+        t3[:] = coef[NEG_KT] * scale
+        np.multiply(t3, s, out=ft5[0:3])
+        t3[:] = ct_eff
+        t3 *= vt
+        ft5[0:3] -= t3
+        ft5[3:5] = ft5[0:2]
+        t3[:] = scale
+        s *= t3
         tot.sliding_contact_steps += int(np.count_nonzero(slide))
-        wrel = wi - w_j
-        mr = rolling_torque_rows(wrel, en, coef[MU_R], kn, delta, coef[R_STAR])
-        f_on_i = fn * en + ft
-        # forces and torques on i (all contacts) and on j (pairs), summed per particle
-        enxft = cross_rows(en, ft)
-        vals = np.empty((6, m + n_pair))
-        vals[:3, :m] = f_on_i
-        vals[3:, :m] = -cr_i * enxft + mr
-        vals[:3, m:] = -f_on_i[:, :n_pair]
-        vals[3:, m:] = -cr_j[:n_pair] * enxft[:, :n_pair] - mr[:, :n_pair]
-        if v_wall is not None:
-            pt, fw = wr.point, f_on_i[:, n_pair:]
-            self.torque_drum = float(-(pt[2] * fw[0] - pt[0] * fw[2]).sum())
-        flat = (np.concatenate([idx, j]) + self._off6).ravel()
-        ft6 = np.bincount(flat, vals.ravel(), 6 * p.n).reshape(6, p.n)
-        f, tq = self._weight + ft6[:3], ft6[3:]
-        self.f, self.tq = f.T, tq.T
-        # exact work with the central velocities: v(n+1/2) = v(n-1/2) + dt F/m
-        vh = vt_ + dt * f * self.inv_m
-        wh = wt_ + dt * tq * self.inv_I
-        whi = wh.take(idx, axis=1)
-        vh_j, wh_j = vh.take(j, axis=1), wh.take(j, axis=1)
-        if v_wall is not None:
-            vh_j, wh_j = np.concatenate([vh_j, v_wall], axis=1), np.concatenate([wh_j, z], axis=1)
-        vn2, vt2 = relative_velocity_rows(vh.take(idx, axis=1), vh_j, whi, wh_j, cr_i, cr_j, en)
-        vts = vt + vt2
+        # rolling torque, Eq. (2.49) (contact.rolling_torque_rows); mneg = -M_r
+        wrel = vw[0, 3:6] - vw[1, 3:6]
+        np.multiply(wrel, wrel, out=t3)
+        wmag = t3[0] + t3[2]
+        wmag += t3[1]
+        np.sqrt(wmag, out=wmag)
+        torque = coef[MUR_KN] * delta
+        torque *= coef[R_STAR]
+        rs = np.zeros(m)
+        np.divide(torque, wmag, out=rs, where=wmag > 0)
+        mneg = np.empty((3, m))
+        t3[:] = rs
+        np.multiply(t3, wrel, out=mneg)
+        np.multiply(mneg, en, out=t3)
+        mn = t3[0] + t3[2]
+        mn += t3[1]
+        t3[:] = mn
+        t3 *= en
+        mneg -= t3
+        # forces and torques on i (all contacts) and on j (pairs; the drum's side goes to the zeros
+        # after the table), summed per particle
+        vals = np.empty((2, 6, m))
+        f_on_i = vals[0, 0:3]
+        t3[:] = fn
+        np.multiply(t3, en, out=f_on_i)
+        f_on_i += ft5[0:3]
+        np.negative(f_on_i, out=vals[1, 0:3])
+        enxft = self._cross(en5, ft5, t3)
+        ncr6 = np.negative(cr6)
+        np.multiply(ncr6[0:3], enxft, out=vals[0, 3:6])
+        vals[0, 3:6] -= mneg
+        np.multiply(ncr6[3:6], enxft, out=vals[1, 3:6])
+        vals[1, 3:6] += mneg
+        if mw:                                                   # torque of the wall forces about the axis
+            fx, fz = vals[0, 0, npc:], vals[0, 2, npc:]
+            drum = np.empty((2, mw))
+            np.multiply(ptz, fx, out=drum[0])
+            drum[0] -= ptx * fz
+            np.multiply(fx, vw[1, 0, npc:], out=drum[1])         # F . v_wall (v_wall has no y component)
+            drum[1] += fz * vw[1, 2, npc:]
+            dsum = drum.sum(axis=1)
+            self.torque_drum = float(-dsum[0])
+        ft6 = np.bincount(fi.reshape(-1), vals.reshape(-1), 12 * n)
+        f6 = np.add(self._weight6, ft6[:6 * n].reshape(6, n))
+        self._ft6 = f6
+        self.f, self.tq = f6[:3].T, f6[3:].T
+        # the half kick dt/2 F/m of final_integrate (and of the next initial_integrate), and the central
+        # velocities v(n+1/2) = v(n-1/2) + dt F/m (dt F/m is twice the half kick: scaling by 2 is exact)
+        kick = f6 * (0.5 * dt)
+        kick *= self._inv6
+        self._kick = kick
+        dv6 = kick + kick
+        np.add(self._VW, dv6, out=self._VWh)
+        vwh = self._VWhX.take(fi)
+        if mw:
+            vwh[1, 0, npc:] = vw[1, 0, npc:]
+            vwh[1, 2, npc:] = vw[1, 2, npc:]
+        vt2 = np.empty((3, m))
+        vn2 = self._relative_velocity(vwh, cr6, en5, t3, vt2)
+        # dot products of ft and vt with vt + vt2, and of -M_r with wrel + wh_i - wh_j
+        vts = vt2
+        vts += vt
+        wsum = wrel + vwh[0, 3:6]
+        wsum -= vwh[1, 3:6]
+        np.multiply(ft5[0:3], vts, out=t3)
+        d_ft = t3[0] + t3[2]
+        d_ft += t3[1]
+        np.multiply(vt, vts, out=t3)
+        d_vt = t3[0] + t3[2]
+        d_vt += t3[1]
+        np.multiply(mneg, wsum, out=t3)
+        d_mr = t3[0] + t3[2]
+        d_mr += t3[1]
         # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
         work = np.empty((5, m))
-        work[0] = cn * vn * 0.5 * (vn + vn2) * dt
-        work[4] = -dot_rows(ft, vts) * (0.5 * dt)
-        work[3] = -dot_rows(mr, wrel + whi - wh_j) * (0.5 * dt)
-        work[1] = np.where(slide, 0.0, coef[CT] * dot_rows(vt, vts) * (0.5 * dt))
+        np.multiply(coef[HALF_CN], vn, out=work[0])
+        vn2 += vn
+        work[0] *= vn2
+        work[0] *= dt
+        np.multiply(d_ft, -0.5 * dt, out=work[4])
+        np.multiply(ct_eff, d_vt, out=work[1])
+        work[1] *= 0.5 * dt
+        np.multiply(d_mr, 0.5 * dt, out=work[3])
         np.subtract(work[4], work[1], out=work[2])
-        srows[E_N] += work[0]
-        srows[E_T] += work[4]
-        st.vals[srow] = rows
-        sums = work.sum(axis=1)
-        tot.e_normal += float(sums[0])
-        tot.e_tangential += float(sums[4])
-        tot.e_rolling += float(sums[3])
-        kind = coef[KIND].astype(np.intp)
-        tot.by_kind_J += np.bincount((kind + _KIND_OFFSETS).ravel(), work[:4].ravel(), 20).reshape(4, 5).T
-        if v_wall is not None:
-            tot.drum_work += float(dot_rows(f_on_i[:, n_pair:], v_wall).sum() * dt)
+        rows[E_N] += work[0]
+        rows[E_T] += work[4]
+        wsums = work.sum(axis=1)
+        tot.e_normal += float(wsums[0])
+        tot.e_tangential += float(wsums[4])
+        tot.e_rolling += float(wsums[3])
+        tot.by_kind_J += np.bincount(idx[2:6].reshape(-1), work[:4].reshape(-1), 20).reshape(4, 5).T
+        if mw:
+            tot.drum_work += float(dsum[1] * dt)
+
+    @staticmethod
+    def _cross(a5: np.ndarray, b5: np.ndarray, t3: np.ndarray) -> np.ndarray:
+        """Column-wise cross product a x b of (5, m) arrays holding (x, y, z, x, y) of each vector, as
+        :func:`.contact.cross_rows` computes it (t3 (3, m) is scratch)."""
+        out = a5[1:4] * b5[2:5]
+        np.multiply(a5[2:5], b5[1:4], out=t3)
+        out -= t3
+        return out
 
     def elastic_energy(self) -> float:
         """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
         tb, p = self.table, self.p
-        pst = self.pstate
+        st = self.state
+        pst, wst = st.view("pair"), st.view("wall")
         c = np.nonzero(pst.active)[0]
         i, j = self.pi[c], self.pj[c]
         dl = p.radius[i] + p.radius[j] - np.linalg.norm(p.x[i] - p.x[j], axis=1)
@@ -462,7 +704,7 @@ class RefDEM:
         if self.drum is not None:
             wc = self.drum.contacts(p.x, p.radius, self.rot, self.omega)
             e += 0.5 * (tb.kn[self.ti[wc.pid], -1] * wc.delta ** 2).sum()
-            wst = self.wstate          # (the shear of a drum contact is zero while it is off)
+            # (the shear of a drum contact is zero while it is off)
             e += 0.5 * (tb.kt[self.ti[wst.keys // self.n_elem], -1] * (wst.shear ** 2).sum(1)).sum()
         return float(e)
 
@@ -477,23 +719,41 @@ class RefDEM:
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> None:
         p, dt = self.p, self.dt
-        half = 0.5 * dt
+        lx, lv, lw = self._linked
+        if p.x is not lx or p.v is not lv or p.w is not lw:
+            self._adopt()
         lim = (0.5 * self.skin) ** 2
-        inv_m, inv_I = self.inv_m, self.inv_I
+        x, vw = self._X, self._VW
+        v = vw[:3]
+        lifters = self._surf is not None and self.drum.has_lifters
         for _ in range(n):
-            x, v, w = p.x.T, p.v.T, p.w.T
-            v += half * self.f.T * inv_m
-            w += half * self.tq.T * inv_I
+            vw += self._half_kick()
             x += dt * v
             self.nstep += 1
             self.t += dt
             self.rot, self.omega = self.drum_motion(self.t)
             disp = x - self.x_built
-            if dot_rows(disp, disp).max() > lim:
+            disp *= disp
+            d2 = disp[0] + disp[2]
+            d2 += disp[1]
+            if d2.max() > lim:
                 self._build_neighbours()
+            elif lifters and abs(self.rot - self._surf.lifter_rotation) > self._rot_lim:
+                self._rebuild_lifter_candidates()
             self._forces()
-            v += half * self.f.T * inv_m
-            w += half * self.tq.T * inv_I
+            vw += self._half_kick()
+
+    def _half_kick(self) -> np.ndarray:
+        """dt/2 F/m and dt/2 T/I of the current forces and torques, (6, n)."""
+        f6 = self._ft6
+        if self.f.base is not f6 or self.tq.base is not f6:      # (f or tq given from outside)
+            f6 = self._ft6 = np.vstack([self.f.T, self.tq.T])
+            self._kick = None
+        if self._kick is None:
+            kick = f6 * (0.5 * self.dt)
+            kick *= self._inv6
+            self._kick = kick
+        return self._kick
 
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:
@@ -512,5 +772,5 @@ class RefDEM:
         return float(-(self.p.mass[:, None] * self.g * np.ascontiguousarray(self.p.x)).sum())
 
     def n_contacts(self) -> tuple[int, int]:
-        st = self.state
-        return int(st.active[:st.n_pair].sum()), int(st.active[st.n_pair:].sum())
+        npair = int(np.count_nonzero(self._cent < len(self.pi)))
+        return npair, len(self._cent) - npair
