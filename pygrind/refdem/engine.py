@@ -109,6 +109,11 @@ KN, CN, KT, CT, MU, MU_R, R_STAR, RAD_I, RAD_J, KIND, NEG_KT, HALF_CN, MUR_KN = 
 N_COEF = 13
 #: bincount offsets of the four BALANCE_TERMS columns of Totals.by_kind_J (5 kinds each)
 _KIND_OFFSETS = 5 * np.arange(4)[:, None]
+#: columns of RefDEM's per-entry table (one row per entry): the constants the law uses (rows _E_COEF of
+#: the per-contact constants), then i, j and the four by_kind_J bins (as floats)
+_E_COEF = (KN, CN, KT, CT, MU, R_STAR, RAD_I, RAD_J, NEG_KT, HALF_CN, MUR_KN)
+E_KN, E_CN, E_KT, E_CT, E_MU, E_RS, E_RI, E_RJ, E_NKT, E_HCN, E_MRKN = range(11)
+E_IDX = 11
 
 
 def _coef_rows(kn, cn, kt, ct, mu, mu_r, r_star, rad_i, rad_j, kind) -> np.ndarray:
@@ -224,6 +229,7 @@ class RefDEM:
         self.torque_drum = 0.0                        # N m, positive opposes rotation
         self.n_builds = 0
         self.n_lifter_builds = 0                      # lifter candidates taken again for the rotation alone
+        self.n_near_builds = 0                        # near lists taken (_build_near)
         self.rot, self.omega = self.drum_motion(self.t)
         if drum is not None:
             drum.set_max_radius(float(p.radius.max()))
@@ -233,14 +239,17 @@ class RefDEM:
         # the drum's entries of the per-entry tables: constants; i, j (6n: the zeros after the (6, n)
         # velocity table) and the by_kind_J bins; contact keys
         wp = np.arange(n * n_elem) // n_elem
-        self._wall_coef_e = self.wall_coef[:, wp]
-        self._wall_idx_e = np.vstack([wp, np.full(n * n_elem, 6 * n), self.wall_coef[KIND].astype(np.intp)[wp]
-                                      + _KIND_OFFSETS])
+        self._wall_e = self._entry_rows(self.wall_coef, np.arange(n), np.full(n, 6 * n))   # by particle
         self._wall_key_e = self._nn + np.arange(n * n_elem, dtype=np.int64)     # contact keys
-        # lifter candidates: a lifter may move by lifter_slack before they are taken again
-        self._lifter_slack = 0.5 * self.skin
+        # the near list: pairs and wall candidates within skin2 (a quarter of the skin), taken from the
+        # Verlet list and the wall candidates again whenever a particle has moved by more than skin2/2
+        self._skin2 = 0.25 * self.skin
+        # lifter candidates: a lifter may move by lifter_slack (the near list's: lifter_slack2) before
+        # they are taken again
+        self._lifter_slack, self._lifter_slack2 = 0.5 * self.skin, 0.5 * self._skin2
         reach = drum.lifter_reach_m() if drum is not None else 0.0
         self._rot_lim = self._lifter_slack / reach if reach > 0 else np.inf
+        self._rot_lim2 = self._lifter_slack2 / reach if reach > 0 else np.inf
         # the contacts on: their entries (ascending), their state after a zero column, and per entry
         # its column in that state (0: off)
         self._cent = np.zeros(0, np.intp)
@@ -338,9 +347,7 @@ class RefDEM:
         self._pair_fi = np.stack([lo, hi])[:, None, :] + self._off6[:3]     # (2, 3, L) into the (3, n) positions
         # per entry (the pairs, then every drum key): constants; i, j and the by_kind_J bins; the
         # contact key; the column of the contact's state (0: off)
-        self._coef_e = np.concatenate([self.pair_coef, self._wall_coef_e], axis=1)
-        pidx = np.vstack([lo, hi, self.pair_coef[KIND].astype(np.intp) + _KIND_OFFSETS])
-        self._idx_e = np.concatenate([pidx, self._wall_idx_e], axis=1)
+        self._pair_e = self._entry_rows(self.pair_coef, lo, hi)
         self._key_e = np.concatenate([keys, self._wall_key_e])
         self._slot = np.zeros(len(self._key_e), np.intp)
         self._slot.put(self._cent, self._cols[:len(self._cent)])
@@ -350,6 +357,52 @@ class RefDEM:
         if self.drum is not None:
             self._surf = self.drum.surface_candidates(x, r, self._margin(), self._lifter_slack, self.rot)
         self.n_builds += 1
+        self._build_near()
+
+    def _build_near(self) -> None:
+        """The near list at the current positions: the Verlet list's pairs closer than R_i + R_j + skin2
+        and the wall candidates within skin2/2 of their surface (lifter pairs: plus lifter_slack2)."""
+        xt = self._X
+        margin2 = 0.5 * self._skin2 * (1 + 1e-9) + 1e-12
+        if len(self.pi):
+            xx = xt.take(self._pair_fi)
+            dv = xx[0] - xx[1]
+            dv *= dv
+            dist = dv[0] + dv[2]
+            dist += dv[1]
+            np.sqrt(dist, out=dist)
+            near = (dist - self._pair_rsum < 2 * margin2).nonzero()[0]
+        else:
+            near = np.zeros(0, np.intp)
+        self._near_ent = near
+        self._near_fi = self._pair_fi.take(near, axis=2)
+        self._near_rsum = self._pair_rsum.take(near)
+        self._x2 = xt.copy()
+        self._rot2 = self.rot
+        self._surf2 = None
+        if self._surf is not None:
+            self._surf2 = self.drum.refine(self._surf, xt, margin2, self._lifter_slack2, self.rot)
+        self.n_near_builds += 1
+
+    def _refresh_near(self) -> None:
+        """Take the near list again, after the Verlet list and wall candidates if a particle has moved
+        too far for them (more than (skin - skin2)/2 since the rebuild; the near list adds skin2/2)
+        or the drum has turned too far for the lifter candidates."""
+        disp = self._X - self.x_built
+        disp *= disp
+        d2 = disp[0] + disp[2]
+        d2 += disp[1]
+        if d2.max() > (0.5 * (self.skin - self._skin2)) ** 2:
+            self._build_neighbours()
+            return
+        if self._surf is not None and abs(self.rot - self._surf.lifter_rotation) > self._rot_lim - self._rot_lim2:
+            self._rebuild_lifter_candidates()
+        self._build_near()
+
+    @staticmethod
+    def _entry_rows(coef: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Rows of the per-entry table for constants coef (N_COEF, k) and partner indices i, j."""
+        return np.ascontiguousarray(np.vstack([coef[list(_E_COEF)], i, j, coef[KIND] + _KIND_OFFSETS]).T)
 
     def _carry(self, old_keys: np.ndarray, keys: np.ndarray) -> None:
         """Renumber the contacts on (keys old_keys) as entries of the new Verlet list `keys`; a pair
@@ -430,29 +483,29 @@ class RefDEM:
         contacts (in key order), i.e. in ascending entry and contact key; their state comes from the
         contacts on at the last step (by entry; zero for a new contact)."""
         npl = len(self.pi)
-        # pairs of the Verlet list in contact: overlap and unit normal from j to i
-        if npl:
-            xx = self._X.take(self._pair_fi)            # (2, 3, L): x_i, x_j
+        # pairs of the near list in contact: overlap and unit normal from j to i
+        if len(self._near_ent):
+            xx = self._X.take(self._near_fi)            # (2, 3, L): x_i, x_j
             dv = xx[0]
             dv -= xx[1]
             sq = dv * dv
             dist = sq[0] + sq[2]
             dist += sq[1]
             np.sqrt(dist, out=dist)
-            delta = self._pair_rsum - dist
+            delta = self._near_rsum - dist
             c = (delta > 0).nonzero()[0]
         else:
             c = np.zeros(0, np.intp)
         npc = len(c)
         # drum contacts, in key order: overlap, normal, contact point (x, z)
-        if self._surf is not None:
-            wkey, wgeo = self.drum.touching(self._surf, self._X, self.rot)
+        if self._surf2 is not None:
+            wkey, wgeo = self.drum.touching(self._surf2, self._X, self.rot)
         else:
             wkey, wgeo = np.zeros(0, np.intp), None
         mw = len(wkey)
         m = npc + mw
         # state from the contacts on at the last step (by entry; column 0, zeros, for a new contact)
-        ent = np.concatenate([c, wkey + npl]) if mw else c
+        ent = np.concatenate([self._near_ent.take(c), wkey + npl]) if mw else self._near_ent.take(c)
         cent, cval = self._cent, self._cval
         if m > len(self._cols):
             self._cols = np.arange(1, 2 * m + 1, dtype=np.intp)
@@ -482,7 +535,7 @@ class RefDEM:
                 geo[0:4] = wgeo[0:4]
             geo[4:6] = geo[1:3]
             rows = cval.take(pos, axis=1)
-            self._contacts_step(ent, npc, geo, wgeo, rows, new.nonzero()[0] if n_new else None)
+            self._contacts_step(ent, npc, wkey // self.n_elem, geo, wgeo, rows, new.nonzero()[0] if n_new else None)
             self._cval = np.concatenate([self._zcol, rows], axis=1)
         else:
             self._ft6 = np.vstack([self._weight, np.zeros((3, self._n))])
@@ -516,9 +569,9 @@ class RefDEM:
         np.subtract(vrel, vt, out=vt)
         return vn
 
-    def _contacts_step(self, ent: np.ndarray, npc: int, geo: np.ndarray, wgeo: np.ndarray | None,
+    def _contacts_step(self, ent: np.ndarray, npc: int, wpid: np.ndarray, geo: np.ndarray, wgeo: np.ndarray | None,
                        rows: np.ndarray, new: np.ndarray | None) -> None:
-        """The contact law over all contacts (npc pairs, then the drum's; per-entry table entries ent;
+        """The contact law over all contacts (npc pairs, then the drum's, of particles wpid; entries ent;
         overlap and normal in geo, the drum contacts' rows of AnalyticDrum.touching in wgeo; their
         state rows (N_STATE, m), updated in place; new: the contacts that start now), the resulting
         forces and torques (self.f, self.tq), the drum torque, and each contact's episode state and
@@ -532,9 +585,14 @@ class RefDEM:
         m = len(ent)
         mw = m - npc
         delta, en, en5 = geo[0], geo[1:4], geo[1:6]
-        idx = self._idx_e.take(ent, axis=1)                      # i, j, by_kind_J bins
+        rows_e = np.empty((m, self._pair_e.shape[1]))            # constants, i, j, by_kind_J bins
+        if npc:
+            self._pair_e.take(ent[:npc], axis=0, out=rows_e[:npc], mode="clip")
+        if mw:
+            self._wall_e.take(wpid, axis=0, out=rows_e[npc:], mode="clip")
+        coef = rows_e.T.copy()
+        idx = coef[E_IDX:].astype(np.intp)
         fi = idx[0:2, None, :] + self._off6                      # (2, 6, m) flat indices into (6, n) tables
-        coef = self._coef_e.take(ent, axis=1)
         vw = self._VWX.take(fi)                                  # v, w of the i and the j sides
         if mw:                                                   # the drum's side: the wall velocity
             ptx, ptz = wgeo[4], wgeo[5]
@@ -542,8 +600,8 @@ class RefDEM:
             np.multiply(ptx, self.omega, out=vw[1, 2, npc:])
         hd = delta * 0.5
         cr6 = np.empty((6, m))                                   # contact radii R - delta/2 (0 on the drum's side)
-        cri = coef[RAD_I] - hd
-        crj = coef[RAD_J] - hd
+        cri = coef[E_RI] - hd
+        crj = coef[E_RJ] - hd
         crj[npc:] = 0.0
         cr6[0:3] = cri
         cr6[3:6] = crj
@@ -554,8 +612,8 @@ class RefDEM:
             rows[T0].put(new, self.t)
             rows[VIMP].put(new, -vn.take(new))
         np.maximum(rows[DMAX], delta, out=rows[DMAX])
-        fn = coef[KN] * delta
-        fn -= coef[CN] * vn
+        fn = coef[E_KN] * delta
+        fn -= coef[E_CN] * vn
         # tangential force, Eq. (2.40), and the shear history (contact.tangential_force_rows)
         s = rows[SHEAR]
         np.multiply(vt, dt, out=t3)
@@ -570,16 +628,16 @@ class RefDEM:
         spring = t3[0] + t3[1]
         spring += t3[2]
         np.sqrt(spring, out=spring)
-        spring *= coef[KT]
+        spring *= coef[E_KT]
         cap = np.abs(fn)
-        cap *= coef[MU]
+        cap *= coef[E_MU]
         slide = spring > cap
         scale = np.empty(m)
         scale.fill(1.0)
         np.divide(cap, spring, out=scale, where=slide)
-        ct_eff = np.where(slide, 0.0, coef[CT])
+        ct_eff = np.where(slide, 0.0, coef[E_CT])
         ft5 = np.empty((5, m))                                   # F_t, rows x, y, z, x, y
-        t3[:] = coef[NEG_KT] * scale
+        t3[:] = coef[E_NKT] * scale
         np.multiply(t3, s, out=ft5[0:3])
         t3[:] = ct_eff
         t3 *= vt
@@ -594,8 +652,8 @@ class RefDEM:
         wmag = t3[0] + t3[2]
         wmag += t3[1]
         np.sqrt(wmag, out=wmag)
-        torque = coef[MUR_KN] * delta
-        torque *= coef[R_STAR]
+        torque = coef[E_MRKN] * delta
+        torque *= coef[E_RS]
         rs = np.zeros(m)
         np.divide(torque, wmag, out=rs, where=wmag > 0)
         mneg = np.empty((3, m))
@@ -663,7 +721,7 @@ class RefDEM:
         d_mr += t3[1]
         # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
         work = np.empty((5, m))
-        np.multiply(coef[HALF_CN], vn, out=work[0])
+        np.multiply(coef[E_HCN], vn, out=work[0])
         vn2 += vn
         work[0] *= vn2
         work[0] *= dt
@@ -722,7 +780,7 @@ class RefDEM:
         lx, lv, lw = self._linked
         if p.x is not lx or p.v is not lv or p.w is not lw:
             self._adopt()
-        lim = (0.5 * self.skin) ** 2
+        lim = (0.5 * self._skin2) ** 2
         x, vw = self._X, self._VW
         v = vw[:3]
         lifters = self._surf is not None and self.drum.has_lifters
@@ -732,14 +790,12 @@ class RefDEM:
             self.nstep += 1
             self.t += dt
             self.rot, self.omega = self.drum_motion(self.t)
-            disp = x - self.x_built
+            disp = x - self._x2
             disp *= disp
             d2 = disp[0] + disp[2]
             d2 += disp[1]
-            if d2.max() > lim:
-                self._build_neighbours()
-            elif lifters and abs(self.rot - self._surf.lifter_rotation) > self._rot_lim:
-                self._rebuild_lifter_candidates()
+            if d2.max() > lim or (lifters and abs(self.rot - self._rot2) > self._rot_lim2):
+                self._refresh_near()
             self._forces()
             vw += self._half_kick()
 

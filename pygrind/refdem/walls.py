@@ -271,13 +271,57 @@ class AnalyticDrum:
         near = np.nonzero(rho + radius > self.r_top - margin_m)[0]
         if not len(near):
             return
-        seg = self.lifter_segments(rotation_rad)[:, :, :, None]           # (5, 3 faces, N, 1)
-        dist = self.lifter_face_distance(x[near, 0], x[near, 2], seg).min(axis=0)      # (N, k)
-        k, lif = np.nonzero((radius[near] - dist > -margin_m).T)           # row-major: particle, then lifter
+        nl = self.g.n_lifters
+        seg = self.lifter_segments(rotation_rad)                          # (5, 3 faces, N)
+        # lifters a particle may reach: within beta of it in angle (the lifter's angular half-width and
+        # the angle its reach subtends at the lifter's innermost radius)
+        reach = float(radius[near].max()) + margin_m
+        beta = math.atan2(max(abs(self._loc_s).max(), 0.0), self.r_top) + math.asin(min(1.0, reach / self.r_top))
+        u = (np.arctan2(x[near, 2], x[near, 0]) - rotation_rad) / (2 * math.pi / nl)
+        if beta < math.pi / nl - 1e-9:                                    # the nearest lifter in angle
+            cand = np.mod(np.rint(u).astype(np.intp), nl)[None, :]
+        elif beta < 2 * math.pi / nl - 1e-9:                              # the two around the particle
+            cand = np.sort(np.mod(np.floor(u).astype(np.intp)[None, :] + np.arange(2)[:, None], nl), axis=0)
+        else:
+            cand = np.broadcast_to(np.arange(nl)[:, None], (nl, len(near)))
+        dist = self.lifter_face_distance(x[near, 0], x[near, 2], seg.take(cand, axis=2)).min(axis=0)   # (c, k)
+        hit = (radius[near] - dist > -margin_m).T                         # (k, c): particle, then lifter slot
+        k, slot = np.nonzero(hit)
+        lif = cand[slot, k]
         pid = near[k]
         sc.lif_pid, sc.lif_id, sc.lif_r = pid, lif, radius[pid]
         sc.lif_key = pid * self.n_elem + LIFTER0 + lif
         sc.lif_fi = np.repeat(np.stack([pid, 2 * len(x) + pid])[:, None, :], 3, axis=1)
+
+    def refine(self, sc: "SurfaceCandidates", xt: np.ndarray, margin_m: float, lifter_margin_m: float,
+               rotation_rad: float) -> "SurfaceCandidates":
+        """The candidates of sc that may touch their surface while they stay within margin_m of the
+        positions xt (3, n) (and, for the lifter pairs, while the drum's rotation stays within
+        lifter_margin_m / lifter_reach_m() of rotation_rad): a subset of sc, in the same order."""
+        g = self.g
+        out = SurfaceCandidates(*(np.zeros(0, a.dtype) for a in (sc.shell_pid, sc.shell_r, sc.shell_key, sc.cap_pid,
+                                                                 sc.cap_r, sc.cap_side, sc.cap_key, sc.cap_ny,
+                                                                 sc.cap_sgn, sc.cap_off)))
+        if len(sc.shell_pid):
+            xs = xt.take(sc.shell_pid, axis=1)
+            k = (sc.shell_r + np.hypot(xs[0], xs[2]) - g.radius_m > -margin_m).nonzero()[0]
+            out.shell_pid, out.shell_r, out.shell_key = sc.shell_pid[k], sc.shell_r[k], sc.shell_key[k]
+        if len(sc.cap_pid):
+            y = xt[1].take(sc.cap_pid)
+            k = (sc.cap_r - (y * sc.cap_sgn + sc.cap_off) > -margin_m).nonzero()[0]
+            for f in ("cap_pid", "cap_r", "cap_side", "cap_key", "cap_ny", "cap_sgn", "cap_off"):
+                setattr(out, f, getattr(sc, f)[k])
+        out.lifter_rotation = rotation_rad
+        out.lif_pid, out.lif_id, out.lif_key, out.lif_r = sc.lif_pid, sc.lif_id, sc.lif_key, sc.lif_r
+        out.lif_fi = sc.lif_fi
+        if len(sc.lif_pid):
+            pxz = xt.take(sc.lif_fi[:, 0])
+            seg = self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2)
+            dist = self.lifter_face_distance(pxz[0], pxz[1], seg).min(axis=0)
+            k = (sc.lif_r - dist > -(margin_m + lifter_margin_m)).nonzero()[0]
+            out.lif_pid, out.lif_id, out.lif_key, out.lif_r = sc.lif_pid[k], sc.lif_id[k], sc.lif_key[k], sc.lif_r[k]
+            out.lif_fi = sc.lif_fi[:, :, k]
+        return out
 
     def touching(self, sc: "SurfaceCandidates", xt: np.ndarray, rotation_rad: float):
         """Contacts now among the candidates sc, positions xt (3, n) of all particles (C-contiguous):
