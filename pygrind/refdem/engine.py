@@ -67,6 +67,10 @@ from .walls import AnalyticDrum
 
 G_VEC = np.array(GRAVITY_M_S2)
 
+# ufuncs of the step, called with positional outputs (cheaper per call than out=)
+_add, _sub, _mul, _div, _neg, _abs, _sqrt, _max, _gt = (np.add, np.subtract, np.multiply, np.divide, np.negative,
+                                                         np.absolute, np.sqrt, np.maximum, np.greater)
+
 EPISODE_FIELDS = ("i", "j", "elem", "t_start", "t_end", "e_n", "e_t", "v_impact", "delta_max", "open_at_end")
 
 
@@ -215,6 +219,8 @@ class RefDEM:
         self._weight = np.ascontiguousarray((p.mass[:, None] * self.g).T)      # (3, n) N
         self._weight6 = np.vstack([self._weight, np.zeros((3, n))])             # forces and torques
         self._off6 = n * np.arange(6)[:, None]        # offsets of the 6 velocity/force components in (6, n)
+        self._off12 = n * (3 * np.arange(2)[:, None, None, None] + np.arange(3)[:, None])   # (v|w, 1, 3, 1)
+        self._ones = np.ones(2 * n * (1 + (drum.n_elem if drum else 1)))
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
@@ -231,6 +237,7 @@ class RefDEM:
         self.n_lifter_builds = 0                      # lifter candidates taken again for the rotation alone
         self.n_near_builds = 0                        # near lists taken (_build_near)
         self.rot, self.omega = self.drum_motion(self.t)
+        self._mot_fn, self._mot_t, self._mot, self._mot_k = None, [], [], 0
         if drum is not None:
             drum.set_max_radius(float(p.radius.max()))
         n_elem = drum.n_elem if drum else 1
@@ -486,14 +493,13 @@ class RefDEM:
         # pairs of the near list in contact: overlap and unit normal from j to i
         if len(self._near_ent):
             xx = self._X.take(self._near_fi)            # (2, 3, L): x_i, x_j
-            dv = xx[0]
-            dv -= xx[1]
-            sq = dv * dv
-            dist = sq[0] + sq[2]
-            dist += sq[1]
-            np.sqrt(dist, out=dist)
-            delta = self._near_rsum - dist
-            c = (delta > 0).nonzero()[0]
+            dv = _sub(xx[0], xx[1], xx[0])
+            sq = _mul(dv, dv)
+            dist = _add(sq[0], sq[2])
+            _add(dist, sq[1], dist)
+            _sqrt(dist, dist)
+            delta = _sub(self._near_rsum, dist)
+            c = _gt(delta, 0.0).nonzero()[0]
         else:
             c = np.zeros(0, np.intp)
         npc = len(c)
@@ -509,6 +515,7 @@ class RefDEM:
         cent, cval = self._cent, self._cval
         if m > len(self._cols):
             self._cols = np.arange(1, 2 * m + 1, dtype=np.intp)
+            self._ones = np.ones(2 * m)
         pos = self._slot.take(ent)
         new = pos == 0
         n_new = int(np.count_nonzero(new))
@@ -528,7 +535,7 @@ class RefDEM:
                 delta.take(c, out=gp[0])
                 t3 = np.empty((3, npc))
                 t3[:] = dist.take(c)
-                np.divide(dv.take(c, axis=1), t3, out=gp[1:4])
+                _div(dv.take(c, axis=1), t3, gp[1:4])
                 if mw:
                     np.concatenate([gp, wgeo[0:4]], axis=1, out=geo[0:4])
             else:
@@ -544,29 +551,29 @@ class RefDEM:
             self._cval = self._zcol
 
     @staticmethod
-    def _relative_velocity(vw: np.ndarray, cr6: np.ndarray, en5: np.ndarray, t3: np.ndarray,
+    def _relative_velocity(vw: np.ndarray, cr: np.ndarray, en5: np.ndarray, t3: np.ndarray,
                            vt: np.ndarray) -> np.ndarray:
         """:func:`.contact.relative_velocity_rows` with the operations in the same order, on contiguous
-        arrays: vw (2, 6, m) velocities and spins of the i and the j sides, cr6 (6, m) the contact radii
-        cr_i (rows 0-2) and cr_j (rows 3-5), en5 the normals (rows x, y, z, x, y); t3 (3, m) is
-        scratch.  Writes vt into vt (3, m) and returns vn (m,)."""
+        arrays: vw (2, 2, 3, m) velocities (vw[0]) and spins (vw[1]) of the i and the j sides, cr
+        (2, 3, m) the contact radii cr_i and cr_j (each in three rows), en5 the normals (rows x, y, z,
+        x, y); t3 (3, m) is scratch.  Writes vt into vt (3, m) and returns vn (m,)."""
+        mul, sub = _mul, _sub
         w5 = np.empty(en5.shape)
-        np.multiply(cr6[0:3], vw[0, 3:6], out=w5[0:3])
-        np.multiply(cr6[3:6], vw[1, 3:6], out=t3)
-        w5[0:3] += t3
+        wc = mul(cr, vw[1])                    # cr_i w_i, cr_j w_j
+        _add(wc[0], wc[1], w5[0:3])
         w5[3:5] = w5[0:2]
-        vrel = vw[0, 0:3] - vw[1, 0:3]
-        x = w5[1:4] * en5[2:5]                 # (cr_i w_i + cr_j w_j) x en, as contact.cross_rows
-        np.multiply(w5[2:5], en5[1:4], out=t3)
-        x -= t3
-        vrel -= x
+        vrel = sub(vw[0, 0], vw[0, 1])
+        x = mul(w5[1:4], en5[2:5])             # (cr_i w_i + cr_j w_j) x en, as contact.cross_rows
+        mul(w5[2:5], en5[1:4], t3)
+        sub(x, t3, x)
+        sub(vrel, x, vrel)
         en = en5[0:3]
-        np.multiply(vrel, en, out=t3)
-        vn = t3[0] + t3[2]
-        vn += t3[1]
+        mul(vrel, en, t3)
+        vn = _add(t3[0], t3[2])
+        _add(vn, t3[1], vn)
         t3[:] = vn
-        np.multiply(t3, en, out=vt)
-        np.subtract(vrel, vt, out=vt)
+        mul(t3, en, vt)
+        sub(vrel, vt, vt)
         return vn
 
     def _contacts_step(self, ent: np.ndarray, npc: int, wpid: np.ndarray, geo: np.ndarray, wgeo: np.ndarray | None,
@@ -581,6 +588,7 @@ class RefDEM:
         order; vectors are (3, m) arrays, and a per-contact factor of a vector is first copied into
         the three rows of a (3, m) scratch array so that every operation works on contiguous arrays of
         one shape (numpy's fast path)."""
+        mul, add, sub = _mul, _add, _sub
         dt, tot, n = self.dt, self.totals, self._n
         m = len(ent)
         mw = m - npc
@@ -592,146 +600,147 @@ class RefDEM:
             self._wall_e.take(wpid, axis=0, out=rows_e[npc:], mode="clip")
         coef = rows_e.T.copy()
         idx = coef[E_IDX:].astype(np.intp)
-        fi = idx[0:2, None, :] + self._off6                      # (2, 6, m) flat indices into (6, n) tables
+        fi = add(idx[0:2].reshape(1, 2, 1, m), self._off12)      # (v|w, i|j, 3, m) flat indices into (6, n) tables
         vw = self._VWX.take(fi)                                  # v, w of the i and the j sides
         if mw:                                                   # the drum's side: the wall velocity
             ptx, ptz = wgeo[4], wgeo[5]
-            np.multiply(ptz, -self.omega, out=vw[1, 0, npc:])
-            np.multiply(ptx, self.omega, out=vw[1, 2, npc:])
-        hd = delta * 0.5
-        cr6 = np.empty((6, m))                                   # contact radii R - delta/2 (0 on the drum's side)
-        cri = coef[E_RI] - hd
-        crj = coef[E_RJ] - hd
+            vwall = vw[0, 1]
+            mul(ptz, -self.omega, vwall[0, npc:])
+            mul(ptx, self.omega, vwall[2, npc:])
+        hd = mul(delta, 0.5)
+        cr = np.empty((2, 3, m))                                 # contact radii R - delta/2 (0 on the drum's side)
+        cri = sub(coef[E_RI], hd)
+        crj = sub(coef[E_RJ], hd)
         crj[npc:] = 0.0
-        cr6[0:3] = cri
-        cr6[3:6] = crj
+        cr[0] = cri
+        cr[1] = crj
         t3 = np.empty((3, m))
         vt = np.empty((3, m))
-        vn = self._relative_velocity(vw, cr6, en5, t3, vt)
+        vn = self._relative_velocity(vw, cr, en5, t3, vt)
         if new is not None:                                      # a new contact starts an episode
             rows[T0].put(new, self.t)
-            rows[VIMP].put(new, -vn.take(new))
-        np.maximum(rows[DMAX], delta, out=rows[DMAX])
-        fn = coef[E_KN] * delta
-        fn -= coef[E_CN] * vn
+            rows[VIMP].put(new, _neg(vn.take(new)))
+        _max(rows[DMAX], delta, rows[DMAX])
+        fn = mul(coef[E_KN], delta)
+        sub(fn, mul(coef[E_CN], vn), fn)
         # tangential force, Eq. (2.40), and the shear history (contact.tangential_force_rows)
         s = rows[SHEAR]
-        np.multiply(vt, dt, out=t3)
-        s += t3
-        np.multiply(s, en, out=t3)
-        sn = t3[0] + t3[2]
-        sn += t3[1]
+        mul(vt, dt, t3)
+        add(s, t3, s)
+        mul(s, en, t3)
+        sn = add(t3[0], t3[2])
+        add(sn, t3[1], sn)
         t3[:] = sn
-        t3 *= en
-        s -= t3
-        np.multiply(s, s, out=t3)
-        spring = t3[0] + t3[1]
-        spring += t3[2]
-        np.sqrt(spring, out=spring)
-        spring *= coef[E_KT]
-        cap = np.abs(fn)
-        cap *= coef[E_MU]
-        slide = spring > cap
-        scale = np.empty(m)
-        scale.fill(1.0)
-        np.divide(cap, spring, out=scale, where=slide)
+        mul(t3, en, t3)
+        sub(s, t3, s)
+        mul(s, s, t3)
+        spring = add(t3[0], t3[1])
+        add(spring, t3[2], spring)
+        _sqrt(spring, spring)
+        mul(spring, coef[E_KT], spring)
+        cap = _abs(fn)
+        mul(cap, coef[E_MU], cap)
+        slide = _gt(spring, cap)
+        scale = self._ones[:m].copy()
+        _div(cap, spring, out=scale, where=slide)
         ct_eff = np.where(slide, 0.0, coef[E_CT])
         ft5 = np.empty((5, m))                                   # F_t, rows x, y, z, x, y
-        t3[:] = coef[E_NKT] * scale
-        np.multiply(t3, s, out=ft5[0:3])
+        ft = ft5[0:3]
+        t3[:] = mul(coef[E_NKT], scale)
+        mul(t3, s, ft)
         t3[:] = ct_eff
-        t3 *= vt
-        ft5[0:3] -= t3
+        mul(t3, vt, t3)
+        sub(ft, t3, ft)
         ft5[3:5] = ft5[0:2]
         t3[:] = scale
-        s *= t3
+        mul(s, t3, s)
         tot.sliding_contact_steps += int(np.count_nonzero(slide))
         # rolling torque, Eq. (2.49) (contact.rolling_torque_rows); mneg = -M_r
-        wrel = vw[0, 3:6] - vw[1, 3:6]
-        np.multiply(wrel, wrel, out=t3)
-        wmag = t3[0] + t3[2]
-        wmag += t3[1]
-        np.sqrt(wmag, out=wmag)
-        torque = coef[E_MRKN] * delta
-        torque *= coef[E_RS]
+        wrel = sub(vw[1, 0], vw[1, 1])
+        mul(wrel, wrel, t3)
+        wmag = add(t3[0], t3[2])
+        add(wmag, t3[1], wmag)
+        _sqrt(wmag, wmag)
+        torque = mul(coef[E_MRKN], delta)
+        mul(torque, coef[E_RS], torque)
         rs = np.zeros(m)
-        np.divide(torque, wmag, out=rs, where=wmag > 0)
+        _div(torque, wmag, out=rs, where=_gt(wmag, 0.0))
         mneg = np.empty((3, m))
         t3[:] = rs
-        np.multiply(t3, wrel, out=mneg)
-        np.multiply(mneg, en, out=t3)
-        mn = t3[0] + t3[2]
-        mn += t3[1]
+        mul(t3, wrel, mneg)
+        mul(mneg, en, t3)
+        mn = add(t3[0], t3[2])
+        add(mn, t3[1], mn)
         t3[:] = mn
-        t3 *= en
-        mneg -= t3
+        mul(t3, en, t3)
+        sub(mneg, t3, mneg)
         # forces and torques on i (all contacts) and on j (pairs; the drum's side goes to the zeros
-        # after the table), summed per particle
-        vals = np.empty((2, 6, m))
-        f_on_i = vals[0, 0:3]
+        # after the table), summed per particle; the layout of fi
+        vals = np.empty((2, 2, 3, m))
+        f_on_i = vals[0, 0]
         t3[:] = fn
-        np.multiply(t3, en, out=f_on_i)
-        f_on_i += ft5[0:3]
-        np.negative(f_on_i, out=vals[1, 0:3])
-        enxft = self._cross(en5, ft5, t3)
-        ncr6 = np.negative(cr6)
-        np.multiply(ncr6[0:3], enxft, out=vals[0, 3:6])
-        vals[0, 3:6] -= mneg
-        np.multiply(ncr6[3:6], enxft, out=vals[1, 3:6])
-        vals[1, 3:6] += mneg
+        mul(t3, en, f_on_i)
+        add(f_on_i, ft, f_on_i)
+        _neg(f_on_i, vals[0, 1])
+        enxft = np.empty((2, 3, m))
+        self._cross(en5, ft5, t3, enxft[0])
+        enxft[1] = enxft[0]
+        tq = vals[1]
+        mul(_neg(cr), enxft, tq)                                 # -cr_i en x ft, -cr_j en x ft
+        sub(tq[0], mneg, tq[0])
+        add(tq[1], mneg, tq[1])
         if mw:                                                   # torque of the wall forces about the axis
-            fx, fz = vals[0, 0, npc:], vals[0, 2, npc:]
+            fx, fz = f_on_i[0, npc:], f_on_i[2, npc:]
             drum = np.empty((2, mw))
-            np.multiply(ptz, fx, out=drum[0])
-            drum[0] -= ptx * fz
-            np.multiply(fx, vw[1, 0, npc:], out=drum[1])         # F . v_wall (v_wall has no y component)
-            drum[1] += fz * vw[1, 2, npc:]
+            mul(ptz, fx, drum[0])
+            sub(drum[0], mul(ptx, fz), drum[0])
+            mul(fx, vwall[0, npc:], drum[1])                     # F . v_wall (v_wall has no y component)
+            add(drum[1], mul(fz, vwall[2, npc:]), drum[1])
             dsum = drum.sum(axis=1)
             self.torque_drum = float(-dsum[0])
         ft6 = np.bincount(fi.reshape(-1), vals.reshape(-1), 12 * n)
-        f6 = np.add(self._weight6, ft6[:6 * n].reshape(6, n))
+        f6 = add(self._weight6, ft6[:6 * n].reshape(6, n))
         self._ft6 = f6
         self.f, self.tq = f6[:3].T, f6[3:].T
         # the half kick dt/2 F/m of final_integrate (and of the next initial_integrate), and the central
         # velocities v(n+1/2) = v(n-1/2) + dt F/m (dt F/m is twice the half kick: scaling by 2 is exact)
-        kick = f6 * (0.5 * dt)
-        kick *= self._inv6
+        kick = mul(f6, 0.5 * dt)
+        mul(kick, self._inv6, kick)
         self._kick = kick
-        dv6 = kick + kick
-        np.add(self._VW, dv6, out=self._VWh)
+        add(self._VW, add(kick, kick), self._VWh)
         vwh = self._VWhX.take(fi)
         if mw:
-            vwh[1, 0, npc:] = vw[1, 0, npc:]
-            vwh[1, 2, npc:] = vw[1, 2, npc:]
+            vwh[0, 1, 0, npc:] = vwall[0, npc:]
+            vwh[0, 1, 2, npc:] = vwall[2, npc:]
         vt2 = np.empty((3, m))
-        vn2 = self._relative_velocity(vwh, cr6, en5, t3, vt2)
+        vn2 = self._relative_velocity(vwh, cr, en5, t3, vt2)
         # dot products of ft and vt with vt + vt2, and of -M_r with wrel + wh_i - wh_j
-        vts = vt2
-        vts += vt
-        wsum = wrel + vwh[0, 3:6]
-        wsum -= vwh[1, 3:6]
-        np.multiply(ft5[0:3], vts, out=t3)
-        d_ft = t3[0] + t3[2]
-        d_ft += t3[1]
-        np.multiply(vt, vts, out=t3)
-        d_vt = t3[0] + t3[2]
-        d_vt += t3[1]
-        np.multiply(mneg, wsum, out=t3)
-        d_mr = t3[0] + t3[2]
-        d_mr += t3[1]
+        vts = add(vt2, vt, vt2)
+        wsum = add(wrel, vwh[1, 0])
+        sub(wsum, vwh[1, 1], wsum)
+        mul(ft, vts, t3)
+        d_ft = add(t3[0], t3[2])
+        add(d_ft, t3[1], d_ft)
+        mul(vt, vts, t3)
+        d_vt = add(t3[0], t3[2])
+        add(d_vt, t3[1], d_vt)
+        mul(mneg, wsum, t3)
+        d_mr = add(t3[0], t3[2])
+        add(d_mr, t3[1], d_mr)
         # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
         work = np.empty((5, m))
-        np.multiply(coef[E_HCN], vn, out=work[0])
-        vn2 += vn
-        work[0] *= vn2
-        work[0] *= dt
-        np.multiply(d_ft, -0.5 * dt, out=work[4])
-        np.multiply(ct_eff, d_vt, out=work[1])
-        work[1] *= 0.5 * dt
-        np.multiply(d_mr, 0.5 * dt, out=work[3])
-        np.subtract(work[4], work[1], out=work[2])
-        rows[E_N] += work[0]
-        rows[E_T] += work[4]
+        w0 = work[0]
+        mul(coef[E_HCN], vn, w0)
+        add(vn2, vn, vn2)
+        mul(w0, vn2, w0)
+        mul(w0, dt, w0)
+        mul(d_ft, -0.5 * dt, work[4])
+        mul(ct_eff, d_vt, work[1])
+        mul(work[1], 0.5 * dt, work[1])
+        mul(d_mr, 0.5 * dt, work[3])
+        sub(work[4], work[1], work[2])
+        add(rows[E_N], w0, rows[E_N])
+        add(rows[E_T], work[4], rows[E_T])
         wsums = work.sum(axis=1)
         tot.e_normal += float(wsums[0])
         tot.e_tangential += float(wsums[4])
@@ -741,13 +750,12 @@ class RefDEM:
             tot.drum_work += float(dsum[1] * dt)
 
     @staticmethod
-    def _cross(a5: np.ndarray, b5: np.ndarray, t3: np.ndarray) -> np.ndarray:
+    def _cross(a5: np.ndarray, b5: np.ndarray, t3: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Column-wise cross product a x b of (5, m) arrays holding (x, y, z, x, y) of each vector, as
-        :func:`.contact.cross_rows` computes it (t3 (3, m) is scratch)."""
-        out = a5[1:4] * b5[2:5]
-        np.multiply(a5[2:5], b5[1:4], out=t3)
-        out -= t3
-        return out
+        :func:`.contact.cross_rows` computes it, into out (3, m) (t3 (3, m) is scratch)."""
+        _mul(a5[1:4], b5[2:5], out)
+        _mul(a5[2:5], b5[1:4], t3)
+        return _sub(out, t3, out)
 
     def elastic_energy(self) -> float:
         """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
@@ -784,20 +792,42 @@ class RefDEM:
         x, vw = self._X, self._VW
         v = vw[:3]
         lifters = self._surf is not None and self.drum.has_lifters
+        add, mul = _add, _mul
         for _ in range(n):
-            vw += self._half_kick()
-            x += dt * v
+            add(vw, self._half_kick(), vw)
+            add(x, mul(v, dt), x)
             self.nstep += 1
             self.t += dt
-            self.rot, self.omega = self.drum_motion(self.t)
-            disp = x - self._x2
-            disp *= disp
-            d2 = disp[0] + disp[2]
-            d2 += disp[1]
+            self.rot, self.omega = self._motion(self.t)
+            disp = _sub(x, self._x2)
+            mul(disp, disp, disp)
+            d2 = add(disp[0], disp[2])
+            add(d2, disp[1], d2)
             if d2.max() > lim or (lifters and abs(self.rot - self._rot2) > self._rot_lim2):
                 self._refresh_near()
             self._forces()
-            vw += self._half_kick()
+            add(vw, self._half_kick(), vw)
+
+    #: steps of drum motion taken ahead at once (_motion)
+    MOTION_AHEAD = 64
+
+    def _motion(self, t: float) -> tuple[float, float]:
+        """drum_motion(t), taken for the next MOTION_AHEAD steps at once (the times as step() reaches
+        them), so that the drum prepares its lifter faces for those rotations in one go."""
+        k = self._mot_k
+        if k < len(self._mot_t) and self._mot_t[k] == t and self._mot_fn is self.drum_motion:
+            self._mot_k = k + 1
+            return self._mot[k]
+        ts, tt = [], t
+        for _ in range(self.MOTION_AHEAD):
+            ts.append(tt)
+            tt += self.dt
+        self._mot_fn, self._mot_t, self._mot_k = self.drum_motion, ts, 1
+        self._mot = [self.drum_motion(x) for x in ts]
+        rots = [r for r, _ in self._mot]
+        if self.drum is not None and self.drum.has_lifters and rots[0] != rots[-1]:
+            self.drum.prepare_segments(np.array(rots))
+        return self._mot[0]
 
     def _half_kick(self) -> np.ndarray:
         """dt/2 F/m and dt/2 T/I of the current forces and torques, (6, n)."""

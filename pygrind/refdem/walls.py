@@ -71,12 +71,11 @@ class AnalyticDrum:
         self._ang = geom.lifter_angles()
         self.n_near = geom.n_lifters
         self._seg_rot, self._seg = None, np.empty((5, 3, geom.n_lifters))
-        self._corners = np.empty((2, 4, geom.n_lifters))
         # lifter_segments' constants, one per corner and lifter: the angle, (r, s) of the corner
         nl = geom.n_lifters
         self._ang4 = np.ascontiguousarray(np.broadcast_to(self._ang, (4, nl)))
         self._lrs = np.ascontiguousarray(np.broadcast_to(np.stack([self._loc_r, self._loc_s])[:, :, None], (2, 4, nl)))
-        self._cs = np.empty((3, 4, nl))
+        self._batch_rot, self._batch_seg, self._batch_next = np.zeros(0), None, 0
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -110,24 +109,45 @@ class AnalyticDrum:
         """The touchable faces of every lifter at rotation_rad, (5, 3, N): for faces 0-1, 1-2, 2-3 of
         lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
         One buffer, kept while the rotation stays the same (the drum stands still while the bed
-        settles) and overwritten by a call at another rotation."""
+        settles) and overwritten by a call at another rotation; rotations given to
+        prepare_segments() before come from its tables (the same numbers)."""
         if self._seg_rot != rotation_rad:
-            cs = self._cs                                   # (3, 4, N): cos, sin, cos of each corner's lifter angle
-            th = self._ang4 + rotation_rad
-            np.cos(th, out=cs[0])
-            np.sin(th, out=cs[1])
-            cs[2] = cs[0]
-            p = self._lrs * cs[0:2]                         # r cos, s sin
-            q = self._lrs * cs[1:3]                         # r sin, s cos
-            corners, seg = self._corners, self._seg         # (2, 4, N) x and z of lifter_polygons
-            np.subtract(p[0], p[1], out=corners[0])
-            np.add(q[0], q[1], out=corners[1])
-            seg[:2] = corners[:, :3]
-            np.subtract(corners[:, 1:], corners[:, :3], out=seg[2:4])
-            sq = seg[2:4] * seg[2:4]
-            np.add(sq[0], sq[1], out=seg[4])
+            k = self._batch_next
+            if k < len(self._batch_rot) and self._batch_rot[k] == rotation_rad:
+                self._seg = self._batch_seg[k]
+                self._batch_next = k + 1
+            else:
+                self._seg = self._segments(np.array([rotation_rad]))[0]
             self._seg_rot = rotation_rad
         return self._seg
+
+    def prepare_segments(self, rotations: np.ndarray) -> None:
+        """Compute lifter_segments' tables for these rotations (the drum's next ones, in order) at once."""
+        self._batch_rot = np.asarray(rotations, float)
+        self._batch_seg = self._segments(self._batch_rot)
+        self._batch_next = 0
+
+    def _segments(self, rotations: np.ndarray) -> np.ndarray:
+        """lifter_segments' table for each rotation, (K, 5, 3, N); every element as the rotation alone
+        would give it."""
+        K, nl = len(rotations), self.g.n_lifters
+        cs = np.empty((3, K, 4, nl))                       # cos, sin, cos of each corner's lifter angle
+        th = self._ang4 + rotations[:, None, None]
+        np.cos(th, out=cs[0])
+        np.sin(th, out=cs[1])
+        cs[2] = cs[0]
+        lrs = self._lrs[:, None]
+        p = lrs * cs[0:2]                                  # r cos, s sin
+        q = lrs * cs[1:3]                                  # r sin, s cos
+        corners = np.empty((K, 2, 4, nl))                  # x and z of lifter_polygons
+        np.subtract(p[0], p[1], out=corners[:, 0])
+        np.add(q[0], q[1], out=corners[:, 1])
+        seg = np.empty((K, 5, 3, nl))
+        seg[:, :2] = corners[:, :, :3]
+        np.subtract(corners[:, :, 1:], corners[:, :, :3], out=seg[:, 2:4])
+        sq = seg[:, 2:4] * seg[:, 2:4]
+        np.add(sq[:, 0], sq[:, 1], out=seg[:, 4])
+        return seg
 
     def candidate_set(self, subset: np.ndarray | None, radius: np.ndarray) -> "CandidateSet":
         """What contact_rows needs about particles `subset` (indices into the full arrays; None: all)."""
@@ -329,38 +349,38 @@ class AnalyticDrum:
         into the particle (x, y, z) and the contact point's x and z.  Each surface's overlap, normal
         and point are computed with the operations of :meth:`contact_rows`, so both give the same
         numbers."""
+        add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
         g = self.g
         blocks, keys = [], []
         # shell: overlap r - (R - rho), normal towards the axis, point on the circle
         if len(sc.shell_pid):
             xs = xt.take(sc.shell_pid, axis=1)
             rho = np.hypot(xs[0], xs[2])
-            d = sc.shell_r + rho
-            d -= g.radius_m
-            h = (d > 0).nonzero()[0]
+            d = add(sc.shell_r, rho)
+            sub(d, g.radius_m, d)
+            h = np.greater(d, 0.0).nonzero()[0]
             if len(h):
                 b = np.empty((6, len(h)))
                 d.take(h, out=b[0])
-                rs = rho.take(h)
-                np.maximum(rs, 1e-300, out=rs)         # (a particle on the axis cannot touch the shell)
+                rs = rho.take(h)                       # (> R - r > 0: contact_rows' guard max(rho, 1e-300) is rho)
                 ux = xs[0].take(h)
-                ux /= rs
+                div(ux, rs, ux)
                 uz = xs[2].take(h)
-                uz /= rs
-                np.negative(ux, out=b[1])
+                div(uz, rs, uz)
+                np.negative(ux, b[1])
                 b[2] = 0.0
-                np.negative(uz, out=b[3])
-                np.multiply(ux, g.radius_m, out=b[4])
-                np.multiply(uz, g.radius_m, out=b[5])
+                np.negative(uz, b[3])
+                mul(ux, g.radius_m, b[4])
+                mul(uz, g.radius_m, b[5])
                 blocks.append(b)
                 keys.append(sc.shell_key.take(h))
         # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
         if len(sc.cap_pid):
             xc = xt.take(sc.cap_pid, axis=1)
-            q = xc[1] * sc.cap_sgn                     # y, or L - y as -y + L
-            q += sc.cap_off
-            d = sc.cap_r - q
-            h = (d > 0).nonzero()[0]
+            q = mul(xc[1], sc.cap_sgn)                 # y, or L - y as -y + L
+            add(q, sc.cap_off, q)
+            d = sub(sc.cap_r, q)
+            h = np.greater(d, 0.0).nonzero()[0]
             if len(h):
                 b = np.zeros((6, len(h)))
                 d.take(h, out=b[0])
@@ -375,32 +395,32 @@ class AnalyticDrum:
             pxz = xt.take(sc.lif_fi)                   # (2, 3 faces, k): the particle's x and z
             seg = self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2)      # (5, 3 faces, k)
             q = np.empty((5, 3, k))                    # distance, dx, dz, nearest point x, z of each face
-            tt = pxz - seg[0:2]
-            tt *= seg[2:4]
+            tt = sub(pxz, seg[0:2])
+            mul(tt, seg[2:4], tt)
             c = q[3:5]
             t = c[0]
-            np.add(tt[0], tt[1], out=t)
-            t /= seg[4]
-            np.maximum(t, 0.0, out=t)
-            np.minimum(t, 1.0, out=t)
+            add(tt[0], tt[1], t)
+            div(t, seg[4], t)
+            np.maximum(t, 0.0, t)
+            np.minimum(t, 1.0, t)
             c[1] = t
-            c *= seg[2:4]
-            c += seg[0:2]
-            np.subtract(pxz, c, out=q[1:3])
-            np.hypot(q[1], q[2], out=q[0])
+            mul(c, seg[2:4], c)
+            add(c, seg[0:2], c)
+            sub(pxz, c, q[1:3])
+            np.hypot(q[1], q[2], q[0])
             near = q[0].argmin(axis=0)                 # the first of equal distances
-            near *= k
-            near += sc.slot(k)
+            mul(near, k, near)
+            add(near, sc.slot(k), near)
             qn = q.reshape(5, 3 * k).take(near, axis=1)   # (5, k) of each lifter's nearest face
-            d = sc.lif_r - qn[0]
-            h = (d > 0).nonzero()[0]
+            d = sub(sc.lif_r, qn[0])
+            h = np.greater(d, 0.0).nonzero()[0]
             if len(h):
                 qh = qn.take(h, axis=1)
                 b = np.empty((6, len(h)))
                 d.take(h, out=b[0])
-                np.divide(qh[1], qh[0], out=b[1])
+                div(qh[1], qh[0], b[1])
                 b[2] = 0.0
-                np.divide(qh[2], qh[0], out=b[3])
+                div(qh[2], qh[0], b[3])
                 b[4:6] = qh[3:5]
                 blocks.append(b)
                 keys.append(sc.lif_key.take(h))
