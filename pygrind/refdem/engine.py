@@ -620,7 +620,7 @@ class RefDEM:
         if new is not None:                                      # a new contact starts an episode
             rows[T0].put(new, self.t)
             rows[VIMP].put(new, _neg(vn.take(new)))
-        _max(rows[DMAX], delta, rows[DMAX])
+        _max(rows[DMAX], delta, out=rows[DMAX])
         fn = mul(coef[E_KN], delta)
         sub(fn, mul(coef[E_CN], vn), fn)
         # tangential force, Eq. (2.40), and the shear history (contact.tangential_force_rows)

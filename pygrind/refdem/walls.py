@@ -401,8 +401,8 @@ class AnalyticDrum:
             t = c[0]
             add(tt[0], tt[1], t)
             div(t, seg[4], t)
-            np.maximum(t, 0.0, t)
-            np.minimum(t, 1.0, t)
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
             c[1] = t
             mul(c, seg[2:4], c)
             add(c, seg[0:2], c)
