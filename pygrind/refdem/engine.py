@@ -55,6 +55,7 @@ row-per-contact form bit for bit.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Callable
 
 import numpy as np
@@ -220,7 +221,8 @@ class RefDEM:
         self._weight6 = np.vstack([self._weight, np.zeros((3, n))])             # forces and torques
         self._off6 = n * np.arange(6)[:, None]        # offsets of the 6 velocity/force components in (6, n)
         self._off12 = n * (3 * np.arange(2)[:, None, None, None] + np.arange(3)[:, None])   # (v|w, 1, 3, 1)
-        self._ones = np.ones(2 * n * (1 + (drum.n_elem if drum else 1)))
+        self._ws = None                               # the contact step's workspace (_workspace)
+        self._dv6 = np.empty((6, n))
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
         self.wall_t = table.n_types - 1
@@ -247,6 +249,8 @@ class RefDEM:
         # velocity table) and the by_kind_J bins; contact keys
         wp = np.arange(n * n_elem) // n_elem
         self._wall_e = self._entry_rows(self.wall_coef, np.arange(n), np.full(n, 6 * n))   # by particle
+        # the row of a workspace's pad columns: no constants, i = j in the zero region, the spare bin 20
+        self._pad_e = np.concatenate([np.zeros(len(_E_COEF)), [6 * n, 6 * n], np.full(4, 20)])
         self._wall_key_e = self._nn + np.arange(n * n_elem, dtype=np.int64)     # contact keys
         # the near list: pairs and wall candidates within skin2 (a quarter of the skin), taken from the
         # Verlet list and the wall candidates again whenever a particle has moved by more than skin2/2
@@ -512,11 +516,12 @@ class RefDEM:
         m = npc + mw
         # state from the contacts on at the last step (by entry; column 0, zeros, for a new contact)
         ent = np.concatenate([self._near_ent.take(c), wkey + npl]) if mw else self._near_ent.take(c)
-        cent, cval = self._cent, self._cval
         if m > len(self._cols):
             self._cols = np.arange(1, 2 * m + 1, dtype=np.intp)
-            self._ones = np.ones(2 * m)
-        pos = self._slot.take(ent)
+        w = self._workspace(m) if m else None
+        cent, cval = self._cent, self._cval
+        pos = w.pos[:m] if m else np.zeros(0, np.intp)
+        self._slot.take(ent, out=pos, mode="clip")
         new = pos == 0
         n_new = int(np.count_nonzero(new))
         if m - n_new < len(cent):         # contacts that were on and are not any more end at the previous step
@@ -529,176 +534,175 @@ class RefDEM:
         self._cent = ent
         self.torque_drum = 0.0
         if m:
-            geo = np.empty((6, m))       # overlap, unit normal (x, y, z, then x, y again: see _cross)
+            g4 = w.geo[0:4, :m]          # overlap, unit normal
             if npc:
-                gp = geo[0:4] if not mw else np.empty((4, npc))
+                gp = g4 if not mw else np.empty((4, npc))
                 delta.take(c, out=gp[0])
                 t3 = np.empty((3, npc))
                 t3[:] = dist.take(c)
                 _div(dv.take(c, axis=1), t3, gp[1:4])
                 if mw:
-                    np.concatenate([gp, wgeo[0:4]], axis=1, out=geo[0:4])
+                    np.concatenate([gp, wgeo[0:4]], axis=1, out=g4)
             else:
-                geo[0:4] = wgeo[0:4]
-            geo[4:6] = geo[1:3]
-            rows = cval.take(pos, axis=1)
-            self._contacts_step(ent, npc, wkey // self.n_elem, geo, wgeo, rows, new.nonzero()[0] if n_new else None)
-            self._cval = np.concatenate([self._zcol, rows], axis=1)
+                g4[...] = wgeo[0:4]
+            self._contacts_step(w, ent, npc, wkey // self.n_elem, wgeo, new.nonzero()[0] if n_new else None)
         else:
             self._ft6 = np.vstack([self._weight, np.zeros((3, self._n))])
             self.f, self.tq = self._ft6[:3].T, self._ft6[3:].T
             self._kick = None
             self._cval = self._zcol
 
-    @staticmethod
-    def _relative_velocity(vw: np.ndarray, cr: np.ndarray, en5: np.ndarray, t3: np.ndarray,
-                           vt: np.ndarray) -> np.ndarray:
-        """:func:`.contact.relative_velocity_rows` with the operations in the same order, on contiguous
-        arrays: vw (2, 2, 3, m) velocities (vw[0]) and spins (vw[1]) of the i and the j sides, cr
-        (2, 3, m) the contact radii cr_i and cr_j (each in three rows), en5 the normals (rows x, y, z,
-        x, y); t3 (3, m) is scratch.  Writes vt into vt (3, m) and returns vn (m,)."""
-        mul, sub = _mul, _sub
-        w5 = np.empty(en5.shape)
-        wc = mul(cr, vw[1])                    # cr_i w_i, cr_j w_j
-        _add(wc[0], wc[1], w5[0:3])
-        w5[3:5] = w5[0:2]
-        vrel = sub(vw[0, 0], vw[0, 1])
-        x = mul(w5[1:4], en5[2:5])             # (cr_i w_i + cr_j w_j) x en, as contact.cross_rows
-        mul(w5[2:5], en5[1:4], t3)
-        sub(x, t3, x)
-        sub(vrel, x, vrel)
-        en = en5[0:3]
-        mul(vrel, en, t3)
-        vn = _add(t3[0], t3[2])
-        _add(vn, t3[1], vn)
-        t3[:] = vn
-        mul(t3, en, vt)
-        sub(vrel, vt, vt)
-        return vn
+    def _workspace(self, m: int) -> SimpleNamespace:
+        """The contact step's arrays for at least m contacts (_make_workspace), kept while they fit."""
+        ws = self._ws
+        if ws is None or ws.C < m or ws.C > m + 48:
+            ws = self._ws = _make_workspace(m + 16, self._pair_e.shape[1], self._n)
+        return ws
 
-    def _contacts_step(self, ent: np.ndarray, npc: int, wpid: np.ndarray, geo: np.ndarray, wgeo: np.ndarray | None,
-                       rows: np.ndarray, new: np.ndarray | None) -> None:
+    def _contacts_step(self, w: SimpleNamespace, ent: np.ndarray, npc: int, wpid: np.ndarray, wgeo: np.ndarray | None,
+                       new: np.ndarray | None) -> None:
         """The contact law over all contacts (npc pairs, then the drum's, of particles wpid; entries ent;
-        overlap and normal in geo, the drum contacts' rows of AnalyticDrum.touching in wgeo; their
-        state rows (N_STATE, m), updated in place; new: the contacts that start now), the resulting
-        forces and torques (self.f, self.tq), the drum torque, and each contact's episode state and
-        exact work (module docstring).
+        overlap and normal in rows 0-3 of the workspace's geo, the drum contacts' rows of
+        AnalyticDrum.touching in wgeo; their state in columns w.pos of the last step's state; new: the
+        contacts that start now), the
+        resulting forces and torques (self.f, self.tq), the drum torque, and each contact's episode
+        state (self._cval) and exact work (module docstring).
 
         The arithmetic is pygrind.contact_law's (.contact's (3, m) form), each operation in the same
         order; vectors are (3, m) arrays, and a per-contact factor of a vector is first copied into
         the three rows of a (3, m) scratch array so that every operation works on contiguous arrays of
-        one shape (numpy's fast path)."""
+        one shape (numpy's fast path).  The arrays are those of a workspace of C >= m columns, made
+        once with all their views; columns m.. are neutral (no overlap, zero state and velocities,
+        indices into the zero region and into a spare by_kind_J bin) and nothing is read from them."""
         mul, add, sub = _mul, _add, _sub
         dt, tot, n = self.dt, self.totals, self._n
         m = len(ent)
         mw = m - npc
-        delta, en, en5 = geo[0], geo[1:4], geo[1:6]
-        rows_e = np.empty((m, self._pair_e.shape[1]))            # constants, i, j, by_kind_J bins
+        # per-contact constants and indices, geometry and state; the pad columns neutral
+        rows_e = w.rows_e
         if npc:
             self._pair_e.take(ent[:npc], axis=0, out=rows_e[:npc], mode="clip")
         if mw:
-            self._wall_e.take(wpid, axis=0, out=rows_e[npc:], mode="clip")
-        coef = rows_e.T.copy()
-        idx = coef[E_IDX:].astype(np.intp)
-        fi = add(idx[0:2].reshape(1, 2, 1, m), self._off12)      # (v|w, i|j, 3, m) flat indices into (6, n) tables
-        vw = self._VWX.take(fi)                                  # v, w of the i and the j sides
+            self._wall_e.take(wpid, axis=0, out=rows_e[npc:m], mode="clip")
+        rows_e[m:] = self._pad_e
+        coef = w.coef
+        np.copyto(coef, rows_e.T)
+        idx = w.idx
+        np.copyto(idx, w.coef_idx, casting="unsafe")
+        fi = w.fi
+        add(w.ij, self._off12, fi)                               # (v|w, i|j, 3, C) flat indices into (6, n) tables
+        vw = w.vw
+        self._VWX.take(fi, out=vw, mode="clip")                  # v, w of the i and the j sides
+        geo = w.geo
+        geo[0:4, m:] = 0.0
+        geo[4:6] = w.geo_12
+        delta, en, en5 = w.delta, w.en, w.en5
+        w.pos[m:] = 0
+        rows = w.rows
+        self._cval.take(w.pos, axis=1, out=rows, mode="clip")
         if mw:                                                   # the drum's side: the wall velocity
             ptx, ptz = wgeo[4], wgeo[5]
             vwall = vw[0, 1]
-            mul(ptz, -self.omega, vwall[0, npc:])
-            mul(ptx, self.omega, vwall[2, npc:])
-        hd = mul(delta, 0.5)
-        cr = np.empty((2, 3, m))                                 # contact radii R - delta/2 (0 on the drum's side)
-        cri = sub(coef[E_RI], hd)
-        crj = sub(coef[E_RJ], hd)
-        crj[npc:] = 0.0
+            mul(ptz, -self.omega, vwall[0, npc:m])
+            mul(ptx, self.omega, vwall[2, npc:m])
+        hd = mul(delta, 0.5, w.hd)
+        cri = sub(w.c_ri, hd, w.cri)                             # contact radii R - delta/2 (0 on the drum's side)
+        crj = sub(w.c_rj, hd, w.crj)
+        crj[npc:m] = 0.0
+        cr = w.cr
         cr[0] = cri
         cr[1] = crj
-        t3 = np.empty((3, m))
-        vt = np.empty((3, m))
-        vn = self._relative_velocity(vw, cr, en5, t3, vt)
+        t3, t30, t31, t32 = w.t3, w.t30, w.t31, w.t32
+        vt = w.vt
+        vn = self._relative_velocity_ws(w, vw, w.vn, vt)
         if new is not None:                                      # a new contact starts an episode
             rows[T0].put(new, self.t)
             rows[VIMP].put(new, _neg(vn.take(new)))
-        _max(rows[DMAX], delta, out=rows[DMAX])
-        fn = mul(coef[E_KN], delta)
-        sub(fn, mul(coef[E_CN], vn), fn)
+        dmax = w.r_dmax
+        _max(dmax, delta, out=dmax)
+        fn = mul(w.c_kn, delta, w.fn)
+        sub(fn, mul(w.c_cn, vn, w.tmp1), fn)
         # tangential force, Eq. (2.40), and the shear history (contact.tangential_force_rows)
-        s = rows[SHEAR]
+        s = w.r_shear
         mul(vt, dt, t3)
         add(s, t3, s)
         mul(s, en, t3)
-        sn = add(t3[0], t3[2])
-        add(sn, t3[1], sn)
-        t3[:] = sn
+        sn = add(t30, t32, w.sn)
+        add(sn, t31, sn)
+        t3[...] = sn
         mul(t3, en, t3)
         sub(s, t3, s)
         mul(s, s, t3)
-        spring = add(t3[0], t3[1])
-        add(spring, t3[2], spring)
+        spring = add(t30, t31, w.spring)
+        add(spring, t32, spring)
         _sqrt(spring, spring)
-        mul(spring, coef[E_KT], spring)
-        cap = _abs(fn)
-        mul(cap, coef[E_MU], cap)
-        slide = _gt(spring, cap)
-        scale = self._ones[:m].copy()
+        mul(spring, w.c_kt, spring)
+        cap = _abs(fn, w.cap)
+        mul(cap, w.c_mu, cap)
+        slide = _gt(spring, cap, w.slide)
+        scale = w.scale
+        scale[...] = 1.0
         _div(cap, spring, out=scale, where=slide)
-        ct_eff = np.where(slide, 0.0, coef[E_CT])
-        ft5 = np.empty((5, m))                                   # F_t, rows x, y, z, x, y
-        ft = ft5[0:3]
-        t3[:] = mul(coef[E_NKT], scale)
+        ct_eff = w.ct_eff
+        np.copyto(ct_eff, w.c_ct)
+        np.copyto(ct_eff, 0.0, where=slide)
+        ft5, ft = w.ft5, w.ft
+        t3[...] = mul(w.c_nkt, scale, w.tmp1)
         mul(t3, s, ft)
-        t3[:] = ct_eff
+        t3[...] = ct_eff
         mul(t3, vt, t3)
         sub(ft, t3, ft)
-        ft5[3:5] = ft5[0:2]
-        t3[:] = scale
+        w.ft_35[...] = w.ft_02
+        t3[...] = scale
         mul(s, t3, s)
         tot.sliding_contact_steps += int(np.count_nonzero(slide))
         # rolling torque, Eq. (2.49) (contact.rolling_torque_rows); mneg = -M_r
-        wrel = sub(vw[1, 0], vw[1, 1])
+        wrel = sub(w.w_i, w.w_j, w.wrel)
         mul(wrel, wrel, t3)
-        wmag = add(t3[0], t3[2])
-        add(wmag, t3[1], wmag)
+        wmag = add(t30, t32, w.wmag)
+        add(wmag, t31, wmag)
         _sqrt(wmag, wmag)
-        torque = mul(coef[E_MRKN], delta)
-        mul(torque, coef[E_RS], torque)
-        rs = np.zeros(m)
-        _div(torque, wmag, out=rs, where=_gt(wmag, 0.0))
-        mneg = np.empty((3, m))
-        t3[:] = rs
+        torque = mul(w.c_mrkn, delta, w.torque)
+        mul(torque, w.c_rs, torque)
+        rs = w.rs
+        rs[...] = 0.0
+        _div(torque, wmag, out=rs, where=_gt(wmag, 0.0, w.spin))
+        mneg = w.mneg
+        t3[...] = rs
         mul(t3, wrel, mneg)
         mul(mneg, en, t3)
-        mn = add(t3[0], t3[2])
-        add(mn, t3[1], mn)
-        t3[:] = mn
+        mn = add(t30, t32, w.mn)
+        add(mn, t31, mn)
+        t3[...] = mn
         mul(t3, en, t3)
         sub(mneg, t3, mneg)
         # forces and torques on i (all contacts) and on j (pairs; the drum's side goes to the zeros
         # after the table), summed per particle; the layout of fi
-        vals = np.empty((2, 2, 3, m))
-        f_on_i = vals[0, 0]
-        t3[:] = fn
+        vals, f_on_i = w.vals, w.f_on_i
+        t3[...] = fn
         mul(t3, en, f_on_i)
         add(f_on_i, ft, f_on_i)
-        _neg(f_on_i, vals[0, 1])
-        enxft = np.empty((2, 3, m))
-        self._cross(en5, ft5, t3, enxft[0])
-        enxft[1] = enxft[0]
-        tq = vals[1]
-        mul(_neg(cr), enxft, tq)                                 # -cr_i en x ft, -cr_j en x ft
-        sub(tq[0], mneg, tq[0])
-        add(tq[1], mneg, tq[1])
+        _neg(f_on_i, w.f_on_j)
+        enxft = w.enxft
+        e0 = enxft[0]
+        mul(w.en_14, w.ft_25, e0)                                # en x ft, as contact.cross_rows
+        mul(w.en_25, w.ft_14, t3)
+        sub(e0, t3, e0)
+        enxft[1] = e0
+        tq = w.tq
+        mul(_neg(cr, w.ncr), enxft, tq)                          # -cr_i en x ft, -cr_j en x ft
+        sub(w.tq_i, mneg, w.tq_i)
+        add(w.tq_j, mneg, w.tq_j)
         if mw:                                                   # torque of the wall forces about the axis
-            fx, fz = f_on_i[0, npc:], f_on_i[2, npc:]
+            fx, fz = f_on_i[0, npc:m], f_on_i[2, npc:m]
             drum = np.empty((2, mw))
             mul(ptz, fx, drum[0])
             sub(drum[0], mul(ptx, fz), drum[0])
-            mul(fx, vwall[0, npc:], drum[1])                     # F . v_wall (v_wall has no y component)
-            add(drum[1], mul(fz, vwall[2, npc:]), drum[1])
+            mul(fx, vwall[0, npc:m], drum[1])                    # F . v_wall (v_wall has no y component)
+            add(drum[1], mul(fz, vwall[2, npc:m]), drum[1])
             dsum = drum.sum(axis=1)
             self.torque_drum = float(-dsum[0])
-        ft6 = np.bincount(fi.reshape(-1), vals.reshape(-1), 12 * n)
+        ft6 = np.bincount(w.fi_flat, w.vals_flat, 12 * n)
         f6 = add(self._weight6, ft6[:6 * n].reshape(6, n))
         self._ft6 = f6
         self.f, self.tq = f6[:3].T, f6[3:].T
@@ -707,55 +711,74 @@ class RefDEM:
         kick = mul(f6, 0.5 * dt)
         mul(kick, self._inv6, kick)
         self._kick = kick
-        add(self._VW, add(kick, kick), self._VWh)
-        vwh = self._VWhX.take(fi)
+        add(self._VW, add(kick, kick, self._dv6), self._VWh)
+        vwh = w.vwh
+        self._VWhX.take(fi, out=vwh, mode="clip")
         if mw:
-            vwh[0, 1, 0, npc:] = vwall[0, npc:]
-            vwh[0, 1, 2, npc:] = vwall[2, npc:]
-        vt2 = np.empty((3, m))
-        vn2 = self._relative_velocity(vwh, cr, en5, t3, vt2)
+            vwh[0, 1, 0, npc:m] = vwall[0, npc:m]
+            vwh[0, 1, 2, npc:m] = vwall[2, npc:m]
+        vt2 = w.vt2
+        vn2 = self._relative_velocity_ws(w, vwh, w.vn2, vt2)
         # dot products of ft and vt with vt + vt2, and of -M_r with wrel + wh_i - wh_j
         vts = add(vt2, vt, vt2)
-        wsum = add(wrel, vwh[1, 0])
+        wsum = add(wrel, vwh[1, 0], w.wsum)
         sub(wsum, vwh[1, 1], wsum)
         mul(ft, vts, t3)
-        d_ft = add(t3[0], t3[2])
-        add(d_ft, t3[1], d_ft)
+        d_ft = add(t30, t32, w.d_ft)
+        add(d_ft, t31, d_ft)
         mul(vt, vts, t3)
-        d_vt = add(t3[0], t3[2])
-        add(d_vt, t3[1], d_vt)
+        d_vt = add(t30, t32, w.d_vt)
+        add(d_vt, t31, d_vt)
         mul(mneg, wsum, t3)
-        d_mr = add(t3[0], t3[2])
-        add(d_mr, t3[1], d_mr)
+        d_mr = add(t30, t32, w.d_mr)
+        add(d_mr, t31, d_mr)
         # rows: normal, tangential viscous, tangential friction, rolling (BALANCE_TERMS), all tangential
-        work = np.empty((5, m))
-        w0 = work[0]
-        mul(coef[E_HCN], vn, w0)
+        work, w0, w1, w2, w3, w4 = w.work, w.w0, w.w1, w.w2, w.w3, w.w4
+        mul(w.c_hcn, vn, w0)
         add(vn2, vn, vn2)
         mul(w0, vn2, w0)
         mul(w0, dt, w0)
-        mul(d_ft, -0.5 * dt, work[4])
-        mul(ct_eff, d_vt, work[1])
-        mul(work[1], 0.5 * dt, work[1])
-        mul(d_mr, 0.5 * dt, work[3])
-        sub(work[4], work[1], work[2])
-        add(rows[E_N], w0, rows[E_N])
-        add(rows[E_T], work[4], rows[E_T])
-        wsums = work.sum(axis=1)
+        mul(d_ft, -0.5 * dt, w4)
+        mul(ct_eff, d_vt, w1)
+        mul(w1, 0.5 * dt, w1)
+        mul(d_mr, 0.5 * dt, w3)
+        sub(w4, w1, w2)
+        add(w.r_en, w0, w.r_en)
+        add(w.r_et, w4, w.r_et)
+        wsums = work[:, :m].sum(axis=1)
         tot.e_normal += float(wsums[0])
         tot.e_tangential += float(wsums[4])
         tot.e_rolling += float(wsums[3])
-        tot.by_kind_J += np.bincount(idx[2:6].reshape(-1), work[:4].reshape(-1), 20).reshape(4, 5).T
+        tot.by_kind_J += np.bincount(w.kind_flat, w.work4_flat, 21)[:20].reshape(4, 5).T
         if mw:
             tot.drum_work += float(dsum[1] * dt)
+        self._cval = np.concatenate([self._zcol, rows[:, :m]], axis=1)
 
     @staticmethod
-    def _cross(a5: np.ndarray, b5: np.ndarray, t3: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Column-wise cross product a x b of (5, m) arrays holding (x, y, z, x, y) of each vector, as
-        :func:`.contact.cross_rows` computes it, into out (3, m) (t3 (3, m) is scratch)."""
-        _mul(a5[1:4], b5[2:5], out)
-        _mul(a5[2:5], b5[1:4], t3)
-        return _sub(out, t3, out)
+    def _relative_velocity_ws(w: SimpleNamespace, vw: np.ndarray, vn: np.ndarray, vt: np.ndarray) -> np.ndarray:
+        """:func:`.contact.relative_velocity_rows` with the operations in the same order, on the
+        workspace w: vw (2, 2, 3, C) velocities (vw[0]) and spins (vw[1]) of the i and the j sides,
+        contact radii w.cr, normals w.en5 (rows x, y, z, x, y).  Writes vn (C,) and vt (3, C)."""
+        mul, add, sub = _mul, _add, _sub
+        t3 = w.t3
+        mul(w.cr, vw[1], w.wc)                  # cr_i w_i, cr_j w_j
+        w03 = w.w5_03
+        add(w.wc0, w.wc1, w03)
+        w.w5_35[...] = w.w5_02
+        vrel = sub(vw[0, 0], vw[0, 1], w.vrel)
+        x = mul(w.w5_14, w.en_25, w.xx)         # (cr_i w_i + cr_j w_j) x en, as contact.cross_rows
+        mul(w.w5_25, w.en_14, t3)
+        sub(x, t3, x)
+        sub(vrel, x, vrel)
+        en = w.en
+        mul(vrel, en, t3)
+        add(w.t30, w.t32, vn)
+        add(vn, w.t31, vn)
+        t3[...] = vn
+        mul(t3, en, vt)
+        sub(vrel, vt, vt)
+        return vn
+
 
     def elastic_energy(self) -> float:
         """Energy stored in the contact springs now (J): k_n δ²/2 + k_t |s|²/2 of every pair and wall contact."""
@@ -860,3 +883,53 @@ class RefDEM:
     def n_contacts(self) -> tuple[int, int]:
         npair = int(np.count_nonzero(self._cent < len(self.pi)))
         return npair, len(self._cent) - npair
+
+
+def _make_workspace(C: int, n_cols: int, n: int) -> SimpleNamespace:
+    """The arrays of RefDEM._contacts_step for C contacts and their views (names as used there)."""
+    e, f = np.empty, float
+    w = SimpleNamespace(C=C)
+    w.rows_e = e((C, n_cols))
+    w.coef = e((n_cols, C))
+    for name, col in (("c_kn", E_KN), ("c_cn", E_CN), ("c_kt", E_KT), ("c_ct", E_CT), ("c_mu", E_MU), ("c_rs", E_RS),
+                      ("c_ri", E_RI), ("c_rj", E_RJ), ("c_nkt", E_NKT), ("c_hcn", E_HCN), ("c_mrkn", E_MRKN)):
+        setattr(w, name, w.coef[col])
+    w.coef_idx = w.coef[E_IDX:]
+    w.idx = e((6, C), np.intp)
+    w.ij = w.idx[0:2].reshape(1, 2, 1, C)
+    w.kind_flat = w.idx[2:6].reshape(-1)
+    w.fi = e((2, 2, 3, C), np.intp)
+    w.fi_flat = w.fi.reshape(-1)
+    w.vw, w.vwh = e((2, 2, 3, C)), e((2, 2, 3, C))
+    w.w_i, w.w_j = w.vw[1, 0], w.vw[1, 1]
+    w.geo = e((6, C))
+    w.delta, w.en, w.en5, w.geo_12 = w.geo[0], w.geo[1:4], w.geo[1:6], w.geo[1:3]
+    w.en_14, w.en_25 = w.geo[2:5], w.geo[3:6]               # rows 1-3 and 2-4 of en5
+    w.pos = e(C, np.intp)
+    w.rows = e((N_STATE, C))
+    w.r_shear, w.r_dmax, w.r_en, w.r_et = w.rows[SHEAR], w.rows[DMAX], w.rows[E_N], w.rows[E_T]
+    for name in ("hd", "cri", "crj", "vn", "vn2", "fn", "tmp1", "sn", "spring", "cap", "scale", "ct_eff", "wmag",
+                 "torque", "rs", "mn", "d_ft", "d_vt", "d_mr"):
+        setattr(w, name, e(C))
+    w.slide, w.spin = e(C, bool), e(C, bool)
+    w.cr, w.ncr = e((2, 3, C)), e((2, 3, C))
+    w.t3 = e((3, C))
+    w.t30, w.t31, w.t32 = w.t3
+    w.w5 = e((5, C))
+    w.w5_03, w.w5_35, w.w5_02, w.w5_14, w.w5_25 = w.w5[0:3], w.w5[3:5], w.w5[0:2], w.w5[1:4], w.w5[2:5]
+    w.wc = e((2, 3, C))
+    w.wc0, w.wc1 = w.wc
+    for name in ("vrel", "xx", "vt", "vt2", "wrel", "mneg", "wsum"):
+        setattr(w, name, e((3, C)))
+    w.ft5 = e((5, C))
+    w.ft, w.ft_35, w.ft_02, w.ft_14, w.ft_25 = w.ft5[0:3], w.ft5[3:5], w.ft5[0:2], w.ft5[1:4], w.ft5[2:5]
+    w.vals = e((2, 2, 3, C))
+    w.vals_flat = w.vals.reshape(-1)
+    w.f_on_i, w.f_on_j, w.tq = w.vals[0, 0], w.vals[0, 1], w.vals[1]
+    w.tq_i, w.tq_j = w.vals[1, 0], w.vals[1, 1]
+    w.enxft = e((2, 3, C))
+    w.work = e((5, C))
+    w.w0, w.w1, w.w2, w.w3, w.w4 = w.work
+    w.work4_flat = w.work[0:4].reshape(-1)
+    return w
+
