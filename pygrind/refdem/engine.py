@@ -388,6 +388,8 @@ class RefDEM:
         self._near_ent = near
         self._near_fi = self._pair_fi.take(near, axis=2)
         self._near_rsum = self._pair_rsum.take(near)
+        k = len(near)          # the pair test's arrays (_forces)
+        self._near_ws = (np.empty((2, 3, k)), np.empty((3, k)), np.empty(k), np.empty(k), np.empty(k, bool))
         self._x2 = xt.copy()
         self._rot2 = self.rot
         self._surf2 = None
@@ -496,14 +498,15 @@ class RefDEM:
         npl = len(self.pi)
         # pairs of the near list in contact: overlap and unit normal from j to i
         if len(self._near_ent):
-            xx = self._X.take(self._near_fi)            # (2, 3, L): x_i, x_j
+            xx, sq, dist, delta, hit = self._near_ws
+            self._X.take(self._near_fi, out=xx, mode="clip")      # (2, 3, L): x_i, x_j
             dv = _sub(xx[0], xx[1], xx[0])
-            sq = _mul(dv, dv)
-            dist = _add(sq[0], sq[2])
+            _mul(dv, dv, sq)
+            _add(sq[0], sq[2], dist)
             _add(dist, sq[1], dist)
             _sqrt(dist, dist)
-            delta = _sub(self._near_rsum, dist)
-            c = _gt(delta, 0.0).nonzero()[0]
+            _sub(self._near_rsum, dist, delta)
+            c = _gt(delta, 0.0, hit).nonzero()[0]
         else:
             c = np.zeros(0, np.intp)
         npc = len(c)

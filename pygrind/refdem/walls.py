@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -348,24 +349,26 @@ class AnalyticDrum:
         (key, rows), key pid * n_elem + elem ascending, rows (6, M): overlap, unit normal from the wall
         into the particle (x, y, z) and the contact point's x and z.  Each surface's overlap, normal
         and point are computed with the operations of :meth:`contact_rows`, so both give the same
-        numbers."""
+        numbers (the candidates' arrays are sc's workspace, made once per candidate set)."""
         add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
         g = self.g
+        w = sc.workspace()
         blocks, keys = [], []
         # shell: overlap r - (R - rho), normal towards the axis, point on the circle
-        if len(sc.shell_pid):
-            xs = xt.take(sc.shell_pid, axis=1)
-            rho = np.hypot(xs[0], xs[2])
-            d = add(sc.shell_r, rho)
+        if w.ks:
+            xs = w.xs
+            xt.take(sc.shell_pid, axis=1, out=xs, mode="clip")
+            rho = np.hypot(w.xs0, w.xs2, w.rho)
+            d = add(sc.shell_r, rho, w.ds)
             sub(d, g.radius_m, d)
-            h = np.greater(d, 0.0).nonzero()[0]
+            h = np.greater(d, 0.0, w.hs).nonzero()[0]
             if len(h):
                 b = np.empty((6, len(h)))
                 d.take(h, out=b[0])
                 rs = rho.take(h)                       # (> R - r > 0: contact_rows' guard max(rho, 1e-300) is rho)
-                ux = xs[0].take(h)
+                ux = w.xs0.take(h)
                 div(ux, rs, ux)
-                uz = xs[2].take(h)
+                uz = w.xs2.take(h)
                 div(uz, rs, uz)
                 np.negative(ux, b[1])
                 b[2] = 0.0
@@ -375,45 +378,45 @@ class AnalyticDrum:
                 blocks.append(b)
                 keys.append(sc.shell_key.take(h))
         # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
-        if len(sc.cap_pid):
-            xc = xt.take(sc.cap_pid, axis=1)
-            q = mul(xc[1], sc.cap_sgn)                 # y, or L - y as -y + L
+        if w.kc:
+            xc = w.xc
+            xt.take(sc.cap_pid, axis=1, out=xc, mode="clip")
+            q = mul(w.xc1, sc.cap_sgn, w.qc)           # y, or L - y as -y + L
             add(q, sc.cap_off, q)
-            d = sub(sc.cap_r, q)
-            h = np.greater(d, 0.0).nonzero()[0]
+            d = sub(sc.cap_r, q, w.dc)
+            h = np.greater(d, 0.0, w.hc).nonzero()[0]
             if len(h):
                 b = np.zeros((6, len(h)))
                 d.take(h, out=b[0])
                 sc.cap_ny.take(h, out=b[2])
-                xc[0].take(h, out=b[4])
-                xc[2].take(h, out=b[5])
+                w.xc0.take(h, out=b[4])
+                w.xc2.take(h, out=b[5])
                 blocks.append(b)
                 keys.append(sc.cap_key.take(h))
         # lifters: the nearest of the two sides and the top of each candidate lifter
-        if len(sc.lif_pid):
-            k = len(sc.lif_pid)
-            pxz = xt.take(sc.lif_fi)                   # (2, 3 faces, k): the particle's x and z
-            seg = self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2)      # (5, 3 faces, k)
-            q = np.empty((5, 3, k))                    # distance, dx, dz, nearest point x, z of each face
-            tt = sub(pxz, seg[0:2])
-            mul(tt, seg[2:4], tt)
-            c = q[3:5]
-            t = c[0]
-            add(tt[0], tt[1], t)
-            div(t, seg[4], t)
+        if w.kl:
+            k = w.kl
+            pxz, seg, q, tt = w.pxz, w.seg, w.q, w.tt
+            xt.take(sc.lif_fi, out=pxz, mode="clip")   # (2, 3 faces, k): the particle's x and z
+            self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2, out=seg, mode="clip")   # (5, 3 faces, k)
+            sub(pxz, w.seg01, tt)                      # q: distance, dx, dz, nearest point x, z of each face
+            mul(tt, w.seg23, tt)
+            c, t = w.q34, w.q3
+            add(w.tt0, w.tt1, t)
+            div(t, w.seg4, t)
             np.maximum(t, 0.0, out=t)
             np.minimum(t, 1.0, out=t)
-            c[1] = t
-            mul(c, seg[2:4], c)
-            add(c, seg[0:2], c)
-            sub(pxz, c, q[1:3])
-            np.hypot(q[1], q[2], q[0])
-            near = q[0].argmin(axis=0)                 # the first of equal distances
+            w.q4[...] = t
+            mul(c, w.seg23, c)
+            add(c, w.seg01, c)
+            sub(pxz, c, w.q12)
+            np.hypot(w.q1, w.q2, w.q0)
+            near = w.q0.argmin(axis=0)                 # the first of equal distances
             mul(near, k, near)
-            add(near, sc.slot(k), near)
-            qn = q.reshape(5, 3 * k).take(near, axis=1)   # (5, k) of each lifter's nearest face
-            d = sub(sc.lif_r, qn[0])
-            h = np.greater(d, 0.0).nonzero()[0]
+            add(near, w.slot, near)
+            qn = w.qflat.take(near, axis=1)            # (5, k) of each lifter's nearest face
+            d = sub(sc.lif_r, qn[0], w.dl)
+            h = np.greater(d, 0.0, w.hl).nonzero()[0]
             if len(h):
                 qh = qn.take(h, axis=1)
                 b = np.empty((6, len(h)))
@@ -491,6 +494,7 @@ class SurfaceCandidates:
     lif_fi: np.ndarray = None     # (2, 3, k) flat indices of the pairs' particles' x and z into (3, n) positions
     lifter_rotation: float = 0.0   # drum rotation (rad) at which the lifter pairs were found
     _slot: np.ndarray = None
+    _ws: SimpleNamespace = None
 
     @property
     def n_max(self) -> int:
@@ -502,3 +506,25 @@ class SurfaceCandidates:
         if self._slot is None or len(self._slot) != k:
             self._slot = np.arange(k)
         return self._slot
+
+    def workspace(self) -> SimpleNamespace:
+        """The arrays AnalyticDrum.touching uses for these candidates, and their views (made once)."""
+        w = self._ws
+        ks, kc, kl = len(self.shell_pid), len(self.cap_pid), len(self.lif_pid)
+        if w is not None and (w.ks, w.kc, w.kl) == (ks, kc, kl):
+            return w
+        e = np.empty
+        w = self._ws = SimpleNamespace(ks=ks, kc=kc, kl=kl)
+        w.xs, w.rho, w.ds, w.hs = e((3, ks)), e(ks), e(ks), e(ks, bool)
+        w.xs0, w.xs2 = w.xs[0], w.xs[2]
+        w.xc, w.qc, w.dc, w.hc = e((3, kc)), e(kc), e(kc), e(kc, bool)
+        w.xc0, w.xc1, w.xc2 = w.xc
+        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
+        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
+        w.tt0, w.tt1 = w.tt
+        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
+        w.q12, w.q34 = w.q[1:3], w.q[3:5]
+        w.qflat = w.q.reshape(5, 3 * kl)
+        w.slot = np.arange(kl)
+        w.dl, w.hl = e(kl), e(kl, bool)
+        return w
