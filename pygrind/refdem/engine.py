@@ -222,6 +222,7 @@ class RefDEM:
         self._off6 = n * np.arange(6)[:, None]        # offsets of the 6 velocity/force components in (6, n)
         self._off12 = n * (3 * np.arange(2)[:, None, None, None] + np.arange(3)[:, None])   # (v|w, 1, 3, 1)
         self._ws = None                               # the contact step's workspace (_workspace)
+        self._step_ws = (np.empty((3, n)), np.empty((3, n)), np.empty(n))      # step()'s arrays
         self._dv6 = np.empty((6, n))
         self.skin = float(skin_m if skin_m is not None else 0.5 * p.radius.min())
         self.ti = p.ptype - 1                         # 0-based type index into the table
@@ -307,7 +308,7 @@ class RefDEM:
 
     # ------------------------------------------------------------------ neighbours
     def _build_neighbours(self) -> None:
-        x, r, s = self.p.x, self.p.radius, self.skin
+        x, r, s = np.ascontiguousarray(self.p.x), self.p.radius, self.skin
         n = len(r)
         big = r > 2.0 * r.min()
         groups = [np.nonzero(big)[0], np.nonzero(~big)[0]]
@@ -323,16 +324,17 @@ class RefDEM:
                     if len(pr):
                         ii.append(groups[a][pr[:, 0]]); jj.append(groups[a][pr[:, 1]])
                 else:
-                    lists = trees[a].query_ball_tree(trees[b], cut)
-                    cnt = np.fromiter((len(l) for l in lists), int, len(lists))
-                    if cnt.sum():
-                        ii.append(np.repeat(groups[a], cnt))
-                        jj.append(groups[b][np.concatenate([np.asarray(l, int) for l in lists])])
+                    pr = trees[a].sparse_distance_matrix(trees[b], cut, output_type="ndarray")
+                    if len(pr):
+                        ii.append(groups[a][pr["i"]]); jj.append(groups[b][pr["j"]])
         if ii:
             i, j = np.concatenate(ii), np.concatenate(jj)
             lo, hi = np.minimum(i, j), np.maximum(i, j)
-            d = np.linalg.norm(x[lo] - x[hi], axis=1)
-            keep = d < r[lo] + r[hi] + s
+            xt = self._X
+            dv = xt.take(lo, axis=1) - xt.take(hi, axis=1)
+            d2 = dot_rows(dv, dv)
+            reach = r[lo] + r[hi] + s
+            keep = d2 < reach * reach * (1 + 1e-12)      # (a pair a rounding away from the skin's edge is kept)
             lo, hi = lo[keep], hi[keep]
             keys = lo.astype(np.int64) * n + hi
             order = np.argsort(keys)
@@ -819,16 +821,18 @@ class RefDEM:
         v = vw[:3]
         lifters = self._surf is not None and self.drum.has_lifters
         add, mul = _add, _mul
+        dx, disp, d2 = self._step_ws
+        d0, d1, d2_ = disp
         for _ in range(n):
             add(vw, self._half_kick(), vw)
-            add(x, mul(v, dt), x)
+            add(x, mul(v, dt, dx), x)
             self.nstep += 1
             self.t += dt
             self.rot, self.omega = self._motion(self.t)
-            disp = _sub(x, self._x2)
+            _sub(x, self._x2, disp)
             mul(disp, disp, disp)
-            d2 = add(disp[0], disp[2])
-            add(d2, disp[1], d2)
+            add(d0, d2_, d2)
+            add(d2, d1, d2)
             if d2.max() > lim or (lifters and abs(self.rot - self._rot2) > self._rot_lim2):
                 self._refresh_near()
             self._forces()
