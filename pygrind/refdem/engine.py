@@ -234,6 +234,8 @@ class RefDEM:
                                     table.friction[ti, tw], table.rolling_friction[ti, tw], r, r,
                                     np.zeros(n), np.where(self._ball, 4, 2))
         self.totals = Totals()
+        self._bk = np.zeros((4, 5))                   # by_kind_J as it is summed (BALANCE_TERMS, kinds)
+        self.totals.by_kind_J = self._bk.T
         self.ended: list[tuple] = []                  # finished contact episodes, raw (see _emit)
         self.torque_drum = 0.0                        # N m, positive opposes rotation
         self.n_builds = 0
@@ -526,16 +528,15 @@ class RefDEM:
         w = self._workspace(m) if m else None
         cent, cval = self._cent, self._cval
         pos = w.pos[:m] if m else np.zeros(0, np.intp)
-        self._slot.take(ent, out=pos, mode="clip")
+        slot = self._slot
+        slot.take(ent, out=pos, mode="clip")
         new = pos == 0
         n_new = int(np.count_nonzero(new))
+        slot.put(cent, 0)
+        slot.put(ent, self._cols[:m])
         if m - n_new < len(cent):         # contacts that were on and are not any more end at the previous step
-            seen = np.zeros(len(cent) + 1, bool)
-            seen.put(pos, True)
-            ended = (~seen[1:]).nonzero()[0]
+            ended = (slot.take(cent) == 0).nonzero()[0]
             self._emit(self._key_e.take(cent.take(ended)), cval.take(ended + 1, axis=1), self.t - self.dt)
-        self._slot.put(cent, 0)
-        self._slot.put(ent, self._cols[:m])
         self._cent = ent
         self.torque_drum = 0.0
         if m:
@@ -648,9 +649,7 @@ class RefDEM:
         scale = w.scale
         scale[...] = 1.0
         _div(cap, spring, out=scale, where=slide)
-        ct_eff = w.ct_eff
-        np.copyto(ct_eff, w.c_ct)
-        np.copyto(ct_eff, 0.0, where=slide)
+        ct_eff = np.where(slide, 0.0, w.c_ct)
         ft5, ft = w.ft5, w.ft
         t3[...] = mul(w.c_nkt, scale, w.tmp1)
         mul(t3, s, ft)
@@ -754,7 +753,12 @@ class RefDEM:
         tot.e_normal += float(wsums[0])
         tot.e_tangential += float(wsums[4])
         tot.e_rolling += float(wsums[3])
-        tot.by_kind_J += np.bincount(w.kind_flat, w.work4_flat, 21)[:20].reshape(4, 5).T
+        bins = np.bincount(w.kind_flat, w.work4_flat, 21)[:20].reshape(4, 5)
+        bk = self._bk
+        if tot.by_kind_J.base is bk:
+            add(bk, bins, bk)
+        else:                                                    # (by_kind_J given from outside)
+            tot.by_kind_J += bins.T
         if mw:
             tot.drum_work += float(dsum[1] * dt)
         self._cval = np.concatenate([self._zcol, rows[:, :m]], axis=1)

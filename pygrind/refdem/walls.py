@@ -353,48 +353,21 @@ class AnalyticDrum:
         add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
         g = self.g
         w = sc.workspace()
-        blocks, keys = [], []
-        # shell: overlap r - (R - rho), normal towards the axis, point on the circle
-        if w.ks:
-            xs = w.xs
-            xt.take(sc.shell_pid, axis=1, out=xs, mode="clip")
+        # which candidates touch: the overlap of each against its surface
+        hs = hc = hl = None
+        if w.ks:                       # shell: overlap r - (R - rho)
+            xt.take(sc.shell_pid, axis=1, out=w.xs, mode="clip")
             rho = np.hypot(w.xs0, w.xs2, w.rho)
-            d = add(sc.shell_r, rho, w.ds)
-            sub(d, g.radius_m, d)
-            h = np.greater(d, 0.0, w.hs).nonzero()[0]
-            if len(h):
-                b = np.empty((6, len(h)))
-                d.take(h, out=b[0])
-                rs = rho.take(h)                       # (> R - r > 0: contact_rows' guard max(rho, 1e-300) is rho)
-                ux = w.xs0.take(h)
-                div(ux, rs, ux)
-                uz = w.xs2.take(h)
-                div(uz, rs, uz)
-                np.negative(ux, b[1])
-                b[2] = 0.0
-                np.negative(uz, b[3])
-                mul(ux, g.radius_m, b[4])
-                mul(uz, g.radius_m, b[5])
-                blocks.append(b)
-                keys.append(sc.shell_key.take(h))
-        # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
-        if w.kc:
-            xc = w.xc
-            xt.take(sc.cap_pid, axis=1, out=xc, mode="clip")
-            q = mul(w.xc1, sc.cap_sgn, w.qc)           # y, or L - y as -y + L
+            ds = add(sc.shell_r, rho, w.ds)
+            sub(ds, g.radius_m, ds)
+            hs = np.greater(ds, 0.0, w.hs).nonzero()[0]
+        if w.kc:                       # end caps: y, or L - y as -y + L
+            xt.take(sc.cap_pid, axis=1, out=w.xc, mode="clip")
+            q = mul(w.xc1, sc.cap_sgn, w.qc)
             add(q, sc.cap_off, q)
-            d = sub(sc.cap_r, q, w.dc)
-            h = np.greater(d, 0.0, w.hc).nonzero()[0]
-            if len(h):
-                b = np.zeros((6, len(h)))
-                d.take(h, out=b[0])
-                sc.cap_ny.take(h, out=b[2])
-                w.xc0.take(h, out=b[4])
-                w.xc2.take(h, out=b[5])
-                blocks.append(b)
-                keys.append(sc.cap_key.take(h))
-        # lifters: the nearest of the two sides and the top of each candidate lifter
-        if w.kl:
+            dc = sub(sc.cap_r, q, w.dc)
+            hc = np.greater(dc, 0.0, w.hc).nonzero()[0]
+        if w.kl:                       # lifters: the nearest of the two sides and the top of each candidate lifter
             k = w.kl
             pxz, seg, q, tt = w.pxz, w.seg, w.q, w.tt
             xt.take(sc.lif_fi, out=pxz, mode="clip")   # (2, 3 faces, k): the particle's x and z
@@ -415,25 +388,49 @@ class AnalyticDrum:
             mul(near, k, near)
             add(near, w.slot, near)
             qn = w.qflat.take(near, axis=1)            # (5, k) of each lifter's nearest face
-            d = sub(sc.lif_r, qn[0], w.dl)
-            h = np.greater(d, 0.0, w.hl).nonzero()[0]
-            if len(h):
-                qh = qn.take(h, axis=1)
-                b = np.empty((6, len(h)))
-                d.take(h, out=b[0])
-                div(qh[1], qh[0], b[1])
-                b[2] = 0.0
-                div(qh[2], qh[0], b[3])
-                b[4:6] = qh[3:5]
-                blocks.append(b)
-                keys.append(sc.lif_key.take(h))
-        if not blocks:
-            return np.zeros(0, np.intp), np.zeros((6, 0))
-        if len(blocks) == 1:
-            return keys[0], blocks[0]
+            dl = sub(sc.lif_r, qn[0], w.dl)
+            hl = np.greater(dl, 0.0, w.hl).nonzero()[0]
+        ns, nc, nl = (len(h) if h is not None else 0 for h in (hs, hc, hl))
+        b = np.empty((6, ns + nc + nl))
+        keys = []
+        # the touching candidates' overlap, normal and point, surface by surface
+        if ns:
+            bs = b[:, :ns]
+            ds.take(hs, out=bs[0])
+            rs = rho.take(hs)                          # (> R - r > 0: contact_rows' guard max(rho, 1e-300) is rho)
+            ux = w.xs0.take(hs)
+            div(ux, rs, ux)
+            uz = w.xs2.take(hs)
+            div(uz, rs, uz)
+            np.negative(ux, bs[1])
+            bs[2] = 0.0
+            np.negative(uz, bs[3])
+            mul(ux, g.radius_m, bs[4])
+            mul(uz, g.radius_m, bs[5])
+            keys.append(sc.shell_key.take(hs))
+        if nc:
+            bc = b[:, ns:ns + nc]
+            dc.take(hc, out=bc[0])
+            bc[1] = 0.0
+            sc.cap_ny.take(hc, out=bc[2])
+            bc[3] = 0.0
+            w.xc0.take(hc, out=bc[4])
+            w.xc2.take(hc, out=bc[5])
+            keys.append(sc.cap_key.take(hc))
+        if nl:
+            bl = b[:, ns + nc:]
+            qh = qn.take(hl, axis=1)
+            dl.take(hl, out=bl[0])
+            div(qh[1], qh[0], bl[1])
+            bl[2] = 0.0
+            div(qh[2], qh[0], bl[3])
+            bl[4:6] = qh[3:5]
+            keys.append(sc.lif_key.take(hl))
+        if len(keys) < 2:
+            return (keys[0] if keys else np.zeros(0, np.intp)), b
         key = np.concatenate(keys)
         order = key.argsort()
-        return key.take(order), np.concatenate(blocks, axis=1).take(order, axis=1)
+        return key.take(order), b.take(order, axis=1)
 
 
 @dataclass
