@@ -272,6 +272,7 @@ class AnalyticDrum:
         o = np.argsort(key)
         cap, side, key = cap[o], side[o], key[o]
         sc = SurfaceCandidates(
+            cap_fi=np.stack([cap, 2 * len(x) + cap]),
             shell_pid=shell, shell_r=radius[shell], shell_key=shell * self.n_elem + SHELL,
             cap_pid=cap, cap_r=radius[cap], cap_side=side, cap_key=key,
             cap_ny=np.where(side, -1.0, 1.0), cap_sgn=np.where(side, -1.0, 1.0), cap_off=np.where(side, g.length_m, 0.0))
@@ -332,6 +333,7 @@ class AnalyticDrum:
             k = (sc.cap_r - (y * sc.cap_sgn + sc.cap_off) > -margin_m).nonzero()[0]
             for f in ("cap_pid", "cap_r", "cap_side", "cap_key", "cap_ny", "cap_sgn", "cap_off"):
                 setattr(out, f, getattr(sc, f)[k])
+            out.cap_fi = sc.cap_fi[:, k]
         out.lifter_rotation = rotation_rad
         out.lif_pid, out.lif_id, out.lif_key, out.lif_r = sc.lif_pid, sc.lif_id, sc.lif_key, sc.lif_r
         out.lif_fi = sc.lif_fi
@@ -349,24 +351,30 @@ class AnalyticDrum:
         (key, rows), key pid * n_elem + elem ascending, rows (6, M): overlap, unit normal from the wall
         into the particle (x, y, z) and the contact point's x and z.  Each surface's overlap, normal
         and point are computed with the operations of :meth:`contact_rows`, so both give the same
-        numbers (the candidates' arrays are sc's workspace, made once per candidate set)."""
+        numbers.  They are computed for every candidate into one table (sc's workspace: shell, cap,
+        lifter columns; its constant rows set once per candidate set) and the touching columns are
+        read off it in key order."""
         add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
         g = self.g
         w = sc.workspace()
-        # which candidates touch: the overlap of each against its surface
-        hs = hc = hl = None
-        if w.ks:                       # shell: overlap r - (R - rho)
+        T = w.T
+        if w.ks:                       # shell: overlap r - (R - rho), normal towards the axis, point on the circle
             xt.take(sc.shell_pid, axis=1, out=w.xs, mode="clip")
             rho = np.hypot(w.xs0, w.xs2, w.rho)
-            ds = add(sc.shell_r, rho, w.ds)
+            ds = add(sc.shell_r, rho, w.s_d)
             sub(ds, g.radius_m, ds)
-            hs = np.greater(ds, 0.0, w.hs).nonzero()[0]
-        if w.kc:                       # end caps: y, or L - y as -y + L
-            xt.take(sc.cap_pid, axis=1, out=w.xc, mode="clip")
-            q = mul(w.xc1, sc.cap_sgn, w.qc)
+            rs = np.maximum(rho, 1e-300, out=w.rs)     # (a particle on the axis cannot touch the shell)
+            ux = div(w.xs0, rs, w.ux)
+            uz = div(w.xs2, rs, w.uz)
+            np.negative(ux, w.s_nx)
+            np.negative(uz, w.s_nz)
+            mul(ux, g.radius_m, w.s_px)
+            mul(uz, g.radius_m, w.s_pz)
+        if w.kc:                       # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
+            xt.take(sc.cap_fi, out=w.c_pxz, mode="clip")
+            q = mul(xt[1].take(sc.cap_pid), sc.cap_sgn, w.qc)   # y, or L - y as -y + L
             add(q, sc.cap_off, q)
-            dc = sub(sc.cap_r, q, w.dc)
-            hc = np.greater(dc, 0.0, w.hc).nonzero()[0]
+            sub(sc.cap_r, q, w.c_d)
         if w.kl:                       # lifters: the nearest of the two sides and the top of each candidate lifter
             k = w.kl
             pxz, seg, q, tt = w.pxz, w.seg, w.q, w.tt
@@ -388,49 +396,14 @@ class AnalyticDrum:
             mul(near, k, near)
             add(near, w.slot, near)
             qn = w.qflat.take(near, axis=1)            # (5, k) of each lifter's nearest face
-            dl = sub(sc.lif_r, qn[0], w.dl)
-            hl = np.greater(dl, 0.0, w.hl).nonzero()[0]
-        ns, nc, nl = (len(h) if h is not None else 0 for h in (hs, hc, hl))
-        b = np.empty((6, ns + nc + nl))
-        keys = []
-        # the touching candidates' overlap, normal and point, surface by surface
-        if ns:
-            bs = b[:, :ns]
-            ds.take(hs, out=bs[0])
-            rs = rho.take(hs)                          # (> R - r > 0: contact_rows' guard max(rho, 1e-300) is rho)
-            ux = w.xs0.take(hs)
-            div(ux, rs, ux)
-            uz = w.xs2.take(hs)
-            div(uz, rs, uz)
-            np.negative(ux, bs[1])
-            bs[2] = 0.0
-            np.negative(uz, bs[3])
-            mul(ux, g.radius_m, bs[4])
-            mul(uz, g.radius_m, bs[5])
-            keys.append(sc.shell_key.take(hs))
-        if nc:
-            bc = b[:, ns:ns + nc]
-            dc.take(hc, out=bc[0])
-            bc[1] = 0.0
-            sc.cap_ny.take(hc, out=bc[2])
-            bc[3] = 0.0
-            w.xc0.take(hc, out=bc[4])
-            w.xc2.take(hc, out=bc[5])
-            keys.append(sc.cap_key.take(hc))
-        if nl:
-            bl = b[:, ns + nc:]
-            qh = qn.take(hl, axis=1)
-            dl.take(hl, out=bl[0])
-            div(qh[1], qh[0], bl[1])
-            bl[2] = 0.0
-            div(qh[2], qh[0], bl[3])
-            bl[4:6] = qh[3:5]
-            keys.append(sc.lif_key.take(hl))
-        if len(keys) < 2:
-            return (keys[0] if keys else np.zeros(0, np.intp)), b
-        key = np.concatenate(keys)
+            sub(sc.lif_r, qn[0], w.l_d)
+            div(qn[1], qn[0], w.l_nx)
+            div(qn[2], qn[0], w.l_nz)
+            w.l_p[...] = qn[3:5]
+        hit = np.greater(w.T0, 0.0, w.hit).nonzero()[0]
+        key = w.key.take(hit)
         order = key.argsort()
-        return key.take(order), b.take(order, axis=1)
+        return key.take(order), T.take(hit.take(order), axis=1)
 
 
 @dataclass
@@ -489,6 +462,7 @@ class SurfaceCandidates:
     lif_r: np.ndarray = None
     lif_key: np.ndarray = None
     lif_fi: np.ndarray = None     # (2, 3, k) flat indices of the pairs' particles' x and z into (3, n) positions
+    cap_fi: np.ndarray = None     # (2, k) flat indices of the cap candidates' x and z into (3, n) positions
     lifter_rotation: float = 0.0   # drum rotation (rad) at which the lifter pairs were found
     _slot: np.ndarray = None
     _ws: SimpleNamespace = None
@@ -505,11 +479,34 @@ class SurfaceCandidates:
         return self._slot
 
     def workspace(self) -> SimpleNamespace:
-        """The arrays AnalyticDrum.touching uses for these candidates, and their views (made once)."""
+        """The arrays AnalyticDrum.touching uses for these candidates, and their views (made once):
+        T (6, shell + cap + lifter candidates) with rows overlap, normal (x, y, z), point (x, z), its
+        constant entries set; the candidates' keys in T's column order."""
         w = self._ws
         ks, kc, kl = len(self.shell_pid), len(self.cap_pid), len(self.lif_pid)
         if w is not None and (w.ks, w.kc, w.kl) == (ks, kc, kl):
             return w
+        e = np.empty
+        w = self._ws = SimpleNamespace(ks=ks, kc=kc, kl=kl)
+        a, b = ks, ks + kc
+        w.T = T = np.zeros((6, b + kl))
+        w.T0 = T[0]
+        T[2, a:b] = self.cap_ny
+        w.key = np.concatenate([self.shell_key, self.cap_key, self.lif_key]).astype(np.intp)
+        w.hit = e(b + kl, bool)
+        w.xs, w.rho, w.rs, w.ux, w.uz = e((3, ks)), e(ks), e(ks), e(ks), e(ks)
+        w.xs0, w.xs2 = w.xs[0], w.xs[2]
+        w.s_d, w.s_nx, w.s_nz, w.s_px, w.s_pz = T[0, :a], T[1, :a], T[3, :a], T[4, :a], T[5, :a]
+        w.c_d, w.c_pxz, w.qc = T[0, a:b], T[4:6, a:b], e(kc)
+        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
+        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
+        w.tt0, w.tt1 = w.tt
+        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
+        w.q12, w.q34 = w.q[1:3], w.q[3:5]
+        w.qflat = w.q.reshape(5, 3 * kl)
+        w.slot = np.arange(kl)
+        w.l_d, w.l_nx, w.l_nz, w.l_p = T[0, b:], T[1, b:], T[3, b:], T[4:6, b:]
+        return w
         e = np.empty
         w = self._ws = SimpleNamespace(ks=ks, kc=kc, kl=kl)
         w.xs, w.rho, w.ds, w.hs = e((3, ks)), e(ks), e(ks), e(ks, bool)
