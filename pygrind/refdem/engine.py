@@ -257,10 +257,11 @@ class RefDEM:
         self._wall_key_e = self._nn + np.arange(n * n_elem, dtype=np.int64)     # contact keys
         # the near list: pairs and wall candidates within skin2 (a quarter of the skin), taken from the
         # Verlet list and the wall candidates again whenever a particle has moved by more than skin2/2
+        self._skin1 = self.VERLET_SKIN * self.skin     # the Verlet list's skin
         self._skin2 = 0.25 * self.skin
         # lifter candidates: a lifter may move by lifter_slack (the near list's: lifter_slack2) before
         # they are taken again
-        self._lifter_slack, self._lifter_slack2 = 0.5 * self.skin, 0.5 * self._skin2
+        self._lifter_slack, self._lifter_slack2 = 0.5 * self._skin1, 0.5 * self._skin2
         reach = drum.lifter_reach_m() if drum is not None else 0.0
         self._rot_lim = self._lifter_slack / reach if reach > 0 else np.inf
         self._rot_lim2 = self._lifter_slack2 / reach if reach > 0 else np.inf
@@ -310,7 +311,7 @@ class RefDEM:
 
     # ------------------------------------------------------------------ neighbours
     def _build_neighbours(self) -> None:
-        x, r, s = np.ascontiguousarray(self.p.x), self.p.radius, self.skin
+        x, r, s = np.ascontiguousarray(self.p.x), self.p.radius, self._skin1
         n = len(r)
         big = r > 2.0 * r.min()
         groups = [np.nonzero(big)[0], np.nonzero(~big)[0]]
@@ -409,7 +410,7 @@ class RefDEM:
         disp *= disp
         d2 = disp[0] + disp[2]
         d2 += disp[1]
-        if d2.max() > (0.5 * (self.skin - self._skin2)) ** 2:
+        if d2.max() > (0.5 * (self._skin1 - self._skin2)) ** 2:
             self._build_neighbours()
             return
         if self._surf is not None and abs(self.rot - self._surf.lifter_rotation) > self._rot_lim - self._rot_lim2:
@@ -438,7 +439,7 @@ class RefDEM:
 
     def _margin(self) -> float:
         """How far a particle may be from its position at the last rebuild (skin/2, with a rounding allowance)."""
-        return 0.5 * self.skin * (1 + 1e-9) + 1e-12
+        return 0.5 * self._skin1 * (1 + 1e-9) + 1e-12
 
     def _rebuild_lifter_candidates(self) -> None:
         """Take the (particle, lifter) candidates again at the current rotation (positions of the last rebuild)."""
@@ -842,6 +843,8 @@ class RefDEM:
             self._forces()
             add(vw, self._half_kick(), vw)
 
+    #: the Verlet list's skin in units of the given skin (the near list's is a quarter of the given skin)
+    VERLET_SKIN = 1.5
     #: steps of drum motion taken ahead at once (_motion)
     MOTION_AHEAD = 64
 
