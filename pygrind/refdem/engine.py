@@ -591,7 +591,11 @@ class RefDEM:
             self._pair_e.take(ent[:npc], axis=0, out=rows_e[:npc], mode="clip")
         if mw:
             self._wall_e.take(wpid, axis=0, out=rows_e[npc:m], mode="clip")
-        rows_e[m:] = self._pad_e
+        if w.dirty > m:                                          # columns m.. a larger step left behind
+            rows_e[m:w.dirty] = self._pad_e
+            w.geo[0:4, m:w.dirty] = 0.0
+            w.pos[m:w.dirty] = 0
+        w.dirty = m
         coef = w.coef
         np.copyto(coef, rows_e.T)
         idx = w.idx
@@ -601,10 +605,8 @@ class RefDEM:
         vw = w.vw
         self._VWX.take(fi, out=vw, mode="clip")                  # v, w of the i and the j sides
         geo = w.geo
-        geo[0:4, m:] = 0.0
         geo[4:6] = w.geo_12
         delta, en, en5 = w.delta, w.en, w.en5
-        w.pos[m:] = 0
         rows = w.rows
         self._cval.take(w.pos, axis=1, out=rows, mode="clip")
         if mw:                                                   # the drum's side: the wall velocity
@@ -720,8 +722,7 @@ class RefDEM:
         vwh = w.vwh
         self._VWhX.take(fi, out=vwh, mode="clip")
         if mw:
-            vwh[0, 1, 0, npc:m] = vwall[0, npc:m]
-            vwh[0, 1, 2, npc:m] = vwall[2, npc:m]
+            vwh[0, 1, :, npc:m] = vwall[:, npc:m]
         vt2 = w.vt2
         vn2 = self._relative_velocity_ws(w, vwh, w.vn2, vt2)
         # dot products of ft and vt with vt + vt2, and of -M_r with wrel + wh_i - wh_j
@@ -902,7 +903,7 @@ class RefDEM:
 def _make_workspace(C: int, n_cols: int, n: int) -> SimpleNamespace:
     """The arrays of RefDEM._contacts_step for C contacts and their views (names as used there)."""
     e, f = np.empty, float
-    w = SimpleNamespace(C=C)
+    w = SimpleNamespace(C=C, dirty=C)             # columns up to dirty may hold a step's values (pads are reset)
     w.rows_e = e((C, n_cols))
     w.coef = e((n_cols, C))
     for name, col in (("c_kn", E_KN), ("c_cn", E_CN), ("c_kt", E_KT), ("c_ct", E_CT), ("c_mu", E_MU), ("c_rs", E_RS),
