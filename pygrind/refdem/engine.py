@@ -560,10 +560,11 @@ class RefDEM:
             self._cval = self._zcol
 
     def _workspace(self, m: int) -> SimpleNamespace:
-        """The contact step's arrays for at least m contacts (_make_workspace), kept while they fit."""
+        """The contact step's arrays for m contacts (_make_workspace): the last ones if they have m to
+        m + 24 columns, else new ones with m + 8."""
         ws = self._ws
-        if ws is None or ws.C < m or ws.C > m + 48:
-            ws = self._ws = _make_workspace(m + 16, self._pair_e.shape[1], self._n)
+        if ws is None or ws.C < m or ws.C > m + 24:
+            ws = self._ws = _make_workspace(m + 8, self._pair_e.shape[1], self._n)
         return ws
 
     def _contacts_step(self, w: SimpleNamespace, ent: np.ndarray, npc: int, wpid: np.ndarray, wgeo: np.ndarray | None,
