@@ -28,7 +28,7 @@ in wall time.  It prints both versions' steps and particle-steps per CPU-second 
 over the rounds) and the median of the per-round ratios this tree / GITREV.  The state is a rotating
 bed: the cross-check condition (`--base`: the base mill, or CONFIG) inserted, settled with the drum
 still for `--settle-steps` and turned for `--spin-up-steps` by this tree's engine, or read from
-`--state` (an .npz written by `--save-state`).  `--check` compares the two versions' final states,
+`--state` (an .npz written by `--save-state`); `--still` keeps the drum still from that state on.  `--check` compares the two versions' final states,
 forces, energy totals and episodes, and says whether they are bitwise identical.
 """
 from __future__ import annotations
@@ -136,11 +136,13 @@ def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Pat
     return {"n_particles": p.n, "t_s": eng.t, "t_settle_s": t_settle, "contacts": eng.n_contacts()}
 
 
-def _engine_from_state(cfg: MillConfig, path: str):
-    """The engine of cfg on the particle state saved at path, the drum turning since t_settle."""
+def _engine_from_state(cfg: MillConfig, path: str, still: bool = False):
+    """The engine of cfg on the particle state saved at path, the drum turning since t_settle (still:
+    the drum stays still)."""
     from pygrind.refdem.engine import Particles
     z = np.load(path)
-    cfg = cfg.replace(sim={"settle_time_s": float(z["t_settle"])})      # the engine's first forces at the right angle
+    t_settle = 60.0 if still else float(z["t_settle"])     # (60 s: the longest settling a config allows)
+    cfg = cfg.replace(sim={"settle_time_s": t_settle})      # the engine's first forces at the right angle
     p = Particles.make(z["x"], z["radius"], z["mass"], z["ptype"], v=z["v"], w=z["w"])
     return build_engine(cfg, derive(cfg), particles=p, t0_s=float(z["t"]))
 
@@ -148,7 +150,8 @@ def _engine_from_state(cfg: MillConfig, path: str):
 def worker() -> int:
     """Child process of --against: JSON commands on stdin, one JSON answer per line on stdout.
 
-    {"cmd": "load", "config": ..., "set": [...], "base": bool, "state": path}; {"cmd": "run", "steps": N}
+    {"cmd": "load", "config": ..., "set": [...], "base": bool, "still": bool, "state": path};
+    {"cmd": "run", "steps": N}
     -> {"cpu_s", "wall_s"} of eng.step(N) alone (episodes are collected afterwards, untimed);
     {"cmd": "dump", "path": ...} saves the final state, totals and episodes (pickle); {"cmd": "quit"}."""
     import pickle
@@ -158,7 +161,7 @@ def worker() -> int:
         req = json.loads(line)
         if req["cmd"] == "load":
             cfg = _condition(req["config"], req["set"], req["base"])
-            eng = _engine_from_state(cfg, req["state"])
+            eng = _engine_from_state(cfg, req["state"], req.get("still", False))
             out = {"pygrind": pygrind.__file__, "n_particles": eng.p.n}
         elif req["cmd"] == "run":
             c0, w0 = time.process_time(), time.perf_counter()
@@ -315,8 +318,10 @@ def main(argv=None) -> int:
     ap.add_argument("--state", help="--against: start from this particle state (.npz of --save-state)")
     ap.add_argument("--settle-steps", type=int, default=40000,
                     help="--against without --state: steps of settling with the drum still (default 40000)")
-    ap.add_argument("--spin-up-steps", type=int, default=20000,
-                    help="--against without --state: steps of turning before the timing (default 20000)")
+    ap.add_argument("--spin-up-steps", type=int, default=100000,
+                    help="--against without --state: steps of turning before the timing (default 100000, about "
+                         "one revolution of the cross-check drum)")
+    ap.add_argument("--still", action="store_true", help="--against: the drum stands still (the settling phase)")
     ap.add_argument("--save-state", help="--against: keep the state made here in this .npz")
     ap.add_argument("--check", action="store_true", help="--against: are the two final states bitwise identical?")
     ap.add_argument("--nice", type=int, default=0, help="--against: run the two children at this niceness")
@@ -352,7 +357,7 @@ def main(argv=None) -> int:
 
 def main_against(a) -> int:
     cfg = _condition(a.config, a.set, a.base)
-    cfg_args = {"config": a.config, "set": a.set, "base": a.base}
+    cfg_args = {"config": a.config, "set": a.set, "base": a.base, "still": a.still}
     with tempfile.TemporaryDirectory(prefix="bench_refdem_state_") as tmp:
         state = Path(a.state) if a.state else Path(a.save_state or Path(tmp) / "state.npz")
         if not a.state:
