@@ -830,8 +830,9 @@ class RefDEM:
         add, mul = _add, _mul
         dx, disp, d2 = self._step_ws
         d0, d1, d2_ = disp
+        kick = self._half_kick()                      # (checks f and tq; inside the loop they are the engine's)
         for _ in range(n):
-            add(vw, self._half_kick(), vw)
+            add(vw, kick, vw)
             add(x, mul(v, dt, dx), x)
             self.nstep += 1
             self.t += dt
@@ -843,7 +844,10 @@ class RefDEM:
             if d2.max() > lim or (lifters and abs(self.rot - self._rot2) > self._rot_lim2):
                 self._refresh_near()
             self._forces()
-            add(vw, self._half_kick(), vw)
+            kick = self._kick
+            if kick is None:
+                kick = self._half_kick()
+            add(vw, kick, vw)
 
     #: the Verlet list's skin in units of the given skin (the near list's is a quarter of the given skin)
     VERLET_SKIN = 1.5
