@@ -28,7 +28,9 @@ in wall time.  It prints both versions' steps and particle-steps per CPU-second 
 over the rounds) and the median of the per-round ratios this tree / GITREV.  The state is a rotating
 bed: the cross-check condition (`--base`: the base mill, or CONFIG) inserted, settled with the drum
 still for `--settle-steps` and turned for `--spin-up-steps` by this tree's engine, or read from
-`--state` (an .npz written by `--save-state`); `--still` keeps the drum still from that state on.  `--check` compares the two versions' final states,
+`--state` (an .npz written by `--save-state`), or the bed of a LIGGGHTS run's post/initial.dump
+(`--from-dump`: what `pygrind crosscheck` turns) turned for `--spin-up-steps`; `--still` keeps the
+drum still from that state on.  `--check` compares the two versions' final states,
 forces, energy totals and episodes, and says whether they are bitwise identical.
 """
 from __future__ import annotations
@@ -129,6 +131,21 @@ def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Pat
     eng.step(settle_steps)
     t_settle = eng.t
     eng.drum_motion = drum_motion_fn(t_settle, d.omega)      # (the drum's angle is 0 at t_settle: no jump)
+    eng.step(spin_up_steps)
+    p = eng.p
+    np.savez(path, x=np.array(p.x), v=np.array(p.v), w=np.array(p.w), radius=p.radius, mass=p.mass,
+             ptype=p.ptype, t=eng.t, t_settle=t_settle)
+    return {"n_particles": p.n, "t_s": eng.t, "t_settle_s": t_settle, "contacts": eng.n_contacts()}
+
+
+def state_from_dump(cfg: MillConfig, dump: Path, spin_up_steps: int, path: Path) -> dict:
+    """The cross-check's start: the bed of a LIGGGHTS run's post/initial.dump at the end of cfg's settling,
+    the drum turning from then on, turned for spin_up_steps by this tree's engine; saved to path."""
+    from pygrind.engine.deck import stage_steps
+    from pygrind.refdem.run import particles_from_dump
+    d = derive(cfg)
+    t_settle = stage_steps(cfg, d.dt)["settle"] * d.dt
+    eng = build_engine(cfg, d, particles=particles_from_dump(dump), t0_s=t_settle)
     eng.step(spin_up_steps)
     p = eng.p
     np.savez(path, x=np.array(p.x), v=np.array(p.v), w=np.array(p.w), radius=p.radius, mass=p.mass,
@@ -322,6 +339,8 @@ def main(argv=None) -> int:
                     help="--against without --state: steps of turning before the timing (default 100000, about "
                          "one revolution of the cross-check drum)")
     ap.add_argument("--still", action="store_true", help="--against: the drum stands still (the settling phase)")
+    ap.add_argument("--from-dump", help="--against: the state from this LIGGGHTS post/initial.dump (the settled "
+                                        "bed the cross-check turns), turned for --spin-up-steps")
     ap.add_argument("--save-state", help="--against: keep the state made here in this .npz")
     ap.add_argument("--check", action="store_true", help="--against: are the two final states bitwise identical?")
     ap.add_argument("--nice", type=int, default=0, help="--against: run the two children at this niceness")
@@ -360,7 +379,13 @@ def main_against(a) -> int:
     cfg_args = {"config": a.config, "set": a.set, "base": a.base, "still": a.still}
     with tempfile.TemporaryDirectory(prefix="bench_refdem_state_") as tmp:
         state = Path(a.state) if a.state else Path(a.save_state or Path(tmp) / "state.npz")
-        if not a.state:
+        if a.from_dump:
+            t0 = time.perf_counter()
+            info = state_from_dump(cfg, Path(a.from_dump), a.spin_up_steps, state)
+            print(f"state: condition {cfg.name}, {info['n_particles']} particles settled by LIGGGHTS ({a.from_dump}), "
+                  f"turned {a.spin_up_steps} steps (t = {info['t_s']:.4f} s; contacts {info['contacts']}; "
+                  f"{time.perf_counter() - t0:.0f} s)")
+        elif not a.state:
             t0 = time.perf_counter()
             info = make_state(cfg, a.settle_steps, a.spin_up_steps, state)
             print(f"state: condition {cfg.name}, {info['n_particles']} particles, settled {a.settle_steps} steps, "
