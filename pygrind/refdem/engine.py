@@ -26,13 +26,17 @@ work of the turning drum, and the O(kn v^2 dt^2) elastic residue of a contact's 
 (the discrete spring's onset; LIGGGHTS has the same).  ``totals`` holds every term, so the energy balance
 closes.
 
-Neighbours: a Verlet list from scipy.spatial.cKDTree with a skin, rebuilt when a particle has moved more
-than skin/2.  Wall contacts are found every step against the analytic drum (:mod:`.walls`), among
-per-surface candidates taken at the last rebuild: the particles within skin/2 of the shell or an end cap,
-and the (particle, lifter) pairs within skin/2 plus a lifter allowance of each other; the lifter pairs are
-taken again whenever the drum has turned so far that a lifter may have moved by more than that
-allowance.  Which pairs and candidates are tested does not change the results: the contacts found,
-their order and their arithmetic are the same.
+Neighbours, in two levels.  A Verlet list from scipy.spatial.cKDTree with skin s1 (VERLET_SKIN times the
+given skin), with the drum candidates of the same rebuild: the particles within s1/2 of the shell or an
+end cap and the (particle, lifter) pairs within s1/2 plus a lifter allowance of each other.  From them, a
+near list with skin s2 (a quarter of the given skin): the pairs closer than R_i + R_j + s2 and the drum
+candidates within s2/2 of their surface (lifter pairs: plus a smaller allowance).  Each step tests the
+near list only; it is taken again when a particle has moved more than s2/2 since or the drum has turned
+so far that a lifter may have moved more than its allowance, and the Verlet list and its candidates are
+rebuilt first when they could miss a contact before the next near list (a particle moved more than
+(s1 - s2)/2 since their rebuild, or the drum turned too far for their lifter allowance).  Which pairs and
+candidates are tested does not change the results: the contacts found, their order and their arithmetic
+are the same.
 
 Contacts are numbered by their entry in the per-entry tables: the pairs of the Verlet list (sorted by
 key i * n + j), then every (particle, drum surface) key p * n_elem + elem.  Each step handles the
@@ -41,13 +45,16 @@ law in one vectorised pass.  Contact state (shear history and episode accumulato
 contacts on only, with a map from entry to state column; a contact that starts gets zeros, one that
 ends is reported as an episode.  At a rebuild the contacts on are renumbered by key.
 
-Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, and calls whose
-operands are not contiguous arrays of one shape (broadcasting, strided views) cost two to three times
-more, so the step is written for few calls on contiguous data.  Vectors are component-major (3, m)
-arrays; a per-contact factor of a vector is copied into the rows of a (3, m) scratch array first.  The
-particles' x is stored so that ``p.x.T`` is contiguous, and v and w are the rows of one (6, n) table
-(followed by zeros for the drum's side of a wall contact), gathered for both partners of every contact
-by one flat take; forces and torques are scattered back by one bincount over the same indices.  The
+Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, so the step is
+written for few calls, each on contiguous arrays of one shape (numpy's fast path; broadcast and strided
+operands take a slower one), on arrays made once: the contact step's workspace (C >= m columns, kept
+while the number of contacts stays in range; columns beyond m neutral) and the wall search's and pair
+test's arrays (made per near list).  Vectors are component-major (3, m) arrays; a per-contact factor of
+a vector is copied into the rows of a (3, m) scratch array first.  The particles' x is stored so that
+``p.x.T`` is contiguous, and v and w are the rows of one (6, n) table (followed by zeros for the drum's
+side of a wall contact), gathered for both partners of every contact by one flat take; forces and
+torques are scattered back by one bincount over the same indices.  The drum's motion is taken for the
+next steps at once, so that the drum computes its lifter faces for those rotations in one batch.  The
 law is :mod:`pygrind.contact_law`'s with every operation in the same order (:mod:`.contact` has it in
 the (3, m) layout, checked against the originals), so the trajectories are those of the
 row-per-contact form bit for bit.

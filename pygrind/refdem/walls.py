@@ -14,6 +14,11 @@ so a cross-check can quote it.
 
 The drum turns with angular velocity vector -omega y_hat (polar angles from +x towards +z grow), so a
 wall point p has velocity (-omega p_z, 0, omega p_x); the end caps turn with the shell.
+
+Two searches give the same contacts with the same numbers: :meth:`AnalyticDrum.contact_rows` tests
+given particles against every surface they can reach (behind :meth:`AnalyticDrum.contacts`), and
+:meth:`AnalyticDrum.touching` tests per-surface candidate lists (:meth:`AnalyticDrum.surface_candidates`,
+narrowed by :meth:`AnalyticDrum.refine`), which the engine keeps between rebuilds.
 """
 from __future__ import annotations
 
