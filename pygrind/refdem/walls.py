@@ -14,11 +14,17 @@ so a cross-check can quote it.
 
 The drum turns with angular velocity vector -omega y_hat (polar angles from +x towards +z grow), so a
 wall point p has velocity (-omega p_z, 0, omega p_x); the end caps turn with the shell.
+
+Two searches give the same contacts with the same numbers: :meth:`AnalyticDrum.contact_rows` tests
+given particles against every surface they can reach (behind :meth:`AnalyticDrum.contacts`), and
+:meth:`AnalyticDrum.touching` tests per-surface candidate lists (:meth:`AnalyticDrum.surface_candidates`,
+narrowed by :meth:`AnalyticDrum.refine`), which the engine keeps between rebuilds.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -71,7 +77,11 @@ class AnalyticDrum:
         self._ang = geom.lifter_angles()
         self.n_near = geom.n_lifters
         self._seg_rot, self._seg = None, np.empty((5, 3, geom.n_lifters))
-        self._corners = np.empty((2, 4, geom.n_lifters))
+        # lifter_segments' constants, one per corner and lifter: the angle, (r, s) of the corner
+        nl = geom.n_lifters
+        self._ang4 = np.ascontiguousarray(np.broadcast_to(self._ang, (4, nl)))
+        self._lrs = np.ascontiguousarray(np.broadcast_to(np.stack([self._loc_r, self._loc_s])[:, :, None], (2, 4, nl)))
+        self._batch_rot, self._batch_seg, self._batch_next = np.zeros(0), None, 0
         self.set_max_radius(None)
 
     def set_max_radius(self, r_max_m: float | None) -> None:
@@ -105,20 +115,45 @@ class AnalyticDrum:
         """The touchable faces of every lifter at rotation_rad, (5, 3, N): for faces 0-1, 1-2, 2-3 of
         lifter_polygons, the start corner (x, z), the edge vector (x, z) and its squared length.
         One buffer, kept while the rotation stays the same (the drum stands still while the bed
-        settles) and overwritten by a call at another rotation."""
+        settles) and overwritten by a call at another rotation; rotations given to
+        prepare_segments() before come from its tables (the same numbers)."""
         if self._seg_rot != rotation_rad:
-            th = self._ang + rotation_rad
-            c, s = np.cos(th), np.sin(th)
-            lr, ls = self._loc_r[:, None], self._loc_s[:, None]
-            corners, seg = self._corners, self._seg           # (2, 4, N) x and z of lifter_polygons
-            np.subtract(lr * c, ls * s, out=corners[0])
-            np.add(lr * s, ls * c, out=corners[1])
-            seg[:2] = corners[:, :3]
-            np.subtract(corners[:, 1:], corners[:, :3], out=seg[2:4])
-            np.multiply(seg[2], seg[2], out=seg[4])
-            seg[4] += seg[3] * seg[3]
+            k = self._batch_next
+            if k < len(self._batch_rot) and self._batch_rot[k] == rotation_rad:
+                self._seg = self._batch_seg[k]
+                self._batch_next = k + 1
+            else:
+                self._seg = self._segments(np.array([rotation_rad]))[0]
             self._seg_rot = rotation_rad
         return self._seg
+
+    def prepare_segments(self, rotations: np.ndarray) -> None:
+        """Compute lifter_segments' tables for these rotations (the drum's next ones, in order) at once."""
+        self._batch_rot = np.asarray(rotations, float)
+        self._batch_seg = self._segments(self._batch_rot)
+        self._batch_next = 0
+
+    def _segments(self, rotations: np.ndarray) -> np.ndarray:
+        """lifter_segments' table for each rotation, (K, 5, 3, N); every element as the rotation alone
+        would give it."""
+        K, nl = len(rotations), self.g.n_lifters
+        cs = np.empty((3, K, 4, nl))                       # cos, sin, cos of each corner's lifter angle
+        th = self._ang4 + rotations[:, None, None]
+        np.cos(th, out=cs[0])
+        np.sin(th, out=cs[1])
+        cs[2] = cs[0]
+        lrs = self._lrs[:, None]
+        p = lrs * cs[0:2]                                  # r cos, s sin
+        q = lrs * cs[1:3]                                  # r sin, s cos
+        corners = np.empty((K, 2, 4, nl))                  # x and z of lifter_polygons
+        np.subtract(p[0], p[1], out=corners[:, 0])
+        np.add(q[0], q[1], out=corners[:, 1])
+        seg = np.empty((K, 5, 3, nl))
+        seg[:, :2] = corners[:, :, :3]
+        np.subtract(corners[:, :, 1:], corners[:, :, :3], out=seg[:, 2:4])
+        sq = seg[:, 2:4] * seg[:, 2:4]
+        np.add(sq[:, 0], sq[:, 1], out=seg[:, 4])
+        return seg
 
     def candidate_set(self, subset: np.ndarray | None, radius: np.ndarray) -> "CandidateSet":
         """What contact_rows needs about particles `subset` (indices into the full arrays; None: all)."""
@@ -211,6 +246,171 @@ class AnalyticDrum:
         return WallRows(k, k // self.n_elem, D.take(hit), rows[:3], point, v_wall)
 
 
+    # ------------------------------------------------------------------ per-surface candidate lists
+    def lifter_reach_m(self) -> float:
+        """Largest distance of a lifter corner from the axis: a rotation by d rad moves no lifter point
+        farther than this times |d|."""
+        return float(np.hypot(self._loc_r, self._loc_s).max()) if self.has_lifters else 0.0
+
+    def lifter_face_distance(self, px: np.ndarray, pz: np.ndarray, seg: np.ndarray) -> np.ndarray:
+        """Distance in the x-z plane from points (px, pz) to each face of seg ((5, 3, ...) face table
+        broadcast against the points, as :meth:`lifter_segments` gives it): (3, ...)."""
+        t = (px - seg[0]) * seg[2]
+        t += (pz - seg[1]) * seg[3]
+        t /= seg[4]
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+        return np.hypot(px - (seg[0] + t * seg[2]), pz - (seg[1] + t * seg[3]))
+
+    def surface_candidates(self, x: np.ndarray, radius: np.ndarray, margin_m: float,
+                           lifter_margin_m: float, rotation_rad: float) -> "SurfaceCandidates":
+        """The particles (positions x (n, 3), radii) that may touch each surface while they stay within
+        margin_m of x: the shell and end caps (rotation-invariant), and the (particle, lifter) pairs of
+        :meth:`lifter_candidates`."""
+        g = self.g
+        rho = np.hypot(x[:, 0], x[:, 2])
+        shell = np.nonzero(radius + rho - g.radius_m > -margin_m)[0]
+        cap0 = np.nonzero(radius - x[:, 1] > -margin_m)[0]
+        cap1 = np.nonzero(radius - (g.length_m - x[:, 1]) > -margin_m)[0]
+        cap = np.concatenate([cap0, cap1])
+        side = np.arange(len(cap)) >= len(cap0)             # True: the cap y = L
+        key = cap * self.n_elem + np.where(side, CAP1, CAP0)
+        o = np.argsort(key)
+        cap, side, key = cap[o], side[o], key[o]
+        sc = SurfaceCandidates(
+            cap_fi=np.stack([cap, 2 * len(x) + cap]),
+            shell_pid=shell, shell_r=radius[shell], shell_key=shell * self.n_elem + SHELL,
+            cap_pid=cap, cap_r=radius[cap], cap_side=side, cap_key=key,
+            cap_ny=np.where(side, -1.0, 1.0), cap_sgn=np.where(side, -1.0, 1.0), cap_off=np.where(side, g.length_m, 0.0))
+        self.lifter_candidates(sc, x, radius, margin_m + lifter_margin_m, rotation_rad)
+        return sc
+
+    def lifter_candidates(self, sc: "SurfaceCandidates", x: np.ndarray, radius: np.ndarray, margin_m: float,
+                          rotation_rad: float) -> None:
+        """Set sc's (particle, lifter) pairs: every lifter, at rotation_rad, closer to a particle's
+        centre x (n, 3) than its radius + margin_m (in ascending particle, then lifter id)."""
+        sc.lifter_rotation = rotation_rad
+        sc.lif_pid = sc.lif_id = sc.lif_key = np.zeros(0, np.intp)
+        sc.lif_fi = np.zeros((2, 3, 0), np.intp)
+        sc.lif_r = np.zeros(0)
+        if not self.has_lifters:
+            return
+        rho = np.hypot(x[:, 0], x[:, 2])
+        near = np.nonzero(rho + radius > self.r_top - margin_m)[0]
+        if not len(near):
+            return
+        nl = self.g.n_lifters
+        seg = self.lifter_segments(rotation_rad)                          # (5, 3 faces, N)
+        # lifters a particle may reach: within beta of it in angle (the lifter's angular half-width and
+        # the angle its reach subtends at the lifter's innermost radius)
+        reach = float(radius[near].max()) + margin_m
+        beta = math.atan2(max(abs(self._loc_s).max(), 0.0), self.r_top) + math.asin(min(1.0, reach / self.r_top))
+        u = (np.arctan2(x[near, 2], x[near, 0]) - rotation_rad) / (2 * math.pi / nl)
+        if beta < math.pi / nl - 1e-9:                                    # the nearest lifter in angle
+            cand = np.mod(np.rint(u).astype(np.intp), nl)[None, :]
+        elif beta < 2 * math.pi / nl - 1e-9:                              # the two around the particle
+            cand = np.sort(np.mod(np.floor(u).astype(np.intp)[None, :] + np.arange(2)[:, None], nl), axis=0)
+        else:
+            cand = np.broadcast_to(np.arange(nl)[:, None], (nl, len(near)))
+        dist = self.lifter_face_distance(x[near, 0], x[near, 2], seg.take(cand, axis=2)).min(axis=0)   # (c, k)
+        hit = (radius[near] - dist > -margin_m).T                         # (k, c): particle, then lifter slot
+        k, slot = np.nonzero(hit)
+        lif = cand[slot, k]
+        pid = near[k]
+        sc.lif_pid, sc.lif_id, sc.lif_r = pid, lif, radius[pid]
+        sc.lif_key = pid * self.n_elem + LIFTER0 + lif
+        sc.lif_fi = np.repeat(np.stack([pid, 2 * len(x) + pid])[:, None, :], 3, axis=1)
+
+    def refine(self, sc: "SurfaceCandidates", xt: np.ndarray, margin_m: float, lifter_margin_m: float,
+               rotation_rad: float) -> "SurfaceCandidates":
+        """The candidates of sc that may touch their surface while they stay within margin_m of the
+        positions xt (3, n) (and, for the lifter pairs, while the drum's rotation stays within
+        lifter_margin_m / lifter_reach_m() of rotation_rad): a subset of sc, in the same order."""
+        g = self.g
+        out = SurfaceCandidates(*(np.zeros(0, a.dtype) for a in (sc.shell_pid, sc.shell_r, sc.shell_key, sc.cap_pid,
+                                                                 sc.cap_r, sc.cap_side, sc.cap_key, sc.cap_ny,
+                                                                 sc.cap_sgn, sc.cap_off)))
+        if len(sc.shell_pid):
+            xs = xt.take(sc.shell_pid, axis=1)
+            k = (sc.shell_r + np.hypot(xs[0], xs[2]) - g.radius_m > -margin_m).nonzero()[0]
+            out.shell_pid, out.shell_r, out.shell_key = sc.shell_pid[k], sc.shell_r[k], sc.shell_key[k]
+        if len(sc.cap_pid):
+            y = xt[1].take(sc.cap_pid)
+            k = (sc.cap_r - (y * sc.cap_sgn + sc.cap_off) > -margin_m).nonzero()[0]
+            for f in ("cap_pid", "cap_r", "cap_side", "cap_key", "cap_ny", "cap_sgn", "cap_off"):
+                setattr(out, f, getattr(sc, f)[k])
+            out.cap_fi = sc.cap_fi[:, k]
+        out.lifter_rotation = rotation_rad
+        out.lif_pid, out.lif_id, out.lif_key, out.lif_r = sc.lif_pid, sc.lif_id, sc.lif_key, sc.lif_r
+        out.lif_fi = sc.lif_fi
+        if len(sc.lif_pid):
+            pxz = xt.take(sc.lif_fi[:, 0])
+            seg = self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2)
+            dist = self.lifter_face_distance(pxz[0], pxz[1], seg).min(axis=0)
+            k = (sc.lif_r - dist > -(margin_m + lifter_margin_m)).nonzero()[0]
+            out.lif_pid, out.lif_id, out.lif_key, out.lif_r = sc.lif_pid[k], sc.lif_id[k], sc.lif_key[k], sc.lif_r[k]
+            out.lif_fi = sc.lif_fi[:, :, k]
+        return out
+
+    def touching(self, sc: "SurfaceCandidates", xt: np.ndarray, rotation_rad: float):
+        """Contacts now among the candidates sc, positions xt (3, n) of all particles (C-contiguous):
+        (key, rows), key pid * n_elem + elem ascending, rows (6, M): overlap, unit normal from the wall
+        into the particle (x, y, z) and the contact point's x and z.  Each surface's overlap, normal
+        and point are computed with the operations of :meth:`contact_rows`, so both give the same
+        numbers.  They are computed for every candidate into one table (sc's workspace: shell, cap,
+        lifter columns; its constant rows set once per candidate set) and the touching columns are
+        read off it in key order."""
+        add, sub, mul, div = np.add, np.subtract, np.multiply, np.divide
+        g = self.g
+        w = sc.workspace()
+        T = w.T
+        if w.ks:                       # shell: overlap r - (R - rho), normal towards the axis, point on the circle
+            xt.take(sc.shell_pid, axis=1, out=w.xs, mode="clip")
+            rho = np.hypot(w.xs0, w.xs2, w.rho)
+            ds = add(sc.shell_r, rho, w.s_d)
+            sub(ds, g.radius_m, ds)
+            rs = np.maximum(rho, 1e-300, out=w.rs)     # (a particle on the axis cannot touch the shell)
+            ux = div(w.xs0, rs, w.ux)
+            uz = div(w.xs2, rs, w.uz)
+            np.negative(ux, w.s_nx)
+            np.negative(uz, w.s_nz)
+            mul(ux, g.radius_m, w.s_px)
+            mul(uz, g.radius_m, w.s_pz)
+        if w.kc:                       # end caps: normals +y (y = 0) and -y (y = L), the point below the centre
+            xt.take(sc.cap_fi, out=w.c_pxz, mode="clip")
+            q = mul(xt[1].take(sc.cap_pid), sc.cap_sgn, w.qc)   # y, or L - y as -y + L
+            add(q, sc.cap_off, q)
+            sub(sc.cap_r, q, w.c_d)
+        if w.kl:                       # lifters: the nearest of the two sides and the top of each candidate lifter
+            k = w.kl
+            pxz, seg, q, tt = w.pxz, w.seg, w.q, w.tt
+            xt.take(sc.lif_fi, out=pxz, mode="clip")   # (2, 3 faces, k): the particle's x and z
+            self.lifter_segments(rotation_rad).take(sc.lif_id, axis=2, out=seg, mode="clip")   # (5, 3 faces, k)
+            sub(pxz, w.seg01, tt)                      # q: distance, dx, dz, nearest point x, z of each face
+            mul(tt, w.seg23, tt)
+            c, t = w.q34, w.q3
+            add(w.tt0, w.tt1, t)
+            div(t, w.seg4, t)
+            np.maximum(t, 0.0, out=t)
+            np.minimum(t, 1.0, out=t)
+            w.q4[...] = t
+            mul(c, w.seg23, c)
+            add(c, w.seg01, c)
+            sub(pxz, c, w.q12)
+            np.hypot(w.q1, w.q2, w.q0)
+            near = w.q0.argmin(axis=0)                 # the first of equal distances
+            mul(near, k, near)
+            add(near, w.slot, near)
+            qn = w.qflat.take(near, axis=1)            # (5, k) of each lifter's nearest face
+            sub(sc.lif_r, qn[0], w.l_d)
+            div(qn[1], qn[0], w.l_nx)
+            div(qn[2], qn[0], w.l_nz)
+            w.l_p[...] = qn[3:5]
+        hit = np.greater(w.T0, 0.0, w.hit).nonzero()[0]
+        key = w.key.take(hit)
+        order = key.argsort()
+        return key.take(order), T.take(hit.take(order), axis=1)
+
+
 @dataclass
 class WallRows:
     """Particle-wall contacts of one step in the integrator's component-major layout (SI)."""
@@ -245,3 +445,85 @@ class CandidateSet:
         # flat index into a (3 faces, nn, c) table: face * face_stride + lifter_slot
         self.face_stride = nn * c
         self.lifter_slot = np.arange(nn * c).reshape(nn, c)
+
+
+@dataclass
+class SurfaceCandidates:
+    """The candidates of :meth:`AnalyticDrum.touching`: per surface, the particles (and for the
+    lifters the (particle, lifter) pairs) that can touch it, their radii and contact-state keys
+    (particle * n_elem + surface)."""
+    shell_pid: np.ndarray
+    shell_r: np.ndarray
+    shell_key: np.ndarray
+    cap_pid: np.ndarray
+    cap_r: np.ndarray
+    cap_side: np.ndarray       # True: the cap y = L
+    cap_key: np.ndarray
+    cap_ny: np.ndarray         # the normal's y component (+1 at y = 0, -1 at y = L)
+    cap_sgn: np.ndarray        # the distance from the cap is cap_sgn * y + cap_off
+    cap_off: np.ndarray
+    lif_pid: np.ndarray = None
+    lif_id: np.ndarray = None
+    lif_r: np.ndarray = None
+    lif_key: np.ndarray = None
+    lif_fi: np.ndarray = None     # (2, 3, k) flat indices of the pairs' particles' x and z into (3, n) positions
+    cap_fi: np.ndarray = None     # (2, k) flat indices of the cap candidates' x and z into (3, n) positions
+    lifter_rotation: float = 0.0   # drum rotation (rad) at which the lifter pairs were found
+    _slot: np.ndarray = None
+    _ws: SimpleNamespace = None
+
+    @property
+    def n_max(self) -> int:
+        """Upper bound of the contacts of one step."""
+        return len(self.shell_pid) + len(self.cap_pid) + len(self.lif_pid)
+
+    def slot(self, k: int) -> np.ndarray:
+        """arange(k), kept."""
+        if self._slot is None or len(self._slot) != k:
+            self._slot = np.arange(k)
+        return self._slot
+
+    def workspace(self) -> SimpleNamespace:
+        """The arrays AnalyticDrum.touching uses for these candidates, and their views (made once):
+        T (6, shell + cap + lifter candidates) with rows overlap, normal (x, y, z), point (x, z), its
+        constant entries set; the candidates' keys in T's column order."""
+        w = self._ws
+        ks, kc, kl = len(self.shell_pid), len(self.cap_pid), len(self.lif_pid)
+        if w is not None and (w.ks, w.kc, w.kl) == (ks, kc, kl):
+            return w
+        e = np.empty
+        w = self._ws = SimpleNamespace(ks=ks, kc=kc, kl=kl)
+        a, b = ks, ks + kc
+        w.T = T = np.zeros((6, b + kl))
+        w.T0 = T[0]
+        T[2, a:b] = self.cap_ny
+        w.key = np.concatenate([self.shell_key, self.cap_key, self.lif_key]).astype(np.intp)
+        w.hit = e(b + kl, bool)
+        w.xs, w.rho, w.rs, w.ux, w.uz = e((3, ks)), e(ks), e(ks), e(ks), e(ks)
+        w.xs0, w.xs2 = w.xs[0], w.xs[2]
+        w.s_d, w.s_nx, w.s_nz, w.s_px, w.s_pz = T[0, :a], T[1, :a], T[3, :a], T[4, :a], T[5, :a]
+        w.c_d, w.c_pxz, w.qc = T[0, a:b], T[4:6, a:b], e(kc)
+        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
+        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
+        w.tt0, w.tt1 = w.tt
+        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
+        w.q12, w.q34 = w.q[1:3], w.q[3:5]
+        w.qflat = w.q.reshape(5, 3 * kl)
+        w.slot = np.arange(kl)
+        w.l_d, w.l_nx, w.l_nz, w.l_p = T[0, b:], T[1, b:], T[3, b:], T[4:6, b:]
+        return w
+        e = np.empty
+        w = self._ws = SimpleNamespace(ks=ks, kc=kc, kl=kl)
+        w.xs, w.rho, w.ds, w.hs = e((3, ks)), e(ks), e(ks), e(ks, bool)
+        w.xs0, w.xs2 = w.xs[0], w.xs[2]
+        w.xc, w.qc, w.dc, w.hc = e((3, kc)), e(kc), e(kc), e(kc, bool)
+        w.xc0, w.xc1, w.xc2 = w.xc
+        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
+        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
+        w.tt0, w.tt1 = w.tt
+        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
+        w.q12, w.q34 = w.q[1:3], w.q[3:5]
+        w.qflat = w.q.reshape(5, 3 * kl)
+        w.slot = np.arange(kl)
+        w.dl, w.hl = e(kl), e(kl, bool)
+        return w
