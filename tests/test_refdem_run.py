@@ -11,6 +11,7 @@ from pygrind.config import MillConfig, load_config
 from pygrind.derived import derive
 from pygrind.energy.store import load_energy
 from pygrind.refdem import metrics
+from pygrind.refdem.walls import shell_facet_deviation_m
 from pygrind.refdem.run import SERIES_COLUMNS, Schedule, build_engine, drum_motion_fn, insert_particles, run_refdem
 
 TINY = MillConfig().replace(
@@ -81,7 +82,8 @@ def test_run_folder_outputs(run_dir):
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["engine"] == "refdem" and s["complete"] and s["n_steps"] == sch.n_steps
     assert s["n_balls"] == d.n_balls and s["n_rocks"] == d.n_rocks and s["dt_s"] == d.dt
-    assert 0 < s["shell_facet_deviation_m"] < 0.04 * (1 - math.cos(math.pi / 4))
+    assert s["shell_facet_deviation_m"] == 0.0           # LIGGGHTS' shell cylinder is this circle
+    assert 0 < shell_facet_deviation_m(0.04, TINY.mill.mesh_max_edge_mm * 1e-3) < 0.04 * (1 - math.cos(math.pi / 4))
     ser = pd.read_csv(run_dir / "series.csv")
     assert tuple(ser.columns) == SERIES_COLUMNS
     rot = ser["t_s"] > TINY.sim.settle_time_s + 2 * d.dt

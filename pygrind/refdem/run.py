@@ -273,7 +273,9 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             "geometry": "analytic drum (circle R, planes y=0 and y=L, trapezoid lifter prisms)",
             "initial_state": "given settled bed, rotation from t_settle" if settled is not None else
                              "inserted on a lattice and settled here",
-            "shell_facet_deviation_m": shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3),
+            # how far LIGGGHTS' shell lies inside this circle: none for its cylinder, the facets' sagitta
+            "shell_facet_deviation_m": (shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3)
+                                        if cfg.mill.shell_wall == "facets" else 0.0),
             "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
             "wall_time_s": {"run": wall}, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
             "neighbour_builds": eng.n_builds, "n_events": buf.n_written,

@@ -5,11 +5,13 @@ Surfaces (element ids): 0 the shell, a circle of radius R about the y axis; 1 th
 the base chord lies inside the shell and is never touched).  Corners come from
 :meth:`pygrind.geometry.DrumGeometry.lifter_polygons` at the current drum rotation.
 
-Neglected against the LIGGGHTS mesh (:func:`pygrind.engine.mesh.drum_mesh`): the mesh shell is a polygon
-with vertices on the circle, so the middle of each facet lies R (1 - cos(pi/n)) inside the circle, n the
-facets per turn (:func:`shell_facet_deviation_m` of ``mill.diameter_mm / 2`` and ``mill.mesh_max_edge_mm``;
-R = 100 mm: 0.08 mm for 8 mm edges, 0.68 mm for 24 mm edges).  The analytic shell is the circle itself:
-it has no flats and no facet edges.  run.py records the value in summary.json (``shell_facet_deviation_m``)
+Against LIGGGHTS: with ``mill.shell_wall = 'cylinder'`` (the default) LIGGGHTS' shell is the same
+circle, a primitive wall moving at omega R (1 + delta / (R - r)) where a particle touches it (within
+1e-4 of this drum's omega R, :func:`pygrind.engine.deck.cylinder_wall_omega`).  With ``'facets'`` its
+shell is a polygon with vertices on the circle, so the middle of each facet lies R (1 - cos(pi/n))
+inside the circle, n the facets per turn (:func:`shell_facet_deviation_m` of ``mill.diameter_mm / 2``
+and ``mill.mesh_max_edge_mm``; R = 100 mm: 0.08 mm for 8 mm edges, 0.68 mm for 24 mm edges), which the
+analytic circle neglects; run.py records that value in summary.json (``shell_facet_deviation_m``)
 so a cross-check can quote it.
 
 The drum turns with angular velocity vector -omega y_hat (polar angles from +x towards +z grow), so a
