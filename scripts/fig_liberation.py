@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pygrind.kinetics import commands, plots
+from pygrind.kinetics import plots
+from pygrind.liberation import batch as liberation_batch
 from pygrind.kinetics.model import (breakage_matrix, cumulative_breakage, representative_sizes_mm,
                                     solve_batch, specific_rates)
 from pygrind.kinetics.spec import load_kinetics_spec, load_liberate_spec
@@ -48,7 +49,7 @@ def main():
 
     # Fig. 4.13 (middling, 1-8 min)
     sm = load_liberate_spec(EX / "liberate_middling.toml")
-    model, w0, _ = commands.build_liberation(sm)
+    model, w0, _ = liberation_batch.build_liberation(sm)
     for t in (1.0, 2.0, 4.0, 8.0):
         gd = grade_distribution_by_size(model.solve(w0, [t])[0])
         plots.fig_grade_by_size(sm.sieves_mm, gd, [0, 2, 4, 6], out / f"fig4_13_middling_{t:g}min.png", t)
@@ -65,7 +66,7 @@ def main():
                 ("narrow: unliberated, two classes around 0.73", dict(grade_model="narrow"))]
     for label, change in variants:
         spec = dataclasses.replace(sc, **change)
-        model, w0, _ = commands.build_liberation(spec)
+        model, w0, _ = liberation_batch.build_liberation(spec)
         r = time_to_liberation(model, w0, 0.8)
         L0 = float(degree_of_liberation(model.solve(w0, [0.0]))[0])
         print(f"{label:48s} {L0:6.3f} {r.time_min:10.2f} {r.p80_mm:9.4f}")

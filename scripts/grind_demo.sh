@@ -11,6 +11,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-runs/grind_demo}"
-exec .venv/bin/python -m pygrind.grind.commands grind scripts/grind_demo.toml --out "$OUT" \
+exec .venv/bin/python -m pygrind.cli.grind grind scripts/grind_demo.toml --out "$OUT" \
     --until 0.1 --cycle-fraction 0.7 --x-min 1.72 --seed 1 \
     --xE0 2.0 --Eb 2.0 --no-weakening --no-progress --np 1

@@ -12,6 +12,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-runs/grind_first_order}"
-exec .venv/bin/python -m pygrind.grind.commands grind scripts/grind_demo.toml --set sim.record_time_s=2.5 \
+exec .venv/bin/python -m pygrind.cli.grind grind scripts/grind_demo.toml --set sim.record_time_s=2.5 \
     --out "$OUT" --until 0.1 --cycle-fraction 0.7 --x-min 1.72 --seed 1 \
     --xE0 2.0 --Eb 8.1 --no-weakening --no-progress --np 1

@@ -114,10 +114,10 @@ def _liberate_spec(name: str, **changes):
 
 def _target(spec, at_min: float = 38.0) -> dict:
     """Time to the spec's target liberation and P80 then; P80 and liberation at ``at_min``."""
-    from pygrind.kinetics import commands
+    from pygrind.liberation import batch as liberation_batch
     from pygrind.kinetics.model import passing_size
     from pygrind.liberation.model import degree_of_liberation, time_to_liberation
-    model, w0, _ = commands.build_liberation(spec)
+    model, w0, _ = liberation_batch.build_liberation(spec)
     r = time_to_liberation(model, w0, spec.target_liberation, spec.t_max_min, fraction=spec.passing)
     w = model.solve(w0, [at_min])[0]
     return {"time_min": r.time_min, "p80_mm": r.p80_mm, "L_at": float(degree_of_liberation(w)),
@@ -226,19 +226,19 @@ def rows_bii() -> list[Row]:
 def rows_texture_fit() -> list[Row]:
     """delta0, eta (§4.3.3: 1.3, 1.6) recovered by least squares from grade distributions the model
     generated for the middling at Fig. 4.13's times and the four MLA size classes."""
-    from pygrind.kinetics import commands
+    from pygrind.liberation import batch as liberation_batch
     from pygrind.kinetics.model import sqrt2_sieves
     from pygrind.liberation.model import GradeObservation, fit_texture, grade_distribution_by_size
     n = 8                                       # down to 0.052 mm: the finest MLA class (§4.2)
     base = _liberate_spec("middling")
     spec = dataclasses.replace(base, sieves_mm=sqrt2_sieves(0.59, n), size_feed=np.eye(n)[0])
-    model, w0, _ = commands.build_liberation(spec)
+    model, w0, _ = liberation_batch.build_liberation(spec)
     times = [1.0, 2.0, 4.0, 8.0]
     gd = grade_distribution_by_size(model.solve(w0, times))
     obs = [GradeObservation(t, j, gd[i, j]) for i, t in enumerate(times) for j in MLA_CLASSES]
     tex = spec.texture
     fit = fit_texture(spec.sieves_mm, spec.law, tex.D_lib_mm, tex.weights,
-                      lambda tx: commands.build_feed(spec, tx)[0], obs, guess=(1.0, 1.0), grid=3,
+                      lambda tx: liberation_batch.build_feed(spec, tx)[0], obs, guess=(1.0, 1.0), grid=3,
                       class_size=tex.class_size, xatol=1e-4, fatol=1e-14)
     note = ("fitted to model-generated middling grade distributions (1, 2, 4, 8 min; four MLA "
             "classes) from start (1, 1); the thesis's MLA data are not tabulated")
@@ -252,11 +252,11 @@ def rows_fig410() -> list[Row]:
     """Fig. 4.10: degree of liberation of the MLA-measured classes (Eq. 4.2 over the four classes),
     15 % to 40 % over 1-16 min.  The thesis does not say for which sample(s); read as the range
     over the three analysed samples."""
-    from pygrind.kinetics import commands
+    from pygrind.liberation import batch as liberation_batch
     from pygrind.liberation.model import degree_of_liberation
     L = {}
     for name in ("feed", "concentrate", "middling"):
-        model, w0, _ = commands.build_liberation(_liberate_spec(name))
+        model, w0, _ = liberation_batch.build_liberation(_liberate_spec(name))
         w = model.solve(w0, [1.0, 16.0])[:, list(MLA_CLASSES), :]
         L[name] = degree_of_liberation(w)
     lo_name = min(L, key=lambda k: L[k][0])
@@ -299,7 +299,7 @@ def rows_checks() -> list[Row]:
 
 def sensitivity() -> list[dict]:
     """The concentrate's target under the other readings of the unstated conventions."""
-    from pygrind.kinetics import commands
+    from pygrind.liberation import batch as liberation_batch
     from pygrind.kinetics.model import sqrt2_sieves
     base = _liberate_spec("concentrate")
     out = []
@@ -322,7 +322,7 @@ def sensitivity() -> list[dict]:
     for parent in (2.0, 19.0):
         add(f"crushed feed from {parent:g} mm instead of 9.5 mm",
             dataclasses.replace(base, parent_size_mm=parent), "feed grade distribution")
-    _, fg = commands.build_feed(base)
+    _, fg = liberation_batch.build_feed(base)
     common = np.asarray(fg).mean(0)
     add("one common feed for every D_lib (average of the crushed feeds)",
         dataclasses.replace(base, grade_model="explicit", grade_fractions=common.tolist()),

@@ -12,7 +12,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import pygrind
-from pygrind.breakage import commands as rate_commands
+from pygrind.cli import rate as rate_commands
 from pygrind.breakage.histories import load_histories
 from pygrind.breakage.synthetic import SyntheticSpec, synthetic_data, write_synthetic
 from pygrind.config import dump_toml
@@ -175,7 +175,7 @@ def test_material_options_take_their_defaults_from_material():
 
 def test_cli_runs_a_chosen_set_of_commands(tmp_path, capsys):
     from pygrind import cli
-    from pygrind.grind import commands as grind_commands
+    from pygrind.cli import grind as grind_commands
     p = cli.build_parser([grind_commands.register])
     assert set(p._subparsers._group_actions[0].choices) == {"grind"}
     assert set(cli.build_parser()._subparsers._group_actions[0].choices) >= {"run", "rate", "grind", "kinetics"}
@@ -238,7 +238,7 @@ def test_solve_liberation_leaves_the_spec_and_gives_tables(tmp_path):
     files = r.plot(tmp_path / "figs")
     assert [Path(f).name for f in files] == ["size_distributions.png", "grade_by_size.png", "andrews_mika.png",
                                              "liberation.png"]
-    from pygrind.kinetics import commands as kin_commands        # the old entry point, on the same result
+    from pygrind.cli import kinetics as kin_commands        # the old entry point, on the same result
     old = kin_commands.run_liberate(spec, tmp_path / "o", 0.5, figures=False)
     assert old["summary"]["target"]["liberation"] == 0.5 and (tmp_path / "o" / "liberation.csv").exists()
 

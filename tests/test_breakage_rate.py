@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 from scipy.optimize import brentq
 
-from pygrind.breakage import commands, rate, studies
+from pygrind.breakage import rate, studies
+from pygrind.cli import rate as commands
 from pygrind.breakage.histories import Histories, histories_from_energy, load_histories
 from pygrind.breakage.params import BreakageParameterError, Material
 from pygrind.breakage.replay import replay, weakening_measure

@@ -15,7 +15,7 @@ import pytest
 from pygrind.config import MillConfig, dump_toml
 from pygrind.derived import derive
 from pygrind.energy.analysis import energy_spectrum, particle_mean_energy, summary
-from pygrind.energy.commands import register
+from pygrind.cli.energy import register
 from pygrind.energy.dumps import contact_dump_lines
 from pygrind.energy.extract import EventBuffer, Particles, extract_run, extract_streams
 from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interval_energy, spring_steps,

@@ -13,7 +13,7 @@ from pygrind.breakage.params import BreakageParameterError, Material
 from pygrind.breakage.progeny import progeny_mass_fractions
 from pygrind.config import MillConfig
 from pygrind.derived import derive, sphere_mass
-from pygrind.grind import commands
+from pygrind.cli import grind as commands
 from pygrind.grind.cycle import GrindSettings, load_state, run_grind
 from pygrind.grind.decide import SegmentEvents, decide_segment, walk_segment
 from pygrind.grind.population import (MASS_TOL, class_of, feed_population, progeny_split, regenerate,

@@ -10,7 +10,7 @@ import scipy.integrate
 import scipy.linalg
 
 from pygrind.errors import UserError
-from pygrind.kinetics import commands
+from pygrind.cli import kinetics as commands
 from pygrind.kinetics.fit import fit_batch, predict
 from pygrind.kinetics.model import (SIZE_CONVENTIONS, BreakageParams, RateParams, bii_estimate,
                                     breakage_matrix, check_fractions, check_sieves,

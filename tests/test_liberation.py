@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from pygrind.errors import UserError
-from pygrind.kinetics import commands
+from pygrind.cli import kinetics as commands
 from pygrind.kinetics.model import (SIZE_CONVENTIONS, BreakageParams, RateParams, breakage_matrix,
                                     cumulative_breakage, passing_size,
                                     representative_sizes_mm, solve_batch, specific_rates,

@@ -186,7 +186,7 @@ def test_charge_angle_definition_on_synthetic_snapshot():
 
 def test_cli_refdem_command(tmp_path, capsys):
     import argparse
-    from pygrind.refdem import commands
+    from pygrind.cli import refdem as commands
     ap = argparse.ArgumentParser()
     commands.register(ap.add_subparsers())
     cfg_file = tmp_path / "tiny.toml"

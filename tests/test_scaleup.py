@@ -20,7 +20,7 @@ from pygrind.errors import UserError
 from pygrind.scaleup import austin
 from pygrind.scaleup.analysis import analyse_sweep, energy_distribution, material_grid
 from pygrind.scaleup.austin import AustinError, Condition
-from pygrind.scaleup.commands import register
+from pygrind.cli.sweep import register
 from pygrind.scaleup.sweep import (emit_jobs, load_sweep, move_aside, parse_sweep, point_status,
                                    prepare_sweep_dir, write_status)
 

@@ -122,7 +122,7 @@ def test_kill_and_resume_reruns_only_unfinished_points(tmp_path):
     sd = tmp_path / "sw"
     # started as a shell starts a background job: SIGINT ignored (inherited by the sweep's children
     # unless the sweep resets it), stopped with SIGTERM
-    proc = subprocess.Popen([sys.executable, "-m", "pygrind.scaleup.commands", "sweep", str(f), "--out", str(sd),
+    proc = subprocess.Popen([sys.executable, "-m", "pygrind.cli.sweep", "sweep", str(f), "--out", str(sd),
                              "--cores", "1", "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:

@@ -11,5 +11,5 @@ of LIGGGHTS runs, and the top size's first-order plot is compared with S from th
 * :mod:`.plots`      - first-order plot, size distributions, snapshots
 * :mod:`.synthetic`  - a stand-in engine with known collision statistics (tests)
 * :mod:`.extract`    - energy extraction of a run with an explicit population
-* :mod:`.commands`   - `pygrind grind`
+* CLI: `pygrind grind` (:mod:`pygrind.cli.grind`)
 """

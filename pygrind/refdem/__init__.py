@@ -5,5 +5,5 @@ LIGGGHTS-PUBLIC's hooke/stiffness + tangential history + rolling cdt), same time
 (velocity-Verlet as ``fix nve/sphere``, :mod:`.engine`), exact per-contact dissipated energy every step
 allocated as in §3.3 (:mod:`.energy`), and the common run-folder outputs (:mod:`.run`): energy.h5,
 series.csv, post/particles.dump, summary.json.  :mod:`.metrics` computes the cross-check quantities from
-those outputs for either engine.  CLI: ``pygrind refdem`` (:mod:`.commands`).
+those outputs for either engine.  CLI: ``pygrind refdem`` (:mod:`pygrind.cli.refdem`).
 """

@@ -3,5 +3,5 @@
 * :mod:`.austin`    Austin's empirical relations, Eqs. (3.26)-(3.28), as functions
 * :mod:`.sweep`     sweep files, the resumable parallel sweep runner, SLURM job arrays
 * :mod:`.analysis`  S per point and material from energy.h5, relative S vs Austin, figures
-* :mod:`.commands`  `pygrind sweep` and `pygrind scaleup`
+* CLI: `pygrind sweep` and `pygrind scaleup` (:mod:`pygrind.cli.sweep`)
 """

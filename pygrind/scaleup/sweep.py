@@ -801,7 +801,7 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
     sweep_file = spec.source_path
     lines = []
     for p in spec.points:
-        cmd = [py, "-m", "pygrind.scaleup.commands", "sweep", str(sweep_file), "--out", str(sd), "--only", p.name,
+        cmd = [py, "-m", "pygrind.cli.sweep", "sweep", str(sweep_file), "--out", str(sd), "--only", p.name,
                "--cores", str(spec.procs_per_point), "--np", str(spec.procs_per_point), "--no-progress"]
         if spec.quick:
             cmd.append("--quick")

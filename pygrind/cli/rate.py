@@ -15,9 +15,9 @@ import numpy as np
 
 from ..errors import UserError
 from ..fileio import atomic_write_json
-from .histories import load_histories
-from .params import Material
-from .report import analysis_dir, analyse_rate
+from ..breakage.histories import load_histories
+from ..breakage.params import Material
+from ..breakage.report import analysis_dir, analyse_rate
 
 #: gamma_D of the command line when none is given: weakening on, as Fig. 3.10 (a Material's own
 #: default is None, no weakening)
@@ -96,15 +96,15 @@ def cmd_replay(a) -> int:
     from ..errors import ValidationError
     from ..figures import new_axes, save
     from ..validation import check, integer
-    from .rate import time_grid_s
-    from .replay import replay, weakening_measure
+    from ..breakage.rate import time_grid_s
+    from ..breakage.replay import replay, weakening_measure
     check("--n-times", a.n_times, integer(2, MAX_REPLAY_TIMES), ValidationError)
     check("--seed", a.seed, integer(0, 2 ** 63, hi_open=True), ValidationError)
     mat = material_from_args(a)
     h = load_histories(a.run_dir, a.energy_basis, a.wall_share).of_class(a.size_class)
     t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)
     res = replay(h, mat, t, a.seed, a.size_basis)
-    from .rate import survival_collision
+    from ..breakage.rate import survival_collision
     w_noweak = survival_collision(h, mat.replace(gamma_D=None), t, a.size_basis) if mat.weakening else None
     out = analysis_dir(a.run_dir)
     meas = None

@@ -3,7 +3,7 @@
 A command module defines ``register(subparsers)``, which adds its sub-parsers and sets ``func`` on
 each; :data:`COMMAND_MODULES` lists the modules of `pygrind`.  :func:`build_parser` and :func:`main`
 take any list of modules or register functions, so a module can also run its commands on their own
-(``python -m pygrind.grind.commands grind ...``: ``main(argv, commands=[register])``).
+(``python -m pygrind.cli.grind grind ...``: ``main(argv, commands=[register])``).
 """
 from __future__ import annotations
 
@@ -16,14 +16,14 @@ from typing import Callable, Iterable, Union
 Registrar = Union[str, Callable[[argparse._SubParsersAction], None]]
 
 COMMAND_MODULES = [
-    "pygrind.engine.commands",      # run, config
-    "pygrind.energy.commands",      # energy
-    "pygrind.breakage.commands",    # rate, replay
-    "pygrind.kinetics.commands",    # kinetics, liberate
-    "pygrind.refdem.commands",      # refdem
-    "pygrind.refdem.crosscheck",    # crosscheck
-    "pygrind.grind.commands",       # grind
-    "pygrind.scaleup.commands",     # sweep, scaleup
+    "pygrind.cli.run",              # run, config
+    "pygrind.cli.energy",           # energy
+    "pygrind.cli.rate",             # rate, replay
+    "pygrind.cli.kinetics",         # kinetics, liberate
+    "pygrind.cli.refdem",           # refdem
+    "pygrind.cli.crosscheck",       # crosscheck
+    "pygrind.cli.grind",            # grind
+    "pygrind.cli.sweep",            # sweep, scaleup
 ]
 
 
@@ -53,8 +53,8 @@ def add_profile_args(p, no_progress: bool = True, np_help: str | None = None) ->
 def profile_from_args(a, **defaults):
     """The LIGGGHTS profile of parsed arguments: resolve_profile(--profile) with --np and
     --no-progress as explicit overrides; `defaults` apply where those were not given."""
-    from .config import ConfigError
-    from .engine.profile import MAX_RANKS, resolve_profile
+    from ..config import ConfigError
+    from ..engine.profile import MAX_RANKS, resolve_profile
     np_ = getattr(a, "np", None)
     if np_ is not None and not 1 <= np_ <= MAX_RANKS:
         raise ConfigError(f"--np = {np_}; allowed [1, {MAX_RANKS}]")
@@ -67,7 +67,7 @@ def profile_from_args(a, **defaults):
 
 
 def _format_warning(message, category, filename, lineno, line=None):
-    from .config import ConfigWarning
+    from ..config import ConfigWarning
     if issubclass(category, ConfigWarning):
         return f"pygrind: warning: {message}\n"
     return _FORMAT_WARNING(message, category, filename, lineno, line)
@@ -81,8 +81,8 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     """Parse argv, run the chosen command; user errors become one-line messages and exit codes
     (2 bad input: a configuration, file, folder or argument to change; 1 the engine or the
     extractor failed; 130 interrupted). Shared by stand-alone entry points."""
-    from .config import ConfigError
-    from .errors import EngineError, ExtractError, UserError
+    from ..config import ConfigError
+    from ..errors import EngineError, ExtractError, UserError
     warnings.formatwarning = _format_warning
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -11,13 +11,13 @@ from ..errors import UserError
 
 
 def cmd_refdem(args) -> int:
-    from .run import run_refdem
+    from ..refdem.run import run_refdem
     cfg = load_config(args.config, args.set)
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps = {args.max_steps}; allowed [1, inf)")
     settled = None
     if args.settled:
-        from .run import particles_from_dump
+        from ..refdem.run import particles_from_dump
         settled = particles_from_dump(args.settled)        # run_refdem checks its atom types
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
     s = run_refdem(cfg, out, max_steps=args.max_steps, progress=False if args.no_progress else None,
@@ -36,7 +36,7 @@ def cmd_refdem(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("refdem", help="run the reduced pure-numpy reference DEM on one condition")
-    from ..engine.commands import add_config_args
+    from .run import add_config_args
     add_config_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-refdem-TIMESTAMP)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")

@@ -9,13 +9,13 @@ import json
 import sys
 from pathlib import Path
 
-from ..breakage.commands import add_material_args, material_from_args
+from .rate import add_material_args, material_from_args
 from ..config import load_config
 from ..errors import UserError
 
 
 def settings_from_args(a):
-    from .cycle import GrindSettings
+    from ..grind.cycle import GrindSettings
     if getattr(a, "energy_basis", "total") != "total" or getattr(a, "wall_share", None) is not None:
         raise UserError("--energy-basis and --wall-share re-allocate energies for `pygrind rate` and `replay`; "
                         "the grind decides breakage on the stored energies (energy.wall_share_rock, total basis)")
@@ -26,7 +26,7 @@ def settings_from_args(a):
 
 
 def cmd_grind(a) -> int:
-    from .cycle import load_state, run_grind, write_summary
+    from ..grind.cycle import load_state, run_grind, write_summary
     out = Path(a.out) if a.out else None
     if a.report:
         if out is None or load_state(out) is None:
@@ -34,7 +34,7 @@ def cmd_grind(a) -> int:
         s = write_summary(out, load_state(out))
         _print(out, s)
         if a.compare:
-            from .plots import compare_first_order
+            from ..grind.plots import compare_first_order
             states = {out.name: load_state(out)}
             for other in a.compare:
                 st = load_state(Path(other))
@@ -43,7 +43,7 @@ def cmd_grind(a) -> int:
                 states[Path(other).name] = st
             print(f"comparison: {compare_first_order(states, out / 'figures' / 'first_order_compare.png')}")
         return 0
-    from ..cli import profile_from_args
+    from . import profile_from_args
     cfg = load_config(a.config, a.set)
     out = out or Path("runs") / f"grind-{cfg.name}"
     st = run_grind(cfg, out, settings_from_args(a), log=lambda m: print(m, file=sys.stderr, flush=True),
@@ -76,7 +76,7 @@ def _print(out: Path, s: dict) -> None:
 def register(subparsers) -> None:
     p = subparsers.add_parser("grind", help="grinding in the DEM: breakage per collision, progeny regenerated "
                                             "in cycles of LIGGGHTS runs (resumable)")
-    from ..engine.commands import add_config_args
+    from .run import add_config_args
     add_config_args(p)
     p.add_argument("--out", help="grind folder (default runs/grind-NAME); the same folder resumes")
     p.add_argument("--until", type=float, default=0.1,
@@ -102,16 +102,16 @@ def register(subparsers) -> None:
     p.add_argument("--compare", nargs="+", metavar="GRIND_DIR", default=None,
                    help="with --report: also plot these grinds' first-order curves with --out's "
                         "(figures/first_order_compare.png, Fig. 3.9 style: 70 %% vs 80 %% cycles, M)")
-    from ..cli import add_profile_args
+    from . import add_profile_args
     add_profile_args(p)
     add_material_args(p)
     p.set_defaults(func=cmd_grind)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m pygrind.grind.commands grind ...`: the grind command on its own, with the same error
+    """`python -m pygrind.cli.grind grind ...`: the grind command on its own, with the same error
     handling as `pygrind`."""
-    from ..cli import main as cli_main
+    from . import main as cli_main
     return cli_main(argv, commands=[register])
 
 

@@ -1,7 +1,7 @@
 """CLI: `pygrind energy RUN_DIR` prints the collision-energy summary of a run and writes its figures
 into RUN_DIR/figures/ (energy_spectrum.png as Fig. 3.7, particle_mean_energy.png as Fig. 3.17).
 
-Register with `pygrind.energy.commands.register(subparsers)`.
+Register with `pygrind.cli.energy.register(subparsers)`.
 """
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 
 from ..errors import UserError
 from ..fileio import atomic_write_json
-from .analysis import energy_spectrum, log_edges, particle_mean_energy, run_energy_balance, summary
-from .store import EnergyDataError, load_energy
+from ..energy.analysis import energy_spectrum, log_edges, particle_mean_energy, run_energy_balance, summary
+from ..energy.store import EnergyDataError, load_energy
 
 
 #: event columns the summary and figures read (energy loads only these)

@@ -1,6 +1,6 @@
 """CLI: `pygrind sweep SWEEP.toml ...` (run or emit a sweep) and `pygrind scaleup SWEEP_DIR ...`.
 
-Also runnable on its own (used by the emitted cluster jobs): `python -m pygrind.scaleup.commands sweep ...`.
+Also runnable on its own (used by the emitted cluster jobs): `python -m pygrind.cli.sweep sweep ...`.
 """
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from pathlib import Path
 def cmd_sweep(a) -> int:
     import dataclasses
 
-    from ..cli import profile_from_args
-    from .sweep import default_sweep_dir, emit_jobs, load_sweep, parse_set, run_sweep
+    from . import profile_from_args
+    from ..scaleup.sweep import default_sweep_dir, emit_jobs, load_sweep, parse_set, run_sweep
     spec = load_sweep(a.sweep, quick=a.quick, base_overrides=parse_set(a.set))
     profile = profile_from_args(a)       # validates --np, --profile and the environment up front
     if a.np is not None:
@@ -46,7 +46,7 @@ def cmd_sweep(a) -> int:
 
 def cmd_scaleup(a) -> int:
     from ..errors import UserError
-    from .analysis import analyse_sweep
+    from ..scaleup.analysis import analyse_sweep
     try:
         res = analyse_sweep(a.sweep_dir, xE0=a.xE0, Eb=a.Eb, c=a.c, gamma_D=a.gammaD, out_dir=a.out,
                             reference_lifter_mm=a.reference_lifter, figures=not a.no_figures)
@@ -70,7 +70,7 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a field of the base condition of every point (repeatable)")
     p.add_argument("--launcher", help="LIGGGHTS launcher of the points, e.g. 'srun -n {n}' (default: the profile's)")
-    from ..cli import add_profile_args
+    from . import add_profile_args
     add_profile_args(p, no_progress=False, np_help="MPI ranks of each point (default: the sweep file's procs_per_point)")
     p.add_argument("--emit-jobs", metavar="DIR", help="write per-point commands and a SLURM job array; run nothing")
     p.add_argument("--list", action="store_true", help="list the points and their references; run nothing")
@@ -93,7 +93,7 @@ def register(sub) -> None:
 
 def main(argv=None) -> int:
     """Stand-alone entry (cluster jobs): the same error handling as `pygrind`."""
-    from ..cli import main as cli_main
+    from . import main as cli_main
     return cli_main(argv, commands=[register],
                     interrupted="interrupted; finished points are kept, unfinished ones re-run next time")
 

@@ -10,7 +10,7 @@ Chapter 4).
 from __future__ import annotations
 
 from ..liberation.batch import build_feed, build_liberation, solve_liberation  # noqa: F401 (old home)
-from .batch import solve_kinetics
+from ..kinetics.batch import solve_kinetics
 
 
 def register(subparsers) -> None:

@@ -14,8 +14,8 @@ def cmd_config(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from ..cli import profile_from_args
-    from .runner import run_condition
+    from . import profile_from_args
+    from ..engine.runner import run_condition
     cfg = load_config(args.config, args.set)
     res = run_condition(cfg, args.out, profile=profile_from_args(args), overwrite=args.overwrite, force=args.force)
     s = res.summary
@@ -51,7 +51,7 @@ def register(sub) -> None:
                         "refused; links are removed, never followed); a run cannot be resumed")
     p.add_argument("--force", action="store_true",
                    help="start even a condition beyond the size limits (particles, mesh triangles)")
-    from ..cli import add_profile_args
+    from . import add_profile_args
     add_profile_args(p)
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.set_defaults(func=cmd_run)
