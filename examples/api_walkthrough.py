@@ -27,8 +27,8 @@ def main(out="runs/api-walkthrough"):
     out = Path(out)
     run = pygrind.run(pygrind.MillConfig().replace(**TINY), out / "run", ONE_RANK)   # LIGGGHTS -> RunFolder
     events = run.energy().recorded()                                          # collision energies
-    print(f"{run.path}: {run.summary['status']}, {len(events)} recorded collisions, {len(run.series)} thermo "
-          f"rows, mean power {run.summary['mean_power_W_after_stabilization']:.1f} W")
+    print(f"{run.path}: {run.summary.status}, {len(events)} recorded collisions, {len(run.series)} thermo "
+          f"rows, mean power {run.summary.mean_power_W_after_stabilization:.1f} W")
     S = pygrind.rate(run, pygrind.Material(xE0_Jmm_per_kg=2.0, Eb_J_per_kg=8.1))   # -> RateResult
     print(S.table[["size_mm", "S_per_min", "S_ci95_low_per_min", "S_ci95_high_per_min", "S_eq320_per_min"]]
           .to_string())

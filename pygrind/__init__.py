@@ -33,7 +33,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "run": "pygrind.api", "rate": "pygrind.api",
-    "RunFolder": "pygrind.runfolder",
+    "RunFolder": "pygrind.api", "RunSummary": "pygrind.runfolder",
     "RateResult": "pygrind.breakage.report",
     "Material": "pygrind.breakage.params",
     "Histories": "pygrind.breakage.histories",
@@ -59,4 +59,5 @@ if TYPE_CHECKING:   # for type checkers and editors: the same names, imported ea
     from .kinetics.batch import KineticsResult, solve_kinetics  # noqa: F401
     from .kinetics.spec import KineticsSpec, LiberateSpec, load_kinetics_spec, load_liberate_spec  # noqa: F401
     from .liberation.batch import LiberationResult, solve_liberation  # noqa: F401
-    from .runfolder import RunFolder  # noqa: F401
+    from .api import RunFolder  # noqa: F401
+    from .runfolder import RunSummary  # noqa: F401

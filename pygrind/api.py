@@ -13,33 +13,186 @@ The command line (``pygrind run|rate|kinetics|liberate``) is a thin layer over t
 """
 from __future__ import annotations
 
+import time
+from functools import cached_property
 from pathlib import Path
 
+import pandas as pd
+
+from .breakage.histories import histories_from_energy, load_run_energy
 from .breakage.report import RateResult, analyse_rate
 from .config import MillConfig, load_config
+from .energy.analysis import record_run_energy
+from .energy.report import EnergyReport, energy_report
+from .engine.plots import run_panels
+from .engine.readers import last_snapshot
+from .engine.runner import default_run_dir, run_condition
 from .errors import UserError
-from .runfolder import RunFolder
+from .figures import render
+from .geometry import DrumGeometry
+from .refdem.run import particles_from_dump, run_refdem
+from .runfolder import RUN_FILES, RunSummary, run_status, safe_subdir
 
-__all__ = ["run", "rate", "RunFolder", "RateResult"]
+__all__ = ["run", "refdem", "energy", "rate", "RunFolder", "RateResult", "EnergyReport"]
+
+
+class RunFolder:
+    """A DEM run folder (``pygrind run``, ``pygrind.run``, ``pygrind refdem``) opened for analysis:
+    what the run wrote, each file read when first asked for: the condition (config.toml), its
+    record (summary.json, a :class:`pygrind.runfolder.RunSummary`), the thermo series (series.csv),
+    the collision energies (energy.h5) and the per-rock collision histories drawn from them.
+    Nothing in the folder is modified. ``RunFolder(path)`` raises a UserError if ``path`` is not a
+    run folder (none of config.toml, summary.json, energy.h5 in it)."""
+
+    def __init__(self, path):
+        p = Path(path)
+        if not p.is_dir():
+            raise UserError(f"run folder {p} does not exist" if not p.exists() else f"{p} is a file, not a run folder")
+        if not any((p / f).exists() for f in RUN_FILES):
+            raise UserError(f"{p} is not a run folder: none of {', '.join(RUN_FILES)} in it "
+                            f"(make one with pygrind.run or `pygrind run`)")
+        self.path = p
+
+    def __repr__(self) -> str:
+        return f"RunFolder({str(self.path)!r})"
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+    def _need(self, name: str) -> Path:
+        f = self.path / name
+        if not f.exists():
+            raise UserError(f"{f} does not exist: the run did not write it (status: {self.status})")
+        return f
+
+    @cached_property
+    def config(self) -> MillConfig:
+        """The run's condition from config.toml."""
+        return load_config(self._need("config.toml"))
+
+    @cached_property
+    def summary(self) -> RunSummary:
+        """summary.json: status, counts, durations, power draw, energy events, files."""
+        self._need("summary.json")
+        return RunSummary.read(self.path)
+
+    @cached_property
+    def series(self) -> pd.DataFrame:
+        """The thermo series (series.csv): time, stage, speeds, torque, power, kinetic energy."""
+        return pd.read_csv(self._need("series.csv"))
+
+    @property
+    def status(self) -> str:
+        """'complete', or why not: 'no-summary', 'interrupted', 'failed', 'energy-incomplete', ...
+        (:func:`pygrind.runfolder.run_status`)."""
+        return run_status(self.path)
+
+    @property
+    def complete(self) -> bool:
+        """The run finished, and so did its energy.h5 if the condition records energies."""
+        return self.status == "complete"
+
+    def energy(self):
+        """The collision-energy data (EnergyData: particles, events, attrs) of energy.h5."""
+        return load_run_energy(self.path)
+
+    def histories(self, basis: str = "total", wall_share: float | None = None):
+        """Per-rock collision histories (breakage.Histories) of the recorded window; basis 'total' or
+        'normal' energy, wall_share the rock's share of rock-wall contacts (None: as extracted)."""
+        return histories_from_energy(self.energy(), basis, wall_share)
+
+    def rate(self, material=None, **kw) -> RateResult:
+        """``pygrind.rate`` of this run (see :func:`pygrind.breakage.report.analyse_rate`)."""
+        return analyse_rate(self, material, **kw)
+
+    def snapshot(self) -> pd.DataFrame | None:
+        """The last complete particle snapshot (post/particles.dump; world frame), with attrs t_s and
+        drum_angle_rad; None if there is none."""
+        f = self.path / "post" / "particles.dump"
+        fr = last_snapshot(f) if f.is_file() else None
+        if fr is None:
+            return None
+        step, snap = fr
+        s = self.summary
+        t_settle = float(s.durations_s.get("settle", 0.0))
+        snap.attrs["t_s"] = step * s.dt_s
+        snap.attrs["drum_angle_rad"] = (step * s.dt_s - t_settle) * s.omega_rad_s
+        return snap
+
+    def plot(self, target=None, record: bool = False):
+        """The run's figures (mean speeds, power draw, the charge in the last snapshot;
+        pygrind.engine.plots) into a folder, into Axes, or as new Figures (:func:`pygrind.figures.render`).
+        record: also list the written files in summary.json "figures" (what ``pygrind run`` does)."""
+        series = self.series if (self.path / "series.csv").is_file() else pd.DataFrame()
+        snap = self.snapshot()
+        t_stab = float(self.summary.durations_s.get("energies_counted_from", 0.0))
+        panels = run_panels(series, snap, DrumGeometry.from_config(self.config), t_stab,
+                            snap.attrs["t_s"] if snap is not None else float("nan"),
+                            snap.attrs["drum_angle_rad"] if snap is not None else 0.0)
+        out = render(target, panels)
+        if record and isinstance(target, (str, Path)):
+            s = RunSummary.read(self.path)
+            s.extra["figures"] = [str(Path(p).relative_to(self.path)) for p in out]
+            s.write(self.path)
+            self.__dict__.pop("summary", None)
+        return out
+
+
+
+def _condition(condition) -> MillConfig:
+    """A MillConfig from a MillConfig or the path of a condition TOML."""
+    if isinstance(condition, (str, Path)):
+        return load_config(condition)
+    if isinstance(condition, MillConfig):
+        return condition
+    raise UserError(f"condition: a MillConfig or the path of a condition TOML, not {type(condition).__name__}")
 
 
 def run(condition, out=None, profile=None, overwrite: bool = False, force: bool = False) -> RunFolder:
-    """Run the DEM (LIGGGHTS) on one condition and open the run folder it wrote.
+    """Run the DEM (LIGGGHTS) on one condition, record its energies and draw its figures; open the
+    run folder it wrote.
 
     condition: a MillConfig or the path of a condition TOML; out: the run folder (default
     runs/NAME-TIMESTAMP), refused if it holds anything unless overwrite (pygrind's own outputs in
     it are removed first, :func:`pygrind.runfolder.claim_run_dir`); profile: how the engine is
     launched (ranks per stage); force: start a condition beyond the size limits
-    (:func:`pygrind.engine.runner.check_size`).  A failed or interrupted run keeps its folder;
-    the error propagates."""
-    from .engine.runner import run_condition
-    if isinstance(condition, (str, Path)):
-        cfg = load_config(condition)
-    elif isinstance(condition, MillConfig):
-        cfg = condition
-    else:
-        raise UserError(f"condition: a MillConfig or the path of a condition TOML, not {type(condition).__name__}")
-    return RunFolder(run_condition(cfg, out, profile=profile, overwrite=overwrite, force=force).run_dir)
+    (:func:`pygrind.engine.runner.check_size`).  A failed or interrupted run keeps its folder,
+    with its energy record and figures of what it wrote (:func:`analyse_record`); the error
+    propagates."""
+    cfg = _condition(condition)
+    run_dir = Path(out) if out else default_run_dir(cfg)
+    run_condition(cfg, run_dir, profile=profile, overwrite=overwrite, force=force, on_recorded=analyse_record)
+    return RunFolder(run_dir)
+
+
+def analyse_record(run_dir) -> None:
+    """What pygrind adds to a recorded LIGGGHTS run folder: the energy record and books in
+    summary.json (:func:`pygrind.energy.analysis.record_run_energy`) and the run's figures in
+    figures/ (listed in summary.json "figures")."""
+    record_run_energy(run_dir)
+    RunFolder(run_dir).plot(safe_subdir(run_dir, "figures"), record=True)
+
+
+def refdem(condition, out=None, max_steps: int | None = None, progress: bool | None = None,
+           settled=None) -> RunFolder:
+    """Run the reduced numpy DEM on one condition (:func:`pygrind.refdem.run.run_refdem`) and open the
+    run folder it wrote (default runs/NAME-refdem-TIMESTAMP). max_steps (>= 1) stops early;
+    settled: start the rotation from a settled bed, the last frame of a LIGGGHTS dump (a path, e.g.
+    a run's post/initial.dump) or reference-DEM Particles, instead of inserting and settling."""
+    cfg = _condition(condition)
+    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
+        raise UserError(f"max_steps = {max_steps!r}; allowed an integer in [1, inf)")
+    if isinstance(settled, (str, Path)):
+        settled = particles_from_dump(settled)          # run_refdem checks its atom types
+    run_dir = Path(out) if out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_refdem(cfg, run_dir, max_steps=max_steps, progress=progress, settled=settled)
+    return RunFolder(run_dir)
+
+
+def energy(source, size_class: int = 0) -> EnergyReport:
+    """The collision-energy report of a run folder (RunFolder or path) or of its energy.h5: summary
+    per partner kind, energy books, figures (:func:`pygrind.energy.report.energy_report`)."""
+    return energy_report(Path(source.path if isinstance(source, RunFolder) else source), size_class)
 
 
 def rate(source, material=None, classes=None, block_s=None, **kw) -> RateResult:

@@ -1,25 +1,44 @@
-"""A DEM run folder (``pygrind run``, ``pygrind.run``, ``pygrind refdem``) opened for analysis.
-
-:class:`RunFolder` reads what the run wrote, each file when first asked for: the condition
-(config.toml), summary.json, the thermo series (series.csv), the collision energies (energy.h5)
-and the per-rock collision histories drawn from them.  Nothing in the folder is modified.
+"""The run folder protocol, the bottom layer every engine and reader shares: what a DEM run folder
+holds (``pygrind run``, ``pygrind.run``, ``pygrind refdem``), how a run claims and marks it, its
+status, and its record, summary.json, as one typed :class:`RunSummary` that both engines write.
 
 :func:`claim_run_dir` is how a run takes its folder: a folder holding anything is refused unless
 overwrite (then only pygrind's own outputs are removed, links never followed), and ``run.lock``
 marks it while the run goes on; :func:`read_lock` and :func:`check_not_killed` let the next
 command recognise a run that was killed before it wrote summary.json (docs/robustness.md).
+The folder's view for analysis (config, series, energies, rates) is :class:`pygrind.api.RunFolder`.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
-from functools import cached_property
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import pandas as pd
+import h5py
 
 from .errors import RunFolderBusy, UserError  # noqa: F401  (RunFolderBusy re-exported)
+from .fileio import atomic_write_json
 
+#: files whose presence makes a folder a run folder
 RUN_FILES = ("config.toml", "summary.json", "energy.h5")
+SUMMARY_FILE = "summary.json"
+ENERGY_FILE = "energy.h5"
+#: an explicit particle population (pygrind.grind's regenerated charges): per atom type its diameter,
+#: count and whether it is a ball, instead of the condition's feed split
+POPULATION_FILE = "population.json"
+
+
+def load_population(run_dir) -> list | None:
+    """The explicit population of a run folder (list of (diameter_m, count, is_ball)), or None."""
+    p = Path(run_dir) / POPULATION_FILE
+    if not p.exists():
+        return None
+    try:
+        types = json.loads(p.read_text())["types"]
+        return [(float(t["diameter_m"]), int(t["count"]), bool(t["is_ball"])) for t in types]
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise UserError(f"{p}: not a population file ({type(e).__name__}: {e})") from None
 
 
 def wall_time_s(summary: dict) -> float:
@@ -29,77 +48,118 @@ def wall_time_s(summary: dict) -> float:
     return float(sum(v for v in w.values() if isinstance(v, (int, float)) and not isinstance(v, bool)))
 
 
-class RunFolder:
-    """One run folder.  ``RunFolder(path)`` raises a UserError if ``path`` is not a run folder (none
-    of config.toml, summary.json, energy.h5 in it)."""
+@dataclass
+class RunSummary:
+    """summary.json of a DEM run folder: the run's record, written by either engine when the run
+    ends (also when it failed or was interrupted), read by every command that uses the run.
 
-    def __init__(self, path):
-        p = Path(path)
-        if not p.is_dir():
-            raise UserError(f"run folder {p} does not exist" if not p.exists() else f"{p} is a file, not a run folder")
-        if not any((p / f).exists() for f in RUN_FILES):
-            raise UserError(f"{p} is not a run folder: none of {', '.join(RUN_FILES)} in it "
-                            f"(make one with pygrind.run or `pygrind run`)")
-        self.path = p
-
-    def __repr__(self) -> str:
-        return f"RunFolder({str(self.path)!r})"
-
-    def __fspath__(self) -> str:
-        return str(self.path)
-
-    def _need(self, name: str) -> Path:
-        f = self.path / name
-        if not f.exists():
-            raise UserError(f"{f} does not exist: the run did not write it (status: {self.status})")
-        return f
-
-    @cached_property
-    def config(self):
-        """The run's condition (MillConfig) from config.toml."""
-        from .config import load_config
-        return load_config(self._need("config.toml"))
-
-    @cached_property
-    def summary(self) -> dict:
-        """summary.json: status, counts, durations, power draw, energy events, files."""
-        f = self._need("summary.json")
-        try:
-            return json.loads(f.read_text())
-        except json.JSONDecodeError as e:
-            raise UserError(f"{f}: not valid JSON ({e})") from None
-
-    @cached_property
-    def series(self) -> pd.DataFrame:
-        """The thermo series (series.csv): time, stage, speeds, torque, power, kinetic energy."""
-        return pd.read_csv(self._need("series.csv"))
-
-    @property
-    def status(self) -> str:
-        """'complete', or why not: 'no-summary', 'interrupted', 'failed', 'energy-incomplete', ..."""
-        from .engine.results import run_status
-        return run_status(self.path)
+    Units are in the key names (SI). `engine` is {"name": "LIGGGHTS" | "refdem", ...} with what that
+    engine adds (LIGGGHTS: version, profile, ranks per stage; the numpy DEM: neighbour builds, its
+    geometry); `extra` holds any further entry (figures, energy totals, problems met while
+    reading), written at the top level of the file beside the fields. Only `status` is required when
+    reading: summaries of earlier versions or of tests may lack the rest."""
+    status: str                                   # complete | failed | interrupted
+    engine: dict = field(default_factory=dict)
+    condition: dict = field(default_factory=dict)  # the resolved MillConfig (MillConfig.to_dict)
+    counts: dict = field(default_factory=dict)    # n_balls_expected, n_rocks_expected, rock_counts_expected, ...
+    critical_speed_rpm: float | None = None
+    speed_rpm: float | None = None
+    omega_rad_s: float | None = None
+    dt_s: float | None = None
+    steps: dict = field(default_factory=dict)     # time steps per stage
+    durations_s: dict = field(default_factory=dict)  # settle, stabilization, record, energies_counted_from
+    wall_time_s: dict = field(default_factory=dict)  # per stage (s)
+    mean_power_W_after_stabilization: float | None = None
+    mean_torque_Nm_after_stabilization: float | None = None
+    mean_ball_speed_m_s_after_stabilization: float | None = None
+    mean_rock_speed_m_s_after_stabilization: float | None = None
+    energy: dict | None = None                    # energy.h5: events, complete, mode
+    energy_balance: dict | None = None            # the energy books (pygrind.energy.analysis)
+    files: dict = field(default_factory=dict)     # role -> path in the folder
+    code: dict = field(default_factory=dict)      # the code that made the run (pygrind.provenance)
+    host: str | None = None
+    finished_at: str | None = None
+    error: str | None = None                      # why the run failed
+    extra: dict = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
-        """The run finished, and so did its energy.h5 if the condition records energies."""
         return self.status == "complete"
 
-    def energy(self):
-        """The collision-energy data (EnergyData: particles, events, attrs) of energy.h5."""
-        from .breakage.histories import load_run_energy
-        return load_run_energy(self.path)
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
+        return {**d, **self.extra}
 
-    def histories(self, basis: str = "total", wall_share: float | None = None):
-        """Per-rock collision histories (breakage.Histories) of the recorded window; basis 'total' or
-        'normal' energy, wall_share the rock's share of rock-wall contacts (None: as extracted)."""
-        from .breakage.histories import histories_from_energy
-        return histories_from_energy(self.energy(), basis, wall_share)
+    @classmethod
+    def from_dict(cls, d: dict, source: str = SUMMARY_FILE) -> "RunSummary":
+        """A RunSummary of summary.json's content; UserError naming `source` and the entry if it is
+        not an object with a string `status`, or an entry is of the wrong kind."""
+        if not isinstance(d, dict):
+            raise UserError(f"{source}: not a JSON object")
+        if not isinstance(d.get("status"), str):
+            raise UserError(f"{source}: not a run summary ('status' missing or not a string)")
+        kinds = {f.name: f for f in dataclasses.fields(cls) if f.name != "extra"}
+        for k, f in kinds.items():
+            if k in d and d[k] is not None:
+                want = dict if f.default_factory is dict or k in ("energy", "energy_balance") else \
+                    (int, float) if "float" in str(f.type) else str if "str" in str(f.type) else object
+                if not isinstance(d[k], want) or isinstance(d[k], bool) and want == (int, float):
+                    raise UserError(f"{source}: '{k}' is not a {'JSON object' if want is dict else 'number' if want == (int, float) else 'string'}")
+        return cls(**{k: v for k, v in d.items() if k in kinds}, extra={k: v for k, v in d.items() if k not in kinds})
 
-    def rate(self, material=None, **kw):
-        """``pygrind.rate`` of this run (see :func:`pygrind.breakage.report.analyse_rate`)."""
-        from .breakage.report import analyse_rate
-        return analyse_rate(self, material, **kw)
+    @classmethod
+    def read(cls, run_dir) -> "RunSummary":
+        """The summary.json of run_dir; UserError if it is missing or not a run summary."""
+        f = Path(run_dir) / SUMMARY_FILE
+        try:
+            text = f.read_text()
+        except FileNotFoundError:
+            raise UserError(f"{f} does not exist: the run did not finish writing its record") from None
+        try:
+            return cls.from_dict(json.loads(text), str(f))
+        except json.JSONDecodeError as e:
+            raise UserError(f"{f}: not valid JSON ({e})") from None
+
+    def write(self, run_dir) -> Path:
+        """Write summary.json into run_dir (atomically: a link there is replaced, never followed)."""
+        return atomic_write_json(Path(run_dir) / SUMMARY_FILE, self.to_dict(), default=float)
+
+
+def energy_file_complete(path) -> bool:
+    """Whether an energy.h5 exists and says it is complete (its `complete` attribute, which the
+    extractor sets when it closes the file after the last frame; pygrind.energy.store)."""
+    p = Path(path)
+    if not p.is_file() or p.is_symlink():
+        return False
+    try:
+        with h5py.File(p, "r") as f:
+            return bool(f.attrs.get("complete", False))
+    except (OSError, ValueError, TypeError):
+        return False
+
+
+def run_status(run_dir, require_energy: bool | None = None) -> str:
+    """'complete', or why a run folder is not: 'running' or 'killed' (its run.lock names a live or
+    a dead pygrind: :func:`read_lock`), 'no-summary', the summary's own status ('interrupted',
+    'failed', ...) or 'energy-incomplete' (energy.h5 missing or without its `complete` flag).
+    require_energy: whether energy.h5 must be complete; None takes it from the run's condition
+    (energy.mode != 'off')."""
+    d = Path(run_dir)
+    lock = read_lock(d) if d.is_dir() else None
+    if lock is not None:
+        return lock["state"]
+    try:
+        s = RunSummary.read(d)
+    except (UserError, OSError, UnicodeDecodeError):
+        return "no-summary"
+    if s.status != "complete":
+        return s.status
+    if require_energy is None:
+        energy = s.condition.get("energy")
+        require_energy = (energy.get("mode", "off") if isinstance(energy, dict) else "off") != "off"
+    if require_energy and not energy_file_complete(d / ENERGY_FILE):
+        return "energy-incomplete"
+    return "complete"
 
 
 # ---------------------------------------------------------------------------- claiming a folder
@@ -179,7 +239,6 @@ def _is_output(name: str) -> bool:
 def _describe(p: Path, entries: list[str], lock: dict | None) -> str:
     """What a non-empty folder holds, for the refusal: a killed run, a run folder and its status,
     or its first entries."""
-    from .engine.results import run_status
     if lock is not None:
         return f"a killed run (pygrind pid {lock.get('pid')} died before it finished)"
     if "config.toml" in entries or "summary.json" in entries:

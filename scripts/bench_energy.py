@@ -81,7 +81,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, profile, n
     import os
     import subprocess
     from pygrind.energy.compare import copy_settled_run
-    from pygrind.energy.dumps import contact_dump_lines
+    from pygrind.engine.dumps import contact_dump_lines
     dst = root / f"rot_{mode}{k}"
     cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True,
@@ -132,7 +132,7 @@ def floor_runs(src: Path, root: Path, steps: int, profile, every: int | None = N
     import re
     import subprocess
     from pygrind.energy.compare import copy_settled_run
-    from pygrind.energy.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
+    from pygrind.engine.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
     shm = Path("/dev/shm")
     out_dir = Path(tempfile.mkdtemp(prefix="bench_floor_", dir=shm if shm.is_dir() else None))
     rows = {}

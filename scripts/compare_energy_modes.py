@@ -33,7 +33,7 @@ def make_reference(src: Path, dst: Path, steps: int, profile=None) -> None:
     from pygrind.engine.profile import resolve_profile
     from pygrind.engine.runner import launcher_command
     from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
-    from pygrind.energy.dumps import contact_dump_lines
+    from pygrind.engine.dumps import contact_dump_lines
     cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=1, fifo=False)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
@@ -147,7 +147,7 @@ def main(argv=None) -> int:
     from pygrind.config import load_config
     from pygrind.derived import derive
     from pygrind.energy.compare import compare_events
-    from pygrind.energy.dumps import sample_every
+    from pygrind.engine.dumps import sample_every
     from pygrind.energy.extract import Particles
     cfg = load_config(rd / "config.toml")
     d = derive(cfg)

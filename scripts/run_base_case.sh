@@ -17,7 +17,7 @@ shift || true
 # the plain run time (scripts/bench_energy.py), normal damping work unchanged, sliding friction coarser.
 # a finished run in OUT is kept (the analysis below is redone); anything else there is refused by
 # `pygrind run` (use another OUT_DIR, or add --overwrite)
-if [ "$("$PY" -c 'import sys; from pygrind.engine.results import run_status; print(run_status(sys.argv[1]))' "$OUT")" = "complete" ]; then
+if [ "$("$PY" -c 'import sys; from pygrind.runfolder import run_status; print(run_status(sys.argv[1]))' "$OUT")" = "complete" ]; then
   echo "[run_base_case] $OUT holds a finished run: keeping it, redoing the analysis" >&2
 else
   "$PY" -m pygrind run --out "$OUT" \

@@ -51,7 +51,7 @@ def synthetic_run(path: Path, two_classes: bool = False, status: str = "complete
 def test_run_folder_reads_what_the_run_wrote(tmp_path):
     run = pygrind.RunFolder(synthetic_run(tmp_path / "run"))
     assert run.config.name == "synthetic" and run.config.energy.mode == "default"
-    assert run.summary["status"] == "complete" and run.complete
+    assert run.summary.status == "complete" and run.complete
     assert list(run.series.columns) == ["t_s", "stage", "power_W"] and run.series["power_W"].iloc[1] == 12.5
     data = run.energy()
     assert len(data.events) > 0 and data.attrs["complete"]

@@ -28,7 +28,7 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     assert w["concurrent"] is True and (tmp_path / "numpy.log").exists()
     assert 0 < w["liggghts"] < w["crosscheck"] and 0 < w["numpy"] < w["crosscheck"]
     ns = json.loads((tmp_path / "numpy" / "summary.json").read_text())
-    assert ns["t_settle_s"] == pytest.approx(cfg.sim.settle_time_s, abs=1e-4) and ns["complete"]
+    assert ns["durations_s"]["settle"] == pytest.approx(cfg.sim.settle_time_s, abs=1e-4) and ns["status"] == "complete"
     rows = {r["metric"]: r for r in res["rows"]}
     assert set(rows) == {k for k, _ in ROWS}
     for key in ("power_W", "ball_speed_m_s", "rock_speed_m_s", "rate_per_rock_per_s"):

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pygrind.energy.dumps import PAIR_COLUMNS, WALL_COLUMNS
-from pygrind.energy.dumps import ATOM_COLUMNS
+from pygrind.engine.dumps import PAIR_COLUMNS, WALL_COLUMNS
+from pygrind.engine.dumps import ATOM_COLUMNS
 from pygrind.engine.dumpfiles import (BinaryCustomParser, DumpFormatError, LocalStreamParser, ParseReport,
                                       iter_local, parse_local_text, read_custom, read_local, stream_parser)
 

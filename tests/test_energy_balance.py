@@ -85,7 +85,7 @@ def test_refdem_books_close_within_1_percent(tmp_path):
     from test_refdem_run import TINY
     from pygrind.refdem.run import run_refdem
     s = run_refdem(TINY, tmp_path, progress=False)
-    b = s["energy_balance"]
+    b = s.energy_balance
     assert b["window_s"][0] == pytest.approx(TINY.sim.settle_time_s + TINY.sim.stabilization_time_s, abs=1e-4)
     assert abs(b["closure"] - 1) < 0.01 and b["warning"] is None
     assert set(b["terms_J"]) == {*BALANCE_TERMS, "delta_kinetic", "delta_potential", "delta_elastic"}
@@ -97,9 +97,12 @@ def test_refdem_books_close_within_1_percent(tmp_path):
 
 @pytest.mark.liggghts
 def test_liggghts_books_close_on_a_tiny_mill(tmp_path, liggghts):
+    from pygrind.energy.analysis import record_run_energy
     from pygrind.engine.runner import run_condition
     run_condition(tiny_config(energy={"mode": "default"}), tmp_path / "run", profile=TINY_PROFILE)
-    b = json.loads((tmp_path / "run" / "summary.json").read_text())["energy_balance"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["energy_balance"] is None  # the caller's
+    b = record_run_energy(tmp_path / "run").energy_balance
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["energy_balance"] == b
     assert b["window_s"][1] - b["window_s"][0] > 0.06      # record 0.1 s, to the torque file's last full interval
     assert all(b["by_kind_J"][k]["normal"] > 0 for k in BALANCE_KINDS)
     # the walls' work summed from the contact rows closes the books within 1 %

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pygrind.derived import derive
-from pygrind.energy.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines
+from pygrind.engine.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines
 from pygrind.energy.extract import LawTable, Particles, frame_kinematics
 from pygrind.energy.extract.kinematics import CylinderWall, Kinematics
 from pygrind.energy.extract.rebuild import cylinder_rows

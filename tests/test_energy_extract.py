@@ -16,7 +16,7 @@ from pygrind.config import MillConfig, dump_toml
 from pygrind.derived import derive
 from pygrind.energy.analysis import energy_spectrum, particle_mean_energy, summary
 from pygrind.cli.energy import register
-from pygrind.energy.dumps import contact_dump_lines
+from pygrind.engine.dumps import contact_dump_lines
 from pygrind.energy.extract import EventBuffer, Particles, extract_run, extract_streams
 from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interval_energy, spring_steps,
                                         interval_form, interval_form_discrete)
@@ -51,7 +51,7 @@ def leapfrog_contact(m, kn, cn, v0, dt, n_pre=3):
 
 
 def frames_text(rows_by_step, n_steps, every, kind="pair", ids=(1, 2)):
-    """dump local text (12 columns of pygrind.energy.dumps) for a normal contact along z."""
+    """dump local text (12 columns of pygrind.engine.dumps) for a normal contact along z."""
     out = []
     for s in range(0, n_steps + 1, every):
         out.append(f"ITEM: TIMESTEP\n{s}\nITEM: NUMBER OF ENTRIES\n")

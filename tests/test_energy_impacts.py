@@ -9,7 +9,7 @@ import pytest
 
 from pygrind.config import MillConfig
 from pygrind.derived import derive
-from pygrind.energy.dumps import sample_every
+from pygrind.engine.dumps import sample_every
 from pygrind.energy.impact import Impact, run_impact
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL
 

@@ -12,7 +12,7 @@ import pytest
 
 from pygrind.config import load_config
 from pygrind.derived import derive
-from pygrind.energy.dumps import (ATOM_COLUMNS, PAIR_COLUMNS, PAIR_SHEAR_COLUMNS, contact_dump_lines,
+from pygrind.engine.dumps import (ATOM_COLUMNS, PAIR_COLUMNS, PAIR_SHEAR_COLUMNS, contact_dump_lines,
                                   dump_indices)
 from pygrind.energy.extract import (ExtractError, LawTable, Particles, complete_pair_frames, extract_streams,
                                     frame_kinematics, set_exact_radii)

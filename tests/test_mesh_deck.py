@@ -8,11 +8,12 @@ import trimesh
 from pygrind.errors import UserError
 from pygrind.config import MillConfig
 from pygrind.derived import derive
-from pygrind.energy.dumps import contact_dump_lines
+from pygrind.engine.dumps import contact_dump_lines
 from pygrind.engine.deck import RECORD_LEAD_S, build_deck
 from pygrind.engine.frame import to_world
 from pygrind.engine.mesh import (LIFTER_MAX_ASPECT, caps_mesh, drum_mesh, engine_meshes, lifter_mesh, mesh_quality,
                                  shell_facet_count, shell_mesh, write_engine_stl)
+from pygrind.engine.profile import LiggghtsProfile
 from pygrind.geometry import DrumGeometry
 
 
@@ -35,7 +36,7 @@ def test_lifter_dimensions_fig_3_1():
 @pytest.mark.parametrize("h", [8.0, 12.0, 16.0])
 def test_drum_mesh_watertight_with_caps_and_lifters(h):
     cfg = MillConfig().replace(mill={"lifter_height_mm": h})
-    m = drum_mesh(cfg)
+    m = drum_mesh(cfg, DrumGeometry.from_config(cfg))
     q = mesh_quality(m)
     assert q["watertight"] and m.is_winding_consistent
     assert q["min_angle_deg"] > 3.0  # LIGGGHTS refuses slivers
@@ -52,7 +53,8 @@ def test_drum_mesh_watertight_with_caps_and_lifters(h):
 
 def test_engine_meshes():
     cfg = MillConfig()
-    s, l = shell_mesh(cfg), lifter_mesh(cfg)
+    g = DrumGeometry.from_config(cfg)
+    s, l = shell_mesh(cfg, g), lifter_mesh(cfg, g)
     assert s.is_watertight and s.volume < 0  # normals inward
     r = np.hypot(s.vertices[:, 0], s.vertices[:, 2])
     assert r.max() == pytest.approx(0.1)
@@ -69,8 +71,10 @@ def test_engine_meshes():
     rl = np.hypot(l.vertices[:, 0], l.vertices[:, 2])
     g = DrumGeometry.from_config(cfg)
     assert rl.min() == pytest.approx(math.hypot(g.base_distance_m - 0.012, g.top_width_m / 2), abs=1e-9)
-    assert lifter_mesh(cfg.replace(mill={"n_lifters": 0})) is None
-    assert len(lifter_mesh(cfg.replace(mill={"length_mm": 1000.0})).faces) == 48 * 5   # 1000 / (40 x 5.03 mm)
+    no_lifters = cfg.replace(mill={"n_lifters": 0})
+    assert lifter_mesh(no_lifters, DrumGeometry.from_config(no_lifters)) is None
+    long = cfg.replace(mill={"length_mm": 1000.0})
+    assert len(lifter_mesh(long, DrumGeometry.from_config(long)).faces) == 48 * 5   # 1000 / (40 x 5.03 mm)
     # lifter top faces face the axis (free space)
     c = l.triangles_center
     top = np.isclose(np.hypot(c[:, 0], c[:, 2]), np.hypot(c[:, 0], c[:, 2]).min(), atol=2e-3)
@@ -111,7 +115,7 @@ def _matrix(deck_text, name):
 def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     cfg = MillConfig()
     d = derive(cfg)
-    deck = build_deck(cfg)
+    deck = build_deck(cfg, d)
     for name in ("settle.in", "rotate.in"):
         text = deck.decks[name]
         kn = _matrix(text, "kn")
@@ -139,9 +143,9 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     counts = np.diff([d.n_balls] + [int(c) for _, c in ins])
     assert list(counts) == [int(c) for c in d.rock_counts]
     # J = 0.4 fits the lattice (random insertion jammed at 115 of 141 balls); J = 0.9 does not
-    assert len(re.findall("create_atoms 1", build_deck(cfg.replace(balls={"filling_J": 0.4})).decks["settle.in"])) == 141
+    assert len(re.findall("create_atoms 1", build_deck(cfg.replace(balls={"filling_J": 0.4}), derive(cfg.replace(balls={"filling_J": 0.4}))).decks["settle.in"])) == 141
     with pytest.raises(UserError, match="balls: .* do not fit"):
-        build_deck(cfg.replace(balls={"filling_J": 0.9}))
+        build_deck(cfg.replace(balls={"filling_J": 0.9}), derive(cfg.replace(balls={"filling_J": 0.9})))
     # soft start: capped steps (1 m/s), then nve/sphere for the rest of the settling time
     soft = re.search(r"fix\s+integr all nve/limit absolute (\S+)\n(?:.*\n)*?run\s+(\d+)\nunfix\s+integr\nfix\s+integr all "
                      r"nve/sphere\nrun\s+(\d+)", st)
@@ -152,7 +156,7 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     # the shell cylinder, one primitive wall per type turning at omega R / (R - r) (engine axis -x);
     # contact dumps only in the second run, from RECORD_LEAD_S before the end of the stabilisation
     assert len(re.findall(r"^run\s", deck.decks["rotate.in"], re.M)) == 1      # no contact dumps: one run
-    deck = build_deck(cfg, energy_lines=contact_dump_lines)
+    deck = build_deck(cfg, d, energy_lines=contact_dump_lines)
     rot = deck.decks["rotate.in"]
     walls = re.findall(r"fix\s+cyl(\d+) wall_t\1 wall/gran .* xcylinder 0.1 0.0 0.0 shear y (\S+)", rot)
     assert [int(t) for t, _ in walls] == list(range(1, len(d.type_diameter()) + 1))
@@ -183,7 +187,7 @@ def test_processor_grid_splits_the_axis_first():
 
     def grid(n, deck="settle.in", energy="default", **mill):
         cfg = MillConfig().replace(mill=mill or {}, energy={"mode": energy})
-        text = build_deck(cfg, ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
+        text = build_deck(cfg, derive(cfg), ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
         return re.search(r"^processors\s+(\d+) (\d+) (\d+)$", text, re.M).groups()
     # the engine frame (pygrind.engine.frame): the drum axis is the engine's x, the world's x its z
     assert grid(1) == ("1", "1", "1")
@@ -227,7 +231,7 @@ def test_insertion_shortfall_is_an_error_naming_the_type():
         check_insertion(short, dict(enumerate(expected, start=1)), diam)
     # a deck records what each of its insert/pack fixes must place: the rocks (the balls are on a lattice)
     d = derive(MillConfig())
-    assert build_deck(MillConfig()).inserted == {t: int(c) for t, c in enumerate(d.rock_counts, start=2)}
+    assert build_deck(MillConfig(), d).inserted == {t: int(c) for t, c in enumerate(d.rock_counts, start=2)}
 
 
 def test_prepare_run_builds_the_geometry_once(tmp_path, monkeypatch):
@@ -241,6 +245,8 @@ def test_prepare_run_builds_the_geometry_once(tmp_path, monkeypatch):
         calls.append(cfg.name)
         return orig(cls, cfg)
     monkeypatch.setattr(DrumGeometry, "from_config", classmethod(counting))
-    deck = prepare_run(MillConfig(), tmp_path / "run")
+    cfg = MillConfig()
+    run = prepare_run(cfg, tmp_path / "run", derive(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
     assert len(calls) == 1
-    assert (tmp_path / "run" / "meshes" / "lifters.stl").exists() and "rotate.in" in deck.decks
+    assert (tmp_path / "run" / "meshes" / "lifters.stl").exists() and "rotate.in" in run.deck.decks
+    assert run.deck.energy["shell"] is None and run.deck.energy["cylinder"]["radius_m"] == run.derived.geometry.radius_m

@@ -171,13 +171,13 @@ def test_condition_run_launcher_never_reaches_a_run(tmp_path, monkeypatch):
     """A shared condition naming a program: the command the runner builds is the profile's, and the
     run folder (config.toml, decks) knows nothing of it. The engine start is intercepted where the
     runner builds its argv (no LIGGGHTS needed): the test is about which argv would be executed."""
-    from pygrind.engine import runner
+    from pygrind.engine import launch, runner
 
     def refuse(profile, deck_name, log_name, n_ranks=None, **kw):
-        started.append(profile.command(deck_name, log_name, n_ranks, **kw))
+        started.append(profile.command(deck_name, log_name, n_ranks, serial=kw.get("serial", False)))
         raise RuntimeError("not started")
     started = []
-    monkeypatch.setattr(runner, "launcher_command", refuse)
+    monkeypatch.setattr(launch, "engine_command", refuse)
     with pytest.warns(ConfigWarning):
         cfg = load_config(_write(tmp_path / "cond.toml", LEGACY), ["energy.mode=off"])
     with pytest.raises(RuntimeError, match="not started"):

@@ -12,6 +12,7 @@ from pygrind.derived import derive
 from pygrind.energy.store import load_energy
 from pygrind.refdem import metrics
 from pygrind.refdem.walls import shell_facet_deviation_m
+from pygrind.runfolder import RunSummary
 from pygrind.refdem.run import SERIES_COLUMNS, Schedule, build_engine, drum_motion_fn, insert_particles, run_refdem
 
 TINY = MillConfig().replace(
@@ -80,9 +81,10 @@ def test_run_folder_outputs(run_dir):
     d = derive(TINY)
     sch = Schedule.from_config(TINY, d)
     s = json.loads((run_dir / "summary.json").read_text())
-    assert s["engine"] == "refdem" and s["complete"] and s["n_steps"] == sch.n_steps
-    assert s["n_balls"] == d.n_balls and s["n_rocks"] == d.n_rocks and s["dt_s"] == d.dt
-    assert s["shell_facet_deviation_m"] == 0.0           # LIGGGHTS' shell cylinder is this circle
+    assert s["engine"]["name"] == "refdem" and s["status"] == "complete" and s["steps"]["total"] == sch.n_steps
+    assert s["counts"]["n_balls"] == d.n_balls and s["counts"]["n_rocks"] == d.n_rocks and s["dt_s"] == d.dt
+    assert s["engine"]["shell_facet_deviation_m"] == 0.0           # LIGGGHTS' shell cylinder is this circle
+    assert s["energy"]["complete"] and s["energy"]["events"] > 0 and RunSummary.read(run_dir).complete
     assert 0 < shell_facet_deviation_m(0.04, TINY.mill.mesh_max_edge_mm * 1e-3) < 0.04 * (1 - math.cos(math.pi / 4))
     ser = pd.read_csv(run_dir / "series.csv")
     assert tuple(ser.columns) == SERIES_COLUMNS
@@ -90,7 +92,7 @@ def test_run_folder_outputs(run_dir):
     np.testing.assert_allclose(ser.loc[rot, "power_W"], ser.loc[rot, "torque_Nm"] * d.omega, rtol=1e-9)
     assert np.all(ser.loc[~rot, "power_W"] == 0)
     # a turning drum lifting its charge draws positive mean power after stabilization
-    assert s["mean_power_W"] > 0
+    assert s["mean_power_W_after_stabilization"] > 0
     frames = list(metrics.read_dump(run_dir / "post" / "particles.dump"))
     assert len(frames) == sch.n_steps // sch.snap_every + 1
     step, fr = frames[-1]
@@ -143,7 +145,7 @@ def load_config_from_text(text, tmp=None):
 def test_metrics_on_run(run_dir):
     d = derive(TINY)
     pw = metrics.mean_power_W(run_dir)
-    assert pw == pytest.approx(json.loads((run_dir / "summary.json").read_text())["mean_power_W"], rel=0.2)
+    assert pw == pytest.approx(json.loads((run_dir / "summary.json").read_text())["mean_power_W_after_stabilization"], rel=0.2)
     vb, vr = metrics.mean_speeds_m_s(run_dir)
     assert 0 < vb < 2 * d.omega * 0.04 and 0 < vr < 2 * d.omega * 0.04 + 1.0
     ang = metrics.charge_angles(run_dir, 0.04, d.d_ball, d.dt)
@@ -198,7 +200,7 @@ def test_cli_refdem_command(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "run folder" in text and (out / "energy.h5").exists() and (out / "series.csv").exists()
     s = json.loads((out / "summary.json").read_text())
-    assert s["n_steps"] == 300
+    assert s["steps"]["total"] == 300
     off = tmp_path / "off"
     args = ap.parse_args(["refdem", str(cfg_file), "--out", str(off), "--max-steps", "50", "--no-progress",
                           "--set", "energy.mode=off"])

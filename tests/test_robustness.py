@@ -426,6 +426,9 @@ def test_overwrite_leaves_nothing_of_the_old_run(tmp_path, capsys):
 
 def test_symlinked_outputs_are_replaced_not_followed(tmp_path):
     """prepare_run into a folder whose config.toml, settle.in and meshes are planted links."""
+    from pygrind.derived import derive
+    from pygrind.engine.dumps import contact_dump_lines
+    from pygrind.engine.profile import LiggghtsProfile
     from pygrind.engine.runner import prepare_run
     victim = tmp_path / "victim.txt"
     victim.write_text("keep me")
@@ -433,8 +436,9 @@ def test_symlinked_outputs_are_replaced_not_followed(tmp_path):
     (run / "meshes").mkdir(parents=True)
     for rel in ("config.toml", "settle.in", "meshes/drum.stl", "meshes/shell.stl", "deck_columns.json"):
         (run / rel).symlink_to(victim)
-    prepare_run(MillConfig().replace(mill={"diameter_mm": 80, "length_mm": 40, "lifter_height_mm": 6},
-                                     balls={"diameter_mm": 12}, rock={"top_size_mm": 4, "n_sizes": 1}), run)
+    cfg = MillConfig().replace(mill={"diameter_mm": 80, "length_mm": 40, "lifter_height_mm": 6},
+                               balls={"diameter_mm": 12}, rock={"top_size_mm": 4, "n_sizes": 1})
+    prepare_run(cfg, run, derive(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
     assert victim.read_text() == "keep me"
     assert not (run / "config.toml").is_symlink() and "[mill]" in (run / "config.toml").read_text()
 

@@ -5,10 +5,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import pygrind
 from pygrind.cli import main
-from pygrind.engine.results import read_snapshots
+from pygrind.engine.readers import read_snapshots
 from pygrind.engine.runner import run_condition
+from pygrind.derived import derive
 from pygrind.errors import EngineError
+from pygrind.runfolder import RunSummary
 
 from conftest import TINY_PROFILE, tiny_config
 
@@ -17,9 +20,10 @@ pytestmark = pytest.mark.liggghts
 
 def test_tiny_run_folder(tmp_path, liggghts):
     cfg = tiny_config()
-    res = run_condition(cfg, tmp_path / "run", profile=TINY_PROFILE)
-    run = res.run_dir
+    folder = pygrind.run(cfg, tmp_path / "run", profile=TINY_PROFILE)
+    run = folder.path
     s = json.loads((run / "summary.json").read_text())
+    assert RunSummary.read(run).to_dict() == s and folder.summary.status == "complete"
     assert s["status"] == "complete"
     assert s["engine"]["profile"] == TINY_PROFILE.to_dict() and s["engine"]["ranks_per_stage"] == {"settle": 1, "rotate": 1}
     assert "[run]" not in (run / "config.toml").read_text()
@@ -62,7 +66,7 @@ def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):
     cfg = tiny_config()
     # a launcher that runs liggghts on a deck with a command LIGGGHTS rejects
     from pygrind.engine import runner
-    deck = runner.prepare_run(cfg, tmp_path / "bad", profile=TINY_PROFILE)
+    runner.prepare_run(cfg, tmp_path / "bad", derive(cfg), TINY_PROFILE)
     (tmp_path / "bad" / "settle.in").write_text("atom_style granular\nthis_is_not_a_command\n")
     with pytest.raises(EngineError) as e:
         runner.execute_stage(TINY_PROFILE, tmp_path / "bad", "settle.in", "log.settle", 10, 0, 1e-5, "settle")
@@ -114,7 +118,7 @@ def test_engine_stopped_when_extractor_dies(tmp_path, liggghts, when):
     from pygrind.engine import runner
     cfg = tiny_config(sim={"settle_time_s": 2.0})
     run = tmp_path / "w"
-    deck = runner.prepare_run(cfg, run, profile=TINY_PROFILE)
+    deck = runner.prepare_run(cfg, run, derive(cfg), TINY_PROFILE).deck
     code = ("import sys" if when == "before_start" else
             "import os, sys, time\n"
             "t = time.time() + 120\n"

@@ -9,7 +9,7 @@ Chapter 4).
 """
 from __future__ import annotations
 
-from ..liberation.batch import build_feed, build_liberation, solve_liberation  # noqa: F401 (old home)
+from ..liberation.batch import solve_liberation
 from ..kinetics.batch import solve_kinetics
 
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 import json
 import sys
 
+from .. import api
 from ..config import dump_toml, load_config
+from ..runfolder import wall_time_s
+from . import add_profile_args, profile_from_args
 
 
 def cmd_config(args) -> int:
@@ -14,24 +17,22 @@ def cmd_config(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import profile_from_args
-    from ..engine.runner import run_condition
-    cfg = load_config(args.config, args.set)
-    res = run_condition(cfg, args.out, profile=profile_from_args(args), overwrite=args.overwrite, force=args.force)
-    s = res.summary
-    print(f"run folder: {res.run_dir}")
-    print(f"status: {s['status']}; balls {s['counts']['n_balls_expected']}, rocks {s['counts']['n_rocks_expected']}; "
-          f"critical speed {s['critical_speed_rpm']:.1f} rpm, running at {s['speed_rpm']:.1f} rpm; dt {s['dt_s']:.3g} s")
-    d = s["durations_s"]
+    folder = api.run(load_config(args.config, args.set), args.out, profile=profile_from_args(args),
+                     overwrite=args.overwrite, force=args.force)
+    s = folder.summary
+    print(f"run folder: {folder.path}")
+    print(f"status: {s.status}; balls {s.counts['n_balls_expected']}, rocks {s.counts['n_rocks_expected']}; "
+          f"critical speed {s.critical_speed_rpm:.1f} rpm, running at {s.speed_rpm:.1f} rpm; dt {s.dt_s:.3g} s")
+    d = s.durations_s
     print(f"settle {d['settle']:.2f} s, stabilization {d['stabilization']:.2f} s, recording {d['record']:.2f} s "
-          f"(simulated); wall time {sum(v for v in s['wall_time_s'].values()):.0f} s")
-    if s.get("mean_power_W_after_stabilization") is not None:
-        print(f"mean power draw after stabilization: {s['mean_power_W_after_stabilization']:.1f} W")
-    if s.get("energy"):
-        print(f"collision events recorded: {s['energy']['events']} (energy.h5, complete={s['energy']['complete']})")
+          f"(simulated); wall time {wall_time_s(s.to_dict()):.0f} s")
+    if s.mean_power_W_after_stabilization is not None:
+        print(f"mean power draw after stabilization: {s.mean_power_W_after_stabilization:.1f} W")
+    if s.energy:
+        print(f"collision events recorded: {s.energy['events']} (energy.h5, complete={s.energy['complete']})")
     if args.json:
-        print(json.dumps(s, indent=2, default=float))
-    return 0 if s["status"] == "complete" else 1
+        print(json.dumps(s.to_dict(), indent=2, default=float))
+    return 0 if s.complete else 1
 
 
 def add_config_args(p, help_config: str = "operating condition TOML (default: the thesis base case)"):
@@ -51,7 +52,6 @@ def register(sub) -> None:
                         "refused; links are removed, never followed); a run cannot be resumed")
     p.add_argument("--force", action="store_true",
                    help="start even a condition beyond the size limits (particles, mesh triangles)")
-    from . import add_profile_args
     add_profile_args(p)
     p.add_argument("--json", action="store_true", help="print summary.json")
     p.set_defaults(func=cmd_run)

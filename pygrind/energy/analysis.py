@@ -1,16 +1,20 @@
 """Collision-energy statistics of one run (energy.h5): spectrum (Fig. 3.7), per-particle mean energy
 (Fig. 3.17), a summary per partner kind (pure functions on `EnergyData`), and the energy balance of
 the run (drum work against all dissipation and the change of the charge's energy; `balance_report`,
-shared by both engines, and `run_energy_balance` for a LIGGGHTS run folder)."""
+shared by both engines, `run_energy_balance` for a LIGGGHTS run folder, and `record_run_energy`,
+which adds both to a finished run's summary.json)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from ..engine.readers import read_torque
+from ..runfolder import ENERGY_FILE, RunSummary
 from .store import (BALANCE_KINDS, BALANCE_TERMS, KIND_BALL, KIND_ROCK, KIND_WALL, BalanceBooks, EnergyData,
-                    read_balance)
+                    EnergyDataError, read_balance, read_energy_header)
 
 KIND_NAMES = {KIND_ROCK: "rock", KIND_BALL: "ball", KIND_WALL: "wall"}
 
@@ -194,8 +198,6 @@ def liggghts_balance(books: BalanceBooks, torque_Nm: pd.Series, interval_steps: 
 def run_energy_balance(run_dir, omega_rad_s: float, dt_s: float, t_from_s: float) -> dict | None:
     """The energy balance of a LIGGGHTS run folder (energy.h5 /balance + post/torque.txt); None if the
     run has no books (energy.h5 written before them) or no torque file."""
-    from pathlib import Path
-    from ..engine.results import read_torque
     run_dir = Path(run_dir)
     books = read_balance(run_dir)
     tq = run_dir / "post" / "torque.txt"
@@ -206,3 +208,29 @@ def run_energy_balance(run_dir, omega_rad_s: float, dt_s: float, t_from_s: float
         return None
     interval = int(np.median(np.diff(torque.index.to_numpy(np.int64))))
     return liggghts_balance(books, torque, interval, omega_rad_s, dt_s, t_from_s)
+
+
+def record_run_energy(run_dir) -> RunSummary:
+    """Add the collision energies to a finished LIGGGHTS run's record: summary.json's "energy"
+    (energy.h5's events, completeness, mode; None without energy.h5) and "energy_balance" (the books
+    over the recording window, `run_energy_balance`; an {"error"} entry if they cannot be read, never
+    fatal to the record). Rewrites summary.json; returns the summary."""
+    run_dir = Path(run_dir)
+    s = RunSummary.read(run_dir)
+    eh5 = run_dir / ENERGY_FILE
+    s.energy, s.energy_balance = None, None
+    if eh5.exists():
+        try:
+            h = read_energy_header(eh5)
+            s.energy = {"events": h["n_events"], "complete": bool(h.get("complete", False)),
+                        "mode": str(h.get("mode", ""))}
+        except EnergyDataError as e:      # a damaged file is reported, never fatal to the summary
+            s.energy = {"events": 0, "complete": False, "mode": "", "error": str(e)}
+        else:
+            try:
+                s.energy_balance = run_energy_balance(run_dir, s.omega_rad_s, s.dt_s,
+                                                      float(s.durations_s["energies_counted_from"]))
+            except (EnergyDataError, ValueError, KeyError) as e:
+                s.energy_balance = {"error": str(e)}
+    s.write(run_dir)
+    return s

@@ -11,9 +11,22 @@ over the recording window, and the spectrum of the top size class bin by bin.
 """
 from __future__ import annotations
 
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+
+from ..config import load_config
+from ..derived import derive
+from ..engine.dumps import contact_dump_lines
+from ..engine.launch import engine_command, run_engine
+from ..engine.profile import resolve_profile
+from ..errors import EngineError
 
 _TS = b"ITEM: TIMESTEP\n"
 
@@ -21,11 +34,6 @@ _TS = b"ITEM: TIMESTEP\n"
 def copy_settled_run(src: str | Path, dst: str | Path):
     """Copy what the rotate stage needs from a settled run folder (config.toml, rotate.in, meshes,
     post/initial.dump, post/settled.restart) into a fresh dst; return (cfg, derived, deck_columns)."""
-    import json
-    import shutil
-
-    from ..config import load_config
-    from ..derived import derive
     src, dst = Path(src), Path(dst)
     shutil.rmtree(dst, ignore_errors=True)
     (dst / "post").mkdir(parents=True)
@@ -42,7 +50,6 @@ def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[st
     """A run's rotate.in with its contact computes and dumps (and snapshots) replaced by the given
     ones, and one run of `steps` rotation steps, dumping from its start (the deck's run without
     dumps, before the recording, is left out)."""
-    import re
     lines = [ln for ln in text.splitlines()
              if not re.match(r"^(compute\s+(cpgl|cwgl)|dump\s+dc|group\s+en_rocks|dump\s+snap|dump_modify\s+snap|"
                              r"variable\s+cyl_sh)", ln)]
@@ -67,16 +74,8 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
     FIFOs (nothing stored but the energy.h5 files).  LIGGGHTS runs in dst/every1 on n_ranks ranks with
     the LiggghtsProfile's launcher and executable (None: resolve_profile()); the extractors are `python -m pygrind.energy.extract`, one per folder, as in a normal run.
     `full_pairs`: also extract each k > 1 from the full pair layout (dst/every{k}full, key "{k}full";
-    pygrind.energy.dumps.PAIR_COLUMNS) beside the default short one, to check the rebuilt pair rows.
+    pygrind.engine.dumps.PAIR_COLUMNS) beside the default short one, to check the rebuilt pair rows.
     Returns {k: folder}.  Raises EngineError (LIGGGHTS) or ExtractError (an extractor) on failure."""
-    import json
-    import os
-    import re
-    import subprocess
-    import sys
-
-    from ..errors import EngineError
-    from .dumps import contact_dump_lines
     dst = Path(dst).resolve()
     ks = [1] + sorted({int(k) for k in everies if int(k) > 1})
     dirs = {k: dst / f"every{k}" for k in ks}
@@ -100,17 +99,22 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
             dump_lines.append(ln if key == 1 else ln.replace(" post/", f" ../{d_k.name}/post/"))
     (dirs[1] / "rotate.in").write_text(rewrite_rotate_deck((dirs[1] / "rotate.in").read_text(), compute_lines,
                                                             dump_lines, steps))
-    from ..engine.profile import resolve_profile
-    from ..engine.runner import launcher_command
-    cmd = launcher_command(profile or resolve_profile(), "rotate.in", "log.rotate", n_ranks)  # before the readers start
+    profile = profile or resolve_profile()
+    engine_command(profile, "rotate.in", "log.rotate", n_ranks)       # LIGGGHTS is there, before the readers start
     ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
                               stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT)
           for k, d_k in dirs.items()}
-    lg = subprocess.run(cmd + ["-echo", "none", "-screen", "screen.txt"], cwd=dirs[1])
-    if lg.returncode:                # the extractors would wait on their FIFOs for ever
-        for p in ex.values():
-            p.kill()
-        raise EngineError(f"LIGGGHTS failed (exit {lg.returncode}) in {dirs[1]}; see log.rotate there")
+    try:
+        rc = run_engine(profile, dirs[1], "rotate.in", "log.rotate", n_ranks)
+    except BaseException:
+        rc = None
+        raise
+    finally:
+        if rc != 0:                  # the extractors would wait on their FIFOs for ever
+            for p in ex.values():
+                p.kill()
+    if rc:
+        raise EngineError(f"LIGGGHTS failed (exit {rc}) in {dirs[1]}; see log.rotate there")
     rcs = {k: p.wait() for k, p in ex.items()}
     bad = {k: rc for k, rc in rcs.items() if rc}
     if bad:

@@ -11,22 +11,21 @@ Atom types are the mill's (1 ball, 2.. rock sizes, last = wall).
 from __future__ import annotations
 
 import math
-import shutil
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from ..config import MillConfig
 from ..derived import Derived, derive
 from ..engine.contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from ..engine.dumpfiles import last_frame
+from ..engine.dumps import contact_dump_lines
+from ..engine.launch import run_engine
 from ..engine.profile import LiggghtsProfile, resolve_profile
 from ..errors import EngineError
-from .dumps import contact_dump_lines
-
-INSTALL_HINT = ("install LIGGGHTS: apt-get update && apt-get install -y --no-install-recommends "
-                "liggghts (Debian LIGGGHTS-PUBLIC 3.8.0, /usr/bin/liggghts)")
+from .extract import Particles, extract_streams
 
 
 @dataclass
@@ -51,7 +50,6 @@ class Impact:
 
 def _wall_stl(path: Path, half: float) -> None:
     """A flat square plate z = 0 (normal +z) of side 2*half, as ASCII STL (trimesh)."""
-    import trimesh
     n = 4
     xs = np.linspace(-half, half, n + 1)
     X, Y = np.meshgrid(xs, xs, indexing="ij")
@@ -148,14 +146,10 @@ def run_liggghts(run_dir: str | Path, deck: str = "in.impact", np_: int = 1, tim
     the ERROR line."""
     profile = profile or resolve_profile()
     run_dir = Path(run_dir)
-    # -screen none segfaults in mesh reading
-    cmd = profile.command(deck, "log.liggghts", np_, serial=np_ == 1) + ["-echo", "none", "-screen", "screen.txt"]
-    if shutil.which(cmd[0]) is None:
-        raise EngineError(f"'{cmd[0]}' not found on PATH; {INSTALL_HINT}")
-    p = subprocess.run(cmd, cwd=run_dir, capture_output=True, text=True, timeout=timeout_s)
+    rc = run_engine(profile, run_dir, deck, "log.liggghts", np_, serial=np_ == 1, timeout_s=timeout_s)
     log = run_dir / "log.liggghts"
-    if p.returncode != 0:
-        txt = log.read_text(errors="replace") if log.exists() else p.stdout + p.stderr
+    if rc != 0:
+        txt = log.read_text(errors="replace") if log.exists() else (run_dir / "screen.txt").read_text(errors="replace")
         err = [ln for ln in txt.splitlines() if "ERROR" in ln]
         raise EngineError(f"LIGGGHTS failed in {run_dir}: {err[-1] if err else txt[-400:]} (log {log})")
     return log
@@ -163,7 +157,6 @@ def run_liggghts(run_dir: str | Path, deck: str = "in.impact", np_: int = 1, tim
 
 def read_snapshot(path: str | Path) -> dict[str, np.ndarray]:
     """A write_dump custom file -> {column: array}, rows in id order."""
-    from ..engine.dumpfiles import last_frame
     return last_frame(path, error=EngineError)
 
 
@@ -197,7 +190,6 @@ def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: Deriv
                profile: LiggghtsProfile | None = None) -> ImpactResult:
     """Write, run (1 rank, the profile's executable) and extract one binary impact; the contact dumps
     are plain files here."""
-    from .extract import Particles, extract_streams
     d = derived or derive(cfg)
     run_dir = Path(run_dir)
     e = write_impact_deck(cfg, imp, run_dir, derived=d)

@@ -7,7 +7,6 @@ here from validated config fields; no user text reaches the deck except the vali
 """
 from __future__ import annotations
 
-import json
 import math
 import re
 from importlib import resources
@@ -20,8 +19,8 @@ import numpy as np
 from ..config import MillConfig
 from ..errors import UserError
 from ..fileio import atomic_write_json, atomic_write_text
-from ..derived import Derived, derive
-from ..geometry import DRUM_AXIS, GRAVITY_M_S2, DrumGeometry
+from ..derived import Derived
+from ..geometry import DRUM_AXIS, GRAVITY_M_S2
 from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 from .frame import snapshot_columns, snapshot_variable_lines, to_engine, vector_text
 from .profile import LiggghtsProfile
@@ -231,14 +230,14 @@ def cylinder_lines(d: Derived, omega_rad_s: float, torque: bool) -> tuple[list[s
     return lines, "c_tq_cyl"
 
 
-def build_deck(cfg: MillConfig, energy_lines=None, derived: Derived | None = None,
-               has_lifters: bool | None = None, ranks: dict[str, int] | None = None) -> Deck:
-    """Both stage decks, in LIGGGHTS' engine frame (pygrind.engine.frame). `energy_lines(cfg, derived,
-    dt, steps)` -> dict with keys compute_lines, dump_lines, files, columns, spec (see
-    pygrind.energy.dumps); None writes no contact dumps. ranks: MPI ranks per stage ({"settle": n,
-    "rotate": m}, the processor grids; the engine must run each stage on that many), default
-    stage_ranks(cfg) of the default profile."""
-    d = derived or derive(cfg)
+def build_deck(cfg: MillConfig, derived: Derived, energy_lines=None, has_lifters: bool | None = None,
+               ranks: dict[str, int] | None = None) -> Deck:
+    """Both stage decks, in LIGGGHTS' engine frame (pygrind.engine.frame), of the condition and its
+    derived quantities. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,
+    dump_lines, files, columns, spec (pygrind.engine.dumps.contact_dump_lines); None writes no
+    contact dumps. ranks: MPI ranks per stage ({"settle": n, "rotate": m}, the processor grids; the
+    engine must run each stage on that many), default stage_ranks(cfg) of the default profile."""
+    d = derived
     g = d.geometry
     ct = d.contacts
     dt = d.dt

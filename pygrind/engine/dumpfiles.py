@@ -12,7 +12,7 @@ Frame layout written by LIGGGHTS 3.8 (both styles)::
     <n rows>
 
 `dump local` headers only say ``c_x[k]``; what each column means comes from the column map the deck
-writer stores in ``deck_columns.json`` (:func:`pygrind.energy.dumps.contact_dump_lines`).
+writer stores in ``deck_columns.json`` (:func:`pygrind.engine.dumps.contact_dump_lines`).
 
 `dump custom` to a file name ending in ``.bin`` is binary (`Dump::openfile`, `DumpCustom::header_binary`,
 `write_binary`; orthogonal box, no `multiproc`). Per frame, little-endian (x86 and ARM, where this runs), no padding::

@@ -189,10 +189,10 @@ def _closed_prism(section: np.ndarray, length: float, nz: int, cap2d: np.ndarray
     return mesh
 
 
-def drum_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
-    """Watertight drum with end caps and lifters; metres; normals into the free space.
-    geometry: the condition's DrumGeometry if already built (Derived.geometry)."""
-    g = geometry or DrumGeometry.from_config(cfg)
+def drum_mesh(cfg: MillConfig, geometry: DrumGeometry) -> trimesh.Trimesh:
+    """Watertight drum with end caps and lifters; metres; normals into the free space (geometry: the
+    condition's DrumGeometry, Derived.geometry)."""
+    g = geometry
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     sec = g.cross_section(h)                     # (M, 2) in x-z
     cap2d, cap_t = _cap(g, sec, h, cfg.mill.mesh_cap_edge_mm * 1e-3)
@@ -214,11 +214,11 @@ def write_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
     return atomic_write_text(path, text if isinstance(text, str) else text.decode("utf-8"))
 
 
-def estimate_triangles(cfg: MillConfig, geometry: DrumGeometry | None = None) -> int:
+def estimate_triangles(cfg: MillConfig, geometry: DrumGeometry) -> int:
     """About how many triangles the shell, drum and lifter meshes of cfg have together, from the
     edge lengths alone (nothing is built): a guard against conditions whose meshes would take
     minutes to build and LIGGGHTS hours to use."""
-    g = geometry or DrumGeometry.from_config(cfg)
+    g = geometry
     n_shell, nz = shell_facet_count(cfg, g), _n_axial(cfg, g)
     h_cap = max(cfg.mill.mesh_max_edge_mm, cfg.mill.mesh_cap_edge_mm) * 1e-3
     cap = n_shell + 2.5 * math.pi * g.radius_m ** 2 / h_cap ** 2           # rings of equilateral triangles
@@ -246,20 +246,20 @@ def _extrude_polyline(pts2d: np.ndarray, length: float, nz: int, closed: bool):
     return verts, np.array(faces)
 
 
-def shell_facet_count(cfg: MillConfig, geometry: DrumGeometry | None = None) -> int:
+def shell_facet_count(cfg: MillConfig, geometry: DrumGeometry) -> int:
     """Facets around the shell: its vertices sit at polar angles 2 pi k / n (atan2(z, x)), radius R."""
-    g = geometry or DrumGeometry.from_config(cfg)
+    g = geometry
     return max(12, math.ceil(2 * math.pi * g.radius_m / (cfg.mill.mesh_max_edge_mm * 1e-3)))
 
 
-def shell_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
+def shell_mesh(cfg: MillConfig, geometry: DrumGeometry) -> trimesh.Trimesh:
     """Engine mesh 1 with shell_wall = 'facets': the bare shell polygon with both end caps (no
     lifters), normals inward.
 
     LIGGGHTS keeps it still and gives it the drum's surface angular velocity (`surface_ang_vel`), which
     is exact for a surface of revolution and avoids moving its triangles every step.
     """
-    g = geometry or DrumGeometry.from_config(cfg)
+    g = geometry
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     n = shell_facet_count(cfg, g)
     a = 2 * math.pi * np.arange(n) / n
@@ -268,12 +268,12 @@ def shell_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh
     return _closed_prism(circle, g.length_m, _n_axial(cfg, g), cap2d, cap_t)
 
 
-def caps_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh:
+def caps_mesh(cfg: MillConfig, geometry: DrumGeometry) -> trimesh.Trimesh:
     """Engine mesh 1 with shell_wall = 'cylinder': the two end caps y = 0 and y = L, normals into the
     mill. Their rim is the polygon of `shell_facet_count` sides circumscribing the shell circle, so
     that the caps reach the cylinder wall everywhere (an inscribed rim would leave a sliver of
     R(1 - cos(pi/n)) uncovered next to it)."""
-    g = geometry or DrumGeometry.from_config(cfg)
+    g = geometry
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     n = shell_facet_count(cfg, g)
     a = 2 * math.pi * np.arange(n) / n
@@ -318,13 +318,13 @@ LIFTER_PROFILE_EDGE_M = 0.024
 LIFTER_MAX_ASPECT = 40.0
 
 
-def lifter_mesh(cfg: MillConfig, geometry: DrumGeometry | None = None) -> trimesh.Trimesh | None:
+def lifter_mesh(cfg: MillConfig, geometry: DrumGeometry) -> trimesh.Trimesh | None:
     """Engine mesh 2: the lifters' exposed faces (two sides and the top), rotated by `move/mesh`.
 
     The sides are extended 1 mm beyond the shell so no gap opens between the faceted shell and a lifter.
     Normals point away from the lifter body. None if the mill has no lifters.
     """
-    g = geometry or DrumGeometry.from_config(cfg)
+    g = geometry
     if g.n_lifters == 0 or g.lifter_height_m <= 0:
         return None
     # the lifter faces are planes: finer edges add moving triangles (cost) and no geometry, so the

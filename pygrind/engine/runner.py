@@ -1,65 +1,64 @@
-"""Engine runner: prepare a run folder, execute LIGGGHTS stage by stage, collect results.
+"""Engine runner: prepare a run folder, execute LIGGGHTS stage by stage, record the results.
 
 Three separate pieces, as in ASE's GenericFileIO calculators:
-  * writing the input    -> `prepare_run` (config.toml, meshes, decks via `deck.build_deck`)
-  * executing the engine -> `execute_stage` (the LIGGGHTS profile's launcher + executable, progress,
-                            errors; `pygrind.engine.profile`: machine settings never come from a
-                            condition file)
-  * reading the results  -> `pygrind.engine.results.collect` (pure parsers, figures, summary.json)
+  * writing the input    -> `prepare_run` (config.toml, meshes, decks via `deck.build_deck`): a
+                            :class:`PreparedRun` that carries the condition, its derived quantities
+                            (built once, with the drum geometry), the decks and the profile
+  * executing the engine -> `execute_stage` (`pygrind.engine.launch`: the LIGGGHTS profile's
+                            launcher + executable, progress, errors; machine settings never come
+                            from a condition file)
+  * reading the results  -> `pygrind.engine.results.collect` (pure parsers of the run folder's
+                            files), then `results.record` writes series.csv, VTK and summary.json
 
-A failed or interrupted run keeps its folder: config, decks, meshes, logs and every result written.
+`run_condition` does all three. The energy books and the figures are computed from the finished
+folder by the caller (:func:`pygrind.api.run`). A failed or interrupted run keeps its folder:
+config, decks, meshes, logs and every result written.
 """
 from __future__ import annotations
 
-import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from tqdm import tqdm
+
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
-from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
-from ..signals import Terminated, child_setup, install_sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
 from ..errors import ConfigError, EngineError, UserError
-from ..runfolder import claim_run_dir, release_run_dir
+from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
+from ..runfolder import POPULATION_FILE, RunSummary, claim_run_dir, release_run_dir
+from ..signals import child_setup, install_sigterm_as_interrupt
 from .deck import Deck, build_deck, stage_ranks
-from .logparse import find_error, is_thermo_header
+from .dumps import contact_dump_lines
+from .launch import start_engine, stop_engine
+from .logparse import find_error, inserted_per_fix, is_thermo_header
 from .mesh import drum_mesh, engine_meshes, estimate_triangles, write_engine_stl, write_stl
 from .profile import LiggghtsProfile, resolve_profile
-
-INSTALL_HINT = ("install it with: sudo apt-get update && sudo apt-get install -y --no-install-recommends "
-                "liggghts   (Debian package; brings /usr/bin/liggghts and Open MPI's mpirun)")
+from .results import collect, record
 
 
-@dataclass
-class RunResult:
+@dataclass(frozen=True)
+class PreparedRun:
+    """One run written and ready to execute: its folder, the condition, its derived quantities (with
+    the drum geometry; derived once), the decks, the profile they are written for, and an explicit
+    population (list of (diameter_m, count, is_ball) per atom type) or None."""
     run_dir: Path
-    summary: dict = field(default_factory=dict)
-    wall_time_s: dict = field(default_factory=dict)
+    cfg: MillConfig
+    derived: Derived
+    deck: Deck
+    profile: LiggghtsProfile
+    population: list | None = None
 
 
 def default_run_dir(cfg: MillConfig, root: str | Path = "runs") -> Path:
     return Path(root) / f"{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
-
-def _energy_lines_fn(cfg: MillConfig):
-    if cfg.energy.mode == "off":
-        return None
-    try:
-        from ..energy.dumps import contact_dump_lines
-    except ImportError as e:  # pragma: no cover - only while the energy package is incomplete
-        raise UserError(f"energy extraction is not available ({e}); set energy.mode = 'off'") from None
-    return contact_dump_lines
-
-
-POPULATION_FILE = "population.json"
 
 #: largest particle count and mesh triangle count `pygrind run` starts without --force: beyond
 #: them LIGGGHTS (and building the meshes) takes hours to days on a workstation (docs/validation.md)
@@ -67,11 +66,11 @@ MAX_PARTICLES = 500_000
 MAX_TRIANGLES = 200_000
 
 
-def check_size(cfg: MillConfig, population=None, force: bool = False, derived: Derived | None = None) -> dict:
+def check_size(cfg: MillConfig, derived: Derived, force: bool = False) -> dict:
     """The particle and mesh triangle counts of a condition (estimated before anything is built);
     a ConfigError naming the count and the limit if one exceeds MAX_PARTICLES or MAX_TRIANGLES,
-    unless force. derived: derive(cfg, population) if the caller has it."""
-    d = derived or derive(cfg, population=population)
+    unless force."""
+    d = derived
     n = {"particles": int(d.n_balls + d.n_rocks), "triangles": estimate_triangles(cfg, d.geometry)}
     if not force:
         for what, limit, hint in (("particles", MAX_PARTICLES, "balls + rocks"),
@@ -82,21 +81,23 @@ def check_size(cfg: MillConfig, population=None, force: bool = False, derived: D
     return n
 
 
-def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
-                profile: LiggghtsProfile | None = None, derived: Derived | None = None) -> Deck:
-    """Write config.toml, the meshes and both decks into run_dir (created); return the Deck.
+def prepare_run(cfg: MillConfig, run_dir: str | Path, derived: Derived, profile: LiggghtsProfile,
+                population=None, energy_lines=None) -> PreparedRun:
+    """Write config.toml, the meshes and both decks into run_dir (created); return the PreparedRun.
 
+    derived: derive(cfg, population), the quantities the meshes, the decks and the results all use;
+    profile: the ranks per stage the decks' processor grids are written for (deck.stage_ranks);
     population (optional): list of (diameter_m, count, is_ball) per atom type overriding the feed
-    split (pygrind.derived.derive); it is written to run_dir/population.json as well.
-    profile: the ranks per stage the decks' processor grids are written for (deck.stage_ranks;
-    default LiggghtsProfile()). derived: derive(cfg, population) if the caller has it already (the
-    meshes, the deck and the results all use this one object and its geometry)."""
+    split (pygrind.derived.derive), written to run_dir/population.json as well; energy_lines: the
+    contact-dump lines function of the deck (pygrind.engine.dumps.contact_dump_lines), needed
+    unless energy.mode = 'off'."""
     cfg.validate()
+    if cfg.energy.mode != "off" and energy_lines is None:
+        raise UserError("energy.mode = '{cfg.energy.mode}' needs the contact-dump lines (energy_lines)")
     run_dir = Path(run_dir)
     for sub in ("meshes", "post", "figures"):
         (run_dir / sub).mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.toml", dump_toml(cfg))
-    derived = derived or derive(cfg, population=population)
     g = derived.geometry
     write_stl(drum_mesh(cfg, g), run_dir / "meshes" / "drum.stl")          # world frame, for viewing
     engine = engine_meshes(cfg, g)                                         # LIGGGHTS' frame
@@ -106,39 +107,10 @@ def prepare_run(cfg: MillConfig, run_dir: str | Path, population=None,
         atomic_write_json(run_dir / POPULATION_FILE,
                           {"types": [{"type": k + 1, "diameter_m": float(dm), "count": int(n), "is_ball": bool(b)}
                                      for k, (dm, n, b) in enumerate(population)]}, indent=1)
-    deck = build_deck(cfg, energy_lines=_energy_lines_fn(cfg), derived=derived, has_lifters="lifters" in engine,
-                      ranks=stage_ranks(cfg, profile))
+    deck = build_deck(cfg, derived, energy_lines=energy_lines if cfg.energy.mode != "off" else None,
+                      has_lifters="lifters" in engine, ranks=stage_ranks(cfg, profile))
     deck.write(run_dir)
-    return deck
-
-
-def load_population(run_dir: str | Path):
-    """The explicit population of a run folder (list of (diameter_m, count, is_ball)), or None."""
-    p = Path(run_dir) / POPULATION_FILE
-    if not p.exists():
-        return None
-    return [(t["diameter_m"], t["count"], t["is_ball"]) for t in json.loads(p.read_text())["types"]]
-
-
-def launcher_command(profile: LiggghtsProfile, deck_name: str, log_name: str, n_ranks: int | None = None,
-                     *, serial: bool = False) -> list[str]:
-    """The full command line (profile.command: launcher prefix, {n} = n_ranks, default profile.n_ranks,
-    + executable -in DECK -log LOG); EngineError if the launcher or the executable is not on PATH."""
-    cmd = profile.command(deck_name, log_name, n_ranks, serial=serial)
-    n_launcher = len(cmd) - len(profile.executable.split()) - 4     # the launcher's tokens come first
-    tools = ([cmd[0]] if n_launcher else []) + [cmd[n_launcher]]
-    for tool in tools:
-        if shutil.which(tool) is None:
-            raise EngineError(f"'{tool}' not found on PATH; {INSTALL_HINT}")
-    return cmd
-
-
-def _engine_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    return env
+    return PreparedRun(run_dir, cfg, derived, deck, profile, population)
 
 
 class _Progress:
@@ -147,7 +119,6 @@ class _Progress:
     def __init__(self, enabled: bool, total_s: float, dt: float, desc: str):
         self.dt, self.bar, self.last = dt, None, 0.0
         if enabled:
-            from tqdm import tqdm
             self.bar = tqdm(total=round(total_s, 4), desc=desc, unit="sim-s", file=sys.stderr,
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.3f}/{total:.3f} sim-s "
                                        "[{elapsed}<{remaining}]")
@@ -172,7 +143,7 @@ def _watch(companion: subprocess.Popen, engine: subprocess.Popen, died: threadin
     while engine.poll() is None:
         if companion.poll() is not None:
             died.set()
-            _terminate(engine)
+            stop_engine(engine)
             return
         time.sleep(poll_s)
 
@@ -186,15 +157,12 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
     Raises EngineError quoting LIGGGHTS' ERROR line and the log path if the engine fails, or if the
     `companion` process (the energy extractor) exits while the engine still runs.
     """
-    cmd = launcher_command(profile, deck_name, log_name, n_ranks)
     screen_path = run_dir / (log_name + ".screen")
     prog = _Progress(profile.progress, n_steps * dt, dt, desc)
     t0 = time.perf_counter()
     in_thermo = False
     with safe_open_for_write(screen_path) as screen:
-        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True, errors="replace", bufsize=1, env=_engine_env(),
-                                start_new_session=True, preexec_fn=child_setup(signal.SIGTERM))   # LIGGGHTS can print non-UTF-8 bytes on errors
+        proc = start_engine(profile, run_dir, deck_name, log_name, n_ranks)
         died = threading.Event()
         if companion is not None:
             threading.Thread(target=_watch, args=(companion, proc, died), daemon=True).start()
@@ -212,7 +180,7 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
                         in_thermo = False
             rc = proc.wait()
         except BaseException:
-            _terminate(proc)
+            stop_engine(proc)
             raise
         finally:
             prog.close()
@@ -227,20 +195,6 @@ def execute_stage(profile: LiggghtsProfile, run_dir: Path, deck_name: str, log_n
         raise EngineError(f"LIGGGHTS failed in {deck_name} (exit code {rc}): "
                           f"{err or 'no ERROR line; see the log'}\n  log: {log}\n  screen: {screen_path}")
     return wall
-
-
-def _terminate(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout=grace_s)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
 
 
 def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
@@ -272,7 +226,7 @@ def _finish_extractor(proc: subprocess.Popen | None, run_dir: Path, deck: Deck, 
     try:
         return proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        _terminate(proc)
+        stop_engine(proc)
         return proc.returncode
 
 
@@ -280,7 +234,6 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
     """Raise EngineError if insert/pack placed fewer particles of an atom type than asked (LIGGGHTS only
     warns, "Less insertions than requested"): the charge does not fit the insertion region.
     expected: {atom type: count its `fix ins<type>` must place} (Deck.inserted)."""
-    from .logparse import inserted_per_fix
     got = inserted_per_fix(Path(log_settle).read_text(errors="replace"))
     short = [(t, got.get(t, 0), n) for t, n in sorted(expected.items()) if n and got.get(t, 0) < n]
     if short:
@@ -293,11 +246,12 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
 
 def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None,
                   profile: LiggghtsProfile | None = None, *, overwrite: bool = False,
-                  force: bool = False, on_settled: Callable[[Path], None] | None = None) -> RunResult:
-    """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), collect.
+                  force: bool = False, on_settled: Callable[[Path], None] | None = None,
+                  on_recorded: Callable[[Path], None] | None = None) -> RunSummary:
+    """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), record.
 
-    Returns the RunResult; the run folder holds everything even if a stage fails, and its
-    summary.json quotes the error.
+    Returns the run's RunSummary (also in run_dir/summary.json, written even if a stage fails, then
+    quoting the error; the folder keeps everything written).
     out_dir: the run folder (default runs/NAME-TIMESTAMP). One that holds anything is refused
     (UserError) unless overwrite, which removes pygrind's own outputs from it first
     (:func:`pygrind.runfolder.claim_run_dir`); run.lock marks the folder while the run goes on.
@@ -310,28 +264,33 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     on_settled: called with the run folder once the settled bed is complete (post/initial.dump
     written and every particle inserted), before the drum turns; it runs while LIGGGHTS waits, so it
     should only start work (the cross-check starts the numpy DEM from that bed here).
+    on_recorded: called with the run folder once summary.json is written, also after a failure or
+    an interrupt, while the folder is still this run's (its run.lock held): the caller's analysis of
+    the record (pygrind.api.run adds the energy books and the figures). An Exception it raises is
+    noted in summary.json "collect_problems", never replacing the run's own outcome.
     """
     cfg.validate()
     d = derive(cfg, population=population)     # derived once: size check, meshes, decks, results
-    check_size(cfg, population, force, derived=d)
+    check_size(cfg, d, force)
     run_dir = Path(out_dir) if out_dir else default_run_dir(cfg)
     profile = profile or resolve_profile()
     claim_run_dir(run_dir, overwrite)
     try:
-        deck = prepare_run(cfg, run_dir, population=population, profile=profile, derived=d)
+        run = prepare_run(cfg, run_dir, d, profile, population=population, energy_lines=contact_dump_lines)
     except BaseException:
         release_run_dir(run_dir)
         raise
     try:
-        return _run_stages(cfg, run_dir, deck, d, profile, on_settled)
+        return run_stages(run, on_settled, on_recorded)
     finally:
         release_run_dir(run_dir)
 
 
-def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, d: Derived, profile: LiggghtsProfile,
-                on_settled: Callable[[Path], None] | None = None) -> RunResult:
-    """Both stages of a prepared run folder, then collect (also after a failure or interrupt)."""
-    from .results import collect
+def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = None,
+               on_recorded: Callable[[Path], None] | None = None) -> RunSummary:
+    """Both stages of a prepared run folder, then collect and record (also after a failure or
+    interrupt) and call on_recorded (see run_condition); returns the RunSummary of summary.json."""
+    cfg, run_dir, deck, d, profile = run.cfg, run.run_dir, run.deck, run.derived, run.profile
     ranks = stage_ranks(cfg, profile)
     walls: dict[str, float] = {}
     status, error = "failed", None
@@ -360,10 +319,16 @@ def _run_stages(cfg: MillConfig, run_dir: Path, deck: Deck, d: Derived, profile:
         if extractor is not None:
             walls["extract_after_engine"] = time.perf_counter() - t_ex
         _remove_forced_restarts(run_dir)
-        result = collect(run_dir, cfg, deck, walls, status=status, extractor_rc=rc, profile=profile,
-                         error=error, derived=d)
+        summary = record(run, collect(run), walls, status, extractor_rc=rc, error=error)
+        if on_recorded is not None:
+            try:
+                on_recorded(run_dir)
+            except Exception as e:  # noqa: BLE001  (the caller's analysis never costs the run's outcome)
+                summary = RunSummary.read(run_dir)
+                summary.extra.setdefault("collect_problems", {})["on_recorded"] = f"{type(e).__name__}: {e}"
+                summary.write(run_dir)
         restore_sigterm()
-    return result
+    return RunSummary.read(run_dir) if on_recorded is not None else summary
 
 
 def _remove_forced_restarts(run_dir: Path) -> None:

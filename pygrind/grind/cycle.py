@@ -54,7 +54,9 @@ from ..breakage.params import BreakageParameterError, Material
 from ..breakage.progeny import PROGENY_METHODS, X_MIN_MM
 from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survival_collision, survival_no_weakening, time_grid_s
 from ..config import MillConfig, dump_toml, from_dict
+from ..energy.analysis import record_run_energy
 from ..energy.store import EnergyData, load_energy
+from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
 from ..fileio import atomic_write_json
 from ..validation import Bound, check, choice, integer, interval
@@ -109,8 +111,8 @@ Engine = Callable[[MillConfig, list, Path], Path]
 def liggghts_segment(cfg: MillConfig, population: list, run_dir: Path, profile=None) -> Path:
     """One settle + rotate LIGGGHTS run of an explicit population with energy extraction; returns
     run_dir (holding a complete energy.h5). profile: the LiggghtsProfile (None: resolve_profile())."""
-    from ..engine.runner import run_condition
     run_condition(cfg, run_dir, population=population, profile=profile)
+    record_run_energy(run_dir)
     load_segment_energy(run_dir)
     return run_dir
 

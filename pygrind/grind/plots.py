@@ -119,7 +119,7 @@ def make_figures(grind_dir: Path, state: "GrindState", fo: dict) -> list[str]:
 
 
 def _last_frames(grind_dir: Path, state: "GrindState"):
-    from ..engine.results import read_snapshots
+    from ..engine.readers import read_snapshots
     out = []
     w_start = 1.0
     for rec in state.cycles:

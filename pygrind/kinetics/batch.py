@@ -7,7 +7,6 @@ with ``.table``, ``.p80``, ``.save()``, ``.plot()`` and ``.report()``.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -337,8 +337,9 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     LIGGGHTS run (and to the numpy DEM when it runs alone).
     concurrent (None: when the machine has 2 cores or more): the numpy DEM runs as a child process
     from the moment LIGGGHTS' bed has settled, beside LIGGGHTS' rotation, instead of after it."""
-    from ..engine.results import run_status
+    from ..runfolder import run_status
     from ..engine.runner import run_condition
+    from ..energy.analysis import record_run_energy
     from .run import particles_from_dump, run_refdem
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -357,8 +358,12 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     child = _NumpyChild(cfg, out, nump) if concurrent and not numpy_done else None
     try:
         if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
-            run_condition(cfg, lig, profile=profile, overwrite=True,
-                          on_settled=child.start if child is not None else None)
+            try:
+                run_condition(cfg, lig, profile=profile, overwrite=True,
+                              on_settled=child.start if child is not None else None)
+            finally:
+                if (lig / "summary.json").is_file():
+                    record_run_energy(lig)
         else:
             _check_same_condition(lig, cfg)
         if child is not None and child.proc is not None:

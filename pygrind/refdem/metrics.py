@@ -19,7 +19,6 @@ not move the edges.  Angles are averaged over the snapshots after stabilization.
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,18 +27,15 @@ import numpy as np
 import pandas as pd
 
 from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, load_energy
+from ..runfolder import RunSummary
 
 THRESHOLDS_J_PER_KG = (0.1, 1.0, 3.0)
 
 
 def record_start_s(run_dir: str | Path) -> float:
-    """t_record_start_s of a run folder (energy.h5 attrs, else summary.json)."""
-    run_dir = Path(run_dir)
-    try:
-        return float(load_energy(run_dir).attrs["t_record_start_s"])
-    except Exception:
-        s = json.loads((run_dir / "summary.json").read_text())
-        return float(s["t_record_start_s"])
+    """When a run folder's recording starts (s from t = 0): its summary.json's
+    durations_s.energies_counted_from, which both engines write."""
+    return float(RunSummary.read(run_dir).durations_s["energies_counted_from"])
 
 
 def load_series(run_dir: str | Path) -> pd.DataFrame:
@@ -70,7 +66,7 @@ def mean_speeds_m_s(run_dir: str | Path, t_start_s: float | None = None) -> tupl
 def read_dump(path: str | Path):
     """Yield (timestep, DataFrame) per frame of a LIGGGHTS `dump custom` text file (columns by name);
     the run folder's shared snapshot reader (a truncated last frame is skipped)."""
-    from ..engine.results import read_snapshots
+    from ..engine.readers import read_snapshots
     yield from read_snapshots(path)
 
 

@@ -21,6 +21,7 @@ Run folder::
 from __future__ import annotations
 
 import math
+import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,8 +33,8 @@ from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
-from ..fileio import atomic_write_json
 from ..provenance import code_version
+from ..runfolder import RunSummary
 from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
@@ -167,8 +168,8 @@ def particle_table(p: Particles, top_size_m: float) -> dict[str, np.ndarray]:
 
 
 def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = None,
-               max_steps: int | None = None, settled: Particles | None = None) -> dict:
-    """Run the staged reference DEM of cfg into run_dir; returns the summary dict.
+               max_steps: int | None = None, settled: Particles | None = None) -> RunSummary:
+    """Run the staged reference DEM of cfg into run_dir; returns its RunSummary (summary.json).
 
     progress: show a progress bar (None: the user's LIGGGHTS profile's `progress`).
     max_steps (optional) stops early (the outputs then cover what was simulated; energy.h5 is still
@@ -259,37 +260,35 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
 
         def after(col):
             return float(rot[col].mean()) if len(rot) else None
-        summary = {
-            "engine": "refdem", "name": cfg.name, "complete": complete,
-            "status": "complete" if complete else "interrupted",
-            "n_balls": int(is_ball.sum()), "n_rocks": int((~is_ball).sum()),
-            "rock_counts": [int(c) for c in d.rock_counts],
-            "counts": {"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
-                       "rock_counts_expected": [int(c) for c in d.rock_counts]},
-            "critical_speed_rpm": d.critical_rpm, "speed_rpm": d.rpm, "omega_rad_s": d.omega,
-            "durations_s": {"settle": sch.t_settle_s, "stabilization": cfg.sim.stabilization_time_s,
-                            "record": cfg.sim.record_time_s, "energies_counted_from": sch.t_record_start_s},
-            "dt_s": d.dt, "n_steps": eng.nstep,
-            "geometry": "analytic drum (circle R, planes y=0 and y=L, trapezoid lifter prisms)",
-            "initial_state": "given settled bed, rotation from t_settle" if settled is not None else
-                             "inserted on a lattice and settled here",
-            # how far LIGGGHTS' shell lies inside this circle: none for its cylinder, the facets' sagitta
-            "shell_facet_deviation_m": (shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3)
-                                        if cfg.mill.shell_wall == "facets" else 0.0),
-            "t_end_s": eng.t, "t_settle_s": sch.t_settle_s, "t_record_start_s": sch.t_record_start_s,
-            "wall_time_s": {"run": wall}, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9),
-            "neighbour_builds": eng.n_builds, "n_events": buf.n_written,
-            "mean_power_W": after("power_W"),
-            "mean_power_W_after_stabilization": after("power_W"),
-            "mean_torque_Nm_after_stabilization": after("torque_Nm"),
-            "mean_ball_speed_m_s_after_stabilization": after("mean_ball_speed_m_s"),
-            "mean_rock_speed_m_s_after_stabilization": after("mean_rock_speed_m_s"),
-            "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
-                                "rolling": tot.e_rolling, "drum_work": tot.drum_work},
-            "energy_balance": refdem_balance(books["start"], books["end"]) if books["end"] is not None else None,
-            "code": code_version("refdem"),
-        }
+        summary = RunSummary(
+            engine={"name": "refdem",
+                    "geometry": "analytic drum (circle R, planes y=0 and y=L, trapezoid lifter prisms)",
+                    "initial_state": "given settled bed, rotation from t_settle" if settled is not None else
+                                     "inserted on a lattice and settled here",
+                    # how far LIGGGHTS' shell lies inside this circle: none for its cylinder, the facets' sagitta
+                    "shell_facet_deviation_m": (shell_facet_deviation_m(g.radius_m, cfg.mill.mesh_max_edge_mm * 1e-3)
+                                                if cfg.mill.shell_wall == "facets" else 0.0),
+                    "neighbour_builds": eng.n_builds, "particle_steps_per_s": p.n * eng.nstep / max(wall, 1e-9)},
+            status="complete" if complete else "interrupted", condition=cfg.to_dict(),
+            counts={"n_balls_expected": d.n_balls, "n_rocks_expected": d.n_rocks,
+                    "rock_counts_expected": [int(c) for c in d.rock_counts],
+                    "n_balls": int(is_ball.sum()), "n_rocks": int((~is_ball).sum())},
+            critical_speed_rpm=d.critical_rpm, speed_rpm=d.rpm, omega_rad_s=d.omega, dt_s=d.dt,
+            steps={"total": eng.nstep, "settle": int(round(sch.t_settle_s / d.dt))},
+            durations_s={"settle": sch.t_settle_s, "stabilization": cfg.sim.stabilization_time_s,
+                         "record": cfg.sim.record_time_s, "energies_counted_from": sch.t_record_start_s},
+            wall_time_s={"run": wall},
+            mean_power_W_after_stabilization=after("power_W"), mean_torque_Nm_after_stabilization=after("torque_Nm"),
+            mean_ball_speed_m_s_after_stabilization=after("mean_ball_speed_m_s"),
+            mean_rock_speed_m_s_after_stabilization=after("mean_rock_speed_m_s"),
+            energy=({"events": buf.n_written, "complete": complete, "mode": "exact"} if writer is not None else None),
+            energy_balance=refdem_balance(books["start"], books["end"]) if books["end"] is not None else None,
+            files={"series": "series.csv", "snapshots": "post/particles.dump",
+                   **({"energy": ENERGY_FILE} if writer is not None else {})},
+            code=code_version("refdem"), host=platform.node(), finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            extra={"t_end_s": eng.t, "energy_totals_J": {"normal_damping": tot.e_normal, "tangential": tot.e_tangential,
+                                                         "rolling": tot.e_rolling, "drum_work": tot.drum_work}})
         if writer is not None:
             writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
-        atomic_write_json(run_dir / "summary.json", summary)
+        summary.write(run_dir)
     return summary

@@ -64,7 +64,7 @@ from typing import Any
 from ..config import ConfigError, MillConfig, NAME_RE, SECTION_CLASSES, dump_toml, from_dict
 from ..derived import derive
 from ..engine.profile import LiggghtsProfile, check_field, resolve_profile
-from ..engine.results import run_status
+from ..runfolder import run_status
 from ..errors import UserError
 from ..runfolder import pid_alive, wall_time_s
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write

@@ -2,7 +2,7 @@
 
     python -m pygrind.energy.extract RUN_DIR
 
-reads RUN_DIR/deck_columns.json ('energy' = the spec of :func:`pygrind.energy.dumps.contact_dump_lines`),
+reads RUN_DIR/deck_columns.json ('energy' = the spec of :func:`pygrind.engine.dumps.contact_dump_lines`),
 RUN_DIR/config.toml and RUN_DIR/post/initial.dump (id -> type, radius, mass), consumes the contact
 dumps (FIFOs or files; one reader thread per file, so two FIFOs cannot block each other) and writes
 RUN_DIR/energy.h5 through :class:`pygrind.energy.store.EnergyWriter` (atomic).

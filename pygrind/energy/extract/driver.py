@@ -15,6 +15,7 @@ from ...config import MillConfig, dump_toml, load_config
 from ...derived import Derived, derive
 from ...engine.dumpfiles import DumpFormatError
 from ...errors import UserError
+from ...runfolder import load_population
 from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, EnergyWriter
 from .allocation import allocate
 from .balance import BalanceBook, BalanceTotals
@@ -245,7 +246,6 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
     """The runner's entry point: RUN_DIR -> RUN_DIR/energy.h5 (see the package docstring)."""
     run_dir = Path(run_dir)
     spec, cfg, paths = _read_run_spec(run_dir)
-    from ...engine.runner import load_population
     derived = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
     parts = _wait_initial(run_dir / "post" / "initial.dump", paths)
     attrs = {"engine": "liggghts", "mode": spec.mode or cfg.energy.mode, "config_toml": dump_toml(cfg),

@@ -19,7 +19,7 @@ APPLIED_SLIP_BAND = 0.03
 
 @dataclass
 class DumpRows:
-    """The rows of a batch of contact-dump frames, decoded once (layout of pygrind.energy.dumps:
+    """The rows of a batch of contact-dump frames, decoded once (layout of pygrind.engine.dumps:
     id_a id_b fn(3) ft(3) shear(3) delta). Pair rows are put in canonical order, ida < idb, their
     vectors (on a) sign-flipped where swapped; wall rows have idb = -1 and their mesh index."""
     A: np.ndarray            # (rows, 12)
@@ -188,7 +188,7 @@ class Kinematics:
 
 def frame_kinematics(frames, parts: Particles) -> Kinematics:
     """Positions, velocities and angular velocities of every particle at the sampled steps, from the
-    per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order); particles missing from a frame (none
+    per-atom dump (pygrind.engine.dumps.ATOM_COLUMNS order); particles missing from a frame (none
     should be) stay at zero."""
     frames = [f for f in frames if len(f.data)]
     n_ids = len(parts.mass_by_id)

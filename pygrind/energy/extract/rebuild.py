@@ -47,7 +47,7 @@ def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinema
 
 
 def complete_pair_frames(frames, kin: Kinematics, parts: Particles, laws: LawTable) -> tuple[list, int]:
-    """Pair frames of the short layout (pygrind.energy.dumps.PAIR_SHEAR_COLUMNS: id1 id2 shear(3))
+    """Pair frames of the short layout (pygrind.engine.dumps.PAIR_SHEAR_COLUMNS: id1 id2 shear(3))
     -> frames of the full layout (PAIR_COLUMNS), from the atoms dump at the same steps (`kin`, of
     `frame_kinematics`) and the contact law, as the compute re-evaluates each contact at the end of
     the step (LIGGGHTS 3.8 source):

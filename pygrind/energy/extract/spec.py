@@ -1,5 +1,5 @@
 """The extractor's reading of deck_columns.json's 'energy' entry (written by
-:func:`pygrind.energy.dumps.contact_dump_lines`), typed once, with the defaults of run folders
+:func:`pygrind.engine.dumps.contact_dump_lines`), typed once, with the defaults of run folders
 written before a key existed."""
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import numpy as np
 from ...geometry import DRUM_AXIS
 from .tables import ExtractError
 
-#: the per-atom dump's role in the spec (pygrind.energy.dumps.ATOM_COLUMNS)
+#: the per-atom dump's role in the spec (pygrind.engine.dumps.ATOM_COLUMNS)
 KIN_ROLE = "atoms"
 PAIR_ROLE = "contacts_pair"
 WALL_ROLE = "contacts_wall"
-#: columns of a contact dump whose spec has no column map (pygrind.energy.dumps.N_DUMP_COLUMNS)
+#: columns of a contact dump whose spec has no column map (pygrind.engine.dumps.N_DUMP_COLUMNS)
 DEFAULT_N_COLUMNS = 12
 
 
@@ -39,7 +39,7 @@ class DumpSpec:
     wall_velocity_m_s: tuple = (0.0, 0.0, 0.0)
     shell: dict | None = None         # the faceted shell {mesh, radius_m, n_facets}
     cylinder: dict | None = None      # the shell cylinder {mesh, radius_m, wall_omega_by_type_rad_s,
-    #                                   history_columns} (pygrind.energy.dumps.contact_dump_lines)
+    #                                   history_columns} (pygrind.engine.dumps.contact_dump_lines)
 
     @classmethod
     def from_dict(cls, spec: dict) -> "DumpSpec":

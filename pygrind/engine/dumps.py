@@ -60,9 +60,9 @@ import math
 
 from ..config import MillConfig
 from ..derived import Derived
-from ..engine.deck import CYLINDER_FIX, cylinder_wall_omega
-from ..engine.frame import WORLD_OF_ENGINE, world_columns, world_order
-from ..engine.mesh import shell_facet_count
+from .deck import CYLINDER_FIX, cylinder_wall_omega
+from .frame import WORLD_OF_ENGINE, world_columns, world_order
+from .mesh import shell_facet_count
 from ..geometry import DRUM_AXIS, GRAVITY_M_S2
 
 PAIR_COMPUTE = "cpgl"
