@@ -13,6 +13,7 @@ The command line (``pygrind run|rate|kinetics|liberate``) is a thin layer over t
 """
 from __future__ import annotations
 
+import json
 import time
 from functools import cached_property
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from .breakage.histories import histories_from_energy, load_run_energy
+from .breakage.replay import RunReplay, replay_run
 from .breakage.report import RateResult, analyse_rate
 from .config import MillConfig, load_config
 from .energy.analysis import record_run_energy
@@ -30,10 +32,13 @@ from .engine.runner import default_run_dir, run_condition
 from .errors import UserError
 from .figures import render
 from .geometry import DrumGeometry
+from .grind.cycle import GrindResult, run_grind
+from .grind.cycle import open_grind as open_grind_folder
+from .refdem.crosscheck import CrosscheckResult, crosscheck_config, recompute, run_crosscheck
 from .refdem.run import particles_from_dump, run_refdem
 from .runfolder import RUN_FILES, RunSummary, run_status, safe_subdir
 
-__all__ = ["run", "refdem", "energy", "rate", "RunFolder", "RateResult", "EnergyReport"]
+__all__ = ["run", "refdem", "energy", "rate", "replay", "grind", "open_grind", "crosscheck", "crosscheck_from", "RunFolder", "RateResult", "EnergyReport", "RunReplay"]
 
 
 class RunFolder:
@@ -193,6 +198,45 @@ def energy(source, size_class: int = 0) -> EnergyReport:
     """The collision-energy report of a run folder (RunFolder or path) or of its energy.h5: summary
     per partner kind, energy books, figures (:func:`pygrind.energy.report.energy_report`)."""
     return energy_report(Path(source.path if isinstance(source, RunFolder) else source), size_class)
+
+
+def replay(run, material, seed: int, size_class: int = 0, n_times: int = 201, **kw) -> RunReplay:
+    """Seeded stochastic breakage of one size class of a run's recorded histories
+    (:func:`pygrind.breakage.replay.replay_run`; keywords energy_basis, wall_share, size_basis)."""
+    return replay_run(Path(run.path if isinstance(run, RunFolder) else run), material, seed, size_class, n_times, **kw)
+
+
+def grind(condition, out=None, settings=None, stop_after: int | None = None, profile=None,
+          log=None) -> GrindResult:
+    """Grinding in the DEM (:func:`pygrind.grind.cycle.run_grind`): run or resume the breakage cycles
+    of a condition into out (default runs/grind-NAME) until the top size holds settings.until of its
+    mass (stop_after: end after that many cycles; the same call resumes). log(message) gets the
+    progress lines."""
+    cfg = _condition(condition)
+    folder = Path(out) if out else Path("runs") / f"grind-{cfg.name}"
+    state = run_grind(cfg, folder, settings, log=log, stop_after_cycles=stop_after, profile=profile)
+    return GrindResult(folder, state, json.loads((folder / "summary.json").read_text()))
+
+
+def open_grind(folder) -> GrindResult:
+    """An existing grind folder's result, its summary.json and figures rewritten from its state."""
+    return open_grind_folder(folder)
+
+
+def crosscheck(condition=None, overrides=None, out="runs/crosscheck", quick: bool = False, sequential: bool = False,
+               profile=None, progress: bool | None = None) -> CrosscheckResult:
+    """LIGGGHTS against the reduced numpy DEM on the cross-check's condition (a condition TOML or
+    None for its default, then overrides "section.key=value"; quick: the short smoke-test record):
+    both runs into out/liggghts and out/numpy, the ratios with 95 % intervals and verdicts
+    (:func:`pygrind.refdem.crosscheck.run_crosscheck`; sequential: the numpy DEM after LIGGGHTS
+    instead of beside it)."""
+    cfg = crosscheck_config(condition, overrides, quick=quick)
+    return run_crosscheck(cfg, out, progress=progress, profile=profile, concurrent=False if sequential else None)
+
+
+def crosscheck_from(folder) -> CrosscheckResult:
+    """The cross-check table recomputed from a saved folder's crosscheck.json (no engine runs)."""
+    return recompute(folder)
 
 
 def rate(source, material=None, classes=None, block_s=None, **kw) -> RateResult:

@@ -7,39 +7,43 @@ into, or nothing (new figures are returned, for a notebook to show).
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Callable, Sequence
+
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .fileio import atomic_write_bytes
 
 DPI = 120
 
 
-def new_axes(figsize=(5.5, 4), ncols: int = 1):
-    """A new Figure and its Axes (one, or a tuple of ``ncols``)."""
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=figsize)
+def new_axes(figsize=(5.5, 4), ncols: int | tuple[int, int] = 1):
+    """A new Figure and its Axes: one, a tuple of ``ncols`` in a row, or for ``ncols`` = (rows, cols)
+    a (rows, cols) array of Axes."""
+    fig = Figure(figsize=figsize, layout="constrained")     # copes with colour bars and insets
+    if isinstance(ncols, tuple):
+        return fig, fig.subplots(*ncols, squeeze=False)
     axes = fig.subplots(1, ncols)
     return fig, axes
 
 
 def save(fig, path) -> Path:
-    """Lay out and write one figure (PNG, 120 dpi) through the atomic writer: a link at path is
-    replaced, never written through (pygrind.fileio)."""
-    import io
-
-    from .fileio import atomic_write_bytes
-    fig.tight_layout()
+    """Write one figure (PNG, 120 dpi) through the atomic writer: a link at path is replaced, never
+    written through (pygrind.fileio)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
     return atomic_write_bytes(path, buf.getvalue())
 
 
 def is_axes(obj) -> bool:
-    from matplotlib.axes import Axes
     return isinstance(obj, Axes)
 
 
 def render(target, panels: Sequence[tuple[str, tuple, int, Callable]]):
-    """Draw ``panels`` - (file name, figsize, number of axes, draw(axes)) - according to ``target``:
+    """Draw ``panels`` - (file name, figsize, number of axes or (rows, cols), draw(axes)) - according
+    to ``target``:
 
     * a folder (str or Path): one PNG per panel there; returns their paths as strings;
     * an Axes, or a sequence of Axes: the first panels drawn into them in order (a panel of n axes
@@ -63,8 +67,9 @@ def render(target, panels: Sequence[tuple[str, tuple, int, Callable]]):
                         f"not {type(target).__name__}")
     i = 0
     for _, _, n, draw in panels:
-        if i + n > len(axes):
+        k = n[0] * n[1] if isinstance(n, tuple) else n
+        if i + k > len(axes):
             break
-        draw(axes[i] if n == 1 else tuple(axes[i:i + n]))
-        i += n
+        draw(axes[i] if k == 1 and not isinstance(n, tuple) else tuple(axes[i:i + k]))
+        i += k
     return target

@@ -20,7 +20,7 @@ def test_crosscheck_tiny(tmp_path, liggghts):
     assert crosscheck_config(None, quick=True).sim.record_time_s == QUICK_RECORD_S
     cfg = crosscheck_config(None, TINY, quick=True)
     assert cfg.rock.top_size_mm == 9.44 and CROSSCHECK_RANKS == 1
-    res = run_crosscheck(cfg, tmp_path, progress=False)       # the user's profile on CROSSCHECK_RANKS ranks
+    res = run_crosscheck(cfg, tmp_path, progress=False).result       # the user's profile on CROSSCHECK_RANKS ranks
     assert json.loads((tmp_path / "liggghts" / "summary.json").read_text())["engine"]["n_ranks"] == 1
     # on 2 cores the numpy DEM turned LIGGGHTS' settled bed beside LIGGGHTS' rotation, as a child
     # process with its own log; the wall times of both and of the whole are kept
@@ -61,7 +61,7 @@ def test_crosscheck_tiny(tmp_path, liggghts):
         b = saved["blocks"][eng]
         assert b["n_blocks"] == 4 and min(b["n_snapshots"]) >= 3
         assert all(len(m["num"]) == 4 for m in b["metrics"].values()) and len(b["S"]["loo_per_min"]) == 4
-    again = recompute(tmp_path)
+    again = recompute(tmp_path).result
     assert json.dumps([r["ci95"] for r in again["rows"]]) == json.dumps([r["ci95"] for r in res["rows"]])
     # finished runs are reused, not re-run
     mtime = (tmp_path / "liggghts" / "summary.json").stat().st_mtime

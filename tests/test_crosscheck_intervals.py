@@ -139,7 +139,7 @@ def test_table_from_blocks_decides_and_recomputes_from_the_saved_file(tmp_path):
     text = format_table(res)
     assert "95 % interval" in text and "agree" in text.splitlines()[-1]
     (tmp_path / "crosscheck.json").write_text(json.dumps(res))
-    again = recompute(tmp_path)
+    again = recompute(tmp_path).result
     assert np.ravel([r["ci95"] for r in again["rows"]]) == pytest.approx(np.ravel([r["ci95"] for r in res["rows"]]))
 
 

@@ -11,13 +11,21 @@ The same seed gives the same result.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .histories import Histories
+from ..errors import ValidationError
+from ..fileio import atomic_write_json
+from ..figures import render
+from ..validation import check, integer
+from .histories import Histories, load_histories
 from .params import Material
 from .progeny import progeny_mass_fractions
-from .rate import walk
+from .rate import survival_collision, time_grid_s, walk
+
+#: most points of a run replay's time grid (each costs a pass over every rock's history)
+MAX_REPLAY_TIMES = 100_000
 
 
 @dataclass
@@ -71,3 +79,80 @@ def weakening_measure(t_s, w_with, w_without, w_floor: float = 0.1):
             raise ValueError(f"curve does not reach w = {w_floor} within t <= {t[-1]:.3g} min; extend the grid")
         a.append(float(np.trapezoid(np.maximum(w - w_floor, 0.0), t)))
     return a[0], a[1], a[0] / a[1]
+
+
+@dataclass
+class RunReplay:
+    """The replay of one size class of a run (``pygrind replay``, :func:`replay_run`): the seeded
+    simulation against its expectation over a time grid reaching w = 0.02 without weakening, and
+    the weakening measure of §3.4.2 when the material weakens."""
+    run_dir: Path
+    size_class: int
+    material: Material
+    n_rocks: int
+    result: ReplayResult
+    w_no_weakening: np.ndarray | None
+    weakening: dict | None
+
+    @property
+    def n_broken(self) -> int:
+        return int(np.isfinite(self.result.break_time_s).sum())
+
+    def to_dict(self) -> dict:
+        r = self.result
+        return {"run_dir": str(self.run_dir), "seed": r.seed, "size_class": self.size_class,
+                "material": self.material.to_dict(), "n_rocks": self.n_rocks, "n_broken": self.n_broken,
+                "max_abs_diff_simulated_expected": float(np.max(np.abs(r.w_simulated - r.w_expected))),
+                "weakening_measure": self.weakening, "progeny": r.progeny, "t_min": (r.t_s / 60).tolist(),
+                "w_simulated": r.w_simulated.tolist(), "w_expected": r.w_expected.tolist()}
+
+    def report(self) -> str:
+        d = self.to_dict()
+        lines = [f"replay seed {d['seed']}: {d['n_broken']}/{d['n_rocks']} rocks of class {self.size_class} broken "
+                 f"by {self.result.t_s[-1] / 60:.3g} min; max |simulated - expected| = "
+                 f"{d['max_abs_diff_simulated_expected']:.3g}"]
+        if self.weakening and "ratio" in self.weakening:
+            lines.append(f"weakening measure (area to w = 0.1, with / without): {self.weakening['ratio']:.3f}")
+        return "\n".join(lines)
+
+    def plot(self, target=None):
+        """replay_seed<N>.png: the simulated and expected fraction remaining against time."""
+        r = self.result
+
+        def draw(ax):
+            ax.plot(r.t_s / 60, r.w_simulated, label=f"simulated (seed {r.seed})")
+            ax.plot(r.t_s / 60, r.w_expected, "--", label="expected")
+            if self.w_no_weakening is not None:
+                ax.plot(r.t_s / 60, self.w_no_weakening, ":", label="expected, no weakening")
+            ax.set_xlabel("grinding time (min)")
+            ax.set_ylabel("weight fraction remaining in the class")
+            ax.legend()
+        return render(target, [(f"replay_seed{r.seed}.png", (5.5, 4), 1, draw)])
+
+    def save(self, folder) -> list[Path]:
+        """replay_seed<N>.json and its figure into folder."""
+        png = self.plot(folder)[0]
+        js = atomic_write_json(Path(folder) / f"replay_seed{self.result.seed}.json", {**self.to_dict(), "figure": png})
+        return [js, Path(png)]
+
+
+def replay_run(run_dir, material: Material, seed: int, size_class: int = 0, n_times: int = 201,
+               energy_basis: str = "total", wall_share: float | None = None,
+               size_basis: str = "particle") -> RunReplay:
+    """Replay one size class of a run folder's recorded histories with `seed` (:func:`replay`), on
+    n_times points of a grid that reaches w = 0.02 without weakening; with weakening also the
+    expectation without it and the weakening measure."""
+    check("n_times", n_times, integer(2, MAX_REPLAY_TIMES), ValidationError)
+    check("seed", seed, integer(0, 2 ** 63, hi_open=True), ValidationError)
+    h = load_histories(run_dir, energy_basis, wall_share).of_class(size_class)
+    t = time_grid_s(h, material.replace(gamma_D=None), w_end=0.02, n=n_times, size_basis=size_basis)
+    res = replay(h, material, t, seed, size_basis)
+    w_no = survival_collision(h, material.replace(gamma_D=None), t, size_basis) if material.weakening else None
+    meas = None
+    if material.weakening:
+        try:
+            aw, an, ratio = weakening_measure(t, res.w_expected, w_no)
+            meas = {"area_weakening_min": aw, "area_no_weakening_min": an, "ratio": ratio}
+        except ValueError as e:
+            meas = {"error": str(e)}
+    return RunReplay(Path(run_dir), size_class, material, h.n_rocks, res, w_no, meas)

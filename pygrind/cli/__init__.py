@@ -8,10 +8,13 @@ take any list of modules or register functions, so a module can also run its com
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 import warnings
 from typing import Callable, Iterable, Union
+
+from ..errors import UserError
 
 Registrar = Union[str, Callable[[argparse._SubParsersAction], None]]
 
@@ -64,6 +67,21 @@ def profile_from_args(a, **defaults):
     if getattr(a, "no_progress", False):
         over["progress"] = False
     return resolve_profile(getattr(a, "profile", None), **over)
+
+
+@contextlib.contextmanager
+def as_flags(**flags: str):
+    """Within it, a pygrind error raised by a library call that names a parameter first (``n_times
+    = 0 ...``) names the command-line option instead (``--n-times = 0 ...``): `flags` maps parameter
+    names to options. The error keeps its type (and so its exit code)."""
+    try:
+        yield
+    except UserError as e:
+        msg = str(e)
+        for name, flag in flags.items():
+            if msg.startswith(f"{name} = ") or msg.startswith(f"{name}: "):
+                raise type(e)(flag + msg[len(name):]) from None
+        raise
 
 
 def _format_warning(message, category, filename, lineno, line=None):

@@ -3,26 +3,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..refdem.crosscheck import (CROSSCHECK_RANKS, DEFAULT_RECORD_S, QUICK_RECORD_S, crosscheck_config,
-                                 format_table, recompute, run_crosscheck)
-from . import add_profile_args, profile_from_args
+from .. import api
+from ..refdem.crosscheck import CROSSCHECK_RANKS, DEFAULT_RECORD_S, QUICK_RECORD_S
+from . import add_profile_args, as_flags, profile_from_args
 from .run import add_config_args
 
 
 def cmd_crosscheck(args) -> int:
     if args.from_dir:
-        res = recompute(args.from_dir)
-        print(format_table(res))
+        with as_flags(from_dir="--from"):
+            print(api.crosscheck_from(args.from_dir).report())
         return 0
-    cfg = crosscheck_config(args.config, args.set, quick=args.quick)
     out = args.out or ("runs/crosscheck-quick" if args.quick else "runs/crosscheck")
-    res = run_crosscheck(cfg, out, profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS),
-                         concurrent=False if args.sequential else None)
-    print(format_table(res))
-    w = res["wall_time_s"]
+    res = api.crosscheck(args.config, args.set, out, quick=args.quick, sequential=args.sequential,
+                         profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
+    print(res.report())
+    w = res.result["wall_time_s"]
     print(f"wall time {w['crosscheck'] / 60:.1f} min (LIGGGHTS run {w['liggghts'] / 60:.1f} min, numpy DEM "
           f"{w['numpy'] / 60:.1f} min, {'side by side' if w['concurrent'] else 'one after the other'})")
-    print(f"wrote {Path(out) / 'crosscheck.json'}, {res['figure']}")
+    print(f"wrote {Path(out) / 'crosscheck.json'}, {res.result['figure']}")
     return 0
 
 

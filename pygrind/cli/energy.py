@@ -6,15 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import api
-from ..errors import UserError
 from ..runfolder import safe_subdir
+from . import as_flags
 
 
 def cmd_energy(args) -> int:
-    try:
+    with as_flags(size_class="--size-class"):
         report = api.energy(args.run_dir, args.size_class)
-    except UserError as e:              # name the option the user gave
-        raise UserError(str(e).replace("size class ", "--size-class = ", 1)) from None
     print(report.text())
     if not args.no_figures:
         run_dir = Path(args.run_dir)

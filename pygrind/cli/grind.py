@@ -5,17 +5,20 @@ LIGGGHTS; GRIND_DIR/summary.json and GRIND_DIR/figures/ hold the results.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
-from .rate import add_material_args, material_from_args
+from .. import api
 from ..config import load_config
 from ..errors import UserError
+from ..grind.cycle import GrindSettings
+from ..runfolder import safe_subdir
+from . import add_profile_args, profile_from_args
+from .rate import add_material_args, material_from_args
+from .run import add_config_args
 
 
-def settings_from_args(a):
-    from ..grind.cycle import GrindSettings
+def settings_from_args(a) -> GrindSettings:
     if getattr(a, "energy_basis", "total") != "total" or getattr(a, "wall_share", None) is not None:
         raise UserError("--energy-basis and --wall-share re-allocate energies for `pygrind rate` and `replay`; "
                         "the grind decides breakage on the stored energies (energy.wall_share_rock, total basis)")
@@ -26,57 +29,25 @@ def settings_from_args(a):
 
 
 def cmd_grind(a) -> int:
-    from ..grind.cycle import load_state, run_grind, write_summary
-    out = Path(a.out) if a.out else None
     if a.report:
-        if out is None or load_state(out) is None:
+        if a.out is None or not (Path(a.out) / "state.json").is_file():
             raise UserError(f"--report needs --out pointing at a grind folder with state.json (got {a.out})")
-        s = write_summary(out, load_state(out))
-        _print(out, s)
+        res = api.open_grind(a.out)
+        print(res.report())
         if a.compare:
-            from ..grind.plots import compare_first_order
-            states = {out.name: load_state(out)}
-            for other in a.compare:
-                st = load_state(Path(other))
-                if st is None:
-                    raise UserError(f"--compare {other}: no state.json there (not a grind folder)")
-                states[Path(other).name] = st
-            print(f"comparison: {compare_first_order(states, out / 'figures' / 'first_order_compare.png')}")
+            others = {Path(o).name: api.open_grind(o) for o in a.compare}
+            print(f"comparison: {res.compare(others, safe_subdir(res.folder, 'figures'))[0]}")
         return 0
-    from . import profile_from_args
     cfg = load_config(a.config, a.set)
-    out = out or Path("runs") / f"grind-{cfg.name}"
-    st = run_grind(cfg, out, settings_from_args(a), log=lambda m: print(m, file=sys.stderr, flush=True),
-                   stop_after_cycles=a.stop_after, profile=profile_from_args(a))
-    s = json.loads((out / "summary.json").read_text())
-    _print(out, s)
-    return 0 if st.status == "complete" or a.stop_after else 1
-
-
-def _print(out: Path, s: dict) -> None:
-    fo = s.get("first_order", {})
-    print(f"grind folder: {out}; status {s['status']}, {s['cycles_done']} cycles, grinding time "
-          f"{s['t_grind_s']:.3f} s, top size at {s['w_top']:.3f} of its initial mass")
-    mb = s["mass_balance"]
-    print(f"mass balance: charge {mb['charge_kg']:.6g} kg = DEM {mb['dem_rock_kg']:.6g} + pending "
-          f"{mb['pending_kg']:.3g} + fines {mb['fines_kg']:.6g}; worst regeneration error {mb['max_abs_rel_error']:.1e}")
-    if "S_grind_per_min" in fo:
-        line = f"first-order slope S = {fo['S_grind_per_min']:.4g} /min"
-        if "S_basic_per_min" in fo:
-            line += (f"; S from the basic energy data (cycle 1) = {fo['S_basic_per_min']:.4g} /min, "
-                     f"ratio {fo['S_ratio_grind_over_basic']:.3f}")
-        print(line)
-    st = fo.get("straightness")
-    if st:
-        print(f"straightness: cycle ends deviate from the line by up to {fo['max_abs_z_cycle_ends']:.2f} sigma; "
-              f"{fo['n_eff_top']:.0f} particles at one rate give up to {st['max_abs_z_95_first_order']:.2f} "
-              f"(95 %), p = {st['p_value']:.3f}: {'straight' if st['straight'] else 'bent'} within their scatter")
+    res = api.grind(cfg, a.out, settings_from_args(a), stop_after=a.stop_after, profile=profile_from_args(a),
+                    log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(res.report())
+    return 0 if res.state.status == "complete" or a.stop_after else 1
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("grind", help="grinding in the DEM: breakage per collision, progeny regenerated "
                                             "in cycles of LIGGGHTS runs (resumable)")
-    from .run import add_config_args
     add_config_args(p)
     p.add_argument("--out", help="grind folder (default runs/grind-NAME); the same folder resumes")
     p.add_argument("--until", type=float, default=0.1,
@@ -102,7 +73,6 @@ def register(subparsers) -> None:
     p.add_argument("--compare", nargs="+", metavar="GRIND_DIR", default=None,
                    help="with --report: also plot these grinds' first-order curves with --out's "
                         "(figures/first_order_compare.png, Fig. 3.9 style: 70 %% vs 80 %% cycles, M)")
-    from . import add_profile_args
     add_profile_args(p)
     add_material_args(p)
     p.set_defaults(func=cmd_grind)

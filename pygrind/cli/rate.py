@@ -11,13 +11,12 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import UserError
-from ..fileio import atomic_write_json
-from ..breakage.histories import load_histories
+from .. import api
 from ..breakage.params import Material
-from ..breakage.report import analysis_dir, analyse_rate
+from ..breakage.report import analysis_dir
+from ..errors import UserError
+from ..runfolder import safe_subdir
+from . import as_flags
 
 #: gamma_D of the command line when none is given: weakening on, as Fig. 3.10 (a Material's own
 #: default is None, no weakening)
@@ -69,10 +68,9 @@ def material_from_args(a) -> Material:
 def cmd_rate(a) -> int:
     if a.block_s is not None and not math.isfinite(a.block_s):
         raise UserError(f"--block-s = {a.block_s}; allowed a finite length in s (0, T/3]")
-    from ..runfolder import safe_subdir
     safe_subdir(a.run_dir.parent if a.run_dir.is_file() else a.run_dir, "analysis", create=False)
-    res = analyse_rate(a.run_dir, material_from_args(a), None if a.size_class is None else [a.size_class],
-                       a.block_s, size_basis=a.size_basis, energy_basis=a.energy_basis, wall_share=a.wall_share)
+    res = api.rate(a.run_dir, material_from_args(a), None if a.size_class is None else [a.size_class],
+                   a.block_s, size_basis=a.size_basis, energy_basis=a.energy_basis, wall_share=a.wall_share)
     if res.warning:
         print(f"warning: {a.run_dir}: {res.warning}", file=sys.stderr)
     path = res.save(analysis_dir(a.run_dir))
@@ -88,57 +86,15 @@ def cmd_rate(a) -> int:
     return 0
 
 
-#: most points of the replay's time grid (each costs a pass over every rock's history)
-MAX_REPLAY_TIMES = 100_000
-
-
 def cmd_replay(a) -> int:
-    from ..errors import ValidationError
-    from ..figures import new_axes, save
-    from ..validation import check, integer
-    from ..breakage.rate import time_grid_s
-    from ..breakage.replay import replay, weakening_measure
-    check("--n-times", a.n_times, integer(2, MAX_REPLAY_TIMES), ValidationError)
-    check("--seed", a.seed, integer(0, 2 ** 63, hi_open=True), ValidationError)
-    mat = material_from_args(a)
-    h = load_histories(a.run_dir, a.energy_basis, a.wall_share).of_class(a.size_class)
-    t = time_grid_s(h, mat.replace(gamma_D=None), w_end=0.02, n=a.n_times, size_basis=a.size_basis)
-    res = replay(h, mat, t, a.seed, a.size_basis)
-    from ..breakage.rate import survival_collision
-    w_noweak = survival_collision(h, mat.replace(gamma_D=None), t, a.size_basis) if mat.weakening else None
-    out = analysis_dir(a.run_dir)
-    meas = None
-    if mat.weakening:
-        try:
-            aw, an, ratio = weakening_measure(t, res.w_expected, w_noweak)
-            meas = {"area_weakening_min": aw, "area_no_weakening_min": an, "ratio": ratio}
-        except ValueError as e:
-            meas = {"error": str(e)}
-    fig, ax = new_axes((5.5, 4))
-    ax.plot(t / 60, res.w_simulated, label=f"simulated (seed {a.seed})")
-    ax.plot(t / 60, res.w_expected, "--", label="expected")
-    if mat.weakening:
-        ax.plot(t / 60, w_noweak, ":", label="expected, no weakening")
-    ax.set_xlabel("grinding time (min)")
-    ax.set_ylabel("weight fraction remaining in the class")
-    ax.legend()
-    png = save(fig, out / f"replay_seed{a.seed}.png")
-    n_broken = int(np.isfinite(res.break_time_s).sum())
-    result = {"run_dir": str(a.run_dir), "seed": a.seed, "size_class": a.size_class, "material": mat.to_dict(),
-              "n_rocks": h.n_rocks, "n_broken": n_broken,
-              "max_abs_diff_simulated_expected": float(np.max(np.abs(res.w_simulated - res.w_expected))),
-              "weakening_measure": meas, "progeny": res.progeny,
-              "t_min": (t / 60).tolist(), "w_simulated": res.w_simulated.tolist(),
-              "w_expected": res.w_expected.tolist(), "figure": str(png)}
-    js = out / f"replay_seed{a.seed}.json"
-    atomic_write_json(js, result)
+    with as_flags(n_times="--n-times", seed="--seed"):
+        rep = api.replay(a.run_dir, material_from_args(a), a.seed, a.size_class, a.n_times,
+                         energy_basis=a.energy_basis, wall_share=a.wall_share, size_basis=a.size_basis)
+    js, png = rep.save(analysis_dir(a.run_dir))
     if a.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps({**rep.to_dict(), "figure": str(png)}, indent=2))
     else:
-        print(f"replay seed {a.seed}: {n_broken}/{h.n_rocks} rocks of class {a.size_class} broken by "
-              f"{t[-1] / 60:.3g} min; max |simulated - expected| = {result['max_abs_diff_simulated_expected']:.3g}")
-        if meas and "ratio" in meas:
-            print(f"weakening measure (area to w = 0.1, with / without): {meas['ratio']:.3f}")
+        print(rep.report())
         print(f"wrote {js}, {png}")
     return 0
 

@@ -6,15 +6,14 @@ import json
 
 from .. import api
 from ..config import load_config
-from ..errors import UserError
+from . import as_flags
 from .run import add_config_args
 
 
 def cmd_refdem(args) -> int:
-    if args.max_steps is not None and args.max_steps < 1:
-        raise UserError(f"--max-steps = {args.max_steps}; allowed [1, inf)")
-    folder = api.refdem(load_config(args.config, args.set), args.out, max_steps=args.max_steps,
-                        progress=False if args.no_progress else None, settled=args.settled)
+    with as_flags(max_steps="--max-steps"):
+        folder = api.refdem(load_config(args.config, args.set), args.out, max_steps=args.max_steps,
+                            progress=False if args.no_progress else None, settled=args.settled)
     s = folder.summary
     steps_s = s.engine["particle_steps_per_s"]
     print(f"run folder: {folder.path}")

@@ -19,7 +19,8 @@ import trimesh
 
 from ..config import MillConfig
 from ..derived import Derived, derive
-from ..engine.contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from ..engine.contactlaw import (PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS,
+                                 property_lines)
 from ..engine.dumpfiles import last_frame
 from ..engine.dumps import contact_dump_lines
 from ..engine.launch import run_engine

@@ -162,7 +162,7 @@ def energy_report(source, size_class: int = 0) -> EnergyReport:
         raise UserError(str(e)) from None
     classes = sorted(set(data.rocks()["size_class"].tolist()))
     if size_class not in classes:
-        raise UserError(f"size class {size_class}: no rocks of that class in {data.path}; allowed "
+        raise UserError(f"size_class = {size_class}: no rocks of that class in {data.path}; allowed "
                         f"{', '.join(map(str, classes)) or 'none (no rocks)'}")
     s = summary(data)
     balance = energy_balance_of(run_dir, data)

@@ -320,7 +320,7 @@ def build_deck(cfg: MillConfig, derived: Derived, energy_lines=None, has_lifters
         "variable        spd atom sqrt(vx*vx+vy*vy+vz*vz)",
         "compute         vball balls reduce ave v_spd",
         "compute         vrock rocks reduce ave v_spd",
-        f"thermo_style    custom step atoms ke c_vball c_vrock {{torque}}",
+        "thermo_style    custom step atoms ke c_vball c_vrock {torque}",
         "thermo_modify   lost ignore norm no flush yes",   # the log is current when a run is stopped
         f"thermo          {thermo_every}"])
     common = "\n".join([

@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import pandas as pd
 
 from ..breakage.histories import Histories
 from ..breakage.params import BreakageParameterError, Material
@@ -59,8 +60,11 @@ from ..energy.store import EnergyData, load_energy
 from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
 from ..fileio import atomic_write_json
+from ..figures import render
+from ..runfolder import safe_subdir
 from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
+from .plots import compare_panel, first_order_panel, last_frames, psd_panel, regeneration_panel, snapshots_panel
 from .population import FINES_POLICIES, Population, feed_population, regenerate
 from .state import FORMAT, STATE_FILE, GrindState, TopCurve, load_state
 
@@ -473,12 +477,86 @@ def write_summary(grind_dir: Path, state: GrindState, figures: bool = True) -> d
                "psd_after_cycle": state.psd}
     if figures:
         try:
-            from .plots import make_figures
-            summary["figures"] = make_figures(grind_dir, state, fo)
+            made = render(safe_subdir(grind_dir, "figures"), grind_panels(grind_dir, state, fo))
+            summary["figures"] = [str(Path(f).relative_to(grind_dir)) for f in made]
         except Exception as e:  # noqa: BLE001 - a figure must never lose the summary
             summary["figures_error"] = repr(e)
     atomic_write_json(Path(grind_dir) / "summary.json", summary, indent=1)
     return summary
+
+
+def grind_panels(grind_dir: Path, state: GrindState, fo: dict) -> list:
+    """The figures of a grind folder (pygrind.grind.plots): first-order plot, size distributions,
+    the regeneration ledger (after a cycle), the cycles' last snapshots (when there are any)."""
+    panels = [first_order_panel(state, fo), psd_panel(state)]
+    if state.cycles:
+        panels.append(regeneration_panel(state))
+    snaps = last_frames(grind_dir, state)
+    if snaps:
+        panels.append(snapshots_panel(snaps, config_of_state(state).mill.diameter_mm * 1e-3 / 2))
+    return panels
+
+
+@dataclass
+class GrindResult:
+    """A grind folder's result (``pygrind grind``, :func:`pygrind.api.grind`): its state and the
+    summary written to summary.json. `table` has a row per cycle; `report()` is what the command
+    prints; `save()` rewrites summary.json and the figures; `plot()` draws the figures."""
+    folder: Path
+    state: GrindState
+    summary: dict
+
+    @property
+    def table(self):
+        """One row per cycle: its end time (s), top size left, rocks before and after, S of the cycle."""
+        return pd.DataFrame([{k: c.get(k) for k in ("cycle", "t_end_s", "w_top", "n_rocks_before", "n_rocks_after",
+                                                    "S_cycle_per_min")} for c in self.state.cycles])
+
+    def save(self) -> dict:
+        self.summary = write_summary(self.folder, self.state)
+        return self.summary
+
+    def plot(self, target=None):
+        return render(target, grind_panels(self.folder, self.state, first_order_analysis(self.state)))
+
+    def compare(self, others: dict, target) -> list:
+        """first_order_compare.png of this grind and others (label -> GrindResult) into target."""
+        curves = {self.folder.name: (self.state, first_order_analysis(self.state))}
+        curves.update({k: (o.state, first_order_analysis(o.state)) for k, o in others.items()})
+        return render(target, [compare_panel(curves)])
+
+    def report(self) -> str:
+        s = self.summary
+        fo = s.get("first_order", {})
+        mb = s["mass_balance"]
+        lines = [f"grind folder: {self.folder}; status {s['status']}, {s['cycles_done']} cycles, grinding time "
+                 f"{s['t_grind_s']:.3f} s, top size at {s['w_top']:.3f} of its initial mass",
+                 f"mass balance: charge {mb['charge_kg']:.6g} kg = DEM {mb['dem_rock_kg']:.6g} + pending "
+                 f"{mb['pending_kg']:.3g} + fines {mb['fines_kg']:.6g}; worst regeneration error "
+                 f"{mb['max_abs_rel_error']:.1e}"]
+        if "S_grind_per_min" in fo:
+            line = f"first-order slope S = {fo['S_grind_per_min']:.4g} /min"
+            if "S_basic_per_min" in fo:
+                line += (f"; S from the basic energy data (cycle 1) = {fo['S_basic_per_min']:.4g} /min, "
+                         f"ratio {fo['S_ratio_grind_over_basic']:.3f}")
+            lines.append(line)
+        st = fo.get("straightness")
+        if st:
+            lines.append(f"straightness: cycle ends deviate from the line by up to {fo['max_abs_z_cycle_ends']:.2f} "
+                         f"sigma; {fo['n_eff_top']:.0f} particles at one rate give up to "
+                         f"{st['max_abs_z_95_first_order']:.2f} (95 %), p = {st['p_value']:.3f}: "
+                         f"{'straight' if st['straight'] else 'bent'} within their scatter")
+        return "\n".join(lines)
+
+
+def open_grind(grind_dir) -> GrindResult:
+    """The result of an existing grind folder, its summary rewritten from its state; UserError if it
+    holds no state.json (not a grind folder)."""
+    grind_dir = Path(grind_dir)
+    state = load_state(grind_dir)
+    if state is None:
+        raise UserError(f"{grind_dir}: no state.json there (not a grind folder)")
+    return GrindResult(grind_dir, state, write_summary(grind_dir, state))
 
 
 def config_of_state(state: GrindState) -> MillConfig:

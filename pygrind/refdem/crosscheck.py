@@ -33,17 +33,33 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+from scipy.stats import t as student_t
 
-from ..config import MillConfig, load_config
-from ..errors import UserError
+from ..breakage.direct import S_dem, jackknife_interval, jackknife_S
+from ..breakage.histories import load_histories
+from ..breakage.params import Material
+from ..config import MillConfig, dump_toml, load_config
+from ..energy.analysis import energy_spectrum, log_edges, record_run_energy
+from ..energy.store import load_energy
+from ..engine.runner import run_condition
+from ..errors import EngineError, UserError
+from ..figures import render
 from ..fileio import atomic_write_json, atomic_write_text
-from .metrics import MIN_SNAPSHOTS_PER_BLOCK
-from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band, bootstrap_ratio_interval, bootstrap_weights,
-                              half_width_rel, jackknife_ratio_interval, poisson_ratio_interval, ratio_of_sums,
+from ..runfolder import run_status, wall_time_s
+from ..signals import child_setup
+from .metrics import MIN_SNAPSHOTS_PER_BLOCK, block_metrics, run_config
+from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band,
+                              bootstrap_ratio_interval, bootstrap_weights,
+                              half_width_rel, jackknife_ratio_interval,
+                              jackknife_se_rel, n_blocks_for,
+                              poisson_ratio_interval, ratio_of_sums,
                               record_needed_s, replicates, verdict)
+from .run import particles_from_dump, run_refdem
 
 #: overrides that make the base mill a small cross-check condition (the record length is set below)
 CONDITION = ["name=crosscheck", "rock.top_size_mm=9.44", "rock.n_sizes=2", "sim.settle_time_s=0.5",
@@ -80,23 +96,18 @@ def crosscheck_config(path: str | Path | None = None, overrides: list[str] | Non
 
 
 def _material(xE0: float = 2.0, Eb: float = 8.1):
-    from ..breakage.params import Material
     return Material(xE0_Jmm_per_kg=xE0, Eb_J_per_kg=Eb)
 
 
 def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
     """Headline S (1/min) of the top size class for the base material: the DEM's own breakage on the
     real record (:func:`pygrind.breakage.direct.S_dem`)."""
-    from ..breakage.direct import S_dem
-    from ..breakage.histories import load_histories
     return float(S_dem(load_histories(run_dir).of_class(0), _material(xE0, Eb)))
 
 
 def top_class_S_blocks(run_dir: Path, block_s: float, xE0: float = 2.0, Eb: float = 8.1) -> dict:
     """Headline S (1/min) of the top size class on the record cut to whole blocks of block_s and its
     delete-one-block values (:func:`pygrind.breakage.direct.jackknife_S`), JSON-ready."""
-    from ..breakage.direct import jackknife_S
-    from ..breakage.histories import load_histories
     S, loo, nb = jackknife_S(load_histories(run_dir).of_class(0), _material(xE0, Eb), block_s)
     return {"S_per_min": float(S), "loo_per_min": [float(v) for v in loo], "n_blocks": int(nb),
             "block_s": float(block_s)}
@@ -105,7 +116,6 @@ def top_class_S_blocks(run_dir: Path, block_s: float, xE0: float = 2.0, Eb: floa
 def run_blocks(run_dir: Path) -> dict:
     """One run's per-block metrics (:func:`pygrind.refdem.metrics.block_metrics`) and its top-class S
     with the delete-one-block values, on the same blocks: what crosscheck.json keeps per run."""
-    from .metrics import block_metrics
     b = block_metrics(run_dir)
     b["S"] = top_class_S_blocks(run_dir, b["block_s"])
     return b
@@ -203,10 +213,6 @@ def projected_half_widths(run: dict, record_s: float) -> dict[str, float]:
     relative standard error (:func:`~pygrind.refdem.ratio_intervals.jackknife_se_rel`; S: its
     delete-one-block jackknife), shrinking as 1/sqrt(record), times Student's t of the new block
     count; counts and rates at least the Poisson 1.96 sqrt(2 / N)."""
-    from scipy.stats import t as student_t
-
-    from ..breakage.direct import jackknife_interval
-    from .ratio_intervals import jackknife_se_rel, n_blocks_for
     shrink = math.sqrt(run["record_s"] / record_s)
     q = float(student_t.ppf(0.975, n_blocks_for(record_s, run.get("revolution_s")) - 1))
     out = {}
@@ -242,44 +248,70 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def recompute(out_dir: str | Path, band: Band = BAND) -> dict:
+def recompute(out_dir: str | Path, band: Band = BAND) -> CrosscheckResult:
     """The result from a saved out_dir/crosscheck.json without rerunning either engine (its block
     data; a file without them is recomputed from the two run folders it names)."""
     p = Path(out_dir) / "crosscheck.json"
     if not p.exists():
-        raise UserError(f"--from {out_dir}: no crosscheck.json there")
+        raise UserError(f"from_dir = {out_dir}: no crosscheck.json there")
     saved = json.loads(p.read_text())
     if "blocks" not in saved:
-        return compare(Path(saved["liggghts_dir"]), Path(saved["numpy_dir"]), band)
-    return {**result_from_blocks(saved["blocks"], band),
-            **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure", "wall_time_s") if k in saved}}
+        return CrosscheckResult(compare(Path(saved["liggghts_dir"]), Path(saved["numpy_dir"]), band))
+    return CrosscheckResult({**result_from_blocks(saved["blocks"], band),
+                             **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure", "wall_time_s")
+                                if k in saved}})
 
 
-def plot_spectra(liggghts_dir: Path, numpy_dir: Path, path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from ..energy.analysis import energy_spectrum, log_edges
-    from ..energy.store import load_energy
+def spectra_panel(liggghts_dir: Path, numpy_dir: Path):
+    """spectra.png: the top size class's collision energy spectra of both engines (cf. Fig. 3.7)."""
     edges = log_edges(1e-3, 30.0, 8)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for d, label in ((liggghts_dir, "LIGGGHTS (reconstructed)"), (numpy_dir, "numpy DEM (exact)")):
-        sp = energy_spectrum(load_energy(d), 0, edges=edges)
-        ok = sp.counts > 0
-        ax.loglog(sp.centers_J_per_kg[ok], sp.frequency_per_particle_s[ok], "o-", ms=3, label=label)
-    ax.set_xlabel("collision energy (J/kg)")
-    ax.set_ylabel("collisions per particle per s")
-    ax.set_title("Top size class collision energy spectra (cf. Fig. 3.7)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    spectra = [(energy_spectrum(load_energy(d), 0, edges=edges), label)
+               for d, label in ((liggghts_dir, "LIGGGHTS (reconstructed)"), (numpy_dir, "numpy DEM (exact)"))]
+
+    def draw(ax):
+        for sp, label in spectra:
+            ok = sp.counts > 0
+            ax.loglog(sp.centers_J_per_kg[ok], sp.frequency_per_particle_s[ok], "o-", ms=3, label=label)
+        ax.set_xlabel("collision energy (J/kg)")
+        ax.set_ylabel("collisions per particle per s")
+        ax.set_title("Top size class collision energy spectra (cf. Fig. 3.7)")
+        ax.legend()
+    return ("spectra.png", (6, 4), 1, draw)
+
+
+@dataclass
+class CrosscheckResult:
+    """The cross-check of the two engines (``pygrind crosscheck``, :func:`pygrind.api.crosscheck`):
+    `result` is crosscheck.json's content (rows with ratio, 95 % interval, verdict and note; the
+    summary; every metric per block of both runs; wall times). `table` has a row per metric;
+    `report()` is the printed table; `save(folder)` writes crosscheck.json and crosscheck.txt;
+    `plot(target)` draws the spectra of both runs (their folders must still exist)."""
+    result: dict
+
+    @property
+    def table(self) -> pd.DataFrame:
+        rows = pd.DataFrame(self.result["rows"])
+        lo_hi = pd.DataFrame(rows.pop("ci95").tolist(), columns=["ci95_low", "ci95_high"])
+        return pd.concat([rows, lo_hi], axis=1).set_index("metric")
+
+    @property
+    def summary(self) -> dict:
+        return self.result["summary"]
+
+    def report(self) -> str:
+        return format_table(self.result)
+
+    def save(self, folder) -> list[Path]:
+        folder = Path(folder)
+        return [atomic_write_json(folder / "crosscheck.json", self.result, default=float),
+                atomic_write_text(folder / "crosscheck.txt", self.report() + "\n")]
+
+    def plot(self, target=None):
+        return render(target, [spectra_panel(Path(self.result["liggghts_dir"]), Path(self.result["numpy_dir"]))])
 
 
 def _check_same_condition(run_dir: Path, cfg: MillConfig) -> None:
     """A finished run folder is reused only for the same condition (a quick record is not a default one)."""
-    from .metrics import run_config
     if run_config(run_dir) != cfg:
         raise UserError(f"{run_dir} holds a finished run of another condition (e.g. another record "
                         f"length); give another --out or remove it")
@@ -296,8 +328,6 @@ class _NumpyChild:
         self.log = out / "numpy.log"
 
     def start(self, lig: Path) -> None:
-        from ..config import dump_toml
-        from ..signals import child_setup
         cond = self.out / "numpy-condition.toml"
         atomic_write_text(cond, dump_toml(self.cfg))
         if self.nump.exists():
@@ -310,7 +340,6 @@ class _NumpyChild:
 
     def wait(self) -> None:
         """Wait for the child; EngineError (with the log's last lines) if it failed."""
-        from ..errors import EngineError
         if self.proc is None:
             return
         rc = self.proc.wait()
@@ -329,7 +358,7 @@ class _NumpyChild:
 
 
 def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None = None, profile=None,
-                   concurrent: bool | None = None) -> dict:
+                   concurrent: bool | None = None) -> CrosscheckResult:
     """Run both engines into out_dir/liggghts and out_dir/numpy (reusing finished runs of the same
     condition), compare, and write crosscheck.json (with every metric per block of both runs),
     crosscheck.txt and spectra.png.  profile: the LiggghtsProfile of the LIGGGHTS run (None:
@@ -337,10 +366,6 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     LIGGGHTS run (and to the numpy DEM when it runs alone).
     concurrent (None: when the machine has 2 cores or more): the numpy DEM runs as a child process
     from the moment LIGGGHTS' bed has settled, beside LIGGGHTS' rotation, instead of after it."""
-    from ..runfolder import run_status
-    from ..engine.runner import run_condition
-    from ..energy.analysis import record_run_energy
-    from .run import particles_from_dump, run_refdem
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if profile is None:
@@ -358,12 +383,8 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     child = _NumpyChild(cfg, out, nump) if concurrent and not numpy_done else None
     try:
         if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
-            try:
-                run_condition(cfg, lig, profile=profile, overwrite=True,
-                              on_settled=child.start if child is not None else None)
-            finally:
-                if (lig / "summary.json").is_file():
-                    record_run_energy(lig)
+            run_condition(cfg, lig, profile=profile, overwrite=True, on_recorded=record_run_energy,
+                          on_settled=child.start if child is not None else None)
         else:
             _check_same_condition(lig, cfg)
         if child is not None and child.proc is not None:
@@ -375,18 +396,16 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     finally:
         if child is not None:
             child.stop()
-    res = compare(lig, nump)
-    res["figure"] = str(plot_spectra(lig, nump, out / "spectra.png"))
-    res["wall_time_s"] = {**_wall_times(lig, nump), "crosscheck": time.perf_counter() - t0,
-                          "concurrent": bool(child is not None)}
-    atomic_write_json(out / "crosscheck.json", res, default=float)
-    atomic_write_text(out / "crosscheck.txt", format_table(res) + "\n")
+    res = CrosscheckResult(compare(lig, nump))
+    res.result["figure"] = res.plot(out)[0]
+    res.result["wall_time_s"] = {**_wall_times(lig, nump), "crosscheck": time.perf_counter() - t0,
+                                 "concurrent": bool(child is not None)}
+    res.save(out)
     return res
 
 
 def _wall_times(lig: Path, nump: Path) -> dict:
     """Wall time (s) of each engine's run, from the summaries (0 where a summary cannot be read)."""
-    from ..runfolder import wall_time_s
     out = {}
     for name, d in (("liggghts", lig), ("numpy", nump)):
         try:

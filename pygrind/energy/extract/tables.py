@@ -10,7 +10,6 @@ import numpy as np
 from ...contact_law import M_T_FACTOR, Law
 from ...derived import Derived
 from ...engine.dumpfiles import last_frame
-from ...errors import UserError
 from ..reconstruct import interval_form_discrete
 from ..store import KIND_BALL, KIND_ROCK, size_class_of
 
