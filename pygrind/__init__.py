@@ -39,8 +39,8 @@ _LAZY = {
     "Histories": "pygrind.breakage.histories",
     "solve_kinetics": "pygrind.kinetics.batch", "KineticsResult": "pygrind.kinetics.batch",
     "solve_liberation": "pygrind.liberation.batch", "LiberationResult": "pygrind.liberation.batch",
-    "KineticsSpec": "pygrind.kinetics.spec", "LiberateSpec": "pygrind.kinetics.spec",
-    "load_kinetics_spec": "pygrind.kinetics.spec", "load_liberate_spec": "pygrind.kinetics.spec",
+    "KineticsSpec": "pygrind.kinetics.spec", "LiberateSpec": "pygrind.liberation.spec",
+    "load_kinetics_spec": "pygrind.kinetics.spec", "load_liberate_spec": "pygrind.liberation.spec",
     "LiggghtsProfile": "pygrind.engine.profile", "resolve_profile": "pygrind.engine.profile",
 }
 
@@ -57,7 +57,8 @@ if TYPE_CHECKING:   # for type checkers and editors: the same names, imported ea
     from .breakage.params import Material  # noqa: F401
     from .breakage.report import RateResult  # noqa: F401
     from .kinetics.batch import KineticsResult, solve_kinetics  # noqa: F401
-    from .kinetics.spec import KineticsSpec, LiberateSpec, load_kinetics_spec, load_liberate_spec  # noqa: F401
+    from .kinetics.spec import KineticsSpec, load_kinetics_spec  # noqa: F401
+    from .liberation.spec import LiberateSpec, load_liberate_spec  # noqa: F401
     from .liberation.batch import LiberationResult, solve_liberation  # noqa: F401
     from .api import RunFolder  # noqa: F401
     from .runfolder import RunSummary  # noqa: F401

@@ -18,11 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pygrind.kinetics import plots
+from pygrind.kinetics import plots as kplots
+from pygrind.liberation import plots as lplots
 from pygrind.liberation import batch as liberation_batch
 from pygrind.kinetics.model import (breakage_matrix, cumulative_breakage, representative_sizes_mm,
                                     solve_batch, specific_rates)
-from pygrind.kinetics.spec import load_kinetics_spec, load_liberate_spec
+from pygrind.kinetics.spec import load_kinetics_spec
+from pygrind.liberation.spec import load_liberate_spec
 from pygrind.liberation.model import (degree_of_liberation, grade_distribution_by_size,
                                       time_to_liberation)
 
@@ -44,7 +46,7 @@ def main():
         S = specific_rates(s.sieves_mm, s.rate)
         b = breakage_matrix(cumulative_breakage(s.sieves_mm, s.breakage))
         w = solve_batch(S, b, s.feed, s.times_min)
-        plots.fig_size_distributions(s.sieves_mm, s.times_min, w, out / f"fig4_4_{name}.png",
+        kplots.fig_size_distributions(s.sieves_mm, s.times_min, w, out / f"fig4_4_{name}.png",
                                      title=f"{name}: size distributions (cf. Fig. 4.4)")
 
     # Fig. 4.13 (middling, 1-8 min)
@@ -52,12 +54,12 @@ def main():
     model, w0, _ = liberation_batch.build_liberation(sm)
     for t in (1.0, 2.0, 4.0, 8.0):
         gd = grade_distribution_by_size(model.solve(w0, [t])[0])
-        plots.fig_grade_by_size(sm.sieves_mm, gd, [0, 2, 4, 6], out / f"fig4_13_middling_{t:g}min.png", t)
+        lplots.fig_grade_by_size(sm.sieves_mm, gd, [0, 2, 4, 6], out / f"fig4_13_middling_{t:g}min.png", t)
 
     # Fig. 2.4 and 4.15 (concentrate)
     sc = load_liberate_spec(EX / "liberate_concentrate.toml")
     mid = representative_sizes_mm(sc.sieves_mm, sc.texture.class_size)     # the spec's d_p convention
-    plots.fig_andrews_mika(sc.feed_grade, float(mid[0]), sc.texture.D_lib_mm, sc.texture.delta0,
+    lplots.fig_andrews_mika(sc.feed_grade, float(mid[0]), sc.texture.D_lib_mm, sc.texture.delta0,
                            out / "fig2_4_andrews_mika.png", float(mid[-1]))
     print(f"{'feed grade assumption':48s} {'L(0)':>6s} {'t80 (min)':>10s} {'P80 (mm)':>9s}")
     variants = [("crushed from 9.5 mm (example spec)", dict()),
@@ -74,7 +76,7 @@ def main():
             t = np.arange(0.0, 64.5, 0.5)
             L = degree_of_liberation(model.solve(w0, t))
             wt = model.solve(w0, [r.time_min])[0].sum(-1)
-            plots.fig_liberation(t, L, sc.sieves_mm, wt, r, out / "fig4_15_concentrate.png", THESIS)
+            lplots.fig_liberation(t, L, sc.sieves_mm, wt, r, out / "fig4_15_concentrate.png", THESIS)
     print(f"{'thesis (Fig. 4.15)':48s} {'':6s} {THESIS[0]:10.2f} {THESIS[1]:9.4f}")
     print(f"figures in {out}/")
 

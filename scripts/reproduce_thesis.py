@@ -107,7 +107,7 @@ class Row:
 # --------------------------------------------------------------------------
 
 def _liberate_spec(name: str, **changes):
-    from pygrind.kinetics.spec import load_liberate_spec
+    from pygrind.liberation.spec import load_liberate_spec
     spec = load_liberate_spec(EX / f"liberate_{name}.toml")
     return dataclasses.replace(spec, **changes) if changes else spec
 

@@ -238,9 +238,9 @@ def test_solve_liberation_leaves_the_spec_and_gives_tables(tmp_path):
     files = r.plot(tmp_path / "figs")
     assert [Path(f).name for f in files] == ["size_distributions.png", "grade_by_size.png", "andrews_mika.png",
                                              "liberation.png"]
-    from pygrind.cli import kinetics as kin_commands        # the old entry point, on the same result
-    old = kin_commands.run_liberate(spec, tmp_path / "o", 0.5, figures=False)
-    assert old["summary"]["target"]["liberation"] == 0.5 and (tmp_path / "o" / "liberation.csv").exists()
+    r.save(tmp_path / "o", figures=False)
+    saved = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert saved["target"]["liberation"] == 0.5 and (tmp_path / "o" / "liberation.csv").exists()
 
 
 # ---------------------------------------------------------------- the walk-through, with LIGGGHTS

@@ -9,12 +9,12 @@ import pandas as pd
 import pytest
 
 from pygrind.errors import UserError
-from pygrind.cli import kinetics as commands
+from pygrind.cli import liberate as commands
 from pygrind.kinetics.model import (SIZE_CONVENTIONS, BreakageParams, RateParams, breakage_matrix,
                                     cumulative_breakage, passing_size,
                                     representative_sizes_mm, solve_batch, specific_rates,
                                     sqrt2_sieves)
-from pygrind.kinetics.spec import load_liberate_spec
+from pygrind.liberation.spec import load_liberate_spec
 from pygrind.liberation.grades import (GRADE_REP, grade_class_of, king_bounds,
                                        progeny_grade_distribution)
 from pygrind.liberation.model import (GradeLaw, GradeObservation, GradeSample, SizeGradeModel,

@@ -22,7 +22,8 @@ COMMAND_MODULES = [
     "pygrind.cli.run",              # run, config
     "pygrind.cli.energy",           # energy
     "pygrind.cli.rate",             # rate, replay
-    "pygrind.cli.kinetics",         # kinetics, liberate
+    "pygrind.cli.kinetics",         # kinetics
+    "pygrind.cli.liberate",         # liberate
     "pygrind.cli.refdem",           # refdem
     "pygrind.cli.crosscheck",       # crosscheck
     "pygrind.cli.grind",            # grind

@@ -14,13 +14,16 @@ the particles).
 from __future__ import annotations
 
 import math
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config import MillConfig
+from ..fileio import atomic_write_text
 from ..geometry import DrumGeometry
+from .frame import to_engine
 
 if TYPE_CHECKING:
     import trimesh
@@ -209,7 +212,6 @@ def mesh_quality(mesh: trimesh.Trimesh) -> dict:
 def write_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
     """ASCII STL (LIGGGHTS cannot read binary STL), written atomically (a link at path is replaced,
     never followed: pygrind.fileio)."""
-    from ..fileio import atomic_write_text
     text = mesh.export(file_type="stl_ascii")
     return atomic_write_text(path, text if isinstance(text, str) else text.decode("utf-8"))
 
@@ -306,7 +308,6 @@ def engine_meshes(cfg: MillConfig, geometry: DrumGeometry) -> dict[str, trimesh.
 
 def write_engine_stl(mesh: trimesh.Trimesh, path: str | Path) -> Path:
     """A world-frame mesh written as ASCII STL in LIGGGHTS' engine frame (pygrind.engine.frame)."""
-    from .frame import to_engine
     return write_stl(_trimesh().Trimesh(to_engine(mesh.vertices), mesh.faces.copy(), process=False), path)
 
 
@@ -362,7 +363,6 @@ DEFAULT_MESHES = ("drum", "shell", "lifters")
 def default_mesh_path(name: str):
     """The shipped default mesh `name` (drum, shell or lifters) as an importlib.resources Traversable
     (a file on disk for a normal install; read it with .read_text() or importlib.resources.as_file)."""
-    from importlib import resources
     if name not in DEFAULT_MESHES:
         raise ValueError(f"default mesh {name!r}; allowed: {', '.join(DEFAULT_MESHES)}")
     return resources.files("pygrind").joinpath("data").joinpath("meshes").joinpath(f"{name}.stl")

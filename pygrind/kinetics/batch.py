@@ -14,8 +14,13 @@ import numpy as np
 import pandas as pd
 
 from ..errors import UserError
+from ..figures import render
 from ..fileio import atomic_write_json
-from .spec import KineticsSpec
+from .fit import fit_batch, fit_breakage_function
+from .model import (bii_estimate, breakage_matrix, cumulative_breakage, cumulative_passing, passing_size,
+                    rate_reference_mm, representative_sizes_mm, solve_batch, specific_rates)
+from .plots import kinetics_panels
+from .spec import KineticsSpec, load_kinetics_spec, load_size_data
 
 
 def as_spec(spec, loader, kind: type):
@@ -64,7 +69,6 @@ class KineticsResult:
     @property
     def table(self) -> pd.DataFrame:
         """Long table, one row per (time, size class): upper sieve, mass fraction, cumulative passing."""
-        from .model import cumulative_passing
         x, t, n = self.spec.sieves_mm, self.spec.times_min, self.spec.sieves_mm.size
         return pd.DataFrame({"time_min": np.repeat(t, n), "size_class": np.tile(np.arange(1, n + 1), t.size),
                              "upper_sieve_mm": np.tile(x, t.size), "mass_fraction": self.w.ravel(),
@@ -91,8 +95,6 @@ class KineticsResult:
     def plot(self, target=None):
         """Size distributions over time (and bii.png for a BII fit): into a folder, into Axes, or as
         new Figures (target None); see pygrind.figures.render."""
-        from ..figures import render
-        from .plots import kinetics_panels
         return render(target, kinetics_panels(self))
 
     def report(self) -> str:
@@ -108,9 +110,6 @@ class KineticsResult:
 def solve_kinetics(spec) -> KineticsResult:
     """Solve a kinetics spec (a KineticsSpec or the path of its TOML file); fit it to the spec's
     measured data if it names any (BII for a single top-size feed, then least squares)."""
-    from .model import (breakage_matrix, cumulative_breakage, passing_size, rate_reference_mm,
-                        representative_sizes_mm, solve_batch, specific_rates)
-    from .spec import load_kinetics_spec
     spec, source = as_spec(spec, load_kinetics_spec, KineticsSpec)
     x = spec.sieves_mm
     S = specific_rates(x, spec.rate)
@@ -133,9 +132,6 @@ def solve_kinetics(spec) -> KineticsResult:
 
 def _fit(res: KineticsResult) -> None:
     """BII estimate (single top-size feed, Eq. 2.7) and least squares to the spec's measured data."""
-    from .fit import fit_batch, fit_breakage_function
-    from .model import bii_estimate
-    from .spec import load_size_data
     spec, x = res.spec, res.spec.sieves_mm
     tm, wm = load_size_data(spec.data_csv, x.size)
     res.measured = (tm, wm)

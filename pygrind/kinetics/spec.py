@@ -1,7 +1,8 @@
-"""TOML specs of the ``kinetics`` and ``liberate`` commands.
+"""The TOML spec of the ``kinetics`` command, and the spec-file helpers the ``liberate`` spec
+(pygrind.liberation.spec) shares.
 
 Interface units are the thesis's Chapter-4 units: sizes in mm (``*_mm``) or micrometres
-(``*_um``, converted to mm), times in min, rates in 1/min.  See ``examples/*.toml``.
+(``*_um``, converted to mm), times in min, rates in 1/min.  See ``examples/kinetics*.toml``.
 
 kinetics spec::
 
@@ -13,21 +14,6 @@ kinetics spec::
     [feed]      size_fractions = [...]          # default: everything in class 1
     [time]      times_min = [...]               # or t_end_min + dt_min
     [fit]       data_csv = "file.csv", fit_mu = false   # optional: BII + least squares
-
-liberate spec::
-
-    [sizes]     as above
-    [[breakage.samples]]  name, grade, A_per_min, alpha, Phi, gamma, beta   # Tables 4.3-4.4
-    [breakage]  mu_mm, Lambda (optional); reference, class_size as [rate] above (Eq. 4.1)
-    [liberation] delta0, eta, D_lib_um = [...] (or D_lib_mm), weights (opt.)
-                 or grain_size_um = [...], grain_passing = [...]  (Table 4.5 method)
-                 class_size = "upper" | "geometric" | "lower"  (d_p, d_p' of Eqs. 2.13-2.22;
-                 default "upper")
-    [feed]      size_fractions, grade, grade_model = "crushed" | "narrow" | "explicit",
-                parent_size_mm (crushed), grade_fractions (explicit)
-    [time]      t_end_min, dt_min               # or times_min
-    [target]    liberation = 0.8, t_max_min = 256, passing = 0.8
-    [fit]       grade_csv = "file.csv"          # optional: fit delta0, eta
 
 Both accept an informational ``[mill]`` table (e.g. Table 4.2), copied to the outputs, and
 ``title`` / ``note`` strings.  The conventions in use (reference, class sizes) are written to
@@ -42,15 +28,15 @@ from typing import Any
 
 import numpy as np
 
+from ..config import ConfigError, read_config_text
 from ..errors import SpecError, UserError
 from ..validation import Bound, check, interval, require
-from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RateParams,
-                    check_fractions, check_sieves, sqrt2_sieves)
+from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RateParams, check_fractions, check_sieves,
+                    sqrt2_sieves)
 
 
 def read_toml(path) -> dict:
     """A spec file's TOML (bounded read: pygrind.config.read_config_text), SpecError if unreadable."""
-    from ..config import ConfigError, read_config_text
     p = Path(path)
     try:
         text = read_config_text(p, "spec file")
@@ -62,7 +48,7 @@ def read_toml(path) -> dict:
         raise UserError(f"{p}: not valid TOML: {e}") from None
 
 
-def _section(d: dict, name: str, allowed: set[str], required: bool = True) -> dict:
+def section(d: dict, name: str, allowed: set[str], required: bool = True) -> dict:
     if name not in d:
         if required:
             raise UserError(f"spec: section [{name}] is missing")
@@ -76,11 +62,11 @@ def _section(d: dict, name: str, allowed: set[str], required: bool = True) -> di
     return sec
 
 
-def _need(sec: dict, sec_name: str, key: str) -> Any:
+def need(sec: dict, sec_name: str, key: str) -> Any:
     return require(sec, key, f"spec: [{sec_name}]", SpecError)
 
 
-def _number(sec: dict, sec_name: str, key: str, default: float) -> float:
+def number(sec: dict, sec_name: str, key: str, default: float) -> float:
     """sec[key] (default if absent) as a float; a SpecError if it is not a finite number (the
     models check its range)."""
     return float(check(f"{sec_name}.{key}", sec.get(key, default), interval("(-inf, inf)"), SpecError))
@@ -90,7 +76,7 @@ def _number(sec: dict, sec_name: str, key: str, default: float) -> float:
 MAX_TIMES = 20_000
 
 
-def _floats(where: str, v) -> np.ndarray:
+def floats(where: str, v) -> np.ndarray:
     """v as a 1-D float array, a SpecError naming where if it is not a list of numbers."""
     try:
         a = np.asarray(v, float)
@@ -101,25 +87,25 @@ def _floats(where: str, v) -> np.ndarray:
     return a
 
 
-def _check_top(d: dict, allowed: set[str]):
+def check_top(d: dict, allowed: set[str]):
     unknown = set(d) - allowed
     if unknown:
         raise UserError(f"spec: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
 
 
 def parse_sizes(d: dict) -> np.ndarray:
-    sec = _section(d, "sizes", {"top_mm", "n", "sieves_mm"})
+    sec = section(d, "sizes", {"top_mm", "n", "sieves_mm"})
     if "sieves_mm" in sec:
         if "top_mm" in sec or "n" in sec:
             raise UserError("spec: [sizes] give either sieves_mm or top_mm + n, not both")
         return check_sieves(sec["sieves_mm"], "sizes.sieves_mm")
-    return sqrt2_sieves(_need(sec, "sizes", "top_mm"), _need(sec, "sizes", "n"))
+    return sqrt2_sieves(need(sec, "sizes", "top_mm"), need(sec, "sizes", "n"))
 
 
 def parse_times(d: dict, default_end: float = 64.0) -> np.ndarray:
-    sec = _section(d, "time", {"times_min", "t_end_min", "dt_min"}, required=False)
+    sec = section(d, "time", {"times_min", "t_end_min", "dt_min"}, required=False)
     if "times_min" in sec:
-        t = _floats("time.times_min", sec["times_min"])
+        t = floats("time.times_min", sec["times_min"])
         if t.size > MAX_TIMES:
             raise SpecError(f"spec: time.times_min has {t.size} times; the time grid allows at most {MAX_TIMES}")
         if t.ndim != 1 or t.size == 0 or np.any(~np.isfinite(t)) or np.any(t < 0):
@@ -145,6 +131,8 @@ def parse_size_feed(sec: dict, n: int) -> np.ndarray:
 
 @dataclass
 class KineticsSpec:
+    """A kinetics spec: sieves (mm, the sink last), the rate law of Eq. (2.3), the breakage function of
+    Eq. (2.8), the feed's mass fractions, the times (min) and, optionally, measured data to fit."""
     sieves_mm: np.ndarray
     rate: RateParams
     breakage: BreakageParams
@@ -156,18 +144,18 @@ class KineticsSpec:
 
 def load_kinetics_spec(path) -> KineticsSpec:
     d = read_toml(path)
-    _check_top(d, {"sizes", "rate", "breakage", "feed", "time", "fit", "title", "note", "mill"})
+    check_top(d, {"sizes", "rate", "breakage", "feed", "time", "fit", "title", "note", "mill"})
     x = parse_sizes(d)
-    r = _section(d, "rate", {"A_per_min", "alpha", "mu_mm", "Lambda", "reference", "class_size"})
-    rate = RateParams(_need(r, "rate", "A_per_min"), _need(r, "rate", "alpha"),
+    r = section(d, "rate", {"A_per_min", "alpha", "mu_mm", "Lambda", "reference", "class_size"})
+    rate = RateParams(need(r, "rate", "A_per_min"), need(r, "rate", "alpha"),
                       r.get("mu_mm"), r.get("Lambda", 0.0), r.get("reference", DEFAULT_REFERENCE),
                       r.get("class_size", DEFAULT_RATE_SIZE))
-    b = _section(d, "breakage", {"Phi", "gamma", "beta"})
-    brk = BreakageParams(_need(b, "breakage", "Phi"), _need(b, "breakage", "gamma"),
-                         _need(b, "breakage", "beta"))
-    feed = parse_size_feed(_section(d, "feed", {"size_fractions"}, required=False), x.size)
+    b = section(d, "breakage", {"Phi", "gamma", "beta"})
+    brk = BreakageParams(need(b, "breakage", "Phi"), need(b, "breakage", "gamma"),
+                         need(b, "breakage", "beta"))
+    feed = parse_size_feed(section(d, "feed", {"size_fractions"}, required=False), x.size)
     t = parse_times(d, 16.0)
-    f = _section(d, "fit", {"data_csv", "fit_mu"}, required=False)
+    f = section(d, "fit", {"data_csv", "fit_mu"}, required=False)
     csv = (Path(path).parent / f["data_csv"]) if "data_csv" in f else None
     return KineticsSpec(x, rate, brk, feed, t, csv, bool(f.get("fit_mu", False)))
 
@@ -186,107 +174,3 @@ def load_size_data(csv_path, n: int) -> tuple[np.ndarray, np.ndarray]:
     for row in a:
         check_fractions(row[1:], n, f"{p.name} at t = {row[0]:g} min")
     return a[:, 0], a[:, 1:]
-
-
-# --------------------------------------------------------------------------
-# liberate
-# --------------------------------------------------------------------------
-
-@dataclass
-class LiberateSpec:
-    sieves_mm: np.ndarray
-    law: Any                  # GradeLaw
-    texture: Any              # Texture
-    size_feed: np.ndarray
-    feed_grade: float
-    grade_model: str
-    parent_size_mm: float | None
-    grade_fractions: Any
-    times_min: np.ndarray
-    target_liberation: float
-    t_max_min: float
-    passing: float
-    grade_csv: Path | None
-    samples: list
-    grain_table: tuple | None = None
-    mill: dict | None = None
-
-
-def load_liberate_spec(path) -> LiberateSpec:
-    from ..liberation.model import DEFAULT_GRADE_SIZE, GradeLaw, GradeSample, Texture
-    from ..liberation.texture import liberation_sizes
-    d = read_toml(path)
-    _check_top(d, {"sizes", "breakage", "liberation", "feed", "time", "target", "fit", "title",
-                   "note", "mill"})
-    x = parse_sizes(d)
-    b = _section(d, "breakage", {"samples", "mu_mm", "Lambda", "reference", "class_size"})
-    raw = _need(b, "breakage", "samples")
-    if not isinstance(raw, list) or not raw:
-        raise UserError("spec: [[breakage.samples]] must list at least one sample")
-    keys = {"name", "grade", "A_per_min", "alpha", "Phi", "gamma", "beta"}
-    samples = []
-    for i, s in enumerate(raw):
-        if not isinstance(s, dict):
-            raise SpecError(f"spec: breakage.samples[{i}] = {s!r} must be a table of {sorted(keys)}")
-        unknown = set(s) - keys
-        missing = keys - set(s) - {"name"}
-        if unknown or missing:
-            raise UserError(f"spec: breakage.samples[{i}]: unknown {sorted(unknown)}, "
-                            f"missing {sorted(missing)}")
-        samples.append(GradeSample(str(s.get("name", f"sample{i + 1}")), s["grade"], s["A_per_min"],
-                                   s["alpha"], s["Phi"], s["gamma"], s["beta"]))
-    law = GradeLaw.from_samples(samples, b.get("mu_mm"), b.get("Lambda", 0.0),
-                                b.get("reference", DEFAULT_REFERENCE),
-                                b.get("class_size", DEFAULT_RATE_SIZE))
-
-    lib = _section(d, "liberation", {"delta0", "eta", "D_lib_um", "D_lib_mm", "weights",
-                                     "grain_size_um", "grain_size_mm", "grain_passing",
-                                     "class_size"})
-    grain_table = None
-    if "D_lib_um" in lib or "D_lib_mm" in lib:
-        if "grain_passing" in lib:
-            raise UserError("spec: [liberation] give either D_lib or a grain size distribution")
-        D = (_floats("liberation.D_lib_um", lib["D_lib_um"]) / 1000.0 if "D_lib_um" in lib
-             else _floats("liberation.D_lib_mm", lib["D_lib_mm"]))
-        w = lib.get("weights")
-    elif "grain_passing" in lib:
-        gs = (_floats("liberation.grain_size_um", lib["grain_size_um"]) / 1000.0 if "grain_size_um" in lib
-              else _floats("liberation.grain_size_mm", _need(lib, "liberation", "grain_size_mm")))
-        passing = _floats("liberation.grain_passing", lib["grain_passing"])
-        D, w = liberation_sizes(gs, passing)
-        grain_table = (gs, passing)
-    else:
-        raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
-    D = np.asarray(D, float).ravel()
-    tex = Texture(tuple(float(v) for v in D), _number(lib, "liberation", "delta0", 1.3),
-                  _number(lib, "liberation", "eta", 1.6),
-                  None if w is None else tuple(float(v) for v in w),
-                  lib.get("class_size", DEFAULT_GRADE_SIZE))
-
-    f = _section(d, "feed", {"size_fractions", "grade", "grade_model", "parent_size_mm",
-                             "grade_fractions"})
-    size_feed = parse_size_feed(f, x.size)
-    g = float(check("feed.grade", _need(f, "feed", "grade"), interval("[0, 1]"), SpecError))
-    model = str(f.get("grade_model", "explicit" if "grade_fractions" in f else "narrow"))
-    t = parse_times(d, 64.0)
-    tg = _section(d, "target", {"liberation", "t_max_min", "passing"}, required=False)
-    fit = _section(d, "fit", {"grade_csv"}, required=False)
-    return LiberateSpec(x, law, tex, size_feed, g, model, f.get("parent_size_mm"),
-                        f.get("grade_fractions"), t, _number(tg, "target", "liberation", 0.8),
-                        _number(tg, "target", "t_max_min", 256.0), _number(tg, "target", "passing", 0.8),
-                        (Path(path).parent / fit["grade_csv"]) if "grade_csv" in fit else None,
-                        samples, grain_table, d.get("mill"))
-
-
-def load_grade_data(csv_path):
-    """Measured grade distributions by size: CSV with header time_min, size_class (1-based),
-    then 12 grade-class fractions ({0}, (0,0.1], ..., (0.9,1), {1})."""
-    from ..liberation.model import GradeObservation
-    p = Path(csv_path)
-    if not p.is_file():
-        raise UserError(f"fit.grade_csv: {p} does not exist")
-    a = np.atleast_2d(np.genfromtxt(p, delimiter=",", skip_header=1))
-    if a.shape[1] != 14:
-        raise UserError(f"{p}: expected 14 columns (time_min, size_class, 12 grade fractions), "
-                        f"got {a.shape[1]}")
-    return [GradeObservation(float(r[0]), int(r[1]) - 1, r[2:]) for r in a]

@@ -1,6 +1,6 @@
 """Batch grinding of a liberate spec in size and grade, as a result object (units mm and min).
 
-:func:`build_feed` and :func:`build_liberation` turn a :class:`~pygrind.kinetics.spec.LiberateSpec`
+:func:`build_feed` and :func:`build_liberation` turn a :class:`~pygrind.liberation.spec.LiberateSpec`
 into the feed state and the :class:`~pygrind.liberation.model.SizeGradeModel` of Eq. (2.12);
 :func:`solve_liberation` solves it over the spec's times, finds the time to the target degree of
 liberation (Fig. 4.15) and, when the spec names measured grade distributions, fits delta0 and eta;
@@ -16,18 +16,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..figures import render
 from ..fileio import atomic_write_json
 from ..kinetics.batch import as_spec, conventions_line, output_dir
-from ..kinetics.spec import LiberateSpec
-from .model import SizeGradeModel, TargetResult
+from ..kinetics.model import passing_size, rate_reference_mm, representative_sizes_mm
+from .grades import GRADE_REP
+from .model import (SizeGradeModel, TargetResult, degree_of_liberation, feed_grade_distribution, feed_state,
+                    fit_texture, mineral_mass, time_to_liberation)
+from .plots import liberation_panels
+from .spec import LiberateSpec, load_grade_data, load_liberate_spec
 
 
 def build_feed(spec: LiberateSpec, texture=None):
     """Feed w0 ([j, k] or [m, j, k]) and its grade-class fractions from a LiberateSpec, for
     ``texture`` (default the spec's).  A "crushed" feed is broken to the representative size
     (``texture.class_size``) of the coarsest fed class."""
-    from ..kinetics.model import representative_sizes_mm
-    from .model import feed_grade_distribution, feed_state
     tex = spec.texture if texture is None else texture
     top = int(np.argmax(spec.size_feed > 0))
     d_feed = float(representative_sizes_mm(spec.sieves_mm, tex.class_size)[top])
@@ -58,8 +61,6 @@ class LiberationResult:
     @property
     def table(self) -> pd.DataFrame:
         """One row per time: degree of liberation, passing size (mm), total and mineral mass."""
-        from ..kinetics.model import passing_size
-        from .model import mineral_mass
         return pd.DataFrame({"time_min": self.spec.times_min, "degree_of_liberation": self.L,
                              "P_passing_mm": passing_size(self.spec.sieves_mm, self.w.sum(-1), self.spec.passing),
                              "total_mass": self.w.sum((1, 2)), "mineral_mass": mineral_mass(self.w)})
@@ -67,7 +68,6 @@ class LiberationResult:
     @property
     def size_grade(self) -> pd.DataFrame:
         """Long table, one row per (time, size class, grade class): sieve, grade, mass fraction."""
-        from .grades import GRADE_REP
         t, x = self.spec.times_min, self.spec.sieves_mm
         nt, n, K = t.size, x.size, GRADE_REP.size
         return pd.DataFrame({"time_min": np.repeat(t, n * K),
@@ -91,8 +91,6 @@ class LiberationResult:
     def plot(self, target=None):
         """Size distributions, grade by size, Andrews-Mika diagram, liberation curve: into a folder,
         into Axes, or as new Figures (target None); see pygrind.figures.render."""
-        from ..figures import render
-        from ..kinetics.plots import liberation_panels
         return render(target, liberation_panels(self))
 
     def report(self) -> str:
@@ -110,8 +108,6 @@ class LiberationResult:
 def solve_liberation(spec, target: float | None = None) -> LiberationResult:
     """Solve a liberate spec (a LiberateSpec or the path of its TOML file) over its times; ``target``
     overrides its target degree of liberation (the spec object is not changed)."""
-    from ..kinetics.spec import load_liberate_spec
-    from .model import degree_of_liberation, time_to_liberation
     spec, source = as_spec(spec, load_liberate_spec, LiberateSpec)
     if target is not None:
         spec = dataclasses.replace(spec, target_liberation=float(target))
@@ -128,7 +124,6 @@ def solve_liberation(spec, target: float | None = None) -> LiberationResult:
 
 
 def _summary(res: LiberationResult, feed_grades) -> dict:
-    from ..kinetics.model import rate_reference_mm, representative_sizes_mm
     spec, x, tg = res.spec, res.spec.sieves_mm, res.target
     tab = res.table
     mass, mineral = tab["total_mass"].to_numpy(), tab["mineral_mass"].to_numpy()
@@ -159,8 +154,6 @@ def _summary(res: LiberationResult, feed_grades) -> dict:
 
 def _fit_texture(spec: LiberateSpec) -> dict:
     """delta0 and eta fitted to the spec's measured grade distributions (fit.grade_csv)."""
-    from ..kinetics.spec import load_grade_data
-    from .model import fit_texture
     lf = fit_texture(spec.sieves_mm, spec.law, spec.texture.D_lib_mm, spec.texture.weights,
                      lambda tex: build_feed(spec, tex)[0], load_grade_data(spec.grade_csv),
                      guess=(spec.texture.delta0, spec.texture.eta), class_size=spec.texture.class_size)

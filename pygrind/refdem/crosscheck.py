@@ -53,12 +53,9 @@ from ..fileio import atomic_write_json, atomic_write_text
 from ..runfolder import run_status, wall_time_s
 from ..signals import child_setup
 from .metrics import MIN_SNAPSHOTS_PER_BLOCK, block_metrics, run_config
-from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band,
-                              bootstrap_ratio_interval, bootstrap_weights,
-                              half_width_rel, jackknife_ratio_interval,
-                              jackknife_se_rel, n_blocks_for,
-                              poisson_ratio_interval, ratio_of_sums,
-                              record_needed_s, replicates, verdict)
+from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band, bootstrap_ratio_interval, bootstrap_weights,
+                              half_width_rel, jackknife_ratio_interval, jackknife_se_rel, n_blocks_for,
+                              poisson_ratio_interval, ratio_of_sums, record_needed_s, replicates, verdict)
 from .run import particles_from_dump, run_refdem
 
 #: overrides that make the base mill a small cross-check condition (the record length is set below)

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..energy import store
-from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, sort_events
+from ..energy.analysis import BALANCE_TOLERANCE, balance_report
+from ..energy.store import BALANCE_KINDS, BALANCE_TERMS, KIND_BALL, KIND_ROCK, KIND_WALL, EnergyWriter, sort_events
 
 #: every event column written (the store's optional ones, e.g. open_at_end, included when it has them)
 EVENT_COLUMNS = getattr(store, "ALL_EVENT_COLUMNS", store.EVENT_COLUMNS)
@@ -95,8 +96,6 @@ def refdem_balance(start: dict, end: dict, tolerance: float | None = None) -> di
     pygrind.energy.analysis.balance_report) from two `RefDEM.energy_books()` snapshots: the exact
     per-step work of every contact kind and of the drum between them, and the change of the charge's
     kinetic, potential and stored elastic energy."""
-    from ..energy.analysis import BALANCE_TOLERANCE, balance_report
-    from ..energy.store import BALANCE_KINDS, BALANCE_TERMS
     per_kind = end["by_kind_J"] - start["by_kind_J"]
     terms = {t: float(per_kind[:, k].sum()) for k, t in enumerate(BALANCE_TERMS)}
     terms.update(delta_kinetic=end["kinetic"] - start["kinetic"], delta_potential=end["potential"] - start["potential"],

@@ -20,13 +20,19 @@ not move the edges.  Angles are averaged over the snapshots after stabilization.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial import cKDTree
 
+from ..breakage.direct import default_block_s
+from ..config import from_dict
+from ..derived import derive
 from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, load_energy
+from ..engine.readers import read_snapshots
 from ..runfolder import RunSummary
 
 THRESHOLDS_J_PER_KG = (0.1, 1.0, 3.0)
@@ -66,7 +72,6 @@ def mean_speeds_m_s(run_dir: str | Path, t_start_s: float | None = None) -> tupl
 def read_dump(path: str | Path):
     """Yield (timestep, DataFrame) per frame of a LIGGGHTS `dump custom` text file (columns by name);
     the run folder's shared snapshot reader (a truncated last frame is skipped)."""
-    from ..engine.readers import read_snapshots
     yield from read_snapshots(path)
 
 
@@ -137,7 +142,6 @@ def rocks_next_to_balls(run_dir: str | Path, dt_s: float, t_start_s: float | Non
     """Fraction of rocks within (1 + gap) (R_ball + r_rock) of a ball centre, averaged over the
     snapshots at or after t_start (default record start): how well rocks and balls are mixed, which
     sets the share of ball-rock collisions (the energetic ones)."""
-    from scipy.spatial import cKDTree
     fr_ = []
     for fr in recorded_snapshots(run_dir, dt_s, t_start_s):
         x = fr[["x", "y", "z"]].to_numpy()
@@ -176,9 +180,6 @@ def collision_stats(run_dir: str | Path, thresholds=THRESHOLDS_J_PER_KG) -> dict
 
 def run_config(run_dir: str | Path):
     """The MillConfig of a run folder: energy.h5's config_toml attr, else config.toml in the folder."""
-    import tomllib
-
-    from ..config import from_dict
     run_dir = Path(run_dir)
     try:
         text = load_energy(run_dir).attrs["config_toml"]
@@ -197,7 +198,6 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     n_events, n_above_<th>_J_per_kg for th in THRESHOLDS_J_PER_KG, tangential_share_{rock,ball,wall},
     rocks_next_to_balls.
     """
-    from ..derived import derive
     cfg = run_config(run_dir)
     d = derive(cfg)
     vb, vr = mean_speeds_m_s(run_dir)
@@ -240,8 +240,6 @@ def record_blocks(run_dir: str | Path, block_s: float | None = None, data=None) 
     """The run's recording window cut into time blocks of about one drum revolution
     (:func:`pygrind.breakage.direct.default_block_s`: at least 4, filling the window exactly);
     data: the run's loaded energy.h5 if at hand."""
-    from ..breakage.direct import default_block_s
-    from ..derived import derive
     data = load_energy(run_dir) if data is None else data
     t0, t1 = float(data.attr("t_record_start_s")), float(data.attr("t_record_end_s"))
     if not t1 > t0:
@@ -280,7 +278,6 @@ def snapshot_blocks(run_dir: str | Path, rb: RecordBlocks, radius_m: float, ball
                     dt_s: float, gap: float = 0.05) -> tuple[dict[str, dict], list[int]]:
     """Per block: sums and counts of the charge angles and of the fraction of rocks next to a ball
     over the snapshots in the block (kind "mean"), and the number of snapshots in each block."""
-    from scipy.spatial import cKDTree
     n = rb.n_blocks
     acc = {k: np.zeros((2, n)) for k in ("shoulder_deg", "toe_deg", "rocks_next_to_balls")}
     n_snap = np.zeros(n, int)
@@ -328,7 +325,6 @@ def block_metrics(run_dir: str | Path, block_s: float | None = None) -> dict:
     block), "metrics": {key: {"kind", "num", "den"}}}; a metric's value over any set of blocks is
     sum(num) / sum(den) over them (:data:`BLOCK_KINDS`), and over all blocks it is
     :func:`run_metrics`' value on the record cut to whole blocks."""
-    from ..derived import derive
     data = load_energy(run_dir)
     rb = record_blocks(run_dir, block_s, data)
     d = derive(run_config(run_dir))

@@ -42,6 +42,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import beta, norm
+from scipy.stats import t as student_t
+
+from ..breakage.direct import jackknife_interval
 
 LEVEL = 0.95
 N_BOOT = 10000
@@ -95,8 +99,6 @@ def jackknife_se_rel(num, den) -> float:
 def expanded_tail(n: int, level: float = LEVEL) -> float:
     """Tail probability of the expanded percentile interval for n blocks:
     Phi(-sqrt(n / (n - 1)) t_{n-1}(1/2 + level/2)); (1 - level) / 2 as n grows."""
-    from scipy.stats import norm
-    from scipy.stats import t as student_t
     if n < 2:
         raise ValueError(f"n = {n}; allowed: at least 2 blocks")
     return float(norm.cdf(-math.sqrt(n / (n - 1)) * student_t.ppf(0.5 + level / 2, n - 1)))
@@ -120,7 +122,6 @@ def poisson_ratio_interval(n_a: float, exposure_a: float, n_b: float, exposure_b
                            level: float = LEVEL) -> tuple[float, float]:
     """Exact interval of the ratio of two Poisson rates (n_a / exposure_a) / (n_b / exposure_b):
     n_a given n_a + n_b is binomial; its Clopper-Pearson interval mapped to the rate ratio."""
-    from scipy.stats import beta
     na, nb = int(round(n_a)), int(round(n_b))
     if na < 0 or nb < 0 or not (exposure_a > 0 and exposure_b > 0):
         raise ValueError(f"counts ({n_a}, {n_b}) and exposures ({exposure_a}, {exposure_b}); allowed: "
@@ -137,9 +138,6 @@ def poisson_ratio_interval(n_a: float, exposure_a: float, n_b: float, exposure_b
 def jackknife_ratio_interval(S_a: float, loo_a, S_b: float, loo_b, level: float = LEVEL
                              ) -> tuple[float, float]:
     """Interval of S_a / S_b from each run's delete-one-block values (module docstring)."""
-    from scipy.stats import t as student_t
-
-    from ..breakage.direct import jackknife_interval
     if not (S_a > 0 and S_b > 0):
         return math.nan, math.nan
     loo_a, loo_b = np.asarray(loo_a, float), np.asarray(loo_b, float)
@@ -183,7 +181,6 @@ def projected_half_width_rel(hw_rel: float, record_s: float, n_blocks: int, new_
     """The relative half-width an interval of hw_rel on record_s (n_blocks blocks) would have on
     new_record_s: the standard error shrinks as 1/sqrt(record); with student, the quantile also
     follows the block count, t_{n-1}(0.975) (the expanded bootstrap and the jackknife both use it)."""
-    from scipy.stats import t as student_t
     f = math.sqrt(record_s / new_record_s)
     if student:
         n = n_blocks_for(new_record_s, revolution_s)
