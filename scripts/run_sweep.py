@@ -31,8 +31,8 @@ def main(argv=None) -> int:
     from pygrind.config import ConfigError
     from pygrind.engine.profile import resolve_profile
     from pygrind.errors import UserError
-    from pygrind.scaleup.analysis import analyse_sweep
-    from pygrind.scaleup.sweep import parse_sweep, run_sweep
+    from pygrind.scaleup import run_sweep, scaleup
+    from pygrind.scaleup.spec import parse_sweep
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sweeps", nargs="+", help="names in scripts/sweeps (J, U, D, d, phi) or paths to sweep files")
@@ -64,10 +64,11 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             if not a.analyse_only:
                 res = run_sweep(spec, out, cores=a.cores[0] if a.cores else None, progress=not a.no_progress,
-                                profile=resolve_profile(a.profile))
+                                profile=resolve_profile(a.profile), log=print)
                 print(f"sweep {spec.name}: ran {len(res.ran)}, skipped {len(res.skipped)}, "
-                      f"status {res.doc['counts']}, wall {time.perf_counter() - t0:.0f} s")
-            an = analyse_sweep(out)
+                      f"status {res.counts}, wall {time.perf_counter() - t0:.0f} s")
+            an = scaleup(out)
+            an.save()
             print(an.report())
             print()
     except ConfigError as e:

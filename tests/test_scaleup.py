@@ -18,11 +18,12 @@ from pygrind.breakage.synthetic import SyntheticSpec, write_synthetic
 from pygrind.config import ConfigError
 from pygrind.errors import UserError
 from pygrind.scaleup import austin
-from pygrind.scaleup.analysis import analyse_sweep, energy_distribution, material_grid
+from pygrind.scaleup.analysis import energy_distribution, material_grid, scaleup
 from pygrind.scaleup.austin import AustinError, Condition
 from pygrind.cli.sweep import register
-from pygrind.scaleup.sweep import (emit_jobs, load_sweep, move_aside, parse_sweep, point_status,
-                                   prepare_sweep_dir, write_status)
+from pygrind.scaleup.jobs import emit_jobs
+from pygrind.scaleup.spec import load_sweep, parse_sweep
+from pygrind.scaleup.status import move_aside, point_status, prepare_sweep_dir, write_status
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts" / "sweeps"
 
@@ -149,6 +150,7 @@ def test_sweep_points_grid_and_references():
     ({"vary": {"balls.filling_J": [0.2]}, "lifters": [8, 100]}, "lifter_height_mm = 100.0 must be below"),
     ({"vary": {"balls.filling_J": [0.2]}, "colour": 1}, "unknown key"),
     ({"vary": {"balls.filling_J": [0.2]}, "cluster": {"launcher": "srun -n 4; rm"}}, "launcher"),
+    ({"vary": {"balls.filling_J": [0.2]}, "cluster": ["partition"]}, r"\[cluster\] must be a table"),
     ({"vary": {"balls.filling_J": [0.2]}, "analysis": {"xE0": "two"}}, "analysis.xE0"),
     ({"name": "a b", "vary": {"balls.filling_J": [0.2]}}, "sweep name"),
 ])
@@ -217,27 +219,84 @@ def test_emit_jobs_writes_one_command_per_point_and_a_job_array(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text('name = "jobs"\nprocs_per_point = 2\ncores = 4\nlifters = [8, 12]\n'
                  '[vary]\n"mill.speed_fraction" = [0.6, 0.7]\n'
-                 '[cluster]\nlauncher = "srun -n {n}"\nsbatch = ["--time=01:00:00"]\nmax_parallel = 3\n')
+                 '[cluster]\npartition = "compute"\naccount = "mill-lab"\ntime = "01:00:00"\n'
+                 'modules = ["openmpi/4.1.5"]\nmax_parallel = 3\n')
     spec = load_sweep(f, quick=True)
-    files = emit_jobs(spec, tmp_path / "sw", tmp_path / "jobs")
+    files = emit_jobs(spec, tmp_path / "sw", tmp_path / "jobs", launcher="srun -n {n}")
     lines = files["commands"].read_text().strip().splitlines()
     assert len(lines) == 4
     for line, p in zip(lines, spec.points):
         argv = shlex.split(line)
         assert argv[argv.index("--only") + 1] == p.name
-        assert argv[argv.index("--launcher") + 1] == "srun -n {n}"
+        assert argv[argv.index("--launcher") + 1] == "srun -n {n}"      # from the command line
         assert "--quick" in argv and argv[argv.index("--cores") + 1] == "2" and argv[argv.index("--np") + 1] == "2"
     sb = files["sbatch"].read_text()
-    assert "#SBATCH --array=0-3%3" in sb and "#SBATCH --ntasks=2" in sb and "#SBATCH --time=01:00:00" in sb
+    for line in ("#SBATCH --array=0-3%3", "#SBATCH --ntasks=2", "#SBATCH --time=01:00:00",
+                 "#SBATCH --partition=compute", "#SBATCH --account=mill-lab", "module load openmpi/4.1.5"):
+        assert line in sb, line
+    assert "eval" not in sb
+    assert files["points"].read_text().splitlines()[1] == "1\tphi0.7_lift8"
     assert (tmp_path / "sw" / "conditions" / "phi0.6_lift8.toml").exists()
     assert not (tmp_path / "sw" / "points" / "phi0.6_lift8").exists()       # nothing was run
+
+
+def test_job_array_task_runs_its_point_and_evaluates_nothing(tmp_path):
+    """Task i of the array runs point i with the command line's Python, profile and launcher; a point
+    name is a plain word, so nothing in the script is evaluated (run here with a stand-in Python
+    that records its arguments)."""
+    import os
+    import subprocess
+    f = tmp_path / "s.toml"
+    f.write_text('name = "arr"\n[vary]\n"mill.speed_fraction" = [0.6, 0.7, 0.8]\n')
+    fake = tmp_path / "fakepy"
+    fake.write_text('#!/bin/sh\nfor a in "$@"; do echo "$a"; done > "$ARGS_OUT"\n')
+    fake.chmod(0o755)
+    prof = tmp_path / "prof.toml"
+    prof.write_text("[liggghts]\nlauncher = \"srun -n {n}\"\n")
+    files = emit_jobs(load_sweep(f), tmp_path / "sw", python=str(fake), profile_file=prof)
+    env = {**os.environ, "SLURM_ARRAY_TASK_ID": "2", "SLURM_ARRAY_JOB_ID": "77", "ARGS_OUT": str(tmp_path / "args")}
+    r = subprocess.run(["bash", str(files["sbatch"])], env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "runs point phi0.8" in r.stdout
+    argv = (tmp_path / "args").read_text().splitlines()
+    assert argv[:4] == ["-m", "pygrind.cli.sweep", "sweep", str(f.resolve())]
+    assert argv[argv.index("--only") + 1] == "phi0.8"
+    assert argv[argv.index("--out") + 1] == str((tmp_path / "sw").resolve())
+    assert argv[argv.index("--profile") + 1] == str(prof.resolve())
+
+
+@pytest.mark.parametrize("cluster, match", [
+    ({"launcher": "srun -n {n}"}, "launcher.*LIGGGHTS profile"),
+    ({"python": "/usr/bin/python3"}, "python"),
+    ({"sbatch": ["--time=01:00:00"]}, "sbatch"),
+    ({"partition": "a;b"}, "cluster.partition"),
+    ({"partition": "gpu\n#SBATCH --uid=0"}, "cluster.partition"),
+    ({"account": "$(touch /tmp/x)"}, "cluster.account"),
+    ({"time": "2h"}, "cluster.time"),
+    ({"modules": ["openmpi; rm -rf ~"]}, "cluster.modules"),
+    ({"modules": "openmpi"}, "cluster.modules"),
+    ({"modules": ["../../bin/sh"]}, "cluster.modules"),
+    ({"max_parallel": -1}, "max_parallel"),
+    ({"qos": "high"}, "unknown key 'qos'"),
+])
+def test_cluster_table_names_no_program_and_passes_no_shell_text(cluster, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_sweep({"vary": {"balls.filling_J": [0.2]}, "cluster": cluster})
+    ok = parse_sweep({"vary": {"balls.filling_J": [0.2]},
+                      "cluster": {"partition": "short,long", "time": "1-12:00", "modules": ["liggghts/3.8.0-gcc12"]}})
+    assert ok.cluster["time"] == "1-12:00"
+
+
+def test_point_names_are_plain_folder_names():
+    with pytest.raises(ConfigError, match=r"point 'mode../x' .*a point's name"):
+        parse_sweep({"vary": {"energy.mode": ["../x"]}})
 
 
 def test_points_run_with_the_sweeps_profile_on_procs_per_point_ranks(tmp_path):
     """The points' machine settings: the sweep's profile (file, environment, --launcher) on
     procs_per_point ranks without progress bars, handed to each point as its own profile file."""
     from pygrind.engine.profile import LiggghtsProfile, ProfileError, resolve_profile
-    from pygrind.scaleup.sweep import PROFILE_FILE, point_command, point_profile
+    from pygrind.scaleup.scheduler import PROFILE_FILE, point_command, point_profile
     spec = parse_sweep({"name": "s", "procs_per_point": 2, "cores": 4, "vary": {"balls.filling_J": [0.2]}})
     mine = LiggghtsProfile(executable="/opt/lig/liggghts", extractor_core=False)
     p = point_profile(spec, mine, launcher="srun -n {n}")
@@ -290,8 +349,8 @@ def test_relative_S_energy_scaling_equals_strength_scaling(tmp_path):
     # energies all far above e_min = 0.1 J/kg, so the e_min cut does not depend on the scaling
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 2.0 * scale[p.cfg.balls.filling_J], sigma_ln=0.2,
                                 rate_per_s=0.5, pre_events_per_rock=0)
-    res = analyse_sweep(sd, xE0=[0.0], Eb=[8.1, 16.2, 4.05], figures=False)
-    t = res.table.set_index(["point", "Eb"])
+    res = scaleup(sd, xE0=[0.0], Eb=[8.1, 16.2, 4.05])
+    t = res.table.set_index(["point", "Eb_J_per_kg"])
     assert t.loc[("J0.2", 8.1), "rel_S"] == 1.0
     S_ref = t.loc[("J0.2", 8.1), "S_per_min"]
     assert t.loc[("J0.3", 8.1), "rel_S"] == pytest.approx(t.loc[("J0.2", 4.05), "S_per_min"] / S_ref, rel=1e-10)
@@ -301,7 +360,7 @@ def test_relative_S_energy_scaling_equals_strength_scaling(tmp_path):
     assert t.loc[("J0.3", 8.1), "austin_rel"] == pytest.approx(0.8224594850, rel=1e-9)
     # the headline S carries its interval; the relative S of a non-reference point too
     tt = res.table
-    assert (tt["S_ci95_lo"] < tt["S_per_min"]).all() and (tt["S_per_min"] < tt["S_ci95_hi"]).all()
+    assert (tt["S_ci95_lo_per_min"] < tt["S_per_min"]).all() and (tt["S_per_min"] < tt["S_ci95_hi_per_min"]).all()
     other = tt[tt["point"] != tt["reference"]]
     assert (other["rel_S_lo"] < other["rel_S"]).all() and (other["rel_S"] < other["rel_S_hi"]).all()
     assert "S_eq320_per_min" in tt and (tt["S_eq320_per_min"] > 0).all()
@@ -310,7 +369,9 @@ def test_relative_S_energy_scaling_equals_strength_scaling(tmp_path):
 def test_analysis_outputs_report_figures_and_energy_distribution(tmp_path):
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05 * (1.0 if p.cfg.balls.filling_J < 0.35 else 0.6),
                                 lifters=(8, 12))
-    res = analyse_sweep(sd)
+    res = scaleup(sd)
+    assert not (sd / "scaleup").exists()                     # computing writes nothing
+    assert res.save() == sd / "scaleup" / "scaleup.json"
     for f in ("scaleup.csv", "scaleup.json", "energy_distribution.csv", "relative_S_filling_J.png",
               "energy_filling_J.png", "first_order_filling_J.png", "lifters_filling_J.png"):
         assert (sd / "scaleup" / f).exists(), f
@@ -321,8 +382,8 @@ def test_analysis_outputs_report_figures_and_energy_distribution(tmp_path):
     assert (t[t["J"] == 0.4]["rel_S"] < 1).all()
     # across lifters the 12 mm reference point is the global reference
     assert np.allclose(t[t["point"] == "J0.2_lift12"]["rel_S_global"], 1.0)
-    a = t[t["point"] == "J0.4_lift8"].set_index(["xE0", "Eb"])
-    b = t[t["point"] == "J0.2_lift12"].set_index(["xE0", "Eb"])
+    a = t[t["point"] == "J0.4_lift8"].set_index(["xE0_Jmm_per_kg", "Eb_J_per_kg"])
+    b = t[t["point"] == "J0.2_lift12"].set_index(["xE0_Jmm_per_kg", "Eb_J_per_kg"])
     np.testing.assert_allclose(a["rel_S_global"], a["S_per_min"] / b["S_per_min"], rtol=1e-12)
     rep = res.report()
     assert "lifter 8 mm" in rep and "J0.3_lift12" in rep and "Austin" in rep
@@ -338,14 +399,14 @@ def test_analysis_refuses_missing_reference_and_skips_incomplete(tmp_path):
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
     move_aside(sd / "points" / "J0.4")
     write_status(spec, sd)
-    res = analyse_sweep(sd, figures=False)
+    res = scaleup(sd)
     assert "J0.4" in res.skipped and set(res.table["point"]) == {"J0.2", "J0.3"}
     move_aside(sd / "points" / "J0.2")
     write_status(spec, sd)
     with pytest.raises(UserError, match="reference point J0.2 of J0.3"):
-        analyse_sweep(sd, figures=False)
+        scaleup(sd)
     with pytest.raises(UserError, match="not a sweep folder"):
-        analyse_sweep(tmp_path / "nothing")
+        scaleup(tmp_path / "nothing")
 
 
 def test_cli_scaleup_and_list(tmp_path, capsys):
@@ -384,7 +445,7 @@ def test_broken_energy_data_is_skipped_with_the_reason(tmp_path):
     with h5py.File(sd / "points" / "J0.3" / "energy.h5", "r+") as f:
         e = f["events"]["energy_J_per_kg"]
         e[e.shape[0] - 1] = 3e11                      # a recorded event far above any mill collision
-    res = analyse_sweep(sd, figures=False)
+    res = scaleup(sd)
     assert "J0.3" in res.skipped and "plausible bound" in res.skipped["J0.3"]
     assert set(res.table["point"]) == {"J0.2", "J0.4"}
 
@@ -393,13 +454,13 @@ def test_top_class_by_diameter_not_by_stored_label(tmp_path):
     """Labelling each of the five feed sizes as its own class must not change S of the top sqrt(2) class."""
     import h5py
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
-    before = analyse_sweep(sd, figures=False).table.set_index(["point", "xE0", "Eb"])
+    before = scaleup(sd).table.set_index(["point", "xE0_Jmm_per_kg", "Eb_J_per_kg"])
     with h5py.File(sd / "points" / "J0.3" / "energy.h5", "r+") as f:
         d = f["particles"]["diameter_m"][...]
         kind = f["particles"]["kind"][...]
         sizes = np.unique(d[kind == 0])[::-1]
         f["particles"]["size_class"][...] = np.where(kind == 0, np.searchsorted(-sizes, -d), -1)
-    after = analyse_sweep(sd, figures=False).table.set_index(["point", "xE0", "Eb"])
+    after = scaleup(sd).table.set_index(["point", "xE0_Jmm_per_kg", "Eb_J_per_kg"])
     assert (after["n_rocks"] == 5 * 30).all()
     np.testing.assert_allclose(after["S_per_min"], before["S_per_min"], rtol=1e-12)
 
@@ -409,17 +470,17 @@ def test_analysis_refuses_points_of_different_run_code(tmp_path):
     code, or one whose summary records none, is refused with the points named; the fingerprint and
     each point's wall time and stabilisation reach the table."""
     spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
-    res = analyse_sweep(sd, figures=False)
+    res = scaleup(sd)
     assert set(res.table["run_code"]) == {"0123456789abcdef"}
     assert (res.table["wall_time_s"] == 3.0).all() and (res.table["stabilization_s"] == 1.0).all()
     assert "+-" in res.report() and "1/min" in res.report()
     p = spec.points[1]
     _fake_complete(sd / "points" / p.name, p.cfg, run_code="fedcba9876543210")
     with pytest.raises(UserError, match=rf"different versions.*fedcba9876543210: {p.name}"):
-        analyse_sweep(sd, figures=False)
+        scaleup(sd)
     _fake_complete(sd / "points" / p.name, p.cfg, run_code=None)
     with pytest.raises(UserError, match=rf"none recorded: {p.name}"):
-        analyse_sweep(sd, figures=False)
+        scaleup(sd)
 
 
 def test_run_code_fingerprint_follows_the_engines_files(tmp_path, monkeypatch):
@@ -440,3 +501,135 @@ def test_run_code_fingerprint_follows_the_engines_files(tmp_path, monkeypatch):
     prov.run_code_fingerprint.cache_clear()
     assert prov.run_code_fingerprint("liggghts") != lig
     prov.run_code_fingerprint.cache_clear()
+
+
+# ----------------------------------------------------------------------------- one lock protocol
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def _lock(folder: Path, pid: int) -> None:
+    import socket
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "run.lock").write_text(json.dumps({"pid": pid, "host": socket.gethostname(),
+                                                 "started_at": "2026-01-01T00:00:00+0000"}))
+
+
+def test_a_point_is_locked_only_by_its_run_lock(tmp_path):
+    """A point's state comes from the run.lock its own `pygrind run` keeps (pygrind.runfolder): a
+    live owner is 'running' (another sweep leaves it alone), a dead one 'killed' (moved aside and
+    re-run); the sweep keeps no lock of its own in the point's folder."""
+    import os
+    from pygrind.scaleup.status import point_state
+    spec = parse_sweep({"name": "s", "vary": {"balls.filling_J": [0.2, 0.3]}})
+    sd = prepare_sweep_dir(spec, tmp_path / "sw")
+    a, b = spec.points
+    _lock(sd / "points" / a.name, os.getpid())
+    _lock(sd / "points" / b.name, _dead_pid())
+    assert point_status(sd / "points" / a.name, a.cfg) == "running"
+    assert point_status(sd / "points" / b.name, b.cfg) == "killed"
+    doc = write_status(spec, sd)
+    assert {p["name"]: p["state"] for p in doc["points"]} == {"J0.2": "running", "J0.3": "killed"}
+    assert sorted(x.name for x in (sd / "points" / a.name).iterdir()) == ["run.lock"]
+    assert not list(sd.rglob(".sweep-lock.json")) and not (sd / ".sweep.lock").exists()
+    assert not (sd / "lock" / "run.lock").exists()          # the folder's lock is let go after writing
+    # the state of a point with its SLURM task
+    assert point_state("missing", "PENDING") == "queued"
+    assert point_state("interrupted", "PENDING") == "queued"          # a failed attempt re-queued
+    assert point_state("missing", "RUNNING") == "running"
+    assert point_state("complete", "COMPLETING") == "done"
+    assert point_state("interrupted", "CANCELLED by 0") == "killed"
+    assert point_state("failed", "TIMEOUT") == "killed"
+    assert point_state("failed", "FAILED") == "failed" and point_state("missing", "COMPLETED") == "failed"
+    assert point_state("running", "CANCELLED", lock_host="node17") == "killed"   # stale lock of another node
+    assert point_state("running", None, lock_host="node17") == "running"
+    assert point_state("missing") == "missing" and point_state("no-summary") == "failed"
+
+
+def test_sweep_folder_lock_is_the_run_folder_protocol(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pygrind.errors import RunFolderBusy
+    from pygrind.runfolder import read_lock
+    from pygrind.scaleup.status import SweepLock
+    sd = tmp_path / "sw"
+    sd.mkdir()
+    with SweepLock(sd):
+        assert read_lock(sd / "lock")["pid"] == os.getpid() and read_lock(sd / "lock")["state"] == "running"
+        with SweepLock(sd):                      # re-entrant within the process
+            pass
+        assert (sd / "lock" / "run.lock").exists()
+    assert read_lock(sd / "lock") is None
+    _lock(sd / "lock", _dead_pid())              # a stale lock of a dead sweep is taken over
+    with SweepLock(sd, timeout_s=1.0):
+        assert read_lock(sd / "lock")["pid"] == os.getpid()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        _lock(sd / "lock", holder.pid)
+        with pytest.raises(RunFolderBusy, match=rf"busy: pygrind pid {holder.pid}"):
+            with SweepLock(sd, timeout_s=0.3):
+                pass
+        assert read_lock(sd / "lock")["pid"] == holder.pid       # a live holder's lock is left alone
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_sweep_result_table_save_plot_and_report(tmp_path):
+    import re
+    from matplotlib.figure import Figure
+    from pygrind.scaleup.status import SweepResult, refresh_status
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05)
+    move_aside(sd / "points" / "J0.4")
+    (sd / "points" / "J0.4").mkdir()
+    (sd / "points" / "J0.4" / "summary.json").write_text(json.dumps({"status": "failed", "error": "engine: boom"}))
+    res = SweepResult(sd, refresh_status(sd))
+    t = res.table
+    assert list(t["point"]) == ["J0.2", "J0.3", "J0.4"] and list(t["state"]) == ["done", "done", "failed"]
+    assert {"run_dir", "lifter_mm", "wall_time_s", "balls.filling_J", "task_log"} <= set(t.columns)
+    assert t.loc[2, "error"] == "engine: boom" and t.loc[2, "attempts"] == 1
+    assert res.run_dir("J0.3") == sd / "points" / "J0.3"
+    assert re.search(r"J0.4 +failed +points/J0.4 - engine: boom", res.report())
+    json.dumps(res.to_dict())
+    out = res.save(tmp_path / "copy")
+    assert json.loads(out.read_text())["points"][2]["status"] == "failed"
+    assert [Path(f).name for f in res.plot(tmp_path / "fig")] == ["sweep_points.png"]
+    fig = Figure()
+    ax = fig.subplots()
+    assert res.plot(ax) is ax and len(ax.patches) >= 3
+
+
+def test_scaleup_result_plots_without_pyplot(tmp_path):
+    """ScaleupResult.plot draws through pygrind.figures: into a folder, into Axes, as new Figures;
+    pyplot is never imported (a notebook's backend stays as it is)."""
+    import subprocess
+    import sys
+    spec, sd = _synthetic_sweep(tmp_path, lambda p: 0.05, lifters=(8, 12))
+    code = f"""
+import sys
+from pygrind.scaleup import scaleup
+res = scaleup({str(sd)!r})
+files = res.plot({str(tmp_path / 'figs')!r})
+figs = res.plot()
+from matplotlib.figure import Figure
+fig = Figure()
+axs = fig.subplots(1, 2)
+res.plot(list(axs))
+d = res.to_dict()
+assert d["units"]["S_*_per_min"] == "1/min" and len(d["rows"]) == len(res.table)
+for c in ("xE0_Jmm_per_kg", "Eb_J_per_kg", "S_per_min", "S_ci95_lo_per_min", "S_ci95_hi_per_min",
+          "S_se_per_min", "rel_S", "rel_S_lo", "rel_S_hi", "austin_rel"):
+    assert c in res.table.columns, c
+assert set(res.survival.columns) >= {"point", "lifter_mm", "t_min", "w1_rel"}
+print(len(files), len(figs), len(axs[0].lines) > 0, "matplotlib.pyplot" in sys.modules)
+"""
+    import os
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["4", "4", "True", "False"]

@@ -19,8 +19,10 @@ import numpy as np
 import pytest
 
 from conftest import require_liggghts
-from pygrind.scaleup.analysis import analyse_sweep
-from pygrind.scaleup.sweep import load_sweep, point_status, run_sweep
+from pygrind.scaleup.analysis import scaleup
+from pygrind.scaleup.scheduler import run_sweep
+from pygrind.scaleup.spec import load_sweep
+from pygrind.scaleup.status import point_status
 
 pytestmark = pytest.mark.liggghts
 
@@ -62,6 +64,9 @@ def test_tiny_J_sweep_end_to_end(tmp_path):
     res = run_sweep(spec, tmp_path / "sw", progress=False)
     assert res.ok, res.doc
     assert sorted(res.ran) == ["J0.2", "J0.3", "J0.4"]
+    # what it costs: nothing measured before the first point; then the rest, from the finished points
+    assert "no finished point" in res.cost[0] and "3 point(s)" in res.cost[0]
+    assert len(res.cost) == 2 and "finished after" in res.cost[1] and "finished point(s) of" in res.cost[1]
     doc = json.loads((tmp_path / "sw" / "sweep.json").read_text())
     assert doc["counts"] == {"complete": 3}
     for p in spec.points:   # each point is a normal run folder of its own condition
@@ -74,19 +79,20 @@ def test_tiny_J_sweep_end_to_end(tmp_path):
         # the run code that made it (pygrind.provenance), which scaleup requires to be one version
         from pygrind.provenance import run_code_fingerprint
         assert s["code"]["run_code"] == run_code_fingerprint("liggghts") and s["code"]["engine"] == "liggghts"
-    out = analyse_sweep(tmp_path / "sw")
+    out = scaleup(tmp_path / "sw")
+    out.save()
     assert set(out.table["run_code"]) == {run_code_fingerprint("liggghts")}
     t = out.table
     assert set(t["point"]) == {"J0.2", "J0.3", "J0.4"} and len(t) == 3 * 6
     ref = t[t["point"] == "J0.2"]
     assert np.allclose(ref["rel_S"].dropna(), 1.0)
-    S0 = t[t["xE0"] == 0.0]
+    S0 = t[t["xE0_Jmm_per_kg"] == 0.0]
     assert (S0["S_per_min"] > 0).all()              # every rock collides: S > 0 without a threshold
     # S falls with the threshold and with the strength for every point (Eq. 3.20 is monotone)
-    for _, g in t.groupby(["point", "Eb"]):
-        assert np.all(np.diff(g.sort_values("xE0")["S_per_min"].to_numpy()) <= 0)
-    for _, g in t.groupby(["point", "xE0"]):
-        assert np.all(np.diff(g.sort_values("Eb")["S_per_min"].to_numpy()) <= 0)
+    for _, g in t.groupby(["point", "Eb_J_per_kg"]):
+        assert np.all(np.diff(g.sort_values("xE0_Jmm_per_kg")["S_per_min"].to_numpy()) <= 0)
+    for _, g in t.groupby(["point", "xE0_Jmm_per_kg"]):
+        assert np.all(np.diff(g.sort_values("Eb_J_per_kg")["S_per_min"].to_numpy()) <= 0)
     assert np.allclose(t[t["point"] == "J0.3"]["austin_rel"], 0.8224594850)
     assert (tmp_path / "sw" / "scaleup" / "relative_S_filling_J.png").exists()
     # a second call finds everything complete and runs nothing
@@ -151,6 +157,7 @@ def test_kill_and_resume_reruns_only_unfinished_points(tmp_path):
     res = run_sweep(spec, sd, progress=False)
     assert res.ok
     assert sorted(res.ran) == ["J0.3", "J0.4"] and res.skipped == ["J0.2"]
+    assert "2 point(s)" in res.cost[0] and f"the median of the 1 finished point(s) of {sd}" in res.cost[0]
     assert Path(res.moved["J0.3"]).name == "J0.3.failed-1"
     assert json.loads((sd / "points" / "J0.3.failed-1" / "summary.json").read_text())["status"] == "interrupted"
     assert (sd / "points" / "J0.2" / "summary.json").read_bytes() == finished

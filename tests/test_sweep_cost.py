@@ -43,3 +43,35 @@ def test_measured_throughput_from_finished_points(tmp_path):
     assert t.machine == pytest.approx(2e6 / 300) and t.per_core == pytest.approx(1e6 / 300)
     with pytest.raises(UserError, match="no complete point"):
         measured_throughput(tmp_path / "nothing")
+
+
+def test_throughput_counts_only_the_time_points_ran(tmp_path):
+    """A sweep resumed a day later: the night between its sessions is not machine time."""
+    from pygrind.scaleup.cost import busy_s
+    assert busy_s([0, 50, 1000], [100, 120, 1100]) == 220
+    assert busy_s([], []) == 0
+    for name, end in (("a", "2026-12-17T11:00:00+0000"), ("b", "2026-12-18T11:00:00+0000")):
+        d = tmp_path / "points" / name
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps({
+            "status": "complete", "steps": {"settle": 1000, "rotate": 9000},
+            "counts": {"n_balls_expected": 70, "n_rocks_expected": 30},
+            "wall_time_s": {"settle": 10.0, "rotate": 90.0}, "finished_at": end}))
+    t = measured_throughput(tmp_path, cores=2)
+    assert t.machine == pytest.approx(2e6 / 200)
+
+
+def test_projection_says_where_its_number_comes_from(tmp_path):
+    from pygrind.scaleup.cost import format_duration, project
+    d = tmp_path / "points" / "a"
+    d.mkdir(parents=True)
+    (d / "summary.json").write_text(json.dumps({
+        "status": "complete", "steps": {"settle": 1000, "rotate": 9000},
+        "counts": {"n_balls_expected": 70, "n_rocks_expected": 30},
+        "wall_time_s": {"settle": 10.0, "rotate": 90.0}, "finished_at": "2026-12-17T11:00:00+0000"}))
+    pr = project([1e6, 1e6, 2e6], tmp_path, slots=2)        # 1e4 particle-steps/s per point
+    assert pr.wall_s == pytest.approx(200.0)                 # the 2e6 point alone, the two others beside it
+    assert "about 3 min" in pr.describe() and f"the 1 finished point(s) of {tmp_path}" in pr.describe()
+    assert [format_duration(x) for x in (45, 600, 4 * 3600, 5 * 86400)] == ["45 s", "10 min", "4.0 h", "5.0 days"]
+    with pytest.raises(UserError, match="no complete point"):
+        project([1e6], tmp_path / "empty", 1)

@@ -3,7 +3,8 @@
 For every complete point with collision energies the top-size class's histories are read
 (:func:`pygrind.breakage.histories.load_histories`) and S is computed for every material of the
 grid xE0 x E_b: the headline S on the real record with its time-block jackknife interval and drift
-(:func:`pygrind.breakage.direct.headline_rate`; columns S_per_min, S_ci95_lo/hi, S_se, S_drift),
+(:func:`pygrind.breakage.direct.headline_rate`; columns S_per_min, S_ci95_lo_per_min,
+S_ci95_hi_per_min, S_se_per_min, S_drift), the material in columns xE0_Jmm_per_kg and Eb_J_per_kg,
 Eq. (3.20) as a secondary column (S_eq320_per_min), and optionally the first-order slope with
 Tavares-King weakening (Eqs. 3.9-3.12).  The same DEM energies serve every
 material (§3.4.5: machine- and material-dependent factors apart).
@@ -13,10 +14,11 @@ Eqs. (3.26)-(3.28) normalised to the same reference (:mod:`pygrind.scaleup.austi
 interval (rel_S_lo/hi) combines the two points' standard errors as independent (first order).  Across lifters,
 ``rel_S_global`` divides by the reference point of ``reference_lifter_mm`` (12 mm, the base case).
 
-Outputs (SWEEP_DIR/scaleup/): scaleup.csv (one row per point and material), energy_distribution.csv,
+:func:`scaleup` returns a :class:`ScaleupResult`; its ``save()`` writes (SWEEP_DIR/scaleup/): scaleup.csv (one row per point and material), energy_distribution.csv,
 scaleup.json, and figures: energy distributions per condition (Figs. 3.23/3.25/3.29/3.31/3.35 and,
 per lifter, 3.38/3.41/3.44/3.47/3.50), first-order plots (Figs. 3.26a...) and relative S against the
-empirical curve (Figs. 3.26b/3.27b/3.32b/3.33b/3.36b, 3.39/3.42/3.45/3.48/3.51).
+empirical curve (Figs. 3.26b/3.27b/3.32b/3.33b/3.36b, 3.39/3.42/3.45/3.48/3.51), drawn on
+matplotlib Figures through :mod:`pygrind.figures` (no pyplot: a notebook's backend is left alone).
 """
 from __future__ import annotations
 
@@ -50,6 +52,10 @@ AXIS_LABEL = {"balls.filling_J": "formal ball filling J (-)", "rock.filling_U": 
 AUSTIN_EQ = {"balls.filling_J": "Eq. 3.26", "rock.filling_U": "Eq. 3.26", "mill.diameter_mm": "Eq. 3.27",
              "balls.diameter_mm": "Eq. 3.27", "mill.speed_fraction": "Eq. 3.28"}
 ENERGY_BINS_J_PER_KG = np.logspace(-4, 2, 61)     # 10 bins per decade, 1e-4 .. 100 J/kg
+XE0, EB = "xE0_Jmm_per_kg", "Eb_J_per_kg"          # the material columns of the table
+UNITS = {"S_*_per_min": "1/min", "xE0_Jmm_per_kg": "J*mm/kg", "Eb_J_per_kg": "J/kg", "rel_S*": "-",
+         "austin_rel*": "-", "x": "the varied value in Austin's units (J, U, phi -; D_m m; d_mm mm)",
+         "*_s": "s", "*_mm": "mm", "D_m": "m", "eff_energy_rate_J_per_kg_s": "J/kg/s"}
 
 
 @dataclass(frozen=True)
@@ -134,40 +140,93 @@ class PointData:
 
 @dataclass
 class ScaleupResult:
+    """What `pygrind scaleup` computes for a sweep folder (S in 1/min, energies in J/kg, xE0 in J*mm/kg).
+
+    ``table``: one row per (point, material); ``energy``: the collision-energy distribution per
+    point; ``survival``: w1(t)/w1(0) of the main material per point (the first-order plots);
+    ``save(folder)``: scaleup.csv, energy_distribution.csv, scaleup.json and the figures (what the
+    command writes); ``plot(target)``: the figures into a folder, Axes, or new Figures;
+    ``to_dict()``: scaleup.json; ``report()``: the text the command prints."""
     sweep_dir: Path
-    out_dir: Path
     vary_keys: list[str]
     materials: list[MaterialSet]
     table: pd.DataFrame                 # one row per (point, material)
     energy: pd.DataFrame                # energy distribution per point
+    survival: pd.DataFrame              # first-order curves of the main material per point
     skipped: dict[str, str]             # point -> reason
-    figures: list[str] = field(default_factory=list)
     c: float = 1.2
     reference_lifter_mm: float | None = None
+    out_dir: Path | None = None         # set by save()
+    figures: list[str] = field(default_factory=list)   # written by save()
 
-    def summary(self) -> dict:
-        return {"sweep_dir": str(self.sweep_dir), "out_dir": str(self.out_dir), "vary_keys": self.vary_keys,
+    @property
+    def key(self) -> str | None:
+        """The varied key on the figures' x axis (the sweep's first varied key)."""
+        return self.vary_keys[0] if self.vary_keys else None
+
+    @property
+    def main_material(self) -> "MaterialSet":
+        return _main_material(self.materials)
+
+    def to_dict(self) -> dict:
+        """The content of scaleup.json."""
+        return {"sweep_dir": str(self.sweep_dir), "out_dir": str(self.out_dir) if self.out_dir else None,
+                "vary_keys": self.vary_keys,
                 "materials": [dataclasses.asdict(m) for m in self.materials], "c": self.c,
                 "reference_lifter_mm": self.reference_lifter_mm, "skipped": self.skipped,
-                "figures": self.figures, "units": {"S_per_min": "1/min", "rel_S": "-", "austin_rel": "-"},
+                "figures": self.figures, "units": dict(UNITS),
                 "rows": json.loads(self.table.to_json(orient="records"))}
+
+    def save(self, folder: str | Path | None = None, figures: bool = True) -> Path:
+        """Write scaleup.csv, energy_distribution.csv, scaleup.json and (with figures) the figures
+        into folder (default SWEEP_DIR/scaleup); returns the path of scaleup.json."""
+        out = Path(folder) if folder is not None else self.sweep_dir / "scaleup"
+        out.mkdir(parents=True, exist_ok=True)
+        self.out_dir = out
+        atomic_write_text(out / "scaleup.csv", self.table.to_csv(index=False))
+        atomic_write_text(out / "energy_distribution.csv", self.energy.to_csv(index=False))
+        self.figures = list(self.plot(out)) if figures else []
+        return atomic_write_json(out / "scaleup.json", self.to_dict(), default=float)
+
+    def _panels(self) -> list[tuple]:
+        tag = (self.key or "point").split(".")[-1]
+        nl = max(1, len(self.lifters))
+        panels = [(f"energy_{tag}.png", (5 * nl, 4), nl, lambda axs: draw_energy(axs, self)),
+                  (f"first_order_{tag}.png", (5 * nl, 4), nl, lambda axs: draw_first_order(axs, self)),
+                  (f"relative_S_{tag}.png", (5 * nl, 4), nl, lambda axs: draw_relative(axs, self))]
+        if nl > 1:
+            panels.append((f"lifters_{tag}.png", (5.5, 4), 1, lambda ax: draw_lifters(ax, self)))
+        return panels
+
+    @property
+    def lifters(self) -> list[float]:
+        return sorted(set(float(x) for x in self.table["lifter_mm"])) if len(self.table) else []
+
+    def plot(self, target=None):
+        """The figures: energy distributions per condition (Figs. 3.23/3.25/3.29/3.31/3.35; per
+        lifter 3.38...3.50), first-order plots (Figs. 3.26a...), relative S against Austin's curve
+        (Figs. 3.26b...3.36b, 3.39...3.51) and, with several lifters, the lifters side by side: into a
+        folder (PNGs, their paths returned), into Axes (one per lifter for each figure, in order),
+        or as new Figures (target None).  See pygrind.figures.render."""
+        from ..figures import render
+        return render(target, self._panels())
 
     def report(self, materials: list[MaterialSet] | None = None) -> str:
         """Relative-S tables per lifter height, Austin's relation side by side."""
         mats = materials or self.materials
-        key = self.vary_keys[0] if self.vary_keys else None
+        key = self.key
         lines = []
         for lift, g in self.table.groupby("lifter_mm"):
             lines.append(f"lifter {lift:g} mm" + (f" - relative S vs {key} (reference {g['reference'].iloc[0]})"
                                                    if key else ""))
             head = f"{'point':>22} {'Austin':>7} " + " ".join(f"{m.label:>17}" for m in mats)
             lines.append(head)
-            ref_rows = g[g["point"] == g["reference"]].set_index(["xE0", "Eb"])
+            ref_rows = g[g["point"] == g["reference"]].set_index([XE0, EB])
             lines.append(f"{'S_ref (1/min)':>22} {'':>7} " + " ".join(
                 f"{ref_rows.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg), 'S_per_min']:17.4g}"
                 if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in ref_rows.index else f"{'-':>17}" for m in mats))
             for name, gp in g.groupby("point", sort=False):
-                row = gp.set_index(["xE0", "Eb"])
+                row = gp.set_index([XE0, EB])
                 cells = [_rel_cell(row.loc[(m.xE0_Jmm_per_kg, m.Eb_J_per_kg)])
                          if (m.xE0_Jmm_per_kg, m.Eb_J_per_kg) in row.index else f"{'-':>17}" for m in mats]
                 lines.append(f"{name:>22} {gp['austin_rel'].iloc[0]:7.3f} " + " ".join(cells)
@@ -175,19 +234,21 @@ class ScaleupResult:
             lines.append("")
         if self.skipped:
             lines.append("skipped: " + "; ".join(f"{k}: {v}" for k, v in self.skipped.items()))
-        lines.append(f"wrote {self.out_dir / 'scaleup.csv'}, {self.out_dir / 'scaleup.json'}, "
-                     f"{len(self.figures)} figure(s) in {self.out_dir}")
+        if self.out_dir is not None:
+            lines.append(f"wrote {self.out_dir / 'scaleup.csv'}, {self.out_dir / 'scaleup.json'}, "
+                         f"{len(self.figures)} figure(s) in {self.out_dir}")
         return "\n".join(lines)
 
 
 def _point_note(gp: pd.DataFrame, m: "MaterialSet") -> str:
     """'  S 11.4 1/min +-7.6 %, 14 min' of one point: the main material's headline S, its 95 %
     half-width and the point's wall time."""
-    row = gp[(gp["xE0"] == m.xE0_Jmm_per_kg) & (gp["Eb"] == m.Eb_J_per_kg)]
-    if row.empty or not {"S_ci95_lo", "S_ci95_hi"} <= set(row):
+    row = gp[(gp[XE0] == m.xE0_Jmm_per_kg) & (gp[EB] == m.Eb_J_per_kg)]
+    if row.empty or not {"S_ci95_lo_per_min", "S_ci95_hi_per_min"} <= set(row):
         return ""
     r = row.iloc[0]
-    hw = (r["S_ci95_hi"] - r["S_ci95_lo"]) / 2 / r["S_per_min"] if r["S_per_min"] > 0 else math.nan
+    hw = ((r["S_ci95_hi_per_min"] - r["S_ci95_lo_per_min"]) / 2 / r["S_per_min"] if r["S_per_min"] > 0
+          else math.nan)
     wall = r.get("wall_time_s", math.nan)
     return (f"  S {r['S_per_min']:.3g} 1/min +-{hw:.1%}" + (f", {wall / 60:.0f} min" if wall == wall and wall > 0
                                                               else ""))
@@ -265,10 +326,11 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 hr = headline_rate(p.hist, mat)
             r = {"point": p.name, "lifter_mm": p.lifter_mm, "reference": p.reference, **p.overrides,
-                 **dataclasses.asdict(p.condition), "xE0": m.xE0_Jmm_per_kg, "Eb": m.Eb_J_per_kg,
-                 "S_per_min": hr.S_per_min, "S_ci95_lo": hr.ci95_per_min[0], "S_ci95_hi": hr.ci95_per_min[1],
-                 "S_se": hr.se_per_min, "S_drift": hr.drift, "S_converged": hr.converged,
-                 "S_eq320_per_min": float(s), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
+                 **dataclasses.asdict(p.condition), XE0: m.xE0_Jmm_per_kg, EB: m.Eb_J_per_kg,
+                 "S_per_min": hr.S_per_min, "S_ci95_lo_per_min": hr.ci95_per_min[0],
+                 "S_ci95_hi_per_min": hr.ci95_per_min[1], "S_se_per_min": hr.se_per_min, "S_drift": hr.drift,
+                 "S_converged": hr.converged,
+                 "S_eq320_per_min": float(s), "top_class_mm": float(p.hist.class_size_mm(0)), "n_rocks": p.hist.n_rocks, "n_events": p.hist.n_events,
                  "T_rec_s": p.hist.T_rec_s, "stabilization_s": p.durations_s.get("stabilization", np.nan),
                  "wall_time_s": p.wall_s, "run_code": p.run_code, "git": p.git,
                  "eff_energy_rate_J_per_kg_s": effective_energy_rate(p.hist, m.xE0_Jmm_per_kg /
@@ -283,7 +345,7 @@ def point_rates(points: list[PointData], materials: list[MaterialSet], gamma_D: 
 
 def global_references(points: list[PointData], reference_lifter_mm: float | None) -> dict[str, str]:
     """Point -> the reference point of the reference lifter height with the same other overrides."""
-    from .sweep import LIFTER_KEY
+    from .spec import LIFTER_KEY
     if reference_lifter_mm is None:
         return {}
     by_over = {json.dumps({k: v for k, v in q.overrides.items() if k != LIFTER_KEY}, sort_keys=True): q.name
@@ -303,29 +365,30 @@ def relative_table(rates: pd.DataFrame, conditions: dict[str, Condition], c: flo
                    global_refs: dict[str, str] | None = None) -> pd.DataFrame:
     """Add S_ref, rel_S (per lifter), austin_rel (Eqs. 3.26-3.28 / reference) and the global columns."""
     t = rates.copy()
-    key = t.set_index(["point", "xE0", "Eb"])["S_per_min"]
-    ref_S = np.array([key.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])])
+    idx = ["point", XE0, EB]
+    key = t.set_index(idx)["S_per_min"]
+    ref_S = np.array([key.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t[XE0], t[EB])])
     t["S_ref_per_min"] = ref_S
     with np.errstate(divide="ignore", invalid="ignore"):
         t["rel_S"] = np.where(ref_S > 0, t["S_per_min"] / ref_S, np.nan)
-    if "S_se" in t:      # 95 % interval of the ratio, the two points' errors taken as independent
-        se = t.set_index(["point", "xE0", "Eb"])["S_se"]
-        ref_se = np.array([se.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])])
+    if "S_se_per_min" in t:      # 95 % interval of the ratio, the two points' errors taken as independent
+        se = t.set_index(idx)["S_se_per_min"]
+        ref_se = np.array([se.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t[XE0], t[EB])])
         with np.errstate(divide="ignore", invalid="ignore"):
-            rel_se = t["rel_S"] * np.sqrt((t["S_se"] / t["S_per_min"]) ** 2 + (ref_se / ref_S) ** 2)
+            rel_se = t["rel_S"] * np.sqrt((t["S_se_per_min"] / t["S_per_min"]) ** 2 + (ref_se / ref_S) ** 2)
         t["rel_S_lo"] = t["rel_S"] - 1.96 * rel_se
         t["rel_S_hi"] = t["rel_S"] + 1.96 * rel_se
     fac = {n: austin_factor(cnd, c) for n, cnd in conditions.items()}
     t["austin_rel"] = [fac[p] / fac[r] if r in fac else np.nan for p, r in zip(t["point"], t["reference"])]
     # across lifters: the reference point of the reference lifter with the same other values
     gref = global_refs or {}
-    g_S = np.array([key.get((gref.get(p), x, e), np.nan) for p, x, e in zip(t["point"], t["xE0"], t["Eb"])])
+    g_S = np.array([key.get((gref.get(p), x, e), np.nan) for p, x, e in zip(t["point"], t[XE0], t[EB])])
     with np.errstate(divide="ignore", invalid="ignore"):
         t["rel_S_global"] = np.where(g_S > 0, t["S_per_min"] / g_S, np.nan)
     t["austin_rel_global"] = [fac[p] / fac[gref[p]] if gref.get(p) in fac else np.nan for p in t["point"]]
     if "S_weak_per_min" in t:
-        kw = t.set_index(["point", "xE0", "Eb"])["S_weak_per_min"]
-        rw = np.array([kw.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t["xE0"], t["Eb"])], float)
+        kw = t.set_index(idx)["S_weak_per_min"]
+        rw = np.array([kw.get((r, x, e), np.nan) for r, x, e in zip(t["reference"], t[XE0], t[EB])], float)
         with np.errstate(divide="ignore", invalid="ignore"):
             t["rel_S_weak"] = np.where(rw > 0, t["S_weak_per_min"].astype(float) / rw, np.nan)
     return t
@@ -340,15 +403,16 @@ def _x_of(over: dict, cond: Condition, key: str | None) -> float:
     return float(over.get(key, np.nan))
 
 
-def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: float | None = None,
-                  out_dir: str | Path | None = None, reference_lifter_mm: float | None = None,
-                  figures: bool = True) -> ScaleupResult:
-    """`pygrind scaleup SWEEP_DIR`: S per point and material, relative S vs Austin, figures."""
+def scaleup(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: float | None = None,
+            reference_lifter_mm: float | None = None) -> ScaleupResult:
+    """S per point of a sweep folder and material, relative S against Austin's Eqs. (3.26)-(3.28)
+    with its 95 % interval, the energy distributions and first-order curves (`pygrind scaleup`;
+    ``.save()`` writes what the command writes).  The points' status is read from their run folders
+    now (sweep.json may lag behind a point that just finished).  xE0, Eb, c, reference_lifter_mm:
+    None takes the sweep's [analysis]."""
+    from .status import refresh_status
     sd = Path(sweep_dir)
-    doc_p = sd / "sweep.json"
-    if not doc_p.exists():
-        raise UserError(f"{doc_p} does not exist: {sd} is not a sweep folder (run `pygrind sweep SWEEP.toml` first)")
-    doc = json.loads(doc_p.read_text())
+    doc = refresh_status(sd)
     an = doc.get("analysis", {})
     mats = material_grid(xE0 if xE0 is not None else an.get("xE0", [0.0, 2.0, 6.0]),
                          Eb if Eb is not None else an.get("Eb", [8.1, 16.2]))
@@ -379,26 +443,36 @@ def analyse_sweep(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: flo
     rates = point_rates(points, mats, gamma_D)
     conds = {p.name: p.condition for p in points}
     table = relative_table(rates, conds, cval, global_references(points, ref_lift))
-    key = doc.get("vary_keys", [None])[0] if doc.get("vary_keys") else None
-    table["x"] = [_x_of(p_over, conds[n], key) for n, p_over in
-                  zip(table["point"], [next(q.overrides for q in points if q.name == n) for n in table["point"]])]
-    table = table.sort_values(["lifter_mm", "x", "xE0", "Eb"], kind="stable").reset_index(drop=True)
+    vary_keys = list(doc.get("vary_keys") or [])
+    key = vary_keys[0] if vary_keys else None
+    over = {q.name: q.overrides for q in points}
+    table["x"] = [_x_of(over[n], conds[n], key) for n in table["point"]]
+    table = table.sort_values(["lifter_mm", "x", XE0, EB], kind="stable").reset_index(drop=True)
     erows = []
     for p in points:
         ec, fr, cum = energy_distribution(p.hist)
         for e, f, cu in zip(ec, fr, cum):
             erows.append({"point": p.name, "lifter_mm": p.lifter_mm, "x": _x_of(p.overrides, p.condition, key),
                           "E_J_per_kg": e, "freq_per_rock_s": f, "cum_freq_per_rock_s": cu})
-    energy = pd.DataFrame(erows)
-    out = Path(out_dir) if out_dir else sd / "scaleup"
-    out.mkdir(parents=True, exist_ok=True)
-    res = ScaleupResult(sd, out, list(doc.get("vary_keys", [])), mats, table, energy, skipped, [], cval, ref_lift)
-    atomic_write_text(out / "scaleup.csv", table.to_csv(index=False))
-    atomic_write_text(out / "energy_distribution.csv", energy.to_csv(index=False))
-    if figures:
-        res.figures = make_figures(res, points, key)
-    atomic_write_json(out / "scaleup.json", res.summary(), default=float)
-    return res
+    return ScaleupResult(sd, vary_keys, mats, table, pd.DataFrame(erows),
+                         survival_curves(points, _main_material(mats), key), skipped, cval, ref_lift)
+
+
+def survival_curves(points: list[PointData], main: MaterialSet, key: str | None, n: int = 61) -> pd.DataFrame:
+    """w1(t)/w1(0) without weakening of every point for the main material (Eq. 2.2's first-order
+    plot), on one time grid per lifter height: to where the slowest point has fallen to 0.1."""
+    mat = main.material()
+    rows = []
+    for lift in sorted({p.lifter_mm for p in points}):
+        sel = [q for q in points if q.lifter_mm == lift]
+        t_end = min(float(time_grid_s(q.hist, mat, w_end=0.1)[-1]) for q in sel)
+        t = np.linspace(0.0, t_end, n)
+        for p in sel:
+            w = survival_no_weakening(p.hist, mat, t)
+            x = _x_of(p.overrides, p.condition, key)
+            rows += [{"point": p.name, "lifter_mm": lift, "x": x, "t_min": tt / 60, "w1_rel": ww}
+                     for tt, ww in zip(t, w)]
+    return pd.DataFrame(rows)
 
 
 # ----------------------------------------------------------------------------- figures
@@ -415,71 +489,75 @@ def _austin_line(key: str, xs: np.ndarray, ref: Condition, c: float) -> np.ndarr
     return np.array([austin_factor(dataclasses.replace(ref, **{name: float(x)}), c) / f0 for x in xs])
 
 
-def make_figures(res: ScaleupResult, points: list[PointData], key: str | None) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _condition_of(res: ScaleupResult, point: str) -> Condition:
+    r = res.table[res.table["point"] == point].iloc[0]
+    return Condition(J=float(r["J"]), U=float(r["U"]), D_m=float(r["D_m"]), d_mm=float(r["d_mm"]),
+                     phi=float(r["phi"]))
 
-    out = res.out_dir
-    files = []
-    tag = (key or "point").split(".")[-1]
-    lifts = sorted({p.lifter_mm for p in points})
-    nl = len(lifts)
-    xlab = AXIS_LABEL.get(key, key or "point")
-    main = _main_material(res.materials)
 
-    # energy distributions (Figs. 3.23, 3.25, 3.29, 3.31, 3.35; 3.38, 3.41, 3.44, 3.47, 3.50)
-    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
-    for ax, lift in zip(axs[0], lifts):
-        for p in sorted((q for q in points if q.lifter_mm == lift), key=lambda q: _x_of(q.overrides, q.condition, key)):
-            ec, fr, _ = energy_distribution(p.hist)
-            m = fr > 0
-            ax.loglog(ec[m], fr[m], marker=".", lw=1, label=p.name)
-        E0 = main.xE0_Jmm_per_kg / float(points[0].hist.class_size_mm(0)) if main.xE0_Jmm_per_kg > 0 else None
-        if E0:
-            ax.axvline(E0, color="0.5", ls=":", lw=0.8, label=f"E_0 at xE0 = {main.xE0_Jmm_per_kg:g}")
+def _axes(axs) -> list:
+    return list(np.atleast_1d(np.asarray(axs, dtype=object)).ravel())
+
+
+def draw_energy(axs, res: ScaleupResult) -> None:
+    """Collision frequency per rock and second per energy bin, one curve per point, one Axes per
+    lifter height (Figs. 3.23, 3.25, 3.29, 3.31, 3.35; 3.38, 3.41, 3.44, 3.47, 3.50)."""
+    main = res.main_material
+    e = res.energy
+    axes = _axes(axs)
+    for ax, lift in zip(axes, res.lifters):
+        g = e[e["lifter_mm"] == lift]
+        for name in g.sort_values("x", kind="stable")["point"].unique():
+            gp = g[g["point"] == name]
+            m = gp["freq_per_rock_s"] > 0
+            ax.loglog(gp["E_J_per_kg"][m], gp["freq_per_rock_s"][m], marker=".", lw=1, label=name)
+        top = _top_size_mm(res)
+        if main.xE0_Jmm_per_kg > 0 and top:
+            ax.axvline(main.xE0_Jmm_per_kg / top, color="0.5", ls=":", lw=0.8,
+                       label=f"E_0 at xE0 = {main.xE0_Jmm_per_kg:g}")
         ax.set_xlabel("collision energy E (J/kg)")
         ax.set_title(f"lifter {lift:g} mm", fontsize=9)
         ax.legend(fontsize=7)
-    axs[0][0].set_ylabel("collisions per rock per second in the bin (1/s)")
-    fig.suptitle("Energy distribution of the top-size class per condition", fontsize=10)
-    fig.tight_layout()
-    f = out / f"energy_{tag}.png"
-    fig.savefig(f, dpi=110)
-    plt.close(fig)
-    files.append(str(f))
+    if axes:
+        axes[0].set_ylabel("collisions per rock per second in the bin (1/s)")
+        axes[0].figure.suptitle("Energy distribution of the top-size class per condition", fontsize=10)
 
-    # first-order plots for the main material (Figs. 3.26a, 3.27a, 3.32a, 3.33a, 3.36a)
-    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
-    mat = main.material()
-    for ax, lift in zip(axs[0], lifts):
-        sel = [q for q in points if q.lifter_mm == lift]
-        t_end = min(float(time_grid_s(q.hist, mat, w_end=0.1)[-1]) for q in sel)
-        t = np.linspace(0.0, t_end, 61)
-        for p in sorted(sel, key=lambda q: _x_of(q.overrides, q.condition, key)):
-            w = survival_no_weakening(p.hist, mat, t)
-            ax.semilogy(t / 60, w, label=p.name)
+
+def _top_size_mm(res: ScaleupResult) -> float | None:
+    v = res.table.get("top_class_mm")
+    return float(v.iloc[0]) if v is not None and len(v) else None
+
+
+def draw_first_order(axs, res: ScaleupResult) -> None:
+    """w1(t)/w1(0) of the main material per point, one Axes per lifter (Figs. 3.26a, 3.27a, ...)."""
+    main = res.main_material
+    sv = res.survival
+    for ax, lift in zip(_axes(axs), res.lifters):
+        g = sv[sv["lifter_mm"] == lift]
+        for name in g.sort_values("x", kind="stable")["point"].unique():
+            gp = g[g["point"] == name]
+            ax.semilogy(gp["t_min"], gp["w1_rel"], label=name)
         ax.set_xlabel("grinding time (min)")
+        ax.set_ylabel("w1(t) / w1(0)")
         ax.set_title(f"lifter {lift:g} mm, {main.label}", fontsize=9)
         ax.legend(fontsize=7)
-    axs[0][0].set_ylabel("w1(t) / w1(0)")
-    fig.tight_layout()
-    f = out / f"first_order_{tag}.png"
-    fig.savefig(f, dpi=110)
-    plt.close(fig)
-    files.append(str(f))
 
-    # relative S vs the empirical curve, per lifter (Figs. 3.26b ... 3.36b; 3.39 ... 3.51)
+
+def draw_relative(axs, res: ScaleupResult) -> None:
+    """Relative S of every material against the point's value, with 95 % intervals, and Austin's
+    curve through the reference, one Axes per lifter (Figs. 3.26b ... 3.36b; 3.39 ... 3.51)."""
+    key = res.key
     t = res.table
-    fig, axs = plt.subplots(1, nl, figsize=(5 * nl, 4), squeeze=False, sharey=True)
     markers = "osD^v<>"
     xe_vals = sorted({m.xE0_Jmm_per_kg for m in res.materials})
     eb_vals = sorted({m.Eb_J_per_kg for m in res.materials})
-    cmap = plt.get_cmap("viridis")
-    for ax, lift in zip(axs[0], lifts):
+    from matplotlib import colormaps
+    cmap = colormaps["viridis"]
+    axes = _axes(axs)
+    for ax, lift in zip(axes, res.lifters):
         g = t[t["lifter_mm"] == lift]
         for m in res.materials:
-            gm = g[(g["xE0"] == m.xE0_Jmm_per_kg) & (g["Eb"] == m.Eb_J_per_kg)].sort_values("x")
+            gm = g[(g[XE0] == m.xE0_Jmm_per_kg) & (g[EB] == m.Eb_J_per_kg)].sort_values("x")
             col = cmap(xe_vals.index(m.xE0_Jmm_per_kg) / max(1, len(xe_vals) - 1) * 0.85)
             err = None
             if "rel_S_lo" in gm:     # 95 % intervals of the relative S as error bars
@@ -488,41 +566,34 @@ def make_figures(res: ScaleupResult, points: list[PointData], key: str | None) -
                         color=col, ls="-" if m.Eb_J_per_kg == eb_vals[0] else "--", lw=0.8, capsize=2,
                         label=f"DEM, {m.label}")
         if key in AUSTIN_VAR and len(g):
-            ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])
+            ref = _condition_of(res, g["reference"].iloc[0])
             xs = np.linspace(g["x"].min(), g["x"].max(), 200)
             ax.plot(xs, _austin_line(key, xs, ref, res.c), "k-", lw=1.5, label=f"Austin, {AUSTIN_EQ[key]}")
         ax.axhline(1.0, color="0.7", lw=0.6)
-        ax.set_xlabel(xlab)
+        ax.set_xlabel(AXIS_LABEL.get(key, key or "point"))
         ax.set_title(f"lifter {lift:g} mm (reference {g['reference'].iloc[0] if len(g) else '-'})", fontsize=9)
         ax.legend(fontsize=6)
-    axs[0][0].set_ylabel("relative specific rate of breakage S / S_ref (-)")
-    fig.tight_layout()
-    f = out / f"relative_S_{tag}.png"
-    fig.savefig(f, dpi=110)
-    plt.close(fig)
-    files.append(str(f))
+    if axes:
+        axes[0].set_ylabel("relative specific rate of breakage S / S_ref (-)")
 
-    # lifters side by side for the main material (Figs. 3.39, 3.42, 3.45, 3.48, 3.51)
-    if nl > 1:
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for lift in lifts:
-            gm = t[(t["lifter_mm"] == lift) & (t["xE0"] == main.xE0_Jmm_per_kg) & (t["Eb"] == main.Eb_J_per_kg)]
-            gm = gm.sort_values("x")
-            err = (np.vstack([gm["rel_S"] - gm["rel_S_lo"], gm["rel_S_hi"] - gm["rel_S"]]).clip(min=0)
-                   if "rel_S_lo" in gm else None)
-            ax.errorbar(gm["x"], gm["rel_S"], yerr=err, marker="o", capsize=2, label=f"DEM, lifter {lift:g} mm")
-        if key in AUSTIN_VAR:
-            g = t[t["lifter_mm"] == lifts[0]]
-            ref = next(q.condition for q in points if q.name == g["reference"].iloc[0])
-            xs = np.linspace(t["x"].min(), t["x"].max(), 200)
-            ax.plot(xs, _austin_line(key, xs, ref, res.c), "k-", lw=1.5, label=f"Austin, {AUSTIN_EQ[key]}")
-        ax.set_xlabel(xlab)
-        ax.set_ylabel("S / S_ref (same lifter) (-)")
-        ax.set_title(f"Lifter height effect, {main.label}", fontsize=9)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        f = out / f"lifters_{tag}.png"
-        fig.savefig(f, dpi=110)
-        plt.close(fig)
-        files.append(str(f))
-    return files
+
+def draw_lifters(ax, res: ScaleupResult) -> None:
+    """Relative S of the main material, the lifter heights side by side (Figs. 3.39, 3.42, ...)."""
+    key = res.key
+    t = res.table
+    main = res.main_material
+    for lift in res.lifters:
+        gm = t[(t["lifter_mm"] == lift) & (t[XE0] == main.xE0_Jmm_per_kg) & (t[EB] == main.Eb_J_per_kg)]
+        gm = gm.sort_values("x")
+        err = (np.vstack([gm["rel_S"] - gm["rel_S_lo"], gm["rel_S_hi"] - gm["rel_S"]]).clip(min=0)
+               if "rel_S_lo" in gm else None)
+        ax.errorbar(gm["x"], gm["rel_S"], yerr=err, marker="o", capsize=2, label=f"DEM, lifter {lift:g} mm")
+    if key in AUSTIN_VAR and len(t):
+        g = t[t["lifter_mm"] == res.lifters[0]]
+        ref = _condition_of(res, g["reference"].iloc[0])
+        xs = np.linspace(t["x"].min(), t["x"].max(), 200)
+        ax.plot(xs, _austin_line(key, xs, ref, res.c), "k-", lw=1.5, label=f"Austin, {AUSTIN_EQ[key]}")
+    ax.set_xlabel(AXIS_LABEL.get(key, key or "point"))
+    ax.set_ylabel("S / S_ref (same lifter) (-)")
+    ax.set_title(f"Lifter height effect, {main.label}", fontsize=9)
+    ax.legend(fontsize=7)

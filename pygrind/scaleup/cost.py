@@ -39,7 +39,7 @@ class Throughput:
     """What the finished points of a sweep folder achieved on the machine they ran on."""
     per_point: float             # particle-steps per wall-second of one point (median over the points)
     machine: float               # particle-steps per second of the whole machine: all the points' work
-                                 # over the span from the first start to the last finish
+                                 # over the time at least one of them ran (sessions apart do not count)
     per_core: float              # machine / cores
     cores: int                   # cores of that machine
     n_points: int
@@ -79,10 +79,24 @@ def measured_throughput(sweep_dir: str | Path, cores: int | None = None) -> Thro
             ends.append(end)
     if not rates:
         raise UserError(f"{sd}: no complete point with counts, steps and wall time to measure a throughput on")
-    span = max(ends) - min(starts) if all(map(math.isfinite, ends)) else sum(works) / min(rates)
+    span = busy_s(starts, ends) if all(map(math.isfinite, ends)) else sum(works) / min(rates)
     cores = int(cores or os.cpu_count() or 1)
     machine = sum(works) / span
     return Throughput(float(np.median(rates)), machine, machine / cores, cores, len(rates), str(sd))
+
+
+def busy_s(starts: list[float], ends: list[float]) -> float:
+    """Length (s) of the union of the intervals [start, end]: the time at least one point ran, so a
+    sweep resumed a day later is not taken to have run all night."""
+    total, cur_s, cur_e = 0.0, None, None
+    for s, e in sorted(zip(starts, ends)):
+        if cur_e is None or s > cur_e:
+            if cur_e is not None:
+                total += cur_e - cur_s
+            cur_s, cur_e = s, e
+        else:
+            cur_e = max(cur_e, e)
+    return total + ((cur_e - cur_s) if cur_e is not None else 0.0)
 
 
 def makespan_s(works: list[float], per_slot: float, slots: int) -> float:
@@ -94,3 +108,41 @@ def makespan_s(works: list[float], per_slot: float, slots: int) -> float:
     for w in sorted(works, reverse=True):
         heapq.heappush(heap, heapq.heappop(heap) + w / per_slot)
     return max(heap)
+
+
+def format_duration(s: float) -> str:
+    """'45 s', '12 min', '3.4 h' or '2.1 days'."""
+    if not math.isfinite(s):
+        return "an unknown time"
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    if s < 3 * 86400:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} days"
+
+
+@dataclass(frozen=True)
+class Projection:
+    """The wall time of running points of the given work, at a measured throughput."""
+    wall_s: float
+    n_points: int
+    work: float                  # particle-steps
+    slots: int                   # points at a time
+    throughput: Throughput
+
+    def describe(self) -> str:
+        t = self.throughput
+        return (f"{self.n_points} point(s), {self.work:.3g} particle-steps, {min(self.slots, self.n_points)} at a "
+                f"time: about {format_duration(self.wall_s)}, at {t.per_point:.3g} particle-steps/s per point "
+                f"(the median of the {t.n_points} finished point(s) of {t.source})")
+
+
+def project(works: list[float], sweep_dir: str | Path, slots: int) -> Projection:
+    """Wall time of points of the given works (particle-steps), `slots` at a time, each at the
+    per-point throughput the finished points of sweep_dir achieved (the same sweep folder: the same
+    ranks per point and core sharing).  UserError if sweep_dir has no finished point to measure on."""
+    thr = measured_throughput(sweep_dir)
+    return Projection(makespan_s(works, thr.per_point, slots) if works else 0.0, len(works),
+                      float(sum(works)), slots, thr)
