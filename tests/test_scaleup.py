@@ -625,7 +625,7 @@ assert d["units"]["S_*_per_min"] == "1/min" and len(d["rows"]) == len(res.table)
 for c in ("xE0_Jmm_per_kg", "Eb_J_per_kg", "S_per_min", "S_ci95_lo_per_min", "S_ci95_hi_per_min",
           "S_se_per_min", "rel_S", "rel_S_lo", "rel_S_hi", "austin_rel"):
     assert c in res.table.columns, c
-assert set(res.survival.columns) >= {"point", "lifter_mm", "t_min", "w1_rel"}
+assert set(res.survival.columns) >= set(["point", "lifter_mm", "t_min", "w1_rel"])
 print(len(files), len(figs), len(axs[0].lines) > 0, "matplotlib.pyplot" in sys.modules)
 """
     import os
