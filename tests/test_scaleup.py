@@ -5,6 +5,7 @@ The runs with the real engine are in tests/test_scaleup_liggghts.py.
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import math
 import shlex
@@ -633,3 +634,47 @@ print(len(files), len(figs), len(axs[0].lines) > 0, "matplotlib.pyplot" in sys.m
                        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["4", "4", "True", "False"]
+
+
+def test_submit_and_status_with_stand_in_slurm_commands(tmp_path, monkeypatch):
+    """--submit sends one array task per point not done, queued or running, and records the job;
+    --status reads the tasks' states (stand-in sbatch/squeue/sacct here; tests/test_slurm.py has
+    the real cluster)."""
+    import stat
+    from pygrind.scaleup.jobs import submit_sweep, sweep_status
+    bin_ = tmp_path / "bin"
+    bin_.mkdir()
+    scripts = {
+        "sbatch": 'echo "$@" >> "$FAKE/sbatch.args"; n=$(cat "$FAKE/next" 2>/dev/null || echo 41); '
+                  'echo $((n + 1)) > "$FAKE/next"; echo "$((n + 1));cluster"',
+        "squeue": 'job=""; while [ $# -gt 0 ]; do [ "$1" = -j ] && job=$2; shift; done; '
+                  'grep "^$job|" "$FAKE/queue" 2>/dev/null || { echo "slurm_load_jobs error: Invalid job id" >&2; exit 1; }',
+        "sacct": 'echo "Slurm accounting storage is disabled" >&2; exit 1',
+    }
+    for name, body in scripts.items():
+        (bin_ / name).write_text("#!/bin/sh\n" + body + "\n")
+        (bin_ / name).chmod((bin_ / name).stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setenv("PATH", f"{bin_}:{os.environ['PATH']}")
+    monkeypatch.setenv("FAKE", str(tmp_path))
+    f = tmp_path / "s.toml"
+    f.write_text('name = "fk"\n[vary]\n"balls.filling_J" = [0.2, 0.3, 0.4]\n[cluster]\nmax_parallel = 2\n')
+    spec = load_sweep(f)
+    sd = tmp_path / "sw"
+    res = submit_sweep(spec, sd)
+    assert res.submitted["job_id"] == "42" and res.submitted["points"] == {"0": "J0.2", "1": "J0.3", "2": "J0.4"}
+    assert "--array=0,1,2%2" in (tmp_path / "sbatch.args").read_text()
+    assert set(res.states.values()) == {"queued"}
+    # task 0 finished its point, 1 runs, 2 was cancelled before it started
+    _fake_complete(sd / "points" / "J0.2", spec.points[0].cfg, SyntheticSpec(rocks_per_size=2))
+    (tmp_path / "queue").write_text("42|0|COMPLETED\n42|1|RUNNING\n42|2|CANCELLED\n")
+    st = sweep_status(sd)
+    assert st.states == {"J0.2": "done", "J0.3": "running", "J0.4": "killed"}
+    assert str(sd.resolve() / "jobs" / "logs" / "pg-fk-42_2.out") in st.report()
+    assert json.loads((sd / "sweep.json").read_text())["points"][2]["state"] == "killed"
+    again = submit_sweep(spec, sd)
+    assert again.submitted["points"] == {"2": "J0.4"} and "--array=2%2" in (tmp_path / "sbatch.args").read_text()
+    # a job squeue forgot (MinJobAge) and no accounting: the folders tell
+    (tmp_path / "queue").write_text("")
+    st = sweep_status(sd)
+    assert st.states == {"J0.2": "done", "J0.3": "missing", "J0.4": "missing"}
+    assert submit_sweep(spec, sd).submitted["points"] == {"1": "J0.3", "2": "J0.4"}

@@ -212,7 +212,7 @@ def _cost_before(sd: Path, todo: list, slots: int) -> str:
 def _cost_rest(sd: Path, first: str, wall_s: float, queue: list, running: list[_Job], slots: int) -> str | None:
     works = [point_work(p.cfg) for p in queue]
     left = [point_work(j.point.cfg) * max(0.0, 1.0 - j.credited / j.total_s) for j in running if j.total_s > 0]
-    if not queue and sum(left) < 0.05 * max([point_work(j.point.cfg) for j in running] + [0.0]):
+    if not queue and (not running or sum(left) < 0.05 * max(point_work(j.point.cfg) for j in running)):
         return None                      # only points about to finish are left: nothing to project
     works += left
     try:
@@ -344,7 +344,7 @@ def run_sweep(sweep: SweepSpec | str | Path, sweep_dir: str | Path | None = None
             bar.close()
         restore_sigterm()
     doc = write_status(spec, sd, extra)
-    return SweepResult(sd, doc, ran, skipped, moved, cost)
+    return SweepResult(sd, doc, ran, skipped, moved, cost, selected=[p.name for p in selected])
 
 
 def _start_point(spec: SweepSpec, p, sd: Path, python: str, prof: LiggghtsProfile,

@@ -326,6 +326,7 @@ class SweepResult:
     moved: dict[str, str] = field(default_factory=dict)   # point -> the folder it was moved to
     cost: list[str] = field(default_factory=list)      # projected wall times, and where they come from
     submitted: dict[str, Any] | None = None            # --submit: job id, points sent, script
+    selected: list[str] | None = None                  # the points asked for (--only); None: all
 
     @property
     def name(self) -> str:
@@ -351,7 +352,9 @@ class SweepResult:
 
     @property
     def ok(self) -> bool:
-        return all(v == COMPLETE for v in self.status.values())
+        """Whether every point asked for (all, or those of --only) is complete."""
+        st = self.status
+        return all(st.get(n) == COMPLETE for n in (self.selected if self.selected is not None else st))
 
     def run_dir(self, point: str) -> Path:
         for p in self.points:
@@ -378,7 +381,7 @@ class SweepResult:
 
     def to_dict(self) -> dict:
         return {**self.doc, "sweep_dir": str(self.sweep_dir), "ran": self.ran, "skipped": self.skipped,
-                "moved": self.moved, "cost": self.cost, "submitted": self.submitted}
+                "moved": self.moved, "cost": self.cost, "submitted": self.submitted, "selected": self.selected}
 
     def save(self, folder: str | Path | None = None) -> Path:
         """Write sweep.json (the status file the command keeps) into folder (default the sweep folder)."""
