@@ -286,6 +286,8 @@ def test_cluster_table_names_no_program_and_passes_no_shell_text(cluster, match)
     ok = parse_sweep({"vary": {"balls.filling_J": [0.2]},
                       "cluster": {"partition": "short,long", "time": "1-12:00", "modules": ["liggghts/3.8.0-gcc12"]}})
     assert ok.cluster["time"] == "1-12:00"
+    tiny = load_sweep(SCRIPTS / "phi_tiny.toml")          # docs/cluster.md's example
+    assert tiny.cluster == {"partition": "local", "time": "00:15:00"} and len(tiny.points) == 3
 
 
 def test_point_names_are_plain_folder_names():
