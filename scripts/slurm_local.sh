@@ -94,6 +94,7 @@ JobAcctGatherType=jobacct_gather/none
 AccountingStorageType=accounting_storage/none
 # no accounting database here: finished jobs stay visible to squeue for an hour (MinJobAge)
 MinJobAge=3600
+MailProg=/bin/true
 KillWait=10
 ReturnToService=2
 InactiveLimit=0

@@ -179,7 +179,7 @@ def test_submitted_sweep_runs_on_slurm_and_scaleup_gathers_it(cluster, tmp_path,
 
 def test_cancelled_task_is_killed_and_resubmitted_alone(cluster, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("SLURM_CONF", str(cluster))
-    f = _sweep_file(tmp_path, "slcancel", "off", 0.6)
+    f = _sweep_file(tmp_path, "slcancel", "off", 0.3)
     sd = tmp_path / "sw"
     rc, out = _cli(["sweep", f, "--out", sd, "--submit", "--launcher", LAUNCHER], capsys)
     assert rc == 0, out
