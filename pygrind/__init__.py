@@ -8,14 +8,19 @@ Library use (each call returns a result object; :mod:`pygrind.api` has the walk-
     k = pygrind.solve_kinetics("examples/kinetics_feed.toml")  # -> KineticsResult
     lib = pygrind.solve_liberation("examples/liberate_concentrate.toml")   # -> LiberationResult
 
-Folders show the architecture:
-  engine/      LIGGGHTS adapter: mesh, deck writer, runner, output parsers
-  energy/      contact dumps -> per-particle collision-energy histories (energy.h5)
+Folders show the architecture, lowest layer first (each imports only from those above it):
+  config.py, derived.py, geometry.py, contact_law.py   the condition, what follows from it, the law
+  runfolder.py  a run folder's layout, lock, status and summary (RunSummary)
+  engine/      LIGGGHTS adapter: mesh and deck (write), launch (execute), readers (read), results
+  energy/      contact dumps -> per-particle collision-energy histories (energy.h5), energy books
   breakage/    breakage probability, Tavares-King weakening, t10/t_n progeny, rate of breakage S
   kinetics/    size-only batch grinding (Reid solution, BII, fitting)
   liberation/  coupled size-grade (Andrews-Mika / King) model, degree of liberation
+  grind/       grinding in the DEM: breakage cycles on the particle bed
   refdem/      reduced pure-numpy DEM with the same contact law (cross-check)
-  scaleup/     sweeps and Austin's empirical scale-up relations
+  scaleup/     sweeps (local or SLURM) and Austin's empirical scale-up relations
+  api.py       the library entry points and their result objects
+  cli/         the `pygrind` commands, thin layers over api
 
 The names below other than the configuration are imported when first used, so ``import pygrind``
 (and every ``pygrind`` command's start) stays light.
@@ -32,8 +37,11 @@ from .errors import UserError  # noqa: F401
 __version__ = "0.1.0"
 
 _LAZY = {
-    "run": "pygrind.api", "rate": "pygrind.api",
-    "RunFolder": "pygrind.api", "RunSummary": "pygrind.runfolder",
+    "run": "pygrind.api", "rate": "pygrind.api", "replay": "pygrind.api", "crosscheck": "pygrind.api",
+    "open_grind": "pygrind.api", "run_sweep": "pygrind.api", "scale_up": "pygrind.api",
+    "RunFolder": "pygrind.api", "RunReplay": "pygrind.api", "EnergyReport": "pygrind.api",
+    "GrindResult": "pygrind.api", "CrosscheckResult": "pygrind.api", "SweepResult": "pygrind.api",
+    "ScaleupResult": "pygrind.api", "RunSummary": "pygrind.runfolder",
     "RateResult": "pygrind.breakage.report",
     "Material": "pygrind.breakage.params",
     "Histories": "pygrind.breakage.histories",
@@ -60,5 +68,6 @@ if TYPE_CHECKING:   # for type checkers and editors: the same names, imported ea
     from .kinetics.spec import KineticsSpec, load_kinetics_spec  # noqa: F401
     from .liberation.spec import LiberateSpec, load_liberate_spec  # noqa: F401
     from .liberation.batch import LiberationResult, solve_liberation  # noqa: F401
-    from .api import RunFolder  # noqa: F401
+    from .api import (CrosscheckResult, EnergyReport, GrindResult, RunFolder, RunReplay, ScaleupResult,  # noqa: F401
+                      SweepResult, crosscheck, open_grind, replay, run_sweep, scale_up)
     from .runfolder import RunSummary  # noqa: F401

@@ -9,7 +9,12 @@
     k = pygrind.solve_kinetics("examples/kinetics_feed.toml")      # -> KineticsResult
     lib = pygrind.solve_liberation("examples/liberate_concentrate.toml", target=0.8)
 
-The command line (``pygrind run|rate|kinetics|liberate``) is a thin layer over the same calls.
+    sw = pygrind.run_sweep("scripts/sweeps/phi.toml", "sweeps/phi")   # -> SweepResult
+    up = pygrind.scale_up("sweeps/phi")                   # -> ScaleupResult (relative S vs Austin)
+
+The grinding cycles, the numpy DEM, the energy report and the cross-check are here too
+(``pygrind.api.grind``, ``refdem``, ``energy``, ``crosscheck``: at the top level these names are
+pygrind's subpackages).  Every command of the CLI (pygrind.cli) is a thin layer over these calls.
 """
 from __future__ import annotations
 
@@ -37,8 +42,14 @@ from .grind.cycle import open_grind as open_grind_folder
 from .refdem.crosscheck import CrosscheckResult, crosscheck_config, recompute, run_crosscheck
 from .refdem.run import particles_from_dump, run_refdem
 from .runfolder import RUN_FILES, RunSummary, run_status, safe_subdir
+from .scaleup.analysis import ScaleupResult
+from .scaleup.analysis import scaleup as scale_up
+from .scaleup.scheduler import run_sweep
+from .scaleup.status import SweepResult
 
-__all__ = ["run", "refdem", "energy", "rate", "replay", "grind", "open_grind", "crosscheck", "crosscheck_from", "RunFolder", "RateResult", "EnergyReport", "RunReplay"]
+__all__ = ["run", "refdem", "energy", "rate", "replay", "grind", "open_grind", "crosscheck", "crosscheck_from",
+           "run_sweep", "scale_up", "RunFolder", "RateResult", "EnergyReport", "RunReplay", "GrindResult",
+           "CrosscheckResult", "SweepResult", "ScaleupResult"]
 
 
 class RunFolder:

@@ -167,7 +167,7 @@ def run_status(run_dir, require_energy: bool | None = None) -> str:
 #: after the run means the run was killed (SIGKILL, power loss) before it could write summary.json.
 LOCK_FILE = "run.lock"
 #: what the sweep writes into a point's folder before it runs `pygrind run --out` there
-COMPANION_FILES = frozenset({"profile.toml", "sweep-point.log", ".sweep-lock.json"})
+COMPANION_FILES = frozenset({"profile.toml", "sweep-point.log"})
 #: what `pygrind run` (and LIGGGHTS, the extractor and `pygrind rate|energy|replay` on the run)
 #: writes into a run folder: the only entries ``--overwrite`` removes
 OUTPUT_FILES = frozenset({

@@ -1,4 +1,5 @@
-"""SIGTERM handled like Ctrl-C, so a scheduler's or `kill`'s stop runs the same cleanup.
+"""Child processes and signals: SIGTERM handled like Ctrl-C, so a scheduler's or `kill`'s stop runs
+the same cleanup; the set-up and environment of pygrind's child processes.
 
 Usage::
 
@@ -12,8 +13,10 @@ context manager does nothing) and the previous handler is restored on exit.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
+from pathlib import Path
 from typing import Callable, Iterator
 
 
@@ -63,3 +66,14 @@ def child_setup(sig: int) -> Callable[[], None]:
         except (OSError, AttributeError):
             pass
     return setup
+
+
+def python_child_env(drop: tuple[str, ...] = ()) -> dict[str, str]:
+    """The environment of a child Python process of pygrind's (the extractor, a sweep point, the
+    cross-check's numpy DEM): this one's without the variables in `drop`, with the entries of
+    PYTHONPATH made absolute, so a child started in another folder imports the same pygrind."""
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    if env.get("PYTHONPATH"):
+        env["PYTHONPATH"] = os.pathsep.join(str(Path(e).resolve()) if e else e
+                                            for e in env["PYTHONPATH"].split(os.pathsep))
+    return env

@@ -27,6 +27,7 @@ from ..engine.dumps import contact_dump_lines
 from ..engine.launch import engine_command, run_engine
 from ..engine.profile import resolve_profile
 from ..errors import EngineError
+from ..signals import python_child_env
 
 _TS = b"ITEM: TIMESTEP\n"
 
@@ -102,7 +103,8 @@ def stream_modes(src: str | Path, dst: str | Path, steps: int, everies: list[int
     profile = profile or resolve_profile()
     engine_command(profile, "rotate.in", "log.rotate", n_ranks)       # LIGGGHTS is there, before the readers start
     ex = {k: subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(d_k)], cwd=d_k,
-                              stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT)
+                              stdout=open(d_k / "extract.log", "w"), stderr=subprocess.STDOUT,
+                              env=python_child_env())
           for k, d_k in dirs.items()}
     try:
         rc = run_engine(profile, dirs[1], "rotate.in", "log.rotate", n_ranks)

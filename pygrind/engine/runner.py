@@ -33,7 +33,7 @@ from ..derived import Derived, derive
 from ..errors import ConfigError, EngineError, UserError
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..runfolder import POPULATION_FILE, RunSummary, claim_run_dir, release_run_dir
-from ..signals import child_setup, install_sigterm_as_interrupt
+from ..signals import child_setup, install_sigterm_as_interrupt, python_child_env
 from .deck import Deck, build_deck, stage_ranks
 from .dumps import contact_dump_lines
 from .launch import start_engine, stop_engine
@@ -209,7 +209,7 @@ def _start_extractor(run_dir: Path, deck: Deck) -> subprocess.Popen | None:
     log = safe_open_for_write(run_dir / "extract.log")
     # absolute: the extractor runs with cwd = run_dir, so a relative run_dir would not resolve
     return subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(Path(run_dir).resolve())], cwd=run_dir,
-                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=python_child_env(),
                             preexec_fn=child_setup(signal.SIGINT))
 
 

@@ -28,14 +28,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
 
 from ..config import MillConfig, dump_toml
 from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
+from ..geometry import DrumGeometry
 from ..provenance import code_version
 from ..runfolder import RunSummary
-from ..geometry import DrumGeometry
 from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
 from .walls import AnalyticDrum, shell_facet_deviation_m
@@ -209,7 +210,6 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     show = progress
     bar = None
     if show:
-        from tqdm import tqdm
         bar = tqdm(total=n_steps, unit="step", desc=f"refdem {cfg.name}", mininterval=2.0)
     wall0 = time.perf_counter()
     series = []
