@@ -16,15 +16,18 @@ import json
 import math
 import sys
 import time
+import tomllib
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from pygrind.breakage.direct import ConvergenceWarning, S_dem, headline_rate, window_study
+from pygrind.breakage.direct import (ConvergenceWarning, S_dem, effective_loads, headline_rate, survival_real,
+                                     window_study)
 from pygrind.breakage.histories import histories_from_energy
 from pygrind.breakage.params import Material
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData, load_energy
+from pygrind.figures import render
 
 THESIS_S = {"Eq. 3.20": 2.05, "first-order slope of the in-DEM grind": 2.07}
 #: §3.4.6 (Fig. 3.50a): sum of (E - 0.3 J/kg)^+ per rock and second at 0.7 of critical speed, 8 mm lifters
@@ -58,7 +61,6 @@ def headline_row(h, mat, label: str) -> dict:
 def dispersion(h, mat, window_s: float) -> float:
     """Coefficient of variation between rocks of the effective load rate (E - E_0)^+ / E_b per s,
     over windows of window_s, averaged over the windows."""
-    from pygrind.breakage.direct import effective_loads
     k = int(math.floor(h.T_rec_s / window_s + 1e-9))
     cv = []
     for j in range(k):
@@ -98,7 +100,6 @@ def changed_fields(base_cfg: dict, cfg: dict) -> str:
 def run_rows(base_attrs: dict, runs: list[Path], mat) -> list[dict]:
     """Headline S (both bases) of each run, with the condition fields it changes against the base
     record's (the conditions stored in the energy.h5 files)."""
-    import tomllib
     base_cfg = tomllib.loads(base_attrs["config_toml"])
     rows = []
     for r in runs:
@@ -280,45 +281,37 @@ def report(res: dict) -> str:
     return "\n".join(L) + "\n"
 
 
-def figures(res, hist, mat, ev, e_tot, frac_n, kind, stab, out: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
-    for ax, (basis, rows) in zip(axes, res["window_study"].items()):
-        w = [r["window_s"] for r in rows]
-        for key, lab, st in (("S_dem", "S_dem: real record (headline)", "ko-"), ("S_eq320", "Eq. 3.20", "s--"),
-                             ("S_slope_cyclic", "slope, window repeated", "^--"), ("S_eq321", "Eq. 3.21", "v:"),
-                             ("S_per_collision", "mean P_B per time", "d:")):
-            y = np.array([r[key] for r in rows])
-            sd = np.array([r[key + "_sd"] or 0.0 for r in rows])
-            ax.errorbar(w, y, yerr=sd, fmt=st, ms=4, capsize=2, label=lab)
-        for name, v in THESIS_S.items():
-            ax.axhline(v, color="0.6", lw=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("window length (s)")
-        ax.set_title(f"{basis} energy basis")
-    axes[0].set_ylabel("S of the top size (1/min), mean +- sd over sub-windows")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "window_study.png", dpi=120)
-    plt.close(fig)
+def figures(res, hist, mat, ev, e_tot, frac_n, kind, stab, out: Path) -> list[str]:
+    """The study's figures into out (pygrind.figures.render): window study, survival of the real
+    record, in-DEM grinds against the headline S, the tangential and normal spectra per partner."""
+    def window_study(axes):
+        for ax, (basis, rows) in zip(axes, res["window_study"].items()):
+            w = [r["window_s"] for r in rows]
+            for key, lab, st in (("S_dem", "S_dem: real record (headline)", "ko-"), ("S_eq320", "Eq. 3.20", "s--"),
+                                 ("S_slope_cyclic", "slope, window repeated", "^--"), ("S_eq321", "Eq. 3.21", "v:"),
+                                 ("S_per_collision", "mean P_B per time", "d:")):
+                y = np.array([r[key] for r in rows])
+                sd = np.array([r[key + "_sd"] or 0.0 for r in rows])
+                ax.errorbar(w, y, yerr=sd, fmt=st, ms=4, capsize=2, label=lab)
+            for name, v in THESIS_S.items():
+                ax.axhline(v, color="0.6", lw=0.8)
+            ax.set_xscale("log")
+            ax.set_xlabel("window length (s)")
+            ax.set_title(f"{basis} energy basis")
+        axes[1].sharey(axes[0])
+        axes[0].set_ylabel("S of the top size (1/min), mean +- sd over sub-windows")
+        axes[0].legend(fontsize=7)
 
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    from pygrind.breakage.direct import survival_real
-    for basis, h in hist.items():
-        t = np.linspace(0, h.T_rec_s, 200)
-        ax.semilogy(t / 60, survival_real(h, mat, t), label=f"{basis} basis, real record")
-    ax.set_xlabel("grinding time (min)")
-    ax.set_ylabel("E_S(t): expected top-size fraction left")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "survival_real.png", dpi=120)
-    plt.close(fig)
+    def survival(ax):
+        for basis, h in hist.items():
+            t = np.linspace(0, h.T_rec_s, 200)
+            ax.semilogy(t / 60, survival_real(h, mat, t), label=f"{basis} basis, real record")
+        ax.set_xlabel("grinding time (min)")
+        ax.set_ylabel("E_S(t): expected top-size fraction left")
+        ax.legend(fontsize=8)
 
-    # agreement: each grind's top-size curve against the record's headline S and its interval
-    if res["grinds"]:
-        fig, ax = plt.subplots(figsize=(5.5, 4))
+    def grind_agreement(ax):
+        # each grind's top-size curve against the record's headline S and its interval
         hb = next(r for r in res["headline"] if r["case"] == "total basis")
         tmax = max(g["t_grind_s"] for g in res["grinds"]) / 60 * 1.1
         tt = np.linspace(0, tmax, 50)
@@ -335,28 +328,27 @@ def figures(res, hist, mat, ev, e_tot, frac_n, kind, stab, out: Path) -> None:
         ax.set_ylabel("top-size mass fraction left")
         ax.set_title("In-DEM grind against the headline S (dots: regenerations)", fontsize=9)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / "grind_agreement.png", dpi=120)
-        plt.close(fig)
 
-    # tangential (shear, abrasion) work as its own spectrum per partner kind (Fig. 3.7 style)
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    bins = np.logspace(-3, 2, 51)
-    T = hist["total"].T_rec_s
-    n_rocks = len(hist["total"].particle_id)
-    for k, name in KIND_NAMES.items():
-        sel = stab & (kind == k)
-        for part, e, st in (("tangential", e_tot * (1 - frac_n), "-"), ("normal", e_tot * frac_n, ":")):
-            c, _ = np.histogram(e[sel], bins=bins)
-            ax.loglog(np.sqrt(bins[1:] * bins[:-1]), np.maximum(c, 0.1) / (T * n_rocks), st, label=f"{name}, {part}")
-    ax.set_xlabel("energy received per event (J/kg)")
-    ax.set_ylabel("events per rock per s, per bin")
-    ax.set_ylim(bottom=1e-5)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "spectrum_by_partner.png", dpi=120)
-    plt.close(fig)
+    def spectrum(ax):
+        # tangential (shear, abrasion) work as its own spectrum per partner kind (Fig. 3.7 style)
+        bins = np.logspace(-3, 2, 51)
+        T = hist["total"].T_rec_s
+        n_rocks = len(hist["total"].particle_id)
+        for k, name in KIND_NAMES.items():
+            sel = stab & (kind == k)
+            for part, e, st in (("tangential", e_tot * (1 - frac_n), "-"), ("normal", e_tot * frac_n, ":")):
+                c, _ = np.histogram(e[sel], bins=bins)
+                ax.loglog(np.sqrt(bins[1:] * bins[:-1]), np.maximum(c, 0.1) / (T * n_rocks), st, label=f"{name}, {part}")
+        ax.set_xlabel("energy received per event (J/kg)")
+        ax.set_ylabel("events per rock per s, per bin")
+        ax.set_ylim(bottom=1e-5)
+        ax.legend(fontsize=7)
 
+    panels = [("window_study.png", (11, 4.2), 2, window_study), ("survival_real.png", (5.5, 4), 1, survival)]
+    if res["grinds"]:
+        panels.append(("grind_agreement.png", (5.5, 4), 1, grind_agreement))
+    panels.append(("spectrum_by_partner.png", (5.5, 4), 1, spectrum))
+    return render(out, panels)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -14,9 +14,10 @@ import numpy as np
 import pandas as pd
 from scipy.linalg import lstsq
 
+from ..figures import render
+from .direct import S_dem
 from .histories import Histories
 from .params import Material
-from .direct import S_dem
 from .rate import S_eq320_many, S_eq321
 
 
@@ -72,42 +73,31 @@ def alpha_vs_chi(grid: pd.DataFrame, col: str = "S_dem", x0_mm: float = 1.0) -> 
     return pd.DataFrame(out)
 
 
-def plot_study(grid: pd.DataFrame, out_dir, col: str = "S_dem") -> list[str]:
-    """Figures like Figs. 3.15/3.19 (S vs E_inf, log-log) and 3.18/3.21 (alpha vs chi) from rate_grid."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from pathlib import Path
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
+def plot_study(grid: pd.DataFrame, target=None, col: str = "S_dem"):
+    """Figures like Figs. 3.15/3.19 (S vs E_inf, log-log) and 3.18/3.21 (alpha vs chi) from rate_grid,
+    drawn per pygrind.figures.render's target (a folder: S_vs_Einf.png, alpha_vs_chi.png)."""
+    panels = []
     sl = einf_slopes(grid, col)
     if len(sl):
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for k, g in grid.groupby(["feed", "x0f", "chi", "xE0"]):
-            if g.Einf.nunique() > 1:
-                s = sl[(sl.feed == k[0]) & (sl.x0f == k[1]) & (sl.chi == k[2]) & (sl.xE0 == k[3])].slope.iloc[0]
-                ax.loglog(g.Einf, g[col], "o-", ms=3, label=f"x={g.x_mm.iloc[0]:.3g} mm, x0f={k[1]:g}, "
-                          f"chi={k[2]:g}, xE0={k[3]:g}: slope {s:.2f}")
-        ax.set_xlabel("E_inf (J/kg)")
-        ax.set_ylabel("S (1/min)")
-        ax.legend(fontsize=6)
-        fig.tight_layout()
-        files.append(str(out / "S_vs_Einf.png"))
-        fig.savefig(files[-1], dpi=120)
-        plt.close(fig)
+        def draw_einf(ax):
+            for k, g in grid.groupby(["feed", "x0f", "chi", "xE0"]):
+                if g.Einf.nunique() > 1:
+                    s = sl[(sl.feed == k[0]) & (sl.x0f == k[1]) & (sl.chi == k[2]) & (sl.xE0 == k[3])].slope.iloc[0]
+                    ax.loglog(g.Einf, g[col], "o-", ms=3, label=f"x={g.x_mm.iloc[0]:.3g} mm, x0f={k[1]:g}, "
+                              f"chi={k[2]:g}, xE0={k[3]:g}: slope {s:.2f}")
+            ax.set_xlabel("E_inf (J/kg)")
+            ax.set_ylabel("S (1/min)")
+            ax.legend(fontsize=6)
+        panels.append(("S_vs_Einf.png", (5.5, 4), 1, draw_einf))
     av = alpha_vs_chi(grid, col)
     if len(av):
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for k, g in av.groupby(["Einf", "x0f", "xE0"]):
-            ax.plot(g.chi, g.alpha, "o-", ms=3, label=f"E_inf={k[0]:g}, x0f={k[1]:g}, xE0={k[2]:g}")
-        lim = [av.chi.min(), av.chi.max()]
-        ax.plot(lim, lim, "k:", lw=0.8, label="alpha = chi")
-        ax.set_xlabel("chi (Eq. 3.8)")
-        ax.set_ylabel("alpha (Eq. 4.1)")
-        ax.legend(fontsize=6)
-        fig.tight_layout()
-        files.append(str(out / "alpha_vs_chi.png"))
-        fig.savefig(files[-1], dpi=120)
-        plt.close(fig)
-    return files
+        def draw_alpha(ax):
+            for k, g in av.groupby(["Einf", "x0f", "xE0"]):
+                ax.plot(g.chi, g.alpha, "o-", ms=3, label=f"E_inf={k[0]:g}, x0f={k[1]:g}, xE0={k[2]:g}")
+            lim = [av.chi.min(), av.chi.max()]
+            ax.plot(lim, lim, "k:", lw=0.8, label="alpha = chi")
+            ax.set_xlabel("chi (Eq. 3.8)")
+            ax.set_ylabel("alpha (Eq. 4.1)")
+            ax.legend(fontsize=6)
+        panels.append(("alpha_vs_chi.png", (5.5, 4), 1, draw_alpha))
+    return render(target, panels)
