@@ -11,6 +11,7 @@ import numpy as np
 from ..reconstruct import half_step_speed
 from .spec import WALL_ROLE
 from .tables import ExtractError, LawTable, Particles
+from .vec import any_nonzero, cross3, dot3, gather, norm
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
 #: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
@@ -96,12 +97,13 @@ def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray,
     unit lever arm, the same for both particles of a pair: lever -R_b e, force -F_t on b)."""
     law = rows.li
     fn, ft, shear = rows.fn, rows.ft, rows.shear
-    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
-    spring = laws.kt[law] * np.sqrt((shear ** 2).sum(axis=1))
+    fn_mag = norm(fn)
+    kt = laws.kt[law]
+    spring = kt * norm(shear)
     slid = spring >= (1 - APPLIED_SLIP_BAND) * laws.mu[law] * fn_mag
-    ft = np.where(slid[:, None], -laws.kt[law][:, None] * shear, ft)
+    ft = np.where(slid[:, None], -kt[:, None] * shear, ft)
     e_unit = -fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
-    return fn + ft, np.cross(e_unit, ft)
+    return fn + ft, cross3(e_unit, ft)
 
 
 def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, gravity_m_s2,
@@ -153,11 +155,33 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
 
 def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
     """Per row wa per_id[k, ida] + wb per_id[k, idb] of a per-frame, per-id field (k, n_ids, 3); the
-    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays."""
-    out = np.asarray(wa, float).reshape(-1, 1) * per_id[frame_of_row, ida]
+    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays; wa = 1, wb = -1
+    give per_id[k, ida] - per_id[k, idb] (the same bits)."""
+    k, n_ids = per_id.shape[:2]
+    flat = per_id.reshape(k * n_ids, 3)
+    base = frame_of_row * n_ids
+    out = np.take(flat, base + ida, axis=0)
+    if not (np.ndim(wa) == 0 and float(wa) == 1.0):
+        out *= np.asarray(wa, float).reshape(-1, 1)
     pair = idb >= 0
-    out[pair] += np.broadcast_to(np.asarray(wb, float), pair.shape)[pair][:, None] * \
-        per_id[frame_of_row[pair], idb[pair]]
+    n_pair = int(np.count_nonzero(pair))
+    if n_pair == 0:
+        return out
+    unit_b = np.ndim(wb) == 0 and float(wb) == -1.0
+    if n_pair == len(pair):
+        b = np.take(flat, base + idb, axis=0)
+        if unit_b:
+            out -= b
+        else:
+            b *= np.broadcast_to(np.asarray(wb, float), pair.shape)[:, None]
+            out += b
+        return out
+    rows = np.flatnonzero(pair)
+    b = np.take(flat, base[rows] + idb[rows], axis=0)
+    if unit_b:
+        out[rows] -= b
+    else:
+        out[rows] += np.broadcast_to(np.asarray(wb, float), pair.shape)[rows][:, None] * b
     return out
 
 
@@ -240,7 +264,7 @@ class CylinderWall:
     def velocity(self, x_centre: np.ndarray, types: np.ndarray) -> np.ndarray:
         """The wall velocity LIGGGHTS uses for particles of `types` centred at x_centre (m/s)."""
         w = self.omega_by_type[np.asarray(types) - 1][:, None] * self.axis[None, :]
-        return np.cross(w, self.radial(x_centre))
+        return cross3(w, self.radial(x_centre))
 
 
 def _shell_rows(wall, mesh, e_hat, omega_vec, shell) -> np.ndarray:
@@ -261,14 +285,14 @@ def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, 
     if on_cylinder is not None and on_cylinder.any():
         rigid &= ~on_cylinder
         dv[on_cylinder] -= cylinder.velocity(x_a[on_cylinder], type_by_id[ida[on_cylinder]])
-    dv[rigid] -= np.cross(omega_vec[None, :], x_a[rigid])
+    dv[rigid] -= cross3(omega_vec, x_a[rigid])
     lever_omega[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * omega_vec[None, :]
     if on_shell.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
         facet_angle = 2 * np.pi / int(shell["n_facets"])
         theta = np.mod(np.arctan2(x_a[on_shell, 2], x_a[on_shell, 0]), 2 * np.pi)
         theta_mid = (np.floor(theta / facet_angle) + 0.5) * facet_angle
         mid_line = np.c_[shell["radius_m"] * np.cos(theta_mid), x_a[on_shell, 1], shell["radius_m"] * np.sin(theta_mid)]
-        dv[on_shell] -= np.cross(omega_vec[None, :], mid_line)
+        dv[on_shell] -= cross3(omega_vec, mid_line)
 
 
 def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, delta, radius_by_id,
@@ -297,23 +321,26 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
     steps = kin.steps
     frame_of_row = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
     missing = steps[frame_of_row] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
-    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
+    fn_mag = norm(fn)
     e_hat = fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
     wall = idb < 0
     dv = _row_ab(kin.v, frame_of_row, ida, idb, 1.0, -1.0)
     lever_omega = _row_ab(kin.omega, frame_of_row, ida, idb, radius_by_id[ida] - 0.5 * delta,
                           radius_by_id[np.maximum(idb, 0)] - 0.5 * delta)
     omega_vec = np.asarray(wall_omega_vec, float)
-    dv[wall] -= np.asarray(wall_velocity, float)[None, :]
+    if wall.all():
+        dv -= np.asarray(wall_velocity, float)[None, :]
+    elif wall.any():
+        dv[wall] -= np.asarray(wall_velocity, float)[None, :]
     if wall.any() and np.any(omega_vec != 0):
-        x_a = kin.x[frame_of_row, ida]
+        x_a = gather(kin.x, frame_of_row, ida)
         on_shell = _shell_rows(wall, mesh, e_hat, omega_vec, shell)
         on_cylinder = (wall & (mesh == cylinder.mesh)) if cylinder is not None and mesh is not None else None
         _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell,
                               on_cylinder, cylinder, type_by_id)
-    vkn = (dv * e_hat).sum(axis=1)
+    vkn = dot3(dv, e_hat)
     vk0 = dv - vkn[:, None] * e_hat
-    vk1 = np.cross(lever_omega, e_hat)
+    vk1 = cross3(lever_omega, e_hat)
     vk0[missing] = np.nan
     vkn[missing] = np.nan
     return vk0, vk1, vkn
@@ -330,5 +357,5 @@ def in_step_speed(u, e, rel_acc, delta, kn, cn, m_star, dt):
     when this is the only force. Rows without a direction (F_n = 0, e = 0) take the binary estimate.
     """
     binary = half_step_speed(delta, u, kn, cn, m_star, dt)
-    w = u - 0.5 * dt * (rel_acc * e).sum(axis=1) / (1 - cn * dt / (2 * m_star))
-    return np.where(np.any(e != 0, axis=1), w, binary)
+    w = u - 0.5 * dt * dot3(rel_acc, e) / (1 - cn * dt / (2 * m_star))
+    return np.where(any_nonzero(e), w, binary)

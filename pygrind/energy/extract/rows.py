@@ -6,6 +6,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .vec import take_rows
+
 
 @dataclass
 class ContactRows:
@@ -30,18 +32,26 @@ class ContactRows:
 
     def take(self, index) -> "ContactRows":
         """The rows at `index` (an index array, mask or slice)."""
-        return ContactRows(*(getattr(self, f.name)[index] for f in fields(self)))
+        if isinstance(index, slice):
+            return ContactRows(*(getattr(self, name)[index] for name in _ROW_FIELDS))
+        index = np.asarray(index)
+        if index.dtype == bool:
+            index = np.flatnonzero(index)
+        return ContactRows(*(take_rows(getattr(self, name), index) for name in _ROW_FIELDS))
 
     @staticmethod
     def concat(first: "ContactRows", second: "ContactRows") -> "ContactRows":
-        return ContactRows(*(np.concatenate([getattr(first, f.name), getattr(second, f.name)])
-                             for f in fields(first)))
+        return ContactRows(*(np.concatenate([getattr(first, name), getattr(second, name)])
+                             for name in _ROW_FIELDS))
 
     @classmethod
     def empty(cls) -> "ContactRows":
         ints = [np.zeros(0, np.int64) for _ in range(5)]
         v3 = [np.zeros((0, 3)) for _ in range(5)]
         return cls(*ints, *v3, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+
+
+_ROW_FIELDS = tuple(f.name for f in fields(ContactRows))
 
 
 @dataclass

@@ -1,0 +1,64 @@
+"""The extractor's per-component row arithmetic (pygrind.energy.extract.vec) gives the bits of the
+numpy expressions it replaces, signed zeros, denormals and NaN rows included (not checked: the sign of
+the NaN where two different NaNs meet, e.g. inf * 0 with a NaN; the extractor's rows have no
+infinities)."""
+import numpy as np
+import pytest
+
+from pygrind.energy.extract.vec import any_nonzero, cross3, dot3, gather, norm, norm2, take_rows
+
+
+def _rows(rng, n, specials=True):
+    a = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-200, 200, (n, 3))
+    if specials and n:
+        pick = rng.integers(0, 9, (n, 3))
+        a = np.where(pick == 0, 0.0, a)
+        a = np.where(pick == 1, -0.0, a)
+        a = np.where(pick == 2, 5e-324 * rng.integers(-3, 4, (n, 3)), a)
+        a[rng.integers(0, n), rng.integers(0, 3)] = np.nan
+    return a
+
+
+def _same(x, y):
+    assert x.shape == y.shape
+    assert x.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_dot_norm_cross_bitwise(seed):
+    rng = np.random.default_rng(seed)
+    with np.errstate(all="ignore"):
+        for n in (0, 1, 2, 7, 1000):
+            a, b = _rows(rng, n), _rows(rng, n)
+            _same(dot3(a, b), (a * b).sum(axis=1))
+            _same(norm2(a), (a ** 2).sum(axis=1))
+            _same(norm(a), np.sqrt((a ** 2).sum(axis=1)))
+            _same(cross3(a, b), np.cross(a, b))
+            _same(any_nonzero(a), np.any(a != 0, axis=1))
+            w = _rows(rng, 1)[0]
+            _same(cross3(w[None, :], a), np.cross(w[None, :], a))
+            _same(cross3(a, w), np.cross(a, w))
+            _same(dot3(a, w), (a * w).sum(axis=1))
+            # strided views (columns of a dump's rows)
+            big = _rows(rng, n * 4).reshape(n, 12)
+            _same(dot3(big[:, 2:5], big[:, 5:8]), (big[:, 2:5] * big[:, 5:8]).sum(axis=1))
+            _same(norm2(big[:, 8:11]), (big[:, 8:11] ** 2).sum(axis=1))
+
+
+def test_dot_of_negative_zeros_is_positive_zero():
+    a = np.array([[-0.0, 0.0, -0.0]])
+    b = np.array([[1.0, -1.0, 2.0]])        # products -0, -0, -0
+    assert np.signbit((a * b).sum(axis=1))[0] == np.signbit(dot3(a, b))[0] == False   # noqa: E712
+
+
+def test_gathers():
+    rng = np.random.default_rng(7)
+    per_id = rng.standard_normal((5, 11, 3))
+    frame, ids = rng.integers(0, 5, 40), rng.integers(0, 11, 40)
+    _same(gather(per_id, frame, ids), per_id[frame, ids])
+    rows = rng.standard_normal((20, 3))
+    idx = rng.integers(0, 20, 30)
+    _same(take_rows(rows, idx), rows[idx])
+    mask = rng.random(20) < 0.5
+    _same(take_rows(rows, mask), rows[mask])
+    _same(take_rows(rows[:, 0], mask), rows[:, 0][mask])
