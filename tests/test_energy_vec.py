@@ -5,7 +5,8 @@ infinities)."""
 import numpy as np
 import pytest
 
-from pygrind.energy.extract.vec import any_nonzero, cross3, dot3, gather, norm, norm2, take_rows
+from pygrind.energy.extract.vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled,
+                                        sum3, take_rows, where_rows)
 
 
 def _rows(rng, n, specials=True):
@@ -35,10 +36,20 @@ def test_dot_norm_cross_bitwise(seed):
             _same(norm(a), np.sqrt((a ** 2).sum(axis=1)))
             _same(cross3(a, b), np.cross(a, b))
             _same(any_nonzero(a), np.any(a != 0, axis=1))
+            _same(sum3(a), a.sum(axis=1))
+            s, mask = _rows(rng, n)[:, 0], rng.random(n) < 0.5
+            _same(scale(s, a), s[:, None] * a)
+            _same(scale(2.5, a), 2.5 * a)
+            _same(divide(a, s), a / s[:, None])
+            _same(sub_scaled(a, s, b), a - s[:, None] * b)
+            _same(where_rows(mask, a, b), np.where(mask[:, None], a, b))
+            _same(where_rows(mask, a, 0.0), np.where(mask[:, None], a, 0.0))
+            _same(where_rows(mask, 1.0, b), np.where(mask[:, None], 1.0, b))
             w = _rows(rng, 1)[0]
             _same(cross3(w[None, :], a), np.cross(w[None, :], a))
             _same(cross3(a, w), np.cross(a, w))
             _same(dot3(a, w), (a * w).sum(axis=1))
+            _same(sub_scaled(a, s, w), a - s[:, None] * w[None, :])
             # strided views (columns of a dump's rows)
             big = _rows(rng, n * 4).reshape(n, 12)
             _same(dot3(big[:, 2:5], big[:, 5:8]), (big[:, 2:5] * big[:, 5:8]).sum(axis=1))

@@ -23,6 +23,8 @@ from .kinematics import (APPLIED_SLIP_BAND, CylinderWall, dump_rows, in_step_spe
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
 from .tables import LawConstants, LawTable, Particles
+from .vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
+                  where_rows)
 
 #: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
 #: interval's tangential path counts as the trapezoid's error for an oscillation at the contact's
@@ -191,17 +193,18 @@ class ContactTracker:
         else:
             only_balls = (types[ida] == self.type_ball) & (types[idb] == self.type_ball)
             key = ida * (1 << 31) + idb
-        keep = only_balls if self.select == "ball" else ~only_balls
+        keep = np.flatnonzero(only_balls if self.select == "ball" else ~only_balls)
         # the tracker's rows only (the per-row kinematics are row-wise: the same values as for all rows)
         ida, idb, key, step = ida[keep], idb[keep], key[keep], decoded.step[keep]
         mesh = None if mesh is None else mesh[keep]
-        fn, delta = decoded.fn[keep], decoded.delta[keep]
+        A = take_rows(decoded.A, keep)
+        fn, ft, shear, delta = A[:, 2:5], A[:, 5:8], A[:, 8:11], A[:, 11]
         rel_acc, rot_acc = relative_acceleration(acc, step, ida, idb, self.p.radius_by_id)
         vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
             kin, step, ida, idb, fn, delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity, mesh,
             self.shell, self.cylinder, self.p.type_by_id)
-        return ContactRows(key, ida, idb, decoded.li[keep], frame_no[decoded.frame[keep]], fn, decoded.ft[keep],
-                           decoded.shear[keep], rel_acc, rot_acc, delta, vt_trans, vt_rot, vn_meas)
+        return ContactRows(key, ida, idb, decoded.li[keep], frame_no[decoded.frame[keep]], fn, ft, shear, rel_acc,
+                           rot_acc, delta, vt_trans, vt_rot, vn_meas)
 
     def feed(self, frames, acc=None, kin=None, decoded=False) -> Episodes | None:
         """Process a batch of consecutive frames; returns the episodes that ended in it.
@@ -312,7 +315,7 @@ class ContactTracker:
         Carried rows keep their exact state (u, sign were computed when they were new).
         """
         rows, carried, held = merged.rows, merged.carried, self.open
-        fn_mag = np.sqrt((rows.fn ** 2).sum(axis=1))
+        fn_mag = norm(rows.fn)
         delta, span = rows.delta, runs.span
         with np.errstate(divide="ignore", invalid="ignore"):
             v_fd = np.where(span > 0, (delta[runs.next_row] - delta[runs.prev_row]) / span, np.nan)
@@ -329,7 +332,7 @@ class ContactTracker:
             fn_signed[carried] = held.sign[held_row] * fn_mag[carried]
         nonzero = fn_signed != 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            e_line = np.where(nonzero[:, None], -rows.fn / np.where(nonzero, fn_signed, 1.0)[:, None], 0.0)
+            e_line = where_rows(nonzero, divide(-rows.fn, np.where(nonzero, fn_signed, 1.0)), 0.0)
         return NormalRows(fn_mag, sign, fn_signed, u, e_line)
 
     def _normal_interval_work(self, merged: Merged, runs: Runs, normal: NormalRows, law: RowLaw) -> np.ndarray:
@@ -385,9 +388,11 @@ class ContactTracker:
         """Count the stick rows where the atoms dump's v_t agrees with the law's (VT_CHECK_TOL)."""
         if not (rows_checked.any() and self.check_vt):
             return
-        vref = np.sqrt((v_stick[rows_checked] ** 2).sum(axis=1))
+        checked = np.flatnonzero(rows_checked)
+        v_ref = take_rows(v_stick, checked)
+        vref = norm(v_ref)
         big = vref > 1e-3
-        dev = np.sqrt(((v_measured[rows_checked] - v_stick[rows_checked]) ** 2).sum(axis=1))[big] / vref[big]
+        dev = norm(take_rows(v_measured, checked) - v_ref)[big] / vref[big]
         self.n_vt_checked += int(big.sum())
         self.n_vt_agree += int((dev <= VT_CHECK_TOL).sum())
 
@@ -397,20 +402,22 @@ class ContactTracker:
         it, else the speed in the direction of the anchoring row's velocity (the spring's direction
         when there is none: a sliding spring is stretched along the slip); carried rows their stored one."""
         rows, carried = merged.rows, merged.carried
-        v_stick = -(rows.ft + law.kt[:, None] * rows.shear) / np.maximum(law.ct, 1e-300)[:, None]
+        v_stick = divide(-(rows.ft + scale(law.kt, rows.shear)), np.maximum(law.ct, 1e-300))
         self._check_vt(v_measured, v_stick, ~carried & np.isfinite(v_measured[:, 0]) & known)
-        if carried.any():
-            v_stick[carried] = self.open.vv[merged.open_index[carried]]
-        shear_mag = np.sqrt((rows.shear ** 2).sum(axis=1))
-        direction = rows.shear / np.maximum(shear_mag, 1e-300)[:, None]
-        v_anchor = v_stick[np.maximum(anchor_row, 0)]
-        v_anchor_mag = np.sqrt((v_anchor ** 2).sum(axis=1))
+        held = np.flatnonzero(carried)
+        if len(held):
+            held_vv = take_rows(self.open.vv, merged.open_index[held])
+            v_stick[held] = held_vv
+        shear_mag = norm(rows.shear)
+        direction = divide(rows.shear, np.maximum(shear_mag, 1e-300))
+        v_anchor = take_rows(v_stick, np.maximum(anchor_row, 0))
+        v_anchor_mag = norm(v_anchor)
         use_anchor = (anchor_row >= 0) & (v_anchor_mag > 0)
-        direction = np.where(use_anchor[:, None], v_anchor / np.maximum(v_anchor_mag, 1e-300)[:, None], direction)
-        v_tan = np.where(known[:, None], v_stick, speed[:, None] * direction)
-        v_tan = np.where(measured[:, None], v_measured, v_tan)
-        if carried.any():
-            v_tan[carried] = self.open.vv[merged.open_index[carried]]
+        direction = where_rows(use_anchor, divide(v_anchor, np.maximum(v_anchor_mag, 1e-300)), direction)
+        v_tan = where_rows(known, v_stick, scale(speed, direction))
+        v_tan = where_rows(measured, v_measured, v_tan)
+        if len(held):
+            v_tan[held] = held_vv
         return v_stick, v_tan
 
     def _discrete_viscous_power(self, rows: ContactRows, runs: Runs, normal: NormalRows, law: RowLaw, acc,
@@ -426,15 +433,15 @@ class ContactTracker:
         velocities; the carried-over speeds of the fallback are calibrated without)."""
         if acc is not None:
             e_line = normal.e_line
-            acc_tan = rows.rel_acc + np.cross(rows.rot_acc, e_line)
-            acc_tan -= (acc_tan * e_line).sum(axis=1)[:, None] * e_line
+            acc_tan = rows.rel_acc + cross3(rows.rot_acc, e_line)
+            acc_tan = sub_scaled(acc_tan, dot3(acc_tan, e_line), e_line)
         else:
             span = runs.span
             with np.errstate(divide="ignore", invalid="ignore"):
-                acc_tan = np.where((span > 0)[:, None], (v_tan[runs.next_row] - v_tan[runs.prev_row]) /
-                                   np.where(span > 0, span, 1.0)[:, None], 0.0)
-        w_half = v_tan - (0.5 * self.dt / (1 - 0.5 * self.dt * law.ct / law.m_t))[:, None] * acc_tan
-        power = law.ct * (w_half * v_tan).sum(axis=1)
+                acc_tan = where_rows(span > 0, divide(take_rows(v_tan, runs.next_row) - take_rows(v_tan, runs.prev_row),
+                                                      np.where(span > 0, span, 1.0)), 0.0)
+        w_half = sub_scaled(v_tan, 0.5 * self.dt / (1 - 0.5 * self.dt * law.ct / law.m_t), acc_tan)
+        power = law.ct * dot3(w_half, v_tan)
         if has_kin:
             power = np.where(slip, 0.0, power)
         return acc_tan, power
@@ -448,10 +455,10 @@ class ContactTracker:
         anchor = ~np.isnan(vt)
         speed, unanchored, anchor_row = fill_slip_speeds(runs.start, ~anchor, np.where(np.isnan(vt), 0.0, vt),
                                                          impulse, law.m_t)
-        v_measured = rows.vt_trans - normal.sign[:, None] * rows.vt_rot
+        v_measured = sub_scaled(rows.vt_trans, normal.sign, rows.vt_rot)
         measured = ~carried & np.isfinite(v_measured[:, 0]) & ~known
         if measured.any():
-            speed = np.where(measured, np.sqrt((v_measured ** 2).sum(axis=1)), speed)
+            speed = np.where(measured, norm(v_measured), speed)
             unanchored = unanchored & ~measured
         p_tan = np.where(slip, ffric * speed, pvisc)
         v_stick, v_tan = self._tangential_velocity(merged, known, speed, anchor_row, measured, v_measured, law)
@@ -481,16 +488,17 @@ class ContactTracker:
         if not len(i1):
             return work, fric
         h, i0 = self.h, i1 - 1
-        e_b = normal.e_line[i1]
+        e_b = take_rows(normal.e_line, i1)
         vv, acc_tan, pvv = tang.v_tan, tang.acc_tan, tang.p_discrete
-        spring_path = (rows.shear[i0] + 0.5 * h * (vv[i0] + vv[i1])
-                       + (h * h / 12.0 - self.dt ** 2 / 6.0) * (acc_tan[i0] - acc_tan[i1]))
-        spring_path -= (spring_path * e_b).sum(axis=1)[:, None] * e_b
-        slipvec = spring_path - rows.shear[i1]
-        v_mag = np.sqrt((vv ** 2).sum(axis=1))
+        shear0 = take_rows(rows.shear, i0)
+        spring_path = (shear0 + 0.5 * h * (take_rows(vv, i0) + take_rows(vv, i1))
+                       + (h * h / 12.0 - self.dt ** 2 / 6.0) * (take_rows(acc_tan, i0) - take_rows(acc_tan, i1)))
+        spring_path = sub_scaled(spring_path, dot3(spring_path, e_b), e_b)
+        slipvec = spring_path - take_rows(rows.shear, i1)
+        v_mag = norm(vv)
         path = 0.5 * h * (v_mag[i0] + v_mag[i1])
         with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(path > 0, np.clip(np.sqrt((slipvec ** 2).sum(axis=1)) / path, 0.0, 1.0), 0.0)
+            frac = np.where(path > 0, np.clip(norm(slipvec) / path, 0.0, 1.0), 0.0)
         z = np.clip((h * self.laws.w[rows.law[i1]]) ** 2 / 4, SLIP_DEAD_ZONE, 0.5)
         slid = (frac >= z) | tang.slip[i0] | tang.slip[i1]
         f_stick = np.where(frac >= z, (1.0 - frac) / (1.0 - z), 1.0)
@@ -507,8 +515,9 @@ class ContactTracker:
         if not len(sk):
             return
         vvec, pvv = tang.v_stick, tang.p_discrete
-        eq = sum(interval_energy(self.laws.Qt[rows.law[sk]], law.ct[sk], rows.shear[sk - 1, c], vvec[sk - 1, c],
-                                 rows.shear[sk, c], vvec[sk, c]) for c in range(3))
+        q, ct = self.laws.Qt[rows.law[sk]], law.ct[sk]
+        s0, v0, s1, v1 = (take_rows(a, i) for i in (sk - 1, sk) for a in (rows.shear, vvec))
+        eq = sum(interval_energy(q, ct, s0[:, c], v0[:, c], s1[:, c], v1[:, c]) for c in range(3))
         ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * self.h)
         work[sk[ok]] = eq[ok]
 
@@ -524,12 +533,13 @@ class ContactTracker:
         gets the same term alone (the energy books' friction part)."""
         i0 = i1 - 1
         sl = np.nonzero(slid)[0]
-        s_mean = 0.5 * (rows.shear[i0[sl]] + rows.shear[i1[sl]])
-        motion = spring_path[sl] - rows.shear[i0[sl]]
-        motion -= (motion * e_b[sl]).sum(axis=1)[:, None] * e_b[sl]
+        s0, s1 = take_rows(rows.shear, i0[sl]), take_rows(rows.shear, i1[sl])
+        s_mean = 0.5 * (s0 + s1)
+        motion = take_rows(spring_path, sl) - s0
+        e_sl = take_rows(e_b, sl)
+        motion = sub_scaled(motion, dot3(motion, e_sl), e_sl)
         right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
-        added = law.kt[i1[sl]] * ((s_mean * slipvec[sl]).sum(axis=1) + right_end * (
-            (rows.shear[i1[sl]] - rows.shear[i0[sl]]) * motion).sum(axis=1))
+        added = law.kt[i1[sl]] * (dot3(s_mean, take_rows(slipvec, sl)) + right_end * dot3(s1 - s0, motion))
         work[i1[sl]] += added
         fric[i1[sl]] = added
 
@@ -588,7 +598,8 @@ class ContactTracker:
         stick = tang.stick_ok[r0]
         p_tan = tang.p_tan[r0]
         own = np.where(pre, 0.0, np.where(stick, tang.p_discrete[r0], p_tan) * dt)
-        before, _ = spring_steps(rows.shear[r0], tang.v_stick[r0], law.kt[r0], law.ct[r0], law.m_t[r0], dt, n_before,
+        before, _ = spring_steps(take_rows(rows.shear, r0), take_rows(tang.v_stick, r0), law.kt[r0], law.ct[r0],
+                                 law.m_t[r0], dt, n_before,
                                  backward=True)
         sums.e_t[fresh] += own + np.where(stick, before, 0.5 * p_tan * n_before * dt)
         slid = tang.slip[r0] & ~stick
@@ -609,10 +620,11 @@ class ContactTracker:
                                                     law.m_star[re_], dt, self.every + 1, backward=False)
             sums.t_end[ended] += tau
             sums.e_n[ended] += e_after
-            after, s_end = spring_steps(rows.shear[re_], tang.v_stick[re_], law.kt[re_], law.ct[re_], law.m_t[re_],
-                                        dt, n_after, backward=False)
-            spring_end = 0.5 * law.kt[re_] * (s_end ** 2).sum(axis=1)
-            spring_last = 0.5 * law.kt[re_] * (rows.shear[re_] ** 2).sum(axis=1)
+            shear_last = take_rows(rows.shear, re_)
+            after, s_end = spring_steps(shear_last, take_rows(tang.v_stick, re_), law.kt[re_], law.ct[re_],
+                                        law.m_t[re_], dt, n_after, backward=False)
+            spring_end = 0.5 * law.kt[re_] * norm2(s_end)
+            spring_last = 0.5 * law.kt[re_] * norm2(shear_last)
             sums.e_t[ended] += np.where(tang.stick_ok[re_], after + spring_end,
                                         0.5 * tang.p_tan[re_] * n_after * dt + spring_last)
             sums.e_fric[ended] += np.where(tang.slip[re_] & ~tang.stick_ok[re_], 0.5 * tang.p_tan[re_] * n_after * dt,
@@ -626,7 +638,7 @@ class ContactTracker:
         still = ~sums.ended
         last = runs.ends[still]
         self.open = OpenContacts(rows.take(last), normal.u[last], normal.sign[last], tang.slip[last],
-                                 np.where(tang.unanchored[last], np.nan, tang.speed[last]), tang.v_tan[last],
+                                 np.where(tang.unanchored[last], np.nan, tang.speed[last]), take_rows(tang.v_tan, last),
                                  tang.pvisc[last], tang.ffric[last], tang.impulse[last], sums.t_start[still],
                                  sums.e_n[still], sums.e_t[still], sums.v_imp[still], sums.dmax[still],
                                  sums.unanchored[still])
@@ -666,13 +678,15 @@ class ContactTracker:
         if not len(new):
             return
         k = np.searchsorted(kin.steps, rows.frame[new] * self.every)
-        e = normal.e_line[new]
-        x_c = kin.x[k, rows.ida[new]] + (self.p.radius_by_id[rows.ida[new]] - rows.delta[new])[:, None] * e
-        fn, ft, shear = rows.fn[new], rows.ft[new], rows.shear[new]
+        e = take_rows(normal.e_line, new)
+        ida = rows.ida[new]
+        x_a = gather(kin.x, k, ida)
+        x_c = x_a + scale(self.p.radius_by_id[ida] - rows.delta[new], e)
+        fn, ft, shear = (take_rows(a, new) for a in (rows.fn, rows.ft, rows.shear))
         kt = law.kt[new]
-        spring = kt * np.sqrt((shear ** 2).sum(axis=1))
-        slid = spring >= (1 - APPLIED_SLIP_BAND) * law.mu[new] * np.sqrt((fn ** 2).sum(axis=1))
-        force = fn + np.where(slid[:, None], -kt[:, None] * shear, ft)
+        spring = kt * norm(shear)
+        slid = spring >= (1 - APPLIED_SLIP_BAND) * law.mu[new] * norm(fn)
+        force = fn + where_rows(slid, scale(-kt, shear), ft)
         omega = self.wall_omega_vec
         on_shell = np.zeros(len(new), bool)
         if self.shell is not None and np.any(omega != 0):
@@ -685,14 +699,13 @@ class ContactTracker:
             theta_mid = (np.floor(np.mod(np.arctan2(xs[:, 2], xs[:, 0]), 2 * np.pi) / facet) + 0.5) * facet
             point[on_shell] = np.c_[self.shell["radius_m"] * np.cos(theta_mid), xs[:, 1],
                                     self.shell["radius_m"] * np.sin(theta_mid)]
-        v_wall = np.cross(omega[None, :], point) + self.wall_velocity[None, :]
+        v_wall = cross3(omega, point) + self.wall_velocity[None, :]
         if self.cylinder is not None:
-            on_cyl = rows.key[new] % 64 == self.cylinder.mesh
-            ida = rows.ida[new][on_cyl]
-            v_wall[on_cyl] = self.cylinder.velocity(kin.x[k[on_cyl], ida], self.p.type_by_id[ida])
+            on_cyl = np.flatnonzero(rows.key[new] % 64 == self.cylinder.mesh)
+            v_wall[on_cyl] = self.cylinder.velocity(take_rows(x_a, on_cyl), self.p.type_by_id[ida[on_cyl]])
         # and what the mesh's torque (r x F about the axis, r the contact point) makes of it: Ω . (x_c x F)
-        torque_power = (np.cross(x_c, force) @ omega) + force @ self.wall_velocity
-        self.book.add_wall_work(rows.frame[new], (force * v_wall).sum(axis=1) * self.h, torque_power * self.h)
+        torque_power = (cross3(x_c, force) @ omega) + force @ self.wall_velocity
+        self.book.add_wall_work(rows.frame[new], dot3(force, v_wall) * self.h, torque_power * self.h)
 
     def _book_elastic(self, merged: Merged | None, frames, law: RowLaw | None = None) -> None:
         """The spring energy ½ k_n δ² + ½ k_t |s|² of the contacts at the batch's last frame (and at
@@ -709,7 +722,7 @@ class ContactTracker:
                 rows = merged.rows
                 at = np.nonzero(rows.frame * self.every == step)[0]
                 energy = 0.5 * float((law.kn[at] * rows.delta[at] ** 2).sum()
-                                     + (law.kt[at] * (rows.shear[at] ** 2).sum(axis=1)).sum())
+                                     + (law.kt[at] * norm2(take_rows(rows.shear, at))).sum())
             self.book.add_elastic(f"{self.role}:{self.select}", int(step), energy, first)
 
     def min_open_start(self) -> float:

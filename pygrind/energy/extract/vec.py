@@ -86,3 +86,50 @@ def gather(per_id: np.ndarray, frame: np.ndarray, ids: np.ndarray) -> np.ndarray
     k, n_ids = per_id.shape[:2]
     flat = per_id.reshape(k * n_ids, *per_id.shape[2:])
     return np.take(flat, flat_index(frame, ids, n_ids), axis=0)
+
+
+# numpy broadcasts a per-row factor s[:, None] against (n, 3) with an inner loop of 3 (~5x the cost
+# of the same arithmetic on whole columns): these do it column by column, with the same operands in
+# the same order (so the same bits)
+
+def scale(s, a: np.ndarray) -> np.ndarray:
+    """s[:, None] * a (s per row, or a scalar)."""
+    if np.ndim(s) == 0:
+        return s * a
+    out = np.empty(a.shape)
+    for c in range(3):
+        np.multiply(s, a[:, c], out=out[:, c])
+    return out
+
+
+def divide(a: np.ndarray, s) -> np.ndarray:
+    """a / s[:, None] (s per row)."""
+    out = np.empty(a.shape)
+    for c in range(3):
+        np.divide(a[:, c], s, out=out[:, c])
+    return out
+
+
+def sub_scaled(a: np.ndarray, s, b: np.ndarray) -> np.ndarray:
+    """a - s[:, None] * b (a new array; b may be one (3,) vector)."""
+    out = np.empty(np.broadcast_shapes(a.shape, np.shape(b)))
+    for c in range(3):
+        np.multiply(s, b[..., c], out=out[:, c])
+        np.subtract(a[..., c], out[:, c], out=out[:, c])
+    return out
+
+
+def where_rows(mask: np.ndarray, a, b) -> np.ndarray:
+    """np.where(mask[:, None], a, b) for (n, 3) arrays or scalars a, b."""
+    out = np.empty((len(mask), 3))
+    for c in range(3):
+        out[:, c] = np.where(mask, a if np.ndim(a) == 0 else a[:, c], b if np.ndim(b) == 0 else b[:, c])
+    return out
+
+
+def sum3(a: np.ndarray) -> np.ndarray:
+    """Row-wise a.sum(axis=1) of an (n, 3) array (the same bits, see `dot3`)."""
+    out = a[:, 0] + a[:, 1]
+    out += a[:, 2]
+    out += 0.0
+    return out
