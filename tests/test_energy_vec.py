@@ -5,7 +5,7 @@ infinities)."""
 import numpy as np
 import pytest
 
-from pygrind.energy.extract.vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled,
+from pygrind.energy.extract.vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, outer, scale, sub_scaled,
                                         sum3, take_rows, where_rows)
 
 
@@ -50,6 +50,7 @@ def test_dot_norm_cross_bitwise(seed):
             _same(cross3(a, w), np.cross(a, w))
             _same(dot3(a, w), (a * w).sum(axis=1))
             _same(sub_scaled(a, s, w), a - s[:, None] * w[None, :])
+            _same(outer(s, w), s[:, None] * w[None, :])
             # strided views (columns of a dump's rows)
             big = _rows(rng, n * 4).reshape(n, 12)
             _same(dot3(big[:, 2:5], big[:, 5:8]), (big[:, 2:5] * big[:, 5:8]).sum(axis=1))

@@ -160,6 +160,15 @@ def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
     return tau, vt[:, 0], int_u2
 
 
+def _row_norm(a: np.ndarray) -> np.ndarray:
+    """np.sqrt((a ** 2).sum(axis=1)) of an (n, 3) array, written out (the same bits: numpy adds the
+    three squares in order)."""
+    out = a[:, 0] * a[:, 0]
+    out += a[:, 1] * a[:, 1]
+    out += a[:, 2] * a[:, 2]
+    return np.sqrt(out, out=out)
+
+
 def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, band: float = 2e-3):
     """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown), friction
     force (N, the spring force k_t|s| where sliding, else 0)).
@@ -179,10 +188,13 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, 
     shear = np.asarray(shear)
     kt = np.asarray(kt, float)
     ct = np.asarray(ct, float)
-    r = ft + (kt[:, None] if kt.ndim else kt) * shear
-    rmag = np.sqrt((r ** 2).sum(axis=1))
-    ks = kt * np.sqrt((shear ** 2).sum(axis=1))
-    fmag = np.sqrt((ft ** 2).sum(axis=1))
+    r = np.empty(np.broadcast_shapes(ft.shape, shear.shape))
+    for c in range(3):     # ft + kt[:, None] * shear, column by column (the same bits, faster)
+        np.multiply(kt, shear[:, c], out=r[:, c])
+        np.add(ft[:, c], r[:, c], out=r[:, c])
+    rmag = _row_norm(r)
+    ks = kt * _row_norm(shear)
+    fmag = _row_norm(ft)
     lim_dyn = np.asarray(mu) * np.abs(fn_dyn)
     lim_re = np.asarray(mu) * np.abs(fn_dump)
     # slip branch of the re-evaluation: |F_t| = mu |F_n,dump| with the spring over the limit
@@ -298,27 +310,33 @@ def spring_steps(x, v, k, c, m, dt, nsteps, backward: bool):
     c w_n . (w_n + w_{n+1}) / 2 dt. Returns (energy (J) of those steps, x at the far end (m)).
     """
     x, v = np.array(x, float, ndmin=2), np.array(v, float, ndmin=2)
-    k, c, m = (np.asarray(q, float)[:, None] for q in (k, c, m))
+    # component-major (3, n) copies: the per-row constants broadcast along the long axis (the same
+    # element-wise arithmetic as on (n, 3) rows with (n, 1) constants, several times faster)
+    x, v = x.T.copy(), v.T.copy()
+    k, c, m = (np.asarray(q, float) for q in (k, c, m))
     nsteps = np.asarray(nsteps, np.int64)
     w = (v + dt * k * x / (2 * m)) / (1 - c * dt / (2 * m))
-    E = np.zeros(len(x))
-    xk, wk = x.copy(), w.copy()
+    E = np.zeros(x.shape[1])
+    xk, wk = x, w
     for step in range(int(nsteps.max(initial=0))):
-        on = (step < nsteps)[:, None]
+        on = step < nsteps
         if backward:
             xp = xk - dt * wk
             wp = (wk + dt * k * xp / m) / (1 - c * dt / m)
-            e = (c * wp * 0.5 * (wp + wk)).sum(axis=1) * dt
+            p = c * wp * 0.5 * (wp + wk)
         else:
             wn = wk - dt * (k * xk + c * wk) / m
             xp = xk + dt * wn
             wn2 = wn - dt * (k * xp + c * wn) / m
-            e = (c * wn * 0.5 * (wn + wn2)).sum(axis=1) * dt
+            p = c * wn * 0.5 * (wn + wn2)
             wp = wn
-        E += np.where(on[:, 0], e, 0.0)
+        e = p[0] + p[1]          # = p.sum over the components, in numpy's order
+        e += p[2]
+        e += 0.0
+        E += np.where(on, e * dt, 0.0)
         xk = np.where(on, xp, xk)
         wk = np.where(on, wp, wk)
-    return E, xk
+    return E, np.ascontiguousarray(xk.T)
 
 
 def hermite_peak(d_a, u_a, d_b, u_b, h):

@@ -28,6 +28,7 @@ from ..store import BALANCE_KINDS, BALANCE_MECH_COLUMNS as MECH_COLUMNS, BALANCE
 from .kinematics import Kinematics
 from .reading import BATCH_FRAMES
 from .tables import Particles
+from .vec import any_nonzero, dot3, gather, norm2
 
 #: target length of a balance block (s; the default thermo interval, so the balance's window can end
 #: near the last interval of post/torque.txt); rounded to whole batches
@@ -51,12 +52,16 @@ def rolling_power(kin: Kinematics, row_steps, ida, idb, e_line, mu_r, kn, delta,
     ok = steps[k] == row_steps
     k, ida, idb, e_line = k[ok], ida[ok], idb[ok], e_line[ok]
     pair = idb >= 0
-    w = kin.omega[k, ida].copy()
-    w[pair] -= kin.omega[k[pair], idb[pair]]
+    w = gather(kin.omega, k, ida)
+    if pair.all():
+        w -= gather(kin.omega, k, idb)
+    elif pair.any():
+        p = np.flatnonzero(pair)
+        w[p] -= gather(kin.omega, k[p], idb[p])
     r_a, r_b = radius_by_id[ida], radius_by_id[np.maximum(idb, 0)]
     r_star = np.where(pair, r_a * r_b / np.where(pair, r_a + r_b, 1.0), r_a)
-    w_mag2 = (w * w).sum(axis=1)
-    w_perp2 = w_mag2 - (w * e_line).sum(axis=1) ** 2 * np.where((e_line != 0).any(axis=1), 1.0, 0.0)
+    w_mag2 = norm2(w)
+    w_perp2 = w_mag2 - dot3(w, e_line) ** 2 * np.where(any_nonzero(e_line), 1.0, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         p = np.where(w_mag2 > 0, mu_r[ok] * kn[ok] * delta[ok] * r_star * np.maximum(w_perp2, 0.0)
                      / np.sqrt(np.where(w_mag2 > 0, w_mag2, 1.0)), 0.0)

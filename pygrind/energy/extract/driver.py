@@ -100,7 +100,7 @@ class Extraction:
         if atom_frames and not self._exact_radii and self._radius_column is not None:
             set_exact_radii(self.parts, atom_frames[0].data[:, 0], atom_frames[0].data[:, self._radius_column])
             self._exact_radii = True
-        return frame_kinematics(atom_frames, self.parts)
+        return frame_kinematics(atom_frames, self.parts, self._history_columns or None)
 
     def _release_batch(self, batch: dict) -> None:
         """Feed one batch of frames to the trackers, with the particles' accelerations."""

@@ -11,7 +11,7 @@ import numpy as np
 from ..reconstruct import half_step_speed
 from .spec import WALL_ROLE
 from .tables import ExtractError, LawTable, Particles
-from .vec import any_nonzero, cross3, dot3, gather, norm
+from .vec import any_nonzero, cross3, divide, dot3, gather, norm, outer, scale, sub_scaled, take_rows, where_rows
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
 #: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
@@ -75,7 +75,9 @@ def dump_rows(frames, role: str, type_by_id: np.ndarray, n_law_types: int, type_
         swap = id1 > id2
         ida, idb = np.where(swap, id2, id1), np.where(swap, id1, id2)
         data = data.copy()
-        data[:, 2:11] *= np.where(swap, -1.0, 1.0)[:, None]
+        flip = np.where(swap, -1.0, 1.0)
+        for c in range(2, 11):
+            data[:, c] *= flip
         mesh = None
     if max(ida.max(initial=0), idb.max(initial=0)) >= len(type_by_id):
         raise ExtractError(f"{role}: atom id {max(ida.max(), idb.max())} not in initial.dump")
@@ -101,8 +103,8 @@ def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray,
     kt = laws.kt[law]
     spring = kt * norm(shear)
     slid = spring >= (1 - APPLIED_SLIP_BAND) * laws.mu[law] * fn_mag
-    ft = np.where(slid[:, None], -kt[:, None] * shear, ft)
-    e_unit = -fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
+    ft = where_rows(slid, scale(-kt, shear), ft)
+    e_unit = divide(-fn, np.where(fn_mag > 0, fn_mag, 1.0))
     return fn + ft, cross3(e_unit, ft)
 
 
@@ -126,8 +128,8 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
     steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
     n_ids = len(parts.mass_by_id)
     n_bins = len(steps) * n_ids
-    force = np.zeros((n_bins, 3))
-    torque = np.zeros((n_bins, 3))
+    force = np.zeros((3, n_bins))        # component-major: whole rows per component
+    torque = np.zeros((3, n_bins))
     radius = parts.radius_by_id
     for role, frames in frames_by_role.items():
         rows = decoded[role] if decoded is not None else dump_rows(frames, role, parts.type_by_id, laws.n, type_wall)
@@ -138,19 +140,22 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
         on = [(rows.ida, 1.0)] if rows.wall else [(rows.ida, 1.0), (rows.idb, -1.0)]
         for ids, sign in on:
             bins = frame_of_row * n_ids + ids
+            r_ids = radius[ids]
             for c in range(3):
-                force[:, c] += np.bincount(bins, sign * f_on_a[:, c], n_bins)
+                force[c] += np.bincount(bins, sign * f_on_a[:, c], n_bins)
                 if rotation:
-                    torque[:, c] += np.bincount(bins, radius[ids] * e_cross_ft[:, c], n_bins)
-    force = force.reshape(len(steps), n_ids, 3)
-    torque = torque.reshape(len(steps), n_ids, 3)
+                    torque[c] += np.bincount(bins, r_ids * e_cross_ft[:, c], n_bins)
+    force = force.reshape(3, len(steps), n_ids)
+    torque = torque.reshape(3, len(steps), n_ids)
     mass = parts.mass_by_id
     inertia = 0.4 * mass * radius ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        acc = np.where(mass[None, :, None] > 0, force / mass[None, :, None], 0.0)
-        alpha = np.where(inertia[None, :, None] > 0, torque / inertia[None, :, None], 0.0)
-    acc += np.asarray(gravity_m_s2, float)[None, None, :]
-    return Accelerations(steps, acc, alpha)
+        acc = np.where(mass > 0, force / mass, 0.0)
+        alpha = np.where(inertia > 0, torque / inertia, 0.0)
+    acc += np.asarray(gravity_m_s2, float)[:, None, None]
+    # back to (k, n_ids, 3), contiguous (the row gathers of `relative_acceleration`)
+    return Accelerations(steps, np.ascontiguousarray(acc.transpose(1, 2, 0)),
+                         np.ascontiguousarray(alpha.transpose(1, 2, 0)))
 
 
 def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
@@ -208,22 +213,38 @@ class Kinematics:
     x: np.ndarray            # (k, n_ids, 3) position (m)
     v: np.ndarray            # (k, n_ids, 3) velocity (m/s)
     omega: np.ndarray        # (k, n_ids, 3) angular velocity (rad/s)
+    history: np.ndarray | None = None   # (k, n_ids, 3) the shell cylinder's shear history (m), if asked for
 
 
-def frame_kinematics(frames, parts: Particles) -> Kinematics:
+def frame_kinematics(frames, parts: Particles, history_columns=None) -> Kinematics:
     """Positions, velocities and angular velocities of every particle at the sampled steps, from the
     per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order); particles missing from a frame (none
-    should be) stay at zero."""
+    should be) stay at zero. `history_columns` (optional): per particle type the three columns of its
+    cylinder wall's shear history (zero for the atoms of the other types): `history` is their sum,
+    every atom's history (`rebuild.add_cylinder_frames`).
+
+    Each frame's rows are scattered once, as whole rows of the columns needed, into one
+    (frames, n_ids, columns) table, which is then split into contiguous x, v, omega arrays."""
     frames = [f for f in frames if len(f.data)]
     n_ids = len(parts.mass_by_id)
     steps = np.array([f.step for f in frames], np.int64)
-    state = np.zeros((3, len(frames), n_ids, 3))
+    groups = [list(cols) for cols in history_columns] if history_columns else []
+    hi = max([9] + [c for cols in groups for c in cols]) + 1
+    table = np.zeros((len(frames), n_ids, hi - 1))     # columns 1 .. hi - 1 of the dump
     for k, f in enumerate(frames):
         ids = f.data[:, 0].astype(np.int64)
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
-        state[:, k, ids] = f.data[:, 1:10].reshape(-1, 3, 3).transpose(1, 0, 2)   # x, v, omega
-    return Kinematics(steps, state[0], state[1], state[2])
+        table[k, ids] = f.data[:, 1:hi]
+    x, v, omega = (np.ascontiguousarray(table[..., c:c + 3]) for c in (0, 3, 6))
+    history = None
+    if groups:
+        flat = table.reshape(-1, hi - 1)
+        history = np.empty((len(frames), n_ids, 3))
+        h = history.reshape(-1, 3)
+        for c in range(3):     # sum(per-type columns), the sum's order (0 + h_1 + h_2 + ...)
+            h[:, c] = sum(flat[:, cols[c] - 1] for cols in groups)
+    return Kinematics(steps, x, v, omega, history)
 
 
 def set_exact_radii(parts: Particles, ids, radius_m) -> None:
@@ -259,11 +280,11 @@ class CylinderWall:
 
     def radial(self, x: np.ndarray) -> np.ndarray:
         """The radial vectors (m) of points x (rows, 3) from the axis."""
-        return x - (x @ self.axis)[:, None] * self.axis[None, :]
+        return sub_scaled(x, x @ self.axis, self.axis)
 
     def velocity(self, x_centre: np.ndarray, types: np.ndarray) -> np.ndarray:
         """The wall velocity LIGGGHTS uses for particles of `types` centred at x_centre (m/s)."""
-        w = self.omega_by_type[np.asarray(types) - 1][:, None] * self.axis[None, :]
+        w = outer(self.omega_by_type[np.asarray(types) - 1], self.axis)
         return cross3(w, self.radial(x_centre))
 
 
@@ -284,9 +305,12 @@ def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, 
     rigid = wall & ~on_shell
     if on_cylinder is not None and on_cylinder.any():
         rigid &= ~on_cylinder
-        dv[on_cylinder] -= cylinder.velocity(x_a[on_cylinder], type_by_id[ida[on_cylinder]])
-    dv[rigid] -= cross3(omega_vec, x_a[rigid])
-    lever_omega[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * omega_vec[None, :]
+        cyl = np.flatnonzero(on_cylinder)
+        dv[cyl] -= cylinder.velocity(take_rows(x_a, cyl), type_by_id[ida[cyl]])
+    rigid = np.flatnonzero(rigid)
+    dv[rigid] -= cross3(omega_vec, take_rows(x_a, rigid))
+    ida_r = ida[rigid]
+    lever_omega[rigid] -= outer(radius_by_id[ida_r] - delta[rigid], omega_vec)
     if on_shell.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
         facet_angle = 2 * np.pi / int(shell["n_facets"])
         theta = np.mod(np.arctan2(x_a[on_shell, 2], x_a[on_shell, 0]), 2 * np.pi)

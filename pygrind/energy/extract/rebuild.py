@@ -10,6 +10,7 @@ from ...contact_law import normal_force, tangential_force
 from .kinematics import CylinderWall, Kinematics, tangential_velocity_parts
 from .spec import PAIR_ROLE
 from .tables import ExtractError, LawTable, Particles
+from .vec import divide, gather, norm, scale, sub_scaled
 
 
 def _rows_at_steps(frames, steps_with_atoms: set):
@@ -33,9 +34,9 @@ def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinema
     if max(i.max(initial=0), j.max(initial=0)) >= kin.x.shape[1]:
         raise ExtractError(f"{PAIR_ROLE}: atom id {max(i.max(), j.max())} not in initial.dump")
     shear = short_rows[:, 2:5]
-    centres = kin.x[frame_of_row, i] - kin.x[frame_of_row, j]
-    distance = np.sqrt((centres ** 2).sum(axis=1))
-    en = centres / np.where(distance > 0, distance, 1.0)[:, None]
+    centres = gather(kin.x, frame_of_row, i) - gather(kin.x, frame_of_row, j)
+    distance = norm(centres)
+    en = divide(centres, np.where(distance > 0, distance, 1.0))
     radius = parts.radius_by_id
     delta = radius[i] + radius[j] - distance
     law = laws.pair_index(parts.type_by_id[i], parts.type_by_id[j])
@@ -43,7 +44,7 @@ def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinema
     vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
     fn = normal_force(laws.kn[law], laws.cn[law], delta, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
-    return np.concatenate([short_rows[:, :2], fn[:, None] * en, ft, shear, delta[:, None]], axis=1)
+    return np.concatenate([short_rows[:, :2], scale(fn, en), ft, shear, delta[:, None]], axis=1)
 
 
 def complete_pair_frames(frames, kin: Kinematics, parts: Particles, laws: LawTable) -> tuple[list, int]:
@@ -87,13 +88,15 @@ def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: 
       normal and tangential laws as for every wall row (`tangential_velocity_parts`, pygrind.contact_law).
     `history`: (frames, n_ids, 3) the cylinder's shear history of every atom (world frame)."""
     radius = parts.radius_by_id
-    r_vec = kin.x - (kin.x @ cylinder.axis)[..., None] * cylinder.axis
-    rho = np.sqrt((r_vec ** 2).sum(axis=2))
+    k, n_ids = kin.x.shape[:2]
+    along = kin.x @ cylinder.axis
+    r_vec = sub_scaled(kin.x.reshape(-1, 3), along.reshape(-1), cylinder.axis)
+    rho = norm(r_vec).reshape(k, n_ids)
     delta = radius[None, :] + rho - cylinder.radius_m
     frame, ids = np.nonzero((delta > 0) & (radius[None, :] > 0) & (rho > 0))
     if not len(ids):
         return np.zeros((0, 12)), frame
-    en = -r_vec[frame, ids] / rho[frame, ids][:, None]
+    en = divide(-gather(r_vec.reshape(k, n_ids, 3), frame, ids), rho[frame, ids])
     d = delta[frame, ids]
     steps = kin.steps[frame]
     mesh = np.full(len(ids), cylinder.mesh, np.int64)
@@ -102,10 +105,10 @@ def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: 
                                                      wall_omega_vec, mesh=mesh, cylinder=cylinder,
                                                      type_by_id=parts.type_by_id)
     vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
-    shear = history[frame, ids]
+    shear = gather(history, frame, ids)
     fn = normal_force(laws.kn[law], laws.cn[law], d, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
-    rows = np.concatenate([mesh[:, None].astype(float), ids[:, None].astype(float), fn[:, None] * en, ft, shear,
+    rows = np.concatenate([mesh[:, None].astype(float), ids[:, None].astype(float), scale(fn, en), ft, shear,
                            d[:, None]], axis=1)
     return rows, frame
 
@@ -115,13 +118,15 @@ def add_cylinder_frames(wall_frames, atom_frames, kin: Kinematics, history_colum
                         wall_omega_vec) -> list:
     """The wall dump's frames with the shell cylinder's rows (`cylinder_rows`) appended at every step
     the atoms dump has; `history_columns`: per particle type, the atoms dump's three columns of its
-    wall's shear history (zero for the atoms of the other types, so their sum is every atom's)."""
+    wall's shear history (zero for the atoms of the other types, so their sum is every atom's), summed
+    here unless `kin` has them (`frame_kinematics(..., history_columns)`)."""
     n_ids = kin.x.shape[1]
-    atoms = [f for f in atom_frames if len(f.data)]
-    history = np.zeros((len(kin.steps), n_ids, 3))
     index = {int(st): k for k, st in enumerate(kin.steps)}
-    for f in atoms:
-        history[index[f.step], f.data[:, 0].astype(np.int64)] = sum(f.data[:, cols] for cols in history_columns)
+    history = kin.history
+    if history is None:
+        history = np.zeros((len(kin.steps), n_ids, 3))
+        for f in (f for f in atom_frames if len(f.data)):
+            history[index[f.step], f.data[:, 0].astype(np.int64)] = sum(f.data[:, cols] for cols in history_columns)
     rows, frame = cylinder_rows(kin, history, parts, laws, cylinder, type_wall, wall_omega_vec)
     bounds = np.searchsorted(frame, np.arange(len(kin.steps) + 1))
     out = []

@@ -102,6 +102,14 @@ def scale(s, a: np.ndarray) -> np.ndarray:
     return out
 
 
+def outer(s: np.ndarray, vec) -> np.ndarray:
+    """s[:, None] * vec[None, :] for a per-row s and one (3,) vector."""
+    out = np.empty((len(s), 3))
+    for c in range(3):
+        np.multiply(s, vec[c], out=out[:, c])
+    return out
+
+
 def divide(a: np.ndarray, s) -> np.ndarray:
     """a / s[:, None] (s per row)."""
     out = np.empty(a.shape)
