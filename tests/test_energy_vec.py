@@ -5,7 +5,7 @@ infinities)."""
 import numpy as np
 import pytest
 
-from pygrind.energy.extract.vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, outer, scale, sub_scaled,
+from pygrind.energy.extract.vec import (any_nonzero, columns, cross3, interleave, divide, dot3, gather, norm, norm2, outer, scale, sub_scaled,
                                         sum3, take_rows, where_rows)
 
 
@@ -61,6 +61,16 @@ def test_dot_of_negative_zeros_is_positive_zero():
     a = np.array([[-0.0, 0.0, -0.0]])
     b = np.array([[1.0, -1.0, 2.0]])        # products -0, -0, -0
     assert np.signbit((a * b).sum(axis=1))[0] == np.signbit(dot3(a, b))[0] == False   # noqa: E712
+
+
+def test_column_copies():
+    rng = np.random.default_rng(3)
+    table = rng.standard_normal((4, 5, 28))
+    for first in (0, 3, 25):
+        _same(columns(table, first), np.ascontiguousarray(table[..., first:first + 3]))
+    comp = rng.standard_normal((3, 4, 5))
+    _same(interleave(comp), np.ascontiguousarray(comp.transpose(1, 2, 0)))
+    assert interleave(comp).flags["C_CONTIGUOUS"] and columns(table, 3).flags["C_CONTIGUOUS"]
 
 
 def test_gathers():

@@ -23,7 +23,7 @@ from .kinematics import (APPLIED_SLIP_BAND, CylinderWall, dump_rows, in_step_spe
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
 from .tables import LawConstants, LawTable, Particles
-from .vec import (any_nonzero, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
+from .vec import (any_nonzero, columns, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
                   where_rows)
 
 #: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
@@ -198,7 +198,8 @@ class ContactTracker:
         ida, idb, key, step = ida[keep], idb[keep], key[keep], decoded.step[keep]
         mesh = None if mesh is None else mesh[keep]
         A = take_rows(decoded.A, keep)
-        fn, ft, shear, delta = A[:, 2:5], A[:, 5:8], A[:, 8:11], A[:, 11]
+        fn, ft, shear = (columns(A, c) for c in (2, 5, 8))
+        delta = A[:, 11].copy()
         rel_acc, rot_acc = relative_acceleration(acc, step, ida, idb, self.p.radius_by_id)
         vt_trans, vt_rot, vn_meas = tangential_velocity_parts(
             kin, step, ida, idb, fn, delta, self.p.radius_by_id, self.wall_omega_vec, self.wall_velocity, mesh,
@@ -699,7 +700,9 @@ class ContactTracker:
             theta_mid = (np.floor(np.mod(np.arctan2(xs[:, 2], xs[:, 0]), 2 * np.pi) / facet) + 0.5) * facet
             point[on_shell] = np.c_[self.shell["radius_m"] * np.cos(theta_mid), xs[:, 1],
                                     self.shell["radius_m"] * np.sin(theta_mid)]
-        v_wall = cross3(omega, point) + self.wall_velocity[None, :]
+        v_wall = cross3(omega, point)
+        for c in range(3):
+            v_wall[:, c] += self.wall_velocity[c]
         if self.cylinder is not None:
             on_cyl = np.flatnonzero(rows.key[new] % 64 == self.cylinder.mesh)
             v_wall[on_cyl] = self.cylinder.velocity(take_rows(x_a, on_cyl), self.p.type_by_id[ida[on_cyl]])

@@ -11,7 +11,8 @@ import numpy as np
 from ..reconstruct import half_step_speed
 from .spec import WALL_ROLE
 from .tables import ExtractError, LawTable, Particles
-from .vec import any_nonzero, cross3, divide, dot3, gather, norm, outer, scale, sub_scaled, take_rows, where_rows
+from .vec import (any_nonzero, columns, cross3, divide, dot3, gather, interleave, norm, outer, scale, sub_scaled,
+                  take_rows, where_rows)
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
 #: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
@@ -98,7 +99,7 @@ def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray,
     """Per row the force on a that LIGGGHTS applied in the step (N) and e x F_t (N; the torque per
     unit lever arm, the same for both particles of a pair: lever -R_b e, force -F_t on b)."""
     law = rows.li
-    fn, ft, shear = rows.fn, rows.ft, rows.shear
+    fn, ft, shear = (columns(rows.A, c) for c in (2, 5, 8))    # contiguous (views of A are strided)
     fn_mag = norm(fn)
     kt = laws.kt[law]
     spring = kt * norm(shear)
@@ -154,8 +155,14 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
         alpha = np.where(inertia > 0, torque / inertia, 0.0)
     acc += np.asarray(gravity_m_s2, float)[:, None, None]
     # back to (k, n_ids, 3), contiguous (the row gathers of `relative_acceleration`)
-    return Accelerations(steps, np.ascontiguousarray(acc.transpose(1, 2, 0)),
-                         np.ascontiguousarray(alpha.transpose(1, 2, 0)))
+    return Accelerations(steps, interleave(acc), interleave(alpha))
+
+
+def _scale_in_place(a: np.ndarray, s) -> None:
+    """a *= s[:, None] (s per row or a scalar), column by column."""
+    s = np.asarray(s, float)
+    for c in range(3):
+        a[:, c] *= s
 
 
 def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
@@ -167,7 +174,7 @@ def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
     base = frame_of_row * n_ids
     out = np.take(flat, base + ida, axis=0)
     if not (np.ndim(wa) == 0 and float(wa) == 1.0):
-        out *= np.asarray(wa, float).reshape(-1, 1)
+        _scale_in_place(out, wa)
     pair = idb >= 0
     n_pair = int(np.count_nonzero(pair))
     if n_pair == 0:
@@ -178,7 +185,7 @@ def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
         if unit_b:
             out -= b
         else:
-            b *= np.broadcast_to(np.asarray(wb, float), pair.shape)[:, None]
+            _scale_in_place(b, wb)
             out += b
         return out
     rows = np.flatnonzero(pair)
@@ -236,7 +243,7 @@ def frame_kinematics(frames, parts: Particles, history_columns=None) -> Kinemati
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
         table[k, ids] = f.data[:, 1:hi]
-    x, v, omega = (np.ascontiguousarray(table[..., c:c + 3]) for c in (0, 3, 6))
+    x, v, omega = (columns(table, c) for c in (0, 3, 6))
     history = None
     if groups:
         flat = table.reshape(-1, hi - 1)
@@ -346,16 +353,18 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
     frame_of_row = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
     missing = steps[frame_of_row] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
     fn_mag = norm(fn)
-    e_hat = fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
+    e_hat = divide(fn, np.where(fn_mag > 0, fn_mag, 1.0))
     wall = idb < 0
     dv = _row_ab(kin.v, frame_of_row, ida, idb, 1.0, -1.0)
     lever_omega = _row_ab(kin.omega, frame_of_row, ida, idb, radius_by_id[ida] - 0.5 * delta,
                           radius_by_id[np.maximum(idb, 0)] - 0.5 * delta)
     omega_vec = np.asarray(wall_omega_vec, float)
+    wall_velocity = np.asarray(wall_velocity, float)
     if wall.all():
-        dv -= np.asarray(wall_velocity, float)[None, :]
+        for c in range(3):
+            dv[:, c] -= wall_velocity[c]
     elif wall.any():
-        dv[wall] -= np.asarray(wall_velocity, float)[None, :]
+        dv[wall] -= wall_velocity[None, :]
     if wall.any() and np.any(omega_vec != 0):
         x_a = gather(kin.x, frame_of_row, ida)
         on_shell = _shell_rows(wall, mesh, e_hat, omega_vec, shell)
@@ -363,10 +372,11 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
         _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell,
                               on_cylinder, cylinder, type_by_id)
     vkn = dot3(dv, e_hat)
-    vk0 = dv - vkn[:, None] * e_hat
+    vk0 = sub_scaled(dv, vkn, e_hat)
     vk1 = cross3(lever_omega, e_hat)
-    vk0[missing] = np.nan
-    vkn[missing] = np.nan
+    if missing.any():
+        vk0[missing] = np.nan
+        vkn[missing] = np.nan
     return vk0, vk1, vkn
 
 

@@ -10,7 +10,7 @@ from ...contact_law import normal_force, tangential_force
 from .kinematics import CylinderWall, Kinematics, tangential_velocity_parts
 from .spec import PAIR_ROLE
 from .tables import ExtractError, LawTable, Particles
-from .vec import divide, gather, norm, scale, sub_scaled
+from .vec import divide, gather, norm, sub_scaled
 
 
 def _rows_at_steps(frames, steps_with_atoms: set):
@@ -23,6 +23,19 @@ def _rows_at_steps(frames, steps_with_atoms: set):
     data = np.concatenate([f.data for f in keep])
     row_steps = np.repeat(np.array([f.step for f in keep], np.int64), [len(f.data) for f in keep])
     return keep, data, row_steps, dropped
+
+
+def _full_rows(first, second, fn, en, ft, shear, delta) -> np.ndarray:
+    """Rows [first, second, fn en (3), ft (3), shear (3), delta] (the dump's full layout), column by column."""
+    rows = np.empty((len(delta), 12))
+    rows[:, 0] = first
+    rows[:, 1] = second
+    for c in range(3):
+        np.multiply(fn, en[:, c], out=rows[:, 2 + c])
+        rows[:, 5 + c] = ft[:, c]
+        rows[:, 8 + c] = shear[:, c]
+    rows[:, 11] = delta
+    return rows
 
 
 def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinematics, parts: Particles,
@@ -44,7 +57,7 @@ def rebuild_pair_rows(short_rows: np.ndarray, row_steps: np.ndarray, kin: Kinema
     vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
     fn = normal_force(laws.kn[law], laws.cn[law], delta, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
-    return np.concatenate([short_rows[:, :2], scale(fn, en), ft, shear, delta[:, None]], axis=1)
+    return _full_rows(short_rows[:, 0], short_rows[:, 1], fn, en, ft, shear, delta)
 
 
 def complete_pair_frames(frames, kin: Kinematics, parts: Particles, laws: LawTable) -> tuple[list, int]:
@@ -108,8 +121,7 @@ def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: 
     shear = gather(history, frame, ids)
     fn = normal_force(laws.kn[law], laws.cn[law], d, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
-    rows = np.concatenate([mesh[:, None].astype(float), ids[:, None].astype(float), scale(fn, en), ft, shear,
-                           d[:, None]], axis=1)
+    rows = _full_rows(mesh, ids, fn, en, ft, shear, d)
     return rows, frame
 
 

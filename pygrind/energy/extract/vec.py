@@ -68,6 +68,26 @@ def any_nonzero(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def columns(a: np.ndarray, first: int) -> np.ndarray:
+    """A contiguous copy of the three columns a[..., first:first + 3] of a C-contiguous table (shape
+    a.shape[:-1] + (3,)), copied column by column (np.ascontiguousarray of the strided view copies
+    with an inner loop of 3)."""
+    out = np.empty(a.shape[:-1] + (3,))
+    flat_out, flat_in = out.reshape(-1, 3), a.reshape(-1, a.shape[-1])
+    for c in range(3):
+        flat_out[:, c] = flat_in[:, first + c]
+    return out
+
+
+def interleave(components: np.ndarray) -> np.ndarray:
+    """(3, ...) component-major -> a contiguous (..., 3) array (components.transpose, copied)."""
+    out = np.empty(components.shape[1:] + (3,))
+    flat = out.reshape(-1, 3)
+    for c in range(3):
+        flat[:, c] = components[c].reshape(-1)
+    return out
+
+
 def take_rows(a: np.ndarray, index) -> np.ndarray:
     """a[index] for an integer index array or a boolean mask (a copy; np.take for the integer case)."""
     index = np.asarray(index)
