@@ -112,7 +112,13 @@ def size_class_of(diameter_m, top_size_m: float) -> np.ndarray:
 
 
 class EnergyWriter:
-    """Streaming writer: append event batches, then close(complete=True) to publish energy.h5."""
+    """Streaming writer: append event batches, then close(complete=True) to publish energy.h5.
+
+    The event datasets stay open while writing and appends do not flush the file: HDF5 then keeps the
+    last, partly filled chunk of each column in its chunk cache and compresses every chunk once, when it
+    leaves the cache (full) or at close. (Reopening the datasets per append, or flushing, compressed the
+    partial chunk again at every append: ~3x the compression work of a file of one chunk per column.)
+    Nothing is lost by it: the file is written as energy.h5.part and only renamed at `close`."""
 
     def __init__(self, path: str | Path, particles: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                  chunk: int = 65536):
@@ -132,6 +138,7 @@ class EnergyWriter:
         for col, dt in ALL_EVENT_COLUMNS.items():
             ev.create_dataset(col, shape=(0,), maxshape=(None,), dtype=dt, chunks=(chunk,),
                               compression="gzip", compression_opts=1, shuffle=True)
+        self._datasets = {col: ev[col] for col in ALL_EVENT_COLUMNS}
         for k, v in attrs.items():
             self.f.attrs[k] = v
         self.f.attrs["schema_version"] = SCHEMA_VERSION
@@ -145,19 +152,20 @@ class EnergyWriter:
         n = len(events["particle_id"])
         if n == 0:
             return
-        ev = self.f["events"]
+        columns = {}
         for col, dt in ALL_EVENT_COLUMNS.items():
             if col not in events and col in OPTIONAL_EVENT_DEFAULTS:
                 a = np.full(n, OPTIONAL_EVENT_DEFAULTS[col], dtype=dt)
             else:
-                a = np.asarray(events[col]).astype(dt)
+                a = np.asarray(events[col]).astype(dt, copy=False)
             if len(a) != n:
                 raise ValueError(f"event column {col} has {len(a)} rows, expected {n}")
-            ds = ev[col]
+            columns[col] = a
+        for col, a in columns.items():
+            ds = self._datasets[col]
             ds.resize((self.n_events + n,))
             ds[self.n_events:] = a
         self.n_events += n
-        self.f.flush()
 
     def merge_late(self, late: Mapping[str, np.ndarray]) -> int:
         """Merge events older than some already appended into the table (`merge_late_events`)."""
@@ -188,6 +196,7 @@ class EnergyWriter:
         if self._closed:
             return self.path
         self.set_attrs(complete=bool(complete), n_events=self.n_events, **attrs)
+        self._datasets = {}
         self.f.close()
         os.replace(self.part, self.path)
         self._closed = True
