@@ -107,6 +107,66 @@ def test_interval_form_exact_for_free_oscillator():
     assert got2 == pytest.approx(exact, rel=1e-6)
 
 
+def test_interval_energy_has_the_bits_of_the_einsum_form():
+    """interval_energy writes the quadratic form out term by term: the same bits as the einsum it
+    replaced, for one Q, a Q per interval and a Q table indexed per interval (`law`)."""
+    rng = np.random.default_rng(11)
+    laws = [Law(kn=CT.kn[i, j], cn=CT.cn[i, j], m_star=CT.m_star[i, j]) for i, j in ((1, 1), (1, 0), (0, 0))]
+    table = np.stack([interval_form_discrete(law, D.dt, 10) for law in laws])
+    for n in (1, 7, 3000):
+        law = rng.integers(0, len(laws), n)
+        d = [rng.standard_normal(n) * 10.0 ** rng.integers(-9, 2, n) for _ in range(4)]
+        d[0][:1] = -0.0
+        cn = rng.random(n)
+        stacked = np.stack(d, axis=-1)
+        for Q, kw in ((table[0], {}), (table[law], {}), (table, {"law": law})):
+            want = cn * (np.einsum("ni,ij,nj->n", stacked, Q, stacked) if Q.ndim == 2 else
+                         np.einsum("ni,nij,nj->n", stacked, table[law], stacked))
+            got = interval_energy(Q, cn, *d, **kw)
+            assert got.tobytes() == want.tobytes()
+
+
+def _spring_steps_by_rows(x, v, k, c, m, dt, nsteps, backward):
+    """spring_steps as it was written on (n, 3) rows with (n, 1) constants (the reference for its bits)."""
+    x, v = np.array(x, float, ndmin=2), np.array(v, float, ndmin=2)
+    k, c, m = (np.asarray(q, float)[:, None] for q in (k, c, m))
+    w = (v + dt * k * x / (2 * m)) / (1 - c * dt / (2 * m))
+    E = np.zeros(len(x))
+    xk, wk = x.copy(), w.copy()
+    for step in range(int(np.max(nsteps, initial=0))):
+        on = (step < nsteps)[:, None]
+        if backward:
+            xp = xk - dt * wk
+            wp = (wk + dt * k * xp / m) / (1 - c * dt / m)
+            e = (c * wp * 0.5 * (wp + wk)).sum(axis=1) * dt
+        else:
+            wn = wk - dt * (k * xk + c * wk) / m
+            xp = xk + dt * wn
+            wn2 = wn - dt * (k * xp + c * wn) / m
+            e = (c * wn * 0.5 * (wn + wn2)).sum(axis=1) * dt
+            wp = wn
+        E += np.where(on[:, 0], e, 0.0)
+        xk = np.where(on, xp, xk)
+        wk = np.where(on, wp, wk)
+    return E, xk
+
+
+@pytest.mark.parametrize("backward", [True, False])
+def test_spring_steps_keep_the_bits_of_the_row_form(backward):
+    """spring_steps runs component-major: the same bits as the (n, 3) form, energies and end points."""
+    rng = np.random.default_rng(5)
+    n = 500
+    x, v = rng.standard_normal((n, 3)) * 1e-5, rng.standard_normal((n, 3)) * 1e-2
+    x[0] = -0.0
+    k, c, m = CT.kt[1, 1] * rng.uniform(0.5, 2, n), CT.ct[1, 1] * rng.uniform(0.5, 2, n), \
+        CT.m_star[1, 1] * rng.uniform(0.5, 2, n)
+    nsteps = rng.integers(0, 12, n)
+    got = spring_steps(x, v, k, c, m, D.dt, nsteps, backward)
+    want = _spring_steps_by_rows(x, v, k, c, m, D.dt, nsteps, backward)
+    assert got[0].tobytes() == want[0].tobytes() and got[1].tobytes() == want[1].tobytes()
+    assert got[1].flags["C_CONTIGUOUS"]
+
+
 @pytest.mark.parametrize("pair", [(1, 1), (1, 0), (1, -1)])
 @pytest.mark.parametrize("k", [1, 5, 10])
 def test_discrete_form_and_ends_reproduce_leapfrog(pair, k):

@@ -102,12 +102,37 @@ def step_dissipation(delta, u, kn, cn, m_star, dt):
     return cn * w * 0.5 * (w + w1) * dt
 
 
-def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b) -> np.ndarray:
-    """C_n ∫ u² dt over sample intervals (J); Q is (4,4) or (n,4,4) per interval."""
-    D = np.stack([d_a, u_a, d_b, u_b], axis=-1)
-    if Q.ndim == 2:
-        return np.asarray(cn) * np.einsum("ni,ij,nj->n", D, Q, D)
-    return np.asarray(cn) * np.einsum("ni,nij,nj->n", D, Q, D)
+def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b, law=None) -> np.ndarray:
+    """C_n ∫ u² dt over sample intervals (J): C_n dᵀ Q d, d = (δ_a, u_a, δ_b, u_b) per interval. Q is
+    (4, 4), (n, 4, 4) per interval, or with `law` (an index per interval) a table (n_laws, 4, 4)
+    indexed by it (no (n, 4, 4) copy).
+
+    Written out as the sum of the 16 terms (d_i Q_ij) d_j in row-major order onto +0: the bits of
+    np.einsum("ni,nij,nj->n", d, Q, d) (its order; tests/test_energy_extract.py checks), ~3x faster."""
+    d = [np.asarray(x, float) for x in (d_a, u_a, d_b, u_b)]
+    Q = np.asarray(Q, float)
+    if law is not None:
+        law = np.asarray(law)
+
+        def entry(i, j):
+            return np.take(Q[:, i, j], law)
+    elif Q.ndim == 2:
+        def entry(i, j):
+            return Q[i, j]
+    else:
+        def entry(i, j):
+            return Q[:, i, j]
+    acc = None
+    for i in range(4):
+        for j in range(4):
+            term = d[i] * entry(i, j)
+            term *= d[j]
+            if acc is None:
+                acc = term
+            else:
+                acc += term
+    acc += 0.0
+    return np.asarray(cn) * acc
 
 
 def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):

@@ -347,7 +347,8 @@ class ContactTracker:
         work = np.zeros(len(delta))
         if not len(i1):
             return work
-        work[i1] = interval_energy(self.laws.Q[merged.rows.law[i1]], cn[i1], delta[i1 - 1], u[i1 - 1], delta[i1], u[i1])
+        work[i1] = interval_energy(self.laws.Q, cn[i1], delta[i1 - 1], u[i1 - 1], delta[i1], u[i1],
+                                   law=merged.rows.law[i1])
         cap = 1.5 * cn[i1] * self.h * np.maximum(u[i1 - 1] ** 2, u[i1] ** 2) + 1e-30
         bad = ~((work[i1] >= 0) & (work[i1] <= cap))
         if bad.any():
@@ -516,9 +517,10 @@ class ContactTracker:
         if not len(sk):
             return
         vvec, pvv = tang.v_stick, tang.p_discrete
-        q, ct = self.laws.Qt[rows.law[sk]], law.ct[sk]
+        law_sk, ct = rows.law[sk], law.ct[sk]
         s0, v0, s1, v1 = (take_rows(a, i) for i in (sk - 1, sk) for a in (rows.shear, vvec))
-        eq = sum(interval_energy(q, ct, s0[:, c], v0[:, c], s1[:, c], v1[:, c]) for c in range(3))
+        eq = sum(interval_energy(self.laws.Qt, ct, s0[:, c], v0[:, c], s1[:, c], v1[:, c], law=law_sk)
+                 for c in range(3))
         ok = (eq >= 0) & (eq <= 2 * np.maximum(pvv[sk], pvv[sk - 1]) * self.h)
         work[sk[ok]] = eq[ok]
 
