@@ -80,6 +80,7 @@ class Extraction:
             raise ExtractError(f"the atoms dump lacks the cylinder's shear history columns "
                                f"{spec.cylinder['history_columns']}")
         self._exact_radii = False
+        self._workspace = {}     # frame_kinematics' atom table, reused from batch to batch
 
     @property
     def n_frames(self) -> int:
@@ -100,7 +101,7 @@ class Extraction:
         if atom_frames and not self._exact_radii and self._radius_column is not None:
             set_exact_radii(self.parts, atom_frames[0].data[:, 0], atom_frames[0].data[:, self._radius_column])
             self._exact_radii = True
-        return frame_kinematics(atom_frames, self.parts, self._history_columns or None)
+        return frame_kinematics(atom_frames, self.parts, self._history_columns or None, self._workspace)
 
     def _release_batch(self, batch: dict) -> None:
         """Feed one batch of frames to the trackers, with the particles' accelerations."""

@@ -220,38 +220,62 @@ class Kinematics:
     x: np.ndarray            # (k, n_ids, 3) position (m)
     v: np.ndarray            # (k, n_ids, 3) velocity (m/s)
     omega: np.ndarray        # (k, n_ids, 3) angular velocity (rad/s)
-    history: np.ndarray | None = None   # (k, n_ids, 3) the shell cylinder's shear history (m), if asked for
+    table: np.ndarray | None = None          # (k, n_ids, c) the dump's columns 1 .. c, by atom id
+    history_groups: list | None = None       # per particle type, its cylinder history's three table columns
+
+    def history_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The shell cylinder's shear history (m) of atoms `ids` at kinematics frames `frame`: the
+        sum of the per-type columns (zero for the atoms of the other types), in the order
+        0 + h_1 + h_2 + ... (`history_groups` needed)."""
+        k, n_ids, width = self.table.shape
+        rows = np.take(self.table.reshape(k * n_ids, width), frame * n_ids + ids, axis=0)
+        out = np.empty((len(rows), 3))
+        for c in range(3):
+            out[:, c] = sum(rows[:, cols[c]] for cols in self.history_groups)
+        return out
+
+    @property
+    def history(self) -> np.ndarray | None:
+        """The cylinder's shear history of every atom, (k, n_ids, 3) (None without history_groups)."""
+        if self.history_groups is None:
+            return None
+        k, n_ids = self.x.shape[:2]
+        frame, ids = np.divmod(np.arange(k * n_ids), n_ids)
+        return self.history_at(frame, ids).reshape(k, n_ids, 3)
 
 
-def frame_kinematics(frames, parts: Particles, history_columns=None) -> Kinematics:
+def frame_kinematics(frames, parts: Particles, history_columns=None, workspace: dict | None = None) -> Kinematics:
     """Positions, velocities and angular velocities of every particle at the sampled steps, from the
     per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order); particles missing from a frame (none
-    should be) stay at zero. `history_columns` (optional): per particle type the three columns of its
-    cylinder wall's shear history (zero for the atoms of the other types): `history` is their sum,
-    every atom's history (`rebuild.add_cylinder_frames`).
+    should be) stay at zero. `history_columns` (optional): per particle type the three dump columns of
+    its cylinder wall's shear history (zero for the atoms of the other types); their sum, every atom's
+    history, is then `Kinematics.history_at` the rows that need it (`rebuild.cylinder_rows`).
 
     Each frame's rows are scattered once, as whole rows of the columns needed, into one
-    (frames, n_ids, columns) table, which is then split into contiguous x, v, omega arrays."""
+    (frames, n_ids, columns) table (`Kinematics.table`), which is then split into contiguous x, v,
+    omega arrays. `workspace` (optional, a dict the caller keeps): the table is reused from call to
+    call (zeroed), instead of a new ~10 MB array whose pages the kernel faults in again every batch;
+    the `table` (and `history_at`) of the previous call's result is then overwritten."""
     frames = [f for f in frames if len(f.data)]
     n_ids = len(parts.mass_by_id)
     steps = np.array([f.step for f in frames], np.int64)
     groups = [list(cols) for cols in history_columns] if history_columns else []
     hi = max([9] + [c for cols in groups for c in cols]) + 1
-    table = np.zeros((len(frames), n_ids, hi - 1))     # columns 1 .. hi - 1 of the dump
+    shape = (len(frames), n_ids, hi - 1)               # columns 1 .. hi - 1 of the dump
+    table = workspace.get("atom_table") if workspace is not None else None
+    if table is not None and table.shape == shape:
+        table.fill(0.0)
+    else:
+        table = np.zeros(shape)
+        if workspace is not None:
+            workspace["atom_table"] = table
     for k, f in enumerate(frames):
         ids = f.data[:, 0].astype(np.int64)
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
         table[k, ids] = f.data[:, 1:hi]
     x, v, omega = (columns(table, c) for c in (0, 3, 6))
-    history = None
-    if groups:
-        flat = table.reshape(-1, hi - 1)
-        history = np.empty((len(frames), n_ids, 3))
-        h = history.reshape(-1, 3)
-        for c in range(3):     # sum(per-type columns), the sum's order (0 + h_1 + h_2 + ...)
-            h[:, c] = sum(flat[:, cols[c] - 1] for cols in groups)
-    return Kinematics(steps, x, v, omega, history)
+    return Kinematics(steps, x, v, omega, table, [[c - 1 for c in cols] for cols in groups] if groups else None)
 
 
 def set_exact_radii(parts: Particles, ids, radius_m) -> None:

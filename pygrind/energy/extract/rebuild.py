@@ -99,7 +99,8 @@ def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: 
       r = radial vector of the centre, delta = R_p + |r| - R (> 0: touching), e_n = -r/|r| (the force on
       the particle points to the axis), the wall moving at W_t x r (CylinderWall.velocity), then the
       normal and tangential laws as for every wall row (`tangential_velocity_parts`, pygrind.contact_law).
-    `history`: (frames, n_ids, 3) the cylinder's shear history of every atom (world frame)."""
+    `history`: (frames, n_ids, 3) the cylinder's shear history of every atom (world frame), or None:
+    `kin.history_at` the touching atoms."""
     radius = parts.radius_by_id
     k, n_ids = kin.x.shape[:2]
     along = kin.x @ cylinder.axis
@@ -118,7 +119,7 @@ def cylinder_rows(kin: Kinematics, history: np.ndarray, parts: Particles, laws: 
                                                      wall_omega_vec, mesh=mesh, cylinder=cylinder,
                                                      type_by_id=parts.type_by_id)
     vt = vt_trans - vt_rot                     # (the sign of fn = e_n is +1)
-    shear = gather(history, frame, ids)
+    shear = gather(history, frame, ids) if history is not None else kin.history_at(frame, ids)
     fn = normal_force(laws.kn[law], laws.cn[law], d, vn)
     ft, _, _ = tangential_force(shear, vt, laws.kt[law], laws.ct[law], laws.mu[law], fn)
     rows = _full_rows(mesh, ids, fn, en, ft, shear, d)
@@ -131,11 +132,11 @@ def add_cylinder_frames(wall_frames, atom_frames, kin: Kinematics, history_colum
     """The wall dump's frames with the shell cylinder's rows (`cylinder_rows`) appended at every step
     the atoms dump has; `history_columns`: per particle type, the atoms dump's three columns of its
     wall's shear history (zero for the atoms of the other types, so their sum is every atom's), summed
-    here unless `kin` has them (`frame_kinematics(..., history_columns)`)."""
+    here unless `kin` has them (`frame_kinematics(..., history_columns)`: then only at the touching rows)."""
     n_ids = kin.x.shape[1]
     index = {int(st): k for k, st in enumerate(kin.steps)}
-    history = kin.history
-    if history is None:
+    history = None                  # kin.history_at the rows that touch
+    if kin.history_groups is None:
         history = np.zeros((len(kin.steps), n_ids, 3))
         for f in (f for f in atom_frames if len(f.data)):
             history[index[f.step], f.data[:, 0].astype(np.int64)] = sum(f.data[:, cols] for cols in history_columns)
