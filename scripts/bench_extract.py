@@ -6,10 +6,11 @@
 RUN_DIR is a run folder whose dumps are regular files (FIFOs replaced by files, e.g. a recording made
 with the runner's extractor start disabled). It is not modified: each version extracts its own
 copy of it (`--work`, default a temporary folder; the large dump files are hard links where the
-file system allows, else copies), as `pygrind.energy.extract.extract_run(copy)` does in the runner's
-extractor process, in a child process of its own. The time is that child's CPU time around
-extract_run (time.process_time: every thread of the process, the reader threads included; the
-interpreter start and imports left out), divided by the number of frames extracted.
+file system allows, else copies) in a child process of its own, the way the runner's extractor
+process does (`python -m pygrind.energy.extract RUN_DIR`, i.e. `pygrind.energy.extract.main`). The
+time is that child's CPU time around main (time.process_time: every thread of the process, the
+reader threads included; the interpreter start and imports left out), divided by the number of
+frames extracted (energy.h5's n_frames).
 
 `--against GITREV` also extracts with the extractor at GITREV: a temporary `git worktree` of that
 revision (removed afterwards) is put first on the child's PYTHONPATH. The two versions alternate
@@ -48,14 +49,17 @@ LINK_BYTES = 1 << 20
 
 CHILD = r"""
 import json, sys, time
+import h5py
 import pygrind
-from pygrind.energy.extract import extract_run
+from pygrind.energy.extract import main
 t0 = time.process_time()
-res = extract_run(sys.argv[1])
+rc = main([sys.argv[1]])
 cpu = time.process_time() - t0
-print(json.dumps({"cpu_s": cpu, "n_frames": int(max(res.n_frames.values(), default=0)),
-                  "n_events": int(res.n_events), "complete": bool(res.complete),
-                  "stats_cpu_total_s": float(res.stats["cpu_total_s"]), "pygrind": pygrind.__file__}))
+with h5py.File(sys.argv[1] + "/energy.h5", "r") as f:
+    a = f.attrs
+    out = {"rc": rc, "cpu_s": cpu, "n_frames": int(a["n_frames"]), "n_events": int(a["n_events"]),
+           "complete": bool(a["complete"]), "pygrind": pygrind.__file__}
+print(json.dumps(out))
 """
 
 
@@ -88,6 +92,8 @@ def extract(tree: Path, run_dir: Path) -> dict:
     if out.returncode:
         raise SystemExit(f"extraction by {tree} failed:\n{out.stderr[-4000:]}")
     res = json.loads(out.stdout.strip().splitlines()[-1])
+    if res["rc"]:
+        raise SystemExit(f"extraction by {tree} returned {res['rc']}:\n{out.stdout[-2000:]}{out.stderr[-2000:]}")
     if not Path(res["pygrind"]).resolve().is_relative_to(tree.resolve()):
         raise SystemExit(f"the child imported {res['pygrind']}, not the pygrind of {tree}")
     return res

@@ -21,7 +21,7 @@ from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
 from .episodes import ContactTracker
 from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
-from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb
+from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb, tune_malloc
 from .rebuild import add_cylinder_frames, complete_pair_frames
 from .spec import KIN_ROLE, PAIR_ROLE, WALL_ROLE, DumpSpec
 from .tables import ExtractError, LawTable, Particles
@@ -287,6 +287,7 @@ def main(argv=None) -> int:
                                  description="LIGGGHTS contact dumps of RUN_DIR -> RUN_DIR/energy.h5")
     ap.add_argument("run_dir")
     args = ap.parse_args(argv)
+    tune_malloc()          # this process only extracts: keep freed arrays mapped (reading.tune_malloc)
     try:
         res = extract_run(args.run_dir)
     except (UserError, DumpFormatError) as e:

@@ -45,6 +45,32 @@ def _heap_trimmer():
         return None
 
 
+#: glibc mallopt parameters and the values `tune_malloc` sets: blocks up to 32 MB (glibc's largest
+#: mmap threshold) come from the heap, and free() never shrinks the heap by itself (`_heap_trimmer`
+#: does, every TRIM_EVERY_CHUNKS chunks)
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_BYTES = 32 << 20
+TRIM_THRESHOLD_BYTES = 1 << 30
+
+
+def tune_malloc() -> bool:
+    """Let glibc's heap keep the extractor's freed arrays for reuse (the extractor process's start,
+    `driver.main`; True if set). Every batch allocates and frees temporaries of 0.1-10 MB; with
+    glibc's defaults the heap top is trimmed as soon as more than twice the (dynamic) mmap threshold
+    is free, so the next batch faults the same pages in again (~60000 minor faults and ~0.1 s of
+    system time on the 975-frame base-case recording; in numpy code on 20000 rows about half the time
+    of a function). With free() no longer trimming and blocks up to 32 MB taken from the heap, the
+    pages stay mapped; `_heap_trimmer` still returns the free ones every TRIM_EVERY_CHUNKS chunks, so
+    the resident memory stays flat (~45 MB above the default's on that recording)."""
+    try:
+        import ctypes
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(mallopt(M_TRIM_THRESHOLD,
+                                                                                  TRIM_THRESHOLD_BYTES))
+
+
 def _peak_rss_mb() -> float:
     import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
