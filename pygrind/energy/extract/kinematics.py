@@ -220,16 +220,21 @@ class Kinematics:
     x: np.ndarray            # (k, n_ids, 3) position (m)
     v: np.ndarray            # (k, n_ids, 3) velocity (m/s)
     omega: np.ndarray        # (k, n_ids, 3) angular velocity (rad/s)
-    table: np.ndarray | None = None          # (k, n_ids, c) the dump's columns 1 .. c, by atom id
-    history_groups: list | None = None       # per particle type, its cylinder history's three table columns
+    frame_rows: list | None = None           # per frame the atoms dump's rows (as read)
+    row_of: np.ndarray | None = None         # (k, n_ids) each atom's row in its frame's rows (-1: absent)
+    history_groups: list | None = None       # per particle type, the dump columns of its cylinder history
 
     def history_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """The shell cylinder's shear history (m) of atoms `ids` at kinematics frames `frame`: the
-        sum of the per-type columns (zero for the atoms of the other types), in the order
-        0 + h_1 + h_2 + ... (`history_groups` needed)."""
-        k, n_ids, width = self.table.shape
-        rows = np.take(self.table.reshape(k * n_ids, width), frame * n_ids + ids, axis=0)
-        out = np.empty((len(rows), 3))
+        sum of the per-type columns (zero for the atoms of the other types, and for an atom absent
+        from its frame), in the order 0 + h_1 + h_2 + ... (`history_groups` needed)."""
+        width = self.frame_rows[0].shape[1] if self.frame_rows else 1
+        rows = np.zeros((len(ids), width))
+        pos = self.row_of[frame, ids]
+        for k in np.unique(frame):
+            at = np.flatnonzero((frame == k) & (pos >= 0))
+            rows[at] = np.take(self.frame_rows[k], pos[at], axis=0)
+        out = np.empty((len(ids), 3))
         for c in range(3):
             out[:, c] = sum(rows[:, cols[c]] for cols in self.history_groups)
         return out
@@ -249,19 +254,17 @@ def frame_kinematics(frames, parts: Particles, history_columns=None, workspace: 
     per-atom dump (pygrind.energy.dumps.ATOM_COLUMNS order); particles missing from a frame (none
     should be) stay at zero. `history_columns` (optional): per particle type the three dump columns of
     its cylinder wall's shear history (zero for the atoms of the other types); their sum, every atom's
-    history, is then `Kinematics.history_at` the rows that need it (`rebuild.cylinder_rows`).
+    history, is then `Kinematics.history_at` the rows that need it (`rebuild.cylinder_rows`), from the
+    frames' rows (kept, not copied) and each atom's row in them.
 
-    Each frame's rows are scattered once, as whole rows of the columns needed, into one
-    (frames, n_ids, columns) table (`Kinematics.table`), which is then split into contiguous x, v,
-    omega arrays. `workspace` (optional, a dict the caller keeps): the table is reused from call to
-    call (zeroed), instead of a new ~10 MB array whose pages the kernel faults in again every batch;
-    the `table` (and `history_at`) of the previous call's result is then overwritten."""
+    Each frame's columns 1-9 are scattered once, as whole rows, into one (frames, n_ids, 9) table,
+    which is then split into contiguous x, v, omega arrays. `workspace` (optional, a dict the caller
+    keeps): that table is reused from call to call (zeroed), instead of a new array whose pages the
+    kernel faults in again every batch."""
     frames = [f for f in frames if len(f.data)]
     n_ids = len(parts.mass_by_id)
     steps = np.array([f.step for f in frames], np.int64)
-    groups = [list(cols) for cols in history_columns] if history_columns else []
-    hi = max([9] + [c for cols in groups for c in cols]) + 1
-    shape = (len(frames), n_ids, hi - 1)               # columns 1 .. hi - 1 of the dump
+    shape = (len(frames), n_ids, 9)
     table = workspace.get("atom_table") if workspace is not None else None
     if table is not None and table.shape == shape:
         table.fill(0.0)
@@ -269,13 +272,21 @@ def frame_kinematics(frames, parts: Particles, history_columns=None, workspace: 
         table = np.zeros(shape)
         if workspace is not None:
             workspace["atom_table"] = table
+    row_of = np.full(len(frames) * n_ids, -1, np.int64) if history_columns else None
+    flat = table.reshape(-1, 9)
     for k, f in enumerate(frames):
         ids = f.data[:, 0].astype(np.int64)
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
-        table[k, ids] = f.data[:, 1:hi]
+        at = ids + k * n_ids
+        flat[at] = f.data[:, 1:10]
+        if row_of is not None:
+            row_of[at] = np.arange(len(ids))
     x, v, omega = (columns(table, c) for c in (0, 3, 6))
-    return Kinematics(steps, x, v, omega, table, [[c - 1 for c in cols] for cols in groups] if groups else None)
+    if not history_columns:
+        return Kinematics(steps, x, v, omega)
+    return Kinematics(steps, x, v, omega, [f.data for f in frames], row_of.reshape(len(frames), n_ids),
+                      [list(cols) for cols in history_columns])
 
 
 def set_exact_radii(parts: Particles, ids, radius_m) -> None:
