@@ -181,3 +181,37 @@ def test_cylinder_wall_omega_gives_the_drum_speed_at_the_contact():
     w = cylinder_wall_omega(d.omega, R, r)
     assert np.allclose(w * (R - r), d.omega * R, rtol=1e-14)
     assert world_columns("v") == ["vz", "vx", "vy"]
+
+
+def test_frame_kinematics_table_and_history_at_rows():
+    """frame_kinematics scatters each frame's rows by atom id (an absent atom stays zero) and reads the
+    cylinder's shear history at the rows asked for: the bits of summing every atom's per-type columns
+    (0 + h_1 + h_2 + ...) as the dump has them; a reused workspace gives the same as a fresh table."""
+    from pygrind.energy.extract.kinematics import frame_kinematics
+    from pygrind.engine.dumpfiles import LocalFrame
+    rng = np.random.default_rng(2)
+    n_ids, n_types = 9, 3
+    parts = Particles(*(np.zeros(0),) * 4, np.zeros(n_ids, np.int64), np.ones(n_ids), np.ones(n_ids))
+    groups = [[10 + 3 * t, 11 + 3 * t, 12 + 3 * t] for t in range(n_types)]
+    frames = []
+    for k in range(4):
+        ids = rng.permutation(np.arange(1, n_ids))[: n_ids - 1 - (k == 2)]     # frame 2 lacks an atom
+        data = rng.standard_normal((len(ids), 10 + 3 * n_types))
+        data[:, 0] = ids
+        data[rng.random(data.shape) < 0.3] = -0.0
+        frames.append(LocalFrame(10 * k, data))
+    workspace = {}
+    frame_kinematics(frames, parts, groups, workspace)           # fills the workspace once
+    kin = frame_kinematics(frames, parts, groups, workspace)
+    fresh = frame_kinematics(frames, parts, groups)
+    want_x = np.zeros((4, n_ids, 3))
+    want_h = np.zeros((4, n_ids, 3))
+    for k, f in enumerate(frames):
+        ids = f.data[:, 0].astype(np.int64)
+        want_x[k, ids] = f.data[:, 1:4]
+        want_h[k, ids] = sum(f.data[:, cols] for cols in groups)
+    for got in (kin, fresh):
+        assert got.x.tobytes() == want_x.tobytes() and got.x.flags["C_CONTIGUOUS"]
+        assert got.history.tobytes() == want_h.tobytes()
+    frame, ids = np.array([2, 0, 2, 3]), np.array([5, 1, 8, 8])
+    assert kin.history_at(frame, ids).tobytes() == want_h[frame, ids].tobytes()
