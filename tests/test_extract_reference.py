@@ -176,6 +176,71 @@ def test_extractor_process_matches_expected(tmp_path, slice_dir):
     assert_matches_expected(run_dir, slice_dir)
 
 
+@SLICES
+def test_one_tracker_per_dump_equals_a_rock_and_a_ball_tracker(tmp_path, monkeypatch, slice_dir):
+    """The extraction runs one tracker per dump (select "both"); a rock and a ball tracker per dump,
+    as before, give the same events and energy books bit for bit and the same statistics."""
+    import dataclasses
+    from pygrind.derived import derive
+    from pygrind.energy.extract import Particles, driver
+    from pygrind.engine.runner import load_population
+
+    run_dir = materialize(tmp_path / "run", slice_dir)
+    spec, cfg, paths = driver._read_run_spec(run_dir)
+    derived = derive(cfg, population=load_population(run_dir))
+
+    def extract():
+        parts = Particles.from_dump(run_dir / "post" / "initial.dump")   # (its radii are set in place)
+        return driver.extract_streams(paths, spec, cfg, parts, None, derived)
+
+    one = extract()
+    tracker = driver.ContactTracker
+
+    class RockAndBall:
+        """A rock and a ball tracker fed alike, standing in for the one tracker."""
+        def __init__(self, *args, select, **kwargs):
+            assert select == "both"
+            self.rock = tracker(*args, select="rock", **kwargs)
+            self.ball = tracker(*args, select="ball", **kwargs)
+
+        def feed(self, *args):
+            events = self.rock.feed(*args)
+            self.ball.feed(*args)
+            return events
+
+        def close(self):
+            events = self.rock.close()
+            self.ball.close()
+            return events
+
+        def min_open_start(self):
+            return self.rock.min_open_start()
+
+        @property
+        def check_vt(self):
+            return self.rock.check_vt
+
+        @check_vt.setter
+        def check_vt(self, value):
+            self.rock.check_vt = self.ball.check_vt = value
+
+        def __getattr__(self, name):
+            return getattr(self.rock, name)
+
+    monkeypatch.setattr(driver, "ContactTracker", RockAndBall)
+    two = extract()
+    assert list(one.events) == list(two.events) and len(one.events["particle_id"]) > 100
+    for c in one.events:
+        assert one.events[c].tobytes() == two.events[c].tobytes(), c
+    for f in dataclasses.fields(one.balance):
+        a, b = getattr(one.balance, f.name), getattr(two.balance, f.name)
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), f.name
+    timing = {"cpu_parse_s", "cpu_track_s", "cpu_total_s", "rss_trace_mb", "peak_rss_mb"}
+    assert {k: v for k, v in one.stats.items() if k not in timing} == \
+        {k: v for k, v in two.stats.items() if k not in timing}
+    assert one.stats["unanchored_slip_contacts"] >= 0 and one.stats["vt_check_rows"] > 0
+
+
 def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, monkeypatch):
     """A spec without gravity (dumps before the wall compute covered every particle) has no particle
     accelerations: the in-step normal speed is the binary-contact estimate in every batch, also in

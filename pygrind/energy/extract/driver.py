@@ -61,15 +61,14 @@ class Extraction:
             return ContactTracker(role, parts, self.laws, spec.every, spec.dt_s, spec.first_step, derived.type_ball,
                                   derived.type_wall, spec.wall_omega_vector, spec.wall_velocity, spec.shell,
                                   select=select, book=self.book, cylinder=self.cylinder)
-        self.trackers = {r: tracker(r, "rock") for r in contact_roles}
-        # ball-ball and ball-wall contacts: energy books only (no events), apart from the event trackers
-        self.ball_trackers = {r: tracker(r, "ball") for r in contact_roles}
+        # every contact in one tracker per dump: the rock contacts give the events, the ball-ball and
+        # ball-wall ones the energy books only (select "both")
+        self.trackers = {r: tracker(r, "both") for r in contact_roles}
         if spec.short_pairs and not self.kin_role:
             raise ExtractError("the pair dump has the short layout (ids and shear history), which needs the atoms "
                                "dump (spec files['atoms']) to rebuild its forces and overlaps")
         if spec.short_pairs and PAIR_ROLE in self.trackers:
             self.trackers[PAIR_ROLE].check_vt = False     # its F_t is rebuilt from the atoms' v_t
-            self.ball_trackers[PAIR_ROLE].check_vt = False
         self.buffer = EventBuffer(writer)
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
@@ -126,7 +125,6 @@ class Extraction:
                                                                self.derived.type_wall, self.spec.rotation, decoded)
         for r, frames in batch.items():
             self._add(self.trackers[r].feed(frames, acc, kin, decoded[r]))
-            self.ball_trackers[r].feed(frames, acc, kin, decoded[r])
             if frames:
                 self.frontier[r] = frames[-1].step * self.spec.dt_s
         safe = min(min(self.frontier.values()), min(tr.min_open_start() for tr in self.trackers.values()))
@@ -142,8 +140,6 @@ class Extraction:
         """End of the streams: close the open contacts, write everything, merge the late events."""
         for tr in self.trackers.values():
             self._add(tr.close())
-        for tr in self.ball_trackers.values():
-            tr.close()
         self.buffer.flush(np.inf, force=True)
         self.buffer.merge_late()
 

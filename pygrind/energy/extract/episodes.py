@@ -115,7 +115,7 @@ class TangentialRows:
     stick_ok: np.ndarray     # new row in stick with a known v_t
     acc_tan: np.ndarray      # (n, 3) relative tangential acceleration of the contact point (m/s²)
     p_discrete: np.ndarray   # viscous power at LIGGGHTS' discrete rate C_t w . v (W)
-    has_kin: bool            # the batch has measured velocities
+    has_kin: bool | np.ndarray   # the batch has measured velocities (select "both": per row, for its kind)
 
 
 @dataclass
@@ -136,15 +136,20 @@ class ContactTracker:
     """Streams frames of one contact dump into completed episodes (vectorised per batch).
 
     `select` = "rock": the contacts with a rock (the events); "ball": ball-ball pairs and ball-wall
-    contacts (only for the energy books). `book` (optional) receives the energy totals per kind and
-    block (:mod:`.balance`)."""
+    contacts (only for the energy books); "both": every contact in one pass (what the extraction
+    runs), returning the episodes of the rock contacts and counting only them in its statistics
+    (n_rows, n_unanchored, n_fallback, n_vt_*, n_secondary, max_open, min_open_start) while booking
+    both kinds, each as the "rock" and the "ball" tracker would book it (every computation is per row
+    or per contact, so the two halves come out as from two trackers, bit for bit; one pass saves the
+    ~3 ms of fixed cost per batch of a second tracker). `book` (optional) receives the energy totals
+    per kind and block (:mod:`.balance`)."""
 
     def __init__(self, role: str, parts: Particles, laws: LawTable, every: int, dt: float, first_step: int,
                  type_ball: int = 1, type_wall: int | None = None, wall_omega_vec=(0.0, 0.0, 0.0),
                  wall_velocity=(0.0, 0.0, 0.0), shell: dict | None = None, select: str = "rock",
                  book: BalanceBook | None = None, cylinder: CylinderWall | None = None):
-        if select not in ("rock", "ball"):
-            raise ValueError(f"select = {select!r}; allowed 'rock' or 'ball'")
+        if select not in ("rock", "ball", "both"):
+            raise ValueError(f"select = {select!r}; allowed 'rock', 'ball' or 'both'")
         self.role = role
         self.select = select
         self.book = book
@@ -178,6 +183,22 @@ class ContactTracker:
         """Time of frame numbers (s), (frame every) dt (episode starts and ends)."""
         return frame * self.every * self.dt
 
+    def _rock(self, ida: np.ndarray, idb: np.ndarray) -> np.ndarray:
+        """Per row: the contact has a rock (counted in the statistics and the events)."""
+        if self.select != "both":
+            return np.full(len(ida), self.select == "rock")
+        ball_a = self.p.type_by_id[ida] == self.type_ball
+        if self.wall:
+            return ~ball_a
+        return ~(ball_a & (self.p.type_by_id[np.maximum(idb, 0)] == self.type_ball))
+
+    def _labels(self, rock: np.ndarray):
+        """(label, rows) of each kind this tracker books: its select and every row, or with select
+        "both" the rock rows ("rock") and then the others ("ball")."""
+        if self.select != "both":
+            return [(self.select, slice(None))]
+        return [("rock", np.flatnonzero(rock)), ("ball", np.flatnonzero(~rock))]
+
     # -- rows of a batch -> canonical per-row arrays
     def _rows(self, frames, acc=None, kin=None, decoded=False) -> ContactRows | None:
         if decoded is False:       # (None: decoded, no rows)
@@ -193,7 +214,8 @@ class ContactTracker:
         else:
             only_balls = (types[ida] == self.type_ball) & (types[idb] == self.type_ball)
             key = ida * (1 << 31) + idb
-        keep = np.flatnonzero(only_balls if self.select == "ball" else ~only_balls)
+        keep = np.flatnonzero(only_balls if self.select == "ball" else ~only_balls if self.select == "rock" else
+                              np.ones(len(ida), bool))
         # the tracker's rows only (the per-row kinematics are row-wise: the same values as for all rows)
         ida, idb, key, step = ida[keep], idb[keep], key[keep], decoded.step[keep]
         mesh = None if mesh is None else mesh[keep]
@@ -222,7 +244,7 @@ class ContactTracker:
         last_frame = frames[-1].step // self.every
         new = self._rows(frames, acc, kin, decoded)
         n_new = 0 if new is None else len(new)
-        self.n_rows += n_new
+        self.n_rows += n_new if new is None or self.select != "both" else int(self._rock(new.ida, new.idb).sum())
         if n_new == 0 and self.open.n == 0:
             self.last_g = last_frame
             self._book_elastic(None, frames)
@@ -244,8 +266,10 @@ class ContactTracker:
             self._book(merged, runs, normal, law, sums, kin, frames)
         self._keep_open(merged.rows, runs, normal, tang, sums)
         self.last_g = last_frame
-        self.max_open = max(self.max_open, self.open.n)
+        self.max_open = max(self.max_open, int(self._rock(self.open.rows.ida, self.open.rows.idb).sum()))
         ended = sums.ended
+        if self.select == "both":      # the events: rock contacts only
+            ended = ended & self._rock(merged.rows.ida[runs.ends], merged.rows.idb[runs.ends])
         if not ended.any():
             return None
         self.n_unanchored += int(sums.unanchored[ended].sum())
@@ -293,7 +317,7 @@ class ContactTracker:
         _, _, p_visc, _, _ = tangential_state(fn_mag, fn_mag, rows.ft[secondary], rows.shear[secondary], law.kt,
                                               law.ct, law.mu)
         e_sec = (law.cn * u_sec ** 2 + p_visc) * self.h
-        self.n_secondary += len(secondary)
+        self.n_secondary += int(self._rock(rows.ida[secondary], rows.idb[secondary]).sum())
         primary_of_group = np.empty(group.max() + 1, np.int64)
         primary_of_group[group[primary]] = primary
         keep = np.zeros(n, bool)
@@ -354,7 +378,7 @@ class ContactTracker:
         if bad.any():
             jb = i1[bad]
             work[jb] = 0.5 * cn[jb] * self.h * (u[jb - 1] ** 2 + u[jb] ** 2)
-            self.n_fallback += int(bad.sum())
+            self.n_fallback += int(self._rock(merged.rows.ida[jb], merged.rows.idb[jb]).sum())
         return work
 
     # ---- tangential direction
@@ -405,7 +429,8 @@ class ContactTracker:
         when there is none: a sliding spring is stretched along the slip); carried rows their stored one."""
         rows, carried = merged.rows, merged.carried
         v_stick = divide(-(rows.ft + scale(law.kt, rows.shear)), np.maximum(law.ct, 1e-300))
-        self._check_vt(v_measured, v_stick, ~carried & np.isfinite(v_measured[:, 0]) & known)
+        self._check_vt(v_measured, v_stick, ~carried & np.isfinite(v_measured[:, 0]) & known &
+                       self._rock(rows.ida, rows.idb))
         held = np.flatnonzero(carried)
         if len(held):
             held_vv = take_rows(self.open.vv, merged.open_index[held])
@@ -444,7 +469,9 @@ class ContactTracker:
                                                       np.where(span > 0, span, 1.0)), 0.0)
         w_half = sub_scaled(v_tan, 0.5 * self.dt / (1 - 0.5 * self.dt * law.ct / law.m_t), acc_tan)
         power = law.ct * dot3(w_half, v_tan)
-        if has_kin:
+        if np.ndim(has_kin):
+            power = np.where(slip & has_kin, 0.0, power)
+        elif has_kin:
             power = np.where(slip, 0.0, power)
         return acc_tan, power
 
@@ -464,7 +491,12 @@ class ContactTracker:
             unanchored = unanchored & ~measured
         p_tan = np.where(slip, ffric * speed, pvisc)
         v_stick, v_tan = self._tangential_velocity(merged, known, speed, anchor_row, measured, v_measured, law)
-        has_kin = bool(np.isfinite(v_measured[:, 0]).any())
+        finite = np.isfinite(v_measured[:, 0])
+        if self.select != "both":
+            has_kin = bool(finite.any())
+        else:              # per row: as the rock and the ball tracker each decide it for their rows
+            rock = self._rock(rows.ida, rows.idb)
+            has_kin = np.where(rock, bool(finite[rock].any()), bool(finite[~rock].any()))
         acc_tan, p_discrete = self._discrete_viscous_power(rows, runs, normal, law, acc, v_tan, slip, has_kin)
         return TangentialRows(slip, known, pvisc, ffric, impulse, speed, unanchored, v_stick, v_tan, v_measured,
                               measured, p_tan, ~slip & known & ~carried, acc_tan, p_discrete, has_kin)
@@ -541,7 +573,10 @@ class ContactTracker:
         motion = take_rows(spring_path, sl) - s0
         e_sl = take_rows(e_b, sl)
         motion = sub_scaled(motion, dot3(motion, e_sl), e_sl)
-        right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
+        if np.ndim(tang.has_kin):
+            right_end = np.where(tang.has_kin[i1[sl]], 0.5 * (self.dt / self.h), 0.0)
+        else:
+            right_end = 0.5 * (self.dt / self.h) if tang.has_kin else 0.0
         added = law.kt[i1[sl]] * (dot3(s_mean, take_rows(slipvec, sl)) + right_end * dot3(s1 - s0, motion))
         work[i1[sl]] += added
         fric[i1[sl]] = added
@@ -710,7 +745,9 @@ class ContactTracker:
             v_wall[on_cyl] = self.cylinder.velocity(take_rows(x_a, on_cyl), self.p.type_by_id[ida[on_cyl]])
         # and what the mesh's torque (r x F about the axis, r the contact point) makes of it: Ω . (x_c x F)
         torque_power = (cross3(x_c, force) @ omega) + force @ self.wall_velocity
-        self.book.add_wall_work(rows.frame[new], dot3(force, v_wall) * self.h, torque_power * self.h)
+        work, torque_work, frame = dot3(force, v_wall) * self.h, torque_power * self.h, rows.frame[new]
+        for _, part in self._labels(self._rock(ida, rows.idb[new])):
+            self.book.add_wall_work(frame[part], work[part], torque_work[part])
 
     def _book_elastic(self, merged: Merged | None, frames, law: RowLaw | None = None) -> None:
         """The spring energy ½ k_n δ² + ½ k_t |s|² of the contacts at the batch's last frame (and at
@@ -721,17 +758,23 @@ class ContactTracker:
         if not self._first_frame_booked:
             checks.insert(0, (frames[0].step, True))
             self._first_frame_booked = True
-        for step, first in checks:
-            energy = 0.0
-            if merged is not None:
-                rows = merged.rows
-                at = np.nonzero(rows.frame * self.every == step)[0]
-                energy = 0.5 * float((law.kn[at] * rows.delta[at] ** 2).sum()
-                                     + (law.kt[at] * norm2(take_rows(rows.shear, at))).sum())
-            self.book.add_elastic(f"{self.role}:{self.select}", int(step), energy, first)
+        rows = merged.rows if merged is not None else None
+        rock = self._rock(rows.ida, rows.idb) if rows is not None else np.zeros(0, bool)
+        for label, part in self._labels(rock):
+            for step, first in checks:
+                energy = 0.0
+                if rows is not None:
+                    at = np.nonzero(rows.frame * self.every == step)[0]
+                    if self.select == "both":
+                        at = at[np.isin(at, part, assume_unique=True)]
+                    energy = 0.5 * float((law.kn[at] * rows.delta[at] ** 2).sum()
+                                         + (law.kt[at] * norm2(take_rows(rows.shear, at))).sum())
+                self.book.add_elastic(f"{self.role}:{label}", int(step), energy, first)
 
     def min_open_start(self) -> float:
-        return float(self.open.t_start.min()) if len(self.open.t_start) else np.inf
+        """The earliest start of an open (rock) contact, the events' horizon (np.inf if none)."""
+        t = self.open.t_start[self._rock(self.open.rows.ida, self.open.rows.idb)]
+        return float(t.min()) if len(t) else np.inf
 
     def close(self) -> Episodes | None:
         """End of stream: contacts still open end at their last sample, flagged open_at_end."""
@@ -740,6 +783,10 @@ class ContactTracker:
             return None
         t_end = self._frame_time(held.rows.frame)
         self.open = OpenContacts.empty()
-        self.n_unanchored += int(held.unanch.sum())
-        return Episodes(held.rows.ida, held.rows.idb, held.t_start, t_end, held.e_n, held.e_t, held.v_imp, held.dmax,
-                        np.ones(len(t_end), bool), held.unanch)
+        rock = np.flatnonzero(self._rock(held.rows.ida, held.rows.idb))
+        if not len(rock):
+            return None
+        unanch = held.unanch[rock]
+        self.n_unanchored += int(unanch.sum())
+        return Episodes(held.rows.ida[rock], held.rows.idb[rock], held.t_start[rock], t_end[rock], held.e_n[rock],
+                        held.e_t[rock], held.v_imp[rock], held.dmax[rock], np.ones(len(rock), bool), unanch)
