@@ -197,6 +197,23 @@ def test_binary_bad_input_names_file_and_byte(tmp_path):
         BinaryCustomParser("atoms.bin", 10).feed(bytes(data))
 
 
+@pytest.mark.parametrize("cut", [5, 100, 349])
+def test_binary_bad_frame_in_a_later_piece_names_its_stream_byte(cut):
+    """A frame completed from a piece's head or parsed inside a piece (the parser joins only a frame
+    begun in an earlier piece) is reported at its byte in the whole stream."""
+    frames, _ = _binary_frames(ATOMS_BIN.read_bytes())
+    data = bytearray(ATOMS_BIN.read_bytes())
+    size = len(data) // len(frames)
+    bad = 3 * size
+    data[bad + 8:bad + 16] = np.int64(4).tobytes()          # frame 4 declares 4 atoms, holds 3
+    p = BinaryCustomParser("atoms.bin", 10)
+    got = []
+    with pytest.raises(DumpFormatError, match=rf"byte {bad}: step \d+ declares 4 atoms but its chunks hold 3"):
+        for i in range(0, len(data), cut):
+            got += p.feed(bytes(data[i:i + cut]))
+    assert [f.step for f in got] == [f.step for f in frames[:3]]
+
+
 def test_stream_parser_picks_by_suffix():
     assert isinstance(stream_parser(Path("post/atoms.fifo.bin"), 10), BinaryCustomParser)
     assert isinstance(stream_parser("post/contacts_pair.fifo", 12), LocalStreamParser)

@@ -255,25 +255,27 @@ class BinaryCustomParser:
         self.buf = b""
         self.offset0 = 0         # byte offset of buf[0] in the whole stream
         self.report = ParseReport(source)
+        self._frame_bytes = 0    # size of the last complete frame (the guess for completing a partial one)
 
     def _err(self, offset: int, msg: str):
         raise DumpFormatError(f"{self.source}, byte {self.offset0 + offset}: {msg}")
 
-    def _frame(self, p: int):
-        """(step, array, end) of the frame at p, or None if the buffer ends inside it."""
-        b = self.buf
+    def _frame(self, p: int, b: bytes | None = None, base: int = 0):
+        """(step, array, end) of the frame at p of b (default: buf; `base` = offset of b[0] from
+        buf[0], for the error messages), or None if b ends inside it."""
+        b = self.buf if b is None else b
         hs = _BIN_HEAD.itemsize
         if len(b) - p < hs:
             return None
         h = np.frombuffer(b, _BIN_HEAD, 1, p)[0]
         step, n, ncol, nch = int(h["step"]), int(h["n"]), int(h["size_one"]), int(h["n_chunks"])
         if n < 0 or step < 0 or nch < 1 or ncol < 1 or int(h["triclinic"]) != 0:
-            self._err(p, f"not a binary dump custom frame (step {step}, atoms {n}, columns {ncol}, "
-                         f"chunks {nch}, triclinic {int(h['triclinic'])})")
+            self._err(base + p, f"not a binary dump custom frame (step {step}, atoms {n}, columns {ncol}, "
+                                f"chunks {nch}, triclinic {int(h['triclinic'])})")
         if self.ncol is None:
             self.ncol = ncol
         elif ncol != self.ncol:
-            self._err(p, f"frame of step {step} has {ncol} columns, expected {self.ncol}")
+            self._err(base + p, f"frame of step {step} has {ncol} columns, expected {self.ncol}")
         q = p + hs
         parts = []
         for _ in range(nch):
@@ -281,7 +283,7 @@ class BinaryCustomParser:
                 return None
             m = int(np.frombuffer(b, "<i4", 1, q)[0])
             if m < 0 or m % ncol:
-                self._err(q, f"chunk of {m} values in step {step} is not a multiple of {ncol} columns")
+                self._err(base + q, f"chunk of {m} values in step {step} is not a multiple of {ncol} columns")
             q += 4
             if len(b) - q < 8 * m:
                 return None
@@ -289,26 +291,52 @@ class BinaryCustomParser:
             q += 8 * m
         data = (np.concatenate(parts) if len(parts) > 1 else parts[0].copy()).reshape(-1, ncol)
         if len(data) != n:
-            self._err(p, f"step {step} declares {n} atoms but its chunks hold {len(data)}")
+            self._err(base + p, f"step {step} declares {n} atoms but its chunks hold {len(data)}")
         return step, data, q
 
-    def feed(self, data: bytes) -> list[LocalFrame]:
-        if data:
-            self.buf += data
-        out = []
-        p = 0
+    def _complete_partial(self, data: bytes):
+        """The frame begun in buf, completed from the head of `data` (buf joined with only as much of
+        data as the frame needs, not the whole piece): (frame or None, bytes of data used)."""
+        take = max(self._frame_bytes - len(self.buf), 0) + 4096
         while True:
-            fr = self._frame(p)
+            head = self.buf + data[:take]
+            fr = self._frame(0, head)
+            if fr is not None or take >= len(data):
+                return fr, (fr[2] - len(self.buf) if fr is not None else len(data))
+            take *= 2
+
+    def feed(self, data: bytes) -> list[LocalFrame]:
+        """The complete frames of buf + data (data is parsed in place: only a frame begun in an earlier
+        piece is joined)."""
+        out = []
+        b, p, base = self.buf, 0, 0
+        if data:
+            if self.buf:
+                fr, used = self._complete_partial(data)
+                if fr is None:                      # still partial: keep it all
+                    self.buf += data
+                    return out
+                out.append(LocalFrame(fr[0], fr[1]))
+                self._frame_bytes = fr[2]
+                self.offset0 += len(self.buf)
+                self.buf = b""
+                b, p = data, used
+            else:
+                b = data
+        while True:
+            fr = self._frame(p, b, base)
             if fr is None:
                 break
-            step, arr, p = fr
+            step, arr, q = fr
+            self._frame_bytes = q - p
+            p = q
             out.append(LocalFrame(step, arr))
         if out:
             self.report.n_frames += len(out)
             self.report.n_rows += sum(len(f.data) for f in out)
             self.report.last_step = out[-1].step
         self.offset0 += p
-        self.buf = self.buf[p:]
+        self.buf = b[p:] if p < len(b) else b""
         return out
 
     def close(self) -> ParseReport:
