@@ -228,12 +228,23 @@ class Kinematics:
         """The shell cylinder's shear history (m) of atoms `ids` at kinematics frames `frame`: the
         sum of the per-type columns (zero for the atoms of the other types, and for an atom absent
         from its frame), in the order 0 + h_1 + h_2 + ... (`history_groups` needed)."""
+        frame, ids = np.asarray(frame, np.int64), np.asarray(ids, np.int64)
         width = self.frame_rows[0].shape[1] if self.frame_rows else 1
-        rows = np.zeros((len(ids), width))
         pos = self.row_of[frame, ids]
-        for k in np.unique(frame):
-            at = np.flatnonzero((frame == k) & (pos >= 0))
-            rows[at] = np.take(self.frame_rows[k], pos[at], axis=0)
+        order = np.argsort(frame, kind="stable") if np.any(frame[1:] < frame[:-1]) else None
+        by_frame = np.empty((len(ids), width))
+        frame_s, pos_s = (frame, pos) if order is None else (frame[order], pos[order])
+        bounds = np.searchsorted(frame_s, np.arange(len(self.frame_rows) + 1))
+        for k in range(len(self.frame_rows)):       # the rows of each frame: one gather
+            if bounds[k + 1] > bounds[k]:
+                np.take(self.frame_rows[k], np.maximum(pos_s[bounds[k]:bounds[k + 1]], 0), axis=0,
+                        out=by_frame[bounds[k]:bounds[k + 1]])
+        rows = by_frame
+        if order is not None:
+            rows = np.empty_like(by_frame)
+            rows[order] = by_frame
+        if np.any(pos < 0):
+            rows[pos < 0] = 0.0
         out = np.empty((len(ids), 3))
         for c in range(3):
             out[:, c] = sum(rows[:, cols[c]] for cols in self.history_groups)
