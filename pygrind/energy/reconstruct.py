@@ -112,10 +112,10 @@ def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b, law=None) -> np.ndarr
     d = [np.asarray(x, float) for x in (d_a, u_a, d_b, u_b)]
     Q = np.asarray(Q, float)
     if law is not None:
-        law = np.asarray(law)
+        q = Q.reshape(len(Q), 16).take(np.asarray(law), axis=0)     # (n, 16): one gather
 
         def entry(i, j):
-            return np.take(Q[:, i, j], law)
+            return q[:, 4 * i + j]
     elif Q.ndim == 2:
         def entry(i, j):
             return Q[i, j]
@@ -289,12 +289,13 @@ def discrete_end(delta, u, kn, cn, m_star, dt, max_steps: int, backward: bool):
         # (δ_k, w_k) -> δ_{k-1} = δ_k - dt w_k ; w_{k-1} = (w_k + dt kn δ_{k-1}/m)/(1 - dt cn/m)
         d_k, w_k = delta.copy(), w.copy()
         alive = np.ones(len(delta), bool)
+        dt_kn, damp = dt * kn, 1 - dt * cn / m        # (loop invariants, the same bits)
         for _ in range(max_steps):
             d_p = d_k - dt * w_k
             inside = alive & (d_p > 0)
             if not inside.any():
                 break
-            w_p = (w_k + dt * kn * d_p / m) / (1 - dt * cn / m)
+            w_p = (w_k + dt_kn * d_p / m) / damp
             E = np.where(inside, E + cn * w_p * 0.5 * (w_p + w_k) * dt, E)
             nsteps += inside
             d_k = np.where(inside, d_p, d_k)
@@ -343,11 +344,12 @@ def spring_steps(x, v, k, c, m, dt, nsteps, backward: bool):
     w = (v + dt * k * x / (2 * m)) / (1 - c * dt / (2 * m))
     E = np.zeros(x.shape[1])
     xk, wk = x, w
+    dt_k, damp = dt * k, 1 - c * dt / m            # (loop invariants, the same bits)
     for step in range(int(nsteps.max(initial=0))):
         on = step < nsteps
         if backward:
             xp = xk - dt * wk
-            wp = (wk + dt * k * xp / m) / (1 - c * dt / m)
+            wp = (wk + dt_k * xp / m) / damp
             p = c * wp * 0.5 * (wp + wk)
         else:
             wn = wk - dt * (k * xk + c * wk) / m

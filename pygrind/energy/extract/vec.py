@@ -93,7 +93,7 @@ def take_rows(a: np.ndarray, index) -> np.ndarray:
     index = np.asarray(index)
     if index.dtype == bool:
         index = np.flatnonzero(index)
-    return np.take(a, index, axis=0)
+    return a.take(index, axis=0)
 
 
 def flat_index(frame: np.ndarray, ids: np.ndarray, n_ids: int) -> np.ndarray:
