@@ -77,7 +77,8 @@ def _peak_rss_mb() -> float:
 
 
 def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event, want: dict | None = None):
-    """Read one dump (file or FIFO) into the queue in pieces of want[role] bytes (READ_BYTES without).
+    """Read one dump (file or FIFO) into the queue in pieces of want[role] bytes (READ_BYTES without),
+    each a bytearray filled in place by successive reads (os.readv).
 
     A FIFO read returns at most the pipe's content; the pieces are gathered to the wanted size so that
     the parser sees many frames per call. The extractor sets want[role] so that a piece of every dump
@@ -99,16 +100,18 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event, want: 
             eof = False
             while not stop.is_set() and not eof:
                 target = int(want.get(role, READ_BYTES)) if want is not None else READ_BYTES
-                parts, n = [], 0
+                piece = bytearray(target)          # read into place: no join of the reads' parts
+                view, n = memoryview(piece), 0
                 while n < target:
-                    b = os.read(fd, target - n)
-                    if not b:
+                    got = os.readv(fd, [view[n:]])
+                    if not got:
                         eof = True
                         break
-                    parts.append(b)
-                    n += len(b)
-                if parts:
-                    q.put((role, b"".join(parts)))
+                    n += got
+                view.release()
+                if n:
+                    del piece[n:]
+                    q.put((role, piece))
         finally:
             os.close(fd)
     except OSError as e:
