@@ -12,6 +12,10 @@ time is that child's CPU time around main (time.process_time: every thread of th
 reader threads included; the interpreter start and imports left out), divided by the number of
 frames extracted (energy.h5's n_frames).
 
+`--fifo` reads the dumps through FIFOs, as in a recording: before each extraction the dump files of
+the copy are FIFOs, each fed from RUN_DIR's file by a `cat` process of its own (not counted), so
+the reader threads pay the pipe's partial reads as they do behind LIGGGHTS.
+
 `--against GITREV` also extracts with the extractor at GITREV: a temporary `git worktree` of that
 revision (removed afterwards) is put first on the child's PYTHONPATH. The two versions alternate
 for `--rounds` rounds (which one goes first alternates too), so that the load of a shared machine
@@ -63,15 +67,22 @@ print(json.dumps(out))
 """
 
 
-def copy_run(src: Path, dst: Path) -> Path:
-    """A copy of the run folder src at dst, without its energy.h5; big files hard-linked if possible."""
+def dump_files(run_dir: Path) -> list[str]:
+    """The dumps of a run folder (deck_columns.json, spec "energy" "files"), relative paths."""
+    return list(json.loads((run_dir / "deck_columns.json").read_text())["energy"]["files"].values())
+
+
+def copy_run(src: Path, dst: Path, skip=()) -> Path:
+    """A copy of the run folder src at dst, without its energy.h5 and the relative paths `skip`;
+    big files hard-linked if possible."""
+    skip = {Path(p) for p in skip}
     for path in src.rglob("*"):
         rel = path.relative_to(src)
         target = dst / rel
         if path.is_dir():
             target.mkdir(parents=True, exist_ok=True)
             continue
-        if rel.name.startswith("energy.h5"):
+        if rel.name.startswith("energy.h5") or rel in skip:
             continue
         target.parent.mkdir(parents=True, exist_ok=True)
         if path.stat().st_size >= LINK_BYTES:
@@ -84,11 +95,32 @@ def copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
-def extract(tree: Path, run_dir: Path) -> dict:
-    """One extraction of run_dir by the pygrind of `tree`, in a child process."""
+def feed_fifos(src: Path, run_dir: Path, dumps: list[str]) -> list[subprocess.Popen]:
+    """Make each dump of run_dir a FIFO fed from src's file by a `cat` process; the processes."""
+    writers = []
+    for rel in dumps:
+        fifo = run_dir / rel
+        fifo.unlink(missing_ok=True)
+        os.mkfifo(fifo)
+        writers.append(subprocess.Popen(["sh", "-c", 'exec cat "$0" > "$1"', str(src / rel), str(fifo)]))
+    return writers
+
+
+def extract(tree: Path, run_dir: Path, fifo_from: Path | None = None) -> dict:
+    """One extraction of run_dir by the pygrind of `tree`, in a child process (its dumps fed through
+    FIFOs from fifo_from's files if given)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(run_dir)], env=env, cwd=run_dir,
-                         capture_output=True, text=True)
+    writers = feed_fifos(fifo_from, run_dir, dump_files(fifo_from)) if fifo_from is not None else []
+    try:
+        out = subprocess.run([sys.executable, "-c", CHILD, str(run_dir)], env=env, cwd=run_dir,
+                             capture_output=True, text=True)
+    finally:
+        for w in writers:
+            try:
+                w.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                w.kill()
+                w.wait()
     if out.returncode:
         raise SystemExit(f"extraction by {tree} failed:\n{out.stderr[-4000:]}")
     res = json.loads(out.stdout.strip().splitlines()[-1])
@@ -138,6 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--work", type=Path, help="folder for the run copies (default: a temporary one)")
     ap.add_argument("--keep", action="store_true", help="keep the run copies (and their energy.h5)")
+    ap.add_argument("--fifo", action="store_true", help="read the dumps through FIFOs fed by cat (as in a recording)")
     args = ap.parse_args(argv)
     src = args.run_dir.resolve()
     if not (src / "deck_columns.json").exists():
@@ -158,8 +191,10 @@ def main(argv=None) -> int:
         dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
                                capture_output=True, text=True).stdout.strip()
         print(f"run {src}; this tree {ROOT} at {head}{' (modified)' if dirty else ''}"
-              + (f"; against {args.against} = {rev}" if args.against else ""))
-        runs = {name: copy_run(src, work / f"run-{i}") for i, name in enumerate(versions)}
+              + (f"; against {args.against} = {rev}" if args.against else "")
+              + ("; dumps through FIFOs" if args.fifo else "; dumps read as files"))
+        skip = dump_files(src) if args.fifo else ()
+        runs = {name: copy_run(src, work / f"run-{i}", skip) for i, name in enumerate(versions)}
         times = {name: [] for name in versions}
         frames = {}
         names = list(versions)
@@ -167,7 +202,7 @@ def main(argv=None) -> int:
             order = names if r % 2 == 0 else names[::-1]
             line = []
             for name in order:
-                res = extract(versions[name], runs[name])
+                res = extract(versions[name], runs[name], src if args.fifo else None)
                 frames[name] = res["n_frames"]
                 times[name].append(res["cpu_s"] / max(res["n_frames"], 1))
                 line.append(f"{name}: {1e3 * times[name][-1]:.3f} ms/frame ({res['cpu_s']:.2f} s, "
