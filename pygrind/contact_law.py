@@ -114,10 +114,22 @@ def tangential_force(shear_m: np.ndarray, vt_m_s: np.ndarray, kt, ct, mu, fn_N):
     Returns (F_t, sliding mask, scale): scale = mu|F_n| / (k_t|s|) where sliding, else 1; the
     integrator's rescaled history is then scale * s.
     """
-    spring = kt * np.sqrt((shear_m ** 2).sum(axis=1))
+    shear_m, vt_m_s = np.asarray(shear_m), np.asarray(vt_m_s)
+    rows3 = shear_m.ndim == 2 and shear_m.shape[1] == 3 and vt_m_s.shape == shear_m.shape
+    if rows3:     # (m, 3): written per component, the same bits as the broadcast form below, faster
+        s0, s1, s2 = shear_m[:, 0], shear_m[:, 1], shear_m[:, 2]
+        spring = kt * np.sqrt((s0 * s0 + s1 * s1) + s2 * s2)
+    else:
+        spring = kt * np.sqrt((shear_m ** 2).sum(axis=1))
     cap = mu * np.abs(fn_N)
     slide = spring > cap
     scale = np.where(slide, cap / np.where(slide, spring, 1.0), 1.0)
+    if rows3:
+        spring_k, damp = -(kt * scale), np.where(slide, 0.0, ct)
+        ft = np.empty(np.shape(shear_m))
+        for c in range(3):
+            ft[:, c] = spring_k * shear_m[:, c] - damp * vt_m_s[:, c]
+        return ft, slide, scale
     ft = -(kt * scale)[:, None] * shear_m - np.where(slide, 0.0, ct)[:, None] * vt_m_s
     return ft, slide, scale
 

@@ -84,3 +84,23 @@ def test_gathers():
     mask = rng.random(20) < 0.5
     _same(take_rows(rows, mask), rows[mask])
     _same(take_rows(rows[:, 0], mask), rows[:, 0][mask])
+
+
+def test_tangential_force_per_component_keeps_the_broadcast_bits():
+    """contact_law.tangential_force on (m, 3) rows (written per component) against its broadcast form."""
+    from pygrind.contact_law import tangential_force
+    rng = np.random.default_rng(9)
+    for n in (0, 1, 6, 2000):
+        s, v = rng.standard_normal((n, 3)) * 1e-5, rng.standard_normal((n, 3))
+        s[: n // 3] = -0.0
+        kt, ct, fn = rng.random(n) * 1e5, rng.random(n), rng.standard_normal(n)
+        for k, c in ((kt, ct), (3e4, 2.0)):
+            ft, slide, scl = tangential_force(s, v, k, c, 0.5, fn)
+            spring = k * np.sqrt((s ** 2).sum(axis=1))
+            cap = 0.5 * np.abs(fn)
+            want_slide = spring > cap
+            want_scale = np.where(want_slide, cap / np.where(want_slide, spring, 1.0), 1.0)
+            want = -(k * want_scale)[:, None] * s - np.where(want_slide, 0.0, c)[:, None] * v
+            _same(ft, want)
+            _same(slide, want_slide)
+            _same(scl, want_scale)
