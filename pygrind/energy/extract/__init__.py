@@ -22,9 +22,12 @@ Only open contacts are kept between batches; completed events wait in a buffer u
 can still produce an earlier start time, then go to disk, so memory does not grow with run length.
 
 Stages (modules of this package): `spec` (the typed deck_columns.json entry), `tables` (particles,
-law constants), `reading` (reader threads, parsers, frame aligner, chunking, heap trimming),
+law constants), `reading` (reader threads, parsers, frame aligner, chunking, heap trimming and the
+extractor process's malloc settings),
 `kinematics` (atoms' kinematics, accelerations, relative velocities), `rebuild` (short pair rows ->
-full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker), `allocation`
+full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker, one per
+dump for the rock and the ball contacts), `vec` (row-wise vector arithmetic per component, bit-equal to
+the numpy reductions it replaces), `allocation`
 (energies to rocks, §3.3), `balance` (the energy books: dissipation totals per contact kind and
 block, rolling-friction work, the charge's energy; energy.h5 /balance), `buffer` (time-ordered
 writing) and `driver` (`extract_streams`, `extract_run`, `main`).

@@ -23,7 +23,7 @@ from .kinematics import (APPLIED_SLIP_BAND, CylinderWall, dump_rows, in_step_spe
 from .rows import ContactRows, Episodes, OpenContacts
 from .spec import WALL_ROLE
 from .tables import LawConstants, LawTable, Particles
-from .vec import (any_nonzero, columns, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
+from .vec import (columns, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
                   where_rows)
 
 #: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
