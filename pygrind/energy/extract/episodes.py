@@ -214,12 +214,13 @@ class ContactTracker:
         else:
             only_balls = (types[ida] == self.type_ball) & (types[idb] == self.type_ball)
             key = ida * (1 << 31) + idb
-        keep = np.flatnonzero(only_balls if self.select == "ball" else ~only_balls if self.select == "rock" else
-                              np.ones(len(ida), bool))
+        # select "both": every row (views; the merge with the open contacts copies them)
+        keep = (np.flatnonzero(only_balls if self.select == "ball" else ~only_balls) if self.select != "both"
+                else slice(None))
         # the tracker's rows only (the per-row kinematics are row-wise: the same values as for all rows)
         ida, idb, key, step = ida[keep], idb[keep], key[keep], decoded.step[keep]
         mesh = None if mesh is None else mesh[keep]
-        A = take_rows(decoded.A, keep)
+        A = take_rows(decoded.A, keep) if self.select != "both" else decoded.A
         fn, ft, shear = (columns(A, c) for c in (2, 5, 8))
         delta = A[:, 11].copy()
         rel_acc, rot_acc = relative_acceleration(acc, step, ida, idb, self.p.radius_by_id)
