@@ -761,13 +761,13 @@ class ContactTracker:
             self._first_frame_booked = True
         rows = merged.rows if merged is not None else None
         rock = self._rock(rows.ida, rows.idb) if rows is not None else np.zeros(0, bool)
-        for label, part in self._labels(rock):
+        for label, _ in self._labels(rock):
             for step, first in checks:
                 energy = 0.0
                 if rows is not None:
                     at = np.nonzero(rows.frame * self.every == step)[0]
-                    if self.select == "both":
-                        at = at[np.isin(at, part, assume_unique=True)]
+                    if self.select == "both":      # this label's rows among them, in their order
+                        at = at[rock[at] == (label == "rock")]
                     energy = 0.5 * float((law.kn[at] * rows.delta[at] ** 2).sum()
                                          + (law.kt[at] * norm2(take_rows(rows.shear, at))).sum())
                 self.book.add_elastic(f"{self.role}:{label}", int(step), energy, first)
