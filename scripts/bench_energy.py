@@ -20,11 +20,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import resource
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from pygrind.config import load_config
+from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
+from pygrind.engine.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
+from pygrind.engine import launch
+from pygrind.engine.profile import resolve_profile
+from pygrind.engine.runner import run_condition
 
 
 def _children_cpu() -> float:
@@ -33,7 +43,6 @@ def _children_cpu() -> float:
 
 
 def one_run(cfg, out: Path, profile) -> dict:
-    from pygrind.engine.runner import run_condition
     c0, t0 = _children_cpu(), time.perf_counter()
     res = run_condition(cfg, out, profile=profile)
     wall = time.perf_counter() - t0
@@ -58,30 +67,23 @@ def bench_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps
     """A settled run's rotate.in with the given contact computes and dumps, no snapshots, `steps`
     steps (`compare.rewrite_rotate_deck`), and the MPI grid "1 * 1": n ranks along the drum axis,
     the deck's own grid for n <= 3, so one deck serves every rank count of the bench."""
-    import re
-    from pygrind.energy.compare import rewrite_rotate_deck
     text = rewrite_rotate_deck(text, compute_lines, dump_lines, steps)
     return re.sub(r"(?m)^processors.*$", "processors      1 * 1", text)
 
 
-def engine_command(profile, n_ranks: int, mpi_args: str = "") -> list[str]:
+def rotate_command(profile, n_ranks: int, mpi_args: str = "") -> list[str]:
     """The profile's command for rotate.in on n_ranks, `mpi_args` inserted after the launcher program,
     LIGGGHTS' screen output to screen.txt."""
-    from pygrind.engine.runner import launcher_command
-    cmd = launcher_command(profile, "rotate.in", "log.rotate", n_ranks)
+    cmd = launch.engine_command(profile, "rotate.in", "log.rotate", n_ranks, screen="screen.txt")
     if mpi_args and profile.launcher.strip():
         cmd = cmd[:1] + mpi_args.split() + cmd[1:]
-    return cmd + ["-echo", "none", "-screen", "screen.txt"]
+    return cmd
 
 
 def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, profile, n_ranks: int,
                 every: int | None = None, mpi_args: str = "", kinematics: bool = True) -> dict:
     """The rotate stage alone from a settled run folder (same restart for both modes): LIGGGHTS with
     contact dumps to FIFOs read by `python -m pygrind.energy.extract`, or without any contact dump."""
-    import os
-    import subprocess
-    from pygrind.energy.compare import copy_settled_run
-    from pygrind.engine.dumps import contact_dump_lines
     dst = root / f"rot_{mode}{k}"
     cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg.replace(energy={"mode": "default"}), d, d.dt, dc["steps"], every=every, fifo=True,
@@ -99,7 +101,7 @@ def rotate_only(src: Path, root: Path, steps: int, mode: str, k: int, profile, n
         ex = subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(dst)], cwd=dst,
                               stdout=open(dst / "extract.log", "w"), stderr=subprocess.STDOUT)
     c0, t0 = _children_cpu(), time.perf_counter()
-    subprocess.run(engine_command(profile, n_ranks, mpi_args), cwd=dst, check=True)
+    subprocess.run(rotate_command(profile, n_ranks, mpi_args), cwd=dst, check=True)
     w_engine = time.perf_counter() - t0
     if ex is not None:
         ex.wait()
@@ -129,10 +131,6 @@ def floor_runs(src: Path, root: Path, steps: int, profile, every: int | None = N
       short/1, full/1 the extraction's dumps (pair rows short or full, wall rows, atoms)
     The floor ratio evaluated/1 / off/2 is what extraction costs with free formatting and a free
     extractor core."""
-    import re
-    import subprocess
-    from pygrind.energy.compare import copy_settled_run
-    from pygrind.engine.dumps import PAIR_COMPUTE, WALL_COMPUTE, contact_dump_lines
     shm = Path("/dev/shm")
     out_dir = Path(tempfile.mkdtemp(prefix="bench_floor_", dir=shm if shm.is_dir() else None))
     rows = {}
@@ -151,7 +149,7 @@ def floor_runs(src: Path, root: Path, steps: int, profile, every: int | None = N
             dumps = e["dump_lines"]
         (dst / "rotate.in").write_text(bench_deck((dst / "rotate.in").read_text(), comp, dumps, steps))
         t0 = time.perf_counter()
-        subprocess.run(engine_command(profile, n), cwd=dst, check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(rotate_command(profile, n), cwd=dst, check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
         log = (dst / "log.rotate").read_text()
         loop = float(re.findall(r"Loop time of ([0-9.eE+-]+)", log)[-1])
@@ -200,8 +198,6 @@ def main(argv=None) -> int:
     ap.add_argument("--floor", action="store_true", help="with --from-settled: LIGGGHTS' own share of the "
                     "cost (computes, re-evaluation, text rows) and the least extraction can cost on 2 cores")
     a = ap.parse_args(argv)
-    from pygrind.config import load_config
-    from pygrind.engine.profile import resolve_profile
     ov = list(a.set)
     if a.quick:
         ov = ["sim.settle_time_s=0.3", "sim.stabilization_time_s=0.1", "sim.record_time_s=0.4"] + ov

@@ -14,9 +14,8 @@ import time
 import numpy as np
 
 from pygrind.kinetics.model import representative_sizes_mm, sqrt2_sieves
-from pygrind.liberation.model import (GradeLaw, GradeSample, SizeGradeModel, Texture,
-                                      degree_of_liberation, feed_grade_distribution, feed_state,
-                                      mineral_mass)
+from pygrind.liberation.model import (GradeLaw, GradeSample, SizeGradeModel, Texture, degree_of_liberation,
+                                      feed_grade_distribution, feed_state, mineral_mass)
 
 SAMPLES = [GradeSample("feed", 0.44, 0.295, 0.8323, 0.4956, 0.6152, 3.6968),
            GradeSample("concentrate", 0.73, 0.295, 0.8844, 0.5757, 0.6569, 3.3023),

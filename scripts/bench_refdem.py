@@ -39,6 +39,8 @@ import argparse
 import json
 import math
 import os
+import pickle
+import re
 import shutil
 import subprocess
 import sys
@@ -48,9 +50,15 @@ from pathlib import Path
 
 import numpy as np
 
+import pygrind
 from pygrind.config import MillConfig, load_config
 from pygrind.derived import derive
-from pygrind.refdem.run import build_engine, drum_motion_fn
+from pygrind.engine.deck import stage_steps
+from pygrind.engine.profile import resolve_profile
+from pygrind.engine.runner import run_condition
+from pygrind.refdem.crosscheck import crosscheck_config
+from pygrind.refdem.engine import Particles
+from pygrind.refdem.run import build_engine, drum_motion_fn, particles_from_dump
 
 
 # ----------------------------------------------------------------------------------------------
@@ -87,9 +95,6 @@ def numpy_particle_steps_per_s(cfg: MillConfig, n_steps: int, warmup_steps: int 
 
 def liggghts_particle_steps_per_s(cfg: MillConfig, out: Path, n_steps: int) -> dict:
     """Settle cfg with LIGGGHTS on 1 rank, rotate n_steps (energy off); its loop rate from log.rotate."""
-    import re
-    from pygrind.engine.profile import resolve_profile
-    from pygrind.engine.runner import run_condition
     d = derive(cfg)
     cfg = cfg.replace(energy={"mode": "off"}, sim={"stabilization_time_s": 0.0, "record_time_s": n_steps * d.dt})
     run_condition(cfg, out, profile=resolve_profile(n_ranks=1, progress=False))
@@ -104,8 +109,6 @@ def liggghts_particle_steps_per_s(cfg: MillConfig, out: Path, n_steps: int) -> d
 
 def numpy_from_settled(cfg: MillConfig, run_dir: Path, n_steps: int) -> dict:
     """Time n_steps of the numpy DEM turning the settled bed of a LIGGGHTS run folder."""
-    from pygrind.engine.deck import stage_steps
-    from pygrind.refdem.run import particles_from_dump
     d = derive(cfg)
     k0 = stage_steps(cfg, d.dt)["settle"]
     eng = build_engine(cfg, d, particles=particles_from_dump(run_dir / "post" / "initial.dump"), t0_s=k0 * d.dt)
@@ -141,8 +144,6 @@ def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Pat
 def state_from_dump(cfg: MillConfig, dump: Path, spin_up_steps: int, path: Path) -> dict:
     """The cross-check's start: the bed of a LIGGGHTS run's post/initial.dump at the end of cfg's settling,
     the drum turning from then on, turned for spin_up_steps by this tree's engine; saved to path."""
-    from pygrind.engine.deck import stage_steps
-    from pygrind.refdem.run import particles_from_dump
     d = derive(cfg)
     t_settle = stage_steps(cfg, d.dt)["settle"] * d.dt
     eng = build_engine(cfg, d, particles=particles_from_dump(dump), t0_s=t_settle)
@@ -156,7 +157,6 @@ def state_from_dump(cfg: MillConfig, dump: Path, spin_up_steps: int, path: Path)
 def _engine_from_state(cfg: MillConfig, path: str, still: bool = False):
     """The engine of cfg on the particle state saved at path, the drum turning since t_settle (still:
     the drum stays still)."""
-    from pygrind.refdem.engine import Particles
     z = np.load(path)
     t_settle = 60.0 if still else float(z["t_settle"])     # (60 s: the longest settling a config allows)
     cfg = cfg.replace(sim={"settle_time_s": t_settle})      # the engine's first forces at the right angle
@@ -171,8 +171,6 @@ def worker() -> int:
     {"cmd": "run", "steps": N}
     -> {"cpu_s", "wall_s"} of eng.step(N) alone (episodes are collected afterwards, untimed);
     {"cmd": "dump", "path": ...} saves the final state, totals and episodes (pickle); {"cmd": "quit"}."""
-    import pickle
-    import pygrind
     eng, episodes = None, []
     for line in sys.stdin:
         req = json.loads(line)
@@ -207,7 +205,6 @@ def worker() -> int:
 
 
 def _condition(config: str | None, overrides: list[str], base: bool) -> MillConfig:
-    from pygrind.refdem.crosscheck import crosscheck_config
     return load_config(config, overrides) if base else crosscheck_config(config, overrides)
 
 
@@ -263,7 +260,6 @@ def compare_dumps(a: dict, b: dict) -> list[str]:
 def side_by_side(cfg_args: dict, rev: str, rounds: int, chunk: int, state: Path, check: bool, nice: int) -> dict:
     """Alternate chunk-step runs of this tree's engine and GITREV's from the same state (see the module
     docstring); returns per-round CPU times and the ratio statistics."""
-    import pygrind
     here = Path(pygrind.__file__).resolve().parent.parent
     tmp = Path(tempfile.mkdtemp(prefix="bench_refdem_against_"))
     kids = {}
@@ -316,9 +312,6 @@ def side_by_side(cfg_args: dict, rev: str, rounds: int, chunk: int, state: Path,
 
 
 def main(argv=None) -> int:
-    import tempfile
-    from pathlib import Path
-    from pygrind.refdem.crosscheck import crosscheck_config
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", nargs="?", help="condition TOML (default: the cross-check condition)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")

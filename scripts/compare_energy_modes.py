@@ -25,15 +25,20 @@ import sys
 import time
 from pathlib import Path
 
+from pygrind.config import load_config
+from pygrind.derived import derive
+from pygrind.energy.compare import compare_events, copy_settled_run, rewrite_rotate_deck, stream_modes, subsample_dump
+from pygrind.energy.extract import KIN_ROLE, Particles, extract_streams
+from pygrind.energy.store import load_energy
+from pygrind.engine.dumps import contact_dump_lines, sample_every
+from pygrind.engine.launch import engine_command, engine_env
+from pygrind.engine.profile import resolve_profile
+
 
 def make_reference(src: Path, dst: Path, steps: int, profile=None) -> None:
     """Copy a settled run folder (config.toml, meshes, rotate.in, post/settled.restart,
     post/initial.dump) and run `steps` rotation steps with every-step contact dumps to files, with
     the LIGGGHTS profile (None: resolve_profile(); its n_ranks must match the settled rotate.in's grid)."""
-    from pygrind.engine.profile import resolve_profile
-    from pygrind.engine.runner import launcher_command
-    from pygrind.energy.compare import copy_settled_run, rewrite_rotate_deck
-    from pygrind.engine.dumps import contact_dump_lines
     cfg, d, dc = copy_settled_run(src, dst)
     e = contact_dump_lines(cfg, d, d.dt, dc["steps"], every=1, fifo=False)
     e["spec"]["last_step"] = dc["steps"]["settle"] + steps
@@ -43,14 +48,12 @@ def make_reference(src: Path, dst: Path, steps: int, profile=None) -> None:
     dc["energy"] = e["spec"]
     (dst / "deck_columns.json").write_text(json.dumps(dc, indent=1))
     t = time.perf_counter()
-    cmd = launcher_command(profile or resolve_profile(), "rotate.in", "log.rotate")
-    subprocess.run(cmd + ["-echo", "none", "-screen", "screen.txt"], cwd=dst, check=True)
+    cmd = engine_command(profile or resolve_profile(), "rotate.in", "log.rotate", screen="screen.txt")
+    subprocess.run(cmd, cwd=dst, check=True, env=engine_env())
     print(f"reference run: {steps} steps in {time.perf_counter() - t:.1f} s")
 
 
 def extract(rd: Path, every: int, spec: dict, cfg, d, parts, kinematics: bool = True):
-    from pygrind.energy.compare import subsample_dump
-    from pygrind.energy.extract import KIN_ROLE, extract_streams
     files = {r: rd / p for r, p in spec["files"].items() if kinematics or r != KIN_ROLE}
     if every > 1:
         sub = {}
@@ -85,8 +88,6 @@ def report(k: int, c: dict, windows: dict, cpu: float | None = None, cpu_ref: fl
 
 def compare_streamed(a) -> int:
     """--stream / --streamed: compare dst/every{k}/energy.h5 with dst/every1/energy.h5."""
-    from pygrind.energy.compare import compare_events, stream_modes
-    from pygrind.energy.store import load_energy
     if a.stream:
         if len(a.run_dir) != 2:
             raise SystemExit("--stream needs SETTLED_RUN_DIR OUT_DIR")
@@ -115,7 +116,6 @@ def compare_streamed(a) -> int:
 def _profile(a, default_ranks: int):
     """The LIGGGHTS profile (--profile, else the user's) on --np ranks, default `default_ranks`
     (the settled run's rotate.in is written for a rank count: --stream 1, --make 2 by default)."""
-    from pygrind.engine.profile import resolve_profile
     return resolve_profile(a.profile, n_ranks=a.np or default_ranks, progress=False)
 
 
@@ -144,11 +144,6 @@ def main(argv=None) -> int:
         rd = Path(a.run_dir[1])
     else:
         rd = Path(a.run_dir[0])
-    from pygrind.config import load_config
-    from pygrind.derived import derive
-    from pygrind.energy.compare import compare_events
-    from pygrind.engine.dumps import sample_every
-    from pygrind.energy.extract import Particles
     cfg = load_config(rd / "config.toml")
     d = derive(cfg)
     spec = json.loads((rd / "deck_columns.json").read_text())["energy"]

@@ -19,14 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from pygrind.kinetics import plots as kplots
-from pygrind.liberation import plots as lplots
-from pygrind.liberation import batch as liberation_batch
-from pygrind.kinetics.model import (breakage_matrix, cumulative_breakage, representative_sizes_mm,
-                                    solve_batch, specific_rates)
+from pygrind.kinetics.model import (breakage_matrix, cumulative_breakage, representative_sizes_mm, solve_batch,
+                                    specific_rates)
 from pygrind.kinetics.spec import load_kinetics_spec
+from pygrind.liberation import batch as liberation_batch
+from pygrind.liberation import plots as lplots
+from pygrind.liberation.model import degree_of_liberation, grade_distribution_by_size, time_to_liberation
 from pygrind.liberation.spec import load_liberate_spec
-from pygrind.liberation.model import (degree_of_liberation, grade_distribution_by_size,
-                                      time_to_liberation)
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = ROOT / "examples"

@@ -36,6 +36,18 @@ from pathlib import Path
 import numpy as np
 import scipy.optimize
 
+from pygrind.breakage.probability import breakage_probability, threshold_energy
+from pygrind.derived import mill_volume_m3, rock_mass_kg
+from pygrind.kinetics.fit import fit_breakage_function
+from pygrind.kinetics.model import (bii_estimate, breakage_matrix, cumulative_breakage, passing_size, solve_batch,
+                                    specific_rates, sqrt2_sieves)
+from pygrind.kinetics.spec import load_kinetics_spec
+from pygrind.liberation import batch as liberation_batch
+from pygrind.liberation.model import (GradeObservation, degree_of_liberation, fit_texture, grade_distribution_by_size,
+                                      time_to_liberation)
+from pygrind.liberation.spec import load_liberate_spec
+from pygrind.scaleup.austin import Condition, relative_curve, speed_optimum
+
 ROOT = Path(__file__).resolve().parents[1]
 EX = ROOT / "examples"
 SAMPLES = ("feed", "concentrate", "middling", "tailing")
@@ -107,16 +119,12 @@ class Row:
 # --------------------------------------------------------------------------
 
 def _liberate_spec(name: str, **changes):
-    from pygrind.liberation.spec import load_liberate_spec
     spec = load_liberate_spec(EX / f"liberate_{name}.toml")
     return dataclasses.replace(spec, **changes) if changes else spec
 
 
 def _target(spec, at_min: float = 38.0) -> dict:
     """Time to the spec's target liberation and P80 then; P80 and liberation at ``at_min``."""
-    from pygrind.liberation import batch as liberation_batch
-    from pygrind.kinetics.model import passing_size
-    from pygrind.liberation.model import degree_of_liberation, time_to_liberation
     model, w0, _ = liberation_batch.build_liberation(spec)
     r = time_to_liberation(model, w0, spec.target_liberation, spec.t_max_min, fraction=spec.passing)
     w = model.solve(w0, [at_min])[0]
@@ -150,8 +158,6 @@ def rows_liberation_target() -> tuple[list[Row], dict]:
 
 
 def _kinetics(name: str, n: int | None = None):
-    from pygrind.kinetics.model import breakage_matrix, cumulative_breakage, specific_rates, sqrt2_sieves
-    from pygrind.kinetics.spec import load_kinetics_spec
     s = load_kinetics_spec(EX / f"kinetics_{name}.toml")
     x = s.sieves_mm if n is None else sqrt2_sieves(float(s.sieves_mm[0]), n)
     S = specific_rates(x, s.rate)
@@ -163,7 +169,6 @@ def p80_crossover_min(t_max_min: float = 64.0, dt_min: float = 0.25) -> tuple[fl
     """Time (min) after which the tailing's P80 stays below the concentrate's (size-only model,
     Tables 4.3-4.4, single top-class feed, 13 sqrt(2) classes so P80 stays on the grid).
     Differences below 1e-9 mm (both P80 set by the unbroken top class alone) count as equal."""
-    from pygrind.kinetics.model import passing_size, solve_batch
     sys_ = {k: _kinetics(k, 13) for k in ("concentrate", "tailing")}
 
     def p80(k, t):
@@ -196,8 +201,6 @@ def rows_crossover() -> list[Row]:
 def rows_bii() -> list[Row]:
     """Table 4.3 by the thesis's method: BII (Eq. 2.7) on the 1-min product (§4.3.1), then a fit of
     Eq. (2.8), applied to the model's own 1-min product from Tables 4.3-4.4."""
-    from pygrind.kinetics.fit import fit_breakage_function
-    from pygrind.kinetics.model import bii_estimate, solve_batch
     rows = []
     for name in SAMPLES:
         s, x, S, b = _kinetics(name)
@@ -212,7 +215,6 @@ def rows_bii() -> list[Row]:
                             stated, f"{stated:g}", getattr(brk, par), "round trip", CONVENTIONS,
                             "fitted to the model's own 1-min product (Tables 4.3-4.4 in); "
                             "the gap is the BII method's bias"))
-    from pygrind.kinetics.model import specific_rates
     s, x, S, b = _kinetics("concentrate")
     broken = 1.0 - float(np.exp(-S[0] * 1.0))
     S_1mm = specific_rates(x, dataclasses.replace(s.rate, reference=1.0))[0]
@@ -226,9 +228,6 @@ def rows_bii() -> list[Row]:
 def rows_texture_fit() -> list[Row]:
     """delta0, eta (§4.3.3: 1.3, 1.6) recovered by least squares from grade distributions the model
     generated for the middling at Fig. 4.13's times and the four MLA size classes."""
-    from pygrind.liberation import batch as liberation_batch
-    from pygrind.kinetics.model import sqrt2_sieves
-    from pygrind.liberation.model import GradeObservation, fit_texture, grade_distribution_by_size
     n = 8                                       # down to 0.052 mm: the finest MLA class (§4.2)
     base = _liberate_spec("middling")
     spec = dataclasses.replace(base, sieves_mm=sqrt2_sieves(0.59, n), size_feed=np.eye(n)[0])
@@ -252,8 +251,6 @@ def rows_fig410() -> list[Row]:
     """Fig. 4.10: degree of liberation of the MLA-measured classes (Eq. 4.2 over the four classes),
     15 % to 40 % over 1-16 min.  The thesis does not say for which sample(s); read as the range
     over the three analysed samples."""
-    from pygrind.liberation import batch as liberation_batch
-    from pygrind.liberation.model import degree_of_liberation
     L = {}
     for name in ("feed", "concentrate", "middling"):
         model, w0, _ = liberation_batch.build_liberation(_liberate_spec(name))
@@ -272,7 +269,6 @@ def rows_fig410() -> list[Row]:
 
 
 def rows_checks() -> list[Row]:
-    from pygrind.derived import mill_volume_m3, rock_mass_kg
     spec = _liberate_spec("concentrate")
     k9 = _kinetics("concentrate")[1]
     rows = [
@@ -299,8 +295,6 @@ def rows_checks() -> list[Row]:
 
 def sensitivity() -> list[dict]:
     """The concentrate's target under the other readings of the unstated conventions."""
-    from pygrind.liberation import batch as liberation_batch
-    from pygrind.kinetics.model import sqrt2_sieves
     base = _liberate_spec("concentrate")
     out = []
 
@@ -370,8 +364,6 @@ def read_run_rate(run_dir) -> dict:
 
 
 def rows_chapter3(run_dir=None) -> list[Row]:
-    from pygrind.breakage.probability import breakage_probability, threshold_energy
-    from pygrind.scaleup.austin import speed_optimum
     run = read_run_rate(run_dir) if run_dir is not None else None
     rows = []
     for src, label, val in (("§3.4.4, Eq. (3.20)", "S of the base case by Eq. (3.20)", 2.05),
@@ -405,7 +397,6 @@ def austin_values() -> list[dict]:
     """Austin's relative S (Eqs. 3.26-3.28) at the conditions §3.4.5 simulated, against its
     references (J = 0.2, U = 0.5; D = 0.2 m, d = 19.05 mm; phi = 0.7).  The thesis plots these
     curves (Figs. 3.26-3.36) without tabulating them, so there is nothing to compare with."""
-    from pygrind.scaleup.austin import Condition, relative_curve
     ref_fill = Condition(J=0.2, U=0.5, D_m=0.2, d_mm=25.4, phi=0.7)
     ref_diam = Condition(J=0.2, U=0.5, D_m=0.2, d_mm=19.05, phi=0.7)
     out = []

@@ -21,6 +21,13 @@ import time
 import tomllib
 from pathlib import Path
 
+from pygrind.config import ConfigError
+from pygrind.engine.profile import resolve_profile
+from pygrind.errors import UserError
+from pygrind.scaleup import run_sweep, scaleup
+from pygrind.scaleup.cost import makespan_s, measured_throughput, point_work
+from pygrind.scaleup.spec import parse_sweep
+
 HERE = Path(__file__).resolve().parent
 SWEEPS = HERE / "sweeps"
 TINY = {"rock.top_size_mm": 9.44, "sim.settle_time_s": 0.15, "sim.stabilization_time_s": 0.1,
@@ -28,12 +35,6 @@ TINY = {"rock.top_size_mm": 9.44, "sim.settle_time_s": 0.15, "sim.stabilization_
 
 
 def main(argv=None) -> int:
-    from pygrind.config import ConfigError
-    from pygrind.engine.profile import resolve_profile
-    from pygrind.errors import UserError
-    from pygrind.scaleup import run_sweep, scaleup
-    from pygrind.scaleup.spec import parse_sweep
-
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sweeps", nargs="+", help="names in scripts/sweeps (J, U, D, d, phi) or paths to sweep files")
     g = ap.add_mutually_exclusive_group()
@@ -85,7 +86,6 @@ def main(argv=None) -> int:
 
 def estimate(spec, measured_dir: str, cores: list[int]) -> str:
     """Work per point and the sweep's projected wall time on each core budget (pygrind.scaleup.cost)."""
-    from pygrind.scaleup.cost import makespan_s, measured_throughput, point_work
     thr = measured_throughput(measured_dir)
     works = [point_work(p.cfg) for p in spec.points]
     lines = [f"sweep {spec.name}: {len(works)} points, {sum(works):.3g} particle-steps "

@@ -36,7 +36,7 @@ class Impact:
     speed_m_s: float = 1.0           # relative approach speed
     angle_deg: float = 0.0           # angle between relative velocity and the line of centres
     rock_type: int = 2               # atom type of the rock (2 = top size)
-    every: int | None = None         # dump every N steps; None = the default mode's (energy.dumps.sample_every)
+    every: int | None = None         # dump every N steps; None = the default mode's (engine.dumps.sample_every)
 
     def __post_init__(self):
         if self.partner not in ("rock", "ball", "wall"):

@@ -102,12 +102,37 @@ def step_dissipation(delta, u, kn, cn, m_star, dt):
     return cn * w * 0.5 * (w + w1) * dt
 
 
-def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b) -> np.ndarray:
-    """C_n ∫ u² dt over sample intervals (J); Q is (4,4) or (n,4,4) per interval."""
-    D = np.stack([d_a, u_a, d_b, u_b], axis=-1)
-    if Q.ndim == 2:
-        return np.asarray(cn) * np.einsum("ni,ij,nj->n", D, Q, D)
-    return np.asarray(cn) * np.einsum("ni,nij,nj->n", D, Q, D)
+def interval_energy(Q: np.ndarray, cn, d_a, u_a, d_b, u_b, law=None) -> np.ndarray:
+    """C_n ∫ u² dt over sample intervals (J): C_n dᵀ Q d, d = (δ_a, u_a, δ_b, u_b) per interval. Q is
+    (4, 4), (n, 4, 4) per interval, or with `law` (an index per interval) a table (n_laws, 4, 4)
+    indexed by it (no (n, 4, 4) copy).
+
+    Written out as the sum of the 16 terms (d_i Q_ij) d_j in row-major order onto +0: the bits of
+    np.einsum("ni,nij,nj->n", d, Q, d) (its order; tests/test_energy_extract.py checks), ~3x faster."""
+    d = [np.asarray(x, float) for x in (d_a, u_a, d_b, u_b)]
+    Q = np.asarray(Q, float)
+    if law is not None:
+        q = Q.reshape(len(Q), 16).take(np.asarray(law), axis=0)     # (n, 16): one gather
+
+        def entry(i, j):
+            return q[:, 4 * i + j]
+    elif Q.ndim == 2:
+        def entry(i, j):
+            return Q[i, j]
+    else:
+        def entry(i, j):
+            return Q[:, i, j]
+    acc = None
+    for i in range(4):
+        for j in range(4):
+            term = d[i] * entry(i, j)
+            term *= d[j]
+            if acc is None:
+                acc = term
+            else:
+                acc += term
+    acc += 0.0
+    return np.asarray(cn) * acc
 
 
 def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
@@ -160,6 +185,15 @@ def free_to_touch(delta, u, a, w, h, backward: bool, n_grid: int = 48):
     return tau, vt[:, 0], int_u2
 
 
+def _row_norm(a: np.ndarray) -> np.ndarray:
+    """np.sqrt((a ** 2).sum(axis=1)) of an (n, 3) array, written out (the same bits: numpy adds the
+    three squares in order)."""
+    out = a[:, 0] * a[:, 0]
+    out += a[:, 1] * a[:, 1]
+    out += a[:, 2] * a[:, 2]
+    return np.sqrt(out, out=out)
+
+
 def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, band: float = 2e-3):
     """Per sample: (slip, speed known, viscous power (W), |v_t| (m/s, nan where unknown), friction
     force (N, the spring force k_t|s| where sliding, else 0)).
@@ -179,10 +213,13 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, 
     shear = np.asarray(shear)
     kt = np.asarray(kt, float)
     ct = np.asarray(ct, float)
-    r = ft + (kt[:, None] if kt.ndim else kt) * shear
-    rmag = np.sqrt((r ** 2).sum(axis=1))
-    ks = kt * np.sqrt((shear ** 2).sum(axis=1))
-    fmag = np.sqrt((ft ** 2).sum(axis=1))
+    r = np.empty(np.broadcast_shapes(ft.shape, shear.shape))
+    for c in range(3):     # ft + kt[:, None] * shear, column by column (the same bits, faster)
+        np.multiply(kt, shear[:, c], out=r[:, c])
+        np.add(ft[:, c], r[:, c], out=r[:, c])
+    rmag = _row_norm(r)
+    ks = kt * _row_norm(shear)
+    fmag = _row_norm(ft)
     lim_dyn = np.asarray(mu) * np.abs(fn_dyn)
     lim_re = np.asarray(mu) * np.abs(fn_dump)
     # slip branch of the re-evaluation: |F_t| = mu |F_n,dump| with the spring over the limit
@@ -252,12 +289,13 @@ def discrete_end(delta, u, kn, cn, m_star, dt, max_steps: int, backward: bool):
         # (δ_k, w_k) -> δ_{k-1} = δ_k - dt w_k ; w_{k-1} = (w_k + dt kn δ_{k-1}/m)/(1 - dt cn/m)
         d_k, w_k = delta.copy(), w.copy()
         alive = np.ones(len(delta), bool)
+        dt_kn, damp = dt * kn, 1 - dt * cn / m        # (loop invariants, the same bits)
         for _ in range(max_steps):
             d_p = d_k - dt * w_k
             inside = alive & (d_p > 0)
             if not inside.any():
                 break
-            w_p = (w_k + dt * kn * d_p / m) / (1 - dt * cn / m)
+            w_p = (w_k + dt_kn * d_p / m) / damp
             E = np.where(inside, E + cn * w_p * 0.5 * (w_p + w_k) * dt, E)
             nsteps += inside
             d_k = np.where(inside, d_p, d_k)
@@ -298,27 +336,34 @@ def spring_steps(x, v, k, c, m, dt, nsteps, backward: bool):
     c w_n . (w_n + w_{n+1}) / 2 dt. Returns (energy (J) of those steps, x at the far end (m)).
     """
     x, v = np.array(x, float, ndmin=2), np.array(v, float, ndmin=2)
-    k, c, m = (np.asarray(q, float)[:, None] for q in (k, c, m))
+    # component-major (3, n) copies: the per-row constants broadcast along the long axis (the same
+    # element-wise arithmetic as on (n, 3) rows with (n, 1) constants, several times faster)
+    x, v = x.T.copy(), v.T.copy()
+    k, c, m = (np.asarray(q, float) for q in (k, c, m))
     nsteps = np.asarray(nsteps, np.int64)
     w = (v + dt * k * x / (2 * m)) / (1 - c * dt / (2 * m))
-    E = np.zeros(len(x))
-    xk, wk = x.copy(), w.copy()
+    E = np.zeros(x.shape[1])
+    xk, wk = x, w
+    dt_k, damp = dt * k, 1 - c * dt / m            # (loop invariants, the same bits)
     for step in range(int(nsteps.max(initial=0))):
-        on = (step < nsteps)[:, None]
+        on = step < nsteps
         if backward:
             xp = xk - dt * wk
-            wp = (wk + dt * k * xp / m) / (1 - c * dt / m)
-            e = (c * wp * 0.5 * (wp + wk)).sum(axis=1) * dt
+            wp = (wk + dt_k * xp / m) / damp
+            p = c * wp * 0.5 * (wp + wk)
         else:
             wn = wk - dt * (k * xk + c * wk) / m
             xp = xk + dt * wn
             wn2 = wn - dt * (k * xp + c * wn) / m
-            e = (c * wn * 0.5 * (wn + wn2)).sum(axis=1) * dt
+            p = c * wn * 0.5 * (wn + wn2)
             wp = wn
-        E += np.where(on[:, 0], e, 0.0)
+        e = p[0] + p[1]          # = p.sum over the components, in numpy's order
+        e += p[2]
+        e += 0.0
+        E += np.where(on, e * dt, 0.0)
         xk = np.where(on, xp, xk)
         wk = np.where(on, wp, wk)
-    return E, xk
+    return E, np.ascontiguousarray(xk.T)
 
 
 def hermite_peak(d_a, u_a, d_b, u_b, h):

@@ -22,7 +22,7 @@ from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
 from .episodes import ContactTracker
 from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
-from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb
+from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb, tune_malloc
 from .rebuild import add_cylinder_frames, complete_pair_frames
 from .spec import KIN_ROLE, PAIR_ROLE, WALL_ROLE, DumpSpec
 from .tables import ExtractError, LawTable, Particles
@@ -62,15 +62,14 @@ class Extraction:
             return ContactTracker(role, parts, self.laws, spec.every, spec.dt_s, spec.first_step, derived.type_ball,
                                   derived.type_wall, spec.wall_omega_vector, spec.wall_velocity, spec.shell,
                                   select=select, book=self.book, cylinder=self.cylinder)
-        self.trackers = {r: tracker(r, "rock") for r in contact_roles}
-        # ball-ball and ball-wall contacts: energy books only (no events), apart from the event trackers
-        self.ball_trackers = {r: tracker(r, "ball") for r in contact_roles}
+        # every contact in one tracker per dump: the rock contacts give the events, the ball-ball and
+        # ball-wall ones the energy books only (select "both")
+        self.trackers = {r: tracker(r, "both") for r in contact_roles}
         if spec.short_pairs and not self.kin_role:
             raise ExtractError("the pair dump has the short layout (ids and shear history), which needs the atoms "
                                "dump (spec files['atoms']) to rebuild its forces and overlaps")
         if spec.short_pairs and PAIR_ROLE in self.trackers:
             self.trackers[PAIR_ROLE].check_vt = False     # its F_t is rebuilt from the atoms' v_t
-            self.ball_trackers[PAIR_ROLE].check_vt = False
         self.buffer = EventBuffer(writer)
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
@@ -81,6 +80,7 @@ class Extraction:
             raise ExtractError(f"the atoms dump lacks the cylinder's shear history columns "
                                f"{spec.cylinder['history_columns']}")
         self._exact_radii = False
+        self._workspace = {}     # frame_kinematics' atom table, reused from batch to batch
 
     @property
     def n_frames(self) -> int:
@@ -101,7 +101,7 @@ class Extraction:
         if atom_frames and not self._exact_radii and self._radius_column is not None:
             set_exact_radii(self.parts, atom_frames[0].data[:, 0], atom_frames[0].data[:, self._radius_column])
             self._exact_radii = True
-        return frame_kinematics(atom_frames, self.parts)
+        return frame_kinematics(atom_frames, self.parts, self._history_columns or None, self._workspace)
 
     def _release_batch(self, batch: dict) -> None:
         """Feed one batch of frames to the trackers, with the particles' accelerations."""
@@ -126,7 +126,6 @@ class Extraction:
                                                                self.derived.type_wall, self.spec.rotation, decoded)
         for r, frames in batch.items():
             self._add(self.trackers[r].feed(frames, acc, kin, decoded[r]))
-            self.ball_trackers[r].feed(frames, acc, kin, decoded[r])
             if frames:
                 self.frontier[r] = frames[-1].step * self.spec.dt_s
         safe = min(min(self.frontier.values()), min(tr.min_open_start() for tr in self.trackers.values()))
@@ -142,8 +141,6 @@ class Extraction:
         """End of the streams: close the open contacts, write everything, merge the late events."""
         for tr in self.trackers.values():
             self._add(tr.close())
-        for tr in self.ball_trackers.values():
-            tr.close()
         self.buffer.flush(np.inf, force=True)
         self.buffer.merge_late()
 
@@ -286,6 +283,7 @@ def main(argv=None) -> int:
                                  description="LIGGGHTS contact dumps of RUN_DIR -> RUN_DIR/energy.h5")
     ap.add_argument("run_dir")
     args = ap.parse_args(argv)
+    tune_malloc()          # this process only extracts: keep freed arrays mapped (reading.tune_malloc)
     try:
         res = extract_run(args.run_dir)
     except (UserError, DumpFormatError) as e:

@@ -11,6 +11,8 @@ import numpy as np
 from ..reconstruct import half_step_speed
 from .spec import WALL_ROLE
 from .tables import ExtractError, LawTable, Particles
+from .vec import (any_nonzero, columns, cross3, divide, dot3, gather, interleave, norm, outer, scale, sub_scaled,
+                  take_rows, where_rows)
 
 #: a dumped row whose spring is within this fraction of mu|F_n| counts as sliding when the applied
 #: tangential force is rebuilt for the particle accelerations (F_n,dump vs F_n,dyn: ~2 %)
@@ -74,7 +76,9 @@ def dump_rows(frames, role: str, type_by_id: np.ndarray, n_law_types: int, type_
         swap = id1 > id2
         ida, idb = np.where(swap, id2, id1), np.where(swap, id1, id2)
         data = data.copy()
-        data[:, 2:11] *= np.where(swap, -1.0, 1.0)[:, None]
+        flip = np.where(swap, -1.0, 1.0)
+        for c in range(2, 11):
+            data[:, c] *= flip
         mesh = None
     if max(ida.max(initial=0), idb.max(initial=0)) >= len(type_by_id):
         raise ExtractError(f"{role}: atom id {max(ida.max(), idb.max())} not in initial.dump")
@@ -95,13 +99,14 @@ def _applied_contact_forces(rows: DumpRows, laws: LawTable) -> tuple[np.ndarray,
     """Per row the force on a that LIGGGHTS applied in the step (N) and e x F_t (N; the torque per
     unit lever arm, the same for both particles of a pair: lever -R_b e, force -F_t on b)."""
     law = rows.li
-    fn, ft, shear = rows.fn, rows.ft, rows.shear
-    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
-    spring = laws.kt[law] * np.sqrt((shear ** 2).sum(axis=1))
+    fn, ft, shear = (columns(rows.A, c) for c in (2, 5, 8))    # contiguous (views of A are strided)
+    fn_mag = norm(fn)
+    kt = laws.kt[law]
+    spring = kt * norm(shear)
     slid = spring >= (1 - APPLIED_SLIP_BAND) * laws.mu[law] * fn_mag
-    ft = np.where(slid[:, None], -laws.kt[law][:, None] * shear, ft)
-    e_unit = -fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
-    return fn + ft, np.cross(e_unit, ft)
+    ft = where_rows(slid, scale(-kt, shear), ft)
+    e_unit = divide(-fn, np.where(fn_mag > 0, fn_mag, 1.0))
+    return fn + ft, cross3(e_unit, ft)
 
 
 def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, gravity_m_s2,
@@ -124,8 +129,8 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
     steps = np.unique(np.concatenate([[f.step for f in fr] for fr in frames_by_role.values()]).astype(np.int64))
     n_ids = len(parts.mass_by_id)
     n_bins = len(steps) * n_ids
-    force = np.zeros((n_bins, 3))
-    torque = np.zeros((n_bins, 3))
+    force = np.zeros((3, n_bins))        # component-major: whole rows per component
+    torque = np.zeros((3, n_bins))
     radius = parts.radius_by_id
     for role, frames in frames_by_role.items():
         rows = decoded[role] if decoded is not None else dump_rows(frames, role, parts.type_by_id, laws.n, type_wall)
@@ -136,28 +141,59 @@ def frame_accelerations(frames_by_role: dict, parts: Particles, laws: LawTable, 
         on = [(rows.ida, 1.0)] if rows.wall else [(rows.ida, 1.0), (rows.idb, -1.0)]
         for ids, sign in on:
             bins = frame_of_row * n_ids + ids
+            r_ids = radius[ids]
             for c in range(3):
-                force[:, c] += np.bincount(bins, sign * f_on_a[:, c], n_bins)
+                force[c] += np.bincount(bins, sign * f_on_a[:, c], n_bins)
                 if rotation:
-                    torque[:, c] += np.bincount(bins, radius[ids] * e_cross_ft[:, c], n_bins)
-    force = force.reshape(len(steps), n_ids, 3)
-    torque = torque.reshape(len(steps), n_ids, 3)
+                    torque[c] += np.bincount(bins, r_ids * e_cross_ft[:, c], n_bins)
+    force = force.reshape(3, len(steps), n_ids)
+    torque = torque.reshape(3, len(steps), n_ids)
     mass = parts.mass_by_id
     inertia = 0.4 * mass * radius ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        acc = np.where(mass[None, :, None] > 0, force / mass[None, :, None], 0.0)
-        alpha = np.where(inertia[None, :, None] > 0, torque / inertia[None, :, None], 0.0)
-    acc += np.asarray(gravity_m_s2, float)[None, None, :]
-    return Accelerations(steps, acc, alpha)
+        acc = np.where(mass > 0, force / mass, 0.0)
+        alpha = np.where(inertia > 0, torque / inertia, 0.0)
+    acc += np.asarray(gravity_m_s2, float)[:, None, None]
+    # back to (k, n_ids, 3), contiguous (the row gathers of `relative_acceleration`)
+    return Accelerations(steps, interleave(acc), interleave(alpha))
+
+
+def _scale_in_place(a: np.ndarray, s) -> None:
+    """a *= s[:, None] (s per row or a scalar), column by column."""
+    s = np.asarray(s, float)
+    for c in range(3):
+        a[:, c] *= s
 
 
 def _row_ab(per_id, frame_of_row, ida, idb, wa, wb) -> np.ndarray:
     """Per row wa per_id[k, ida] + wb per_id[k, idb] of a per-frame, per-id field (k, n_ids, 3); the
-    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays."""
-    out = np.asarray(wa, float).reshape(-1, 1) * per_id[frame_of_row, ida]
+    b term only where idb >= 0 (idb = -1 is a wall). wa, wb: scalars or per-row arrays; wa = 1, wb = -1
+    give per_id[k, ida] - per_id[k, idb] (the same bits)."""
+    k, n_ids = per_id.shape[:2]
+    flat = per_id.reshape(k * n_ids, 3)
+    base = frame_of_row * n_ids
+    out = np.take(flat, base + ida, axis=0)
+    if not (np.ndim(wa) == 0 and float(wa) == 1.0):
+        _scale_in_place(out, wa)
     pair = idb >= 0
-    out[pair] += np.broadcast_to(np.asarray(wb, float), pair.shape)[pair][:, None] * \
-        per_id[frame_of_row[pair], idb[pair]]
+    n_pair = int(np.count_nonzero(pair))
+    if n_pair == 0:
+        return out
+    unit_b = np.ndim(wb) == 0 and float(wb) == -1.0
+    if n_pair == len(pair):
+        b = np.take(flat, base + idb, axis=0)
+        if unit_b:
+            out -= b
+        else:
+            _scale_in_place(b, wb)
+            out += b
+        return out
+    rows = np.flatnonzero(pair)
+    b = np.take(flat, base[rows] + idb[rows], axis=0)
+    if unit_b:
+        out[rows] -= b
+    else:
+        out[rows] += np.broadcast_to(np.asarray(wb, float), pair.shape)[rows][:, None] * b
     return out
 
 
@@ -184,22 +220,84 @@ class Kinematics:
     x: np.ndarray            # (k, n_ids, 3) position (m)
     v: np.ndarray            # (k, n_ids, 3) velocity (m/s)
     omega: np.ndarray        # (k, n_ids, 3) angular velocity (rad/s)
+    frame_rows: list | None = None           # per frame the atoms dump's rows (as read)
+    row_of: np.ndarray | None = None         # (k, n_ids) each atom's row in its frame's rows (-1: absent)
+    history_groups: list | None = None       # per particle type, the dump columns of its cylinder history
+
+    def history_at(self, frame: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The shell cylinder's shear history (m) of atoms `ids` at kinematics frames `frame`: the
+        sum of the per-type columns (zero for the atoms of the other types, and for an atom absent
+        from its frame), in the order 0 + h_1 + h_2 + ... (`history_groups` needed)."""
+        frame, ids = np.asarray(frame, np.int64), np.asarray(ids, np.int64)
+        width = self.frame_rows[0].shape[1] if self.frame_rows else 1
+        pos = self.row_of[frame, ids]
+        order = np.argsort(frame, kind="stable") if np.any(frame[1:] < frame[:-1]) else None
+        by_frame = np.empty((len(ids), width))
+        frame_s, pos_s = (frame, pos) if order is None else (frame[order], pos[order])
+        bounds = np.searchsorted(frame_s, np.arange(len(self.frame_rows) + 1))
+        for k in range(len(self.frame_rows)):       # the rows of each frame: one gather
+            if bounds[k + 1] > bounds[k]:
+                np.take(self.frame_rows[k], np.maximum(pos_s[bounds[k]:bounds[k + 1]], 0), axis=0,
+                        out=by_frame[bounds[k]:bounds[k + 1]])
+        rows = by_frame
+        if order is not None:
+            rows = np.empty_like(by_frame)
+            rows[order] = by_frame
+        if np.any(pos < 0):
+            rows[pos < 0] = 0.0
+        out = np.empty((len(ids), 3))
+        for c in range(3):
+            out[:, c] = sum(rows[:, cols[c]] for cols in self.history_groups)
+        return out
+
+    @property
+    def history(self) -> np.ndarray | None:
+        """The cylinder's shear history of every atom, (k, n_ids, 3) (None without history_groups)."""
+        if self.history_groups is None:
+            return None
+        k, n_ids = self.x.shape[:2]
+        frame, ids = np.divmod(np.arange(k * n_ids), n_ids)
+        return self.history_at(frame, ids).reshape(k, n_ids, 3)
 
 
-def frame_kinematics(frames, parts: Particles) -> Kinematics:
+def frame_kinematics(frames, parts: Particles, history_columns=None, workspace: dict | None = None) -> Kinematics:
     """Positions, velocities and angular velocities of every particle at the sampled steps, from the
     per-atom dump (pygrind.engine.dumps.ATOM_COLUMNS order); particles missing from a frame (none
-    should be) stay at zero."""
+    should be) stay at zero. `history_columns` (optional): per particle type the three dump columns of
+    its cylinder wall's shear history (zero for the atoms of the other types); their sum, every atom's
+    history, is then `Kinematics.history_at` the rows that need it (`rebuild.cylinder_rows`), from the
+    frames' rows (kept, not copied) and each atom's row in them.
+
+    Each frame's columns 1-9 are scattered once, as whole rows, into one (frames, n_ids, 9) table,
+    which is then split into contiguous x, v, omega arrays. `workspace` (optional, a dict the caller
+    keeps): that table is reused from call to call (zeroed), instead of a new array whose pages the
+    kernel faults in again every batch."""
     frames = [f for f in frames if len(f.data)]
     n_ids = len(parts.mass_by_id)
     steps = np.array([f.step for f in frames], np.int64)
-    state = np.zeros((3, len(frames), n_ids, 3))
+    shape = (len(frames), n_ids, 9)
+    table = workspace.get("atom_table") if workspace is not None else None
+    if table is not None and table.shape == shape:
+        table.fill(0.0)
+    else:
+        table = np.zeros(shape)
+        if workspace is not None:
+            workspace["atom_table"] = table
+    row_of = np.full(len(frames) * n_ids, -1, np.int64) if history_columns else None
+    flat = table.reshape(-1, 9)
     for k, f in enumerate(frames):
         ids = f.data[:, 0].astype(np.int64)
         if ids.max(initial=0) >= n_ids:
             raise ExtractError(f"atoms dump: atom id {ids.max()} not in initial.dump")
-        state[:, k, ids] = f.data[:, 1:10].reshape(-1, 3, 3).transpose(1, 0, 2)   # x, v, omega
-    return Kinematics(steps, state[0], state[1], state[2])
+        at = ids + k * n_ids
+        flat[at] = f.data[:, 1:10]
+        if row_of is not None:
+            row_of[at] = np.arange(len(ids))
+    x, v, omega = (columns(table, c) for c in (0, 3, 6))
+    if not history_columns:
+        return Kinematics(steps, x, v, omega)
+    return Kinematics(steps, x, v, omega, [f.data for f in frames], row_of.reshape(len(frames), n_ids),
+                      [list(cols) for cols in history_columns])
 
 
 def set_exact_radii(parts: Particles, ids, radius_m) -> None:
@@ -235,12 +333,12 @@ class CylinderWall:
 
     def radial(self, x: np.ndarray) -> np.ndarray:
         """The radial vectors (m) of points x (rows, 3) from the axis."""
-        return x - (x @ self.axis)[:, None] * self.axis[None, :]
+        return sub_scaled(x, x @ self.axis, self.axis)
 
     def velocity(self, x_centre: np.ndarray, types: np.ndarray) -> np.ndarray:
         """The wall velocity LIGGGHTS uses for particles of `types` centred at x_centre (m/s)."""
-        w = self.omega_by_type[np.asarray(types) - 1][:, None] * self.axis[None, :]
-        return np.cross(w, self.radial(x_centre))
+        w = outer(self.omega_by_type[np.asarray(types) - 1], self.axis)
+        return cross3(w, self.radial(x_centre))
 
 
 def _shell_rows(wall, mesh, e_hat, omega_vec, shell) -> np.ndarray:
@@ -260,15 +358,18 @@ def _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, 
     rigid = wall & ~on_shell
     if on_cylinder is not None and on_cylinder.any():
         rigid &= ~on_cylinder
-        dv[on_cylinder] -= cylinder.velocity(x_a[on_cylinder], type_by_id[ida[on_cylinder]])
-    dv[rigid] -= np.cross(omega_vec[None, :], x_a[rigid])
-    lever_omega[rigid] -= (radius_by_id[ida[rigid]] - delta[rigid])[:, None] * omega_vec[None, :]
+        cyl = np.flatnonzero(on_cylinder)
+        dv[cyl] -= cylinder.velocity(take_rows(x_a, cyl), type_by_id[ida[cyl]])
+    rigid = np.flatnonzero(rigid)
+    dv[rigid] -= cross3(omega_vec, take_rows(x_a, rigid))
+    ida_r = ida[rigid]
+    lever_omega[rigid] -= outer(radius_by_id[ida_r] - delta[rigid], omega_vec)
     if on_shell.any():   # (the deck's drum axis is y: polar angle atan2(z, x), as in engine.mesh)
         facet_angle = 2 * np.pi / int(shell["n_facets"])
         theta = np.mod(np.arctan2(x_a[on_shell, 2], x_a[on_shell, 0]), 2 * np.pi)
         theta_mid = (np.floor(theta / facet_angle) + 0.5) * facet_angle
         mid_line = np.c_[shell["radius_m"] * np.cos(theta_mid), x_a[on_shell, 1], shell["radius_m"] * np.sin(theta_mid)]
-        dv[on_shell] -= np.cross(omega_vec[None, :], mid_line)
+        dv[on_shell] -= cross3(omega_vec, mid_line)
 
 
 def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, delta, radius_by_id,
@@ -297,25 +398,31 @@ def tangential_velocity_parts(kin: Kinematics | None, row_steps, ida, idb, fn, d
     steps = kin.steps
     frame_of_row = np.minimum(np.searchsorted(steps, row_steps), len(steps) - 1)
     missing = steps[frame_of_row] != row_steps      # (a truncated last frame of the atoms dump): NaN rows
-    fn_mag = np.sqrt((fn ** 2).sum(axis=1))
-    e_hat = fn / np.where(fn_mag > 0, fn_mag, 1.0)[:, None]
+    fn_mag = norm(fn)
+    e_hat = divide(fn, np.where(fn_mag > 0, fn_mag, 1.0))
     wall = idb < 0
     dv = _row_ab(kin.v, frame_of_row, ida, idb, 1.0, -1.0)
     lever_omega = _row_ab(kin.omega, frame_of_row, ida, idb, radius_by_id[ida] - 0.5 * delta,
                           radius_by_id[np.maximum(idb, 0)] - 0.5 * delta)
     omega_vec = np.asarray(wall_omega_vec, float)
-    dv[wall] -= np.asarray(wall_velocity, float)[None, :]
+    wall_velocity = np.asarray(wall_velocity, float)
+    if wall.all():
+        for c in range(3):
+            dv[:, c] -= wall_velocity[c]
+    elif wall.any():
+        dv[wall] -= wall_velocity[None, :]
     if wall.any() and np.any(omega_vec != 0):
-        x_a = kin.x[frame_of_row, ida]
+        x_a = gather(kin.x, frame_of_row, ida)
         on_shell = _shell_rows(wall, mesh, e_hat, omega_vec, shell)
         on_cylinder = (wall & (mesh == cylinder.mesh)) if cylinder is not None and mesh is not None else None
         _subtract_wall_motion(dv, lever_omega, x_a, wall, on_shell, omega_vec, ida, delta, radius_by_id, shell,
                               on_cylinder, cylinder, type_by_id)
-    vkn = (dv * e_hat).sum(axis=1)
-    vk0 = dv - vkn[:, None] * e_hat
-    vk1 = np.cross(lever_omega, e_hat)
-    vk0[missing] = np.nan
-    vkn[missing] = np.nan
+    vkn = dot3(dv, e_hat)
+    vk0 = sub_scaled(dv, vkn, e_hat)
+    vk1 = cross3(lever_omega, e_hat)
+    if missing.any():
+        vk0[missing] = np.nan
+        vkn[missing] = np.nan
     return vk0, vk1, vkn
 
 
@@ -330,5 +437,5 @@ def in_step_speed(u, e, rel_acc, delta, kn, cn, m_star, dt):
     when this is the only force. Rows without a direction (F_n = 0, e = 0) take the binary estimate.
     """
     binary = half_step_speed(delta, u, kn, cn, m_star, dt)
-    w = u - 0.5 * dt * (rel_acc * e).sum(axis=1) / (1 - cn * dt / (2 * m_star))
-    return np.where(np.any(e != 0, axis=1), w, binary)
+    w = u - 0.5 * dt * dot3(rel_acc, e) / (1 - cn * dt / (2 * m_star))
+    return np.where(any_nonzero(e), w, binary)

@@ -45,13 +45,40 @@ def _heap_trimmer():
         return None
 
 
+#: glibc mallopt parameters and the values `tune_malloc` sets: blocks up to 32 MB (glibc's largest
+#: mmap threshold) come from the heap, and free() never shrinks the heap by itself (`_heap_trimmer`
+#: does, every TRIM_EVERY_CHUNKS chunks)
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_BYTES = 32 << 20
+TRIM_THRESHOLD_BYTES = 1 << 30
+
+
+def tune_malloc() -> bool:
+    """Let glibc's heap keep the extractor's freed arrays for reuse (the extractor process's start,
+    `driver.main`; True if set). Every batch allocates and frees temporaries of 0.1-10 MB; with
+    glibc's defaults the heap top is trimmed as soon as more than twice the (dynamic) mmap threshold
+    is free, so the next batch faults the same pages in again (~60000 minor faults and ~0.1 s of
+    system time on the 975-frame base-case recording; in numpy code on 20000 rows about half the time
+    of a function). With free() no longer trimming and blocks up to 32 MB taken from the heap, the
+    pages stay mapped; `_heap_trimmer` still returns the free ones every TRIM_EVERY_CHUNKS chunks, so
+    the resident memory stays flat (~45 MB above the default's on that recording)."""
+    try:
+        import ctypes
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(mallopt(M_TRIM_THRESHOLD,
+                                                                                  TRIM_THRESHOLD_BYTES))
+
+
 def _peak_rss_mb() -> float:
     import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event, want: dict | None = None):
-    """Read one dump (file or FIFO) into the queue in pieces of want[role] bytes (READ_BYTES without).
+    """Read one dump (file or FIFO) into the queue in pieces of want[role] bytes (READ_BYTES without),
+    each a bytearray filled in place by successive reads (os.readv).
 
     A FIFO read returns at most the pipe's content; the pieces are gathered to the wanted size so that
     the parser sees many frames per call. The extractor sets want[role] so that a piece of every dump
@@ -73,16 +100,18 @@ def _reader(path: Path, role: str, q: queue.Queue, stop: threading.Event, want: 
             eof = False
             while not stop.is_set() and not eof:
                 target = int(want.get(role, READ_BYTES)) if want is not None else READ_BYTES
-                parts, n = [], 0
+                piece = bytearray(target)          # read into place: no join of the reads' parts
+                view, n = memoryview(piece), 0
                 while n < target:
-                    b = os.read(fd, target - n)
-                    if not b:
+                    got = os.readv(fd, [view[n:]])
+                    if not got:
                         eof = True
                         break
-                    parts.append(b)
-                    n += len(b)
-                if parts:
-                    q.put((role, b"".join(parts)))
+                    n += got
+                view.release()
+                if n:
+                    del piece[n:]
+                    q.put((role, piece))
         finally:
             os.close(fd)
     except OSError as e:
