@@ -9,7 +9,7 @@ Library use (each call returns a result object; :mod:`pygrind.api` has the walk-
     lib = pygrind.solve_liberation("examples/liberate_concentrate.toml")   # -> LiberationResult
 
 Folders show the architecture, lowest layer first (each imports only from those above it):
-  config.py, derived.py, geometry.py, contact_law.py   the condition, what follows from it, the law
+  config.py, quantities.py, geometry.py, contact_law.py   the condition, what follows from it, the law
   runfolder.py  a run folder's layout, lock, status and summary (RunSummary)
   engine/      LIGGGHTS adapter: mesh and deck (write), launch (execute), readers (read), results
   energy/      contact dumps -> per-particle collision-energy histories (energy.h5), energy books
@@ -30,11 +30,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from ._lazy import lazy_exports
-
 from .config import ConfigError, MillConfig, load_config  # noqa: F401
 from .errors import UserError  # noqa: F401
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: F401
 
 _LAZY = {
     "run": "pygrind.api", "rate": "pygrind.api", "replay": "pygrind.api", "crosscheck": "pygrind.api",
@@ -59,15 +58,14 @@ __getattr__, __dir__ = lazy_exports(__name__, _LAZY, globals())
 
 
 if TYPE_CHECKING:   # for type checkers and editors: the same names, imported eagerly
-    from .api import rate, run  # noqa: F401
+    from .api import (CrosscheckResult, EnergyReport, GrindResult, RunFolder, RunReplay, ScaleupResult,  # noqa: F401
+                      SweepResult, crosscheck, open_grind, rate, replay, run, run_sweep, scale_up)
     from .breakage.histories import Histories  # noqa: F401
-    from .engine.profile import LiggghtsProfile, resolve_profile  # noqa: F401
     from .breakage.params import Material  # noqa: F401
     from .breakage.report import RateResult  # noqa: F401
+    from .engine.profile import LiggghtsProfile, resolve_profile  # noqa: F401
     from .kinetics.batch import KineticsResult, solve_kinetics  # noqa: F401
     from .kinetics.spec import KineticsSpec, load_kinetics_spec  # noqa: F401
-    from .liberation.spec import LiberateSpec, load_liberate_spec  # noqa: F401
     from .liberation.batch import LiberationResult, solve_liberation  # noqa: F401
-    from .api import (CrosscheckResult, EnergyReport, GrindResult, RunFolder, RunReplay, ScaleupResult,  # noqa: F401
-                      SweepResult, crosscheck, open_grind, replay, run_sweep, scale_up)
+    from .liberation.spec import LiberateSpec, load_liberate_spec  # noqa: F401
     from .runfolder import RunSummary  # noqa: F401

@@ -6,7 +6,7 @@ Every default is the thesis base case (Lee 2022, Tables 3.1 and 3.2, §3.1):
 size is 6.675 mm.
 
 Interface units follow the thesis (mm, MPa, g/cm3, s); everything is converted
-to SI by the derived-quantity functions in :mod:`pygrind.derived`.
+to SI by the derived-quantity functions in :mod:`pygrind.quantities`.
 
 Usage::
 

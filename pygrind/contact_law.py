@@ -3,14 +3,14 @@ with history, viscous damping and a Coulomb cap, constant-directional-torque rol
 
 The LIGGGHTS deck uses ``pair_style gran model hooke/stiffness tangential history rolling_friction cdt``
 with ``absolute_damping on``, ``tangential_damping on`` and ``limitForce off``
-(:mod:`pygrind.engine.contactlaw`; LIGGGHTS-PUBLIC normal_model_hooke_stiffness.h,
+(:mod:`pygrind.engine.contact_deck`; LIGGGHTS-PUBLIC normal_model_hooke_stiffness.h,
 tangential_model_history.h, rolling_model_cdt.h, surface_model_default.h). Both users evaluate it
 from here: the reduced numpy DEM (:mod:`pygrind.refdem.engine`, every step) and the energy
 extractor, which rebuilds the forces of the short pair dump from the atoms' positions and velocities
 (:mod:`pygrind.energy.extract.rebuild`) and inverts the normal law for the approach speed
 (:mod:`pygrind.energy.extract.episodes`).
 
-Constants per type pair (SI; built once per run by :func:`pygrind.derived.contact_table`, whose
+Constants per type pair (SI; built once per run by :func:`pygrind.quantities.contact_table`, whose
 formulas are re-exported here): effective modulus E* (Eq. 2.42), k_n = 0.094 E* R* (Eq. 2.41),
 C_n = sqrt(4 m* k_n / (1 + beta²)) with beta = pi / ln e from the restitution e (Eqs. 2.44-2.46),
 k_t = (kt/kn) k_n, C_t = (ct/cn) C_n, friction mu and rolling friction mu_r; contact duration Eq. 3.3.
@@ -37,11 +37,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .derived import contact_duration, damping_coefficient, effective_modulus, kn_linear
-
 __all__ = ["M_T_FACTOR", "Law", "approach_speed", "contact_duration", "cross3", "damping_coefficient",
            "effective_modulus", "kn_linear", "normal_force", "relative_velocity", "rolling_torque_cdt",
            "tangential_force"]
+
+def effective_modulus(E1, nu1, E2, nu2):
+    """Eq. (2.42): 1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2."""
+    return 1.0 / ((1 - nu1 ** 2) / E1 + (1 - nu2 ** 2) / E2)
+
+
+def kn_linear(E_star, R_star):
+    """Eq. (2.41): k_n = 0.094 E* R*."""
+    return 0.094 * E_star * R_star
+
+
+def damping_coefficient(m_star, kn, restitution):
+    """Eq. (2.44)-(2.45): C_n = sqrt(4 m* k_n / (1 + beta^2)), beta = pi / ln(e)."""
+    beta = math.pi / math.log(restitution)
+    return math.sqrt(4 * m_star * kn / (1 + beta ** 2))
+
+
+def contact_duration(m_star, kn, cn=0.0):
+    """Eq. (3.3) T = pi sqrt(m*/k_n) (undamped); with damping the half period pi/omega_d."""
+    w0sq = kn / m_star
+    wd = math.sqrt(max(w0sq - (cn / (2 * m_star)) ** 2, 1e-300))
+    return math.pi / wd if cn else math.pi * math.sqrt(m_star / kn)
+
 
 #: tangential effective mass of two solid spheres (or a sphere and a wall), m_t = M_T_FACTOR * m*
 M_T_FACTOR = 2.0 / 7.0
@@ -55,19 +76,20 @@ class Law:
     m_star: float
 
     @property
-    def a(self) -> float:
-        """Decay rate C_n / (2 m*) (1/s)."""
+    def decay_rate(self) -> float:
+        """Decay rate a = C_n / (2 m*) (1/s)."""
         return self.cn / (2 * self.m_star)
 
     @property
-    def w2(self) -> float:
-        """kn/m* - a² (1/s²): > 0 underdamped (the normal law always is), < 0 overdamped."""
-        return self.kn / self.m_star - self.a ** 2
+    def omega_d2_signed(self) -> float:
+        """kn/m* - a² (1/s²), the damped frequency squared with its sign: > 0 underdamped (the normal
+        law always is), < 0 overdamped."""
+        return self.kn / self.m_star - self.decay_rate ** 2
 
     @property
     def omega_d(self) -> float:
         """Damped angular frequency sqrt(|kn/m* - a²|) (rad/s); a normal contact lasts pi/omega_d."""
-        return math.sqrt(max(abs(self.w2), 1e-300))
+        return math.sqrt(max(abs(self.omega_d2_signed), 1e-300))
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -24,9 +24,11 @@ import hashlib
 import subprocess
 from pathlib import Path
 
+from ._version import __version__
+
 PACKAGE = Path(__file__).resolve().parent
 #: files and folders (relative to the package) whose content decides any run folder's results
-SHARED_CODE = ("config.py", "derived.py", "geometry.py", "contact_law.py", "energy", "data")
+SHARED_CODE = ("config.py", "quantities.py", "geometry.py", "contact_law.py", "energy", "data")
 #: and those of each engine's runs
 ENGINE_CODE = {"liggghts": ("engine",),
                "refdem": ("refdem/engine.py", "refdem/walls.py", "refdem/contact.py", "refdem/energy.py",
@@ -72,7 +74,6 @@ def _git(*args: str) -> str | None:
 def code_version(engine: str = "liggghts") -> dict:
     """{"pygrind", "engine", "run_code", "git", "git_dirty"} of the imported package for a run of
     engine (JSON-ready)."""
-    from . import __version__
     commit = _git("rev-parse", "HEAD")
     dirty = None
     if commit:

@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pandas as pd
 
+from pygrind.breakage.cyclic import S_eq320_many, survival_collision, time_grid_s
 from pygrind.breakage.histories import histories_from_energy, load_histories
 from pygrind.breakage.params import Material
-from pygrind.breakage.rate import S_eq320_many, survival_collision, time_grid_s
 from pygrind.breakage.synthetic import SyntheticSpec, synthetic_data
 from pygrind.energy.store import EnergyData
 

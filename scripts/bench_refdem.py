@@ -52,10 +52,10 @@ import numpy as np
 
 import pygrind
 from pygrind.config import MillConfig, load_config
-from pygrind.derived import derive
 from pygrind.engine.deck import stage_steps
 from pygrind.engine.profile import resolve_profile
 from pygrind.engine.runner import run_condition
+from pygrind.quantities import mill_quantities
 from pygrind.refdem.crosscheck import crosscheck_config
 from pygrind.refdem.engine import Particles
 from pygrind.refdem.run import build_engine, drum_motion_fn, particles_from_dump
@@ -75,7 +75,7 @@ def numpy_particle_steps_per_s(cfg: MillConfig, n_steps: int, warmup_steps: int 
         raise ValueError(f"n_steps = {n_steps!r}; allowed [1, inf)")
     if warmup_steps < 0:
         raise ValueError(f"warmup_steps = {warmup_steps!r}; allowed [0, inf)")
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     eng = build_engine(cfg, d)
     if rotate_from_start:
         eng.drum_motion = drum_motion_fn(0.0, d.omega)
@@ -95,7 +95,7 @@ def numpy_particle_steps_per_s(cfg: MillConfig, n_steps: int, warmup_steps: int 
 
 def liggghts_particle_steps_per_s(cfg: MillConfig, out: Path, n_steps: int) -> dict:
     """Settle cfg with LIGGGHTS on 1 rank, rotate n_steps (energy off); its loop rate from log.rotate."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     cfg = cfg.replace(energy={"mode": "off"}, sim={"stabilization_time_s": 0.0, "record_time_s": n_steps * d.dt})
     run_condition(cfg, out, profile=resolve_profile(n_ranks=1, progress=False))
     m = re.search(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms",
@@ -109,7 +109,7 @@ def liggghts_particle_steps_per_s(cfg: MillConfig, out: Path, n_steps: int) -> d
 
 def numpy_from_settled(cfg: MillConfig, run_dir: Path, n_steps: int) -> dict:
     """Time n_steps of the numpy DEM turning the settled bed of a LIGGGHTS run folder."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     k0 = stage_steps(cfg, d.dt)["settle"]
     eng = build_engine(cfg, d, particles=particles_from_dump(run_dir / "post" / "initial.dump"), t0_s=k0 * d.dt)
     t0 = time.perf_counter()
@@ -128,7 +128,7 @@ STATE_FIELDS = ("x", "v", "w", "radius", "mass", "ptype", "t", "t_settle")
 def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Path) -> dict:
     """Insert cfg's charge, settle it with the drum still for settle_steps, turn the drum from then on
     for spin_up_steps; save the particle state (STATE_FIELDS) to path (.npz)."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     eng = build_engine(cfg, d)                   # the drum is still at t = 0 ...
     eng.drum_motion = drum_motion_fn(math.inf, d.omega)      # ... and stays still while the bed settles
     eng.step(settle_steps)
@@ -144,7 +144,7 @@ def make_state(cfg: MillConfig, settle_steps: int, spin_up_steps: int, path: Pat
 def state_from_dump(cfg: MillConfig, dump: Path, spin_up_steps: int, path: Path) -> dict:
     """The cross-check's start: the bed of a LIGGGHTS run's post/initial.dump at the end of cfg's settling,
     the drum turning from then on, turned for spin_up_steps by this tree's engine; saved to path."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     t_settle = stage_steps(cfg, d.dt)["settle"] * d.dt
     eng = build_engine(cfg, d, particles=particles_from_dump(dump), t0_s=t_settle)
     eng.step(spin_up_steps)
@@ -161,7 +161,7 @@ def _engine_from_state(cfg: MillConfig, path: str, still: bool = False):
     t_settle = 60.0 if still else float(z["t_settle"])     # (60 s: the longest settling a config allows)
     cfg = cfg.replace(sim={"settle_time_s": t_settle})      # the engine's first forces at the right angle
     p = Particles.make(z["x"], z["radius"], z["mass"], z["ptype"], v=z["v"], w=z["w"])
-    return build_engine(cfg, derive(cfg), particles=p, t0_s=float(z["t"]))
+    return build_engine(cfg, mill_quantities(cfg), particles=p, t0_s=float(z["t"]))
 
 
 def worker() -> int:

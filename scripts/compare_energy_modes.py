@@ -26,13 +26,13 @@ import time
 from pathlib import Path
 
 from pygrind.config import load_config
-from pygrind.derived import derive
 from pygrind.energy.compare import compare_events, copy_settled_run, rewrite_rotate_deck, stream_modes, subsample_dump
 from pygrind.energy.extract import KIN_ROLE, Particles, extract_streams
 from pygrind.energy.store import load_energy
 from pygrind.engine.dumps import contact_dump_lines, sample_every
 from pygrind.engine.launch import engine_command, engine_env
 from pygrind.engine.profile import resolve_profile
+from pygrind.quantities import mill_quantities
 
 
 def make_reference(src: Path, dst: Path, steps: int, profile=None) -> None:
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
     else:
         rd = Path(a.run_dir[0])
     cfg = load_config(rd / "config.toml")
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     spec = json.loads((rd / "deck_columns.json").read_text())["energy"]
     parts = Particles.from_dump(rd / "post" / "initial.dump")
     ref, cpu_ref = extract(rd, 1, spec, cfg, d, parts)

@@ -37,7 +37,6 @@ import numpy as np
 import scipy.optimize
 
 from pygrind.breakage.probability import breakage_probability, threshold_energy
-from pygrind.derived import mill_volume_m3, rock_mass_kg
 from pygrind.kinetics.fit import fit_breakage_function
 from pygrind.kinetics.model import (bii_estimate, breakage_matrix, cumulative_breakage, passing_size, solve_batch,
                                     specific_rates, sqrt2_sieves)
@@ -46,6 +45,7 @@ from pygrind.liberation import batch as liberation_batch
 from pygrind.liberation.model import (GradeObservation, degree_of_liberation, fit_texture, grade_distribution_by_size,
                                       time_to_liberation)
 from pygrind.liberation.spec import load_liberate_spec
+from pygrind.quantities import mill_volume_m3, rock_mass_kg
 from pygrind.scaleup.austin import Condition, relative_curve, speed_optimum
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,7 @@ ASSUMPTIONS = {
          "top class, one feed per D_lib",
     "S": "the sample(s) of Fig. 4.10 are not stated: read as the range over feed, concentrate and "
          "middling",
-    "P": "bed porosities 0.4 for the ball and the powder bed (pygrind.derived, Austin's definition "
+    "P": "bed porosities 0.4 for the ball and the powder bed (pygrind.quantities, Austin's definition "
          "of J and U)",
 }
 CONVENTIONS = ("C",)

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pygrind.breakage.direct import (ConvergenceWarning, S_dem, effective_loads, headline_rate, survival_real,
-                                     window_study)
+from pygrind.breakage.headline import (ConvergenceWarning, S_dem, effective_loads, headline_rate, survival_real,
+                                       window_study)
 from pygrind.breakage.histories import histories_from_energy
 from pygrind.breakage.params import Material
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData, load_energy

@@ -1,4 +1,4 @@
-"""The headline S (pygrind.breakage.direct): the DEM's own breakage on the real record, its
+"""The headline S (pygrind.breakage.headline): the DEM's own breakage on the real record, its
 time-block bootstrap interval and convergence diagnostic, against analytic marked-Poisson cases."""
 import math
 import warnings
@@ -6,12 +6,11 @@ import warnings
 import numpy as np
 import pytest
 
-from pygrind.breakage.direct import (ConvergenceWarning, S_dem, cumulative_hazard, headline_rate, jackknife_S,
-                                     jackknife_interval, without_block,
-                                     survival_real, window_study)
+from pygrind.breakage.cyclic import S_eq320, survival_collision
+from pygrind.breakage.headline import (ConvergenceWarning, S_dem, cumulative_hazard, headline_rate, jackknife_interval,
+                                       jackknife_S, survival_real, window_study, without_block)
 from pygrind.breakage.histories import Histories
 from pygrind.breakage.params import Material
-from pygrind.breakage.rate import S_eq320, survival_collision
 
 MAT = Material(xE0_Jmm_per_kg=1.0, Eb_J_per_kg=4.0)
 MEDIAN, SIGMA, D_MM = 0.3, 1.2, 6.0

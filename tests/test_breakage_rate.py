@@ -8,13 +8,15 @@ import pandas as pd
 import pytest
 from scipy.optimize import brentq
 
-from pygrind.breakage import rate, studies
-from pygrind.cli import rate as commands
+from pygrind.breakage import cyclic, studies
+from pygrind.breakage.headline import S_dem
 from pygrind.breakage.histories import Histories, histories_from_energy, load_histories
 from pygrind.breakage.params import BreakageParameterError, Material
 from pygrind.breakage.replay import replay, weakening_measure
 from pygrind.breakage.synthetic import SyntheticSpec, synthetic_data, write_synthetic
-from pygrind.energy.store import EnergyData, load_energy
+from pygrind.breakage.weakening import damage
+from pygrind.cli import rate as commands
+from pygrind.energy.store import KIND_WALL, EnergyData, load_energy, write_energy
 from pygrind.errors import UserError
 
 
@@ -50,19 +52,19 @@ def test_rock_without_events_survives():
     keep = h.ev_rock != 0
     h2 = Histories(h.particle_id, h.diameter_mm, h.mass_kg, h.size_class, h.top_size_mm, h.T_rec_s,
                    h.ev_rock[keep], h.ev_tau_s[keep], h.ev_E[keep])
-    lam = rate.loads_per_s(h2, Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0))
+    lam = cyclic.loads_per_s(h2, Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0))
     assert lam[0] == 0 and np.all(lam[1:] > 0)
     t = np.array([0.0, 1e4])
-    es = rate.survival_no_weakening(h2, Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0), t)
+    es = cyclic.survival_no_weakening(h2, Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0), t)
     assert es[-1] == pytest.approx(h.mass_kg[0] / h.mass_kg.sum(), rel=1e-9)
     # a class where a third of the mass never breaks: the time grid stops near the plateau
     keep = h.ev_rock >= 5
     h3 = Histories(h.particle_id, h.diameter_mm, h.mass_kg, h.size_class, h.top_size_mm, h.T_rec_s,
                    h.ev_rock[keep], h.ev_tau_s[keep], h.ev_E[keep])
     m = Material(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.0)
-    tg = rate.time_grid_s(h3, m)
+    tg = cyclic.time_grid_s(h3, m)
     p = h.mass_kg[:5].sum() / h.mass_kg.sum()
-    es = rate.survival_no_weakening(h3, m, tg)
+    es = cyclic.survival_no_weakening(h3, m, tg)
     assert es[-1] == pytest.approx(p + 0.05 * (1 - p), rel=1e-6) and np.isfinite(tg[-1])
 
 
@@ -72,36 +74,36 @@ def test_S_analytic_single_rock_and_forms():
     h = tiny([1.0, 2.0, 0.2], [0.1, 0.5, 0.9], T=1.0, d_mm=4.0)
     m = Material(xE0_Jmm_per_kg=2.0, Eb_J_per_kg=4.0, e_min_J_per_kg=0.0)
     lam = 2.0 / 4.0 / 1.0                                    # 1/s
-    assert rate.loads_per_s(h, m)[0] == pytest.approx(lam)
-    assert rate.S_eq320(h, m) == pytest.approx(lam * 60)     # single rock: Eq. 3.20 = 3.21 exactly
-    assert rate.S_eq321(h, m) == pytest.approx(lam * 60)
-    assert rate.S_eq323(h, m, x_mm=4.0) == pytest.approx(lam * 60)
+    assert cyclic.loads_per_s(h, m)[0] == pytest.approx(lam)
+    assert cyclic.S_eq320(h, m) == pytest.approx(lam * 60)     # single rock: Eq. 3.20 = 3.21 exactly
+    assert cyclic.S_eq321(h, m) == pytest.approx(lam * 60)
+    assert cyclic.S_eq323(h, m, x_mm=4.0) == pytest.approx(lam * 60)
     # e_min cuts the 0.2 J/kg event only when it would count
-    assert rate.loads_per_s(h, m.replace(xE0_Jmm_per_kg=0.0))[0] == pytest.approx(3.2 / 4.0)
-    assert rate.loads_per_s(h, m.replace(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.5))[0] == pytest.approx(3.0 / 4.0)
+    assert cyclic.loads_per_s(h, m.replace(xE0_Jmm_per_kg=0.0))[0] == pytest.approx(3.2 / 4.0)
+    assert cyclic.loads_per_s(h, m.replace(xE0_Jmm_per_kg=0.0, e_min_J_per_kg=0.5))[0] == pytest.approx(3.0 / 4.0)
 
 
 def test_eq320_many_matches_single_and_jensen():
     h = hist(rocks_per_size=10, rate_per_s=50, median_J_per_kg=0.3, sigma_ln=1.0, seed=5)
     mats = [Material(strength="size", Einf_J_per_kg=e, x0f_mm=50.0, chi=c, xE0_Jmm_per_kg=x)
             for e in (1.0, 10.0) for c in (0.3, 1.0) for x in (0.0, 2.0)]
-    many = rate.S_eq320_many(h, mats)
+    many = cyclic.S_eq320_many(h, mats)
     for m, s in zip(mats, many):
-        assert s == pytest.approx(rate.S_eq320(h, m), rel=1e-12)
-        assert s <= rate.S_eq321(h, m) * (1 + 1e-12)        # Jensen: Eq. 3.20 <= Eq. 3.21
+        assert s == pytest.approx(cyclic.S_eq320(h, m), rel=1e-12)
+        assert s <= cyclic.S_eq321(h, m) * (1 + 1e-12)        # Jensen: Eq. 3.20 <= Eq. 3.21
     # size_basis 'class': all rocks use the class size, so Eq. 3.23 = Eq. 3.21
     m = Material()
-    assert rate.S_eq323(h, m) == pytest.approx(rate.S_eq321(h, m, size_basis="class"), rel=1e-12)
+    assert cyclic.S_eq323(h, m) == pytest.approx(cyclic.S_eq321(h, m, size_basis="class"), rel=1e-12)
 
 
 def test_eq320_equals_first_order_slope_within_1pct():
     """Acceptance: S from Eq. (3.20) vs the slope of the first-order plot, weakening off, S ~ 2/min."""
     h = hist(rocks_per_size=40, rate_per_s=100, median_J_per_kg=1.0, sigma_ln=0.5, seed=6)
     base = Material(xE0_Jmm_per_kg=2.0)
-    Eb = brentq(lambda eb: rate.S_eq320(h, base.replace(Eb_J_per_kg=eb)) - 2.05, 1.0, 1e5)
+    Eb = brentq(lambda eb: cyclic.S_eq320(h, base.replace(Eb_J_per_kg=eb)) - 2.05, 1.0, 1e5)
     m = base.replace(Eb_J_per_kg=Eb)
-    t = rate.time_grid_s(h, m, n=241)
-    S_slope = rate.first_order_fit(t, rate.survival_no_weakening(h, m, t))
+    t = cyclic.time_grid_s(h, m, n=241)
+    S_slope = cyclic.first_order_fit(t, cyclic.survival_no_weakening(h, m, t))
     assert S_slope == pytest.approx(2.05, rel=0.01)
 
 
@@ -151,7 +153,7 @@ def test_fit_helpers_exact():
     assert A == pytest.approx(0.7) and al == pytest.approx(0.85)
     assert studies.loglog_slope([1, 2, 4], [8, 4, 2]) == pytest.approx(-1.0)
     t = np.linspace(0, 120, 50)
-    assert rate.first_order_fit(t, np.exp(-2.0 * t / 60)) == pytest.approx(2.0)
+    assert cyclic.first_order_fit(t, np.exp(-2.0 * t / 60)) == pytest.approx(2.0)
 
 
 # ---------------------------------------------------------------- weakening, cyclic histories
@@ -159,41 +161,40 @@ def test_cyclic_step_survival_matches_smooth_at_whole_windows():
     h = hist(rocks_per_size=4, rate_per_s=30, median_J_per_kg=0.5, sigma_ln=1.0, seed=8)
     m = Material()
     t = h.T_rec_s * np.arange(0, 6)                         # whole windows: cumulative = c * sum
-    smooth = rate.survival_no_weakening(h, m, t)
-    assert np.allclose(rate.survival_collision(h, m, t), smooth, rtol=1e-10)
+    smooth = cyclic.survival_no_weakening(h, m, t)
+    assert np.allclose(cyclic.survival_collision(h, m, t), smooth, rtol=1e-10)
     tt = np.linspace(0, 30, 37)
     # without damage the per-collision and Eqs. 3.14-3.17 procedures are the same step function
-    assert np.allclose(rate.survival_collision(h, m, tt), rate.survival_cumulative(h, m, tt), rtol=1e-10)
+    assert np.allclose(cyclic.survival_collision(h, m, tt), cyclic.survival_cumulative(h, m, tt), rtol=1e-10)
 
 
 def test_weakening_single_rock_by_hand():
     # two effective collisions: the second one sees E0, Eb reduced by the first one's damage
     h = tiny([3.0, 3.0], [0.2, 0.6], T=1.0, d_mm=2.0)        # E0 = 1 J/kg with xE0 = 2
     m = Material(xE0_Jmm_per_kg=2.0, Eb_J_per_kg=4.0, gamma_D=2.0, e_min_J_per_kg=0.0)
-    from pygrind.breakage.weakening import damage
     D1 = damage(2.0 / (4.0 * np.log(100.0)), 2.0)
     Eb2, E02 = 4.0 * (1 - D1), 1.0 * (1 - D1)
     logS = -2.0 / 4.0 - (3.0 - E02) / Eb2
-    got = rate.survival_collision(h, m, [0.1, 0.4, 0.9])
+    got = cyclic.survival_collision(h, m, [0.1, 0.4, 0.9])
     assert got == pytest.approx([1.0, np.exp(-0.5), np.exp(logS)], rel=1e-12)
 
 
 def test_weakening_speeds_breakage_and_large_gamma_vanishes():
     h = hist(rocks_per_size=6, rate_per_s=40, median_J_per_kg=0.3, sigma_ln=1.0, seed=9)
     m = Material(Eb_J_per_kg=20.0)
-    t = rate.time_grid_s(h, m, n=61)
-    es = rate.survival_no_weakening(h, m, t)
-    ec = rate.survival_collision(h, m, t)
+    t = cyclic.time_grid_s(h, m, n=61)
+    es = cyclic.survival_no_weakening(h, m, t)
+    ec = cyclic.survival_collision(h, m, t)
     for g in (2.0, 0.5):
-        w = rate.survival_collision(h, m.replace(gamma_D=g), t)
+        w = cyclic.survival_collision(h, m.replace(gamma_D=g), t)
         assert np.all(w <= ec + 1e-12) and w[-1] < ec[-1]
-        wc = rate.survival_cumulative(h, m.replace(gamma_D=g), t)
-        assert np.all(wc <= rate.survival_cumulative(h, m, t) + 1e-12) and wc[-1] < es[-1]
+        wc = cyclic.survival_cumulative(h, m.replace(gamma_D=g), t)
+        assert np.all(wc <= cyclic.survival_cumulative(h, m, t) + 1e-12) and wc[-1] < es[-1]
     # smaller gamma_D weakens more (Fig. 3.11)
-    assert rate.survival_collision(h, m.replace(gamma_D=0.5), t)[-1] < \
-        rate.survival_collision(h, m.replace(gamma_D=2.0), t)[-1]
+    assert cyclic.survival_collision(h, m.replace(gamma_D=0.5), t)[-1] < \
+        cyclic.survival_collision(h, m.replace(gamma_D=2.0), t)[-1]
     # gamma_D -> infinity: no damage below the fracture energy
-    assert np.allclose(rate.survival_collision(h, m.replace(gamma_D=1e3), t), ec, atol=1e-3)
+    assert np.allclose(cyclic.survival_collision(h, m.replace(gamma_D=1e3), t), ec, atol=1e-3)
 
 
 def test_weakening_measure_analytic():
@@ -213,12 +214,12 @@ def test_replay_reproducible_and_converges():
     errs = []
     for n in (10, 160):
         h = hist(rocks_per_size=n, rate_per_s=10, median_J_per_kg=0.3, sigma_ln=1.0, seed=11).of_class(0)
-        t = rate.time_grid_s(h, m.replace(gamma_D=None), n=41)
+        t = cyclic.time_grid_s(h, m.replace(gamma_D=None), n=41)
         r1 = replay(h, m, t, seed=5)
         r2 = replay(h, m, t, seed=5)
         assert np.array_equal(r1.break_time_s, r2.break_time_s) and np.array_equal(r1.w_simulated, r2.w_simulated)
         assert not np.array_equal(replay(h, m, t, seed=6).break_time_s, r1.break_time_s)
-        assert np.allclose(r1.w_expected, rate.survival_collision(h, m, t))
+        assert np.allclose(r1.w_expected, cyclic.survival_collision(h, m, t))
         w = h.mass_kg / h.mass_kg.sum()
         n_eff = 1.0 / np.sum(w ** 2)
         err = np.max(np.abs(r1.w_simulated - r1.w_expected))
@@ -250,10 +251,9 @@ def test_cli_rate_and_replay(tmp_path, capsys):
     assert out["classes"] == res["classes"]
     c0 = res["classes"][0]
     h = load_histories(run)
-    assert c0["S_eq320"] == pytest.approx(rate.S_eq320(h, Material()), rel=1e-12)
+    assert c0["S_eq320"] == pytest.approx(cyclic.S_eq320(h, Material()), rel=1e-12)
     assert c0["S_slope_weak"] > c0["S_slope"] > 0
     # the headline: S on the real record with its interval and drift, with and without weakening
-    from pygrind.breakage.direct import S_dem
     hd = res["headline"][0]
     assert hd["size_class"] == 0 and out["headline"] == res["headline"]
     nw, wk = hd["no_weakening"], hd["weakening"]
@@ -288,9 +288,6 @@ def test_cli_rate_and_replay(tmp_path, capsys):
 
 def test_energy_basis_normal_uses_the_normal_damping_share(tmp_path):
     """--energy-basis normal: each event's J/kg scaled by e_normal / (e_normal + e_tangential)."""
-    import numpy as np
-    from pygrind.breakage.histories import load_histories
-    from pygrind.energy.store import write_energy
     n = 6
     parts = {"id": np.arange(1, 4), "type": [2, 2, 2], "kind": [0, 0, 0], "size_class": [0, 0, 0],
              "diameter_m": [6e-3] * 3, "mass_kg": [4e-4] * 3}
@@ -330,21 +327,20 @@ def test_first_order_scatter_calls_a_first_order_curve_straight_and_a_bent_one_n
     p = []
     for seed in range(20):
         t, w = _death_curve((5.0, 5.0), 200, seed)
-        S = rate.first_order_fit(t, w)
+        S = cyclic.first_order_fit(t, w)
         tc = t[np.searchsorted(-w, -np.array([0.7, 0.49, 0.34, 0.24, 0.17, 0.12]))]
-        p.append(rate.first_order_scatter(t, w, tc, 200, S, n_sim=1000, seed=seed)["p_value"])
+        p.append(cyclic.first_order_scatter(t, w, tc, 200, S, n_sim=1000, seed=seed)["p_value"])
     assert sum(pv < 0.05 for pv in p) <= 4          # binomial(20, 0.05): P(> 4) < 0.3 %
     # the rate doubling halfway (w ~ 0.5) is seen with 2000 particles
     t, w = _death_curve((5.0, 10.0), 2000, 1, t_switch_min=np.log(2) / 5.0)
-    S = rate.first_order_fit(t, w)
+    S = cyclic.first_order_fit(t, w)
     tc = t[np.searchsorted(-w, -np.array([0.7, 0.49, 0.34, 0.24, 0.17, 0.12]))]
-    sc = rate.first_order_scatter(t, w, tc, 2000, S, n_sim=1000)
+    sc = cyclic.first_order_scatter(t, w, tc, 2000, S, n_sim=1000)
     assert sc["p_value"] < 0.01 and sc["max_abs_z"] > sc["max_abs_z_95"]
 
 
 def test_wall_share_and_energy_basis_reallocate_at_analysis_time(tmp_path):
     """--wall-share scales the rock-wall events (0 drops them); the normal basis keeps the normal part."""
-    from pygrind.energy.store import KIND_WALL, load_energy
     run = tmp_path / "run"
     write_synthetic(run, rocks_per_size=6, rate_per_s=30, median_J_per_kg=1.0, sigma_ln=0.5, seed=3)
     data = load_energy(run)

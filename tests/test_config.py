@@ -4,8 +4,8 @@ import tomllib
 import pytest
 
 from pygrind.config import ConfigError, MillConfig, dump_toml, from_dict, load_config
-from pygrind.derived import (ball_count, contact_duration, critical_speed_rpm, damping_coefficient, derive,
-                             effective_modulus, feed_sizes_m, kn_linear, rock_mass_kg)
+from pygrind.quantities import (ball_count, contact_duration, critical_speed_rpm, damping_coefficient,
+                                effective_modulus, feed_sizes_m, kn_linear, mill_quantities, rock_mass_kg)
 
 
 def test_defaults_are_thesis_tables_3_1_and_3_2():
@@ -31,7 +31,7 @@ def test_critical_speed_eq_3_2():
 
 def test_seventy_balls_at_J_0_2():
     assert ball_count(0.2, 0.2, 0.16, 0.0254, 0.4) == 70
-    assert derive(MillConfig()).n_balls == 70
+    assert mill_quantities(MillConfig()).n_balls == 70
     assert ball_count(0.4, 0.2, 0.16, 0.0254, 0.4) == 141
 
 
@@ -39,7 +39,7 @@ def test_feed_split_and_rock_mass():
     s = feed_sizes_m(6.675e-3, 5)
     assert s[0] == pytest.approx(6.675e-3) and s[-1] == pytest.approx(6.675e-3 * 2 ** -0.4)
     assert s.min() > 6.675e-3 / math.sqrt(2)  # stays inside the sqrt(2) class
-    d = derive(MillConfig())
+    d = mill_quantities(MillConfig())
     m = d.rock_masses * d.rock_counts
     assert m / m.sum() == pytest.approx([0.2] * 5, abs=0.01)  # 20 % by mass each
     assert d.rock_mass_total == pytest.approx(rock_mass_kg(0.5, 0.2, 0.2, 0.16, 3500), rel=0.01)
@@ -48,7 +48,7 @@ def test_feed_split_and_rock_mass():
 
 def test_contact_law_eq_2_41_to_2_46_per_pair():
     c = MillConfig()
-    d = derive(c)
+    d = mill_quantities(c)
     t = d.contacts
     r = d.rock_sizes / 2
     es = effective_modulus(5e8, 0.2, 5e8, 0.2)
@@ -74,7 +74,7 @@ def test_damped_restitution_is_recovered():
 
 
 def test_time_step_is_one_thirtieth_of_shortest_contact():
-    d = derive(MillConfig())
+    d = mill_quantities(MillConfig())
     shortest = min(contact_duration(d.contacts.m_star[i, j], d.contacts.kn[i, j])
                    for i in range(d.contacts.n_types - 1) for j in range(d.contacts.n_types))
     assert d.dt == pytest.approx(shortest / 30)

@@ -15,19 +15,18 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import tiny_config
 
-from pygrind.derived import derive
-from pygrind.engine.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines
 from pygrind.energy.extract import LawTable, Particles, frame_kinematics
 from pygrind.energy.extract.kinematics import CylinderWall, Kinematics
 from pygrind.energy.extract.rebuild import cylinder_rows
-from pygrind.engine.contactlaw import PAIR_STYLE, property_lines
+from pygrind.engine.contact_deck import PAIR_STYLE, property_lines
 from pygrind.engine.deck import cylinder_lines, cylinder_wall_omega
 from pygrind.engine.dumpfiles import BinaryCustomParser, read_custom
+from pygrind.engine.dumps import CYLINDER_MESH, atom_dump_columns, contact_dump_lines
 from pygrind.engine.frame import WORLD_OF_ENGINE, to_engine, world_columns
 from pygrind.geometry import DRUM_AXIS, GRAVITY_M_S2
-
-from conftest import tiny_config
+from pygrind.quantities import mill_quantities
 
 pytestmark = pytest.mark.liggghts
 
@@ -84,7 +83,7 @@ def _deck(cfg, d, placed, run_dir):
 
 def test_cylinder_rows_give_liggghts_wall_force(tmp_path, liggghts):
     cfg = tiny_config(contact={"rolling_friction": 0.0}, energy={"mode": "default"})
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     R = d.geometry.radius_m
     diam = d.type_diameter()
     rng = np.random.default_rng(7)
@@ -175,7 +174,7 @@ def test_cylinder_rows_give_liggghts_wall_force(tmp_path, liggghts):
 
 def test_cylinder_wall_omega_gives_the_drum_speed_at_the_contact():
     """W_t (R - r_t) = omega R: LIGGGHTS moves the wall at W_t times the centre's radius."""
-    d = derive(tiny_config())
+    d = mill_quantities(tiny_config())
     R = d.geometry.radius_m
     r = d.type_diameter() / 2
     w = cylinder_wall_omega(d.omega, R, r)

@@ -12,20 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pygrind.config import MillConfig, dump_toml
-from pygrind.derived import derive
-from pygrind.energy.analysis import energy_spectrum, particle_mean_energy, summary
 from pygrind.cli.energy import register
-from pygrind.engine.dumps import contact_dump_lines
+from pygrind.config import MillConfig, dump_toml
+from pygrind.energy.analysis import energy_spectrum, particle_mean_energy, summary
 from pygrind.energy.extract import EventBuffer, Particles, extract_run, extract_streams
-from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interval_energy, spring_steps,
-                                        interval_form, interval_form_discrete)
+from pygrind.energy.reconstruct import (Law, discrete_end, hermite_peak, interval_energy, interval_form,
+                                        interval_form_discrete, spring_steps)
 from pygrind.energy.store import load_energy
+from pygrind.engine.dumps import contact_dump_lines
+from pygrind.quantities import mill_quantities
 
 #: the synthetic dump streams below have no atoms dump, which the shell cylinder's rows need: the
 #: faceted shell's deck (mill.shell_wall = 'facets'), whose wall rows all come from the wall dump
 CFG = MillConfig().replace(mill={"shell_wall": "facets"})
-D = derive(CFG)
+D = mill_quantities(CFG)
 CT = D.contacts
 
 
@@ -92,7 +92,7 @@ def _spec(every, last_step, wall=False):
 
 def test_interval_form_exact_for_free_oscillator():
     law = Law(kn=CT.kn[1, 1], cn=CT.cn[1, 1], m_star=CT.m_star[1, 1])
-    a, w = law.a, law.omega_d
+    a, w = law.decay_rate, law.omega_d
     h = 7 * D.dt
     t = np.linspace(0, h, 20001)
     x = np.exp(-a * t) * np.sin(w * t) / w
@@ -491,6 +491,7 @@ def test_reader_pieces_follow_the_wanted_size(tmp_path):
     """Each dump is read in pieces of its own size (chunk_bytes: CHUNK_FRAMES frames), so that a dump
     of small frames does not run ahead of one of large frames by many frames per piece."""
     import queue
+
     from pygrind.energy.extract import CHUNK_FRAMES, MIN_READ_BYTES, READ_BYTES, _reader, chunk_bytes
     f = tmp_path / "d.dump"
     f.write_bytes(bytes(range(256)) * 1000)

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
-from pygrind.derived import derive
-from pygrind.engine.dumps import sample_every
 from pygrind.energy.impact import Impact, run_impact
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL
+from pygrind.engine.dumps import sample_every
+from pygrind.quantities import mill_quantities
 
 pytestmark = pytest.mark.liggghts
 
 CFG = MillConfig()
-D = derive(CFG)
+D = mill_quantities(CFG)
 EVERY = sample_every(CFG, D, D.dt)
 
 
@@ -102,7 +102,7 @@ def test_oblique_impact_shows_friction_work(tmp_path, liggghts):
     # without rolling friction (not part of Eq. 3.4 and not in the dumps) the tangential work
     # accounts for the rest of the kinetic energy lost
     cfg = CFG.replace(contact={"rolling_friction": 0.0})
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     ref = run_impact(cfg, Impact(partner="wall", speed_m_s=1.0, angle_deg=30, every=1), tmp_path / "r", d)
     dfl = run_impact(cfg, Impact(partner="wall", speed_m_s=1.0, angle_deg=30), tmp_path / "d", d)
     for r in (ref, dfl):
@@ -114,7 +114,7 @@ def test_oblique_impact_shows_friction_work(tmp_path, liggghts):
 
 
 OBLIQUE_CFG = CFG.replace(contact={"rolling_friction": 0.0})
-OBLIQUE_D = derive(OBLIQUE_CFG)
+OBLIQUE_D = mill_quantities(OBLIQUE_CFG)
 
 
 @pytest.fixture(scope="module")
@@ -153,11 +153,11 @@ def test_stream_modes_extracts_one_trajectory_at_two_intervals(tmp_path, liggght
     every 5 steps extracted from FIFOs side by side; the two see the same collisions. Every 5 steps is
     also extracted from the full pair layout: the short one (ids and shear, the rest rebuilt from the
     atoms dump) gives the same events to the 6 digits of the text dump."""
+    from conftest import TINY_PROFILE, tiny_config
+
     from pygrind.energy.compare import compare_events, stream_modes
     from pygrind.energy.store import load_energy
     from pygrind.engine.runner import run_condition
-
-    from conftest import TINY_PROFILE, tiny_config
     cfg = tiny_config(energy={"mode": "default"}, sim={"stabilization_time_s": 0.0, "record_time_s": 0.01})
     run_condition(cfg, tmp_path / "settled", profile=TINY_PROFILE)
     dirs = stream_modes(tmp_path / "settled", tmp_path / "s", 1500, [5], log=lambda m: None, full_pairs=True)

@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 
 from pygrind.config import load_config
-from pygrind.derived import derive
-from pygrind.engine.dumps import (ATOM_COLUMNS, PAIR_COLUMNS, PAIR_SHEAR_COLUMNS, contact_dump_lines,
-                                  dump_indices)
 from pygrind.energy.extract import (ExtractError, LawTable, Particles, complete_pair_frames, extract_streams,
                                     frame_kinematics, set_exact_radii)
 from pygrind.engine.dumpfiles import BinaryCustomParser, LocalFrame, parse_local_text
+from pygrind.engine.dumps import ATOM_COLUMNS, PAIR_COLUMNS, PAIR_SHEAR_COLUMNS, contact_dump_lines, dump_indices
+from pygrind.quantities import mill_quantities
 
 MILL = Path(__file__).parent / "fixtures" / "liggghts_mill"
 SHORT = [list(PAIR_COLUMNS).index(k) for k in PAIR_SHEAR_COLUMNS]
@@ -27,7 +26,7 @@ def mill(tmp_path_factory):
     ini = tmp_path_factory.mktemp("mill") / "initial.dump"
     ini.write_bytes(gzip.decompress((MILL / "base_initial.dump.gz").read_bytes()))
     cfg = load_config(MILL / "base_config.toml")
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     pair, rep = parse_local_text(gzip.decompress((MILL / "base_pair_full_np1.dump.gz").read_bytes()), 12)
     p = BinaryCustomParser("atoms", len(ATOM_COLUMNS))
     atoms = p.feed((MILL / "base_atoms_np1.bin").read_bytes())
@@ -55,7 +54,7 @@ def _rel(a, b):
 
 def test_short_layout_dumps_the_history_columns():
     cfg = load_config(MILL / "base_config.toml")
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     e = contact_dump_lines(cfg, d, d.dt, {"settle": 0, "rotate": 100}, every=10)
     pair = [ln for ln in e["dump_lines"] if ln.startswith("dump dcpair")][0]
     # LIGGGHTS' order (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1);

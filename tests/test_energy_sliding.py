@@ -25,16 +25,16 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
-from pygrind.derived import derive
 from pygrind.energy import extract as X
 from pygrind.energy import reconstruct as RC
 from pygrind.energy.extract import episodes as tracker_module
 from pygrind.energy.impact import Impact, run_liggghts, write_impact_deck
+from pygrind.quantities import mill_quantities
 
 pytestmark = pytest.mark.liggghts
 
 CFG = MillConfig()
-D = derive(CFG)
+D = mill_quantities(CFG)
 TW = D.contacts.n_types
 KT, CT, MU, KN = (float(getattr(D.contacts, k)[1, TW - 1]) for k in ("kt", "ct", "friction", "kn"))
 R_ROCK = float(D.type_diameter()[1] / 2)

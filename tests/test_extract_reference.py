@@ -181,13 +181,14 @@ def test_one_tracker_per_dump_equals_a_rock_and_a_ball_tracker(tmp_path, monkeyp
     """The extraction runs one tracker per dump (select "both"); a rock and a ball tracker per dump,
     as before, give the same events and energy books bit for bit and the same statistics."""
     import dataclasses
-    from pygrind.derived import derive
+
     from pygrind.energy.extract import Particles, driver
+    from pygrind.quantities import mill_quantities
     from pygrind.runfolder import load_population
 
     run_dir = materialize(tmp_path / "run", slice_dir)
     spec, cfg, paths = driver._read_run_spec(run_dir)
-    derived = derive(cfg, population=load_population(run_dir))
+    derived = mill_quantities(cfg, population=load_population(run_dir))
 
     def extract():
         parts = Particles.from_dump(run_dir / "post" / "initial.dump")   # (its radii are set in place)
@@ -247,8 +248,7 @@ def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, m
     those where secondary wall rows were folded (the fold once left an array in the accelerations'
     name, and such batches took the in-step formula with zero accelerations)."""
     from pygrind.config import load_config
-    from pygrind.energy.extract import Particles, extract_streams
-    from pygrind.energy.extract import episodes
+    from pygrind.energy.extract import Particles, episodes, extract_streams
 
     def no_in_step(*a, **k):
         raise AssertionError("in_step_speed called without accelerations")

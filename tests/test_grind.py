@@ -11,14 +11,13 @@ import pytest
 
 from pygrind.breakage.params import BreakageParameterError, Material
 from pygrind.breakage.progeny import progeny_mass_fractions
-from pygrind.config import MillConfig
-from pygrind.derived import derive, sphere_mass
 from pygrind.cli import grind as commands
+from pygrind.config import MillConfig
 from pygrind.grind.cycle import GrindSettings, load_state, run_grind
 from pygrind.grind.decide import SegmentEvents, decide_segment, walk_segment
-from pygrind.grind.population import (MASS_TOL, class_of, feed_population, progeny_split, regenerate,
-                                      representative_mm)
+from pygrind.grind.population import MASS_TOL, class_of, feed_population, progeny_split, regenerate, representative_mm
 from pygrind.grind.synthetic import SyntheticEngine
+from pygrind.quantities import mill_quantities, sphere_mass
 
 MAT = Material(xE0_Jmm_per_kg=1.0, Eb_J_per_kg=2.0, gamma_D=None)
 
@@ -38,16 +37,16 @@ def test_classes_and_feed():
     assert class_of(rep, s).tolist() == [0, 1, 2, 3, 4]
     cfg = small_cfg()
     pop = feed_population(cfg, MAT)
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     assert pop.n_rocks == d.n_rocks and np.all(pop.size_class == 0)
     assert pop.charge_kg == pytest.approx(d.rock_mass_total, rel=1e-12)
     assert pop.mass_error() == 0.0
-    # an explicit population equal to the feed split reproduces derive(cfg) exactly
-    dp = derive(cfg, population=pop.deck_population())
+    # an explicit population equal to the feed split reproduces mill_quantities(cfg) exactly
+    dp = mill_quantities(cfg, population=pop.deck_population())
     assert np.array_equal(dp.rock_sizes, d.rock_sizes) and np.array_equal(dp.rock_counts, d.rock_counts)
     assert np.array_equal(dp.contacts.kn, d.contacts.kn) and dp.dt == d.dt
     with pytest.raises(ValueError, match=r"population\[1\].count = 0"):
-        derive(cfg, population=[(0.0254, 10, True), (0.005, 0, False)])
+        mill_quantities(cfg, population=[(0.0254, 10, True), (0.005, 0, False)])
     with pytest.raises(BreakageParameterError, match="top_size_mm"):
         feed_population(small_cfg(top_size_mm=2.0), MAT)
 

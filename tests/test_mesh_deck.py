@@ -5,16 +5,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from pygrind.errors import UserError
 from pygrind.config import MillConfig
-from pygrind.derived import derive
-from pygrind.engine.dumps import contact_dump_lines
 from pygrind.engine.deck import RECORD_LEAD_S, build_deck
+from pygrind.engine.dumps import contact_dump_lines
 from pygrind.engine.frame import to_world
 from pygrind.engine.mesh import (LIFTER_MAX_ASPECT, caps_mesh, drum_mesh, engine_meshes, lifter_mesh, mesh_quality,
                                  shell_facet_count, shell_mesh, write_engine_stl)
 from pygrind.engine.profile import LiggghtsProfile
+from pygrind.errors import UserError
 from pygrind.geometry import DrumGeometry
+from pygrind.quantities import mill_quantities
 
 
 def test_lifter_dimensions_fig_3_1():
@@ -114,7 +114,7 @@ def _matrix(deck_text, name):
 
 def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     cfg = MillConfig()
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     deck = build_deck(cfg, d)
     for name in ("settle.in", "rotate.in"):
         text = deck.decks[name]
@@ -135,6 +135,7 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     xyz = to_world(np.array(re.findall(r"create_atoms 1 single (\S+) (\S+) (\S+) units box", st), float))
     assert len(xyz) == d.n_balls == 70 and f"set type 1 diameter {d.type_diameter()[0]:.8g}" in st
     from scipy.spatial.distance import pdist
+
     from pygrind.geometry import DrumGeometry
     g = DrumGeometry.from_config(cfg)
     assert pdist(xyz).min() > 25.4e-3 and np.hypot(xyz[:, 0], xyz[:, 2]).max() + 12.7e-3 < g.inner_clear_radius_m()
@@ -143,9 +144,9 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     counts = np.diff([d.n_balls] + [int(c) for _, c in ins])
     assert list(counts) == [int(c) for c in d.rock_counts]
     # J = 0.4 fits the lattice (random insertion jammed at 115 of 141 balls); J = 0.9 does not
-    assert len(re.findall("create_atoms 1", build_deck(cfg.replace(balls={"filling_J": 0.4}), derive(cfg.replace(balls={"filling_J": 0.4}))).decks["settle.in"])) == 141
+    assert len(re.findall("create_atoms 1", build_deck(cfg.replace(balls={"filling_J": 0.4}), mill_quantities(cfg.replace(balls={"filling_J": 0.4}))).decks["settle.in"])) == 141
     with pytest.raises(UserError, match="balls: .* do not fit"):
-        build_deck(cfg.replace(balls={"filling_J": 0.9}), derive(cfg.replace(balls={"filling_J": 0.9})))
+        build_deck(cfg.replace(balls={"filling_J": 0.9}), mill_quantities(cfg.replace(balls={"filling_J": 0.9})))
     # soft start: capped steps (1 m/s), then nve/sphere for the rest of the settling time
     soft = re.search(r"fix\s+integr all nve/limit absolute (\S+)\n(?:.*\n)*?run\s+(\d+)\nunfix\s+integr\nfix\s+integr all "
                      r"nve/sphere\nrun\s+(\d+)", st)
@@ -187,7 +188,7 @@ def test_processor_grid_splits_the_axis_first():
 
     def grid(n, deck="settle.in", energy="default", **mill):
         cfg = MillConfig().replace(mill=mill or {}, energy={"mode": energy})
-        text = build_deck(cfg, derive(cfg), ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
+        text = build_deck(cfg, mill_quantities(cfg), ranks=stage_ranks(cfg, LiggghtsProfile(n_ranks=n))).decks[deck]
         return re.search(r"^processors\s+(\d+) (\d+) (\d+)$", text, re.M).groups()
     # the engine frame (pygrind.engine.frame): the drum axis is the engine's x, the world's x its z
     assert grid(1) == ("1", "1", "1")
@@ -230,12 +231,12 @@ def test_insertion_shortfall_is_an_error_naming_the_type():
     with pytest.raises(EngineError, match=r"placed only 58 of 70 particles of atom type 1 \(25.4 mm"):
         check_insertion(short, dict(enumerate(expected, start=1)), diam)
     # a deck records what each of its insert/pack fixes must place: the rocks (the balls are on a lattice)
-    d = derive(MillConfig())
+    d = mill_quantities(MillConfig())
     assert build_deck(MillConfig(), d).inserted == {t: int(c) for t, c in enumerate(d.rock_counts, start=2)}
 
 
 def test_prepare_run_builds_the_geometry_once(tmp_path, monkeypatch):
-    """Derive once: meshes, deck and dump spec share the one DrumGeometry of derive()."""
+    """Derive once: meshes, deck and dump spec share the one DrumGeometry of mill_quantities()."""
     from pygrind.engine.runner import prepare_run
     from pygrind.geometry import DrumGeometry
     calls = []
@@ -246,7 +247,7 @@ def test_prepare_run_builds_the_geometry_once(tmp_path, monkeypatch):
         return orig(cls, cfg)
     monkeypatch.setattr(DrumGeometry, "from_config", classmethod(counting))
     cfg = MillConfig()
-    run = prepare_run(cfg, tmp_path / "run", derive(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
+    run = prepare_run(cfg, tmp_path / "run", mill_quantities(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
     assert len(calls) == 1
     assert (tmp_path / "run" / "meshes" / "lifters.stl").exists() and "rotate.in" in run.deck.decks
     assert run.deck.energy["shell"] is None and run.deck.energy["cylinder"]["radius_m"] == run.derived.geometry.radius_m

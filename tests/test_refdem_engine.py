@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
-from pygrind.derived import derive
 from pygrind.geometry import DrumGeometry
+from pygrind.quantities import mill_quantities
 from pygrind.refdem.run import build_engine, drum_motion_fn
 from pygrind.refdem.walls import LIFTER0, AnalyticDrum
 
@@ -86,7 +86,7 @@ def test_near_list_and_drum_candidates_find_every_contact_through_rebuilds():
     """Over a settling and a turning stretch (Verlet and near lists rebuilt many times, lifter candidates
     taken again as the drum turns), the contacts the engine handles each step are all the touching
     pairs and drum contacts, no more."""
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     eng = build_engine(TINY, d)
     eng.step(3500)                                 # (the lattice falls onto the drum's bottom)
     checked = 0
@@ -116,7 +116,7 @@ def _pair_state(eng):
 def test_contact_state_survives_rebuilds_and_restarts_after_flush():
     """A pair contact that goes on through a Verlet-list rebuild (entries renumbered) keeps its episode
     (start time, impact speed); flush_active ends every contact, and those still touching start anew."""
-    eng = build_engine(TINY, derive(TINY))
+    eng = build_engine(TINY, mill_quantities(TINY))
     eng.step(5000)
     kept = 0
     for _ in range(3000):
@@ -142,7 +142,7 @@ def test_contact_state_survives_rebuilds_and_restarts_after_flush():
 
 
 def test_particle_arrays_given_later_and_a_new_drum_motion_are_taken_over():
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     eng = build_engine(TINY, d)
     eng.step(50)
     p = eng.p
@@ -162,13 +162,14 @@ def _run_tiny(root: Path, out: Path) -> None:
     code = (
         "import sys, numpy as np\n"
         "from pygrind.config import MillConfig\n"
-        "from pygrind.derived import derive\n"
+        "try:\n    from pygrind.quantities import mill_quantities\n"
+        "except ImportError:\n    from pygrind.derived import derive as mill_quantities   # the reference revision\n"
         "from pygrind.refdem.run import build_engine, drum_motion_fn\n"
         "cfg = MillConfig().replace(name='tiny', mill={'diameter_mm': 80.0, 'length_mm': 30.0, 'n_lifters': 4,"
         " 'lifter_height_mm': 5.0, 'speed_fraction': 0.8}, balls={'diameter_mm': 10.0, 'filling_J': 0.15},"
         " rock={'top_size_mm': 3.0, 'n_sizes': 2, 'filling_U': 0.3}, sim={'dt_fraction': 0.1,"
         " 'settle_time_s': 0.05, 'stabilization_time_s': 0.02, 'record_time_s': 0.03})\n"
-        "d = derive(cfg)\n"
+        "d = mill_quantities(cfg)\n"
         "eng = build_engine(cfg, d)\n"
         "eng.drum_motion = drum_motion_fn(1e9, d.omega)\n"
         "eps = []\n"

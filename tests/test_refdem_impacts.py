@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
-from pygrind.derived import derive
 from pygrind.geometry import DrumGeometry
+from pygrind.quantities import mill_quantities
 from pygrind.refdem.energy import allocate
 from pygrind.refdem.engine import Particles, RefDEM
 from pygrind.refdem.walls import AnalyticDrum
@@ -33,7 +33,7 @@ def analytic(m_star, kn, cn, v):
 def impact(case: str, dt_fraction: float, v=1.0):
     """Run one binary impact without gravity; returns (engine, episode dict, pre/post data, trace)."""
     cfg = CFG.replace(sim={"dt_fraction": dt_fraction})
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     tb = d.contacts
     rr, mr = d.rock_sizes[0] / 2, d.rock_masses[0]
     rb, mb = d.d_ball / 2, d.ball_mass
@@ -109,7 +109,7 @@ def test_exact_bookkeeping_at_production_time_step():
 
 def test_oblique_impact_with_friction_energy_balance():
     """Oblique rock-rock impact with spin: sliding and rolling friction; every joule is accounted for."""
-    d = derive(CFG.replace(sim={"dt_fraction": 1.0 / 300.0}))
+    d = mill_quantities(CFG.replace(sim={"dt_fraction": 1.0 / 300.0}))
     rr, mr = d.rock_sizes[0] / 2, d.rock_masses[0]
     p = Particles.make([[-rr - 1e-4, 0, 0.3 * rr], [rr + 1e-4, 0, -0.3 * rr]], rr, mr, 2,
                        v=[[1.0, 0, 0.8], [-1.0, 0, -0.8]], w=[[0, 50.0, 0], [0, 0, 0]])
@@ -132,7 +132,7 @@ def test_oblique_impact_with_friction_energy_balance():
 
 
 def test_allocation_shares_and_kinds():
-    d = derive(CFG)
+    d = mill_quantities(CFG)
     is_ball = np.array([True, True, False, False])
     mass = np.array([d.ball_mass, d.ball_mass, 1e-3, 2e-3])
     raw = {"i": np.array([0, 0, 2, 2, 0]), "j": np.array([1, 2, 3, -1, -1]), "elem": np.array([-1, -1, -1, 0, 0]),
@@ -160,7 +160,7 @@ def _still(t):
 
 
 def test_ball_resting_on_drum_bottom_stays_at_rest():
-    d = derive(CFG)
+    d = mill_quantities(CFG)
     g = DrumGeometry.from_config(CFG)
     tb = d.contacts
     rb, mb = d.d_ball / 2, d.ball_mass
@@ -177,7 +177,7 @@ def test_ball_resting_on_drum_bottom_stays_at_rest():
 
 
 def test_dropped_ball_comes_to_rest_without_energy_gain():
-    d = derive(CFG)
+    d = mill_quantities(CFG)
     g = DrumGeometry.from_config(CFG)
     rb, mb = d.d_ball / 2, d.ball_mass
     h = 1e-4

@@ -11,15 +11,14 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import TINY_PROFILE, require_liggghts
 
 from pygrind.config import MillConfig
-from pygrind.derived import derive
-from pygrind.engine.contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from pygrind.engine.contact_deck import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 from pygrind.geometry import DrumGeometry
+from pygrind.quantities import mill_quantities
 from pygrind.refdem.engine import Particles, RefDEM
 from pygrind.refdem.walls import AnalyticDrum
-
-from conftest import TINY_PROFILE, require_liggghts
 
 pytestmark = pytest.mark.liggghts
 
@@ -99,7 +98,7 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_same_trajectory_as_liggghts(tmp_path, case):
     wall, make = CASES[case]
-    d = derive(CFG)
+    d = mill_quantities(CFG)
     atoms = make(d)
     if all(a["type"] != 1 for a in atoms):    # LIGGGHTS wants atom type 1 present: a ball at rest, far away
         atoms.append(dict(type=1, r=d.d_ball / 2, rho=d.rho_ball, x=[0.04, 0.09, 0.04], v=[0, 0, 0], w=[0, 0, 0]))

@@ -8,12 +8,12 @@ import pandas as pd
 import pytest
 
 from pygrind.config import MillConfig, load_config
-from pygrind.derived import derive
 from pygrind.energy.store import load_energy
+from pygrind.quantities import mill_quantities
 from pygrind.refdem import metrics
+from pygrind.refdem.run import SERIES_COLUMNS, Schedule, build_engine, drum_motion_fn, insert_particles, run_refdem
 from pygrind.refdem.walls import shell_facet_deviation_m
 from pygrind.runfolder import RunSummary
-from pygrind.refdem.run import SERIES_COLUMNS, Schedule, build_engine, drum_motion_fn, insert_particles, run_refdem
 
 TINY = MillConfig().replace(
     name="tiny",
@@ -25,7 +25,7 @@ TINY = MillConfig().replace(
 
 
 def test_insertion_has_no_overlaps_and_right_counts():
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     p = insert_particles(TINY, d)
     assert (p.ptype == 1).sum() == d.n_balls
     np.testing.assert_array_equal(np.bincount(p.ptype)[2:], d.rock_counts)
@@ -41,7 +41,7 @@ def test_insertion_has_no_overlaps_and_right_counts():
 
 def test_energy_balance_in_turning_drum():
     """KE + PE change = drum work - (dashpot + tangential + rolling) - stored contact energy, to 2 %."""
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     eng = build_engine(TINY, d)
     eng.drum_motion = drum_motion_fn(0.0, d.omega)
     eng.rot, eng.omega = eng.drum_motion(eng.t)
@@ -78,7 +78,7 @@ def run_dir(tmp_path_factory):
 
 
 def test_run_folder_outputs(run_dir):
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     sch = Schedule.from_config(TINY, d)
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["engine"]["name"] == "refdem" and s["status"] == "complete" and s["steps"]["total"] == sch.n_steps
@@ -143,7 +143,7 @@ def load_config_from_text(text, tmp=None):
 
 
 def test_metrics_on_run(run_dir):
-    d = derive(TINY)
+    d = mill_quantities(TINY)
     pw = metrics.mean_power_W(run_dir)
     assert pw == pytest.approx(json.loads((run_dir / "summary.json").read_text())["mean_power_W_after_stabilization"], rel=0.2)
     vb, vr = metrics.mean_speeds_m_s(run_dir)
@@ -188,6 +188,7 @@ def test_charge_angle_definition_on_synthetic_snapshot():
 
 def test_cli_refdem_command(tmp_path, capsys):
     import argparse
+
     from pygrind.cli import refdem as commands
     ap = argparse.ArgumentParser()
     commands.register(ap.add_subparsers())
@@ -262,7 +263,7 @@ def test_a_settled_bed_of_other_atom_types_is_refused_before_anything_is_written
     against the condition's contact table and writes nothing when they do not fit."""
     from pygrind.errors import UserError
     from pygrind.refdem.engine import Particles
-    n_types = derive(TINY).contacts.n_types - 1
+    n_types = mill_quantities(TINY).contacts.n_types - 1
     bed = Particles.make(np.zeros((2, 3)), 0.005, 0.001, [1, n_types + 1])
     with pytest.raises(UserError, match=rf"settled bed: atom types 1-{n_types + 1}, but this condition has "
                                         rf"types 1-{n_types}"):

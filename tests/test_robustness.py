@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def tree_hash(root: Path) -> str:
     """Hash of a folder tree: names, kinds, link targets and file contents (links never followed)."""
     h = hashlib.sha256()
-    for dirpath, dirs, files in os.walk(root, followlinks=False):
+    for dirpath, dirs, files in os.walk_collisions(root, followlinks=False):
         dirs.sort()
         for name in sorted(dirs + files):
             p = Path(dirpath) / name
@@ -426,10 +426,10 @@ def test_overwrite_leaves_nothing_of_the_old_run(tmp_path, capsys):
 
 def test_symlinked_outputs_are_replaced_not_followed(tmp_path):
     """prepare_run into a folder whose config.toml, settle.in and meshes are planted links."""
-    from pygrind.derived import derive
     from pygrind.engine.dumps import contact_dump_lines
     from pygrind.engine.profile import LiggghtsProfile
     from pygrind.engine.runner import prepare_run
+    from pygrind.quantities import mill_quantities
     victim = tmp_path / "victim.txt"
     victim.write_text("keep me")
     run = tmp_path / "run"
@@ -438,7 +438,7 @@ def test_symlinked_outputs_are_replaced_not_followed(tmp_path):
         (run / rel).symlink_to(victim)
     cfg = MillConfig().replace(mill={"diameter_mm": 80, "length_mm": 40, "lifter_height_mm": 6},
                                balls={"diameter_mm": 12}, rock={"top_size_mm": 4, "n_sizes": 1})
-    prepare_run(cfg, run, derive(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
+    prepare_run(cfg, run, mill_quantities(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
     assert victim.read_text() == "keep me"
     assert not (run / "config.toml").is_symlink() and "[mill]" in (run / "config.toml").read_text()
 

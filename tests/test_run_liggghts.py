@@ -4,16 +4,15 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import TINY_PROFILE, tiny_config
 
 import pygrind
 from pygrind.cli import main
 from pygrind.engine.readers import read_snapshots
 from pygrind.engine.runner import run_condition
-from pygrind.derived import derive
 from pygrind.errors import EngineError
+from pygrind.quantities import mill_quantities
 from pygrind.runfolder import RunSummary
-
-from conftest import TINY_PROFILE, tiny_config
 
 pytestmark = pytest.mark.liggghts
 
@@ -66,7 +65,7 @@ def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):
     cfg = tiny_config()
     # a launcher that runs liggghts on a deck with a command LIGGGHTS rejects
     from pygrind.engine import runner
-    runner.prepare_run(cfg, tmp_path / "bad", derive(cfg), TINY_PROFILE)
+    runner.prepare_run(cfg, tmp_path / "bad", mill_quantities(cfg), TINY_PROFILE)
     (tmp_path / "bad" / "settle.in").write_text("atom_style granular\nthis_is_not_a_command\n")
     with pytest.raises(EngineError) as e:
         runner.execute_stage(TINY_PROFILE, tmp_path / "bad", "settle.in", "log.settle", 10, 0, 1e-5, "settle")
@@ -115,10 +114,11 @@ def test_engine_stopped_when_extractor_dies(tmp_path, liggghts, when):
     then stays). Nothing here depends on which process reaches the disk first."""
     import subprocess
     import sys
+
     from pygrind.engine import runner
     cfg = tiny_config(sim={"settle_time_s": 2.0})
     run = tmp_path / "w"
-    deck = runner.prepare_run(cfg, run, derive(cfg), TINY_PROFILE).deck
+    deck = runner.prepare_run(cfg, run, mill_quantities(cfg), TINY_PROFILE).deck
     code = ("import sys" if when == "before_start" else
             "import os, sys, time\n"
             "t = time.time() + 120\n"

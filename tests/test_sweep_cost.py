@@ -4,14 +4,14 @@ import json
 import pytest
 
 from pygrind.config import load_config
-from pygrind.derived import derive
 from pygrind.errors import UserError
+from pygrind.quantities import mill_quantities
 from pygrind.scaleup.cost import makespan_s, measured_throughput, point_work
 
 
 def test_point_work_is_particles_times_steps_and_grows_with_J():
     cfg = load_config(None, ["sim.settle_time_s=0.5", "sim.stabilization_time_s=1", "sim.record_time_s=2"])
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     assert point_work(cfg) == pytest.approx((d.n_balls + d.n_rocks) * 3.5 / d.dt)
     # J = 0.4 at the same U: twice the balls and twice the rocks in the interstices, same time step
     assert point_work(load_config(None, ["balls.filling_J=0.4", "sim.settle_time_s=0.5",

@@ -98,7 +98,7 @@ def test_require_and_units():
 
 
 def test_old_names_still_import():
-    from pygrind.breakage.direct import ConvergenceWarning
+    from pygrind.breakage.headline import ConvergenceWarning
     from pygrind.breakage.params import BreakageParameterError
     from pygrind.config import ConfigError
     from pygrind.energy.store import EnergyDataError

@@ -90,8 +90,8 @@ def _revolution_s(attrs: dict) -> float | None:
     """Drum revolution period (s) of the run's condition (config_toml attribute), None if unknown."""
     try:
         from ..config import from_dict
-        from ..derived import derive
-        return 60.0 / derive(from_dict(tomllib.loads(attrs.get("config_toml", "") or ""))).rpm
+        from ..quantities import mill_quantities
+        return 60.0 / mill_quantities(from_dict(tomllib.loads(attrs.get("config_toml", "") or ""))).rpm
     except Exception:   # noqa: BLE001 - an older or foreign file: the bootstrap falls back to T/4
         return None
 

@@ -4,7 +4,7 @@ weakening measure of §3.4.2.
 Each effective collision of an unbroken rock breaks it when a seeded uniform random number is
 below P_B (Eq. 3.5); unbroken rocks are weakened after each effective collision (Eqs. 3.9-3.12) if
 gamma_D is set; broken rocks get t10 from Eq. (3.13) and progeny fractions (§3.3.2).  Histories
-are repeated cyclically in time beyond the DEM window (as in :mod:`pygrind.breakage.rate`), so the
+are repeated cyclically in time beyond the DEM window (as in :mod:`pygrind.breakage.cyclic`), so the
 replay's expectation is exactly ``rate.survival_collision`` and the two converge as rocks are added.
 The same seed gives the same result.
 """
@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ValidationError
-from ..fileio import atomic_write_json
 from ..figures import render
+from ..fileio import atomic_write_json
 from ..validation import check, integer
+from .cyclic import survival_collision, time_grid_s, walk_collisions
 from .histories import Histories, load_histories
 from .params import Material
 from .progeny import progeny_mass_fractions
-from .rate import survival_collision, time_grid_s, walk
 
 #: most points of a run replay's time grid (each costs a pass over every rock's history)
 MAX_REPLAY_TIMES = 100_000
@@ -43,7 +43,7 @@ def replay(h: Histories, mat: Material, t_s, seed: int, size_basis: str = "parti
            progeny_family: str = "rosin_rammler") -> ReplayResult:
     """Seeded replay of h (usually one size class) over the grid t_s (s)."""
     rng = np.random.default_rng(seed)
-    wk = walk(h, mat, t_s, rng, size_basis)
+    wk = walk_collisions(h, mat, t_s, rng, size_basis)
     w = h.mass_kg / h.mass_kg.sum()
     sim = (wk.break_time_s[None, :] > wk.t_s[:, None]).astype(float) @ w
     exp_ = np.exp(wk.log_survival).T @ w

@@ -4,11 +4,11 @@
 :class:`RateResult` holds it and gives ``.table`` (one row per size class), ``.to_dict()`` /
 ``.save()`` (rate.json), ``.plot()`` (first_order.png, survival.png) and ``.report()`` (text).
 
-* Headline (:mod:`pygrind.breakage.direct`): S_dem per size class on the real record with its
+* Headline (:mod:`pygrind.breakage.headline`): S_dem per size class on the real record with its
   time-block jackknife 95 % interval and its drift between T/2 and T, without weakening and, if the
   material has gamma_D, with Tavares-King weakening; the same headline on the other energy basis for
   the top class (only when energy data, not bare histories, are given).
-* Secondary estimators (:mod:`pygrind.breakage.rate`): Eqs. (3.20), (3.21), (3.23) and the
+* Secondary estimators (:mod:`pygrind.breakage.cyclic`): Eqs. (3.20), (3.21), (3.23) and the
   first-order slopes (Eq. 2.2) on the window repeated cyclically, with and without weakening.
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ import pandas as pd
 from ..energy.store import ENERGY_FILE, RATE_EVENT_COLUMNS, EnergyData
 from ..errors import UserError
 from ..fileio import atomic_write_bytes, atomic_write_text
+from .cyclic import ClassRate, class_rates
 from .histories import Histories, histories_from_energy, load_run_energy
 from .params import Material
-from .rate import ClassRate, class_rates
 
 RATE_FILE = "rate.json"
 UNITS = {"S": "1/min", "size_mm": "mm", "t_s": "s"}
@@ -43,8 +43,8 @@ def analysis_dir(run_dir) -> Path:
 
 
 def headline_rates(h: Histories, mat: Material, classes, size_basis: str, block_s: float | None) -> list[dict]:
-    """Headline S (pygrind.breakage.direct) per class, without and (if set) with weakening."""
-    from .direct import ConvergenceWarning, headline_rate
+    """Headline S (pygrind.breakage.headline) per class, without and (if set) with weakening."""
+    from .headline import ConvergenceWarning, headline_rate
     if block_s is not None and not (block_s > 0 and 3 * block_s <= h.T_rec_s):
         raise UserError(f"--block-s = {block_s}; allowed (0, T/3] = (0, {h.T_rec_s / 3:.4g}] s for this "
                         f"{h.T_rec_s:.4g} s record")

@@ -15,10 +15,10 @@ import pandas as pd
 from scipy.linalg import lstsq
 
 from ..figures import render
-from .direct import S_dem
+from .cyclic import S_eq320_many, S_eq321
+from .headline import S_dem
 from .histories import Histories
 from .params import Material
-from .rate import S_eq320_many, S_eq321
 
 
 def loglog_slope(x, y) -> float:
@@ -38,7 +38,7 @@ def rate_grid(feeds: Sequence[Histories], Einf: Iterable[float], x0f: Iterable[f
               xE0: Iterable[float], base: Material | None = None, size_basis: str = "particle",
               top_class_only: bool = True) -> pd.DataFrame:
     """S (1/min) of the top class of every feed for every parameter combination: the headline S on
-    the real record (S_dem, :mod:`pygrind.breakage.direct`), Eq. (3.20) and Eq. (3.21).
+    the real record (S_dem, :mod:`pygrind.breakage.headline`), Eq. (3.20) and Eq. (3.21).
 
     Columns: feed, x_mm (class upper sieve), Einf, x0f, chi, xE0, S_dem, S_eq320, S_eq321."""
     base = base or Material()

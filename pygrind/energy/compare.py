@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from ..config import load_config
-from ..derived import derive
 from ..engine.dumps import contact_dump_lines
 from ..engine.launch import engine_command, run_engine
 from ..engine.profile import resolve_profile
 from ..errors import EngineError
+from ..quantities import mill_quantities
 from ..signals import python_child_env
 
 _TS = b"ITEM: TIMESTEP\n"
@@ -44,7 +44,7 @@ def copy_settled_run(src: str | Path, dst: str | Path):
     for f in ("initial.dump", "settled.restart"):
         shutil.copy(src / "post" / f, dst / "post" / f)
     cfg = load_config(dst / "config.toml")
-    return cfg, derive(cfg), json.loads((src / "deck_columns.json").read_text())
+    return cfg, mill_quantities(cfg), json.loads((src / "deck_columns.json").read_text())
 
 
 def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[str], steps: int) -> str:

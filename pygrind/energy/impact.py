@@ -3,7 +3,7 @@
 Used by the acceptance tests of the energy extraction (a collision whose exact dissipation is known
 from the kinetic energy it removes, ½ m* v² (1 - e²) for a normal impact) and to make the small
 real-run fixtures of the dump parsers. The contact law lines are those of the mill deck
-(:mod:`pygrind.engine.contactlaw`) for the same `MillConfig`, so kn, C_n, kt, C_t and mu are the
+(:mod:`pygrind.engine.contact_deck`) for the same `MillConfig`, so kn, C_n, kt, C_t and mu are the
 mill's per type pair. No gravity: the impact is free, so the kinetic energy lost is the dissipation.
 
 Atom types are the mill's (1 ball, 2.. rock sizes, last = wall).
@@ -18,14 +18,13 @@ import numpy as np
 import trimesh
 
 from ..config import MillConfig
-from ..derived import Derived, derive
-from ..engine.contactlaw import (PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS,
-                                 property_lines)
+from ..engine.contact_deck import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 from ..engine.dumpfiles import last_frame
 from ..engine.dumps import contact_dump_lines
 from ..engine.launch import run_engine
 from ..engine.profile import LiggghtsProfile, resolve_profile
 from ..errors import EngineError
+from ..quantities import MillQuantities, mill_quantities
 from .extract import Particles, extract_streams
 
 
@@ -64,13 +63,13 @@ def _wall_stl(path: Path, half: float) -> None:
 
 
 def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, n_steps: int | None = None,
-                      derived: Derived | None = None) -> dict:
+                      derived: MillQuantities | None = None) -> dict:
     """Write in.impact (+ wall.stl) into run_dir; returns the contact-dump dict (contact_dump_lines).
 
     The two bodies start 0.5 contact durations of travel apart, so the impact is complete after
     about 2 contact durations; n_steps defaults to that plus margin.
     """
-    d = derived or derive(cfg)
+    d = derived or mill_quantities(cfg)
     run_dir = Path(run_dir)
     (run_dir / "post").mkdir(parents=True, exist_ok=True)
     ct = d.contacts
@@ -187,11 +186,11 @@ class ImpactResult:
         return 0.5 * self.m_star_kg * self.v_normal_m_s ** 2 * (1 - e ** 2)
 
 
-def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: Derived | None = None,
+def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: MillQuantities | None = None,
                profile: LiggghtsProfile | None = None) -> ImpactResult:
     """Write, run (1 rank, the profile's executable) and extract one binary impact; the contact dumps
     are plain files here."""
-    d = derived or derive(cfg)
+    d = derived or mill_quantities(cfg)
     run_dir = Path(run_dir)
     e = write_impact_deck(cfg, imp, run_dir, derived=d)
     run_liggghts(run_dir, profile=profile)

@@ -63,7 +63,7 @@ def _basis(t, a, w, h, w2=None):
 
 def interval_form(law: Law, h: float) -> np.ndarray:
     """Q (4x4) with ∫_0^h u(t)² dt = dᵀ Q d, d = (δ_a, u_a, δ_b, u_b); δ(t) in the law's span."""
-    a, w, w2 = law.a, law.omega_d, law.w2
+    a, w, w2 = law.decay_rate, law.omega_d, law.omega_d2_signed
     f0, d0 = _basis(np.array([0.0]), a, w, h, w2)
     f1, d1 = _basis(np.array([h]), a, w, h, w2)
     M = np.vstack([f0[:, 0], d0[:, 0], f1[:, 0], d1[:, 0]])   # data = M @ coeff
@@ -82,7 +82,7 @@ def interval_form_discrete(law: Law, dt: float, k: int) -> np.ndarray:
     Q is not positive definite (w_n w_{n+1} < 0 is possible): for data the law cannot join the
     caller falls back to the trapezoid (pygrind.energy.extract)."""
     h = k * dt
-    a, w, w2 = law.a, law.omega_d, law.w2
+    a, w, w2 = law.decay_rate, law.omega_d, law.omega_d2_signed
     f0, d0 = _basis(np.array([0.0]), a, w, h, w2)
     f1, d1 = _basis(np.array([h]), a, w, h, w2)
     M = np.vstack([f0[:, 0], d0[:, 0], f1[:, 0], d1[:, 0]])

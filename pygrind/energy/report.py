@@ -14,10 +14,10 @@ import numpy as np
 import pandas as pd
 
 from ..config import from_dict
-from ..derived import derive
 from ..errors import UserError
 from ..figures import render
 from ..fileio import atomic_write_json
+from ..quantities import mill_quantities
 from ..runfolder import check_not_killed
 from .analysis import energy_spectrum, log_edges, particle_mean_energy, run_energy_balance, summary
 from .store import EnergyData, EnergyDataError, load_energy
@@ -87,7 +87,7 @@ def energy_balance_of(run_dir: Path, data) -> dict | None:
     folder = run_dir if run_dir.is_dir() else run_dir.parent
     a = data.attrs
     if a.get("engine") == "liggghts" and a.get("config_toml"):
-        omega = derive(from_dict(tomllib.loads(a["config_toml"]))).omega
+        omega = mill_quantities(from_dict(tomllib.loads(a["config_toml"]))).omega
         bal = run_energy_balance(folder, omega, float(a["dt_s"]), float(a["t_record_start_s"]))
         if bal is not None:
             return bal

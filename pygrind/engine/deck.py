@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 import re
-from importlib import resources
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from string import Template
 
@@ -19,9 +19,9 @@ import numpy as np
 from ..config import MillConfig
 from ..errors import UserError
 from ..fileio import atomic_write_json, atomic_write_text
-from ..derived import Derived
 from ..geometry import DRUM_AXIS, GRAVITY_M_S2
-from .contactlaw import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
+from ..quantities import MillQuantities
+from .contact_deck import PAIR_STYLE, WALL_MODEL, WALL_MODEL_KEYWORDS, property_lines
 from .frame import snapshot_columns, snapshot_variable_lines, to_engine, vector_text
 from .profile import LiggghtsProfile
 
@@ -203,7 +203,7 @@ def cylinder_wall_omega(omega_rad_s: float, radius_m: float, type_radius_m) -> n
     return omega_rad_s * radius_m / (radius_m - r)
 
 
-def cylinder_lines(d: Derived, omega_rad_s: float, torque: bool) -> tuple[list[str], str | None]:
+def cylinder_lines(d: MillQuantities, omega_rad_s: float, torque: bool) -> tuple[list[str], str | None]:
     """The shell cylinder as LIGGGHTS' primitive wall (engine axis x, radius R), one `fix wall/gran`
     per particle type (`cylinder_wall_omega`; group wall_tK = type K), turning about the drum axis at
     omega_rad_s (0: still). torque: also store each fix's wall force per atom and sum the torque of
@@ -230,7 +230,7 @@ def cylinder_lines(d: Derived, omega_rad_s: float, torque: bool) -> tuple[list[s
     return lines, "c_tq_cyl"
 
 
-def build_deck(cfg: MillConfig, derived: Derived, energy_lines=None, has_lifters: bool | None = None,
+def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_lifters: bool | None = None,
                ranks: dict[str, int] | None = None) -> Deck:
     """Both stage decks, in LIGGGHTS' engine frame (pygrind.engine.frame), of the condition and its
     derived quantities. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,

@@ -23,7 +23,7 @@ velocity), so some of the full layout's pair rows carry a wrong F_n at 2 ranks (
 docs/validation.md, design measurements). Wall rows keep the full layout: their normal is the mesh's.
 
 From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
-:mod:`pygrind.derived`) the extractor recovers, at each sample,
+:mod:`pygrind.quantities`) the extractor recovers, at each sample,
   * the normal approach speed u = (F_n - kn delta) / C_n  (F_n signed: Fn = kn delta + C_n u,
     `normal_model_hooke_stiffness.h` with absolute damping), so the normal damping power C_n u²
     of Eq. (3.4) is exact at every sample, without velocities or positions in the dump;
@@ -59,11 +59,11 @@ from __future__ import annotations
 import math
 
 from ..config import MillConfig
-from ..derived import Derived
+from ..geometry import DRUM_AXIS, GRAVITY_M_S2
+from ..quantities import MillQuantities
 from .deck import CYLINDER_FIX, cylinder_wall_omega
 from .frame import WORLD_OF_ENGINE, world_columns, world_order
 from .mesh import shell_facet_count
-from ..geometry import DRUM_AXIS, GRAVITY_M_S2
 
 PAIR_COMPUTE = "cpgl"
 WALL_COMPUTE = "cwgl"
@@ -140,7 +140,7 @@ def atom_dump_columns(engine_frame: bool = True, cylinder_types: int = 0) -> tup
     return eng, names
 
 
-def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
+def sample_every(cfg: MillConfig, derived: MillQuantities, dt: float) -> int:
     """Steps between contact-dump frames: 1 in reference mode, else floor(T_min / (n_s dt))."""
     if cfg.energy.mode == "reference":
         return 1
@@ -148,7 +148,7 @@ def sample_every(cfg: MillConfig, derived: Derived, dt: float) -> int:
     return max(1, int(math.floor(t_min / (cfg.energy.samples_per_contact * dt) + 1e-9)))
 
 
-def contact_dump_lines(cfg: MillConfig, derived: Derived, dt: float, steps: dict, every: int | None = None,
+def contact_dump_lines(cfg: MillConfig, derived: MillQuantities, dt: float, steps: dict, every: int | None = None,
                        fifo: bool = True, wall: bool = True, prefix: str = "post/",
                        gravity_m_s2=GRAVITY_M_S2, kinematics: bool | None = None,
                        wall_omega_rad_s: float | None = None, shell: bool = True,

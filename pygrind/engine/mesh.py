@@ -194,7 +194,7 @@ def _closed_prism(section: np.ndarray, length: float, nz: int, cap2d: np.ndarray
 
 def drum_mesh(cfg: MillConfig, geometry: DrumGeometry) -> trimesh.Trimesh:
     """Watertight drum with end caps and lifters; metres; normals into the free space (geometry: the
-    condition's DrumGeometry, Derived.geometry)."""
+    condition's DrumGeometry, MillQuantities.geometry)."""
     g = geometry
     h = cfg.mill.mesh_max_edge_mm * 1e-3
     sec = g.cross_section(h)                     # (M, 2) in x-z

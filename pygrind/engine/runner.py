@@ -17,6 +17,7 @@ config, decks, meshes, logs and every result written.
 from __future__ import annotations
 
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -29,9 +30,10 @@ from typing import Callable
 from tqdm import tqdm
 
 from ..config import MillConfig, dump_toml
-from ..derived import Derived, derive
 from ..errors import ConfigError, EngineError, UserError
 from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
+from ..provenance import code_version
+from ..quantities import MillQuantities, mill_quantities
 from ..runfolder import POPULATION_FILE, RunSummary, claim_run_dir, release_run_dir
 from ..signals import child_setup, install_sigterm_as_interrupt, python_child_env
 from .deck import Deck, build_deck, stage_ranks
@@ -50,7 +52,7 @@ class PreparedRun:
     population (list of (diameter_m, count, is_ball) per atom type) or None."""
     run_dir: Path
     cfg: MillConfig
-    derived: Derived
+    derived: MillQuantities
     deck: Deck
     profile: LiggghtsProfile
     population: list | None = None
@@ -66,7 +68,7 @@ MAX_PARTICLES = 500_000
 MAX_TRIANGLES = 200_000
 
 
-def check_size(cfg: MillConfig, derived: Derived, force: bool = False) -> dict:
+def check_size(cfg: MillConfig, derived: MillQuantities, force: bool = False) -> dict:
     """The particle and mesh triangle counts of a condition (estimated before anything is built);
     a ConfigError naming the count and the limit if one exceeds MAX_PARTICLES or MAX_TRIANGLES,
     unless force."""
@@ -81,14 +83,14 @@ def check_size(cfg: MillConfig, derived: Derived, force: bool = False) -> dict:
     return n
 
 
-def prepare_run(cfg: MillConfig, run_dir: str | Path, derived: Derived, profile: LiggghtsProfile,
+def prepare_run(cfg: MillConfig, run_dir: str | Path, derived: MillQuantities, profile: LiggghtsProfile,
                 population=None, energy_lines=None) -> PreparedRun:
     """Write config.toml, the meshes and both decks into run_dir (created); return the PreparedRun.
 
-    derived: derive(cfg, population), the quantities the meshes, the decks and the results all use;
+    derived: mill_quantities(cfg, population), the quantities the meshes, the decks and the results all use;
     profile: the ranks per stage the decks' processor grids are written for (deck.stage_ranks);
     population (optional): list of (diameter_m, count, is_ball) per atom type overriding the feed
-    split (pygrind.derived.derive), written to run_dir/population.json as well; energy_lines: the
+    split (pygrind.quantities.mill_quantities), written to run_dir/population.json as well; energy_lines: the
     contact-dump lines function of the deck (pygrind.engine.dumps.contact_dump_lines), needed
     unless energy.mode = 'off'."""
     cfg.validate()
@@ -270,20 +272,34 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     noted in summary.json "collect_problems", never replacing the run's own outcome.
     """
     cfg.validate()
-    d = derive(cfg, population=population)     # derived once: size check, meshes, decks, results
+    d = mill_quantities(cfg, population=population)     # derived once: size check, meshes, decks, results
     check_size(cfg, d, force)
     run_dir = Path(out_dir) if out_dir else default_run_dir(cfg)
     profile = profile or resolve_profile()
     claim_run_dir(run_dir, overwrite)
     try:
         run = prepare_run(cfg, run_dir, d, profile, population=population, energy_lines=contact_dump_lines)
-    except BaseException:
-        release_run_dir(run_dir)
+    except BaseException as e:
+        try:
+            _record_unprepared(cfg, run_dir, e)
+        finally:
+            release_run_dir(run_dir)
         raise
     try:
         return run_stages(run, on_settled, on_recorded)
     finally:
         release_run_dir(run_dir)
+
+
+def _record_unprepared(cfg: MillConfig, run_dir: Path, e: BaseException) -> None:
+    """summary.json of a run stopped while its folder was prepared (mesh, decks), before LIGGGHTS
+    started: status 'interrupted' (Ctrl-C, SIGTERM) or 'failed' with the error, so that the folder
+    reads as a run that did not finish rather than as an unknown folder."""
+    interrupted = isinstance(e, KeyboardInterrupt)
+    RunSummary(status="interrupted" if interrupted else "failed", condition=cfg.to_dict(),
+               error=None if interrupted else (str(e) or type(e).__name__), host=platform.node(),
+               finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"), code=code_version(),
+               extra={"stopped_in": "prepare"}).write(run_dir)
 
 
 def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = None,

@@ -50,17 +50,18 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from ..breakage.cyclic import (S_eq320, first_order_fit, first_order_scatter, survival_collision, survival_no_weakening,
+                               time_grid_s)
 from ..breakage.histories import Histories
 from ..breakage.params import BreakageParameterError, Material
 from ..breakage.progeny import PROGENY_METHODS, X_MIN_MM
-from ..breakage.rate import S_eq320, first_order_fit, first_order_scatter, survival_collision, survival_no_weakening, time_grid_s
 from ..config import MillConfig, dump_toml, from_dict
 from ..energy.analysis import record_run_energy
 from ..energy.store import EnergyData, load_energy
 from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
-from ..fileio import atomic_write_json
 from ..figures import render
+from ..fileio import atomic_write_json
 from ..runfolder import safe_subdir
 from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
@@ -201,7 +202,7 @@ def segment_events(data: EnergyData, pop: Population) -> SegmentEvents:
 def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: float | None = None) -> dict:
     """S of the top size from the first segment's basic energy data (§3.4.3-3.4.4), in 1/min:
 
-    * S_dem: the headline estimator (:mod:`pygrind.breakage.direct`): first-order slope of the
+    * S_dem: the headline estimator (:mod:`pygrind.breakage.headline`): first-order slope of the
       expected survival on the segment's real record, no repetition (with weakening when the
       material has it), with its time-block jackknife interval (S_dem_ci95_per_min);
     * S_eq320: Eq. (3.20), -ln E_S(1 min) with each rock's window load extrapolated;
@@ -215,7 +216,7 @@ def basic_rate(pop: Population, ev: SegmentEvents, mat: Material, t_window_s: fl
     rock's one recorded window, while every cycle is a fresh DEM run whose histories are redrawn;
     with few effective collisions per rock in a window the extrapolation keeps the rocks that
     happened to get none as a never-breaking plateau and underestimates the rate."""
-    from ..breakage.direct import headline_rate
+    from ..breakage.headline import headline_rate
     top = np.flatnonzero(pop.size_class == 0)
     new = -np.ones(pop.n_rocks, int)
     new[top] = np.arange(len(top))

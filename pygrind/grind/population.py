@@ -38,8 +38,8 @@ import numpy as np
 from ..breakage.params import BreakageParameterError, Material
 from ..breakage.progeny import X_MIN_MM, progeny_mass_fractions, sqrt2_sieves_mm
 from ..config import MillConfig
-from ..derived import derive, sphere_mass
 from ..errors import MassBalanceError
+from ..quantities import mill_quantities, sphere_mass
 from ..validation import check, choice
 
 MASS_TOL = 1e-9
@@ -128,7 +128,7 @@ class Population:
         return -uniq, counts, inv
 
     def deck_population(self) -> list[tuple[float, int, bool]]:
-        """(diameter_m, count, is_ball) per atom type for pygrind.derived.derive: balls, then rock
+        """(diameter_m, count, is_ball) per atom type for pygrind.quantities.mill_quantities: balls, then rock
         species largest first (type 2 + species index)."""
         d, n, _ = self.species()
         return [(self.d_ball_m, self.n_balls, True)] + [(float(a), int(b), False) for a, b in zip(d, n)]
@@ -168,7 +168,7 @@ def fresh_strength(mat: Material, d_m) -> tuple[np.ndarray, np.ndarray]:
 
 def feed_population(cfg: MillConfig, mat: Material, x_min_mm: float = X_MIN_MM) -> Population:
     """The single sqrt(2)-class feed of §3.1 (five sizes top * 2^(-0.1 k), 20 % of the mass each)."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     if not cfg.rock.top_size_mm > x_min_mm * math.sqrt(2):
         raise BreakageParameterError(f"rock.top_size_mm = {cfg.rock.top_size_mm} leaves no size class above "
                                      f"x_min = {x_min_mm} mm; allowed > {x_min_mm * math.sqrt(2):.4g} mm")

@@ -2,7 +2,7 @@
 
 Both runs write the common run-folder outputs (series.csv, post/particles.dump, energy.h5), so every
 metric comes from the same functions (`pygrind.refdem.metrics`) and S from the same breakage code
-(`pygrind.breakage.direct.S_dem`, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no weakening).
+(`pygrind.breakage.headline.S_dem`, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no weakening).
 The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
 
 Each ratio carries a 95 % interval and a verdict (:mod:`pygrind.refdem.ratio_intervals`): each run's
@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import t as student_t
 
-from ..breakage.direct import S_dem, jackknife_interval, jackknife_S
+from ..breakage.headline import S_dem, jackknife_interval, jackknife_S
 from ..breakage.histories import load_histories
 from ..breakage.params import Material
 from ..config import MillConfig, dump_toml, load_config
@@ -98,13 +98,13 @@ def _material(xE0: float = 2.0, Eb: float = 8.1):
 
 def top_class_S(run_dir: Path, xE0: float = 2.0, Eb: float = 8.1) -> float:
     """Headline S (1/min) of the top size class for the base material: the DEM's own breakage on the
-    real record (:func:`pygrind.breakage.direct.S_dem`)."""
+    real record (:func:`pygrind.breakage.headline.S_dem`)."""
     return float(S_dem(load_histories(run_dir).of_class(0), _material(xE0, Eb)))
 
 
 def top_class_S_blocks(run_dir: Path, block_s: float, xE0: float = 2.0, Eb: float = 8.1) -> dict:
     """Headline S (1/min) of the top size class on the record cut to whole blocks of block_s and its
-    delete-one-block values (:func:`pygrind.breakage.direct.jackknife_S`), JSON-ready."""
+    delete-one-block values (:func:`pygrind.breakage.headline.jackknife_S`), JSON-ready."""
     S, loo, nb = jackknife_S(load_histories(run_dir).of_class(0), _material(xE0, Eb), block_s)
     return {"S_per_min": float(S), "loo_per_min": [float(v) for v in loo], "n_blocks": int(nb),
             "block_s": float(block_s)}

@@ -6,7 +6,7 @@ Time stepping is velocity-Verlet exactly as LIGGGHTS' ``fix nve/sphere`` orders 
     F, T <- contact law at x(n+1) with the half-step velocities v(n+1/2), w(n+1/2)
     v += dt/2 F/m ;  w += dt/2 T/I                       (final_integrate)
 
-with I = 2/5 m R^2 and the time step of Eq. (3.3) (``derive(cfg).dt``).
+with I = 2/5 m R^2 and the time step of Eq. (3.3) (``mill_quantities(cfg).dt``).
 
 Exact dissipation (Eq. 3.4, "damping force times displacement").  In this scheme the kinetic energy
 measured at half steps changes by exactly sum_n F(n) . (x(n+1) - x(n-1))/2, i.e. the force of step n
@@ -68,8 +68,8 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..derived import ContactTable
 from ..geometry import GRAVITY_M_S2
+from ..quantities import ContactTable
 from .contact import dot_rows
 from .walls import AnalyticDrum
 

@@ -28,11 +28,11 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-from ..breakage.direct import default_block_s
+from ..breakage.headline import default_block_s
 from ..config import from_dict
-from ..derived import derive
 from ..energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, load_energy
 from ..engine.readers import read_snapshots
+from ..quantities import mill_quantities
 from ..runfolder import RunSummary
 
 THRESHOLDS_J_PER_KG = (0.1, 1.0, 3.0)
@@ -199,7 +199,7 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     rocks_next_to_balls.
     """
     cfg = run_config(run_dir)
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     vb, vr = mean_speeds_m_s(run_dir)
     ang = charge_angles(run_dir, d.D / 2, d.d_ball, d.dt)
     out = {"power_W": mean_power_W(run_dir), "ball_speed_m_s": vb, "rock_speed_m_s": vr,
@@ -238,13 +238,13 @@ class RecordBlocks:
 
 def record_blocks(run_dir: str | Path, block_s: float | None = None, data=None) -> RecordBlocks:
     """The run's recording window cut into time blocks of about one drum revolution
-    (:func:`pygrind.breakage.direct.default_block_s`: at least 4, filling the window exactly);
+    (:func:`pygrind.breakage.headline.default_block_s`: at least 4, filling the window exactly);
     data: the run's loaded energy.h5 if at hand."""
     data = load_energy(run_dir) if data is None else data
     t0, t1 = float(data.attr("t_record_start_s")), float(data.attr("t_record_end_s"))
     if not t1 > t0:
         raise ValueError(f"{run_dir}: recording window [{t0}, {t1}] s is empty")
-    d = derive(run_config(run_dir))
+    d = mill_quantities(run_config(run_dir))
     L = default_block_s(t1 - t0, d.period) if block_s is None else float(block_s)
     n = int(math.floor((t1 - t0) / L + 1e-9))
     if n < 2:
@@ -327,7 +327,7 @@ def block_metrics(run_dir: str | Path, block_s: float | None = None) -> dict:
     :func:`run_metrics`' value on the record cut to whole blocks."""
     data = load_energy(run_dir)
     rb = record_blocks(run_dir, block_s, data)
-    d = derive(run_config(run_dir))
+    d = mill_quantities(run_config(run_dir))
     snap, n_snap = snapshot_blocks(run_dir, rb, d.D / 2, d.d_ball, d.dt)
     metrics = {**series_blocks(run_dir, rb), **snap, **event_blocks(data, rb)}
     return {"t_record_start_s": rb.t0_s, "block_s": rb.block_s, "n_blocks": rb.n_blocks, "revolution_s": d.period,

@@ -23,8 +23,8 @@ interval of p maps to an exact interval of rho.  It assumes independent events; 
 clustering (a rock-rock contact gives two rows, collisions come in cascades) but only through a few
 blocks.  The wider of the two intervals is reported, and the row says which.
 
-S (the headline :func:`pygrind.breakage.direct.S_dem`).  A block bootstrap biases S_dem low
-(docs/rate.md), so each run's delete-one-block jackknife (:func:`pygrind.breakage.direct.jackknife_S`)
+S (the headline :func:`pygrind.breakage.headline.S_dem`).  A block bootstrap biases S_dem low
+(docs/rate.md), so each run's delete-one-block jackknife (:func:`pygrind.breakage.headline.jackknife_S`)
 gives its standard error, and the ratio's interval is R exp(+-t_nu sqrt((se_a/S_a)^2 + (se_b/S_b)^2))
 with the Welch-Satterthwaite degrees of freedom nu.
 
@@ -45,7 +45,7 @@ import numpy as np
 from scipy.stats import beta, norm
 from scipy.stats import t as student_t
 
-from ..breakage.direct import jackknife_interval
+from ..breakage.headline import jackknife_interval
 
 LEVEL = 0.95
 N_BOOT = 10000
@@ -170,7 +170,7 @@ def verdict(ratio: float, lo: float, hi: float, band: Band = BAND) -> str:
 
 
 def n_blocks_for(record_s: float, revolution_s: float | None) -> int:
-    """Blocks of a record of record_s (:func:`pygrind.breakage.direct.default_block_s`'s count)."""
+    """Blocks of a record of record_s (:func:`pygrind.breakage.headline.default_block_s`'s count)."""
     if revolution_s is None or not revolution_s > 0:
         return 4
     return max(4, int(math.floor(record_s / revolution_s + 1e-9)))

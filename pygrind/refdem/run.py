@@ -2,7 +2,7 @@
 
 Stages (config ``sim``): all particles are inserted without overlap on a jittered lattice in the lower
 part of the drum (inside the lifter-top circle), fall and settle for ``settle_time_s`` with the drum
-still, then the drum turns at ``derive(cfg).omega`` (rotation angle omega (t - settle)).  Events whose
+still, then the drum turns at ``mill_quantities(cfg).omega`` (rotation angle omega (t - settle)).  Events whose
 contact starts at or after ``settle + stabilization`` are flagged ``stabilized``; the run ends at
 ``settle + stabilization + record_time``.  Times in every output are simulation time from 0.
 
@@ -31,11 +31,11 @@ import pandas as pd
 from tqdm import tqdm
 
 from ..config import MillConfig, dump_toml
-from ..derived import Derived, derive
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
 from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from ..provenance import code_version
+from ..quantities import MillQuantities, mill_quantities
 from ..runfolder import RunSummary
 from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
@@ -57,7 +57,7 @@ class Schedule:
     snap_every: int
 
     @classmethod
-    def from_config(cls, cfg: MillConfig, d: Derived) -> "Schedule":
+    def from_config(cls, cfg: MillConfig, d: MillQuantities) -> "Schedule":
         s = cfg.sim
         t_rec = s.settle_time_s + s.stabilization_time_s
         t_end = t_rec + s.record_time_s
@@ -80,9 +80,9 @@ def _lattice(g: DrumGeometry, r: float, spacing: float, rng: np.random.Generator
     return pts[order]
 
 
-def insert_particles(cfg: MillConfig, d: Derived | None = None) -> Particles:
+def insert_particles(cfg: MillConfig, d: MillQuantities | None = None) -> Particles:
     """Balls (type 1), then rocks (types 2.., largest first, shuffled over the slots), no overlaps."""
-    d = d or derive(cfg)
+    d = d or mill_quantities(cfg)
     g = DrumGeometry.from_config(cfg)
     rng = np.random.default_rng(cfg.sim.seed)
     rb = d.d_ball / 2
@@ -119,9 +119,9 @@ def drum_motion_fn(t_settle_s: float, omega_rad_s: float):
     return motion
 
 
-def build_engine(cfg: MillConfig, d: Derived | None = None, particles: Particles | None = None,
+def build_engine(cfg: MillConfig, d: MillQuantities | None = None, particles: Particles | None = None,
                  t0_s: float = 0.0) -> RefDEM:
-    d = d or derive(cfg)
+    d = d or mill_quantities(cfg)
     g = DrumGeometry.from_config(cfg)
     p = particles or insert_particles(cfg, d)
     return RefDEM(p, d.contacts, d.dt, drum=AnalyticDrum(g),
@@ -179,7 +179,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     instead of inserting and settling here: both engines then turn the same bed.
     """
     cfg.validate()
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     if settled is not None:
         n_types = d.contacts.n_types - 1          # the last type of the contact table is the wall
         if settled.ptype.min() < 1 or settled.ptype.max() > n_types:

@@ -3,7 +3,7 @@
 For every complete point with collision energies the top-size class's histories are read
 (:func:`pygrind.breakage.histories.load_histories`) and S is computed for every material of the
 grid xE0 x E_b: the headline S on the real record with its time-block jackknife interval and drift
-(:func:`pygrind.breakage.direct.headline_rate`; columns S_per_min, S_ci95_lo_per_min,
+(:func:`pygrind.breakage.headline.headline_rate`; columns S_per_min, S_ci95_lo_per_min,
 S_ci95_hi_per_min, S_se_per_min, S_drift), the material in columns xE0_Jmm_per_kg and Eb_J_per_kg,
 Eq. (3.20) as a secondary column (S_eq320_per_min), and optionally the first-order slope with
 Tavares-King weakening (Eqs. 3.9-3.12).  The same DEM energies serve every
@@ -34,15 +34,15 @@ import numpy as np
 import pandas as pd
 from matplotlib import colormaps
 
-from ..breakage.direct import ConvergenceWarning, headline_rate
+from ..breakage.cyclic import S_eq320_many, class_rates, survival_no_weakening, time_grid_s
+from ..breakage.headline import ConvergenceWarning, headline_rate
 from ..breakage.histories import Histories, load_histories
 from ..breakage.params import Material
-from ..breakage.rate import S_eq320_many, class_rates, survival_no_weakening, time_grid_s
 from ..config import load_config
-from ..derived import G_ACC, derive
 from ..errors import UserError
 from ..figures import render
 from ..fileio import atomic_write_json, atomic_write_text
+from ..quantities import G_ACC, mill_quantities
 from ..runfolder import wall_time_s
 from .austin import Condition, austin_factor, wet_dry_coefficient
 from .spec import LIFTER_KEY
@@ -110,7 +110,7 @@ def plausible_energy_bound_J_per_kg(cfg) -> float:
     v = omega R + sqrt(2 g D); a ball of mass m_b hitting a rock of mass m_r can give it at most
     (1/2) m_b v^2 / m_r, a rock-rock or rock-wall contact (1/2) v^2 per kg.  Ten times the larger
     of the two: an event above it means broken energy data, not a hard collision."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     R = d.D / 2.0
     v = d.omega * R + math.sqrt(2 * G_ACC * d.D)
     m_rock = float(np.min(d.rock_masses))

@@ -2,7 +2,7 @@
 wall time a sweep would take on a given number of cores.
 
 A point's work is (balls + rocks) x time steps (settling, stabilisation and record at the condition's
-time step, :func:`pygrind.derived.derive`); the collision-energy extraction and the contact count grow
+time step, :func:`pygrind.quantities.mill_quantities`); the collision-energy extraction and the contact count grow
 with it too.  The throughput is measured, never assumed: particle-steps per wall-second of each
 finished point of a sweep folder (its summary.json: counts, steps, wall time), on the ranks and the
 core sharing that sweep ran with.  The projection schedules the points longest first onto
@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 
 from ..config import MillConfig
-from ..derived import derive
 from ..errors import UserError
+from ..quantities import mill_quantities
 from ..runfolder import wall_time_s
 
 
 def point_work(cfg: MillConfig) -> float:
     """Particle-steps of one point: (balls + rocks) x (settle + stabilisation + record) / dt."""
-    d = derive(cfg)
+    d = mill_quantities(cfg)
     s = cfg.sim
     return float((d.n_balls + d.n_rocks) * (s.settle_time_s + s.stabilization_time_s + s.record_time_s) / d.dt)
 

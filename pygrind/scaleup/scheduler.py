@@ -30,10 +30,10 @@ from typing import Any, Callable
 from tqdm import tqdm
 
 from ..config import ConfigError, MillConfig
-from ..derived import derive
 from ..engine.profile import ENV_FIELDS, PROFILE_ENV, LiggghtsProfile, check_field, resolve_profile
 from ..errors import UserError
 from ..fileio import atomic_write_text, safe_open_for_write
+from ..quantities import mill_quantities
 from ..runfolder import LOCK_FILE
 from ..signals import child_setup, install_sigterm_as_interrupt, python_child_env
 from .cost import format_duration, point_work, project
@@ -357,4 +357,4 @@ def _start_point(spec: SweepSpec, p, sd: Path, python: str, prof: LiggghtsProfil
             moved[p.name] = str(move_aside(pdir))
         proc, log = _spawn(p, sd, python, prof)
         write_status(spec, sd)
-    return _Job(p, proc, _LogTail(pdir, derive(p.cfg).dt), sim_seconds(p.cfg), log)
+    return _Job(p, proc, _LogTail(pdir, mill_quantities(p.cfg).dt), sim_seconds(p.cfg), log)

@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from ...config import MillConfig, dump_toml, load_config
-from ...derived import Derived, derive
 from ...engine.dumpfiles import DumpFormatError
 from ...errors import UserError
+from ...quantities import MillQuantities, mill_quantities
 from ...runfolder import load_population
-from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, EnergyWriter
+from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS
+from ..store import EnergyWriter
 from .allocation import allocate
 from .balance import BalanceBook, BalanceTotals
 from .buffer import EventBuffer
@@ -45,7 +46,7 @@ class Extraction:
     """The trackers of one extraction and what they feed: frames in, allocated events to the buffer."""
 
     def __init__(self, roles, spec: DumpSpec, cfg: MillConfig, parts: Particles, writer: EnergyWriter | None,
-                 derived: Derived):
+                 derived: MillQuantities):
         self.spec, self.cfg, self.parts, self.derived = spec, cfg, parts, derived
         self.laws = LawTable.build(derived, spec.dt_s, spec.every)
         # the per-atom kinematics dump (optional: run folders before it, synthetic tests) has no tracker
@@ -190,12 +191,12 @@ def _stream(extraction: Extraction, streams: DumpStreams) -> tuple[float, list]:
 
 
 def extract_streams(paths: dict[str, Path], spec: dict | DumpSpec, cfg: MillConfig, parts: Particles,
-                    writer: EnergyWriter | None, derived: Derived | None = None,
+                    writer: EnergyWriter | None, derived: MillQuantities | None = None,
                     progress: bool = False) -> ExtractResult:
     """Consume the contact dumps (files or FIFOs, one thread each) and write events."""
     spec = spec if isinstance(spec, DumpSpec) else DumpSpec.from_dict(spec)
     t0 = time.process_time()
-    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived or derive(cfg))
+    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived or mill_quantities(cfg))
     streams = DumpStreams(paths, spec)
     track_s, rss_trace = _stream(extraction, streams)
     reports = streams.close()
@@ -243,7 +244,7 @@ def extract_run(run_dir: str | Path, progress: bool = False) -> ExtractResult:
     """The runner's entry point: RUN_DIR -> RUN_DIR/energy.h5 (see the package docstring)."""
     run_dir = Path(run_dir)
     spec, cfg, paths = _read_run_spec(run_dir)
-    derived = derive(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
+    derived = mill_quantities(cfg, population=load_population(run_dir))   # a regenerated charge (pygrind.grind) has its own
     parts = _wait_initial(run_dir / "post" / "initial.dump", paths)
     attrs = {"engine": "liggghts", "mode": spec.mode or cfg.energy.mode, "config_toml": dump_toml(cfg),
              "t_stabilization_s": spec.t_stabilization_s, "t_record_start_s": spec.t_stabilization_s,

@@ -8,13 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from ...contact_law import M_T_FACTOR, Law
-from ...derived import Derived
 from ...engine.dumpfiles import last_frame
+from ...errors import ExtractError  # noqa: F401  (re-exported: the run folder or dump does not fit)
+from ...quantities import MillQuantities
 from ..reconstruct import interval_form_discrete
 from ..store import KIND_BALL, KIND_ROCK, size_class_of
-
-
-from ...errors import ExtractError  # noqa: F401  (re-exported: the run folder or dump does not fit)
 
 
 @dataclass
@@ -72,7 +70,7 @@ class LawTable(LawConstants):
     mu_r: np.ndarray | None = None   # rolling friction coefficient (cdt, Eq. 2.49)
 
     @classmethod
-    def build(cls, derived: Derived, dt: float, every: int) -> "LawTable":
+    def build(cls, derived: MillQuantities, dt: float, every: int) -> "LawTable":
         table = derived.contacts
         n = table.n_types
         kn, cn = table.kn.ravel(), table.cn.ravel()
@@ -84,7 +82,7 @@ class LawTable(LawConstants):
             Law(float(kt[k]), float(max(ct[k], 1e-300)), float(M_T_FACTOR * m_star[k])), dt, every)
             for k in range(n * n)])
         return cls(kn=kn, cn=cn, kt=kt, ct=ct, mu=table.friction.ravel(), m_star=m_star, n=n,
-                   a=np.array([law.a for law in laws]), w=np.array([law.omega_d for law in laws]), Q=normal_forms,
+                   a=np.array([law.decay_rate for law in laws]), w=np.array([law.omega_d for law in laws]), Q=normal_forms,
                    Qt=tangential_forms, mu_r=table.rolling_friction.ravel())
 
     def pair_index(self, type_a: np.ndarray, type_b: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import MillConfig
+from .contact_law import contact_duration, damping_coefficient, effective_modulus, kn_linear
 from .geometry import DrumGeometry
 
 G_ACC = 9.81  # m/s2
@@ -63,29 +64,6 @@ def rock_counts(total_mass_kg: float, sizes_m: np.ndarray, rho: float) -> np.nda
     return np.maximum(1, np.round(per / sphere_mass(sizes_m, rho))).astype(int)
 
 
-def effective_modulus(E1, nu1, E2, nu2):
-    """Eq. (2.42): 1/E* = (1 - nu1^2)/E1 + (1 - nu2^2)/E2."""
-    return 1.0 / ((1 - nu1 ** 2) / E1 + (1 - nu2 ** 2) / E2)
-
-
-def kn_linear(E_star, R_star):
-    """Eq. (2.41): k_n = 0.094 E* R*."""
-    return 0.094 * E_star * R_star
-
-
-def damping_coefficient(m_star, kn, restitution):
-    """Eq. (2.44)-(2.45): C_n = sqrt(4 m* k_n / (1 + beta^2)), beta = pi / ln(e)."""
-    beta = math.pi / math.log(restitution)
-    return math.sqrt(4 * m_star * kn / (1 + beta ** 2))
-
-
-def contact_duration(m_star, kn, cn=0.0):
-    """Eq. (3.3) T = pi sqrt(m*/k_n) (undamped); with damping the half period pi/omega_d."""
-    w0sq = kn / m_star
-    wd = math.sqrt(max(w0sq - (cn / (2 * m_star)) ** 2, 1e-300))
-    return math.pi / wd if cn else math.pi * math.sqrt(m_star / kn)
-
-
 @dataclass
 class ContactTable:
     """Per atom-type-pair linear spring-dashpot constants (SI). Index [i-1, j-1] for types i, j.
@@ -107,7 +85,7 @@ class ContactTable:
 
 
 @dataclass
-class Derived:
+class MillQuantities:
     """Everything the deck, the runner and the analysis need, in SI."""
     D: float
     L: float
@@ -240,7 +218,7 @@ def default_population(cfg: MillConfig) -> list[tuple[float, int, bool]]:
         [(float(x), int(n), False) for x, n in zip(sizes, counts)]
 
 
-def derive(cfg: MillConfig, population=None) -> Derived:
+def mill_quantities(cfg: MillConfig, population=None) -> MillQuantities:
     """SI quantities of a condition. population (optional): list of (diameter_m, count, is_ball) per
     atom type (see check_population) overriding the ball count and the feed split, so that each
     size class of a regenerated charge is its own atom type with exact per-pair constants."""
@@ -254,7 +232,7 @@ def derive(cfg: MillConfig, population=None) -> Derived:
     crit = critical_speed_rpm(D, d_ball)
     rpm = m.speed_fraction * crit
     table = contact_table(cfg, rock_sizes_m=sizes, ball_diameter_m=d_ball)
-    return Derived(D=D, L=L, d_ball=d_ball, rho_ball=rho_b, rho_rock=rho_r, n_balls=n_balls,
+    return MillQuantities(D=D, L=L, d_ball=d_ball, rho_ball=rho_b, rho_rock=rho_r, n_balls=n_balls,
                    rock_sizes=sizes, rock_counts=counts,
                    rock_mass_total=float((counts * sphere_mass(sizes, rho_r)).sum()),
                    critical_rpm=crit, rpm=rpm, omega=rpm * 2 * math.pi / 60, period=60.0 / rpm,

@@ -212,7 +212,7 @@ def _padded(h: Histories, mat: Material):
 
 
 @dataclass
-class Walk:
+class CollisionWalk:
     """Result of walking the cyclic collision histories of a set of rocks."""
     t_s: np.ndarray               # grid times
     log_survival: np.ndarray      # (n_rocks, n_t) expected log-survival (conditional damage path)
@@ -221,8 +221,8 @@ class Walk:
     n_steps: int
 
 
-def walk(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = None,
-         size_basis: str = "particle") -> Walk:
+def walk_collisions(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = None,
+         size_basis: str = "particle") -> CollisionWalk:
     """Per-collision walk over the cyclically repeated histories (§3.3, Eqs. 3.5, 3.9-3.13).
 
     Collision k of all rocks is processed at once (vectorised across rocks).  Along the way the
@@ -289,12 +289,12 @@ def walk(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = Non
         for j in sel:
             cnt = (Tm <= t[j] - c * T).sum(axis=1)
             out[:, j] = np.where(cnt > 0, hist[rows, np.maximum(cnt - 1, 0)] if K else 0.0, start_logS)
-    return Walk(t, out, tbreak, t10, steps)
+    return CollisionWalk(t, out, tbreak, t10, steps)
 
 
 def survival_collision(h: Histories, mat: Material, t_s, size_basis: str = "particle") -> np.ndarray:
     """E_S(t) with per-collision weakening on the cyclic histories (expectation of the replay)."""
-    wk = walk(h, mat, t_s, None, size_basis)
+    wk = walk_collisions(h, mat, t_s, None, size_basis)
     return np.exp(wk.log_survival).T @ (h.mass_kg / h.mass_kg.sum())
 
 

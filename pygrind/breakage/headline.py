@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConvergenceWarning
+from .cyclic import SECONDS_PER_MIN, first_order_fit, walk_collisions
 from .histories import Histories
 from .params import Material
-from .rate import SECONDS_PER_MIN, first_order_fit, walk
 
 DRIFT_LIMIT = 0.10
 N_GRID = 16                     # grid points per block (curve resolution)
@@ -73,8 +73,8 @@ def log_survival_real(h: Histories, mat: Material, t_s, size_basis: str = "parti
                          f"history there")
     if not mat.weakening:
         return -cumulative_hazard(h, mat, t, size_basis)
-    # walk() repeats the history beyond T; inside the window it is the real record
-    return walk(h, mat, np.minimum(t, h.T_rec_s * (1 - 1e-12)), None, size_basis).log_survival
+    # walk_collisions() repeats the history beyond T; inside the window it is the real record
+    return walk_collisions(h, mat, np.minimum(t, h.T_rec_s * (1 - 1e-12)), None, size_basis).log_survival
 
 
 def survival_real(h: Histories, mat: Material, t_s, size_basis: str = "particle") -> np.ndarray:
@@ -202,7 +202,7 @@ def window_study(h: Histories, mat: Material, windows_s, size_basis: str = "part
     """Every estimator against window length (the validation of the headline): for each length L,
     the mean and spread over the non-overlapping sub-windows [jL, (j+1)L) of S_dem, Eq. (3.20),
     the cyclic-repetition slope, Eq. (3.21) and the per-collision mean of P_B per unit time."""
-    from .rate import S_eq320, S_eq321, survival_no_weakening, time_grid_s
+    from .cyclic import S_eq320, S_eq321, survival_no_weakening, time_grid_s
     rows = []
     nomat = mat.replace(gamma_D=None)
     for L in windows_s:

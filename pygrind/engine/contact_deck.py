@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..derived import ContactTable
+from ..quantities import ContactTable
 
 PAIR_STYLE = ("pair_style gran model hooke/stiffness tangential history rolling_friction cdt "
               "absolute_damping on limitForce off tangential_damping on")
