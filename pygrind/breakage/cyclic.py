@@ -222,7 +222,7 @@ class CollisionWalk:
 
 
 def walk_collisions(h: Histories, mat: Material, t_s, rng: np.random.Generator | None = None,
-         size_basis: str = "particle") -> CollisionWalk:
+                    size_basis: str = "particle") -> CollisionWalk:
     """Per-collision walk over the cyclically repeated histories (§3.3, Eqs. 3.5, 3.9-3.13).
 
     Collision k of all rocks is processed at once (vectorised across rocks).  Along the way the

@@ -117,7 +117,7 @@ class SegmentOutcome:
 
 def decide_segment(alive: np.ndarray, E0: np.ndarray, Eb: np.ndarray, mass_kg: np.ndarray, is_top: np.ndarray,
                    ev: SegmentEvents, u: np.ndarray, mat: Material, target_top_kg: float) -> SegmentOutcome:
-    """CollisionWalk the segment, find the time at which the unbroken top mass first reaches target_top_kg
+    """Walk the segment, find the time at which the unbroken top mass first reaches target_top_kg
     (ties at that time all count), and return the state at that time (or at the window end)."""
     full = walk_segment(alive, E0, Eb, ev, u, mat)
     top0 = float(mass_kg[alive & is_top].sum())
