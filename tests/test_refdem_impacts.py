@@ -11,9 +11,13 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
+from pygrind.energy import bookkeeping
+from pygrind.energy.extract import driver
+from pygrind.energy.store import sort_events
 from pygrind.geometry import DrumGeometry
 from pygrind.quantities import mill_quantities
-from pygrind.refdem.energy import allocate
+from pygrind.refdem import run as refdem_run
+from pygrind.refdem.energy import allocate_episodes
 from pygrind.refdem.engine import Particles, RefDEM
 from pygrind.refdem.walls import AnalyticDrum
 
@@ -139,7 +143,7 @@ def test_allocation_shares_and_kinds():
            "t_start": np.array([1.0, 2.0, 3.0, 4.0, 5.0]), "t_end": np.array([1.1, 2.1, 3.1, 4.1, 5.1]),
            "e_n": np.array([1.0, 2.0, 3.0, 4.0, 5.0]), "e_t": np.array([0.5, 0.5, 0.5, 0.5, 0.5]),
            "v_impact": np.ones(5), "delta_max": np.ones(5) * 1e-5, "open_at_end": np.zeros(5, bool)}
-    ev = allocate(raw, is_ball, mass, 0.9, 1.0, t_stabilized_s=3.0)
+    ev = sort_events(allocate_episodes(raw, is_ball, mass, 0.9, 1.0, t_stabilized_s=3.0))
     # ball-ball and ball-wall dropped; ball-rock one row; rock-rock two rows; rock-wall one row
     assert len(ev["particle_id"]) == 4
     assert list(ev["t_start_s"]) == [2.0, 3.0, 3.0, 4.0]
@@ -198,3 +202,29 @@ def test_dropped_ball_comes_to_rest_without_energy_gain():
     assert e.kinetic_energy() < 1e-6 * mb * 9.81 * h
     # all of the drop height went into the dashpot (less the spring energy at rest, kn d^2/2 << m g h)
     assert e.totals.e_normal == pytest.approx(mb * 9.81 * h, rel=0.02)
+
+
+def test_one_bookkeeping_for_both_engines():
+    """The numpy DEM's rows are the extractor's allocation of the same episodes (one §3.3 code),
+    and both write through the same EventBuffer; without a writer and keep=False rows are counted only."""
+    assert refdem_run.EventBuffer is driver.EventBuffer is bookkeeping.EventBuffer
+    assert driver.allocate is bookkeeping.allocate
+    is_ball = np.array([True, False, False])
+    mass = np.array([0.5, 1e-3, 2e-3])
+    raw = {"i": np.array([0, 1, 2, 1]), "j": np.array([1, 2, -1, 0]), "elem": np.array([-1, -1, 3, -1]),
+           "t_start": np.array([0.3, 0.1, 0.2, 0.05]), "t_end": np.array([0.4, 0.2, 0.3, 0.1]),
+           "e_n": np.array([1.0, 2.0, 3.0, 4.0]), "e_t": np.array([0.1, 0.2, 0.3, 0.4]),
+           "v_impact": np.ones(4), "delta_max": np.ones(4) * 1e-5, "open_at_end": np.array([False, False, True, False])}
+    ep = bookkeeping.Episodes(ida=np.array([1, 2, 3, 2]), idb=np.array([2, 3, -1, 1]), t_start=raw["t_start"],
+                              t_end=raw["t_end"], e_n=raw["e_n"], e_t=raw["e_t"], v_imp=raw["v_impact"],
+                              dmax=raw["delta_max"], open_at_end=raw["open_at_end"], unanchored=np.zeros(4, bool))
+    by_id = bookkeeping.allocate(ep, np.array([False, True, False, False]), np.r_[np.inf, mass], 0.9, 1.0, 0.0)
+    ours = allocate_episodes(raw, is_ball, mass, 0.9, 1.0, 0.0)
+    assert by_id.keys() == ours.keys()
+    for c in by_id:
+        np.testing.assert_array_equal(by_id[c], ours[c], err_msg=c)
+    assert len(ours["particle_id"]) == 5          # 2 ball-rock, 2 rock-rock rows, 1 rock-wall
+    buf = bookkeeping.EventBuffer(None, keep=False)
+    buf.add(ours)
+    buf.flush(np.inf, force=True)
+    assert buf.n_written == 5 and buf.kept == [] and buf.parts == []

@@ -28,16 +28,20 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from ..config import MillConfig, dump_toml
+from ..energy.bookkeeping import EventBuffer
 from ..energy.store import ENERGY_FILE, EnergyWriter, size_class_of
+from ..engine.dumpfiles import last_frame
+from ..engine.profile import resolve_profile
 from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from ..provenance import code_version
 from ..quantities import MillQuantities, mill_quantities
 from ..runfolder import RunSummary
-from .energy import EventBuffer, allocate, refdem_balance
+from .energy import allocate_episodes, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
 from .walls import AnalyticDrum, shell_facet_deviation_m
 
@@ -94,7 +98,6 @@ def insert_particles(cfg: MillConfig, d: MillQuantities | None = None) -> Partic
     rmax = d.rock_sizes.max() / 2
     slots_r = _lattice(g, rmax, 2.12 * rmax, rng)
     if len(xb):
-        from scipy.spatial import cKDTree
         dist, _ = cKDTree(xb).query(slots_r)
         slots_r = slots_r[dist > rb + rmax * 1.06]
     n_r = d.n_rocks
@@ -133,7 +136,6 @@ def particles_from_dump(path: str | Path) -> Particles:
     """The state of a LIGGGHTS `dump custom` snapshot (last frame; id type radius mass x y z vx vy vz,
     angular velocities zero) as reference-DEM particles, in id order: e.g. the settled bed that a
     LIGGGHTS run hands to its rotation stage (post/initial.dump)."""
-    from ..engine.dumpfiles import last_frame
     c = last_frame(path, ("type", "radius", "mass", "x", "y", "z", "vx", "vy", "vz"), UserError)
     return Particles.make(np.c_[c["x"], c["y"], c["z"]], c["radius"], c["mass"],
                           c["type"].astype(int), v=np.c_[c["vx"], c["vy"], c["vz"]])
@@ -202,10 +204,9 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                       "with central velocities every step), analytic drum"}
     # energy.mode = "off": no energy.h5, as in the LIGGGHTS runs; any other mode is exact here
     writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p, cfg.rock.top_size_mm * 1e-3), attrs) if cfg.energy.mode != "off" else None
-    buf = EventBuffer(writer)
+    buf = EventBuffer(writer, keep=False)     # energy.mode 'off': the rows are only counted
     n_steps = sch.n_steps - k0 if max_steps is None else min(sch.n_steps - k0, int(max_steps))
     if progress is None:
-        from ..engine.profile import resolve_profile
         progress = resolve_profile().progress
     show = progress
     bar = None
@@ -235,8 +236,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                                    float(sp[~is_ball].mean()) if (~is_ball).any() else 0.0, tq,
                                    tq * eng.omega, eng.kinetic_energy(), p.n))
                     torque_acc, n_acc = 0.0, 0
-                    buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
-                                     cfg.energy.wall_share_rock, sch.t_record_start_s))
+                    buf.add(allocate_episodes(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
+                                              cfg.energy.wall_share_rock, sch.t_record_start_s))
                     buf.flush(eng.active_t_start_min())
                     if bar is not None:
                         bar.update(sch.thermo_every)
@@ -245,9 +246,10 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
         if books["start"] is not None:
             books["end"] = eng.energy_books()
         eng.flush_active()
-        buf.add(allocate(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
-                         cfg.energy.wall_share_rock, sch.t_record_start_s))
-        buf.flush(np.inf)
+        buf.add(allocate_episodes(eng.pop_episodes(), is_ball, p.mass, cfg.energy.ball_share_rock,
+                                  cfg.energy.wall_share_rock, sch.t_record_start_s))
+        buf.flush(np.inf, force=True)
+        buf.merge_late()
         complete = True
     finally:
         if bar is not None:

@@ -27,10 +27,10 @@ extractor process's malloc settings),
 `kinematics` (atoms' kinematics, accelerations, relative velocities), `rebuild` (short pair rows ->
 full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker, one per
 dump for the rock and the ball contacts), `vec` (row-wise vector arithmetic per component, bit-equal to
-the numpy reductions it replaces), `allocation`
-(energies to rocks, §3.3), `balance` (the energy books: dissipation totals per contact kind and
-block, rolling-friction work, the charge's energy; energy.h5 /balance), `buffer` (time-ordered
-writing) and `driver` (`extract_streams`, `extract_run`, `main`).
+the numpy reductions it replaces), `balance` (the energy books: dissipation totals per contact kind
+and block, rolling-friction work, the charge's energy; energy.h5 /balance) and `driver`
+(`extract_streams`, `extract_run`, `main`). The episodes' allocation to rocks (§3.3) and their
+time-ordered writing are :mod:`pygrind.energy.bookkeeping`, shared with the numpy DEM.
 
 End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
 complete = False keeping every complete frame's events. Contacts still open at the last frame are
@@ -38,9 +38,8 @@ closed there and flagged (`open_at_end` = True; their t_end_s is that frame's ti
 """
 from __future__ import annotations
 
-from .allocation import allocate
+from ..bookkeeping import EVENT_BUFFER_ROWS, Episodes, EventBuffer, allocate
 from .balance import BLOCK_TARGET_S, BalanceBook, contact_kind, mechanical_energy, rolling_power
-from .buffer import EVENT_BUFFER_ROWS, EventBuffer
 from .driver import ExtractResult, extract_run, extract_streams, main
 from .episodes import SLIP_DEAD_ZONE, VT_CHECK_TOL, ContactTracker
 from .kinematics import (APPLIED_SLIP_BAND, Accelerations, DumpRows, Kinematics, dump_rows, frame_accelerations,
@@ -49,7 +48,7 @@ from .kinematics import (APPLIED_SLIP_BAND, Accelerations, DumpRows, Kinematics,
 from .reading import (BATCH_FRAMES, CHUNK_FRAMES, MIN_READ_BYTES, PIPE_BYTES, READ_BYTES, TRIM_EVERY_CHUNKS,
                       DumpStreams, FrameAligner, _reader, chunk_bytes)
 from .rebuild import complete_pair_frames, rebuild_pair_rows
-from .rows import ContactRows, Episodes, OpenContacts
+from .rows import ContactRows, OpenContacts
 from .spec import KIN_ROLE, DumpSpec
 from .tables import ExtractError, LawTable, Particles
 

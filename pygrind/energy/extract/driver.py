@@ -16,11 +16,10 @@ from ...engine.dumpfiles import DumpFormatError
 from ...errors import UserError
 from ...quantities import MillQuantities, mill_quantities
 from ...runfolder import load_population
+from ..bookkeeping import EventBuffer, allocate
 from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS
 from ..store import EnergyWriter
-from .allocation import allocate
 from .balance import BalanceBook, BalanceTotals
-from .buffer import EventBuffer
 from .episodes import ContactTracker
 from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
 from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb, tune_malloc
@@ -72,6 +71,7 @@ class Extraction:
         if spec.short_pairs and PAIR_ROLE in self.trackers:
             self.trackers[PAIR_ROLE].check_vt = False     # its F_t is rebuilt from the atoms' v_t
         self.buffer = EventBuffer(writer)
+        self.is_ball_by_id = parts.type_by_id == derived.type_ball   # for the allocation (§3.3)
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
         self._radius_column = spec.atom_column("radius") if self.kin_role else None
@@ -135,8 +135,8 @@ class Extraction:
     def _add(self, episodes) -> None:
         if episodes is not None:
             shares = self.cfg.energy
-            self.buffer.add(allocate(episodes, self.parts, shares.ball_share_rock, shares.wall_share_rock,
-                                     self.spec.t_stabilization_s))
+            self.buffer.add(allocate(episodes, self.is_ball_by_id, self.parts.mass_by_id, shares.ball_share_rock,
+                                     shares.wall_share_rock, self.spec.t_stabilization_s))
 
     def finish(self) -> None:
         """End of the streams: close the open contacts, write everything, merge the late events."""

@@ -15,16 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...contact_law import M_T_FACTOR, approach_speed, normal_force
-from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, hermite_peak, interval_energy,
-                           spring_steps, step_dissipation, tangential_state)
+from ..bookkeeping import Episodes
+from ..reconstruct import (discrete_end, fill_slip_speeds, half_step_speed, hermite_peak, interval_energy, spring_steps,
+                           step_dissipation, tangential_state)
 from .balance import BalanceBook, rolling_power
 from .kinematics import (APPLIED_SLIP_BAND, CylinderWall, dump_rows, in_step_speed, relative_acceleration,
                          tangential_velocity_parts)
-from .rows import ContactRows, Episodes, OpenContacts
+from .rows import ContactRows, OpenContacts
 from .spec import WALL_ROLE
 from .tables import LawConstants, LawTable, Particles
-from .vec import (columns, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows,
-                  where_rows)
+from .vec import columns, cross3, divide, dot3, gather, norm, norm2, scale, sub_scaled, take_rows, where_rows
 
 #: floor of the dead zone of the slip test: slip below max(floor, (h omega_d)^2 / 4) of a sample
 #: interval's tangential path counts as the trapezoid's error for an oscillation at the contact's

@@ -1,5 +1,6 @@
 """Typed per-row arrays of the contact tracker: the decoded rows of a batch (`ContactRows`), the
-state carried for each contact still open (`OpenContacts`) and the completed episodes (`Episodes`)."""
+state carried for each contact still open (`OpenContacts`); the completed episodes are
+:class:`pygrind.energy.bookkeeping.Episodes`."""
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -83,18 +84,3 @@ class OpenContacts:
         z = np.zeros(0)
         no = np.zeros(0, bool)
         return cls(ContactRows.empty(), z, z, no, z, np.zeros((0, 3)), z, z, z, z, z, z, z, z, no)
-
-
-@dataclass
-class Episodes:
-    """Completed contact episodes (raw, before allocation)."""
-    ida: np.ndarray
-    idb: np.ndarray          # -1 for wall
-    t_start: np.ndarray
-    t_end: np.ndarray
-    e_n: np.ndarray
-    e_t: np.ndarray
-    v_imp: np.ndarray
-    dmax: np.ndarray
-    open_at_end: np.ndarray
-    unanchored: np.ndarray
