@@ -25,8 +25,7 @@ import numpy as np
 import pytest
 
 from pygrind.config import MillConfig
-from pygrind.energy import extract as X
-from pygrind.energy import reconstruct as RC
+from pygrind.energy import extract as X, reconstruct as RC
 from pygrind.energy.extract import episodes as tracker_module
 from pygrind.energy.impact import Impact, run_liggghts, write_impact_deck
 from pygrind.quantities import mill_quantities
@@ -44,8 +43,7 @@ G = 9.81
 
 def _deck(run_dir, every, n_steps, extra):
     """The impact deck of a wall contact, turned into a resting rock with `extra` fixes."""
-    e = write_impact_deck(CFG, Impact(partner="wall", speed_m_s=0.1, every=every), run_dir, n_steps=n_steps,
-                          derived=D)
+    e = write_impact_deck(CFG, Impact(partner="wall", speed_m_s=0.1, every=every), run_dir, D, n_steps=n_steps)
     d0 = M_ROCK * G / KN           # static overlap under gravity
     out = []
     for ln in (run_dir / "in.impact").read_text().splitlines():

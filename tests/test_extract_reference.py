@@ -32,19 +32,24 @@ commit.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import lzma
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pygrind.energy.extract import extract_run
+from pygrind.config import load_config
+from pygrind.energy.extract import Particles, driver, episodes, extract_run, extract_streams
 from pygrind.energy.store import load_energy
+from pygrind.quantities import mill_quantities
+from pygrind.runfolder import load_population
 
 SLICE = Path(__file__).parent / "fixtures" / "extract_slice"
 FACETS = Path(__file__).parent / "fixtures" / "extract_slice_facets"
@@ -97,7 +102,6 @@ def _plain(x):
 
 def write_expected(work: Path | None = None) -> None:
     """Run the extractor of this tree over the slice and store its result as the expectation."""
-    import tempfile
     run_dir = materialize(Path(work or tempfile.mkdtemp(prefix="extract_slice_")) / "run")
     extract_run(run_dir)
     events, attrs = summary(run_dir)
@@ -180,11 +184,6 @@ def test_extractor_process_matches_expected(tmp_path, slice_dir):
 def test_one_tracker_per_dump_equals_a_rock_and_a_ball_tracker(tmp_path, monkeypatch, slice_dir):
     """The extraction runs one tracker per dump (select "both"); a rock and a ball tracker per dump,
     as before, give the same events and energy books bit for bit and the same statistics."""
-    import dataclasses
-
-    from pygrind.energy.extract import Particles, driver
-    from pygrind.quantities import mill_quantities
-    from pygrind.runfolder import load_population
 
     run_dir = materialize(tmp_path / "run", slice_dir)
     spec, cfg, paths = driver._read_run_spec(run_dir)
@@ -247,9 +246,6 @@ def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, m
     accelerations: the in-step normal speed is the binary-contact estimate in every batch, also in
     those where secondary wall rows were folded (the fold once left an array in the accelerations'
     name, and such batches took the in-step formula with zero accelerations)."""
-    from pygrind.config import load_config
-    from pygrind.energy.extract import Particles, episodes, extract_streams
-
     def no_in_step(*a, **k):
         raise AssertionError("in_step_speed called without accelerations")
 
@@ -260,7 +256,8 @@ def test_without_accelerations_every_batch_takes_the_binary_estimate(tmp_path, m
     spec["pair_layout"] = "full"         # wall dump only: no pair rows to rebuild
     cfg = load_config(run_dir / "config.toml")
     parts = Particles.from_dump(run_dir / "post" / "initial.dump")
-    res = extract_streams({"contacts_wall": run_dir / spec["files"]["contacts_wall"]}, spec, cfg, parts, None)
+    res = extract_streams({"contacts_wall": run_dir / spec["files"]["contacts_wall"]}, spec, cfg, parts, None,
+                          mill_quantities(cfg))
     assert res.stats["secondary_wall_rows"] > 0 and len(res.events["particle_id"]) > 0
 
 

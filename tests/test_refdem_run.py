@@ -242,7 +242,7 @@ def test_particle_outside_drum_is_an_engine_error():
     from pygrind.errors import EngineError
     from pygrind.geometry import DrumGeometry
     from pygrind.refdem.run import check_inside
-    p = insert_particles(TINY)
+    p = insert_particles(TINY, mill_quantities(TINY))
     g = DrumGeometry.from_config(TINY)
     check_inside(p, g, 0.0)
     p.x[3] = [0.0, 0.015, -0.05]

@@ -24,7 +24,7 @@ from ..engine.dumps import contact_dump_lines
 from ..engine.launch import run_engine
 from ..engine.profile import LiggghtsProfile, resolve_profile
 from ..errors import EngineError
-from ..quantities import MillQuantities, mill_quantities
+from ..quantities import MillQuantities
 from .extract import Particles, extract_streams
 
 
@@ -62,14 +62,14 @@ def _wall_stl(path: Path, half: float) -> None:
     trimesh.Trimesh(v, np.array(f), process=False).export(str(path), file_type="stl_ascii")
 
 
-def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, n_steps: int | None = None,
-                      derived: MillQuantities | None = None) -> dict:
+def write_impact_deck(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: MillQuantities,
+                      n_steps: int | None = None) -> dict:
     """Write in.impact (+ wall.stl) into run_dir; returns the contact-dump dict (contact_dump_lines).
 
     The two bodies start 0.5 contact durations of travel apart, so the impact is complete after
     about 2 contact durations; n_steps defaults to that plus margin.
     """
-    d = derived or mill_quantities(cfg)
+    d = derived
     run_dir = Path(run_dir)
     (run_dir / "post").mkdir(parents=True, exist_ok=True)
     ct = d.contacts
@@ -186,13 +186,13 @@ class ImpactResult:
         return 0.5 * self.m_star_kg * self.v_normal_m_s ** 2 * (1 - e ** 2)
 
 
-def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: MillQuantities | None = None,
+def run_impact(cfg: MillConfig, imp: Impact, run_dir: str | Path, derived: MillQuantities,
                profile: LiggghtsProfile | None = None) -> ImpactResult:
     """Write, run (1 rank, the profile's executable) and extract one binary impact; the contact dumps
     are plain files here."""
-    d = derived or mill_quantities(cfg)
+    d = derived
     run_dir = Path(run_dir)
-    e = write_impact_deck(cfg, imp, run_dir, derived=d)
+    e = write_impact_deck(cfg, imp, run_dir, d)
     run_liggghts(run_dir, profile=profile)
     parts = Particles.from_dump(run_dir / "post" / "initial.dump")
     spec = dict(e["spec"])

@@ -84,10 +84,10 @@ def _lattice(g: DrumGeometry, r: float, spacing: float, rng: np.random.Generator
     return pts[order]
 
 
-def insert_particles(cfg: MillConfig, d: MillQuantities | None = None) -> Particles:
-    """Balls (type 1), then rocks (types 2.., largest first, shuffled over the slots), no overlaps."""
-    d = d or mill_quantities(cfg)
-    g = DrumGeometry.from_config(cfg)
+def insert_particles(cfg: MillConfig, d: MillQuantities) -> Particles:
+    """Balls (type 1), then rocks (types 2.., largest first, shuffled over the slots), no overlaps;
+    d: mill_quantities(cfg) (counts, sizes, the drum geometry)."""
+    g = d.geometry
     rng = np.random.default_rng(cfg.sim.seed)
     rb = d.d_ball / 2
     slots_b = _lattice(g, rb, 1.06 * d.d_ball, rng)
@@ -122,11 +122,12 @@ def drum_motion_fn(t_settle_s: float, omega_rad_s: float):
     return motion
 
 
-def build_engine(cfg: MillConfig, d: MillQuantities | None = None, particles: Particles | None = None,
+def build_engine(cfg: MillConfig, d: MillQuantities, particles: Particles | None = None,
                  t0_s: float = 0.0) -> RefDEM:
-    d = d or mill_quantities(cfg)
-    g = DrumGeometry.from_config(cfg)
-    p = particles or insert_particles(cfg, d)
+    """The numpy DEM of a condition (d = mill_quantities(cfg): contact laws, time step, geometry),
+    with the given particles or freshly inserted ones (`insert_particles`), its clock at t0_s."""
+    g = d.geometry
+    p = particles if particles is not None else insert_particles(cfg, d)
     return RefDEM(p, d.contacts, d.dt, drum=AnalyticDrum(g),
                   drum_motion=drum_motion_fn(cfg.sim.settle_time_s, d.omega), gravity=G_VEC,
                   skin_m=0.5 * d.rock_sizes.min(), t0_s=t0_s)

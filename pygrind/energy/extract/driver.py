@@ -17,8 +17,7 @@ from ...errors import UserError
 from ...quantities import MillQuantities, mill_quantities
 from ...runfolder import load_population
 from ..bookkeeping import EventBuffer, allocate
-from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS
-from ..store import EnergyWriter
+from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, EnergyWriter
 from .balance import BalanceBook, BalanceTotals
 from .episodes import ContactTracker
 from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
@@ -191,12 +190,13 @@ def _stream(extraction: Extraction, streams: DumpStreams) -> tuple[float, list]:
 
 
 def extract_streams(paths: dict[str, Path], spec: dict | DumpSpec, cfg: MillConfig, parts: Particles,
-                    writer: EnergyWriter | None, derived: MillQuantities | None = None,
+                    writer: EnergyWriter | None, derived: MillQuantities,
                     progress: bool = False) -> ExtractResult:
-    """Consume the contact dumps (files or FIFOs, one thread each) and write events."""
+    """Consume the contact dumps (files or FIFOs, one thread each) and write events; derived: the
+    run's quantities (mill_quantities of its condition and population: the contact laws)."""
     spec = spec if isinstance(spec, DumpSpec) else DumpSpec.from_dict(spec)
     t0 = time.process_time()
-    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived or mill_quantities(cfg))
+    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived)
     streams = DumpStreams(paths, spec)
     track_s, rss_trace = _stream(extraction, streams)
     reports = streams.close()
