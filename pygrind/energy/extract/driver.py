@@ -16,11 +16,9 @@ from ...engine.dumpfiles import DumpFormatError
 from ...errors import UserError
 from ...quantities import MillQuantities, mill_quantities
 from ...runfolder import load_population
-from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS
-from ..store import EnergyWriter
-from .allocation import allocate
+from ..bookkeeping import EventBuffer, allocate
+from ..store import ALL_EVENT_COLUMNS as EVENT_COLUMNS, EnergyWriter
 from .balance import BalanceBook, BalanceTotals
-from .buffer import EventBuffer
 from .episodes import ContactTracker
 from .kinematics import CylinderWall, dump_rows, frame_accelerations, frame_kinematics, set_exact_radii
 from .reading import BATCH_FRAMES, TRIM_EVERY_CHUNKS, DumpStreams, _heap_trimmer, _peak_rss_mb, _rss_mb, tune_malloc
@@ -72,6 +70,7 @@ class Extraction:
         if spec.short_pairs and PAIR_ROLE in self.trackers:
             self.trackers[PAIR_ROLE].check_vt = False     # its F_t is rebuilt from the atoms' v_t
         self.buffer = EventBuffer(writer)
+        self.is_ball_by_id = parts.type_by_id == derived.type_ball   # for the allocation (§3.3)
         self.frontier = {r: -np.inf for r in contact_roles}   # time of each dump's last frame fed
         self.pair_frames_without_atoms = 0   # short-layout pair frames dropped: no atoms frame at their step
         self._radius_column = spec.atom_column("radius") if self.kin_role else None
@@ -135,8 +134,8 @@ class Extraction:
     def _add(self, episodes) -> None:
         if episodes is not None:
             shares = self.cfg.energy
-            self.buffer.add(allocate(episodes, self.parts, shares.ball_share_rock, shares.wall_share_rock,
-                                     self.spec.t_stabilization_s))
+            self.buffer.add(allocate(episodes, self.is_ball_by_id, self.parts.mass_by_id, shares.ball_share_rock,
+                                     shares.wall_share_rock, self.spec.t_stabilization_s))
 
     def finish(self) -> None:
         """End of the streams: close the open contacts, write everything, merge the late events."""
@@ -191,12 +190,13 @@ def _stream(extraction: Extraction, streams: DumpStreams) -> tuple[float, list]:
 
 
 def extract_streams(paths: dict[str, Path], spec: dict | DumpSpec, cfg: MillConfig, parts: Particles,
-                    writer: EnergyWriter | None, derived: MillQuantities | None = None,
+                    writer: EnergyWriter | None, derived: MillQuantities,
                     progress: bool = False) -> ExtractResult:
-    """Consume the contact dumps (files or FIFOs, one thread each) and write events."""
+    """Consume the contact dumps (files or FIFOs, one thread each) and write events; derived: the
+    run's quantities (mill_quantities of its condition and population: the contact laws)."""
     spec = spec if isinstance(spec, DumpSpec) else DumpSpec.from_dict(spec)
     t0 = time.process_time()
-    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived or mill_quantities(cfg))
+    extraction = Extraction(list(paths), spec, cfg, parts, writer, derived)
     streams = DumpStreams(paths, spec)
     track_s, rss_trace = _stream(extraction, streams)
     reports = streams.close()
