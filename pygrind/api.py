@@ -33,7 +33,7 @@ from .energy.analysis import record_run_energy
 from .energy.report import EnergyReport, energy_report
 from .engine.plots import run_panels
 from .engine.readers import last_snapshot
-from .engine.runner import default_run_dir, run_condition
+from .engine.runner import PreparedRun, default_run_dir, run_condition
 from .errors import UserError
 from .figures import render
 from .geometry import DrumGeometry
@@ -85,6 +85,18 @@ class RunFolder:
     def config(self) -> MillConfig:
         """The run's condition from config.toml."""
         return load_config(self._need("config.toml"))
+
+    @cached_property
+    def geometry(self) -> DrumGeometry:
+        """The drum geometry of the run's condition (for its figures)."""
+        return DrumGeometry.from_config(self.config)
+
+    @classmethod
+    def of_run(cls, run: PreparedRun) -> "RunFolder":
+        """The view of a run's own folder, holding the geometry the run derived (not derived again)."""
+        view = cls(run.run_dir)
+        view.__dict__["geometry"] = run.derived.geometry
+        return view
 
     @cached_property
     def summary(self) -> RunSummary:
@@ -142,7 +154,7 @@ class RunFolder:
         series = self.series if (self.path / "series.csv").is_file() else pd.DataFrame()
         snap = self.snapshot()
         t_stab = float(self.summary.durations_s.get("energies_counted_from", 0.0))
-        panels = run_panels(series, snap, DrumGeometry.from_config(self.config), t_stab,
+        panels = run_panels(series, snap, self.geometry, t_stab,
                             snap.attrs["t_s"] if snap is not None else float("nan"),
                             snap.attrs["drum_angle_rad"] if snap is not None else 0.0)
         out = render(target, panels)
@@ -181,12 +193,12 @@ def run(condition, out=None, profile=None, overwrite: bool = False, force: bool 
     return RunFolder(run_dir)
 
 
-def analyse_record(run_dir) -> None:
-    """What pygrind adds to a recorded LIGGGHTS run folder: the energy record and books in
-    summary.json (:func:`pygrind.energy.analysis.record_run_energy`) and the run's figures in
-    figures/ (listed in summary.json "figures")."""
-    record_run_energy(run_dir)
-    RunFolder(run_dir).plot(safe_subdir(run_dir, "figures"), record=True)
+def analyse_record(run: PreparedRun) -> None:
+    """What pygrind adds to a recorded LIGGGHTS run: the energy record and books in summary.json
+    (:func:`pygrind.energy.analysis.record_run_energy`) and the run's figures in figures/ (listed in
+    summary.json "figures")."""
+    record_run_energy(run.run_dir)
+    RunFolder.of_run(run).plot(safe_subdir(run.run_dir, "figures"), record=True)
 
 
 def refdem(condition, out=None, max_steps: int | None = None, progress: bool | None = None,

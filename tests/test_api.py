@@ -12,12 +12,13 @@ import pytest
 from matplotlib.figure import Figure
 
 import pygrind
-from pygrind.cli import rate as rate_commands
 from pygrind.breakage.histories import load_histories
 from pygrind.breakage.synthetic import SyntheticSpec, synthetic_data, write_synthetic
+from pygrind.cli import rate as rate_commands
 from pygrind.config import dump_toml
 from pygrind.energy.store import write_energy
 from pygrind.errors import UserError
+from pygrind.geometry import DrumGeometry
 from pygrind.kinetics.fit import predict
 from pygrind.kinetics.model import BreakageParams, RateParams, sqrt2_sieves
 
@@ -189,7 +190,7 @@ def test_cli_runs_a_chosen_set_of_commands(tmp_path, capsys):
 def test_top_level_names_and_subpackages():
     for name in pygrind.__all__:
         assert getattr(pygrind, name) is not None
-    import pygrind.kinetics.model as km                       # the functions do not shadow the packages
+    import pygrind.kinetics.model as km  # the functions do not shadow the packages
     import pygrind.liberation.model as lm
     assert km.sqrt2_sieves and lm.SizeGradeModel
     with pytest.raises(UserError, match="condition: a MillConfig"):
@@ -245,11 +246,29 @@ def test_solve_liberation_leaves_the_spec_and_gives_tables(tmp_path):
 
 # ---------------------------------------------------------------- the walk-through, with LIGGGHTS
 @pytest.mark.liggghts
-def test_walkthrough_runs_condition_to_kinetics(tmp_path, liggghts, capsys):
+def test_walkthrough_runs_condition_to_kinetics(tmp_path, liggghts, capsys, monkeypatch):
     spec = importlib.util.spec_from_file_location("api_walkthrough", ROOT / "examples" / "api_walkthrough.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    # derive once: within pygrind.run (this process; the extractor is a process of its own that
+    # reads the folder) the drum geometry is built from the condition exactly once
+    in_run, built = [False], []
+    from_config, api_run = DrumGeometry.from_config.__func__, pygrind.run
+
+    def counted(cls, cfg):
+        built.append(in_run[0])
+        return from_config(cls, cfg)
+
+    def traced_run(*a, **kw):
+        in_run[0] = True
+        try:
+            return api_run(*a, **kw)
+        finally:
+            in_run[0] = False
+    monkeypatch.setattr(DrumGeometry, "from_config", classmethod(counted))
+    monkeypatch.setattr(pygrind, "run", traced_run)
     run, S, k = mod.main(tmp_path)
+    assert built.count(True) == 1, f"pygrind.run built the drum geometry {built.count(True)} times"
     assert run.complete and run.config.energy.mode == "default" and len(run.energy().recorded()) > 0
     saved = json.loads((run.path / "analysis" / "rate.json").read_text())
     assert saved["energy_complete"] is True and saved["headline"][0]["size_class"] == 0

@@ -249,7 +249,7 @@ def check_insertion(log_settle: Path, expected: dict[int, int], diameter_m) -> N
 def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population=None,
                   profile: LiggghtsProfile | None = None, *, overwrite: bool = False,
                   force: bool = False, on_settled: Callable[[Path], None] | None = None,
-                  on_recorded: Callable[[Path], None] | None = None) -> RunSummary:
+                  on_recorded: Callable[[PreparedRun], None] | None = None) -> RunSummary:
     """Prepare, run both stages (with collision-energy extraction unless energy.mode = 'off'), record.
 
     Returns the run's RunSummary (also in run_dir/summary.json, written even if a stage fails, then
@@ -266,7 +266,7 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
     on_settled: called with the run folder once the settled bed is complete (post/initial.dump
     written and every particle inserted), before the drum turns; it runs while LIGGGHTS waits, so it
     should only start work (the cross-check starts the numpy DEM from that bed here).
-    on_recorded: called with the run folder once summary.json is written, also after a failure or
+    on_recorded: called with the PreparedRun once summary.json is written, also after a failure or
     an interrupt, while the folder is still this run's (its run.lock held): the caller's analysis of
     the record (pygrind.api.run adds the energy books and the figures). An Exception it raises is
     noted in summary.json "collect_problems", never replacing the run's own outcome.
@@ -303,7 +303,7 @@ def _record_unprepared(cfg: MillConfig, run_dir: Path, e: BaseException) -> None
 
 
 def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = None,
-               on_recorded: Callable[[Path], None] | None = None) -> RunSummary:
+               on_recorded: Callable[[PreparedRun], None] | None = None) -> RunSummary:
     """Both stages of a prepared run folder, then collect and record (also after a failure or
     interrupt) and call on_recorded (see run_condition); returns the RunSummary of summary.json."""
     cfg, run_dir, deck, d, profile = run.cfg, run.run_dir, run.deck, run.derived, run.profile
@@ -338,7 +338,7 @@ def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = Non
         summary = record(run, collect(run), walls, status, extractor_rc=rc, error=error)
         if on_recorded is not None:
             try:
-                on_recorded(run_dir)
+                on_recorded(run)
             except Exception as e:  # noqa: BLE001  (the caller's analysis never costs the run's outcome)
                 summary = RunSummary.read(run_dir)
                 summary.extra.setdefault("collect_problems", {})["on_recorded"] = f"{type(e).__name__}: {e}"

@@ -380,7 +380,7 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     child = _NumpyChild(cfg, out, nump) if concurrent and not numpy_done else None
     try:
         if run_status(lig, require_energy=True) != "complete":   # an unfinished run of its own is redone
-            run_condition(cfg, lig, profile=profile, overwrite=True, on_recorded=record_run_energy,
+            run_condition(cfg, lig, profile=profile, overwrite=True, on_recorded=lambda run: record_run_energy(run.run_dir),
                           on_settled=child.start if child is not None else None)
         else:
             _check_same_condition(lig, cfg)
