@@ -53,6 +53,26 @@ def sigterm_as_interrupt() -> Iterator[None]:
         restore()
 
 
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM are noted instead of raising (main thread only), so a
+    second stop (a scheduler's SIGTERM after a sweep's SIGINT, a second Ctrl-C) cannot cut short the
+    writing of a run's record; on leaving, a noted signal raises KeyboardInterrupt (Terminated for
+    SIGTERM; within a ``finally`` that already propagates an interrupt, it takes that one's place)."""
+    if not in_main_thread():
+        yield
+        return
+    noted: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: noted.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if noted:
+        raise Terminated() if signal.SIGTERM in noted else KeyboardInterrupt()
+
+
 def child_setup(sig: int) -> Callable[[], None]:
     """preexec_fn of a child pygrind starts (a sweep point's run, the cross-check's numpy DEM): the
     child gets the default action for `sig` back (a shell starting pygrind in the background leaves

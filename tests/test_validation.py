@@ -11,7 +11,7 @@ import pytest
 
 from pygrind import errors
 from pygrind.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text, safe_open_for_write
-from pygrind.signals import Terminated, install_sigterm_as_interrupt, sigterm_as_interrupt
+from pygrind.signals import Terminated, install_sigterm_as_interrupt, interrupts_deferred, sigterm_as_interrupt
 from pygrind.validation import Bound, check, check_array, choice, integer, interval, require, unit_of
 
 
@@ -168,6 +168,30 @@ def test_sigterm_becomes_terminated_and_the_old_handler_comes_back():
     assert signal.getsignal(signal.SIGTERM) is not before
     restore()
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_interrupts_deferred_until_the_block_ends():
+    """A second stop while a run writes its record (a scheduler's SIGTERM after a sweep's SIGINT)
+    is held until the block ends, then raised; without a signal nothing is raised."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    done = []
+    with pytest.raises(Terminated):
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):          # the handlers run between bytecodes of the main thread
+                pass
+            done.append("record written")
+    assert done == ["record written"]
+    assert {s: signal.getsignal(s) for s in before} == before
+    with pytest.raises(KeyboardInterrupt) as e:
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+    assert type(e.value) is KeyboardInterrupt
+    with interrupts_deferred():
+        pass
 
 
 def test_sigterm_handler_is_a_no_op_outside_the_main_thread():

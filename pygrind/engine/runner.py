@@ -35,7 +35,7 @@ from ..fileio import atomic_write_json, atomic_write_text, safe_open_for_write
 from ..provenance import code_version
 from ..quantities import MillQuantities, mill_quantities
 from ..runfolder import POPULATION_FILE, RunSummary, claim_run_dir, release_run_dir
-from ..signals import child_setup, install_sigterm_as_interrupt, python_child_env
+from ..signals import child_setup, install_sigterm_as_interrupt, interrupts_deferred, python_child_env
 from .deck import Deck, build_deck, stage_ranks
 from .dumps import contact_dump_lines
 from .launch import start_engine, stop_engine
@@ -281,7 +281,8 @@ def run_condition(cfg: MillConfig, out_dir: str | Path | None = None, population
         run = prepare_run(cfg, run_dir, d, profile, population=population, energy_lines=contact_dump_lines)
     except BaseException as e:
         try:
-            _record_unprepared(cfg, run_dir, e)
+            with interrupts_deferred():
+                _record_unprepared(cfg, run_dir, e)
         finally:
             release_run_dir(run_dir)
         raise
@@ -330,20 +331,21 @@ def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = Non
         error = str(e) or type(e).__name__
         raise
     finally:
-        t_ex = time.perf_counter()
-        rc = _finish_extractor(extractor, run_dir, deck)
-        if extractor is not None:
-            walls["extract_after_engine"] = time.perf_counter() - t_ex
-        _remove_forced_restarts(run_dir)
-        summary = record(run, collect(run), walls, status, extractor_rc=rc, error=error)
-        if on_recorded is not None:
-            try:
-                on_recorded(run)
-            except Exception as e:  # noqa: BLE001  (the caller's analysis never costs the run's outcome)
-                summary = RunSummary.read(run_dir)
-                summary.extra.setdefault("collect_problems", {})["on_recorded"] = f"{type(e).__name__}: {e}"
-                summary.write(run_dir)
         restore_sigterm()
+        with interrupts_deferred():        # a second stop cannot cut the record short (SIGKILL can)
+            t_ex = time.perf_counter()
+            rc = _finish_extractor(extractor, run_dir, deck)
+            if extractor is not None:
+                walls["extract_after_engine"] = time.perf_counter() - t_ex
+            _remove_forced_restarts(run_dir)
+            summary = record(run, collect(run), walls, status, extractor_rc=rc, error=error)
+            if on_recorded is not None:
+                try:
+                    on_recorded(run)
+                except Exception as e:  # noqa: BLE001  (the caller's analysis never costs the run's outcome)
+                    summary = RunSummary.read(run_dir)
+                    summary.extra.setdefault("collect_problems", {})["on_recorded"] = f"{type(e).__name__}: {e}"
+                    summary.write(run_dir)
     return RunSummary.read(run_dir) if on_recorded is not None else summary
 
 
