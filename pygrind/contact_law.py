@@ -3,33 +3,28 @@ with history, viscous damping and a Coulomb cap, constant-directional-torque rol
 
 The LIGGGHTS deck uses ``pair_style gran model hooke/stiffness tangential history rolling_friction cdt``
 with ``absolute_damping on``, ``tangential_damping on`` and ``limitForce off``
-(:mod:`pygrind.engine.contact_deck`; LIGGGHTS-PUBLIC normal_model_hooke_stiffness.h,
-tangential_model_history.h, rolling_model_cdt.h, surface_model_default.h). Both users evaluate it
-from here: the reduced numpy DEM (:mod:`pygrind.refdem.engine`, every step) and the energy
-extractor, which rebuilds the forces of the short pair dump from the atoms' positions and velocities
-(:mod:`pygrind.energy.extract.rebuild`) and inverts the normal law for the approach speed
-(:mod:`pygrind.energy.extract.episodes`).
+(:mod:`pygrind.engine.contact_deck`).  Both users evaluate it from here: the numpy DEM
+(:mod:`pygrind.refdem.engine`) and the energy extractor (:mod:`pygrind.energy.extract.rebuild`,
+:mod:`pygrind.energy.extract.episodes`).
 
-Constants per type pair (SI; built once per run by :func:`pygrind.quantities.contact_table`, whose
-formulas are re-exported here): effective modulus E* (Eq. 2.42), k_n = 0.094 E* R* (Eq. 2.41),
-C_n = sqrt(4 m* k_n / (1 + beta²)) with beta = pi / ln e from the restitution e (Eqs. 2.44-2.46),
-k_t = (kt/kn) k_n, C_t = (ct/cn) C_n, friction mu and rolling friction mu_r; contact duration Eq. 3.3.
+Constants per type pair (SI; :func:`pygrind.quantities.contact_table`, re-exported here): E*
+(Eq. 2.42), k_n = 0.094 E* R* (Eq. 2.41), C_n = sqrt(4 m* k_n / (1 + beta²)), beta = pi / ln e
+(Eqs. 2.44-2.46), k_t = (kt/kn) k_n, C_t = (ct/cn) C_n, mu, mu_r; contact duration Eq. 3.3.
 
 Per contact, with ``en`` the unit normal from the partner j (or the wall) to particle i:
 
 * overlap ``delta = R_i + R_j - |x_i - x_j|``, contact radii ``cr = R - delta/2``;
-* relative velocity of the contact point ``v_rel = v_i - v_j - (cr_i w_i + cr_j w_j) x en``,
-  ``vn = v_rel . en`` (negative while approaching), ``vt = v_rel - vn en``;
-* normal force on i, Eq. (2.39)-(2.40): ``F_n = k_n delta - C_n vn`` along en (may turn attractive at
-  the end of a contact: limitForce off); inverted, the approach speed ``u = -vn = (F_n - k_n delta) / C_n``;
-* tangential force on i: ``F_t = -k_t s - C_t vt`` from the shear history s; where
-  ``k_t |s| > mu |F_n|`` the spring force is scaled to ``mu |F_n|`` and the viscous part dropped
-  (Coulomb slider; the history is then rescaled to ``s = -F_t / k_t`` by the integrator);
+* ``v_rel = v_i - v_j - (cr_i w_i + cr_j w_j) x en``, ``vn = v_rel . en`` (negative while
+  approaching), ``vt = v_rel - vn en``;
+* normal force on i, Eqs. (2.39)-(2.40): ``F_n = k_n delta - C_n vn`` along en (may turn attractive:
+  limitForce off); inverted, ``u = -vn = (F_n - k_n delta) / C_n``;
+* tangential force ``F_t = -k_t s - C_t vt``; where ``k_t |s| > mu |F_n|`` the spring force is
+  scaled to ``mu |F_n|`` and the viscous part dropped (history rescaled to ``s = -F_t / k_t``);
 * rolling friction, Eq. (2.49): ``M_r = -mu_r R* k_n delta w_rel/|w_rel|`` without its component
-  along en (LIGGGHTS uses the elastic part k_n delta as |F_n|).
+  along en.
 
-All array functions take one row per contact.
-"""
+All array functions take one row per contact.  The LIGGGHTS sources each line follows:
+docs/energy.md (the contact law)."""
 from __future__ import annotations
 
 import math

@@ -1,30 +1,24 @@
 """The headline specific rate of breakage: the DEM's own breakage on the real record (Lee 2022,
 §3.4.3, Fig. 3.12), with a time-block jackknife interval and a convergence diagnostic.
 
-Estimator (``S_dem``).  Over the recorded window [0, T] nothing is repeated or extrapolated: each
-rock's expected survival after grinding time t <= T is the product over its own collisions up to t
-of the per-collision survival exp(-(E_k - E_0,k)^+ / E_b,k) (Eq. 3.5; with Tavares-King weakening,
-Eqs. 3.9-3.12, E_0 and E_b fall after every effective collision that does not break the rock: the
-expectation of the seeded in-DEM rule, :mod:`pygrind.grind.decide`).  The class's remaining mass
-fraction is E_S(t) = sum_i m_i P_S,i(t) / sum_i m_i (Eq. 3.17), and S is the first-order slope of
-ln E_S(t) (Eq. 2.2, fitted through the origin down to 10 % as the thesis grinds, Fig. 3.8).
-This is what the grind measures on the same trajectory; it needs no assumption on how a rock's
-history continues beyond the window, which is what makes Eq. (3.20) grow with the window (each
-rock's window load extrapolated to one minute; rocks that saw no strong collision in a short
-window look unbreakable).
+Estimator (``S_dem``).  Over the recorded window [0, T] each rock's expected survival after grinding
+time t <= T is the product over its own collisions up to t of exp(-(E_k - E_0,k)^+ / E_b,k)
+(Eq. 3.5; with Tavares-King weakening, Eqs. 3.9-3.12, E_0 and E_b fall after every effective
+collision that does not break the rock: the expectation of :mod:`pygrind.grind.decide`).  The
+class's remaining mass fraction is E_S(t) = sum_i m_i P_S,i(t) / sum_i m_i (Eq. 3.17), and S is the
+first-order slope of ln E_S(t) (Eq. 2.2, through the origin down to 10 %, Fig. 3.8).  Nothing is
+repeated or extrapolated beyond the window.
 
-Interval.  The window is cut into n_b time blocks of length L (default: about one drum revolution,
-fitted to fill the window, at least 4 blocks).  Block b is cut out of every rock's history at
-once (the later collisions move up by L, each rock keeps its identity) and S recomputed: the n_b
-delete-one-block values give the jackknife standard error, and the 95 % interval is S +- t(n_b - 1)
-times it.  Resampling whole time blocks keeps what happens to all rocks in one stretch of mill
-motion together, so slow fluctuations of the charge widen the interval as they should.  (A
-bootstrap with replacement was tried and rejected: see :func:`jackknife_S`.)
+Interval.  The window is cut into n_b time blocks of length L (default about one drum revolution,
+at least 4 blocks); block b is cut out of every rock's history at once and S recomputed; the
+delete-one-block values give the jackknife standard error and the 95 % interval S +- t(n_b - 1)
+times it (:func:`jackknife_S`).
 
-Convergence.  The same estimator on the first half [0, T/2] and on the whole window, on each half
-and each quarter started afresh; ``drift`` = |S(T/2) - S(T)| / S(T), with a warning above 10 %
-(``DRIFT_LIMIT``): a rate that still moves with the window is not a measurement yet.
-"""
+Convergence.  The same estimator on [0, T/2] and on the whole window, on each half and each quarter
+started afresh; ``drift`` = |S(T/2) - S(T)| / S(T), with a warning above 10 % (``DRIFT_LIMIT``).
+
+S in 1/min, times in s.  What it assumes against Eq. (3.20), and why a jackknife rather than a
+bootstrap: docs/rate.md."""
 from __future__ import annotations
 
 import math

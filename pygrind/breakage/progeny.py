@@ -1,31 +1,20 @@
 """Progeny sizes of a broken rock (Lee 2022, §3.3.2): t10 (Eq. 3.13), t_n family, class fractions.
 
-* t10 = M (1 - exp(-(E_k - E_0,n) / E_b,n)), Eq. (3.13).  The thesis prints the exponent without the
-  minus sign, which would make t10 negative and falling with energy; the Eq. (2.35) form it derives
-  from (and Eq. 3.5) has the minus sign, so t10 rises from 0 to M with energy.
-* t_n (fraction passing x_parent / n) from t10 by one of two one-parameter-per-n families:
-  - 'rosin_rammler': truncated Rosin-Rammler form t_n = 1 - (1 - t10)^((9/(n-1))^lam); it is exact
-    at n = 10 and has t_n(t10 = 0) = 0, t_n(1) = 1.  Default lam = 0.62 (our choice, not the thesis's:
-    gives t2 ~ 0.58, t4 ~ 0.36, t25 ~ 0.11, t75 ~ 0.06 at t10 = 0.2, the usual Narayanan-Whiten shape).
-  - 'beta': King's incomplete-beta form t_n = I_{t10}(a_n, b_n) (regularised incomplete beta,
-    scipy.special.betainc), two parameters per n.  Since I_t(1, b) = 1 - (1 - t)^b, a_n = 1 and
-    b_n = (9/(n-1))^lam reproduces the Rosin-Rammler family exactly; that is the default (so both
-    families agree out of the box, a tested identity).  Pass fitted (a_n, b_n) of a material to use
-    the extra freedom.
-* conversion to mass fractions on sqrt(2) classes: a monotone (PCHIP) spline of the cumulative passing
-  P(x) through (x_parent / n, t_n) in log size, evaluated at the sieve sizes of the classes below the
-  parent.  Nothing stays in the parent's class, so the cumulative breakage function B_{i,j} (mass
-  fraction finer than the upper sieve of class i) must have B_{j+1,j} = 1.  Two ways to get there
-  (``method``):
-  - 'BII' (default; §3.3.2 names it): Austin and Luckie's BII form, Eq. (2.7) read with the t_n curve
-    as the product of a short test with P(0) = 0: B_{i,j} = ln(1 - P(x_i)) / ln(1 - P(x_{j+1})).
-  - 'BI': the plain renormalisation B_{i,j} = P(x_i) / P(x_{j+1}).
-  For a 6.675 mm parent at t10 = 0.2, BII puts [0.395, 0.187, 0.104] into the three classes below the
-  parent and 0.314 below 1.72 mm; BI puts [0.238, 0.170, 0.116] and 0.477 (tests/test_breakage_models.py).
-* the finest rock class ends at x_min = 1.72 mm (§3.3.2, "from 1.72 mm (size class n) to size class
-  j + 1"): everything finer is lumped into it by default, so the mass stays in the mill (or it is
-  returned apart with ``lump_fines=False``).
-"""
+* t10 = M (1 - exp(-(E_k - E_0,n) / E_b,n)), Eq. (3.13), with the minus sign of Eqs. (2.35) and
+  (3.5) (the thesis prints Eq. 3.13 without it).
+* t_n (fraction passing x_parent / n) from t10 by one of two families:
+  'rosin_rammler', t_n = 1 - (1 - t10)^((9/(n-1))^lam), default lam = 0.62 (pygrind's choice);
+  'beta', King's t_n = I_{t10}(a_n, b_n) (scipy.special.betainc), default a_n = 1,
+  b_n = (9/(n-1))^lam, which reproduces the Rosin-Rammler family exactly; pass fitted (a_n, b_n).
+* mass fractions on sqrt(2) classes: a monotone (PCHIP) spline of the cumulative passing P(x)
+  through (x_parent / n, t_n) in log size, at the sieves below the parent, so that B_{j+1,j} = 1;
+  ``method`` 'BII' (default, §3.3.2; Austin and Luckie's form of Eq. 2.7,
+  B_{i,j} = ln(1 - P(x_i)) / ln(1 - P(x_{j+1}))) or 'BI' (B_{i,j} = P(x_i) / P(x_{j+1})).
+* the finest rock class ends at x_min = 1.72 mm (§3.3.2): everything finer is lumped into it by
+  default (the mass stays in the mill), or returned apart with ``lump_fines=False``.
+
+Sizes in mm.  The sign of Eq. (3.13), the choice of lam and a worked example: docs/validation.md
+(grind regeneration)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

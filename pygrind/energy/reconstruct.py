@@ -5,31 +5,21 @@ Normal direction, per contact (LIGGGHTS hooke/stiffness with absolute damping):
     F_n = k_n δ + C_n u,   u = dδ/dt (approach speed)            (Eq. 2.40 with Eqs. 2.41, 2.44)
 so each sample gives u = (F_n - k_n δ) / C_n exactly, and the normal damping work of Eq. (3.4) is
     E_n = ∫ F_d v_rel,n dt = ∫ C_n u² dt.
-Between two samples (t_a, t_b = t_a + h) the overlap is reconstructed in the span of the law's own
-solutions, δ(t) ∈ span{e^{-a t} cos ω_d t, e^{-a t} sin ω_d t, 1, t} (the free damped oscillator of
-m* δ'' + C_n δ' + k_n δ = f plus the response to a load f that varies linearly over the interval,
-e.g. gravity or neighbours), fitted to (δ_a, u_a, δ_b, u_b). Then ∫_a^b u² dt = dᵀ Q d with a 4x4
-matrix Q precomputed per type pair and h (Gauss-Legendre), so the integral is one small vectorised
-quadratic form per sample interval. A binary collision is exactly in this span: the reconstruction
-is exact whatever h is, up to LIGGGHTS' own time discretisation.
-
-Before the first and after the last sample of a contact the free oscillator (f = 0) is integrated
-from the sample to δ = 0 (at most h, since the neighbouring frames saw no contact): that gives the
-touch time, the impact speed u(t_touch) and the damping work of the partial intervals.
+Between two samples (t_a, t_b = t_a + h) δ(t) is taken in the span of the law's own solutions,
+span{e^{-a t} cos ω_d t, e^{-a t} sin ω_d t, 1, t}, fitted to (δ_a, u_a, δ_b, u_b); then
+∫_a^b u² dt = dᵀ Q d with a 4x4 matrix Q per type pair and h (Gauss-Legendre).  Before the first and
+after the last sample the free oscillator is integrated to δ = 0: the touch time, the impact speed
+and the damping work of the partial intervals.
 
 Tangential direction (`tangential_model_history.h`): stick while k_t |s| <= mu |F_n|, with
-F_t = -k_t s - C_t v_t, so v_t = -(F_t + k_t s)/C_t and the viscous power is |F_t + k_t s|²/C_t;
-slip when k_t|s| reaches mu|F_n| (LIGGGHTS then resets s = -F_t/k_t and drops the viscous term).
-A sample slid in its step iff k_t|s| = mu|F_n,dyn| (to the dump's 6 digits), F_n,dyn being the
-normal force at the step's half-step velocities, reconstructed from the particles' accelerations
-(`pygrind.energy.extract.in_step_speed`). Over a sample interval with a slip at either end the
-dissipation is the work of the spring force on the relative motion minus the change of the spring
-energy, k_t s̄ . (s_a + ∫v_t dt - s_b): friction force times slip ("when slipping occurs ... the
-friction force is used", §3.3). While slipping the dump may hide v_t (s is reset): its magnitude is
-carried from the nearest stick sample of the same contact with the sliding deceleration
-d|v_t|/dt = -mu|F_n| / m_t, m_t = (2/7) m* for solid spheres (rotation included). A contact that
-slips at every sample has no anchor and its friction work is reported as 0 (counted in the run's attrs).
-"""
+F_t = -k_t s - C_t v_t, so the viscous power is |F_t + k_t s|²/C_t; over an interval with a slip at
+either end the dissipation is k_t s̄ . (s_a + ∫v_t dt - s_b), friction force times slip (§3.3).
+While slipping, |v_t| is carried from the nearest stick sample with the sliding deceleration
+mu|F_n| / m_t, m_t = (2/7) m*; a contact that slips at every sample gets friction work 0 (counted in
+the run's attrs).
+
+Why the span is exact for a binary collision, how a slip is detected and the sliding speed carried:
+docs/energy.md (reconstruction between samples)."""
 from __future__ import annotations
 
 import math

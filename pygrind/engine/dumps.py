@@ -1,59 +1,26 @@
 """Deck lines for the contact dumps the energy extraction reads, and their column map.
 
-Two computes, `pair/gran/local` and `wall/gran/local`, both of group all (ball-ball and ball-wall
-contacts carry no rock energy, but the extractor sums every contact force on every particle to get
-its acceleration at the sampled step, see `pygrind.energy.extract.frame_accelerations`), each with
-the keywords
-``id force_normal force_tangential history delta``. LIGGGHTS fills them in a fixed order whatever
-order is listed (LIGGGHTS-NOTES): id(3) force_normal(3) force_tangential(3) history(3) delta(1),
-13 values; the dumps write 12 of them, leaving out the pair's periodic flag and the wall's triangle
-index: [id_a, id_b, fn(3), ft(3), shear(3), delta] with id_a, id_b = the two atom ids (pair) or the
-mesh index and the atom id (wall). The history of `tangential history` is the shear displacement
-vector (3 values, m).
+Two computes, `pair/gran/local` and `wall/gran/local` (group all), with the keywords
+``id force_normal force_tangential history delta``; LIGGGHTS fills them as id(3) force_normal(3)
+force_tangential(3) history(3) delta(1). The full layout writes 12 of the 13:
+[id_a, id_b, fn(3), ft(3), shear(3), delta], id_a, id_b the two atom ids (pair) or the mesh index
+and the atom id (wall); shear is the tangential history, the shear displacement (m). With the atoms
+dump (the default) the pair dump writes only [id_a, id_b, shear(3)] (PAIR_SHEAR_COLUMNS,
+"pair_layout" = "shear") and the extractor rebuilds the rest from the contact law; wall rows keep
+the full layout.
 
-With the atoms dump (below, the default) the pair dump writes only [id_a, id_b, shear(3)]
-(PAIR_SHEAR_COLUMNS, spec "pair_layout" = "shear"): the overlap, F_n and F_t of a pair follow from
-the two particles' exact positions, velocities and radii and the contact law
-(`pygrind.energy.extract.complete_pair_frames`, checked row by row against LIGGGHTS' own rows in
-tests/test_energy_pair_rows.py), and only the shear history is a path integral the atoms do not
-hold. Pair rows are most of all rows, so the short layout writes far fewer numbers. It is also
-independent of the rank layout: on 2 or more ranks the compute re-evaluates a pair whose partner
-is a ghost atom with the ghost's velocity from the step's forward communication (the half-step
-velocity), so some of the full layout's pair rows carry a wrong F_n at 2 ranks (none at 1 rank;
-docs/validation.md, design measurements). Wall rows keep the full layout: their normal is the mesh's.
+A third dump, binary `dump custom` (``*.bin``, :class:`pygrind.engine.dumpfiles.BinaryCustomParser`),
+holds every atom's position, velocity and angular velocity (ATOM_COLUMNS) at the same steps. Walls
+move as U + W x r (`wall_omega_rad_s` about `wall_axis`; `wall_velocity_m_s` for a translated test
+wall).
 
-From these 13 numbers per contact and the known contact law (kn, C_n, kt, C_t, mu per type pair,
-:mod:`pygrind.quantities`) the extractor recovers, at each sample,
-  * the normal approach speed u = (F_n - kn delta) / C_n  (F_n signed: Fn = kn delta + C_n u,
-    `normal_model_hooke_stiffness.h` with absolute damping), so the normal damping power C_n u²
-    of Eq. (3.4) is exact at every sample, without velocities or positions in the dump;
-  * the tangential state: stick (|kt s| < mu |F_n|, F_t = -kt s - C_t v_t, so v_t is exact) or
-    slip (F_t = mu |F_n|, no viscous term), see `tangential_model_history.h`; F_n there is the
-    normal force at the step's half-step velocities, reconstructed from the particles' accelerations
-    that the two dumps give when summed (`pygrind.energy.extract.frame_accelerations`).
-
-A third dump, binary `dump custom` (file name ``*.bin``, :class:`pygrind.engine.dumpfiles.BinaryCustomParser`)
-of every atom's position, velocity and angular velocity (ATOM_COLUMNS) at the same steps, gives the relative tangential velocity of every contact
-(`pygrind.energy.extract.tangential_velocity_parts`): the one number the forces hide while a
-contact slides. Without it the extractor carries the speed over from the contact's stick samples,
-and a contact that slides from touch to release (a rock grazing a ball or a lifter) has none: in the
-base-case mill such contacts made the largest per-contact errors of the sampled mode (the
-reference, every step, found their speed only at the step where F_n changes sign). Walls move as
-U + W x r (the drum's rotation, `wall_omega_rad_s` about `wall_axis`; `wall_velocity_m_s` for a
-translated test wall).
-
-Sampling (cfg.energy.samples_per_contact = n_s): the dump is written every
-``every = max(1, floor(T_min / (n_s dt)))`` steps, where T_min is the shortest undamped contact
-duration of any particle pair or particle-wall pair (Eq. 3.3). A linear spring-dashpot contact lasts
-π/ω_d ≥ T_min whatever the impact speed, so every contact is sampled at least n_s - 1 times; the
-motion between samples is reconstructed from the same law (:mod:`pygrind.energy.reconstruct`).
+Sampling (cfg.energy.samples_per_contact = n_s): the dumps are written every
+``every = max(1, floor(T_min / (n_s dt)))`` steps, T_min the shortest undamped contact duration of
+any particle or particle-wall pair (Eq. 3.3), so every contact is sampled at least n_s - 1 times.
 Reference mode dumps every step.
 
-Cost and accuracy against the every-step reference are measured by `scripts/bench_energy.py` and
-`scripts/compare_energy_modes.py` (figures in docs/validation.md, design measurements, and in
-docs/energy.md). The normal damping work is insensitive to the interval (reconstruction with the
-law); the tangential work per contact is what degrades as the interval grows.
-"""
+What the extractor recovers from these columns, why the layouts are what they are, and their cost
+and accuracy: docs/energy.md (the contact dumps)."""
 from __future__ import annotations
 
 import math

@@ -9,32 +9,21 @@ GRIND_DIR layout::
     cycle_NNN/cycle.json       the cycle's outcome (written after the regeneration)
     summary.json, figures/     refreshed after every cycle
 
-One cycle: fresh settle + rotate run of the current population with energy extraction; the
+One cycle: a fresh settle + rotate run of the current population with energy extraction; the
 stabilised collisions are replayed with the seeded per-collision rule (:mod:`pygrind.grind.decide`)
-and the cycle ends when the unbroken top-size mass reaches ``cycle_fraction`` of its value at the
-cycle's start (or the final level ``until`` of the initial top mass, whichever is higher).  If the
-segment's recording window ends first, another segment of the same population runs (fresh settle +
-stabilisation, the broken rocks still in it as whole particles, exactly as in one long run of the
-thesis) and the grinding time continues; up to ``max_segments`` per cycle, then the cycle ends with
-what broke.  Then broken rocks are replaced by their progeny (:mod:`pygrind.grind.population`).
-
-Grinding time counts only recorded (post-stabilisation) time: every segment is a fresh settle +
-rotate run whose first ``sim.stabilization_time_s`` (default 5 s, the thesis's "after 5 s" of each
-regeneration cycle, §3.4.1) let the charge motion settle before any collision may break a rock.  The recording window of the first
-segment is ``sim.record_time_s``; later ones are planned from the rate seen so far
-(``record_margin`` x the expected time to the target x (1 + 2 / sqrt(k)) for k breaks still needed,
-clipped to [min_record_s, max_record_s]).
+until the unbroken top-size mass reaches ``cycle_fraction`` of its value at the cycle's start (or
+the final level ``until``, whichever is higher).  If the recording window ends first, another
+segment of the same population runs (up to ``max_segments``).  Then broken rocks are replaced by
+their progeny (:mod:`pygrind.grind.population`).  Grinding time counts only recorded
+(post-stabilisation) time.
 
 Rates reported (1/min): the grind's first-order slope (``first_order_analysis``), S from the first
 cycle's basic energy data (``basic_rate``: Eq. 3.20, S_slope, S_window), and per cycle the seeded
 rate ln(top_start/top_end)/duration and the expected rate of that cycle's own energy data
-(``S_expected_seg1_per_min``), which shows whether the machine-side rate stays constant as the
-size distribution in the mill changes.
+(``S_expected_seg1_per_min``).
 
-Resume: a killed grind restarts from state.json (its last completed cycle); inside the cycle,
-segments whose run folder holds a complete energy.h5 are reused (their breakage is recomputed,
-bit-identically, from the seeded rule), an incomplete one is moved aside and rerun.
-"""
+A killed grind resumes from state.json.  Segments, record planning and resuming in detail:
+docs/validation.md (in-DEM grinding) and docs/robustness.md (resume)."""
 from __future__ import annotations
 
 import dataclasses

@@ -6,28 +6,23 @@ current threshold E_0 and strength E_b, which weakening lowers, Eqs. 3.9-3.12), 
 ledgers that are not in the DEM:
 
 * ``fines_kg``: progeny finer than x_min = 1.72 mm.  Under the default fines policy ``"keep"``
-  (the thesis's: §3.3.2 distributes the progeny "from 1.72 mm (size class n) to size class j + 1")
-  there are none: everything finer than x_min is lumped into the finest class, which is a sink (a
-  rock of the finest class that breaks stays in it: its progeny cannot leave the class downwards),
-  so the rock mass in the DEM, hence the powder filling U, stays that of the feed.  Under
-  ``"remove"`` those progeny leave the DEM (and a broken rock of the finest class with them) but
-  stay in the mass balance; U then falls cycle by cycle (reported per cycle).
-* ``pending_kg[c]``: progeny mass of class c not yet turned into whole particles (the rounding
-  remainder of mass -> particle count, always below one particle of the class); it is carried to the
-  next regeneration, so nothing is lost and the DEM size distribution is unbiased.
+  (§3.3.2) there are none: they are lumped into the finest class, a sink, so the rock mass in the
+  DEM and the powder filling U stay the feed's.  Under ``"remove"`` they leave the DEM but stay in
+  the mass balance, and U falls cycle by cycle.
+* ``pending_kg[c]``: progeny mass of class c not yet turned into whole particles (below one
+  particle of the class), carried to the next regeneration.
 
 Mass balance (checked at every regeneration, relative tolerance 1e-9 of the charge):
-``sum(rock masses) + sum(pending_kg) + fines_kg == charge_kg``.  Masses are pygrind's sphere masses
-``rho pi d^3 / 6`` of the population's diameters; LIGGGHTS gets the same diameters (8 significant
-digits in the deck).
+``sum(rock masses) + sum(pending_kg) + fines_kg == charge_kg``, with sphere masses
+``rho pi d^3 / 6`` (LIGGGHTS gets the same diameters, 8 significant digits).
 
 Size classes: sqrt(2) classes from the feed's top size down to x_min (``progeny.sqrt2_sieves_mm``);
 class c holds (sieve[c+1], sieve[c]].  The feed keeps the thesis's five sizes top * 2^(-0.1 k)
-(§3.1, all in class 0).  Progeny of class c >= 1 get one representative diameter, the geometric mean
-of the class's sieves, sqrt(sieve[c] sieve[c+1]) (the class midpoint on the log-size axis); each
-distinct diameter is its own LIGGGHTS atom type so kn = 0.094 E* R* holds exactly per pair.
-Progeny are new particles: they start undamaged (E_0 = xE0/x, E_b(x) of the material).
-"""
+(§3.1, all in class 0); progeny of class c >= 1 get the geometric mean of the class's sieves, each
+distinct diameter its own LIGGGHTS atom type; new progeny start undamaged (E_0 = xE0/x, E_b(x)).
+
+Why the fines policy and the representative size are what they are: docs/validation.md (grind
+regeneration)."""
 from __future__ import annotations
 
 import math

@@ -10,26 +10,17 @@ Size classes
 ``(u_{i+1}, u_i]``; the last class ``n`` is the **sink**: everything below ``u_n``.
 The sink does not break (S_n = 0) but receives mass, so total mass is conserved.
 
-Conventions (the thesis states none of them; each is a named, validated field)
-----------------------------------------------------------------------------
-* **Representative size of a class** where a model needs one size
-  (:data:`SIZE_CONVENTIONS`): ``"upper"`` sieve ``u_i``, ``"geometric"`` mean
-  ``sqrt(u_i u_{i+1})`` or ``"lower"`` sieve ``u_{i+1}``.  The sink, which has no lower
-  sieve, is treated as one more class with the ratio of the last sieve interval.
-  ``RateParams.class_size`` picks the size ``x_i`` of Eq. (2.3); Austin's usage, and the
-  default, is the upper sieve.
-* **Reference size of the rate law** ``x_0`` of Eq. (2.3) (``RateParams.reference``):
-  ``"top"`` (x_0 = x_1, the representative size of class 1, so S_1 = A before the
-  large-size correction) or a size in mm (the usual 1 mm named with Eq. 2.3).  The default is
-  ``"top"``: with the Table 4.3-4.4 parameters only this reading reproduces the results
-  Chapter 4 states (docs/chapter4.md gives the evidence both ways).
-* B_{i,j} (Eq. 2.8) is the cumulative mass fraction of the primary fragments of class j
-  that is finer than the upper sieve of class i, with relative size
-  ``x_{i-1}/x_j`` read as ``u_i / u_{j+1}`` (``x_k`` is the *lower* sieve of class k),
-  so that B_{j+1,j} = 1: every primary fragment leaves its parent class.  Only sieve
-  ratios enter, so no representative-size convention does.
-* b_{i,j} = B_{i,j} - B_{i+1,j} with B_{n+1,j} = 0 (the sink collects the rest).
-"""
+Conventions (each a named, validated field; docs/chapter4.md gives the evidence)
+-------------------------------------------------------------------------------
+* representative size of a class (:data:`SIZE_CONVENTIONS`, ``RateParams.class_size``,
+  x_i of Eq. 2.3): ``"upper"`` sieve (default), ``"geometric"`` mean or ``"lower"`` sieve;
+  the sink counts as one more class with the ratio of the last sieve interval;
+* reference size x_0 of Eq. (2.3) (``RateParams.reference``): ``"top"`` (default; x_0 = x_1,
+  so S_1 = A before the large-size correction) or a size in mm;
+* B_{i,j} (Eq. 2.8): the cumulative mass fraction of the primary fragments of class j finer
+  than the upper sieve of class i, with ``x_{i-1}/x_j`` read as ``u_i / u_{j+1}``, so that
+  B_{j+1,j} = 1; only sieve ratios enter;
+* b_{i,j} = B_{i,j} - B_{i+1,j} with B_{n+1,j} = 0 (the sink collects the rest)."""
 from __future__ import annotations
 
 import contextlib

@@ -5,24 +5,19 @@ metric comes from the same functions (`pygrind.refdem.metrics`) and S from the s
 (`pygrind.breakage.headline.S_dem`, base material xE0 = 2 J mm/kg, E_b = 8.1 J/kg, no weakening).
 The table gives LIGGGHTS / numpy ratios; the goal is 0.85-1.15 for each.
 
-Each ratio carries a 95 % interval and a verdict (:mod:`pygrind.refdem.ratio_intervals`): each run's
-record is cut into time blocks of about one drum revolution, every metric is computed per block
-(:func:`pygrind.refdem.metrics.block_metrics`; snapshot metrics from the snapshots inside each block),
-and the ratio's interval comes from resampling each run's blocks (counts and rates: also the exact
-Poisson interval, the wider used; S: each run's delete-one-block jackknife).  A row "agrees" when its
-interval is inside the band, "disagrees" when entirely outside, and is "inconclusive" otherwise or
-when the interval's half-width exceeds 10 % of the ratio; then its note gives the record that would
-decide it.  crosscheck.json keeps the per-block values of both runs: ``--from DIR`` recomputes the
-table from it without running either engine.
+Each ratio carries a 95 % interval from per-block values (blocks of about one drum revolution,
+:func:`pygrind.refdem.metrics.block_metrics`) and a verdict, "agrees", "disagrees" or
+"inconclusive" with the record that would decide it (:mod:`pygrind.refdem.ratio_intervals`).
+crosscheck.json keeps the per-block values of both runs: ``--from DIR`` recomputes the table from
+it without running either engine.
 
 The condition: the base mill with a coarse two-size feed (9.44 mm top size), 0.5 s settling, 1 s
 stabilization and a record of DEFAULT_RECORD_S (``--quick``: QUICK_RECORD_S, a smoke test).  Both
-engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump
-(settled on its own, the numpy lattice insertion leaves rocks above the balls).  On a machine with 2
-cores or more the numpy DEM runs as a child process beside LIGGGHTS' rotation (``pygrind refdem
---settled``, its output in numpy.log), from the moment the bed has settled; ``--sequential`` runs it
-after LIGGGHTS instead.
-"""
+engines turn the same settled bed: the numpy DEM starts from the LIGGGHTS run's post/initial.dump.
+On a machine with 2 cores or more the numpy DEM runs as a child process beside LIGGGHTS' rotation
+(``pygrind refdem --settled``, its output in numpy.log), from the moment the bed has settled;
+``--sequential`` runs it after LIGGGHTS instead.  Why the shared bed: docs/validation.md (design
+measurements)."""
 from __future__ import annotations
 
 import json

@@ -8,57 +8,22 @@ Time stepping is velocity-Verlet exactly as LIGGGHTS' ``fix nve/sphere`` orders 
 
 with I = 2/5 m R^2 and the time step of Eq. (3.3) (``mill_quantities(cfg).dt``).
 
-Exact dissipation (Eq. 3.4, "damping force times displacement").  In this scheme the kinetic energy
-measured at half steps changes by exactly sum_n F(n) . (x(n+1) - x(n-1))/2, i.e. the force of step n
-works on the *central* velocity v_c(n) = (v(n-1/2) + v(n+1/2))/2.  Each contact therefore accumulates,
-every step it is in contact,
+Exact dissipation (Eq. 3.4).  The force of step n works on the central velocity
+v_c(n) = (v(n-1/2) + v(n+1/2))/2, so each contact accumulates, every step it is in contact,
 
-    e_normal     += cn vn v_c,n dt          (work of the normal dashpot, Eq. 3.4; = cn vn^2 dt + O(dt^2))
-    e_tangential += -F_t . v_c,t dt         (all work of the tangential force: viscous while sticking,
-                                             Coulomb friction while sliding; the spring's stored energy
-                                             telescopes to what is left when the contact ends, and that
-                                             is lost with the history, as in LIGGGHTS)
+    e_normal     += cn vn v_c,n dt          (normal dashpot, Eq. 3.4)
+    e_tangential += -F_t . v_c,t dt         (tangential force: viscous while sticking, friction
+                                             while sliding)
 
-where v_c is the contact-point relative velocity at the central time (v(n+1/2) = v(n-1/2) + dt F/m is
-known once all forces of the step are summed).  The only other sinks or sources of mechanical energy
-are the rolling-friction torque (Eq. 2.49; tracked as a total, not allocated, as in the thesis), the
-work of the turning drum, and the O(kn v^2 dt^2) elastic residue of a contact's first and last step
-(the discrete spring's onset; LIGGGHTS has the same).  ``totals`` holds every term, so the energy balance
-closes.
+v_c the contact-point relative velocity at the central time.  The other sinks and sources are the
+rolling-friction torque (Eq. 2.49, a total), the drum's work and the O(kn v^2 dt^2) elastic residue
+of a contact's first and last step; ``totals`` holds every term, so the energy balance closes.
 
-Neighbours, in two levels.  A Verlet list from scipy.spatial.cKDTree with skin s1 (VERLET_SKIN times the
-given skin), with the drum candidates of the same rebuild: the particles within s1/2 of the shell or an
-end cap and the (particle, lifter) pairs within s1/2 plus a lifter allowance of each other.  From them, a
-near list with skin s2 (a quarter of the given skin): the pairs closer than R_i + R_j + s2 and the drum
-candidates within s2/2 of their surface (lifter pairs: plus a smaller allowance).  Each step tests the
-near list only; it is taken again when a particle has moved more than s2/2 since or the drum has turned
-so far that a lifter may have moved more than its allowance, and the Verlet list and its candidates are
-rebuilt first when they could miss a contact before the next near list (a particle moved more than
-(s1 - s2)/2 since their rebuild, or the drum turned too far for their lifter allowance).  Which pairs and
-candidates are tested does not change the results: the contacts found, their order and their arithmetic
-are the same.
-
-Contacts are numbered by their entry in the per-entry tables: the pairs of the Verlet list (sorted by
-key i * n + j), then every (particle, drum surface) key p * n_elem + elem.  Each step handles the
-contacts that touch in ascending entry (pairs, then drum contacts in key order) through the contact
-law in one vectorised pass.  Contact state (shear history and episode accumulators) is kept for the
-contacts on only, with a map from entry to state column; a contact that starts gets zeros, one that
-ends is reported as an episode.  At a rebuild the contacts on are renumbered by key.
-
-Layout: with a few hundred contacts per step the cost is numpy's per-call overhead, so the step is
-written for few calls, each on contiguous arrays of one shape (numpy's fast path; broadcast and strided
-operands take a slower one), on arrays made once: the contact step's workspace (C >= m columns, kept
-while the number of contacts stays in range; columns beyond m neutral) and the wall search's and pair
-test's arrays (made per near list).  Vectors are component-major (3, m) arrays; a per-contact factor of
-a vector is copied into the rows of a (3, m) scratch array first.  The particles' x is stored so that
-``p.x.T`` is contiguous, and v and w are the rows of one (6, n) table (followed by zeros for the drum's
-side of a wall contact), gathered for both partners of every contact by one flat take; forces and
-torques are scattered back by one bincount over the same indices.  The drum's motion is taken for the
-next steps at once, so that the drum computes its lifter faces for those rotations in one batch.  The
-law is :mod:`pygrind.contact_law`'s with every operation in the same order (:mod:`.contact` has it in
-the (3, m) layout, checked against the originals), so the trajectories are those of the
-row-per-contact form bit for bit.
-"""
+Neighbours come from a Verlet list (cKDTree, skin VERLET_SKIN times the given skin) and a near list
+(a quarter of the skin) tested every step; the contacts found, their order and their arithmetic do
+not depend on which candidates are tested.  The law is :mod:`pygrind.contact_law`'s in the same
+order of operations (:mod:`.contact`), so trajectories are bit for bit those of the row-per-contact
+form.  The lists, the contact numbering and the array layout: docs/performance.md (the numpy DEM)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

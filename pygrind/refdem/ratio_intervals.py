@@ -5,37 +5,26 @@ Data.  Each run's record is cut into time blocks of about one drum revolution
 denominator sum, and its value over any set of blocks is sum(num) / sum(den).  The two runs are
 independent simulations of the same condition.
 
-Block bootstrap (every row but S).  The blocks of each run are resampled with replacement,
-independently for the two runs, and each replicate's ratio is the ratio of the two resampled
-values.  The interval is the percentile interval of the replicates, expanded for the small number
-of blocks: the tail probability alpha/2 becomes Phi(-sqrt(n/(n-1)) t_{n-1}(1 - alpha/2)), n the
-smaller block count (Hesterberg's expanded percentile interval).  Percentile, because it follows the
-ratio's skewness without a normal approximation and is the same on the log scale.  Not BCa: its
-bias and acceleration corrections are estimated from the same 4-10 blocks, and neither corrects the
-error that dominates with so few blocks -- a bootstrap distribution is narrower than the sampling
-distribution by about sqrt((n-1)/n) and has normal instead of Student tails -- which is what the
-expansion corrects (tests/test_crosscheck_intervals.py checks the coverage).  Blocks keep a
-revolution's worth of correlated charge motion together, so slow fluctuations widen the interval.
+Intervals:
 
-Poisson (count and rate rows).  Given the total N = n_a + n_b, n_a is binomial with
-p = rho e_a / (rho e_a + e_b) (rho the ratio of the rates, e the exposures); the Clopper-Pearson
-interval of p maps to an exact interval of rho.  It assumes independent events; the bootstrap sees
-clustering (a rock-rock contact gives two rows, collisions come in cascades) but only through a few
-blocks.  The wider of the two intervals is reported, and the row says which.
+* block bootstrap (every row but S): each run's blocks resampled with replacement, independently;
+  the percentile interval of the replicates' ratios, expanded for few blocks (tail probability
+  alpha/2 -> Phi(-sqrt(n/(n-1)) t_{n-1}(1 - alpha/2)), n the smaller block count; Hesterberg);
+* Poisson (count and rate rows): the Clopper-Pearson interval of p = rho e_a / (rho e_a + e_b)
+  given N = n_a + n_b, mapped to the rate ratio rho; the wider of this and the bootstrap is
+  reported, and the row says which;
+* S (:func:`pygrind.breakage.headline.S_dem`): each run's delete-one-block jackknife standard error
+  (:func:`pygrind.breakage.headline.jackknife_S`), R exp(+-t_nu sqrt((se_a/S_a)^2 + (se_b/S_b)^2))
+  with Welch-Satterthwaite nu.
 
-S (the headline :func:`pygrind.breakage.headline.S_dem`).  A block bootstrap biases S_dem low
-(docs/rate.md), so each run's delete-one-block jackknife (:func:`pygrind.breakage.headline.jackknife_S`)
-gives its standard error, and the ratio's interval is R exp(+-t_nu sqrt((se_a/S_a)^2 + (se_b/S_b)^2))
-with the Welch-Satterthwaite degrees of freedom nu.
+Verdict (:func:`verdict`).  A row is decided only when its half-width is at most
+``max_half_width_rel`` (10 %) of the ratio: it "agrees" if the whole interval lies inside the band
+(0.85-1.15), "disagrees" if entirely outside, and is "inconclusive" if it straddles an edge; an
+imprecise interval is "inconclusive" wherever it lies.  :func:`record_needed_s` gives the record
+that would decide an undecided row (half-widths shrink as 1/sqrt(record)).
 
-Verdict (:func:`verdict`).  A row is decided only when its interval is precise: half-width at most
-``max_half_width_rel`` (10 %) of the ratio.  Then it "agrees" if the whole interval lies inside the
-band (0.85-1.15), "disagrees" if it lies entirely outside, and is "inconclusive" if it straddles an
-edge; an imprecise interval is "inconclusive" whatever its position (the interval itself comes from
-few blocks, so only a precise one is trusted to sit on one side of an edge).  Half-widths shrink as
-1/sqrt(record), so an undecided row's note gives the record that would decide it
-(:func:`record_needed_s`).
-"""
+Why these intervals (percentile, not BCa; the Poisson assumption; the jackknife for S):
+docs/validation.md (cross-check intervals)."""
 from __future__ import annotations
 
 import math

@@ -4,38 +4,27 @@
 
 reads RUN_DIR/deck_columns.json ('energy' = the spec of :func:`pygrind.engine.dumps.contact_dump_lines`),
 RUN_DIR/config.toml and RUN_DIR/post/initial.dump (id -> type, radius, mass), consumes the contact
-dumps (FIFOs or files; one reader thread per file, so two FIFOs cannot block each other) and writes
-RUN_DIR/energy.h5 through :class:`pygrind.energy.store.EnergyWriter` (atomic).
+dumps (FIFOs or files, one reader thread each) and writes RUN_DIR/energy.h5 through
+:class:`pygrind.energy.store.EnergyWriter` (atomic).
 
-Contact episodes. A pair episode is one uninterrupted run of frames in which the pair (id_a < id_b)
-is listed. A wall episode is one per (particle, mesh id): when a particle touches several triangles
-of one mesh in a frame, the row with the largest overlap carries the episode's time series (it moves
-from triangle to triangle as the particle rolls over edges) and the other rows (a second face, e.g.
-an end cap and the shell) add their instantaneous dissipation power times the sample interval.
-Energies per episode: :mod:`pygrind.energy.reconstruct` (normal damping work, Eq. 3.4; tangential
-viscous work; friction work while sliding).
+A pair episode is one uninterrupted run of frames in which the pair (id_a < id_b) is listed; a wall
+episode is one per (particle, mesh id), the row of largest overlap carrying its time series and the
+other rows adding their dissipation power times the sample interval.  Energies per episode:
+:mod:`pygrind.energy.reconstruct` (Eq. 3.4 normal damping work; tangential viscous and friction
+work).  Frames are processed in vectorised batches; only open contacts are kept between batches.
 
-Frames are processed in batches (all complete frames of a read chunk) with vectorised numpy: rows of
-the batch plus one carried row per contact still open are sorted by (contact, frame), episodes are
-the runs of consecutive frames, and every per-row and per-interval quantity is an array operation.
-Only open contacts are kept between batches; completed events wait in a buffer until no open contact
-can still produce an earlier start time, then go to disk, so memory does not grow with run length.
-
-Stages (modules of this package): `spec` (the typed deck_columns.json entry), `tables` (particles,
-law constants), `reading` (reader threads, parsers, frame aligner, chunking, heap trimming and the
-extractor process's malloc settings),
-`kinematics` (atoms' kinematics, accelerations, relative velocities), `rebuild` (short pair rows ->
-full rows with :mod:`pygrind.contact_law`), `rows` and `episodes` (the contact tracker, one per
-dump for the rock and the ball contacts), `vec` (row-wise vector arithmetic per component, bit-equal to
-the numpy reductions it replaces), `balance` (the energy books: dissipation totals per contact kind
-and block, rolling-friction work, the charge's energy; energy.h5 /balance) and `driver`
-(`extract_streams`, `extract_run`, `main`). The episodes' allocation to rocks (§3.3) and their
-time-ordered writing are :mod:`pygrind.energy.bookkeeping`, shared with the numpy DEM.
+Stages: `spec`, `tables`, `reading` (reader threads, parsers, frame aligner), `kinematics`,
+`rebuild` (short pair rows -> full rows), `rows` and `episodes` (the contact tracker), `vec`,
+`balance` (the energy books, energy.h5 /balance) and `driver` (`extract_streams`, `extract_run`,
+`main`); the allocation to rocks (§3.3) and the time-ordered writing are
+:mod:`pygrind.energy.bookkeeping`, shared with the numpy DEM.
 
 End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
 complete = False keeping every complete frame's events. Contacts still open at the last frame are
 closed there and flagged (`open_at_end` = True; their t_end_s is that frame's time).
-"""
+
+Episodes, batches and the stages in detail: docs/energy.md (the extractor); its speed:
+docs/performance.md."""
 from __future__ import annotations
 
 from ..bookkeeping import EVENT_BUFFER_ROWS, Episodes, EventBuffer, allocate
