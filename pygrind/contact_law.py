@@ -3,9 +3,7 @@ with history, viscous damping and a Coulomb cap, constant-directional-torque rol
 
 The LIGGGHTS deck uses ``pair_style gran model hooke/stiffness tangential history rolling_friction cdt``
 with ``absolute_damping on``, ``tangential_damping on`` and ``limitForce off``
-(:mod:`pygrind.engine.contact_deck`).  Both users evaluate it from here: the numpy DEM
-(:mod:`pygrind.refdem.engine`) and the energy extractor (:mod:`pygrind.energy.extract.rebuild`,
-:mod:`pygrind.energy.extract.episodes`).
+(:mod:`pygrind.engine.contact_deck`); the numpy DEM and the energy extractor evaluate it from here.
 
 Constants per type pair (SI; :func:`pygrind.quantities.contact_table`, re-exported here): E*
 (Eq. 2.42), k_n = 0.094 E* R* (Eq. 2.41), C_n = sqrt(4 m* k_n / (1 + beta²)), beta = pi / ln e

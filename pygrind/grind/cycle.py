@@ -17,10 +17,9 @@ segment of the same population runs (up to ``max_segments``).  Then broken rocks
 their progeny (:mod:`pygrind.grind.population`).  Grinding time counts only recorded
 (post-stabilisation) time.
 
-Rates reported (1/min): the grind's first-order slope (``first_order_analysis``), S from the first
-cycle's basic energy data (``basic_rate``: Eq. 3.20, S_slope, S_window), and per cycle the seeded
-rate ln(top_start/top_end)/duration and the expected rate of that cycle's own energy data
-(``S_expected_seg1_per_min``).
+Rates (1/min): the grind's first-order slope (``first_order_analysis``), S from the first cycle's
+basic energy data (``basic_rate``: Eq. 3.20, S_slope, S_window), and per cycle the seeded rate
+ln(top_start/top_end)/duration and its own energy data's (``S_expected_seg1_per_min``).
 
 A killed grind resumes from state.json.  Segments, record planning and resuming in detail:
 docs/validation.md (in-DEM grinding) and docs/robustness.md (resume)."""

@@ -8,20 +8,13 @@ Grade classes (§4.3.2): 12 classes, ``{0}``, ten equal intervals ``(0, 0.1], ..
 and ``{1}``.  Each class is represented by a fixed grade, ``GRADE_REP`` = 0, 0.05, 0.15, ...,
 0.95, 1 (interval midpoints; exact ends for the liberated classes).
 
-Discretisation and mean-grade conservation (document of the choice)
--------------------------------------------------------------------
-The continuous progeny distribution (transformed beta between King's bounds plus the
-liberated ends L0/L1, Eqs. 2.16-2.26) is integrated over each class with scipy's
-regularised incomplete beta function.  Mineral is conserved only if the *discrete* mean
-``sum_l p_l * GRADE_REP[l]`` equals the parent grade g'.  As in the thesis (§2.1.1.4),
-the grade entering the beta shape parameters p, q (Eqs. 2.18-2.19) is not g' itself but
-an effective transformed grade chi* in (0, 1), found by root bracketing (Illinois
-regula falsi, vectorised; bisection-safe) so that the discrete mean equals g'.  The
-discrete mean is monotone in chi* (the beta family with fixed p + q is stochastically
-increasing in p) and spans [rep(class of g_l), rep(class of g_u)], which contains g', so a
-root always exists.  A final exact transfer of the remaining residual (< 1e-12) between
-two neighbouring classes makes the discrete mean equal g' to rounding error.
-"""
+Discretisation: the continuous progeny distribution (transformed beta between King's bounds plus
+the liberated ends L0/L1, Eqs. 2.16-2.26) is integrated over each class with scipy's regularised
+incomplete beta function.  To conserve mineral, the grade entering the beta shape parameters p, q
+(Eqs. 2.18-2.19) is an effective transformed grade chi* in (0, 1), found by root bracketing
+(Illinois regula falsi, vectorised) so that the discrete mean ``sum_l p_l * GRADE_REP[l]`` equals
+the parent grade g'; a final transfer of the residual (< 1e-12) between two neighbouring classes
+makes it equal to rounding error.  Why a root always exists: docs/chapter4.md (grade classes)."""
 from __future__ import annotations
 
 import numpy as np

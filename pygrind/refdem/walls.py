@@ -6,13 +6,10 @@ the base chord lies inside the shell and is never touched).  Corners come from
 :meth:`pygrind.geometry.DrumGeometry.lifter_polygons` at the current drum rotation.
 
 Against LIGGGHTS: with ``mill.shell_wall = 'cylinder'`` (the default) LIGGGHTS' shell is the same
-circle, a primitive wall moving at omega R (1 + delta / (R - r)) where a particle touches it (within
-1e-4 of this drum's omega R, :func:`pygrind.engine.deck.cylinder_wall_omega`).  With ``'facets'`` its
-shell is a polygon with vertices on the circle, so the middle of each facet lies R (1 - cos(pi/n))
-inside the circle, n the facets per turn (:func:`shell_facet_deviation_m` of ``mill.diameter_mm / 2``
-and ``mill.mesh_max_edge_mm``; R = 100 mm: 0.08 mm for 8 mm edges, 0.68 mm for 24 mm edges), which the
-analytic circle neglects; run.py records that value in summary.json (``shell_facet_deviation_m``)
-so a cross-check can quote it.
+circle (:func:`pygrind.engine.deck.cylinder_wall_omega`); with ``'facets'`` it is a polygon whose
+facet middles lie R (1 - cos(pi/n)) inside the circle, n the facets per turn
+(:func:`shell_facet_deviation_m`), which run.py records in summary.json
+(``shell_facet_deviation_m``).  Figures: docs/validation.md (cross-check).
 
 The drum turns with angular velocity vector -omega y_hat (polar angles from +x towards +z grow), so a
 wall point p has velocity (-omega p_z, 0, omega p_x); the end caps turn with the shell.
@@ -20,8 +17,7 @@ wall point p has velocity (-omega p_z, 0, omega p_x); the end caps turn with the
 Two searches give the same contacts with the same numbers: :meth:`AnalyticDrum.contact_rows` tests
 given particles against every surface they can reach (behind :meth:`AnalyticDrum.contacts`), and
 :meth:`AnalyticDrum.touching` tests per-surface candidate lists (:meth:`AnalyticDrum.surface_candidates`,
-narrowed by :meth:`AnalyticDrum.refine`), which the engine keeps between rebuilds.
-"""
+narrowed by :meth:`AnalyticDrum.refine`), which the engine keeps between rebuilds."""
 from __future__ import annotations
 
 import math

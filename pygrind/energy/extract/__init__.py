@@ -13,11 +13,9 @@ other rows adding their dissipation power times the sample interval.  Energies p
 :mod:`pygrind.energy.reconstruct` (Eq. 3.4 normal damping work; tangential viscous and friction
 work).  Frames are processed in vectorised batches; only open contacts are kept between batches.
 
-Stages: `spec`, `tables`, `reading` (reader threads, parsers, frame aligner), `kinematics`,
-`rebuild` (short pair rows -> full rows), `rows` and `episodes` (the contact tracker), `vec`,
-`balance` (the energy books, energy.h5 /balance) and `driver` (`extract_streams`, `extract_run`,
-`main`); the allocation to rocks (§3.3) and the time-ordered writing are
-:mod:`pygrind.energy.bookkeeping`, shared with the numpy DEM.
+Stages, a module each: `spec`, `tables`, `reading`, `kinematics`, `rebuild`, `rows`, `episodes`
+(the contact tracker), `vec`, `balance` (the energy books) and `driver` (`extract_streams`,
+`extract_run`, `main`); allocation (§3.3) and writing: :mod:`pygrind.energy.bookkeeping`.
 
 End of stream before the expected last step (LIGGGHTS died or was killed): energy.h5 is closed with
 complete = False keeping every complete frame's events. Contacts still open at the last frame are

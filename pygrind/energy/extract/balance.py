@@ -5,21 +5,18 @@ Kinds (`BALANCE_KINDS`): rock-rock, ball-rock, rock-wall, ball-ball, ball-wall. 
 (`BALANCE_TERMS`): normal damping work (Eq. 3.4), tangential viscous work, tangential friction work
 (the slip intervals' k_t s . slip and the sliding branches of an episode's ends; the spring energy lost
 when a contact opens is counted as viscous), rolling-friction work. The normal and tangential totals
-are the same reconstruction as the events (`ContactTracker`): each batch books, per contact, the growth
-of its episode's sums in that batch, at the block of the contact's last row in it; the per-kind totals
-of a finished stream therefore sum to the episodes' energies exactly (rock-receiving part = Σ events).
+are the same reconstruction as the events (`ContactTracker`), booked per batch at the block of each
+contact's last row, so the per-kind totals of a finished stream sum to the episodes' energies
+exactly (rock-receiving part = Σ events).
 
-Rolling friction, LIGGGHTS `rolling_friction cdt` (LIGGGHTS-PUBLIC src/rolling_model_cdt.h, Eq. 2.49):
-the torque on particle i is -mu_r k_n δ R* w/|w| without its component along the contact normal en
-(torsionTorque off), w = w_i - w_j for a pair (R* = R_i R_j / (R_i + R_j)) and the particle's own
-w_i for a wall (R* = R_i; surface_model_default.h: the wall's spin is not subtracted); j gets the
-opposite. Its work rate on the particles is -M·w = mu_r k_n δ R* |w_⊥|² / |w| (dissipated), evaluated
-at every sampled row of the atoms dump and taken over the row's sample interval (rectangle rule).
+Rolling friction (`rolling_friction cdt`, Eq. 2.49): torque -mu_r k_n δ R* w/|w| without its
+component along the contact normal, w = w_i - w_j for a pair and w_i for a wall; its dissipated
+work rate mu_r k_n δ R* |w_⊥|² / |w| is evaluated at every sampled row of the atoms dump and taken
+over the row's sample interval (rectangle rule).
 
-Blocks are whole numbers of the extractor's batches (`BATCH_FRAMES` frames), so a batch never straddles
-two blocks: block k holds the work of the sample intervals ending in steps [k B, (k+1) B), and the
-mechanical and elastic energies are those at its last frame.
-"""
+Blocks are whole numbers of the extractor's batches (`BATCH_FRAMES` frames): block k holds the work
+of the sample intervals ending in steps [k B, (k+1) B), and the mechanical and elastic energies are
+those at its last frame.  The LIGGGHTS sources of the rolling term: docs/energy.md (the energy books)."""
 from __future__ import annotations
 
 import numpy as np
