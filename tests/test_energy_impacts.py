@@ -113,6 +113,19 @@ def test_oblique_impact_shows_friction_work(tmp_path, liggghts):
     assert dfl.e_tangential_J == pytest.approx(ref.e_tangential_J, rel=0.06)
 
 
+@pytest.mark.parametrize("partner", ["rock", "wall"])
+def test_oblique_impact_without_tangential_damping(tmp_path, liggghts, partner):
+    """C_t = 0 (contact.ct_over_cn = 0): the force dump then hides v_t in stick as well (F_t = -k_t s
+    exactly), so the speeds come from the atoms dump; every energy is finite, the tangential work
+    is the friction work alone, and the books close on the kinetic energy lost as with damping."""
+    cfg = CFG.replace(contact={"rolling_friction": 0.0, "ct_over_cn": 0.0})
+    r = run_impact(cfg, Impact(partner=partner, speed_m_s=1.0, angle_deg=30), tmp_path / partner, mill_quantities(cfg))
+    for c in ("e_normal_J", "e_tangential_J", "energy_J", "energy_J_per_kg"):
+        assert np.isfinite(r.events[c]).all(), c
+    assert r.e_tangential_J > 0.05 * r.e_normal_J           # a 30 deg impact slides
+    assert (r.e_normal_J + r.e_tangential_J) / r.ke_lost_J == pytest.approx(1.0, abs=0.03)
+
+
 OBLIQUE_CFG = CFG.replace(contact={"rolling_friction": 0.0})
 OBLIQUE_D = mill_quantities(OBLIQUE_CFG)
 

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from ..engine.readers import read_torque
+from ..errors import UserError
 from ..runfolder import ENERGY_FILE, RunSummary
 from .store import (BALANCE_KINDS, BALANCE_TERMS, KIND_BALL, KIND_ROCK, KIND_WALL, BalanceBooks, EnergyData,
                     EnergyDataError, read_balance, read_energy_header)
@@ -111,6 +112,37 @@ def summary(data: EnergyData, percentiles=(10, 50, 90, 99)) -> dict:
         if len(e):
             d.update({f"p{p}_J_per_kg": float(v) for p, v in zip(percentiles, np.percentile(e, percentiles))})
         out["by_partner"][name] = d
+    return out
+
+
+#: the threshold of the effective energy rate the thesis quotes (§3.4.6, Fig. 3.50), J/kg
+EFFECTIVE_THRESHOLD_J_PER_KG = 0.3
+
+
+def effective_energy_rate(data: EnergyData, size_class: int = 0,
+                          threshold_J_per_kg: float = EFFECTIVE_THRESHOLD_J_PER_KG) -> dict[str, float]:
+    """Σ(E - threshold)⁺ over the recorded collisions of one size class's rocks, per rock and per
+    second of the recording window (J/kg/s): the effective energy rate the thesis quotes per speed and
+    lifter size (§3.4.6, Fig. 3.50). E on the total basis (normal damping + tangential work, §3.3) and
+    on the normal basis (the normal damping work alone: E x e_normal / (e_normal + e_tangential));
+    keys 'total', 'normal' and 'total_<kind>', 'normal_<kind>' per partner kind (rock, ball, wall)."""
+    ev = recorded_events(data)
+    t0, t1 = recorded_window(data)
+    rocks = data.rocks()
+    ids = rocks["id"].to_numpy()[rocks["size_class"].to_numpy() == size_class]
+    if not len(ids) or t1 <= t0:
+        raise UserError(f"{data.path}: no rock of size class {size_class}, or an empty recording window")
+    ev = ev[np.isin(ev["particle_id"].to_numpy(), ids)]
+    e = ev["energy_J_per_kg"].to_numpy(float)
+    en, et = ev["e_normal_J"].to_numpy(float), ev["e_tangential_J"].to_numpy(float)
+    frac_n = np.divide(en, en + et, out=np.zeros_like(en), where=(en + et) > 0)
+    kind = ev["partner_kind"].to_numpy()
+    per = len(ids) * (t1 - t0)
+    out = {}
+    for basis, eb in (("total", e), ("normal", e * frac_n)):
+        eff = np.maximum(eb - threshold_J_per_kg, 0.0)
+        out[basis] = float(eff.sum() / per)
+        out.update({f"{basis}_{name}": float(eff[kind == k].sum() / per) for k, name in KIND_NAMES.items()})
     return out
 
 

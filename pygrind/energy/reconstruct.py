@@ -198,6 +198,8 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, 
     With the binary-contact F_n,dyn of `half_step_speed` (no accelerations), ~2 % off for resting
     contacts, no band is right: a wide one charges near-limit stick the friction power (up to 5x the
     viscous work), a narrow one hides slip. Viscous power |F_t + k_t s|²/C_t counts only in stick.
+    Without tangential damping (C_t = 0) no sample has a known v_t (the caller measures it from the
+    atoms dump) and none has viscous power.
     """
     ft = np.asarray(ft)
     shear = np.asarray(shear)
@@ -214,10 +216,12 @@ def tangential_state(fn_dump, fn_dyn, ft, shear, kt, ct, mu, tol: float = 2e-4, 
     lim_re = np.asarray(mu) * np.abs(fn_dump)
     # slip branch of the re-evaluation: |F_t| = mu |F_n,dump| with the spring over the limit
     re_slip = (ks > lim_re * (1 - tol)) & (np.abs(fmag - lim_re) <= tol * np.maximum(lim_re, 1e-300))
-    known = ~re_slip
-    vt = np.where(known, rmag / ct, np.nan)
+    damped = ct > 0          # C_t = 0: F_t = -k_t s in stick too, and v_t is hidden (no viscous power)
+    known = ~re_slip & damped
+    ct_or_inf = np.where(damped, ct, np.inf)
+    vt = np.where(known, rmag / ct_or_inf, np.nan)
     slip = (ks > 0) & (re_slip | (ks >= lim_dyn * (1 - band)))
-    p_visc = np.where(slip | ~known, 0.0, rmag ** 2 / ct)
+    p_visc = np.where(slip | ~known, 0.0, rmag ** 2 / ct_or_inf)
     f_fric = np.where(slip, ks, 0.0)
     return slip, known, p_visc, vt, f_fric
 

@@ -429,7 +429,7 @@ class ContactTracker:
         it, else the speed in the direction of the anchoring row's velocity (the spring's direction
         when there is none: a sliding spring is stretched along the slip); carried rows their stored one."""
         rows, carried = merged.rows, merged.carried
-        v_stick = divide(-(rows.ft + scale(law.kt, rows.shear)), np.maximum(law.ct, 1e-300))
+        v_stick = divide(-(rows.ft + scale(law.kt, rows.shear)), np.where(law.ct > 0, law.ct, np.inf))   # C_t = 0: 0
         self._check_vt(v_measured, v_stick, ~carried & np.isfinite(v_measured[:, 0]) & known &
                        self._rock(rows.ida, rows.idb))
         held = np.flatnonzero(carried)
