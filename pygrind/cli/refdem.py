@@ -2,12 +2,10 @@
 reference numpy DEM (pygrind.api.refdem)."""
 from __future__ import annotations
 
-import json
-
 from .. import api
 from ..config import load_config
 from . import as_flags
-from .run import add_config_args
+from .run import add_config_args, report_outcome
 
 
 def cmd_refdem(args) -> int:
@@ -19,13 +17,7 @@ def cmd_refdem(args) -> int:
     print(f"run folder: {folder.path}")
     print(f"status: {s.status}; balls {s.counts['n_balls']}, rocks {s.counts['n_rocks']}; dt {s.dt_s:.3g} s; "
           f"{s.steps['total']} steps in {s.wall_time_s['run']:.0f} s ({steps_s:.3g} particle-steps/s)")
-    if s.mean_power_W_after_stabilization is not None:
-        print(f"mean power draw after stabilization: {s.mean_power_W_after_stabilization:.2f} W")
-    if s.energy:
-        print(f"collision events recorded: {s.energy['events']} (energy.h5, exact dissipation)")
-    if args.json:
-        print(json.dumps(s.to_dict(), indent=2, default=float))
-    return 0 if s.complete else 1
+    return report_outcome(s, "exact dissipation", args.json)
 
 
 def register(sub) -> None:

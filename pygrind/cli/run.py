@@ -26,11 +26,17 @@ def cmd_run(args) -> int:
     d = s.durations_s
     print(f"settle {d['settle']:.2f} s, stabilization {d['stabilization']:.2f} s, recording {d['record']:.2f} s "
           f"(simulated); wall time {wall_time_s(s.to_dict()):.0f} s")
+    return report_outcome(s, f"complete={s.energy['complete']}" if s.energy else "", args.json)
+
+
+def report_outcome(s, energy_note: str, as_json: bool) -> int:
+    """The closing lines of a run's report (power draw, events, the summary as JSON if asked) and the
+    command's exit code: 0 if the run completed, else 1."""
     if s.mean_power_W_after_stabilization is not None:
         print(f"mean power draw after stabilization: {s.mean_power_W_after_stabilization:.1f} W")
     if s.energy:
-        print(f"collision events recorded: {s.energy['events']} (energy.h5, complete={s.energy['complete']})")
-    if args.json:
+        print(f"collision events recorded: {s.energy['events']} (energy.h5, {energy_note})")
+    if as_json:
         print(json.dumps(s.to_dict(), indent=2, default=float))
     return 0 if s.complete else 1
 

@@ -37,6 +37,18 @@ def shell_facet_deviation_m(radius_m: float, max_edge_m: float) -> float:
     return radius_m * (1 - math.cos(math.pi / n))
 
 
+def _lifter_buffers(w: SimpleNamespace, kl: int) -> None:
+    """The lifter-face buffers of a wall-search workspace for kl candidates, with their views."""
+    e = np.empty
+    w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
+    w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
+    w.tt0, w.tt1 = w.tt
+    w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
+    w.q12, w.q34 = w.q[1:3], w.q[3:5]
+    w.qflat = w.q.reshape(5, 3 * kl)
+    w.slot = np.arange(kl)
+
+
 @dataclass
 class WallContacts:
     """Particle-wall contacts of one step, one row each (SI)."""
@@ -501,13 +513,7 @@ class SurfaceCandidates:
         w.xs0, w.xs2 = w.xs[0], w.xs[2]
         w.s_d, w.s_nx, w.s_nz, w.s_px, w.s_pz = T[0, :a], T[1, :a], T[3, :a], T[4, :a], T[5, :a]
         w.c_d, w.c_pxz, w.qc = T[0, a:b], T[4:6, a:b], e(kc)
-        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
-        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
-        w.tt0, w.tt1 = w.tt
-        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
-        w.q12, w.q34 = w.q[1:3], w.q[3:5]
-        w.qflat = w.q.reshape(5, 3 * kl)
-        w.slot = np.arange(kl)
+        _lifter_buffers(w, kl)
         w.l_d, w.l_nx, w.l_nz, w.l_p = T[0, b:], T[1, b:], T[3, b:], T[4:6, b:]
         return w
         e = np.empty
@@ -516,12 +522,6 @@ class SurfaceCandidates:
         w.xs0, w.xs2 = w.xs[0], w.xs[2]
         w.xc, w.qc, w.dc, w.hc = e((3, kc)), e(kc), e(kc), e(kc, bool)
         w.xc0, w.xc1, w.xc2 = w.xc
-        w.pxz, w.seg, w.q, w.tt = e((2, 3, kl)), e((5, 3, kl)), e((5, 3, kl)), e((2, 3, kl))
-        w.seg01, w.seg23, w.seg4 = w.seg[0:2], w.seg[2:4], w.seg[4]
-        w.tt0, w.tt1 = w.tt
-        w.q0, w.q1, w.q2, w.q3, w.q4 = w.q
-        w.q12, w.q34 = w.q[1:3], w.q[3:5]
-        w.qflat = w.q.reshape(5, 3 * kl)
-        w.slot = np.arange(kl)
+        _lifter_buffers(w, kl)
         w.dl, w.hl = e(kl), e(kl, bool)
         return w
