@@ -34,6 +34,7 @@ from scipy.special import logsumexp
 from .histories import Histories
 from .params import Material
 from .probability import fracture_energy
+from .progeny import t10_from_energy
 from .weakening import damage
 
 SECONDS_PER_MIN = 60.0
@@ -231,7 +232,6 @@ def walk_collisions(h: Histories, mat: Material, t_s, rng: np.random.Generator |
     a still-unbroken rock also breaks it when a uniform random number is below P_B (§3.3); the
     damage path of unbroken rocks is the same, so the replay's expectation is exp(log_survival).
     """
-    from .progeny import t10_from_energy
     t = np.asarray(t_s, float)
     n = h.n_rocks
     Em, Tm = _padded(h, mat)

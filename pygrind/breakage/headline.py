@@ -26,9 +26,11 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from ..errors import ConvergenceWarning
-from .cyclic import SECONDS_PER_MIN, first_order_fit, walk_collisions
+from .cyclic import (SECONDS_PER_MIN, S_eq320, S_eq321, first_order_fit, survival_no_weakening, time_grid_s,
+                     walk_collisions)
 from .histories import Histories
 from .params import Material
 
@@ -127,7 +129,6 @@ def jackknife_S(h: Histories, mat: Material, block_s: float, size_basis: str = "
 def jackknife_interval(S: float, loo: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
     """(low, high, standard error) of S from its delete-one-block values: the jackknife standard
     error sqrt((n-1)/n sum (S_(b) - mean)^2) and Student's t with n - 1 degrees of freedom."""
-    from scipy.stats import t as student_t
     n = len(loo)
     se = float(math.sqrt((n - 1) / n * float(np.sum((loo - loo.mean()) ** 2))))
     q = float(student_t.ppf(0.5 + level / 2, n - 1))
@@ -196,7 +197,6 @@ def window_study(h: Histories, mat: Material, windows_s, size_basis: str = "part
     """Every estimator against window length (the validation of the headline): for each length L,
     the mean and spread over the non-overlapping sub-windows [jL, (j+1)L) of S_dem, Eq. (3.20),
     the cyclic-repetition slope, Eq. (3.21) and the per-collision mean of P_B per unit time."""
-    from .cyclic import S_eq320, S_eq321, survival_no_weakening, time_grid_s
     rows = []
     nomat = mat.replace(gamma_D=None)
     for L in windows_s:

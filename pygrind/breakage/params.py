@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import BreakageParameterError
 from ..validation import Bound, check, choice, interval
+from .probability import strength_power, strength_tavares, threshold_energy
 
 STRENGTH_MODELS = ("constant", "size", "power")
 
@@ -63,12 +64,10 @@ class Material:
 
     def E0(self, x_mm) -> np.ndarray:
         """Threshold energy E_0 = xE0 / x (J/kg), §3.4.1 / Eq. (2.32)."""
-        from .probability import threshold_energy
         return threshold_energy(self.xE0_Jmm_per_kg, x_mm)
 
     def Eb(self, x_mm) -> np.ndarray:
         """Strength E_b (J/kg) at size x (mm) by the chosen model."""
-        from .probability import strength_power, strength_tavares
         x = np.asarray(x_mm, float)
         if self.strength == "constant":
             return np.full(x.shape, self.Eb_J_per_kg)

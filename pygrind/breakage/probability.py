@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import BreakageParameterError
+from ..errors import BreakageParameterError
 
 
 def threshold_energy(xE0_Jmm_per_kg, x_mm) -> np.ndarray:

@@ -23,7 +23,8 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.special import betainc
 
-from .params import BreakageParameterError
+from ..errors import BreakageParameterError
+from .probability import breakage_probability
 
 TN_SIZES = (2.0, 4.0, 10.0, 25.0, 50.0, 75.0)
 RR_LAMBDA = 0.62
@@ -35,7 +36,6 @@ PROGENY_METHODS = ("BII", "BI")
 
 def t10_from_energy(E_J_per_kg, E0_J_per_kg, Eb_J_per_kg, M: float) -> np.ndarray:
     """Eq. (3.13) with the sign of Eq. (2.35): t10 = M (1 - exp(-(E_k - E_0,n)/E_b,n)), zero below E_0."""
-    from .probability import breakage_probability
     if not 0 < M <= 1:
         raise BreakageParameterError(f"M = {M!r}; allowed (0, 1]")
     return M * breakage_probability(E_J_per_kg, E0_J_per_kg, Eb_J_per_kg)

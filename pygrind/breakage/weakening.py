@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import BreakageParameterError
+from ..errors import BreakageParameterError
+from .probability import fracture_energy
 
 
 def _check_gamma(gamma_D) -> np.ndarray:
@@ -87,7 +88,6 @@ def damage(r, gamma_D, tol: float = 1e-13, max_iter: int = 60) -> np.ndarray:
 
 def damage_from_energy(E_eff_J_per_kg, Eb_J_per_kg, gamma_D, p_fracture: float = 0.99, **kw) -> np.ndarray:
     """Damage of one collision: Eq. (3.10) with r = (E_k - E_0) / E_f, E_f = E_b ln(1/(1-p)) (§3.3.1)."""
-    from .probability import fracture_energy
     Ef = fracture_energy(Eb_J_per_kg, p_fracture)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(np.asarray(E_eff_J_per_kg) > 0, np.asarray(E_eff_J_per_kg, float) / Ef, 0.0)
