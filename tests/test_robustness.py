@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def tree_hash(root: Path) -> str:
     """Hash of a folder tree: names, kinds, link targets and file contents (links never followed)."""
     h = hashlib.sha256()
-    for dirpath, dirs, files in os.walk_collisions(root, followlinks=False):
+    for dirpath, dirs, files in os.walk(root, followlinks=False):
         dirs.sort()
         for name in sorted(dirs + files):
             p = Path(dirpath) / name
