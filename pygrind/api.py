@@ -18,38 +18,46 @@ pygrind's subpackages).  Every command of the CLI (pygrind.cli) is a thin layer 
 """
 from __future__ import annotations
 
-import json
 import time
 from functools import cached_property
 from pathlib import Path
 
 import pandas as pd
 
-from .breakage.histories import histories_from_energy, load_run_energy
+from .breakage.histories import Histories, histories_from_energy, load_run_energy
 from .breakage.replay import RunReplay, replay_run
 from .breakage.report import RateResult, analyse_rate
 from .config import MillConfig, load_config
 from .energy.analysis import record_run_energy
+from .energy.store import EnergyData
 from .energy.report import EnergyReport, energy_report
 from .engine.plots import run_panels
 from .engine.readers import last_snapshot
 from .engine.runner import default_run_dir, run_condition
-from .errors import UserError
+from .engine.profile import LiggghtsProfile
+from .errors import UserError, ValidationError
 from .figures import render
+from .fileio import read_json_object, regular_file
 from .geometry import DrumGeometry
-from .grind.cycle import GrindResult, run_grind
+from .grind.cycle import GrindResult, GrindSettings, run_grind
 from .grind.cycle import open_grind as open_grind_folder
 from .refdem.crosscheck import CrosscheckResult, crosscheck_config, recompute, run_crosscheck
+from .refdem.engine import Particles
 from .refdem.run import particles_from_dump, run_refdem
 from .runfolder import RUN_FILES, RunSummary, run_status, safe_subdir
 from .scaleup.analysis import ScaleupResult
 from .scaleup.analysis import scaleup as scale_up
 from .scaleup.scheduler import run_sweep
 from .scaleup.status import SweepResult
+from .validation import INT_LIMIT, check, check_type, integer, optional, shown
 
 __all__ = ["run", "refdem", "energy", "rate", "replay", "grind", "open_grind", "crosscheck", "crosscheck_from",
            "run_sweep", "scale_up", "RunFolder", "RateResult", "EnergyReport", "RunReplay", "GrindResult",
            "CrosscheckResult", "SweepResult", "ScaleupResult"]
+
+
+#: largest series.csv read (a row per thermo output: a few MB for the longest runs)
+MAX_SERIES_BYTES = 1 << 30
 
 
 class RunFolder:
@@ -61,7 +69,7 @@ class RunFolder:
     run folder (none of config.toml, summary.json, energy.h5 in it)."""
 
     def __init__(self, path):
-        p = Path(path)
+        p = Path(check_type("RunFolder path", path, (str, Path), "the path of a run folder"))
         if not p.is_dir():
             raise UserError(f"run folder {p} does not exist" if not p.exists() else f"{p} is a file, not a run folder")
         if not any((p / f).exists() for f in RUN_FILES):
@@ -95,7 +103,7 @@ class RunFolder:
     @cached_property
     def series(self) -> pd.DataFrame:
         """The thermo series (series.csv): time, stage, speeds, torque, power, kinetic energy."""
-        return pd.read_csv(self._need("series.csv"))
+        return pd.read_csv(regular_file(self._need("series.csv"), "thermo series", MAX_SERIES_BYTES))
 
     @property
     def status(self) -> str:
@@ -164,6 +172,35 @@ def _condition(condition) -> MillConfig:
     raise UserError(f"condition: a MillConfig or the path of a condition TOML, not {type(condition).__name__}")
 
 
+def _folder(where: str, value) -> Path | None:
+    """None, or value (a str or Path, not empty) as a Path; a ValidationError otherwise."""
+    if value is None:
+        return None
+    check_type(where, value, (str, Path), "the path of a folder")
+    if str(value) == "":
+        raise ValidationError(f"{where} is empty; give a folder")
+    return Path(value)
+
+
+def _profile(profile) -> LiggghtsProfile | None:
+    """None or a LiggghtsProfile (pygrind.engine.profile.resolve_profile makes one)."""
+    return None if profile is None else check_type("profile", profile, LiggghtsProfile,
+                                                   "a LiggghtsProfile (pygrind.engine.profile.resolve_profile)")
+
+
+def _flags(**flags) -> None:
+    """ValidationError naming the first keyword that is not a bool."""
+    for name, v in flags.items():
+        check_type(name, v, bool, "True or False")
+
+
+def _source(where: str, source) -> Path:
+    """The path of a RunFolder or a path (str or Path) of a run folder or of its energy.h5."""
+    if isinstance(source, RunFolder):
+        return source.path
+    return _folder(where, check_type(where, source, (str, Path), "a RunFolder or the path of a run folder"))
+
+
 def run(condition, out=None, profile=None, overwrite: bool = False, force: bool = False) -> RunFolder:
     """Run the DEM (LIGGGHTS) on one condition, record its energies and draw its figures; open the
     run folder it wrote.
@@ -176,7 +213,9 @@ def run(condition, out=None, profile=None, overwrite: bool = False, force: bool 
     with its energy record and figures of what it wrote (:func:`analyse_record`); the error
     propagates."""
     cfg = _condition(condition)
-    run_dir = Path(out) if out else default_run_dir(cfg)
+    _flags(overwrite=overwrite, force=force)
+    run_dir = _folder("out", out) or default_run_dir(cfg)
+    profile = _profile(profile)
     run_condition(cfg, run_dir, profile=profile, overwrite=overwrite, force=force, on_recorded=analyse_record)
     return RunFolder(run_dir)
 
@@ -196,11 +235,14 @@ def refdem(condition, out=None, max_steps: int | None = None, progress: bool | N
     settled: start the rotation from a settled bed, the last frame of a LIGGGHTS dump (a path, e.g.
     a run's post/initial.dump) or reference-DEM Particles, instead of inserting and settling."""
     cfg = _condition(condition)
-    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
-        raise UserError(f"max_steps = {max_steps!r}; allowed an integer in [1, inf)")
+    optional("max_steps", max_steps, integer(1, INT_LIMIT, hi_open=True))
+    if progress is not None:
+        _flags(progress=progress)
     if isinstance(settled, (str, Path)):
         settled = particles_from_dump(settled)          # run_refdem checks its atom types
-    run_dir = Path(out) if out else Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
+    elif settled is not None:
+        check_type("settled", settled, Particles, "the path of a dump or reference-DEM Particles")
+    run_dir = _folder("out", out) or Path("runs") / f"{cfg.name}-refdem-{time.strftime('%Y%m%d-%H%M%S')}"
     run_refdem(cfg, run_dir, max_steps=max_steps, progress=progress, settled=settled)
     return RunFolder(run_dir)
 
@@ -208,13 +250,15 @@ def refdem(condition, out=None, max_steps: int | None = None, progress: bool | N
 def energy(source, size_class: int = 0) -> EnergyReport:
     """The collision-energy report of a run folder (RunFolder or path) or of its energy.h5: summary
     per partner kind, energy books, figures (:func:`pygrind.energy.report.energy_report`)."""
-    return energy_report(Path(source.path if isinstance(source, RunFolder) else source), size_class)
+    check("size_class", size_class, integer(0, 1 << 16))
+    return energy_report(_source("source", source), size_class)
 
 
 def replay(run, material, seed: int, size_class: int = 0, n_times: int = 201, **kw) -> RunReplay:
     """Seeded stochastic breakage of one size class of a run's recorded histories
     (:func:`pygrind.breakage.replay.replay_run`; keywords energy_basis, wall_share, size_basis)."""
-    return replay_run(Path(run.path if isinstance(run, RunFolder) else run), material, seed, size_class, n_times, **kw)
+    _keywords("replay", kw, RATE_KEYWORDS)
+    return replay_run(_source("run", run), material, seed, size_class, n_times, **kw)
 
 
 def grind(condition, out=None, settings=None, stop_after: int | None = None, profile=None,
@@ -224,14 +268,18 @@ def grind(condition, out=None, settings=None, stop_after: int | None = None, pro
     mass (stop_after: end after that many cycles; the same call resumes). log(message) gets the
     progress lines."""
     cfg = _condition(condition)
-    folder = Path(out) if out else Path("runs") / f"grind-{cfg.name}"
+    folder = _folder("out", out) or Path("runs") / f"grind-{cfg.name}"
+    if settings is not None:
+        check_type("settings", settings, GrindSettings, "a GrindSettings")
+    optional("stop_after", stop_after, integer(1, INT_LIMIT, hi_open=True))
+    profile = _profile(profile)
     state = run_grind(cfg, folder, settings, log=log, stop_after_cycles=stop_after, profile=profile)
-    return GrindResult(folder, state, json.loads((folder / "summary.json").read_text()))
+    return GrindResult(folder, state, read_json_object(folder / "summary.json", "grind summary"))
 
 
 def open_grind(folder) -> GrindResult:
     """An existing grind folder's result, its summary.json and figures rewritten from its state."""
-    return open_grind_folder(folder)
+    return open_grind_folder(_folder("folder", folder))
 
 
 def crosscheck(condition=None, overrides=None, out="runs/crosscheck", quick: bool = False, sequential: bool = False,
@@ -241,17 +289,38 @@ def crosscheck(condition=None, overrides=None, out="runs/crosscheck", quick: boo
     both runs into out/liggghts and out/numpy, the ratios with 95 % intervals and verdicts
     (:func:`pygrind.refdem.crosscheck.run_crosscheck`; sequential: the numpy DEM after LIGGGHTS
     instead of beside it)."""
+    if condition is not None:
+        check_type("condition", condition, (str, Path, MillConfig), "a MillConfig or the path of a condition TOML")
+    if overrides is not None:
+        for o in check_type("overrides", overrides, (list, tuple), "a list of 'section.key=value'"):
+            check_type("overrides", o, str, "'section.key=value' strings")
+    _flags(quick=quick, sequential=sequential)
+    out, profile = _folder("out", out), _profile(profile)
     cfg = crosscheck_config(condition, overrides, quick=quick)
     return run_crosscheck(cfg, out, progress=progress, profile=profile, concurrent=False if sequential else None)
 
 
 def crosscheck_from(folder) -> CrosscheckResult:
     """The cross-check table recomputed from a saved folder's crosscheck.json (no engine runs)."""
-    return recompute(folder)
+    return recompute(_folder("folder", folder))
 
 
 def rate(source, material=None, classes=None, block_s=None, **kw) -> RateResult:
     """Specific rate of breakage S per size class of a run (RunFolder, run folder path, energy.h5
     path, EnergyData) or of collision Histories; see :func:`pygrind.breakage.report.analyse_rate`
     (keywords size_basis, energy_basis, wall_share)."""
+    if not isinstance(source, (EnergyData, Histories)):
+        _source("source", source)
+    _keywords("rate", kw, RATE_KEYWORDS)
     return analyse_rate(source, material, classes, block_s, **kw)
+
+
+#: the keywords rate() and replay() pass on (pygrind.breakage.report.analyse_rate, replay_run)
+RATE_KEYWORDS = ("size_basis", "energy_basis", "wall_share")
+
+
+def _keywords(where: str, kw: dict, allowed: tuple[str, ...]) -> None:
+    """ValidationError naming the first keyword not in allowed."""
+    for k in kw:
+        if k not in allowed:
+            raise ValidationError(f"{where}: unknown keyword {shown(k)}; allowed: {', '.join(allowed)}")

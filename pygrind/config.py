@@ -25,8 +25,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
-from .validation import Bound, check, unit_of
+from .errors import ConfigError, UserError
+from .fileio import read_regular
+from .validation import Bound, check, check_type, shown, unit_of
 
 
 class ConfigWarning(UserWarning):
@@ -187,7 +188,7 @@ SECTIONS = {f.name: f.type for f in fields(MillConfig) if f.name != "name"}
 SECTION_CLASSES = {"mill": Mill, "balls": Balls, "rock": Rock, "contact": Contact, "packing": Packing,
                     "sim": Simulation, "energy": Energy}
 
-NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z")
 
 
 def field_bound(f: dataclasses.Field) -> Bound | None:
@@ -210,8 +211,8 @@ def _check_range(where: str, value, f: dataclasses.Field) -> None:
 
 def validate(cfg: MillConfig) -> None:
     """Check every field's range and the cross-field rules; raise ConfigError naming the field."""
-    if not NAME_RE.match(cfg.name):
-        raise ConfigError(f"name = {cfg.name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
+    if not NAME_RE.match(cfg.name) or cfg.name in (".", ".."):
+        raise ConfigError(f"name = {shown(cfg.name)}: allowed are 1-64 letters, digits, '-', '_', '.' (not . or ..)")
     for sname, cls in SECTION_CLASSES.items():
         sec = getattr(cfg, sname)
         for f in fields(cls):
@@ -248,31 +249,43 @@ def _parse_number(text: str, typ: type):
     return text
 
 
+def _type_of(typ) -> type:
+    return {"float": float, "int": int, "str": str, "bool": bool}.get(typ, typ) if isinstance(typ, str) else typ
+
+
+def _from_text(text: str, typ):
+    """A --set value's text as the field's type would take it: true/false (yes/no, 1/0) for a
+    bool, a number for a number; the text itself otherwise (then refused by :func:`_coerce`)."""
+    typ = _type_of(typ)
+    if typ is bool and text.lower() in ("true", "false", "1", "0", "yes", "no"):
+        return text.lower() in ("true", "1", "yes")
+    if typ in (int, float):
+        return _parse_number(text, typ)
+    return text
+
+
 def _coerce(where: str, value, typ):
-    typ = {"float": float, "int": int, "str": str, "bool": bool}.get(typ, typ) if isinstance(typ, str) else typ
+    """value as the field's type: a bool only from a bool, a number only from a number (a string
+    in a condition file is refused: "200" is not 200), a string only from a string."""
+    typ = _type_of(typ)
     if typ is bool:
         if isinstance(value, bool):
             return value
-        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
-            return value.lower() in ("true", "1", "yes")
-        raise ConfigError(f"{where} = {value!r}: expected true or false")
+        raise ConfigError(f"{where} = {shown(value)}: expected true or false")
     if typ is float:
-        v = _parse_number(value, float) if isinstance(value, str) else value
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f"{where} = {value!r}: expected a number")
-        return float(v)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {shown(value)}: expected a number")
+        return float(value)
     if typ is int:
-        v = _parse_number(value, int) if isinstance(value, str) else value
-        if isinstance(v, float) and v.is_integer():     # 3.0 (or "3e2"); never nan or inf
-            v = int(v)
+        v = int(value) if isinstance(value, float) and value.is_integer() else value   # 3.0; never nan or inf
         if isinstance(v, bool) or not isinstance(v, int):
-            raise ConfigError(f"{where} = {value!r}: expected an integer")
+            raise ConfigError(f"{where} = {shown(value)}: expected an integer")
         return v
     if typ is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where} = {value!r}: expected a string")
+            raise ConfigError(f"{where} = {shown(value)}: expected a string")
         if any(c in value for c in "\n\r\0&;$`|<>\\\"'#"):
-            raise ConfigError(f"{where} = {value!r}: newlines, quotes, '#', '&', ';', '$', '`', '|', "
+            raise ConfigError(f"{where} = {shown(value)}: newlines, quotes, '#', '&', ';', '$', '`', '|', "
                               f"'<', '>' and '\\' are not allowed")
         return value
     raise ConfigError(f"{where}: unsupported type {typ}")
@@ -361,10 +374,10 @@ def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str,
                               f"use --np N, --no-progress or {_PROFILE_HINT}")
         if sec not in SECTION_CLASSES:
             raise ConfigError(f"--set {ov!r}: unknown section {sec!r}; allowed: {', '.join(SECTION_CLASSES)}")
-        known = {f.name for f in fields(SECTION_CLASSES[sec])}
+        known = {f.name: f for f in fields(SECTION_CLASSES[sec])}
         if key not in known:
             raise ConfigError(f"--set {ov!r}: unknown key {sec}.{key}; allowed: {', '.join(sorted(known))}")
-        d.setdefault(sec, {})[key] = value
+        d.setdefault(sec, {})[key] = _from_text(value, known[key].type)
     return d
 
 
@@ -372,39 +385,35 @@ def apply_overrides(d: dict[str, Any], overrides: list[str] | None) -> dict[str,
 MAX_CONFIG_BYTES = 1 << 20
 
 
-def read_config_text(path: str | Path, what: str = "configuration file", limit: int = MAX_CONFIG_BYTES) -> str:
-    """The UTF-8 text of a small TOML file, read with a bounded read; ConfigError naming the file
-    if it is missing, not a regular file (a folder, a device such as /dev/zero), larger than
-    limit bytes, or not UTF-8 text (binary, UTF-16)."""
-    import os
-    import stat
+def read_config_text(path: str | Path, what: str = "configuration file", limit: int = MAX_CONFIG_BYTES,
+                     error: type[UserError] = ConfigError) -> str:
+    """The UTF-8 text of a small TOML file, read with a bounded read; error (ConfigError) naming
+    the file if it is missing, not a regular file (a folder, a device such as /dev/zero, a FIFO),
+    larger than limit bytes, or not UTF-8 text (binary, UTF-16)."""
     p = Path(path)
-    try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise ConfigError(f"{what} {p} does not exist") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{what} {p} is a folder, not a TOML file") from None
-    except OSError as e:
-        raise ConfigError(f"{what} {p} cannot be opened ({e.strerror})") from None
-    try:
-        st = os.fstat(fd)
-        if stat.S_ISDIR(st.st_mode):
-            raise ConfigError(f"{what} {p} is a folder, not a TOML file")
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(f"{what} {p} is not a regular file (a device or pipe); give a TOML file")
-        data = os.read(fd, limit + 1)
-    finally:
-        os.close(fd)
-    if len(data) > limit:
-        raise ConfigError(f"{what} {p} is larger than {limit // 1024} kB; a condition file is a few kB of TOML")
+    data = read_regular(p, what, limit, error)
     if b"\0" in data:
-        raise ConfigError(f"{what} {p} is not a text file (it holds NUL bytes; UTF-16 or binary?); "
-                          f"save it as UTF-8 TOML")
+        raise error(f"{what} {p} is not a text file (it holds NUL bytes; UTF-16 or binary?); "
+                    f"save it as UTF-8 TOML")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
-        raise ConfigError(f"{what} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+        raise error(f"{what} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8 TOML") from None
+
+
+def parse_toml(text: str, where: str, error: type[UserError] = ConfigError) -> dict[str, Any]:
+    """tomllib.loads(text); error naming where if it is not TOML or nested too deeply to parse."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{where}: invalid TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{where}: invalid TOML: nested too deeply") from None
+
+
+def read_toml(path: str | Path, what: str = "configuration file", error: type[UserError] = ConfigError) -> dict:
+    """The table of a small TOML file (:func:`read_config_text`, :func:`parse_toml`)."""
+    return parse_toml(read_config_text(path, what, error=error), str(path), error)
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> MillConfig:
@@ -412,15 +421,14 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     An empty file is the defaults (a ConfigWarning says so)."""
     d: dict[str, Any] = {}
     if path is not None:
-        p = Path(path)
-        text = read_config_text(p)
-        try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{p}: invalid TOML: {e}") from None
+        p = Path(check_type("path", path, (str, Path), "the path of a condition TOML"))
+        d = read_toml(p)
         if not d:
             warnings.warn(f"{p} is empty (no TOML key): using the defaults (thesis base case)", ConfigWarning,
                           stacklevel=2)
+    if overrides is not None:
+        for o in check_type("overrides", overrides, (list, tuple), "a list of 'section.key=value'"):
+            check_type("overrides", o, str, "'section.key=value' strings")
     return from_dict(apply_overrides(d, overrides))
 
 

@@ -11,14 +11,17 @@ The folder's view for analysis (config, series, energies, rates) is :class:`pygr
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 
 from .errors import RunFolderBusy, UserError  # noqa: F401  (RunFolderBusy re-exported)
-from .fileio import atomic_write_json
+from .fileio import MAX_LOCK_BYTES, atomic_write_json, read_json, read_json_object
+from .validation import clip, one_line
 
 #: files whose presence makes a folder a run folder
 RUN_FILES = ("config.toml", "summary.json", "energy.h5")
@@ -32,13 +35,13 @@ POPULATION_FILE = "population.json"
 def load_population(run_dir) -> list | None:
     """The explicit population of a run folder (list of (diameter_m, count, is_ball)), or None."""
     p = Path(run_dir) / POPULATION_FILE
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         return None
     try:
-        types = json.loads(p.read_text())["types"]
+        types = read_json_object(p, "population file")["types"]
         return [(float(t["diameter_m"]), int(t["count"]), bool(t["is_ball"])) for t in types]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise UserError(f"{p}: not a population file ({type(e).__name__}: {e})") from None
+    except (KeyError, TypeError, ValueError, OverflowError) as e:
+        raise UserError(f"{p}: not a population file ({type(e).__name__}: {one_line(str(e), 80)})") from None
 
 
 def wall_time_s(summary: dict) -> float:
@@ -111,14 +114,9 @@ class RunSummary:
     def read(cls, run_dir) -> "RunSummary":
         """The summary.json of run_dir; UserError if it is missing or not a run summary."""
         f = Path(run_dir) / SUMMARY_FILE
-        try:
-            text = f.read_text()
-        except FileNotFoundError:
-            raise UserError(f"{f} does not exist: the run did not finish writing its record") from None
-        try:
-            return cls.from_dict(json.loads(text), str(f))
-        except json.JSONDecodeError as e:
-            raise UserError(f"{f}: not valid JSON ({e})") from None
+        if not f.exists() and not f.is_symlink():
+            raise UserError(f"{f} does not exist: the run did not finish writing its record")
+        return cls.from_dict(read_json(f, "run summary"), str(f))
 
     def write(self, run_dir) -> Path:
         """Write summary.json into run_dir (atomically: a link there is replaced, never followed)."""
@@ -175,15 +173,27 @@ OUTPUT_FILES = frozenset({
     "log.settle", "log.rotate", "log.settle.screen", "log.rotate.screen", "log.liggghts", "series.csv",
     "energy.h5", "energy.h5.part", "extract.log", LOCK_FILE})
 OUTPUT_DIRS = frozenset({"meshes", "post", "figures", "analysis"})
+#: what pygrind writes inside each of its folders of a run folder (names or patterns; a folder
+#: entry such as post/vtk holds files of the same patterns): ``--overwrite`` removes these, one
+#: by one, and refuses a folder that holds anything else
+OUTPUT_DIR_FILES = {
+    "meshes": ("*.stl",),
+    "post": ("*.dump", "*.dump.gz", "*.fifo", "*.bin", "*.restart", "torque.txt", "vtk", "*.vtu", "*.vtk", "*.pvd"),
+    "figures": ("*.png",),
+    "analysis": ("rate*.json", "replay*.json", "*.png"),
+}
 #: LIGGGHTS writes restart_forced_liggghts_<step>.data when a signal stops it; atomic writes leave
 #: .<name>.<pid>.<token>.part only if the process dies in the middle
 OUTPUT_PATTERNS = ("restart_forced_liggghts_*.data", ".*.part")
 
 
+#: the largest pid a Linux host gives (kernel.pid_max's ceiling); a lock naming another is damaged
+PID_MAX = 1 << 22
+
+
 def pid_alive(pid) -> bool:
     """Whether a process of this host with that pid exists (a lock's owner is still running)."""
-    import os
-    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
+    if not isinstance(pid, int) or isinstance(pid, bool) or not 0 < pid <= PID_MAX:
         return False
     try:
         os.kill(pid, 0)
@@ -203,14 +213,15 @@ def read_lock(path) -> dict | None:
     if not f.is_file() or f.is_symlink():
         return None
     try:
-        d = json.loads(f.read_text(errors="replace")[:10000])
-    except (OSError, json.JSONDecodeError):
+        d = read_json(f, "run lock", MAX_LOCK_BYTES)
+    except (OSError, UserError):
         d = None
     if not isinstance(d, dict):
-        return {"pid": None, "host": None, "started_at": None, "state": "killed"}
-    same_host = d.get("host") == socket.gethostname()
-    alive = pid_alive(d.get("pid")) if same_host else True
-    return {**d, "state": "running" if alive else "killed"}
+        d = {}
+    pid = d.get("pid") if isinstance(d.get("pid"), int) and not isinstance(d.get("pid"), bool) else None
+    host, started = (clip(v) if isinstance(v, str) else None for v in (d.get("host"), d.get("started_at")))
+    alive = pid_alive(pid) if host == socket.gethostname() else host is not None
+    return {"pid": pid, "host": host, "started_at": started, "state": "running" if alive else "killed"}
 
 
 def killed_message(path, lock: dict) -> str:
@@ -232,8 +243,53 @@ def check_not_killed(path) -> None:
 
 
 def _is_output(name: str) -> bool:
-    import fnmatch
     return name in OUTPUT_FILES or name in OUTPUT_DIRS or any(fnmatch.fnmatch(name, pat) for pat in OUTPUT_PATTERNS)
+
+
+def _own_entries(folder: Path, entries: list[str]) -> tuple[list[Path], list[str]]:
+    """The paths of pygrind's outputs among a run folder's entries, files before the folders that
+    hold them (what --overwrite removes, in order), and the entries that are not pygrind's (relative
+    names, e.g. 'figures/notes.txt')."""
+    own, foreign = [], []
+    for e in entries:
+        q = folder / e
+        if not _is_output(e):
+            foreign.append(e)
+        elif e in OUTPUT_DIRS and q.is_dir() and not q.is_symlink():
+            inner, bad = _own_inside(q, OUTPUT_DIR_FILES[e], e)
+            own += inner
+            foreign += bad
+            own.append(q)
+        else:
+            own.append(q)
+    return own, foreign
+
+
+def _own_inside(d: Path, patterns: tuple[str, ...], rel: str) -> tuple[list[Path], list[str]]:
+    """_own_entries inside one of pygrind's folders: entries matching patterns (a real folder among
+    them searched the same way); links are pygrind's to remove, never followed."""
+    own, foreign = [], []
+    for e in sorted(os.listdir(d)):
+        q = d / e
+        if not any(fnmatch.fnmatch(e, pat) for pat in patterns):
+            foreign.append(f"{rel}/{e}")
+        elif q.is_dir() and not q.is_symlink():
+            inner, bad = _own_inside(q, patterns, f"{rel}/{e}")
+            own += inner + [q]
+            foreign += bad
+        else:
+            own.append(q)
+    return own, foreign
+
+
+def _remove(paths: list[Path]) -> None:
+    """Remove pygrind's own outputs by name: files and links unlinked, folders (emptied before)
+    removed with rmdir, which never deletes what is still in them."""
+    for q in paths:
+        if q.is_dir() and not q.is_symlink():
+            q.rmdir()
+        else:
+            q.unlink(missing_ok=True)
 
 
 def _describe(p: Path, entries: list[str], lock: dict | None) -> str:
@@ -256,12 +312,15 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
     pygrind's own outputs (OUTPUT_FILES, OUTPUT_DIRS, OUTPUT_PATTERNS) are removed first.  Symbolic
     links among them are removed, never followed; a folder holding anything else is refused even
     with ``overwrite`` (nothing pygrind did not write is deleted).  A folder in use by a live run is
-    always refused (RunFolderBusy)."""
-    import os
-    import shutil
+    always refused (RunFolderBusy), and so is an empty path or a symbolic link at path."""
     import socket
     import time
+    if str(path) == "":
+        raise UserError("--out is empty; give a folder")
     p = Path(path)
+    if p.is_symlink():
+        raise UserError(f"--out {p} is a symbolic link; a run is written only into a real folder (remove the "
+                        f"link or give the folder it points to)")
     if p.exists() and not p.is_dir():
         raise UserError(f"--out {p} is a file, not a folder")
     if p.is_dir():
@@ -272,17 +331,12 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
         if entries and not overwrite:
             raise UserError(f"--out {p} already holds {_describe(p, entries, lock)}; choose another --out, or "
                             f"--overwrite to remove pygrind's outputs from it first")
-        foreign = [e for e in entries if not _is_output(e)]
+        own, foreign = _own_entries(p, entries)
         if foreign:
             raise UserError(f"--out {p} holds files pygrind did not write ({', '.join(sorted(foreign)[:4])}"
                             f"{', ...' if len(foreign) > 4 else ''}); --overwrite removes only pygrind's "
                             f"outputs: move them away or choose another --out")
-        for e in entries:
-            q = p / e
-            if q.is_symlink() or not q.is_dir():
-                q.unlink()
-            else:
-                shutil.rmtree(q)
+        _remove(own)
     p.mkdir(parents=True, exist_ok=True)
     text = json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
                        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
@@ -293,6 +347,13 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
     with os.fdopen(fd, "w") as f:
         f.write(text)
     return p
+
+
+def clear_run_dir(path) -> None:
+    """Remove pygrind's own outputs from a run folder (:func:`claim_run_dir` with overwrite, then
+    :func:`release_run_dir`), so that an unfinished run can be redone in it."""
+    claim_run_dir(path, overwrite=True)
+    release_run_dir(path)
 
 
 def release_run_dir(path) -> None:

@@ -25,6 +25,8 @@ import numpy as np
 from .errors import ValidationError
 
 INT_LIMIT = 2 ** 63           # |value| of an integer field must stay below this
+SHOWN_LIMIT = 80              # characters of a user's value echoed in a message
+MESSAGE_LIMIT = 400           # characters of a whole one-line message
 
 #: unit of a field from its name's suffix (thesis interface units), for messages
 _UNIT_SUFFIXES = (("Jmm_per_kg", "J*mm/kg"), ("J_per_kg", "J/kg"), ("per_min", "1/min"),
@@ -72,11 +74,30 @@ def _num(x) -> str:
     return s if float(s) == x else repr(float(x))
 
 
-def _shown(value) -> str:
+def clip(text: str, limit: int = SHOWN_LIMIT) -> str:
+    """text cut to at most limit characters, ending in '…' where it was cut."""
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def one_line(message: str, limit: int = MESSAGE_LIMIT) -> str:
+    """message on one line (line breaks shown as spaces) of at most limit characters (:func:`clip`)."""
+    return clip(" ".join(message.split()) if "\n" in message or "\r" in message else message, limit)
+
+
+def shown(value) -> str:
+    """repr of a user's value for a message, at most SHOWN_LIMIT characters; huge integers in
+    scientific notation (their repr alone could be megabytes)."""
     v = value.item() if isinstance(value, np.generic) else value
     if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= INT_LIMIT:
-        return f"{float(v):.6g}"
-    return repr(v)
+        return f"{float(v):.6g}" if v.bit_length() < 1024 else ("-" if v < 0 else "") + "a huge integer"
+    if isinstance(v, str) and len(v) > SHOWN_LIMIT:
+        return clip(repr(v[:SHOWN_LIMIT]))
+    if isinstance(v, (list, tuple, dict)) and len(v) > SHOWN_LIMIT:
+        return clip(f"{type(v).__name__} of {len(v)} items")
+    try:
+        return clip(repr(v))
+    except RecursionError:
+        return f"a {type(v).__name__} nested too deeply"
 
 
 _INTERVAL_RE = re.compile(r"^\s*([\[(])\s*([^,]+?)\s*,\s*([^\])]+?)\s*([\])])\s*(.*?)\s*$")
@@ -141,7 +162,7 @@ def check(where: str, value: Any, bound: Bound, error: type[ValidationError] = V
     why = problem(value, bound)
     if why is not None:
         sep = ": " if bound.choices is not None else " "
-        raise error(f"{where} = {_shown(value)} {why}; allowed{sep}{bound.describe()}")
+        raise error(f"{where} = {shown(value)} {why}; allowed{sep}{bound.describe()}")
     return value.item() if isinstance(value, np.generic) else value
 
 
@@ -151,7 +172,7 @@ def check_array(where: str, values, bound: Bound, error: type[ValidationError] =
     try:
         a = np.asarray(values, float)
     except (TypeError, ValueError):
-        raise error(f"{where} = {values!r} is not a number; allowed {bound.describe()}") from None
+        raise error(f"{where} = {shown(values)} is not a number; allowed {bound.describe()}") from None
     bad = ~np.isfinite(a)
     if bound.lo is not None:
         bad |= (a <= bound.lo) if bound.lo_open else (a < bound.lo)
@@ -160,6 +181,21 @@ def check_array(where: str, values, bound: Bound, error: type[ValidationError] =
     if np.any(bad):
         check(where, float(a[bad].flat[0]), bound, error)
     return a
+
+
+def check_type(where: str, value: Any, types: type | tuple, what: str,
+               error: type[ValidationError] = ValidationError) -> Any:
+    """value if it is an instance of types (a bool never counts as a number); otherwise error
+    "where = value: expected what"."""
+    if not isinstance(value, types) or isinstance(value, bool) and bool not in (
+            types if isinstance(types, tuple) else (types,)):
+        raise error(f"{where} = {shown(value)}: expected {what}")
+    return value
+
+
+def optional(where: str, value: Any, bound: Bound, error: type[ValidationError] = ValidationError) -> Any:
+    """None, or check(where, value, bound, error)."""
+    return None if value is None else check(where, value, bound, error)
 
 
 def require(sec, key: str, section: str, error: type[ValidationError] = ValidationError) -> Any:

@@ -339,8 +339,9 @@ def test_event_buffer_orders_and_bounds_memory():
     assert buf.out_of_order == bool(np.any(np.diff(t_all) < 0))
 
 
-_TWO_PARTICLES = {"id": np.arange(1, 3), "type": np.ones(2), "kind": np.ones(2), "size_class": np.zeros(2),
-                  "diameter_m": np.ones(2), "mass_kg": np.ones(2)}
+#: the particles the events of _events name (ids 1-49): a reader checks every event's particle
+_PARTICLES = {"id": np.arange(1, 50), "type": np.ones(49), "kind": np.ones(49), "size_class": np.zeros(49),
+              "diameter_m": np.ones(49), "mass_kg": np.ones(49)}
 
 
 def _events(t, rng):
@@ -357,7 +358,7 @@ def _events(t, rng):
 def test_merge_late_events_keeps_the_table_time_ordered(tmp_path, chunk, where):
     from pygrind.energy.store import EVENT_COLUMNS, EnergyWriter, merge_late_events
     rng = np.random.default_rng(3)
-    w = EnergyWriter(tmp_path / "energy.h5", _TWO_PARTICLES, {})
+    w = EnergyWriter(tmp_path / "energy.h5", _PARTICLES, {})
     blocks = [] if where == "empty_table" else [_events(np.sort(rng.uniform(k, k + 1, 40)), rng) for k in range(5)]
     for bl in blocks:
         w.append(bl)
@@ -382,7 +383,7 @@ def test_merge_late_events_keeps_the_table_time_ordered(tmp_path, chunk, where):
 def test_event_buffer_sets_late_events_aside_and_merges_them(tmp_path):
     from pygrind.energy.store import EnergyWriter
     rng = np.random.default_rng(1)
-    w = EnergyWriter(tmp_path / "energy.h5", _TWO_PARTICLES, {})
+    w = EnergyWriter(tmp_path / "energy.h5", _PARTICLES, {})
     buf = EventBuffer(w, max_rows=50)
     sent = []
     for b in range(40):

@@ -399,5 +399,5 @@ def test_grind_state_round_trip_and_refusals(tmp_path):
             load_state(tmp_path / "g")
         assert needle in str(e.value) and str(p) in str(e.value) and "\n" not in str(e.value)
     p.write_text('{"format": ')
-    with pytest.raises(GrindStateError, match="cannot be read as JSON"):
+    with pytest.raises(GrindStateError, match="not valid JSON"):
         load_state(tmp_path / "g")

@@ -100,7 +100,7 @@ def _top_size_mm(attrs: dict, rock_d_mm: np.ndarray) -> float:
     try:
         cfg = tomllib.loads(attrs.get("config_toml", "") or "")
         return float(cfg["rock"]["top_size_mm"])
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError):
+    except (tomllib.TOMLDecodeError, RecursionError, KeyError, TypeError, ValueError):
         return float(rock_d_mm.max()) if len(rock_d_mm) else float("nan")
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ValidationError
 from ..figures import render
 from ..fileio import atomic_write_json
-from ..validation import check, integer
+from ..validation import check, check_type, integer
 from .cyclic import survival_collision, time_grid_s, walk_collisions
 from .histories import Histories, load_histories
 from .params import Material
@@ -144,6 +144,8 @@ def replay_run(run_dir, material: Material, seed: int, size_class: int = 0, n_ti
     expectation without it and the weakening measure."""
     check("n_times", n_times, integer(2, MAX_REPLAY_TIMES), ValidationError)
     check("seed", seed, integer(0, 2 ** 63, hi_open=True), ValidationError)
+    check("size_class", size_class, integer(0, 1 << 16), ValidationError)
+    material = Material() if material is None else check_type("material", material, Material, "a pygrind.Material")
     h = load_histories(run_dir, energy_basis, wall_share).of_class(size_class)
     t = time_grid_s(h, material.replace(gamma_D=None), w_end=0.02, n=n_times, size_basis=size_basis)
     res = replay(h, material, t, seed, size_basis)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,7 @@ import pandas as pd
 from ..energy.store import ENERGY_FILE, RATE_EVENT_COLUMNS, EnergyData
 from ..errors import UserError
 from ..fileio import atomic_write_bytes, atomic_write_text
+from ..validation import check, check_type, choice, integer, optional
 from .cyclic import ClassRate, class_rates
 from .histories import Histories, histories_from_energy, load_run_energy
 from .params import Material
@@ -42,12 +44,16 @@ def analysis_dir(run_dir) -> Path:
     return safe_subdir(run_dir.parent if run_dir.is_file() else run_dir, "analysis")
 
 
+#: most time blocks of the headline's interval (each is a delete-one-block S): --block-s >= T / MAX_BLOCKS
+MAX_BLOCKS = 1000
+
+
 def headline_rates(h: Histories, mat: Material, classes, size_basis: str, block_s: float | None) -> list[dict]:
     """Headline S (pygrind.breakage.headline) per class, without and (if set) with weakening."""
     from .headline import ConvergenceWarning, headline_rate
-    if block_s is not None and not (block_s > 0 and 3 * block_s <= h.T_rec_s):
-        raise UserError(f"--block-s = {block_s}; allowed (0, T/3] = (0, {h.T_rec_s / 3:.4g}] s for this "
-                        f"{h.T_rec_s:.4g} s record")
+    if block_s is not None and not (MAX_BLOCKS * block_s >= h.T_rec_s and 3 * block_s <= h.T_rec_s):
+        raise UserError(f"--block-s = {block_s}; allowed [T/{MAX_BLOCKS}, T/3] = [{h.T_rec_s / MAX_BLOCKS:.4g}, "
+                        f"{h.T_rec_s / 3:.4g}] s for this {h.T_rec_s:.4g} s record")
     rows = []
     for c in classes:
         hc = h.of_class(int(c))
@@ -335,11 +341,19 @@ def analyse_rate(source, material: Material | None = None, classes=None, block_s
     interval (default one drum revolution, at least 4 blocks; at most T/3).  energy_basis 'total'
     (default) or 'normal', wall_share in [0, 1]: how histories are drawn from energy data (for
     Histories, energy_basis only labels them)."""
-    mat = Material() if material is None else material
+    mat = Material() if material is None else check_type("material", material, Material, "a pygrind.Material")
+    for name, v in (("block_s", block_s), ("wall_share", wall_share)):
+        if v is not None:
+            check_type(name, v, numbers.Real, "a number")
+    check("size_basis", size_basis, choice("particle", "class"))
+    optional("energy_basis", energy_basis, choice("total", "normal"))
+    if classes is not None:
+        check_type("classes", classes, (numbers.Integral, list, tuple, np.ndarray), "a size class or a list of them")
+        classes = [check("classes", c, integer(0, 1 << 16)) for c in np.atleast_1d(classes).tolist()]
     data, h, run_dir = _resolve(source, energy_basis, wall_share)
     if data is not None and energy_basis is None:
         energy_basis = "total"
-    classes = h.classes().tolist() if classes is None else [int(c) for c in np.atleast_1d(classes)]
+    classes = h.classes().tolist() if classes is None else [int(c) for c in classes]
     rates = class_rates(h, mat, classes=classes, size_basis=size_basis)
     heads = headline_rates(h, mat, classes, size_basis, block_s)
     rival = None

@@ -15,6 +15,7 @@ import warnings
 from typing import Callable, Iterable, Union
 
 from ..errors import UserError
+from ..validation import one_line
 
 Registrar = Union[str, Callable[[argparse._SubParsersAction], None]]
 
@@ -110,21 +111,22 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:
-        print(f"pygrind: configuration error: {e}", file=sys.stderr)
-        return 2
+        return _refusal(f"configuration error: {e}", 2)
     except KeyboardInterrupt:
-        print(f"pygrind: {interrupted}", file=sys.stderr)
-        return 130
+        return _refusal(interrupted, 130)
     except (EngineError, ExtractError) as e:
-        print(f"pygrind: error: {e}", file=sys.stderr)
-        return 1
+        return _refusal(f"error: {e}", 1)
     except UserError as e:
-        print(f"pygrind: error: {e}", file=sys.stderr)
-        return 2
+        return _refusal(f"error: {e}", 2)
     except OSError as e:            # a file system refusal: permission, space, a file where a folder goes
         where = f": {e.filename}" if getattr(e, "filename", None) else ""
-        print(f"pygrind: error: {e.strerror or e}{where}", file=sys.stderr)
-        return 2
+        return _refusal(f"error: {e.strerror or e}{where}", 2)
+
+
+def _refusal(message: str, code: int) -> int:
+    """Print message as one bounded line on stderr (pygrind.validation.one_line); returns code."""
+    print(one_line(f"pygrind: {message}"), file=sys.stderr)
+    return code
 
 
 def main(argv: list[str] | None = None, commands: Iterable[Registrar] = COMMAND_MODULES,

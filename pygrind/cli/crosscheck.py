@@ -14,7 +14,7 @@ def cmd_crosscheck(args) -> int:
         with as_flags(from_dir="--from"):
             print(api.crosscheck_from(args.from_dir).report())
         return 0
-    out = args.out or ("runs/crosscheck-quick" if args.quick else "runs/crosscheck")
+    out = args.out if args.out is not None else ("runs/crosscheck-quick" if args.quick else "runs/crosscheck")
     res = api.crosscheck(args.config, args.set, out, quick=args.quick, sequential=args.sequential,
                          profile=profile_from_args(args, n_ranks=CROSSCHECK_RANKS))
     print(res.report())

@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from ..errors import UserError
+
 
 def cmd_sweep(a) -> int:
     from . import profile_from_args
@@ -22,7 +24,9 @@ def cmd_sweep(a) -> int:
     profile = profile_from_args(a)       # validates --np, --profile and the environment up front
     if a.np is not None:
         spec = dataclasses.replace(spec, procs_per_point=a.np)
-    out = Path(a.out) if a.out else sp.default_sweep_dir(spec)
+    if a.out == "":
+        raise UserError("--out is empty; give a folder")
+    out = Path(a.out) if a.out is not None else sp.default_sweep_dir(spec)
     if a.status:
         return _print_status(jobs.sweep_status(out))
     if a.list:

@@ -5,18 +5,16 @@ collision energy (Fig. 3.17).
 """
 from __future__ import annotations
 
-import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..config import from_dict
+from ..config import from_dict, parse_toml
 from ..errors import UserError
 from ..figures import render
-from ..fileio import atomic_write_json
+from ..fileio import atomic_write_json, read_json_object
 from ..quantities import mill_quantities
 from ..runfolder import check_not_killed
 from .analysis import energy_spectrum, log_edges, particle_mean_energy, run_energy_balance, summary
@@ -87,16 +85,17 @@ def energy_balance_of(run_dir: Path, data) -> dict | None:
     folder = run_dir if run_dir.is_dir() else run_dir.parent
     a = data.attrs
     if a.get("engine") == "liggghts" and a.get("config_toml"):
-        omega = mill_quantities(from_dict(tomllib.loads(a["config_toml"]))).omega
+        omega = mill_quantities(from_dict(parse_toml(a["config_toml"], f"{data.path}: attribute config_toml"))).omega
         bal = run_energy_balance(folder, omega, float(a["dt_s"]), float(a["t_record_start_s"]))
         if bal is not None:
             return bal
     sj = folder / "summary.json"
     if sj.exists():
         try:
-            return json.loads(sj.read_text()).get("energy_balance")
-        except ValueError:
+            bal = read_json_object(sj, "run summary").get("energy_balance")
+        except UserError:
             return None
+        return bal if isinstance(bal, dict) else None
     return None
 
 

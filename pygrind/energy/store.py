@@ -53,6 +53,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import EnergyDataError, EnergyFileError
+from ..fileio import regular_file
+from ..validation import check, check_array, interval, shown
 
 PARTICLE_COLUMNS: dict[str, str] = {
     "id": "int64", "type": "int32", "kind": "int8", "size_class": "int32",
@@ -306,9 +308,10 @@ def open_energy_file(path: str | Path) -> Iterator[h5py.File]:
     """energy.h5 opened read-only after its schema version is checked; EnergyDataError if it does
     not exist, EnergyFileError if it cannot be read (truncated, not HDF5) or has another schema."""
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise EnergyDataError(f"{p} does not exist: no collision-energy data in this run folder "
                               f"(run `pygrind run` with energy.mode = 'default' or 'reference')")
+    regular_file(p, "energy file", error=EnergyFileError)
     try:
         f = h5py.File(p, "r")
     except OSError as e:
@@ -359,6 +362,7 @@ def read_energy_header(run_dir_or_file: str | Path) -> dict[str, Any]:
     p = energy_path(run_dir_or_file)
     with open_energy_file(p) as f:
         attrs = _attrs(f)
+        check_attrs(p, attrs)
         for name, group, col in (("n_events", "events", "particle_id"), ("n_particles", "particles", "id")):
             if group not in f or col not in f[group]:
                 raise EnergyFileError(f"{p}: dataset /{group}/{col} is missing")
@@ -368,6 +372,53 @@ def read_energy_header(run_dir_or_file: str | Path) -> dict[str, Any]:
 
 def _attrs(f: h5py.File) -> dict[str, Any]:
     return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+
+
+#: numeric attributes a reader uses, and the interval each must lie in (when present)
+ATTR_BOUNDS = {"t_stabilization_s": "[0, inf) s", "t_record_start_s": "[0, inf) s", "t_record_end_s": "[0, inf) s",
+               "dt_s": "(0, inf) s", "wall_share_rock": "[0, 1]", "ball_share_rock": "[0, 1]"}
+#: event columns that hold dissipated energies: finite; energy_J_per_kg never below
+#: -NEGATIVE_TOLERANCE times its largest magnitude (a contact's dashpot work can round below 0)
+ENERGY_COLUMNS = ("e_normal_J", "e_tangential_J", "energy_J", "energy_J_per_kg")
+NEGATIVE_TOLERANCE = 1e-3
+
+
+def check_attrs(p: Path, attrs: dict[str, Any]) -> None:
+    """EnergyFileError naming the file and the attribute if a numeric attribute the readers use is
+    not a finite number in its range, the recording window is reversed, or `complete` is not a
+    boolean."""
+    for k, text in ATTR_BOUNDS.items():
+        if k in attrs:
+            check(f"{p}: attribute {k}", attrs[k], interval(text), EnergyFileError)
+    t0, t1 = attrs.get("t_record_start_s"), attrs.get("t_record_end_s")
+    if t0 is not None and t1 is not None and t1 < t0:
+        raise EnergyFileError(f"{p}: the recording window is reversed (t_record_start_s = {t0:g} s > "
+                              f"t_record_end_s = {t1:g} s)")
+    if "complete" in attrs and not isinstance(attrs["complete"], (bool, np.bool_)):
+        raise EnergyFileError(f"{p}: attribute complete = {shown(attrs['complete'])} is not a boolean")
+
+
+def check_values(p: Path, parts: pd.DataFrame, events: pd.DataFrame) -> None:
+    """EnergyFileError naming the file and the column if a particle's diameter or mass is not a
+    finite positive number, an event's energy is not finite, the energies per kg are negative
+    (NEGATIVE_TOLERANCE), its times are not finite,
+    its share is outside [0, 1], or it names a particle the particle table does not hold."""
+    for col in ("diameter_m", "mass_kg"):
+        if col in parts:
+            check_array(f"{p}: /particles/{col}", parts[col].to_numpy(), interval("(0, inf)"), EnergyFileError)
+    for col, text in (*((c, "(-inf, inf)") for c in (*ENERGY_COLUMNS, "t_start_s", "t_end_s")), ("share", "[0, 1]")):
+        if col in events:
+            check_array(f"{p}: /events/{col}", events[col].to_numpy(), interval(text), EnergyFileError)
+    E = events["energy_J_per_kg"].to_numpy() if "energy_J_per_kg" in events else np.zeros(0)
+    if E.size and E.min() < -NEGATIVE_TOLERANCE * np.abs(E).max():
+        raise EnergyFileError(f"{p}: /events/energy_J_per_kg holds negative energies (down to {E.min():.3g} J/kg; "
+                              f"{int((E < 0).sum())} of {E.size} events): not a record of dissipated energies")
+    if "particle_id" in events and "id" in parts and len(events):
+        known = np.isin(events["particle_id"].to_numpy(), parts["id"].to_numpy())
+        if not known.all():
+            bad = int(events["particle_id"].to_numpy()[~known][0])
+            raise EnergyFileError(f"{p}: /events/particle_id names particle {bad}, which /particles/id does not "
+                                  f"hold ({int((~known).sum())} such events)")
 
 
 def read_balance(run_dir_or_file: str | Path) -> BalanceBooks | None:
@@ -420,6 +471,8 @@ def _read_events(f: h5py.File, p: Path, columns, recorded_only: bool, attrs: dic
     for a in range(0, n, READ_CHUNK):
         b = min(n, a + READ_CHUNK)
         t = g["t_start_s"][a:b]
+        if not np.isfinite(t).all():
+            raise EnergyFileError(f"{p}: /events/t_start_s holds values that are not finite numbers")
         keep = g["stabilized"][a:b].astype(bool) & (t >= t0) & (t < t1)
         for c, dt in cols.items():
             v = g[c][a:b] if c in g else np.full(b - a, opt[c], dtype=dt)
@@ -445,8 +498,10 @@ def load_energy(run_dir_or_file: str | Path, require_complete: bool = False, col
     p = energy_path(run_dir_or_file)
     with open_energy_file(p) as f:
         attrs = _attrs(f)
+        check_attrs(p, attrs)
         parts = _read_table(f, p, "particles", PARTICLE_COLUMNS)
         events = _read_events(f, p, columns, recorded_only, attrs)
+    check_values(p, parts, events)
     if require_complete and not attrs.get("complete", False):
         raise EnergyDataError(f"{p} is from an interrupted run (complete = False)")
     return EnergyData(parts, events, attrs, p)

@@ -53,7 +53,7 @@ CYLINDER_FIX = "cyl"
 #: apart give the interval's mean torque without bias
 TORQUE_SAMPLE_EVERY = 10
 
-_SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+$")
+_SAFE_PATH = re.compile(r"^[A-Za-z0-9_./\-]+\Z")
 
 
 def gravity_line(gravity_m_s2=GRAVITY_M_S2) -> str:

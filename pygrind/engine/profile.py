@@ -27,14 +27,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from ..config import ConfigError
+from ..config import ConfigError, read_toml
 
 #: characters allowed in a token of the executable or the launcher (no shell syntax, no quotes)
-SAFE_TOKEN_RE = re.compile(r"^[A-Za-z0-9_./{}\-=:+,@%]+$")
+SAFE_TOKEN_RE = re.compile(r"^[A-Za-z0-9_./{}\-=:+,@%]+\Z")
 MAX_RANKS = 4096
 PROFILE_ENV = "PYGRIND_PROFILE"
 #: environment variable -> profile field
@@ -144,12 +143,7 @@ def _profile_file(path: str | Path | None) -> tuple[Path | None, str]:
 def read_profile_file(path: str | Path) -> dict:
     """The [liggghts] values of a profile file, each validated (errors name the file and key)."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ProfileError(f"profile file {p}: invalid TOML: {e}") from None
-    except OSError as e:
-        raise ProfileError(f"profile file {p}: cannot be read ({e.strerror})") from None
+    data = read_toml(p, "profile file", ProfileError)
     extra = set(data) - {SECTION}
     if extra:
         raise ProfileError(f"profile file {p}: unknown section or key {', '.join(sorted(extra))}; "
@@ -165,7 +159,7 @@ def _env_values() -> dict:
     out = {}
     for var, name in ENV_FIELDS.items():
         raw = os.environ.get(var)
-        if raw is None or raw == "":
+        if raw is None or raw == "" and name != "launcher":     # an empty launcher: the executable alone
             continue
         value: object = raw
         if name == "n_ranks":

@@ -12,6 +12,7 @@ from typing import Iterator
 import numpy as np
 import pandas as pd
 
+from ..fileio import read_text
 from .dumpfiles import read_custom
 from .logparse import parse_thermo_file
 
@@ -44,11 +45,15 @@ def last_snapshot(path: str | Path) -> tuple[int, pd.DataFrame] | None:
     return last
 
 
+#: largest post/torque.txt read (a line per torque interval)
+MAX_TORQUE_BYTES = 1 << 30
+
+
 def read_torque(path: str | Path) -> pd.Series:
     """post/torque.txt (`fix ave/time ... file`) as a Series: last step of each interval -> total torque
     (N m, the sum of the mesh columns), the mean over every step of the interval. Lines whose width
     differs from the header's (a killed run's last line) or that do not parse are dropped."""
-    lines = Path(path).read_text().splitlines()
+    lines = read_text(path, "torque file", MAX_TORQUE_BYTES).splitlines()
     header = [ln for ln in lines if ln.startswith("# TimeStep")]
     width = len(header[0].split()) - 1 if header else None
     rows = {}

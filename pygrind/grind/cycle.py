@@ -61,7 +61,7 @@ from ..energy.store import EnergyData, load_energy
 from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
 from ..figures import render
-from ..fileio import atomic_write_json
+from ..fileio import ATOMIC_PARTS, atomic_write_json, claim_output_dir, read_json_object
 from ..runfolder import safe_subdir
 from ..validation import Bound, check, choice, integer, interval
 from .decide import SegmentEvents, decide_segment
@@ -97,7 +97,7 @@ class GrindSettings:
         bounds = {"until": interval("(0, 1)"), "cycle_fraction": interval("(0, 1)"),
                   "seed": integer(0, 2 ** 63, hi_open=True), "x_min_mm": interval("(0, inf) mm"),
                   "progeny_family": choice("rosin_rammler", "beta"), "progeny_method": choice(*PROGENY_METHODS),
-                  "fines": choice(*FINES_POLICIES), "max_segments": integer(1), "max_cycles": integer(1),
+                  "fines": choice(*FINES_POLICIES), "max_segments": integer(1, 1000), "max_cycles": integer(1, 10000),
                   "record_margin": interval("[1, inf)"), "min_record_s": interval("(0, inf) s"),
                   "max_record_s": Bound(self.min_record_s, None, unit="s")}
         for name, bound in bounds.items():
@@ -132,12 +132,12 @@ def load_segment_energy(run_dir: Path) -> EnergyData:
     if e.attrs.get("complete", False):
         return e
     try:
-        spec = json.loads((run_dir / "deck_columns.json").read_text())["energy"]
-        status = json.loads((run_dir / "summary.json").read_text()).get("status")
+        spec = read_json_object(run_dir / "deck_columns.json", "deck columns")["energy"]
+        status = read_json_object(run_dir / "summary.json", "run summary").get("status")
         short = float(spec["t_record_end_s"]) - float(e.attrs["t_record_end_s"])
         ok = (status == "complete" and int(e.attrs.get("truncated_frames", 1)) == 0 and
               short <= (int(spec["every"]) + 0.5) * float(spec["dt_s"]))
-    except (OSError, KeyError, ValueError) as err:
+    except (OSError, KeyError, TypeError, ValueError, UserError) as err:
         raise EngineError(f"{run_dir}: energy.h5 is incomplete and the run folder cannot show why ({err})") from None
     if not ok:
         raise EngineError(f"{run_dir}: energy.h5 is from an interrupted run or extraction (complete = False, "
@@ -288,6 +288,10 @@ def _check_same(state: GrindState, cfg: MillConfig, s: GrindSettings, grind_dir:
 
 
 # ------------------------------------------------------------------------------------------ driver
+#: what a grind writes into its folder: its state, summary, figures and one folder per cycle
+GRIND_OUTPUTS = (STATE_FILE, "summary.json", "figures", "cycle_[0-9][0-9][0-9]*", ATOMIC_PARTS)
+
+
 def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | None = None,
               engine: Engine = liggghts_segment, log: Callable[[str], None] | None = None,
               stop_after_cycles: int | None = None, figures: bool = True, profile=None) -> GrindState:
@@ -301,8 +305,7 @@ def run_grind(cfg: MillConfig, grind_dir: str | Path, settings: GrindSettings | 
         engine = functools.partial(liggghts_segment, profile=profile)
     if cfg.energy.mode == "off":
         raise UserError("energy.mode = 'off': grinding needs the collision energies; allowed 'default', 'reference'")
-    grind_dir = Path(grind_dir).resolve()
-    grind_dir.mkdir(parents=True, exist_ok=True)
+    grind_dir = claim_output_dir(grind_dir, GRIND_OUTPUTS).resolve()
     log = log or (lambda m: None)
     state = load_state(grind_dir)
     if state is None:
@@ -477,8 +480,9 @@ def write_summary(grind_dir: Path, state: GrindState, figures: bool = True) -> d
                "cycles": [{k: v for k, v in c.items()} for c in state.cycles],
                "psd_after_cycle": state.psd}
     if figures:
+        fig_dir = safe_subdir(grind_dir, "figures")
         try:
-            made = render(safe_subdir(grind_dir, "figures"), grind_panels(grind_dir, state, fo))
+            made = render(fig_dir, grind_panels(grind_dir, state, fo))
             summary["figures"] = [str(Path(f).relative_to(grind_dir)) for f in made]
         except Exception as e:  # noqa: BLE001 - a figure must never lose the summary
             summary["figures_error"] = repr(e)

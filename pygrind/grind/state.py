@@ -6,13 +6,12 @@ format, a missing or unknown key, with one line naming the file.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import GrindStateError
-from ..fileio import atomic_write_json
+from ..fileio import atomic_write_json, read_json
 from .population import Population
 
 STATE_FILE = "state.json"
@@ -106,10 +105,6 @@ class GrindState:
 def load_state(grind_dir: str | Path) -> GrindState | None:
     """The state of a grind folder, None if it has none; GrindStateError if it is unreadable."""
     p = Path(grind_dir) / STATE_FILE
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         return None
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise GrindStateError(f"{p}: cannot be read as JSON ({e})") from None
-    return GrindState.from_json(d, str(p))
+    return GrindState.from_json(read_json(p, "grind state", error=GrindStateError), str(p))

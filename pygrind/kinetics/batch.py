@@ -15,7 +15,7 @@ import pandas as pd
 
 from ..errors import UserError
 from ..figures import render
-from ..fileio import atomic_write_json
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir
 from .fit import fit_batch, fit_breakage_function
 from .model import (bii_estimate, breakage_matrix, cumulative_breakage, cumulative_passing, passing_size,
                     rate_reference_mm, representative_sizes_mm, solve_batch, specific_rates)
@@ -32,15 +32,23 @@ def as_spec(spec, loader, kind: type):
     raise UserError(f"spec: a {kind.__name__} or the path of its TOML file, not {type(spec).__name__}")
 
 
-def output_dir(folder, source: Path | None, suffix: str) -> Path:
-    """``folder``, or ``<spec stem><suffix>`` beside the spec file; created."""
+#: the files a kinetics result writes into its folder (KineticsResult.save; ATOMIC_PARTS: the
+#: atomic writer's temporary files)
+KINETICS_OUTPUTS = ("size_distribution.csv", "summary.json", "fit.json", "size_distributions.png", "bii.png",
+                    ATOMIC_PARTS)
+
+
+def output_dir(folder, source: Path | None, suffix: str, own: tuple[str, ...]) -> Path:
+    """``folder``, or ``<spec stem><suffix>`` beside the spec file, claimed as the output folder of
+    a result that writes the files `own` (:func:`pygrind.fileio.claim_output_dir`: no link, nothing
+    foreign in it)."""
     if folder is None:
         if source is None:
             raise UserError("save: give a folder (the spec was not read from a file)")
         folder = source.with_name(source.stem + suffix)
-    d = Path(folder)
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+    if not isinstance(folder, (str, Path)):
+        raise UserError(f"save: folder is a path, not {type(folder).__name__}")
+    return claim_output_dir(folder, own)
 
 
 def conventions_line(c: dict) -> str:
@@ -83,8 +91,8 @@ class KineticsResult:
     def save(self, folder=None, figures: bool = True) -> Path:
         """size_distribution.csv, summary.json, fit.json (if fitted) and the figures into ``folder``
         (default ``<spec stem>_kinetics/`` beside the spec file); returns the folder."""
-        d = output_dir(folder, self.source, "_kinetics")
-        self.table.to_csv(d / "size_distribution.csv", index=False)
+        d = output_dir(folder, self.source, "_kinetics", KINETICS_OUTPUTS)
+        atomic_write_text(d / "size_distribution.csv", self.table.to_csv(index=False))
         if self.fit is not None:
             atomic_write_json(d / "fit.json", self.fit, default=float)
         atomic_write_json(d / "summary.json", self.summary, default=float)

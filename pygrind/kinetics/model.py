@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import UserError, ValidationError
-from ..validation import check, choice, integer, interval, is_number
+from ..validation import check, choice, integer, interval, is_number, shown
 from ._blas import single_blas_thread
 
 SQRT2 = math.sqrt(2.0)
@@ -150,7 +150,10 @@ def check_sieves(sieves_mm, name: str = "sizes.sieves_mm") -> np.ndarray:
 
 def check_fractions(w, n: int, name: str = "feed.size_fractions", tol: float = 1e-6) -> np.ndarray:
     """Validate a mass-fraction vector of length n: entries in [0, 1], sum 1 within ``tol``."""
-    w = np.asarray(w, dtype=float)
+    try:
+        w = np.asarray(w, dtype=float)
+    except (TypeError, ValueError, RecursionError):
+        raise UserError(f"{name} = {shown(w)} must be a list of mass fractions") from None
     if w.shape != (n,):
         raise UserError(f"{name} has {w.size} entries; {n} expected (one per class)")
     if not np.all(np.isfinite(w)) or np.any(w < 0) or np.any(w > 1):

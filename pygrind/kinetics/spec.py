@@ -21,31 +21,25 @@ the outputs' ``summary.json`` under ``conventions``; docs/chapter4.md explains t
 """
 from __future__ import annotations
 
-import tomllib
+import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..config import ConfigError, read_config_text
+from ..config import read_toml as read_toml_file
 from ..errors import SpecError, UserError
-from ..validation import Bound, check, interval, require
+from ..fileio import read_text
+from ..validation import Bound, check, choice, clip, interval, is_number, require, shown
 from .model import (DEFAULT_RATE_SIZE, DEFAULT_REFERENCE, BreakageParams, RateParams, check_fractions, check_sieves,
                     sqrt2_sieves)
 
 
 def read_toml(path) -> dict:
     """A spec file's TOML (bounded read: pygrind.config.read_config_text), SpecError if unreadable."""
-    p = Path(path)
-    try:
-        text = read_config_text(p, "spec file")
-    except ConfigError as e:
-        raise SpecError(str(e)) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"{p}: not valid TOML: {e}") from None
+    return read_toml_file(path, "spec file", SpecError)
 
 
 def section(d: dict, name: str, allowed: set[str], required: bool = True) -> dict:
@@ -72,25 +66,54 @@ def number(sec: dict, sec_name: str, key: str, default: float) -> float:
     return float(check(f"{sec_name}.{key}", sec.get(key, default), interval("(-inf, inf)"), SpecError))
 
 
+#: longest informational string of a spec (title, note, a [mill] text)
+INFO_TEXT_LIMIT = 1000
+#: largest measured-data CSV read (bytes)
+MAX_DATA_BYTES = 16 << 20
 #: most points of a spec's time grid: every point is a row per size (and grade) class of the outputs
 MAX_TIMES = 20_000
 
 
-def floats(where: str, v) -> np.ndarray:
-    """v as a 1-D float array, a SpecError naming where if it is not a list of numbers."""
+def floats(where: str, v, max_len: int = MAX_TIMES) -> np.ndarray:
+    """v as a 1-D float array of at most max_len numbers, a SpecError naming where if it is not a
+    list of numbers or longer."""
+    if isinstance(v, list) and len(v) > max_len:
+        raise SpecError(f"spec: {where} has {len(v)} values; allowed at most {max_len}")
     try:
         a = np.asarray(v, float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, RecursionError):
         a = None
     if a is None or a.ndim != 1:
-        raise SpecError(f"spec: {where} = {v!r} must be a list of numbers"[:300])
+        raise SpecError(f"spec: {where} = {shown(v)} must be a list of numbers")
     return a
 
 
+def text_field(sec: dict, sec_name: str, key: str) -> str:
+    """sec[key] as a non-empty string of at most 4096 characters (a file name), a SpecError otherwise."""
+    v = sec[key]
+    if not isinstance(v, str) or not v or len(v) > 4096 or "\0" in v:
+        raise SpecError(f"spec: {sec_name}.{key} = {shown(v)} must be a file name (a string)")
+    return v
+
+
 def check_top(d: dict, allowed: set[str]):
+    """SpecError for a top-level entry not in allowed; the informational entries (title, note:
+    strings; [mill]: a table of short keys holding finite numbers, booleans or short strings)
+    checked for their kind."""
     unknown = set(d) - allowed
     if unknown:
         raise UserError(f"spec: unknown section(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    for k in ("title", "note"):
+        if k in d and (not isinstance(d[k], str) or len(d[k]) > INFO_TEXT_LIMIT):
+            raise SpecError(f"spec: {k} = {shown(d[k])} must be a string of at most {INFO_TEXT_LIMIT} characters")
+    info = d.get("mill", {})
+    if not isinstance(info, dict):
+        raise SpecError("spec: [mill] must be a table")
+    for k, v in info.items():
+        if len(k) > 64 or not (isinstance(v, str) and len(v) <= INFO_TEXT_LIMIT or isinstance(v, bool)
+                               or is_number(v) and math.isfinite(v)):
+            raise SpecError(f"spec: mill.{clip(k)} = {shown(v)}: the informational [mill] table takes keys of at "
+                            f"most 64 characters holding finite numbers, booleans or short strings")
 
 
 def parse_sizes(d: dict) -> np.ndarray:
@@ -156,17 +179,20 @@ def load_kinetics_spec(path) -> KineticsSpec:
     feed = parse_size_feed(section(d, "feed", {"size_fractions"}, required=False), x.size)
     t = parse_times(d, 16.0)
     f = section(d, "fit", {"data_csv", "fit_mu"}, required=False)
-    csv = (Path(path).parent / f["data_csv"]) if "data_csv" in f else None
-    return KineticsSpec(x, rate, brk, feed, t, csv, bool(f.get("fit_mu", False)))
+    csv = (Path(path).parent / text_field(f, "fit", "data_csv")) if "data_csv" in f else None
+    return KineticsSpec(x, rate, brk, feed, t, csv, check("fit.fit_mu", f.get("fit_mu", False), choice(True, False),
+                                                          SpecError))
 
 
 def load_size_data(csv_path, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Measured batch data: CSV with a header, column time_min then one mass fraction per class
     (n columns, class 1 first).  Returns times and w[t, i]."""
     p = Path(csv_path)
-    if not p.is_file():
-        raise UserError(f"fit.data_csv: {p} does not exist")
-    arr = np.genfromtxt(p, delimiter=",", names=True)
+    text = read_text(p, "fit.data_csv:", MAX_DATA_BYTES, SpecError)
+    try:
+        arr = np.genfromtxt(io.StringIO(text), delimiter=",", names=True)
+    except ValueError as e:
+        raise SpecError(f"{p}: not a CSV of numbers ({clip(str(e))})") from None
     cols = arr.dtype.names
     if cols is None or cols[0] != "time_min" or len(cols) != n + 1:
         raise UserError(f"{p}: expected columns time_min + {n} mass fractions, got {cols}")

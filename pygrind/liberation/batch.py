@@ -17,9 +17,10 @@ import numpy as np
 import pandas as pd
 
 from ..figures import render
-from ..fileio import atomic_write_json
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text
 from ..kinetics.batch import as_spec, conventions_line, output_dir
 from ..kinetics.model import passing_size, rate_reference_mm, representative_sizes_mm
+from ..validation import check, interval
 from .grades import GRADE_REP
 from .model import (SizeGradeModel, TargetResult, degree_of_liberation, feed_grade_distribution, feed_state,
                     fit_texture, mineral_mass, time_to_liberation)
@@ -44,6 +45,11 @@ def build_liberation(spec: LiberateSpec):
     model = SizeGradeModel(spec.sieves_mm, spec.law, spec.texture)
     w0, fg = build_feed(spec)
     return model, w0, fg
+
+
+#: the files a liberation result writes into its folder (LiberationResult.save)
+LIBERATE_OUTPUTS = ("size_grade.csv", "liberation.csv", "summary.json", "size_distributions.png",
+                    "grade_by_size.png", "andrews_mika.png", "liberation.png", ATOMIC_PARTS)
 
 
 @dataclass
@@ -80,9 +86,9 @@ class LiberationResult:
     def save(self, folder=None, figures: bool = True) -> Path:
         """size_grade.csv, liberation.csv, summary.json and the figures into ``folder`` (default
         ``<spec stem>_liberate/`` beside the spec file); returns the folder."""
-        d = output_dir(folder, self.source, "_liberate")
-        self.size_grade.to_csv(d / "size_grade.csv", index=False)
-        self.table.to_csv(d / "liberation.csv", index=False)
+        d = output_dir(folder, self.source, "_liberate", LIBERATE_OUTPUTS)
+        atomic_write_text(d / "size_grade.csv", self.size_grade.to_csv(index=False))
+        atomic_write_text(d / "liberation.csv", self.table.to_csv(index=False))
         atomic_write_json(d / "summary.json", self.summary, default=float)
         if figures:
             self.plot(d)
@@ -110,7 +116,7 @@ def solve_liberation(spec, target: float | None = None) -> LiberationResult:
     overrides its target degree of liberation (the spec object is not changed)."""
     spec, source = as_spec(spec, load_liberate_spec, LiberateSpec)
     if target is not None:
-        spec = dataclasses.replace(spec, target_liberation=float(target))
+        spec = dataclasses.replace(spec, target_liberation=float(check("target_liberation", target, interval("(0, 1)"))))
     model, w0, fg = build_liberation(spec)
     w = model.solve(w0, spec.times_min)                 # [t, j, k]
     tg = time_to_liberation(model, w0, spec.target_liberation, spec.t_max_min, fraction=spec.passing)

@@ -359,11 +359,16 @@ class TargetResult:
     liberation_at_time: float
 
 
+#: the longest grinding time searched for a liberation target (min): a scan point per dt_min
+MAX_TARGET_MIN = 100_000.0
+
+
 def time_to_liberation(model: SizeGradeModel, w0, target: float, t_max_min: float = 256.0,
                        dt_min: float = 1.0, fraction: float = 0.8) -> TargetResult:
     """Grinding time (min) at which the degree of liberation reaches ``target`` and the product's
     P80 (mm) then (Fig. 4.15): scan a uniform grid, then Brent's method on the exact solution."""
     check("target_liberation", target, interval("(0, 1)"))
+    check("target.t_max_min", t_max_min, Bound(0, MAX_TARGET_MIN, lo_open=True, unit="min"))
     t = np.arange(0.0, t_max_min + 0.5 * dt_min, dt_min)
     L = degree_of_liberation(model.solve(w0, t))
     if L[0] >= target:

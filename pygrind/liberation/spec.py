@@ -20,6 +20,7 @@ the conventions in use are written to summary.json under ``conventions`` (docs/c
 """
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,12 +28,16 @@ from typing import Any
 import numpy as np
 
 from ..errors import SpecError, UserError
+from ..fileio import read_text
 from ..kinetics.model import DEFAULT_RATE_SIZE, DEFAULT_REFERENCE
-from ..kinetics.spec import (check_top, floats, need, number, parse_size_feed, parse_sizes, parse_times, read_toml,
-                             section)
-from ..validation import check, interval
+from ..kinetics.spec import (MAX_DATA_BYTES, check_top, floats, need, number, parse_size_feed, parse_sizes, parse_times,
+                             read_toml, section, text_field)
+from ..validation import check, clip, interval
 from .model import DEFAULT_GRADE_SIZE, GradeLaw, GradeObservation, GradeSample, Texture
 from .texture import liberation_sizes
+
+#: most liberation sizes (D_lib values or grain sizes) of a spec: each adds a texture term per class
+MAX_LIBERATION_SIZES = 64
 
 
 @dataclass
@@ -90,18 +95,21 @@ def load_liberate_spec(path) -> LiberateSpec:
     if "D_lib_um" in lib or "D_lib_mm" in lib:
         if "grain_passing" in lib:
             raise UserError("spec: [liberation] give either D_lib or a grain size distribution")
-        D = (floats("liberation.D_lib_um", lib["D_lib_um"]) / 1000.0 if "D_lib_um" in lib
-             else floats("liberation.D_lib_mm", lib["D_lib_mm"]))
+        D = (floats("liberation.D_lib_um", lib["D_lib_um"], MAX_LIBERATION_SIZES) / 1000.0 if "D_lib_um" in lib
+             else floats("liberation.D_lib_mm", lib["D_lib_mm"], MAX_LIBERATION_SIZES))
         w = lib.get("weights")
     elif "grain_passing" in lib:
-        gs = (floats("liberation.grain_size_um", lib["grain_size_um"]) / 1000.0 if "grain_size_um" in lib
-              else floats("liberation.grain_size_mm", need(lib, "liberation", "grain_size_mm")))
-        passing = floats("liberation.grain_passing", lib["grain_passing"])
+        gs = (floats("liberation.grain_size_um", lib["grain_size_um"], MAX_LIBERATION_SIZES) / 1000.0
+              if "grain_size_um" in lib else floats("liberation.grain_size_mm", need(lib, "liberation", "grain_size_mm"),
+                                                    MAX_LIBERATION_SIZES))
+        passing = floats("liberation.grain_passing", lib["grain_passing"], MAX_LIBERATION_SIZES)
         D, w = liberation_sizes(gs, passing)
         grain_table = (gs, passing)
     else:
         raise UserError("spec: [liberation] needs D_lib_um (or D_lib_mm) or grain_size_um + grain_passing")
     D = np.asarray(D, float).ravel()
+    if D.size > MAX_LIBERATION_SIZES:
+        raise SpecError(f"spec: [liberation] gives {D.size} liberation sizes; allowed at most {MAX_LIBERATION_SIZES}")
     tex = Texture(tuple(float(v) for v in D), number(lib, "liberation", "delta0", 1.3),
                   number(lib, "liberation", "eta", 1.6),
                   None if w is None else tuple(float(v) for v in w),
@@ -115,10 +123,13 @@ def load_liberate_spec(path) -> LiberateSpec:
     t = parse_times(d, 64.0)
     tg = section(d, "target", {"liberation", "t_max_min", "passing"}, required=False)
     fit = section(d, "fit", {"grade_csv"}, required=False)
-    return LiberateSpec(x, law, tex, size_feed, g, model, f.get("parent_size_mm"),
+    parent = f.get("parent_size_mm")
+    if parent is not None:
+        check("feed.parent_size_mm", parent, interval("(0, 10000] mm"), SpecError)
+    return LiberateSpec(x, law, tex, size_feed, g, model, parent,
                         f.get("grade_fractions"), t, number(tg, "target", "liberation", 0.8),
                         number(tg, "target", "t_max_min", 256.0), number(tg, "target", "passing", 0.8),
-                        (Path(path).parent / fit["grade_csv"]) if "grade_csv" in fit else None,
+                        (Path(path).parent / text_field(fit, "fit", "grade_csv")) if "grade_csv" in fit else None,
                         samples, grain_table, d.get("mill"))
 
 
@@ -126,9 +137,11 @@ def load_grade_data(csv_path):
     """Measured grade distributions by size: CSV with header time_min, size_class (1-based),
     then 12 grade-class fractions ({0}, (0,0.1], ..., (0.9,1), {1})."""
     p = Path(csv_path)
-    if not p.is_file():
-        raise UserError(f"fit.grade_csv: {p} does not exist")
-    a = np.atleast_2d(np.genfromtxt(p, delimiter=",", skip_header=1))
+    text = read_text(p, "fit.grade_csv:", MAX_DATA_BYTES, SpecError)
+    try:
+        a = np.atleast_2d(np.genfromtxt(io.StringIO(text), delimiter=",", skip_header=1))
+    except ValueError as e:
+        raise SpecError(f"{p}: not a CSV of numbers ({clip(str(e))})") from None
     if a.shape[1] != 14:
         raise UserError(f"{p}: expected 14 columns (time_min, size_class, 12 grade fractions), "
                         f"got {a.shape[1]}")

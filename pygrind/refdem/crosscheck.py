@@ -25,10 +25,8 @@ after LIGGGHTS instead.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -49,9 +47,10 @@ from ..energy.store import load_energy
 from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
 from ..figures import render
-from ..fileio import atomic_write_json, atomic_write_text
-from ..runfolder import run_status, wall_time_s
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json_object
+from ..runfolder import clear_run_dir, run_status, wall_time_s
 from ..signals import child_setup
+from ..validation import clip
 from .metrics import MIN_SNAPSHOTS_PER_BLOCK, block_metrics, run_config
 from .ratio_intervals import (BAND, N_BOOT, SEED, VERDICTS, Band, bootstrap_ratio_interval, bootstrap_weights,
                               half_width_rel, jackknife_ratio_interval, jackknife_se_rel, n_blocks_for,
@@ -71,6 +70,10 @@ DEFAULT = CONDITION + [f"sim.record_time_s={DEFAULT_RECORD_S:g}"]
 QUICK = CONDITION + [f"sim.record_time_s={QUICK_RECORD_S:g}"]
 #: LIGGGHTS ranks of the cross-check run unless --np (or an explicit profile) says otherwise
 CROSSCHECK_RANKS = 1
+#: what the cross-check writes into its folder: the two run folders, the table, the figure, the
+#: numpy DEM's condition and log
+CROSSCHECK_OUTPUTS = ("liggghts", "numpy", "crosscheck.json", "crosscheck.txt", "spectra.png", "numpy.log",
+                      "numpy-condition.toml", ATOMIC_PARTS)
 #: rows computed from snapshots (they need MIN_SNAPSHOTS_PER_BLOCK snapshots in every block)
 SNAPSHOT_ROWS = ("shoulder_deg", "toe_deg", "rocks_next_to_balls")
 
@@ -248,15 +251,24 @@ def format_table(result: dict) -> str:
 def recompute(out_dir: str | Path, band: Band = BAND) -> CrosscheckResult:
     """The result from a saved out_dir/crosscheck.json without rerunning either engine (its block
     data; a file without them is recomputed from the two run folders it names)."""
+    if not isinstance(out_dir, (str, Path)):
+        raise UserError(f"from_dir: the path of a cross-check folder, not {type(out_dir).__name__}")
     p = Path(out_dir) / "crosscheck.json"
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise UserError(f"from_dir = {out_dir}: no crosscheck.json there")
-    saved = json.loads(p.read_text())
+    saved = read_json_object(p, "cross-check record")
     if "blocks" not in saved:
-        return CrosscheckResult(compare(Path(saved["liggghts_dir"]), Path(saved["numpy_dir"]), band))
-    return CrosscheckResult({**result_from_blocks(saved["blocks"], band),
-                             **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure", "wall_time_s")
-                                if k in saved}})
+        dirs = [saved.get(k) for k in ("liggghts_dir", "numpy_dir")]
+        if not all(isinstance(d, str) and d for d in dirs):
+            raise UserError(f"{p}: not a cross-check record (no 'blocks', no 'liggghts_dir' and 'numpy_dir')")
+        return CrosscheckResult(compare(Path(dirs[0]), Path(dirs[1]), band))
+    try:
+        result = result_from_blocks(saved["blocks"], band)
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
+        raise UserError(f"{p}: 'blocks' is not the cross-check's per-block record ({type(e).__name__}: "
+                        f"{clip(str(e))})") from None
+    return CrosscheckResult({**result, **{k: saved[k] for k in ("liggghts_dir", "numpy_dir", "figure", "wall_time_s")
+                                          if k in saved}})
 
 
 def spectra_panel(liggghts_dir: Path, numpy_dir: Path):
@@ -327,8 +339,7 @@ class _NumpyChild:
     def start(self, lig: Path) -> None:
         cond = self.out / "numpy-condition.toml"
         atomic_write_text(cond, dump_toml(self.cfg))
-        if self.nump.exists():
-            shutil.rmtree(self.nump)            # an unfinished numpy run of its own is redone
+        clear_run_dir(self.nump)            # an unfinished numpy run of its own is redone
         cmd = [sys.executable, "-m", "pygrind", "refdem", str(cond), "--out", str(self.nump), "--settled",
                str(lig / "post" / "initial.dump"), "--no-progress"]
         with open(self.log, "wb") as log:
@@ -363,8 +374,7 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
     LIGGGHTS run (and to the numpy DEM when it runs alone).
     concurrent (None: when the machine has 2 cores or more): the numpy DEM runs as a child process
     from the moment LIGGGHTS' bed has settled, beside LIGGGHTS' rotation, instead of after it."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = claim_output_dir(out_dir, CROSSCHECK_OUTPUTS)
     if profile is None:
         from ..engine.profile import resolve_profile
         profile = resolve_profile(n_ranks=CROSSCHECK_RANKS)
@@ -389,6 +399,7 @@ def run_crosscheck(cfg: MillConfig, out_dir: str | Path, progress: bool | None =
         elif not numpy_done:
             # the same settled bed in both engines: the numpy DEM starts turning LIGGGHTS' (its own
             # lattice insertion leaves rocks and balls unmixed, which 1-2 s of rotation does not undo)
+            clear_run_dir(nump)
             run_refdem(cfg, nump, progress=progress, settled=particles_from_dump(lig / "post" / "initial.dump"))
     finally:
         if child is not None:
@@ -406,7 +417,7 @@ def _wall_times(lig: Path, nump: Path) -> dict:
     out = {}
     for name, d in (("liggghts", lig), ("numpy", nump)):
         try:
-            out[name] = wall_time_s(json.loads((d / "summary.json").read_text()))
-        except (OSError, ValueError):
+            out[name] = wall_time_s(read_json_object(d / "summary.json", "run summary"))
+        except (OSError, UserError):
             out[name] = 0.0
     return out

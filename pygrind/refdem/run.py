@@ -36,7 +36,8 @@ from ..errors import EngineError, UserError
 from ..geometry import DrumGeometry
 from ..provenance import code_version
 from ..quantities import MillQuantities, mill_quantities
-from ..runfolder import RunSummary
+from ..fileio import atomic_write_text, regular_file, safe_open_for_write
+from ..runfolder import RunSummary, claim_run_dir, release_run_dir
 from .energy import EventBuffer, allocate, refdem_balance
 from .engine import G_VEC, Particles, RefDEM
 from .walls import AnalyticDrum, shell_facet_deviation_m
@@ -129,11 +130,16 @@ def build_engine(cfg: MillConfig, d: MillQuantities | None = None, particles: Pa
                   skin_m=0.5 * d.rock_sizes.min(), t0_s=t0_s)
 
 
+#: largest dump read as a settled bed (a run's post/initial.dump is one frame: kB to a few MB)
+MAX_SETTLED_BYTES = 1 << 30
+
+
 def particles_from_dump(path: str | Path) -> Particles:
     """The state of a LIGGGHTS `dump custom` snapshot (last frame; id type radius mass x y z vx vy vz,
     angular velocities zero) as reference-DEM particles, in id order: e.g. the settled bed that a
     LIGGGHTS run hands to its rotation stage (post/initial.dump)."""
     from ..engine.dumpfiles import last_frame
+    regular_file(path, "settled bed", MAX_SETTLED_BYTES)
     c = last_frame(path, ("type", "radius", "mass", "x", "y", "z", "vx", "vy", "vz"), UserError)
     return Particles.make(np.c_[c["x"], c["y"], c["z"]], c["radius"], c["mass"],
                           c["type"].astype(int), v=np.c_[c["vx"], c["vy"], c["vz"]])
@@ -187,7 +193,6 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
                             f"condition has types 1-{n_types}: give the dump of a run of this condition")
     sch = Schedule.from_config(cfg, d)
     run_dir = Path(run_dir)
-    (run_dir / "post").mkdir(parents=True, exist_ok=True)
     t0 = sch.t_settle_s if settled is not None else 0.0
     k0 = int(round(t0 / d.dt))
     eng = build_engine(cfg, d, particles=settled, t0_s=k0 * d.dt)
@@ -200,6 +205,8 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
              "sample_every_steps": 1, "config_toml": dump_toml(cfg), "n_frames": 0, "truncated_frames": 0,
              "notes": "reference numpy DEM: exact per-contact dissipation (dashpot and tangential work "
                       "with central velocities every step), analytic drum"}
+    claim_run_dir(run_dir)
+    (run_dir / "post").mkdir(exist_ok=True)
     # energy.mode = "off": no energy.h5, as in the LIGGGHTS runs; any other mode is exact here
     writer = EnergyWriter(run_dir / ENERGY_FILE, particle_table(p, cfg.rock.top_size_mm * 1e-3), attrs) if cfg.energy.mode != "off" else None
     buf = EventBuffer(writer)
@@ -218,7 +225,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
     # energy books at the recording window's ends (the whole run if it starts inside the window)
     books = {"start": eng.energy_books() if eng.t >= sch.t_record_start_s - 0.5 * d.dt else None, "end": None}
     try:
-        with open(run_dir / "post" / "particles.dump", "w") as dump:
+        with safe_open_for_write(run_dir / "post" / "particles.dump") as dump:
             write_dump_frame(dump, k0, p, bounds)
             for k in range(1, n_steps + 1):
                 eng.step()
@@ -254,7 +261,7 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
             bar.close()
         wall = time.perf_counter() - wall0
         ser = pd.DataFrame(series, columns=list(SERIES_COLUMNS))
-        ser.to_csv(run_dir / "series.csv", index=False, float_format="%.10g")
+        atomic_write_text(run_dir / "series.csv", ser.to_csv(index=False, float_format="%.10g"))
         rot = ser[ser["t_s"] >= sch.t_record_start_s]
         tot = eng.totals
 
@@ -291,4 +298,5 @@ def run_refdem(cfg: MillConfig, run_dir: str | Path, progress: bool | None = Non
         if writer is not None:
             writer.close(complete=complete, t_record_end_s=min(sch.t_end_s, eng.t), n_frames=eng.nstep)
         summary.write(run_dir)
+        release_run_dir(run_dir)
     return summary

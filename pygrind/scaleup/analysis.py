@@ -41,9 +41,10 @@ from ..breakage.params import Material
 from ..config import load_config
 from ..errors import UserError
 from ..figures import render
-from ..fileio import atomic_write_json, atomic_write_text
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json_object
 from ..quantities import G_ACC, mill_quantities
 from ..runfolder import wall_time_s
+from ..validation import check_array, check_type, interval
 from .austin import Condition, austin_factor, wet_dry_coefficient
 from .spec import LIFTER_KEY
 from .status import refresh_status
@@ -56,6 +57,11 @@ AXIS_LABEL = {"balls.filling_J": "formal ball filling J (-)", "rock.filling_U": 
               "mill.lifter_height_mm": "lifter height (mm)"}
 AUSTIN_EQ = {"balls.filling_J": "Eq. 3.26", "rock.filling_U": "Eq. 3.26", "mill.diameter_mm": "Eq. 3.27",
              "balls.diameter_mm": "Eq. 3.27", "mill.speed_fraction": "Eq. 3.28"}
+#: most materials (xE0 x E_b pairs) of one scale-up: each is a headline S per point
+MAX_MATERIALS = 400
+#: what `scaleup` writes into its folder (ScaleupResult.save)
+SCALEUP_OUTPUTS = ("scaleup.csv", "energy_distribution.csv", "scaleup.json", "energy_*.png", "first_order_*.png",
+                   "relative_S_*.png", ATOMIC_PARTS)
 ENERGY_BINS_J_PER_KG = np.logspace(-4, 2, 61)     # 10 bins per decade, 1e-4 .. 100 J/kg
 XE0, EB = "xE0_Jmm_per_kg", "Eb_J_per_kg"          # the material columns of the table
 UNITS = {"S_*_per_min": "1/min", "xE0_Jmm_per_kg": "J*mm/kg", "Eb_J_per_kg": "J/kg", "rel_S*": "-",
@@ -80,7 +86,11 @@ class MaterialSet:
 
 def material_grid(xE0, Eb) -> list[MaterialSet]:
     """Every (xE0, E_b) pair; each validated by :class:`pygrind.breakage.params.Material`."""
-    out = [MaterialSet(float(x), float(e)) for x in xE0 for e in Eb]
+    xs, es = (check_array(name, check_type(name, v, (list, tuple, np.ndarray), "a list of numbers"),
+                          interval("(-inf, inf)")) for name, v in (("xE0", xE0), ("Eb", Eb)))
+    if xs.size * es.size > MAX_MATERIALS:
+        raise UserError(f"xE0 x Eb = {xs.size} x {es.size} materials; allowed at most {MAX_MATERIALS}")
+    out = [MaterialSet(float(x), float(e)) for x in xs for e in es]
     for m in out:
         m.material()
     return out
@@ -184,8 +194,7 @@ class ScaleupResult:
     def save(self, folder: str | Path | None = None, figures: bool = True) -> Path:
         """Write scaleup.csv, energy_distribution.csv, scaleup.json and (with figures) the figures
         into folder (default SWEEP_DIR/scaleup); returns the path of scaleup.json."""
-        out = Path(folder) if folder is not None else self.sweep_dir / "scaleup"
-        out.mkdir(parents=True, exist_ok=True)
+        out = claim_output_dir(folder if folder is not None else self.sweep_dir / "scaleup", SCALEUP_OUTPUTS)
         self.out_dir = out
         atomic_write_text(out / "scaleup.csv", self.table.to_csv(index=False))
         atomic_write_text(out / "energy_distribution.csv", self.energy.to_csv(index=False))
@@ -295,7 +304,7 @@ def _load_points(sweep_dir: Path, doc: dict) -> tuple[list[PointData], dict[str,
         if why:
             skipped[p["name"]] = why
             continue
-        summ = json.loads((pdir / "summary.json").read_text())
+        summ = read_json_object(pdir / "summary.json", "run summary")
         code = summ.get("code") or {}
         pts.append(PointData(p["name"], float(p["lifter_mm"]), p["reference"], p["overrides"],
                              Condition.from_config(cfg), top_class(h), code.get("run_code"), code.get("git"),
@@ -412,7 +421,7 @@ def scaleup(sweep_dir: str | Path, xE0=None, Eb=None, c=None, gamma_D: float | N
     ``.save()`` writes what the command writes).  The points' status is read from their run folders
     now (sweep.json may lag behind a point that just finished).  xE0, Eb, c, reference_lifter_mm:
     None takes the sweep's [analysis]."""
-    sd = Path(sweep_dir)
+    sd = Path(check_type("sweep_dir", sweep_dir, (str, Path), "the path of a sweep folder"))
     doc = refresh_status(sd)
     an = doc.get("analysis", {})
     mats = material_grid(xE0 if xE0 is not None else an.get("xE0", [0.0, 2.0, 6.0]),

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import heapq
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ import numpy as np
 
 from ..config import MillConfig
 from ..errors import UserError
+from ..fileio import read_json_object
 from ..quantities import mill_quantities
 from ..runfolder import wall_time_s
 
@@ -59,8 +59,8 @@ def measured_throughput(sweep_dir: str | Path, cores: int | None = None) -> Thro
     rates, works, starts, ends = [], [], [], []
     for s_path in sorted(sd.glob("points/*/summary.json")):
         try:
-            s = json.loads(s_path.read_text())
-        except (OSError, ValueError):
+            s = read_json_object(s_path, "run summary")
+        except (OSError, UserError):
             continue
         if s.get("status") != "complete":
             continue

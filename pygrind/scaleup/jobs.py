@@ -33,7 +33,8 @@ from pathlib import Path
 
 from ..engine.profile import check_field
 from ..errors import RunFolderBusy, UserError
-from ..fileio import atomic_write_json, atomic_write_text
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json
+from ..runfolder import safe_subdir
 from .scheduler import child_env
 from .spec import SweepSpec, default_sweep_dir, load_sweep
 from .status import (COMPLETE, MISSING, RUNNING, SweepLock, SweepResult, move_aside, point_state, point_status,
@@ -43,8 +44,10 @@ JOBS_DIR = "jobs"
 SUBMISSIONS = "submissions.json"
 SCRIPT = "sweep_array.sbatch"
 #: what a path written into an #SBATCH line may hold (sbatch reads those lines itself, no shell)
-SBATCH_PATH_RE = re.compile(r"^[A-Za-z0-9_./+\-=:,@]+$")
+SBATCH_PATH_RE = re.compile(r"^[A-Za-z0-9_./+\-=:,@]+\Z")
 RESUBMIT_STATES = ("missing", "failed", "killed")
+#: what a jobs folder holds
+JOBS_OUTPUTS = ("commands.txt", "points.txt", SCRIPT, SUBMISSIONS, "logs", ATOMIC_PARTS)
 
 
 def _log_pattern(spec: SweepSpec, jd: Path) -> str:
@@ -120,10 +123,13 @@ def emit_jobs(spec: SweepSpec, sweep_dir: str | Path, jobs_dir: str | Path | Non
               launcher: str | None = None) -> dict[str, Path]:
     """Write one command per point (commands.txt), the index of the points (points.txt) and the
     SLURM job-array script (sweep_array.sbatch); submit nothing."""
+    if launcher is not None:
+        check_field("--launcher", "launcher", launcher)
+    if jobs_dir is not None:
+        claim_output_dir(jobs_dir, JOBS_OUTPUTS, "--emit-jobs", create=False)
     sd = prepare_sweep_dir(spec, sweep_dir).resolve()
-    jd = (Path(jobs_dir) if jobs_dir else sd / JOBS_DIR).resolve()
-    jd.mkdir(parents=True, exist_ok=True)
-    (jd / "logs").mkdir(exist_ok=True)
+    jd = claim_output_dir(jobs_dir if jobs_dir is not None else sd / JOBS_DIR, JOBS_OUTPUTS, "--emit-jobs").resolve()
+    safe_subdir(jd, "logs")
     py = python or sys.executable
     lines = [" ".join(shlex.quote(c) for c in point_argv(spec, sd, py, p.name, profile_file, launcher))
              for p in spec.points]
@@ -183,12 +189,12 @@ def task_states(job_ids: list[str]) -> dict[tuple[str, int], str]:
 
 def read_submissions(sd: Path) -> list[dict]:
     f = sd / JOBS_DIR / SUBMISSIONS
-    try:
-        d = json.loads(f.read_text())
-    except FileNotFoundError:
+    if not f.exists() and not f.is_symlink():
         return []
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
-        raise UserError(f"{f}: the record of the sweep's SLURM jobs is damaged ({e}); fix or remove it") from None
+    try:
+        d = read_json(f, "the record of the sweep's SLURM jobs")
+    except UserError as e:
+        raise UserError(f"{e}; fix or remove it") from None
     subs = d.get("submissions") if isinstance(d, dict) else None
     return [s for s in subs if isinstance(s, dict)] if isinstance(subs, list) else []
 

@@ -36,6 +36,7 @@ from ..fileio import atomic_write_text, safe_open_for_write
 from ..quantities import mill_quantities
 from ..runfolder import LOCK_FILE
 from ..signals import child_setup, install_sigterm_as_interrupt, python_child_env
+from ..validation import check, check_type, integer
 from .cost import format_duration, point_work, project
 from .spec import SweepSpec, default_sweep_dir, load_sweep
 from .status import (COMPLETE, MISSING, POINT_LOG, RUNNING, SweepLock, SweepResult, move_aside, point_error,
@@ -244,16 +245,18 @@ def run_sweep(sweep: SweepSpec | str | Path, sweep_dir: str | Path | None = None
     sweep.json is rewritten after every change.  log: where the cost lines go (default stderr
     when progress, else nowhere; they are also in the result's ``cost``).
     """
+    if not isinstance(sweep, SweepSpec):
+        check_type("sweep", sweep, (str, Path), "a SweepSpec or the path of a sweep file")
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep, quick, base_overrides)
     say = log if log is not None else (_stderr if progress else (lambda s: None))
     prof = point_profile(spec, profile, launcher)
-    sd = prepare_sweep_dir(spec, sweep_dir or default_sweep_dir(spec))
-    cores = spec.cores if cores is None else cores
+    cores = spec.cores if cores is None else check("cores", cores, integer(1, 100000), ConfigError)
     if cores < spec.procs_per_point:
         raise ConfigError(f"cores = {cores} is below procs_per_point = {spec.procs_per_point}; "
                           f"allowed [{spec.procs_per_point}, inf)")
     slots = max(1, cores // spec.procs_per_point)
     selected = spec.points if not only else [spec.point(n) for n in only]
+    sd = prepare_sweep_dir(spec, sweep_dir or default_sweep_dir(spec))
     moved: dict[str, str] = {}
     todo, skipped = [], []
     with SweepLock(sd):

@@ -39,17 +39,20 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config import NAME_RE, SECTION_CLASSES, ConfigError, MillConfig, from_dict, read_config_text
+from ..config import NAME_RE, SECTION_CLASSES, ConfigError, MillConfig, from_dict, parse_toml, read_config_text, read_toml
 from ..errors import UserError
-from ..validation import check, choice, integer
+from ..validation import check, choice, integer, interval, is_number, shown
 
 LIFTER_KEY = "mill.lifter_height_mm"
+#: most points of a sweep (every one is a DEM run): a larger grid is refused before it is built
+MAX_POINTS = 1000
 ALIASES = {"balls.filling_J": "J", "rock.filling_U": "U", "mill.diameter_mm": "Dmm", "balls.diameter_mm": "dmm",
            "mill.speed_fraction": "phi", LIFTER_KEY: "lift", "mill.lifter_half_angle_deg": "ang"}
 DEFAULT_QUICK = {"sim.settle_time_s": 0.5, "sim.stabilization_time_s": 1.5, "sim.record_time_s": 2.0}
@@ -59,11 +62,11 @@ TOP_KEYS = {"name", "base", "lifters", "grid", "cores", "procs_per_point", "vary
 
 #: [cluster] keys and the pattern each value must match (whole string)
 CLUSTER_PATTERNS = {
-    "partition": re.compile(r"^[A-Za-z0-9_.\-]{1,64}(,[A-Za-z0-9_.\-]{1,64}){0,15}$"),
-    "account": re.compile(r"^[A-Za-z0-9_.\-]{1,64}$"),
+    "partition": re.compile(r"^[A-Za-z0-9_.\-]{1,64}(,[A-Za-z0-9_.\-]{1,64}){0,15}\Z"),
+    "account": re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z"),
     # SLURM's --time: minutes, minutes:seconds, hours:minutes:seconds, days-hours[:minutes[:seconds]]
-    "time": re.compile(r"^(\d{1,7}-\d{1,2}(:\d{2}){0,2}|\d{1,7}(:\d{2}){0,2})$"),
-    "module": re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+\-/]{0,127}$"),
+    "time": re.compile(r"^(\d{1,7}-\d{1,2}(:\d{2}){0,2}|\d{1,7}(:\d{2}){0,2})\Z"),
+    "module": re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+\-/]{0,127}\Z"),
 }
 CLUSTER_KEYS = ("partition", "account", "time", "modules", "max_parallel")
 #: keys a [cluster] table may not have, and why
@@ -161,11 +164,7 @@ def _base_dict(raw, sweep_path: Path | None) -> dict:
         p = Path(raw)
         if not p.is_absolute() and sweep_path is not None:
             p = sweep_path.parent / p
-        text = read_config_text(p, f"base = {raw!r}: condition file")
-        try:
-            return tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"base = {raw!r}: {p} is not valid TOML: {e}") from None
+        return read_toml(p, f"base = {shown(raw)}: condition file")
     if isinstance(raw, dict):
         return raw
     raise ConfigError(f"base = {raw!r}: expected a path to a condition TOML or inline [base.*] tables")
@@ -185,8 +184,8 @@ def parse_sweep(data: dict, sweep_path: str | Path | None = None, quick: bool = 
     if unknown:
         raise ConfigError(f"sweep: unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(TOP_KEYS))}")
     name = data.get("name", sp.stem if sp else "sweep")
-    if not isinstance(name, str) or not NAME_RE.match(name):
-        raise ConfigError(f"sweep name = {name!r}: allowed are 1-64 letters, digits, '-', '_', '.'")
+    if not isinstance(name, str) or not NAME_RE.match(name) or name in (".", ".."):
+        raise ConfigError(f"sweep name = {shown(name)}: allowed are 1-64 letters, digits, '-', '_', '.'")
     cores = check("cores", data.get("cores", 2), integer(1, 100000), ConfigError)
     ppp = check("procs_per_point", data.get("procs_per_point", 1), integer(1, 4096), ConfigError)
     if ppp > cores:
@@ -248,14 +247,17 @@ def _point_rows(data: dict) -> tuple[list[dict], list[str]]:
             if len({len(x) for x in lists}) != 1:
                 raise ConfigError(f"grid = 'zip' needs [vary] lists of equal length; got "
                                   f"{', '.join(f'{k}: {len(x)}' for k, x in zip(keys, lists))}")
+            _check_count("[vary] (zip)", len(lists[0]) * len(lifters or [0]))
             combos = list(zip(*lists))
         else:
+            _check_count("[vary] (product)", math.prod(len(x) for x in lists) * len(lifters or [0]))
             combos = list(itertools.product(*lists))
         rows = [dict(zip(keys, c)) for c in combos]
     elif "points" in data:
         rows = data["points"]
         if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
             raise ConfigError("points must be a non-empty list of tables of 'section.key' = value")
+        _check_count("points", len(rows) * len(lifters or [0]))
         keys = list(dict.fromkeys(k for r in rows for k in r))
         for k in keys:
             _split_key("points", k)
@@ -264,6 +266,12 @@ def _point_rows(data: dict) -> tuple[list[dict], list[str]]:
     if lifters is not None:
         rows = [{**r, LIFTER_KEY: h} for h in lifters for r in rows]
     return rows, keys
+
+
+def _check_count(where: str, n: int) -> None:
+    """ConfigError if a sweep would have more than MAX_POINTS points (checked before any is built)."""
+    if n > MAX_POINTS:
+        raise ConfigError(f"{where}: the sweep has {n} points (lifters included); allowed at most {MAX_POINTS}")
 
 
 def _reference(data: dict, rows: list[dict], vary_keys: list[str]) -> dict:
@@ -321,13 +329,17 @@ def _analysis(data: dict) -> dict:
         raise ConfigError("[analysis] must be a table")
     for k, v in an.items():
         if k not in DEFAULT_ANALYSIS:
-            raise ConfigError(f"[analysis] unknown key {k!r}; allowed: {', '.join(DEFAULT_ANALYSIS)}")
+            raise ConfigError(f"[analysis] unknown key {shown(k)}; allowed: {', '.join(DEFAULT_ANALYSIS)}")
         analysis[k] = v
     for k in ("xE0", "Eb"):
         vals = _number_list(f"analysis.{k}", analysis[k])
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in vals):
-            raise ConfigError(f"analysis.{k} = {vals!r}: expected numbers")
-        analysis[k] = [float(x) for x in vals]
+        analysis[k] = [float(check(f"analysis.{k}", x, interval("(-inf, inf)"), ConfigError)) for x in vals]
+    c = analysis["c"]
+    if not (c in ("dry", "wet") or is_number(c)):
+        raise ConfigError(f"analysis.c = {shown(c)}: allowed 'dry', 'wet' or a number")
+    if is_number(c):
+        check("analysis.c", c, interval("(0, inf)"), ConfigError)
+    check("analysis.reference_lifter_mm", analysis["reference_lifter_mm"], interval("(0, inf) mm"), ConfigError)
     return analysis
 
 
@@ -373,11 +385,7 @@ def load_sweep(path: str | Path, quick: bool = False, base_overrides: dict[str, 
     """Read and validate a sweep file (:func:`parse_sweep`)."""
     p = Path(path)
     text = read_config_text(p, "sweep file")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{p}: invalid TOML: {e}") from None
-    return parse_sweep(data, p, quick, base_overrides, text)
+    return parse_sweep(parse_toml(text, str(p)), p, quick, base_overrides, text)
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:
@@ -389,7 +397,7 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
         k, v = it.split("=", 1)
         try:
             out[k.strip()] = tomllib.loads(f"x = {v.strip()}")["x"]
-        except tomllib.TOMLDecodeError:
+        except (tomllib.TOMLDecodeError, RecursionError):
             out[k.strip()] = v.strip()
     return out
 

@@ -24,7 +24,6 @@ queued, running, done, failed, killed or missing.
 """
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
@@ -37,14 +36,18 @@ import pandas as pd
 from ..config import MillConfig, dump_toml, load_config
 from ..errors import RunFolderBusy, UserError
 from ..figures import render
-from ..fileio import atomic_write_json, atomic_write_text
-from ..runfolder import LOCK_FILE, claim_run_dir, read_lock, release_run_dir, run_status, wall_time_s
+from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json
+from ..runfolder import LOCK_FILE, claim_run_dir, read_lock, release_run_dir, run_status, safe_subdir, wall_time_s
+from ..validation import shown
 from .spec import SweepSpec
 
 COMPLETE, MISSING, RUNNING, KILLED, INTERRUPTED = "complete", "missing", "running", "killed", "interrupted"
 STATUS_FILE = "sweep.json"
 LOCK_DIR = "lock"
 POINT_LOG = "sweep-point.log"
+#: what a sweep folder holds (module docstring): what `pygrind sweep` accepts in a folder it is given
+SWEEP_ENTRIES = ("sweep.toml", STATUS_FILE, "conditions", "points", LOCK_DIR, "jobs", "scaleup", "sweep_points.png",
+                 ATOMIC_PARTS)
 STATES = ("queued", "running", "done", "failed", "killed", "missing")
 
 #: SLURM job states (squeue/sacct) by what they mean for a point
@@ -98,9 +101,11 @@ class SweepLock:
 def _read_json(p: Path) -> dict | None:
     """A JSON object file of the sweep (sweep.json, a summary), None if it is missing, unreadable
     or not an object (a damaged sweep.json is rewritten from the point folders)."""
+    if not p.is_file():
+        return None
     try:
-        d = json.loads(p.read_text())
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError, OSError):
+        d = read_json(p, "sweep record")
+    except (OSError, UserError):
         return None
     return d if isinstance(d, dict) else None
 
@@ -187,10 +192,11 @@ def point_error(point_dir: Path) -> str | None:
 
 # ----------------------------------------------------------------------------- sweep folder
 def prepare_sweep_dir(spec: SweepSpec, sweep_dir: str | Path) -> Path:
-    """Create the folder, write sweep.toml and conditions/NAME.toml (atomically)."""
-    sd = Path(sweep_dir)
-    (sd / "conditions").mkdir(parents=True, exist_ok=True)
-    (sd / "points").mkdir(exist_ok=True)
+    """Claim the folder (:func:`pygrind.fileio.claim_output_dir`: no link, nothing but a sweep's
+    entries, SWEEP_ENTRIES, in it), write sweep.toml and conditions/NAME.toml (atomically)."""
+    sd = claim_output_dir(sweep_dir, SWEEP_ENTRIES)
+    for sub in ("conditions", "points"):
+        safe_subdir(sd, sub)
     if spec.source:
         atomic_write_text(sd / "sweep.toml", spec.source)
     for p in spec.points:
@@ -283,15 +289,41 @@ def read_status(sweep_dir: str | Path) -> dict:
     f = sd / STATUS_FILE
     if not f.is_file():
         raise UserError(f"{f} does not exist: {sd} is not a sweep folder (run `pygrind sweep SWEEP.toml` first)")
+    rewrite = f"`pygrind sweep SWEEP.toml --out {sd}` rewrites it from the point folders"
     try:
-        doc = json.loads(f.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise UserError(f"{f}: the sweep's status file is not valid JSON ({e}); `pygrind sweep SWEEP.toml "
-                        f"--out {sd}` rewrites it from the point folders") from None
+        doc = read_json(f, "the sweep's status file")
+    except UserError as e:
+        raise UserError(f"{e}; {rewrite}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("points"), list):
-        raise UserError(f"{f}: not a sweep status file (no list of points); `pygrind sweep SWEEP.toml "
-                        f"--out {sd}` rewrites it from the point folders")
+        raise UserError(f"{f}: not a sweep status file (no list of points); {rewrite}")
+    for i, p in enumerate(doc["points"]):
+        why = _point_entry_problem(p)
+        if why:
+            raise UserError(f"{f}: points[{i}] {why}; {rewrite}")
     return doc
+
+
+#: the entries of a point in sweep.json and their JSON types
+POINT_ENTRY = {"name": str, "dir": str, "condition": str, "status": str, "reference": str, "overrides": dict,
+               "lifter_mm": (int, float)}
+
+
+def _point_entry_problem(p) -> str | None:
+    """Why a point entry of sweep.json is not one (an entry missing or of the wrong type, a folder
+    or condition outside the sweep folder), None if it is."""
+    if not isinstance(p, dict):
+        return "is not a JSON object"
+    for k, t in POINT_ENTRY.items():
+        if k in p and (not isinstance(p[k], t) or isinstance(p[k], bool)):
+            return f"{k} = {shown(p[k])} is of the wrong type"
+    for k in ("name", "dir", "condition", "status"):
+        if k not in p:
+            return f"has no {k}"
+    for k in ("dir", "condition"):
+        rel = Path(p[k])
+        if rel.is_absolute() or ".." in rel.parts or not p[k]:
+            return f"{k} = {shown(p[k])} is not a path inside the sweep folder"
+    return None
 
 
 def refresh_status(sweep_dir: str | Path, slurm: dict[str, dict] | None = None, write: bool = False) -> dict:
