@@ -145,15 +145,11 @@ def read_text(path: str | Path, what: str = "file", limit: int = MAX_JSON_BYTES,
         raise error(f"{what} {path} is not UTF-8 text (byte {e.start})") from None
 
 
-def _refuse_constant(name: str):
-    raise ValueError(f"{name} is not a JSON number")
-
-
 def parse_json(text: str, where: str, error: type[UserError] = UserError) -> Any:
-    """json.loads of text (NaN and Infinity refused); error naming where if it is not JSON or
-    nested too deeply to parse."""
+    """json.loads of text (NaN and Infinity read as Python's, as pygrind writes them for a value it
+    could not compute); error naming where if it is not JSON or nested too deeply to parse."""
     try:
-        return json.loads(text, parse_constant=_refuse_constant)
+        return json.loads(text)
     except RecursionError:
         raise error(f"{where}: JSON nested too deeply") from None
     except ValueError as e:

@@ -47,7 +47,8 @@ from ..energy.store import load_energy
 from ..engine.runner import run_condition
 from ..errors import EngineError, UserError
 from ..figures import render
-from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json_object
+from ..fileio import (ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json_object,
+                      safe_open_for_write)
 from ..runfolder import clear_run_dir, run_status, wall_time_s
 from ..signals import child_setup
 from ..validation import clip
@@ -342,7 +343,7 @@ class _NumpyChild:
         clear_run_dir(self.nump)            # an unfinished numpy run of its own is redone
         cmd = [sys.executable, "-m", "pygrind", "refdem", str(cond), "--out", str(self.nump), "--settled",
                str(lig / "post" / "initial.dump"), "--no-progress"]
-        with open(self.log, "wb") as log:
+        with safe_open_for_write(self.log, text=False) as log:
             self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                                          preexec_fn=child_setup(signal.SIGINT))
 
