@@ -1,6 +1,7 @@
 """Integration: a tiny in-DEM grind with the real LIGGGHTS (two cycles, one rank, huge breakage), and
 the same grind killed while LIGGGHTS runs its second cycle, then resumed."""
 import json
+import re
 import os
 import signal
 import subprocess
@@ -8,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -88,27 +90,31 @@ def test_grind_killed_in_cycle_2_resumes_from_cycle_1(tmp_path, tiny_grind):
     child = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
     rotate_log = g / "cycle_002" / "seg_1" / "log.rotate"
     t0 = time.time()
-    # the thermo header (the decks flush the log at every thermo row): LIGGGHTS has set up the rotate
-    # run of cycle 2 and is turning the drum (its loop takes ~2 s here; a fixed delay after the log
-    # appeared came too late once the extraction stopped slowing LIGGGHTS down)
-    while not (rotate_log.exists() and b"Step" in rotate_log.read_bytes()) and time.time() - t0 < 240:
+    # the thermo header of the recording run, the rotate deck's second (the decks flush the log at
+    # every thermo row): LIGGGHTS turns the drum with the contact dumps on, for ~1 s here; the kill
+    # lands at its start (the engine is stopped within ~0.5 s: pygrind.engine.launch.stop_engine)
+    headers = re.compile(rb"(?m)^\s*Step\b")
+    while not (rotate_log.exists() and len(headers.findall(rotate_log.read_bytes())) >= 2) \
+            and time.time() - t0 < 240:
         assert child.poll() is None, "the grind ended before its second cycle"
-        time.sleep(0.05)
-    time.sleep(0.3)
+        time.sleep(0.02)
     os.killpg(child.pid, signal.SIGTERM)
     assert child.wait(60) != 0
     st = json.loads((g / "state.json").read_text())
     assert st["cycles_done"] == 1 and st["status"] != "complete"
-    # the killed segment's energy.h5 is a whole file, flagged incomplete (never half-written)
-    import h5py
+    # the killed segment's energy.h5 is a whole file (never half-written): flagged incomplete if the
+    # engine was stopped inside the recording, complete if its last steps outran the stop (a loop of
+    # ~1 s here; LIGGGHTS quits at its next output occasion) - which of the two is timing
     with h5py.File(g / "cycle_002" / "seg_1" / "energy.h5", "r") as f:
-        assert not f.attrs["complete"]
+        killed_inside = not bool(f.attrs["complete"])
     c1 = (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns
     cfg, s = _tiny()
     res = run_grind(cfg, g, s, figures=False, profile=TINY_PROFILE)
     assert res.status == "complete" and res.cycles_done == ref.cycles_done == 2
     assert (g / "cycle_001" / "seg_1" / "energy.h5").stat().st_mtime_ns == c1      # cycle 1 not rerun
-    assert any(p.name.startswith("seg_1") and p.name != "seg_1" for p in (g / "cycle_002").iterdir())
+    # an incomplete segment is set aside and rerun; a complete one is reused (its breakage recomputed)
+    set_aside = any(p.name.startswith("seg_1") and p.name != "seg_1" for p in (g / "cycle_002").iterdir())
+    assert set_aside == killed_inside
     for a, b in zip(res.cycles, ref.cycles):
         assert a["t_end_s"] == b["t_end_s"] and a["top_end_kg"] == b["top_end_kg"]
         assert a["regeneration"]["new_particles"] == b["regeneration"]["new_particles"]
