@@ -177,20 +177,26 @@ def _matches(name: str, own: Iterable[str]) -> bool:
     return any(fnmatch.fnmatchcase(name, pat) for pat in own)
 
 
+def output_folder_path(path: str | Path, what: str = "--out", kind: str = "pygrind writes only into real folders") -> Path:
+    """path as an output folder's Path; UserError if it is empty, a symbolic link (never followed)
+    or a file. `kind` ends the link message (what is written only into real folders)."""
+    if str(path) == "":
+        raise UserError(f"{what} is empty; give a folder")
+    p = Path(path)
+    if p.is_symlink():
+        raise UserError(f"{what} {p} is a symbolic link; {kind} (remove the link or give the folder it points to)")
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{what} {p} is a file, not a folder")
+    return p
+
+
 def claim_output_dir(path: str | Path, own: Iterable[str], what: str = "--out", create: bool = True) -> Path:
     """path made ready as an output folder that holds only files of the names or patterns `own`
     (the caller's outputs, which it replaces by name): created if missing (with create); UserError if path is
     empty, a symbolic link (never followed), a file, or a folder holding anything else (foreign
     files, or another kind of pygrind output: nothing is replaced that this output did not
     write).  Returns path."""
-    if str(path) == "":
-        raise UserError(f"{what} is empty; give a folder")
-    p = Path(path)
-    if p.is_symlink():
-        raise UserError(f"{what} {p} is a symbolic link; pygrind writes only into real folders (remove the "
-                        f"link or give the folder it points to)")
-    if p.exists() and not p.is_dir():
-        raise UserError(f"{what} {p} is a file, not a folder")
+    p = output_folder_path(path, what)
     if p.is_dir():
         own = tuple(own)
         foreign = sorted(e for e in os.listdir(p) if not _matches(e, own) or (p / e).is_symlink()

@@ -20,7 +20,7 @@ from pathlib import Path
 import h5py
 
 from .errors import RunFolderBusy, UserError  # noqa: F401  (RunFolderBusy re-exported)
-from .fileio import MAX_LOCK_BYTES, atomic_write_json, read_json, read_json_object
+from .fileio import MAX_LOCK_BYTES, atomic_write_json, output_folder_path, read_json, read_json_object
 from .validation import clip, one_line
 
 #: files whose presence makes a folder a run folder
@@ -315,14 +315,7 @@ def claim_run_dir(path, overwrite: bool = False) -> Path:
     always refused (RunFolderBusy), and so is an empty path or a symbolic link at path."""
     import socket
     import time
-    if str(path) == "":
-        raise UserError("--out is empty; give a folder")
-    p = Path(path)
-    if p.is_symlink():
-        raise UserError(f"--out {p} is a symbolic link; a run is written only into a real folder (remove the "
-                        f"link or give the folder it points to)")
-    if p.exists() and not p.is_dir():
-        raise UserError(f"--out {p} is a file, not a folder")
+    p = output_folder_path(path, "--out", "a run is written only into a real folder")
     if p.is_dir():
         lock = read_lock(p)
         if lock is not None and lock["state"] == "running":
