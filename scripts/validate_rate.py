@@ -26,13 +26,13 @@ from pygrind.breakage.headline import (ConvergenceWarning, S_dem, effective_load
                                        window_study)
 from pygrind.breakage.histories import histories_from_energy
 from pygrind.breakage.params import Material
+from pygrind.energy.analysis import EFFECTIVE_THRESHOLD_J_PER_KG, KIND_NAMES, effective_energy_rate
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData, load_energy
 from pygrind.figures import render
 
 THESIS_S = {"Eq. 3.20": 2.05, "first-order slope of the in-DEM grind": 2.07}
 #: §3.4.6 (Fig. 3.50a): sum of (E - 0.3 J/kg)^+ per rock and second at 0.7 of critical speed, 8 mm lifters
 THESIS_EFF_RATE_J_PER_KG_S = 0.350
-KIND_NAMES = {KIND_ROCK: "rock", KIND_BALL: "ball", KIND_WALL: "wall"}
 
 
 def with_energy(data: EnergyData, e_per_kg: np.ndarray, keep: np.ndarray | None = None) -> EnergyData:
@@ -207,13 +207,12 @@ def main(argv=None) -> int:
     norm = h0.n_rocks * h0.T_rec_s
 
     def rate_of(e, mask):
-        return float(np.maximum(e[sel & mask] - 0.3, 0.0).sum() / norm)
-    allm = np.ones(len(e_tot), bool)
+        return float(np.maximum(e[sel & mask] - EFFECTIVE_THRESHOLD_J_PER_KG, 0.0).sum() / norm)
+    eff_rate = effective_energy_rate(data, size_class=int(h0.size_class.min()))
     res["effective_energy_rate_J_per_kg_s"] = {
         "thesis_8mm_lifters_phi0.7": THESIS_EFF_RATE_J_PER_KG_S,
-        "total": rate_of(e_tot, allm), "normal": rate_of(e_tot * frac_n, allm),
-        **{f"total, {n} partners": rate_of(e_tot, kind == k) for k, n in KIND_NAMES.items()},
-        **{f"normal, {n} partners": rate_of(e_tot * frac_n, kind == k) for k, n in KIND_NAMES.items()},
+        "total": eff_rate["total"], "normal": eff_rate["normal"],
+        **{f"{b}, {n} partners": eff_rate[f"{b}_{n}"] for b in ("total", "normal") for n in KIND_NAMES.values()},
         "total, contacts <= 2 ms": rate_of(e_tot, ~long_c), "total, contacts > 2 ms": rate_of(e_tot, long_c)}
     res["dispersion_cv"] = {b: {f"{w:g} s": dispersion(h, mat, w) for w in windows if T / w >= 1}
                             for b, h in hist.items()}

@@ -123,13 +123,18 @@ class Ctx:
         (p.write_bytes if isinstance(data, bytes) else p.write_text)(data)
         return p
 
-    def fifo(self, name: str) -> Path:
+    def _free(self, name: str) -> Path:
+        """The path of `name` in the case folder, whatever stood there removed."""
         p = self.d / name
         p.parent.mkdir(parents=True, exist_ok=True)
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p)
         else:
             p.unlink(missing_ok=True)
+        return p
+
+    def fifo(self, name: str) -> Path:
+        p = self._free(name)
         os.mkfifo(p)
         return p
 
@@ -143,12 +148,7 @@ class Ctx:
         return p
 
     def link(self, name: str, target: Path | None = None) -> Path:
-        p = self.d / name
-        p.parent.mkdir(parents=True, exist_ok=True)
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
-        else:
-            p.unlink(missing_ok=True)
+        p = self._free(name)
         p.symlink_to(target or self.sentinel)
         return p
 
