@@ -299,6 +299,15 @@ _RUN_PROGRAM_KEYS = {"launcher": "launcher / PYGRIND_LAUNCHER", "liggghts": "exe
 _PROFILE_HINT = "the LIGGGHTS profile (~/.config/pygrind/profile.toml [liggghts], --profile FILE)"
 
 
+def changed_fields(base: dict[str, Any], other: dict[str, Any],
+                   skip: tuple[str, ...] = ()) -> list[tuple[str, Any, Any]]:
+    """('section.field', base value, other value) of every condition field in which two condition
+    dicts (``MillConfig.to_dict()`` or a run summary's ``condition``) differ, in other's order; the
+    sections named in skip and the top-level name are left out."""
+    return [(f"{sec}.{k}", base.get(sec, {}).get(k), v) for sec, tab in other.items()
+            if isinstance(tab, dict) and sec not in skip for k, v in tab.items() if base.get(sec, {}).get(k) != v]
+
+
 def legacy_run_section(section) -> list[str]:
     """Warnings for a condition's former [run] section, which is ignored: its machine settings belong
     to the LIGGGHTS profile, and a program named in a condition file is never executed."""

@@ -11,7 +11,7 @@ and the power draw, all over the recording window.
     python scripts/gap_runs.py BASE_RUN OTHER_RUN ... [--csv OUT.csv] [--md]
 
 The runs themselves: `pygrind run --out NAME --set FIELD=VALUE ...` from one frozen tree
-(/work/prof/sens/run_all2.sh holds the set used for docs/validation.md).
+(scripts/sensitivity_runs.sh runs the set of docs/validation.md and calls this script).
 """
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 import pygrind
+from pygrind.config import changed_fields
 from pygrind.energy.analysis import effective_energy_rate
 from pygrind.energy.store import load_energy
 from pygrind.refdem.metrics import run_metrics
@@ -31,13 +32,9 @@ from pygrind.refdem.metrics import run_metrics
 THESIS_EFF_RATE_J_PER_KG_S = {0.6: 0.325, 0.7: 0.350, 0.8: 0.352}
 
 
-def changed_fields(base: dict, cfg: dict) -> str:
+def changes(base: dict, cfg: dict) -> str:
     """'section.field=value' of every condition field that differs from base (the name aside)."""
-    out = []
-    for sec, tab in cfg.items():
-        if isinstance(tab, dict):
-            out += [f"{sec}.{k}={v}" for k, v in tab.items() if base.get(sec, {}).get(k) != v]
-    return ", ".join(out) or "(base)"
+    return ", ".join(f"{name}={v}" for name, _, v in changed_fields(base, cfg)) or "(base)"
 
 
 def interval(row: dict) -> tuple[float, float, float]:
@@ -54,7 +51,7 @@ def run_row(run: Path, base_cfg: dict) -> dict:
     eff = effective_energy_rate(load_energy(run, recorded_only=True))
     m = run_metrics(run)
     phi = float(cond["mill"]["speed_fraction"])
-    return {"run": run.name, "changed": changed_fields(base_cfg, cond), "speed_fraction": phi,
+    return {"run": run.name, "changed": changes(base_cfg, cond), "speed_fraction": phi,
             "lifter_height_mm": cond["mill"].get("lifter_height_mm"),
             "S_total_per_min": tot[0], "S_total_lo": tot[1], "S_total_hi": tot[2],
             "S_normal_per_min": nor[0], "S_normal_lo": nor[1], "S_normal_hi": nor[2],

@@ -26,6 +26,7 @@ from pygrind.breakage.headline import (ConvergenceWarning, S_dem, effective_load
                                        window_study)
 from pygrind.breakage.histories import histories_from_energy
 from pygrind.breakage.params import Material
+from pygrind.config import changed_fields
 from pygrind.energy.analysis import EFFECTIVE_THRESHOLD_J_PER_KG, KIND_NAMES, effective_energy_rate
 from pygrind.energy.store import KIND_BALL, KIND_ROCK, KIND_WALL, EnergyData, load_energy
 from pygrind.figures import render
@@ -91,10 +92,9 @@ def grind_rows(grind_dirs: list[Path]) -> list[dict]:
     return rows
 
 
-def changed_fields(base_cfg: dict, cfg: dict) -> str:
-    diff = [f"{sec}.{k} = {v!r}" for sec, d in cfg.items() if isinstance(d, dict) for k, v in d.items()
-            if sec not in ("run", "sim") and base_cfg.get(sec, {}).get(k) != v]
-    return ", ".join(diff) or "none"
+def changes(base_cfg: dict, cfg: dict) -> str:
+    """The condition fields a sensitivity run changes (the run and sim sections aside)."""
+    return ", ".join(f"{name} = {v!r}" for name, _, v in changed_fields(base_cfg, cfg, skip=("run", "sim"))) or "none"
 
 
 def run_rows(base_attrs: dict, runs: list[Path], mat) -> list[dict]:
@@ -104,7 +104,7 @@ def run_rows(base_attrs: dict, runs: list[Path], mat) -> list[dict]:
     rows = []
     for r in runs:
         data = load_energy(r, require_complete=True)
-        row = {"run": str(r), "changed": changed_fields(base_cfg, tomllib.loads(data.attrs["config_toml"])),
+        row = {"run": str(r), "changed": changes(base_cfg, tomllib.loads(data.attrs["config_toml"])),
                "T_rec_s": None}
         for basis in ("total", "normal"):
             h = top(histories_from_energy(data, basis))

@@ -3,7 +3,7 @@ import tomllib
 
 import pytest
 
-from pygrind.config import ConfigError, MillConfig, dump_toml, from_dict, load_config
+from pygrind.config import ConfigError, MillConfig, changed_fields, dump_toml, from_dict, load_config
 from pygrind.quantities import (ball_count, contact_duration, critical_speed_rpm, damping_coefficient,
                                 effective_modulus, feed_sizes_m, kn_linear, mill_quantities, rock_mass_kg)
 
@@ -130,3 +130,15 @@ def test_size_class_of_feed_and_fragments():
     top = 6.675e-3
     assert (size_class_of(feed_sizes_m(top, 5), top) == 0).all()  # the five feed sizes: one sqrt(2) class
     assert size_class_of([top / 2 ** 0.5 * 0.99, top / 2 * 0.99, top / 2 ** 1.5 * 0.99], top).tolist() == [1, 2, 3]
+
+
+def test_changed_fields_names_each_differing_field_with_both_values():
+    base = MillConfig().to_dict()
+    other = MillConfig().replace(name="other", mill={"speed_fraction": 0.6},
+                                 contact={"friction": 0.4}).to_dict()
+    assert changed_fields(base, other) == [("mill.speed_fraction", 0.7, 0.6), ("contact.friction", 0.5, 0.4)]
+    assert changed_fields(base, other, skip=("contact",)) == [("mill.speed_fraction", 0.7, 0.6)]
+    assert changed_fields(base, base) == []
+    # a field the base lacks (an older summary) counts as changed, against None
+    del base["mill"]["speed_fraction"]
+    assert ("mill.speed_fraction", None, 0.6) in changed_fields(base, other)

@@ -33,7 +33,7 @@ from typing import Any
 
 import pandas as pd
 
-from ..config import MillConfig, dump_toml, load_config
+from ..config import MillConfig, changed_fields, dump_toml, load_config
 from ..errors import RunFolderBusy, UserError
 from ..figures import render
 from ..fileio import ATOMIC_PARTS, atomic_write_json, atomic_write_text, claim_output_dir, read_json
@@ -128,9 +128,8 @@ def point_status(point_dir: str | Path, cfg: MillConfig | None = None) -> str:
         return st
     s = _read_json(d / "summary.json") or {}
     if cfg is not None and _comparable(s.get("condition", {})) != _comparable(cfg.to_dict()):
-        diff = [f"{sec}.{k}: run {v} != sweep {cfg.to_dict().get(sec, {}).get(k)}"
-                for sec, tab in _comparable(s.get("condition", {})).items() if isinstance(tab, dict)
-                for k, v in tab.items() if cfg.to_dict().get(sec, {}).get(k) != v]
+        diff = [f"{name}: run {v} != sweep {b}"
+                for name, b, v in changed_fields(cfg.to_dict(), _comparable(s.get("condition", {})))]
         raise UserError(f"{d} holds a complete run of a different condition ({'; '.join(diff[:4]) or 'name'}); "
                         f"the sweep file changed. Use another --out, or move that folder away yourself")
     return COMPLETE
