@@ -46,7 +46,8 @@ def load_population(run_dir) -> list | None:
 
 def wall_time_s(summary: dict) -> float:
     """Total wall time (s) of a run from its summary.json: the sum of its ``wall_time_s`` entries
-    (LIGGGHTS: settle, rotate, extract_after_engine; the numpy DEM: run); 0 when it has none."""
+    (LIGGGHTS: settle, stabilize where it is a stage of its own, rotate, extract_after_engine; the
+    numpy DEM: run); 0 when it has none."""
     w = summary.get("wall_time_s") or {}
     return float(sum(v for v in w.values() if isinstance(v, (int, float)) and not isinstance(v, bool)))
 

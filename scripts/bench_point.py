@@ -48,7 +48,7 @@ def run_point(tree: Path, out: Path, overrides: list[str]) -> dict:
     s = json.loads((out / "summary.json").read_text())
     w = s["wall_time_s"]
     rotation_s = s["durations_s"]["stabilization"] + s["durations_s"]["record"]
-    rotate = w["rotate"] + w.get("extract_after_engine", 0.0)
+    rotate = w.get("stabilize", 0.0) + w["rotate"] + w.get("extract_after_engine", 0.0)
     return {"settle_s": w["settle"], "rotate_s": rotate, "rotate_per_sim_s": rotate / rotation_s,
             "events": (s.get("energy") or {}).get("events"),
             "run_code": s.get("code", {}).get("run_code")}

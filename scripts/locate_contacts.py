@@ -48,11 +48,13 @@ EDGE_TOL_M = 0.5e-3              # a contact point within this of a lifter's top
 
 
 def replay_deck(rotate_in: str, n_steps: int, every: int) -> str:
-    """The run's rotate deck continued from post/final.restart for n_steps, with the location dumps.
+    """The run's rotate deck (its record: the last run command) continued from post/final.restart for
+    n_steps, with the location dumps.
 
     LIGGGHTS allows one wall/gran/local compute per wall fix, so the run's compute gets `pos` in
     front (6 columns: the contact point, then the particle's centre; LIGGGHTS 3.8 leaves
     `contactPoint` zero for mesh contacts) and the run's wall dump reads its columns 6 further on."""
+    n_runs = sum(1 for ln in rotate_in.splitlines() if ln.split()[:1] == ["run"])
     out, runs = [], 0
     for line in rotate_in.splitlines():
         w = line.split()
@@ -66,7 +68,7 @@ def replay_deck(rotate_in: str, n_steps: int, every: int) -> str:
             line = re.sub(r"c_cwgl\[(\d+)\]", lambda m: f"c_cwgl[{int(m.group(1)) + 6}]", line)
         elif w[:1] == ["run"]:
             runs += 1
-            if runs == 1:          # the stabilisation: already done in the run
+            if runs < n_runs:      # the stabilisation (where rotate.in holds it): already done in the run
                 continue
             # contact point (3), centre (3), mesh, triangle, atom id, normal force (3), tangential force (3)
             out += [f"dump dloc all local {every} post/wall_loc.txt "
@@ -74,8 +76,8 @@ def replay_deck(rotate_in: str, n_steps: int, every: int) -> str:
                     f"dump dpos all custom {every * LOC_EVERY_SAMPLES} post/positions.txt id x y z"]
             line = f"run             {n_steps}"
         out.append(line)
-    if runs != 2 or "pos id" not in "\n".join(out):
-        raise SystemExit(f"rotate.in: not a pygrind rotate deck ({runs} run commands, want 2, and compute cwgl)")
+    if runs not in (1, 2) or "pos id" not in "\n".join(out):
+        raise SystemExit(f"rotate.in: not a pygrind rotate deck ({runs} run commands, want 1 or 2, and compute cwgl)")
     return "\n".join(out) + "\n"
 
 

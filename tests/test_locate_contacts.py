@@ -27,10 +27,14 @@ lc = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(lc)
 
 
-def test_replay_deck_continues_the_record_with_location_dumps(tmp_path):
+@pytest.mark.parametrize("n_ranks", [1, 2])
+def test_replay_deck_continues_the_record_with_location_dumps(tmp_path, n_ranks):
+    """One rank: rotate.in holds the stabilisation and the record; two: only the record."""
     cfg = MillConfig()
-    run = prepare_run(cfg, tmp_path / "run", mill_quantities(cfg), LiggghtsProfile(), energy_lines=contact_dump_lines)
+    run = prepare_run(cfg, tmp_path / "run", mill_quantities(cfg), LiggghtsProfile(n_ranks=n_ranks),
+                      energy_lines=contact_dump_lines)
     rotate = (run.run_dir / "rotate.in").read_text()
+    assert len(re.findall(r"^run\s", rotate, re.M)) == 3 - n_ranks
     deck = lc.replay_deck(rotate, 5000, 10)
     lines = deck.splitlines()
     assert "read_restart    post/final.restart" in lines and "post/settled.restart" not in deck
@@ -45,7 +49,7 @@ def test_replay_deck_continues_the_record_with_location_dumps(tmp_path):
     assert any(w.startswith("dump dpos all custom 100 post/positions.txt id x y z") for w in lines)
     # the dumps come before the run that writes them
     assert lines.index(next(w for w in lines if w.startswith("dump dloc"))) < lines.index("run             5000")
-    with pytest.raises(SystemExit, match="2"):
+    with pytest.raises(SystemExit, match="want 1 or 2"):
         lc.replay_deck("read_restart post/settled.restart\nrun 10\n", 10, 10)
 
 

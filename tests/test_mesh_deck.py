@@ -157,7 +157,9 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     # the shell cylinder, one primitive wall per type turning at omega R / (R - r) (engine axis -x);
     # contact dumps only in the second run, from RECORD_LEAD_S before the end of the stabilisation
     assert len(re.findall(r"^run\s", deck.decks["rotate.in"], re.M)) == 1      # no contact dumps: one run
-    deck = build_deck(cfg, d, energy_lines=contact_dump_lines)
+    one = {"settle": 1, "stabilize": 1, "rotate": 1}      # one rank throughout: one rotate deck, two runs
+    deck = build_deck(cfg, d, energy_lines=contact_dump_lines, ranks=one)
+    assert "stabilize.in" not in deck.decks and "stabilize" not in deck.steps
     rot = deck.decks["rotate.in"]
     walls = re.findall(r"fix\s+cyl(\d+) wall_t\1 wall/gran .* xcylinder 0.1 0.0 0.0 shear y (\S+)", rot)
     assert [int(t) for t, _ in walls] == list(range(1, len(d.type_diameter()) + 1))
@@ -172,6 +174,25 @@ def test_deck_has_per_pair_kn_eq_2_41_and_damping():
     t_first = first * d.dt - deck.energy["t_stabilization_s"]
     assert -RECORD_LEAD_S - deck.energy["every"] * d.dt < t_first <= -RECORD_LEAD_S + deck.energy["every"] * d.dt
     assert "variable        x atom z" in rot and "id type radius mass v_x v_y v_z v_vx v_vy v_vz" in rot
+    # the default ranks (2; the recording on 1 beside the extractor): the stabilisation is a deck of
+    # its own on both ranks, from the settled bed to a restart at the first dumped step
+    split = build_deck(cfg, d, energy_lines=contact_dump_lines)
+    stab, rec = split.decks["stabilize.in"], split.decks["rotate.in"]
+    assert split.steps == {**deck.steps, "stabilize": runs[0]} and split.energy == deck.energy
+    assert re.findall(r"^run\s+(\d+)$", stab, re.M) == [str(runs[0])]
+    assert re.findall(r"^run\s+(\d+)$", rec, re.M) == [str(runs[1])]
+    assert "read_restart    post/settled.restart" in stab and "write_restart   post/stabilized.restart" in stab
+    assert "read_restart    post/stabilized.restart" in rec and "write_restart   post/final.restart" in rec
+    assert "dump dc" not in stab and "compute cpgl" not in stab and "dump dcpair" in rec
+    assert "dump_modify     snap sort id append yes" in rec and "dump_modify     snap sort id\n" in stab
+    assert "file post/torque_stabilize.txt" in stab and "file post/torque.txt" in rec
+    assert re.search(r"^processors\s+2 1 1$", stab, re.M) and re.search(r"^processors\s+1 1 1$", rec, re.M)
+    assert split.files["log_stabilize"] == "log.stabilize"
+    # apart from the restart, the runs, the dumps and their files, the two decks are the one deck
+    drop = re.compile(r"^(#|read_restart|write_restart|run |dump|compute cpgl|compute cwgl|fix\s+torq|processors)")
+    body = [ln for ln in deck.decks["rotate.in"].splitlines() if ln and not drop.match(ln)]
+    assert [ln for ln in stab.splitlines() if ln and not drop.match(ln)] == body
+    assert [ln for ln in rec.splitlines() if ln and not drop.match(ln)] == body
 
 
 def test_deck_rejects_unsafe_text():
@@ -205,10 +226,11 @@ def test_stage_ranks():
     from pygrind.engine.deck import stage_ranks
     from pygrind.engine.profile import LiggghtsProfile
     cfg = MillConfig()
-    assert stage_ranks(cfg) == stage_ranks(cfg, LiggghtsProfile()) == {"settle": 2, "rotate": 1}
-    assert stage_ranks(cfg, LiggghtsProfile(extractor_core=False)) == {"settle": 2, "rotate": 2}
-    assert stage_ranks(cfg.replace(energy={"mode": "off"}), LiggghtsProfile(n_ranks=4)) == {"settle": 4, "rotate": 4}
-    assert stage_ranks(cfg, LiggghtsProfile(n_ranks=1)) == {"settle": 1, "rotate": 1}
+    assert stage_ranks(cfg) == stage_ranks(cfg, LiggghtsProfile()) == {"settle": 2, "stabilize": 2, "rotate": 1}
+    assert stage_ranks(cfg, LiggghtsProfile(extractor_core=False)) == {"settle": 2, "stabilize": 2, "rotate": 2}
+    assert stage_ranks(cfg.replace(energy={"mode": "off"}), LiggghtsProfile(n_ranks=4)) == \
+        {"settle": 4, "stabilize": 4, "rotate": 4}
+    assert stage_ranks(cfg, LiggghtsProfile(n_ranks=1)) == {"settle": 1, "stabilize": 1, "rotate": 1}
 
 
 def test_insertion_shortfall_is_an_error_naming_the_type():

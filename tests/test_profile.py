@@ -163,7 +163,7 @@ def test_condition_run_section_is_ignored_with_warnings(tmp_path):
     cmd = p.command("settle.in", "log.settle")
     assert "sh" not in cmd and "/tmp/evil" not in cmd and "64" not in cmd
     assert cmd[:5] == ["mpirun", "--allow-run-as-root", "-np", "2", "liggghts"]
-    assert stage_ranks(cfg, p) == {"settle": 2, "rotate": 1}
+    assert stage_ranks(cfg, p) == {"settle": 2, "stabilize": 2, "rotate": 1}
     assert "[run]" not in dump_toml(cfg) and "evil" not in dump_toml(cfg)
 
 

@@ -24,7 +24,7 @@ def test_tiny_run_folder(tmp_path, liggghts):
     s = json.loads((run / "summary.json").read_text())
     assert RunSummary.read(run).to_dict() == s and folder.summary.status == "complete"
     assert s["status"] == "complete"
-    assert s["engine"]["profile"] == TINY_PROFILE.to_dict() and s["engine"]["ranks_per_stage"] == {"settle": 1, "rotate": 1}
+    assert s["engine"]["profile"] == TINY_PROFILE.to_dict() and s["engine"]["ranks_per_stage"] == {"settle": 1, "stabilize": 1, "rotate": 1}
     assert "[run]" not in (run / "config.toml").read_text()
     for f in ("config.toml", "settle.in", "rotate.in", "deck_columns.json", "meshes/drum.stl", "meshes/shell.stl",
               "meshes/lifters.stl", "log.settle", "log.rotate", "post/initial.dump", "post/particles.dump",
@@ -59,6 +59,49 @@ def test_tiny_run_folder(tmp_path, liggghts):
     assert rot["power_W"].mean() > 0
     assert ser["mean_ball_speed_m_s"].max() > 0.05
     assert s["durations_s"]["stabilization"] == cfg.sim.stabilization_time_s
+
+
+def test_stabilisation_on_both_ranks_then_the_record_beside_the_extractor(tmp_path, liggghts):
+    """Two ranks with the extractor on one core: the stabilisation is a stage of its own on both
+    ranks (stabilize.in, to a restart at the first dumped step), the record continues from it on one
+    rank; the series, the snapshots and the lifters run on across the restart, and the energy books
+    of the record close."""
+    from pygrind.engine.profile import LiggghtsProfile
+    cfg = tiny_config(sim={"stabilization_time_s": 0.1, "record_time_s": 0.1},
+                      energy={"mode": "default", "samples_per_contact": 3})
+    run = tmp_path / "split"
+    s = pygrind.run(cfg, run, profile=LiggghtsProfile(n_ranks=2, progress=False)).summary.to_dict()
+    assert s["status"] == "complete", s.get("error")
+    assert s["engine"]["ranks_per_stage"] == {"settle": 2, "stabilize": 2, "rotate": 1}
+    assert {"settle", "stabilize", "rotate"} <= set(s["wall_time_s"])
+    cols = json.loads((run / "deck_columns.json").read_text())
+    first = cols["energy"]["first_step"]
+    assert cols["steps"]["settle"] + cols["steps"]["stabilize"] == first
+    for f in ("stabilize.in", "log.stabilize", "post/stabilized.restart", "post/torque_stabilize.txt"):
+        assert (run / f).exists(), f
+    assert "Loop time of" in (run / "log.stabilize").read_text() and "on 2 procs" in (run / "log.stabilize").read_text()
+    assert "on 1 procs" in (run / "log.rotate").read_text()
+    # one rotation series over both stages: increasing times, no step twice, power throughout
+    ser = pd.read_csv(run / "series.csv")
+    rot = ser[ser["stage"] == "rotate"]
+    t = rot["t_s"].to_numpy()
+    dt_th = cfg.sim.thermo_interval_s
+    assert np.all(np.diff(t) > 0) and np.diff(t).max() < 1.01 * dt_th
+    assert t[0] < first * s["dt_s"] < t[-1]
+    # the interval-mean power everywhere but where a run begins mid-interval (LIGGGHTS' thermo line at
+    # a run's first step: the record's, as in a single deck's second run) and at the very ends
+    from pygrind.engine.logparse import parse_thermo_file
+    t_rec0 = parse_thermo_file(run / "log.rotate").iloc[0, 0] * s["dt_s"]
+    p = rot["power_W"].to_numpy()[2:-1]
+    assert np.all(np.isfinite(p) | (np.abs(t[2:-1] - t_rec0) < 0.5 * s["dt_s"]))
+    assert np.nanmean(p) > 0
+    # the snapshots of both stages in one file, in order, each particle inside the drum
+    steps = [st for st, df in read_snapshots(run / "post" / "particles.dump")]
+    assert steps == sorted(set(steps)) and steps[0] < first < steps[-1]
+    # events are recorded from the first dumped step on, and the record's energy books close
+    assert s["energy"]["events"] > 0
+    bal = s["energy_balance"]
+    assert abs(bal["closure"] - 1) < 0.03, bal
 
 
 def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):

@@ -57,6 +57,8 @@ def rewrite_rotate_deck(text: str, compute_lines: list[str], dump_lines: list[st
     runs = [k for k, ln in enumerate(lines) if re.match(r"^run\s", ln)]
     out = []
     for k, ln in enumerate(lines):
+        if ln.startswith("read_restart"):     # from the settled bed, also when rotate.in continues stabilize.in's
+            ln = "read_restart    post/settled.restart"
         if ln.startswith("fix") and "integr" in ln and "nve/sphere" in ln:
             out += compute_lines
         if k in runs:

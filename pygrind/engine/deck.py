@@ -82,8 +82,8 @@ def _template(name: str) -> Template:
 @dataclass
 class Deck:
     """The two stage decks of one run and what they will produce."""
-    decks: dict[str, str]            # file name -> text: settle.in, rotate.in
-    steps: dict[str, int]            # settle, rotate
+    decks: dict[str, str]            # file name -> text: settle.in, rotate.in (and stabilize.in)
+    steps: dict[str, int]            # settle, rotate (the whole rotation), stabilize (its first part, if a stage)
     dt: float
     files: dict[str, str]            # role -> path relative to the run folder
     columns: dict[str, dict]         # file role -> {column: meaning}
@@ -185,11 +185,13 @@ def stage_ranks(cfg: MillConfig, profile: LiggghtsProfile | None = None) -> dict
     """MPI ranks per stage: the profile's n_ranks (default profile: LiggghtsProfile()), except the
     rotate stage with energy extraction (profile.extractor_core): n_ranks - 1, so that LIGGGHTS'
     ranks, which busy-wait on each other, do not share cores with the extractor. (A rank that loses
-    its core to the extractor holds up the other ones at every step's exchange; docs/energy.md.)"""
+    its core to the extractor holds up the other ones at every step's exchange; docs/energy.md.)
+    Where the two differ, the stabilisation without contact dumps is a stage of its own on every
+    rank ("stabilize"; docs/performance.md, the stabilisation on every rank)."""
     p = profile or LiggghtsProfile()
     n = p.n_ranks
     rot = n - 1 if (cfg.energy.mode != "off" and p.extractor_core and n >= 2) else n
-    return {"settle": n, "rotate": rot}
+    return {"settle": n, "stabilize": n, "rotate": rot}
 
 
 def cylinder_wall_omega(omega_rad_s: float, radius_m: float, type_radius_m) -> np.ndarray:
@@ -235,8 +237,10 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
     """Both stage decks, in LIGGGHTS' engine frame (pygrind.engine.frame), of the condition and its
     derived quantities. `energy_lines(cfg, derived, dt, steps)` -> dict with keys compute_lines,
     dump_lines, files, columns, spec (pygrind.engine.dumps.contact_dump_lines); None writes no
-    contact dumps. ranks: MPI ranks per stage ({"settle": n, "rotate": m}, the processor grids; the
-    engine must run each stage on that many), default stage_ranks(cfg) of the default profile."""
+    contact dumps. ranks: MPI ranks per stage ({"settle": n, "stabilize": n, "rotate": m}, the processor
+    grids; the engine must run each stage on that many), default stage_ranks(cfg) of the default
+    profile. Where the stabilisation gets more ranks than the recording, it is a deck of its own,
+    stabilize.in (steps["stabilize"]); rotate.in then records from its restart."""
     d = derived
     g = d.geometry
     ct = d.contacts
@@ -333,6 +337,10 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
         PAIR_STYLE, "pair_coeff      * *", f"timestep        {dt:.8g}",
         gravity_line(to_engine(GRAVITY_M_S2))])
     ranks = ranks or stage_ranks(cfg)
+
+    def torque_line(path: str) -> str:
+        return (f"fix             torq all ave/time {TORQUE_SAMPLE_EVERY} {thermo_every // TORQUE_SAMPLE_EVERY} "
+                f"{thermo_every} {torque_cols} file {_safe_path(path)}")
     cutoff = 0.5 * float(d.rock_sizes.min()) + max(d.d_ball, float(d.rock_sizes.max()))  # skin + largest
     grid = {k: _processor_grid(n, L + 2 * margin, cutoff) for k, n in ranks.items()}
     lo_world = np.array([-R - margin, -margin, -R - margin])
@@ -341,6 +349,12 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
     first, record = rotate_runs(cfg, dt, steps, energy.get("every") if energy else None)
     if energy:
         energy["first_step"] = steps["settle"] + first
+    # the stabilisation as a stage of its own, on more ranks than the recording beside the extractor
+    split = first > 0 and ranks.get("stabilize", ranks["rotate"]) != ranks["rotate"]
+    if split:
+        files.update(log_stabilize="log.stabilize", stabilized_restart="post/stabilized.restart",
+                     torque_stabilize="post/torque_stabilize.txt")
+        steps = {**steps, "stabilize": first}
     subs = dict(
         name=cfg.name, last_rock_type=last_rock, wall_type=n_types, n_types=n_types,
         xlo=f"{lo[0]:.6g}", xhi=f"{hi[0]:.6g}", ylo=f"{lo[1]:.6g}", yhi=f"{hi[1]:.6g}",
@@ -358,8 +372,7 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
         ins_radius=f"{ins_radius:.6g}", ins_ylo="0.0005", ins_yhi=f"{L - 5e-4:.6g}",
         snap_every=snap_every, snapshot_variables="\n".join(snapshot_variable_lines()),
         snapshot_columns=snapshot_columns(),
-        torque_line=(f"fix             torq all ave/time {TORQUE_SAMPLE_EVERY} {thermo_every // TORQUE_SAMPLE_EVERY} "
-                     f"{thermo_every} {torque_cols} file {_safe_path(files['torque'])}"),
+        torque_line=torque_line(files["torque"]),
         restart_file=_safe_path(files["restart"]), final_restart_file=_safe_path(files["final_restart"]),
         initial_file=_safe_path(files["initial"]),
         soft_steps=soft_steps, soft_xmax=f"{SOFT_START_SPEED_M_S * dt:.6g}",
@@ -369,7 +382,8 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
                      f"{vector_text(DRUM_AXIS)} period {d.period:.10g}") if has_lifters else "",
         drum_axis=vector_text(DRUM_AXIS), omega=f"{d.omega:.10g}", rpm=f"{d.rpm:.4g}",
         speed_fraction=f"{cfg.mill.speed_fraction:.4g}",
-        stabilization_run=f"run             {first}" if first else "", record_steps=record,
+        stabilization_run=f"run             {first}" if first and not split else "", record_steps=record,
+        snapshot_modify="sort id",
     )
     decks = {
         "settle.in": _template("settle.in.template").substitute(
@@ -381,7 +395,20 @@ def build_deck(cfg: MillConfig, derived: MillQuantities, energy_lines=None, has_
                 "{torque}", " ".join(c for c in torque_names if c != cyl_torque))),
         "rotate.in": _template("rotate.in.template").substitute(
             subs, processors=grid["rotate"], snapshot_file=_safe_path(files["snapshots"]),
-            cylinder_lines="\n".join(rotate_cyl), thermo_lines=thermo_lines.replace("{torque}", torque_cols)),
+            cylinder_lines="\n".join(rotate_cyl), thermo_lines=thermo_lines.replace("{torque}", torque_cols),
+            **({"restart_file": _safe_path(files["stabilized_restart"]), "snapshot_modify": "sort id append yes"}
+               if split else {})),
     }
+    if split:
+        # the same deck up to the first contact dump, from the settled bed to a restart there; the
+        # rotate deck continues from it (the step counter, the lifters' angle and the contact
+        # histories come with the restart), appending to the same snapshot file
+        decks["stabilize.in"] = _template("rotate.in.template").substitute(
+            subs, processors=grid["stabilize"], snapshot_file=_safe_path(files["snapshots"]),
+            cylinder_lines="\n".join(rotate_cyl), thermo_lines=thermo_lines.replace("{torque}", torque_cols),
+            compute_lines="", dump_lines="", record_steps=first, torque_line=torque_line(files["torque_stabilize"]),
+            final_restart_file=_safe_path(files["stabilized_restart"])).replace(
+            "# pygrind stage 2 deck: rotate the drum and record contacts",
+            "# pygrind stage 2a deck: rotate the drum through the stabilisation (rotate.in records)", 1)
     return Deck(decks=decks, steps=steps, dt=dt, files=files, columns=columns, energy=energy,
                 inserted=inserted)

@@ -70,7 +70,12 @@ def read_torque(path: str | Path) -> pd.Series:
 
 def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> pd.DataFrame:
     frames = []
-    for stage, key in (("settle", "log_settle"), ("rotate", "log_rotate")):
+    # a run with the stabilisation as a stage of its own has its first part in log.stabilize
+    logs = [("settle", "log_settle"), ("rotate", "log_stabilize"), ("rotate", "log_rotate")]
+    torque_files = [run_dir / deck_files[k] for k in ("torque_stabilize", "torque") if k in deck_files]
+    for stage, key in logs:
+        if key not in deck_files:
+            continue
         p = run_dir / deck_files[key]
         if not p.exists():
             continue
@@ -85,16 +90,20 @@ def thermo_series(run_dir: Path, deck_files: dict, dt: float, omega: float) -> p
                            "mean_rock_speed_m_s": th[cols[4]].to_numpy()})
         if stage == "rotate":
             torque = th[cols[5:]].sum(axis=1).to_numpy()
-            tq = run_dir / deck_files.get("torque", "post/torque.txt")
-            if tq.exists():  # interval means (fix ave/time) replace the single-step thermo values
-                avg = read_torque(tq)
-                torque = pd.Series(th[cols[0]].to_numpy()).map(avg).to_numpy(float)
+            tq = [f for f in torque_files if f.exists()]
+            if tq:  # interval means (fix ave/time) replace the single-step thermo values
+                avg = pd.concat([read_torque(f) for f in tq])
+                torque = pd.Series(th[cols[0]].to_numpy()).map(avg[~avg.index.duplicated(keep="last")]).to_numpy(float)
             df["torque_Nm"] = torque
             df["power_W"] = torque * omega
         else:
             df["torque_Nm"] = df["power_W"] = np.nan
         frames.append(df)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(SERIES_COLUMNS))
+    if not frames:
+        return pd.DataFrame(columns=list(SERIES_COLUMNS))
+    # the step a restart continues from is in the thermo of both stages around it: kept once, the later
+    out = pd.concat(frames, ignore_index=True)
+    return out[~out.duplicated(["stage", "t_s"], keep="last")].reset_index(drop=True)
 
 
 def type_counts(initial_dump: str | Path) -> dict[int, int]:

@@ -67,7 +67,9 @@ def collect(run: "PreparedRun") -> Collected:
             snap.attrs["t_s"] = step * d.dt
             snap.attrs["drum_angle_rad"] = (step * d.dt - t_settle) * d.omega
     version = None
-    for key in ("log_settle", "log_rotate"):
+    for key in ("log_settle", "log_stabilize", "log_rotate"):
+        if key not in deck.files:
+            continue
         p = run_dir / deck.files[key]
         if p.exists():
             version = version or liggghts_version(p.read_text(errors="replace")[:2000])

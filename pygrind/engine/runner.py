@@ -319,10 +319,14 @@ def run_stages(run: PreparedRun, on_settled: Callable[[Path], None] | None = Non
         check_insertion(run_dir / deck.files["log_settle"], deck.inserted, d.type_diameter())
         if on_settled is not None:
             on_settled(run_dir)
+        stab = deck.steps.get("stabilize", 0)          # the stabilisation as a stage of its own
+        if stab:
+            walls["stabilize"] = execute_stage(profile, run_dir, "stabilize.in", deck.files["log_stabilize"], stab,
+                                               deck.steps["settle"], d.dt, "stabilize", n_ranks=ranks["stabilize"])
         extractor = _start_extractor(run_dir, deck)
-        walls["rotate"] = execute_stage(profile, run_dir, "rotate.in", deck.files["log_rotate"], deck.steps["rotate"],
-                                        deck.steps["settle"], d.dt, "rotate", companion=extractor,
-                                        n_ranks=ranks["rotate"])
+        walls["rotate"] = execute_stage(profile, run_dir, "rotate.in", deck.files["log_rotate"],
+                                        deck.steps["rotate"] - stab, deck.steps["settle"] + stab, d.dt, "rotate",
+                                        companion=extractor, n_ranks=ranks["rotate"])
         status = "complete"
     except KeyboardInterrupt:
         status = "interrupted"
