@@ -170,8 +170,9 @@ COMPANION_FILES = frozenset({"profile.toml", "sweep-point.log"})
 #: what `pygrind run` (and LIGGGHTS, the extractor and `pygrind rate|energy|replay` on the run)
 #: writes into a run folder: the only entries ``--overwrite`` removes
 OUTPUT_FILES = frozenset({
-    "config.toml", "summary.json", "settle.in", "rotate.in", "deck_columns.json", "population.json",
-    "log.settle", "log.rotate", "log.settle.screen", "log.rotate.screen", "log.liggghts", "series.csv",
+    "config.toml", "summary.json", "settle.in", "stabilize.in", "rotate.in", "deck_columns.json", "population.json",
+    "log.settle", "log.stabilize", "log.rotate", "log.settle.screen", "log.stabilize.screen", "log.rotate.screen",
+    "log.liggghts", "series.csv",
     "energy.h5", "energy.h5.part", "extract.log", LOCK_FILE})
 OUTPUT_DIRS = frozenset({"meshes", "post", "figures", "analysis"})
 #: what pygrind writes inside each of its folders of a run folder (names or patterns; a folder
@@ -179,7 +180,7 @@ OUTPUT_DIRS = frozenset({"meshes", "post", "figures", "analysis"})
 #: by one, and refuses a folder that holds anything else
 OUTPUT_DIR_FILES = {
     "meshes": ("*.stl",),
-    "post": ("*.dump", "*.dump.gz", "*.fifo", "*.bin", "*.restart", "torque.txt", "vtk", "*.vtu", "*.vtk", "*.pvd"),
+    "post": ("*.dump", "*.dump.gz", "*.fifo", "*.bin", "*.restart", "torque.txt", "torque_stabilize.txt", "vtk", "*.vtu", "*.vtk", "*.pvd"),
     "figures": ("*.png",),
     "analysis": ("rate*.json", "replay*.json", "*.png"),
 }

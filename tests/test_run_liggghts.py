@@ -102,6 +102,11 @@ def test_stabilisation_on_both_ranks_then_the_record_beside_the_extractor(tmp_pa
     assert s["energy"]["events"] > 0
     bal = s["energy_balance"]
     assert abs(bal["closure"] - 1) < 0.03, bal
+    # every file of the split run is pygrind's own: --overwrite may clear the folder
+    from pygrind.runfolder import claim_run_dir, release_run_dir
+    claim_run_dir(run, overwrite=True)
+    assert sorted(p.name for p in run.iterdir()) == ["run.lock"]
+    release_run_dir(run)
 
 
 def test_liggghts_error_is_quoted_and_folder_kept(tmp_path, liggghts):
