@@ -40,7 +40,11 @@ from pygrind.config import load_config
 from pygrind.energy.analysis import EFFECTIVE_THRESHOLD_J_PER_KG, KIND_BALL, KIND_WALL
 from pygrind.energy.store import load_energy
 from pygrind.engine.dumpfiles import read_custom, read_local
+from pygrind.engine.frame import to_world
+from pygrind.engine.launch import run_engine
+from pygrind.engine.profile import resolve_profile
 from pygrind.geometry import DrumGeometry
+from pygrind.signals import python_child_env
 
 LOC_EVERY_SAMPLES = 10           # atom positions every 10 contact samples
 MESH_CAPS, MESH_LIFTERS = 0, 1   # mesh index in fix wall/gran (deck_columns.json: contacts_wall.mesh)
@@ -103,17 +107,18 @@ def prepare(run: Path, rep: Path, window_s: float) -> tuple[dict, int]:
 
 
 def execute(rep: Path, cols: dict) -> None:
+    """LIGGGHTS (the machine's LIGGGHTS profile, one rank) on replay.in with the extractor beside it."""
     for rel in cols["energy"]["fifos"]:
         os.mkfifo(rep / rel)
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     with open(rep / "extract.log", "w") as log:
         ex = subprocess.Popen([sys.executable, "-m", "pygrind.energy.extract", str(rep.resolve())], cwd=rep,
-                              stdout=log, stderr=subprocess.STDOUT, env=env)
-    lg = subprocess.run(["liggghts", "-in", "replay.in", "-log", "log.replay"], cwd=rep, env=env,
-                        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    rc = ex.wait()
-    if lg.returncode or rc:
-        raise SystemExit(f"replay failed: liggghts rc {lg.returncode}, extractor rc {rc} (see {rep})")
+                              stdout=log, stderr=subprocess.STDOUT, env=python_child_env())
+    try:
+        rc_engine = run_engine(resolve_profile(), rep, "replay.in", "log.replay", 1)
+    finally:
+        rc = ex.wait()
+    if rc_engine or rc:
+        raise SystemExit(f"replay failed: liggghts rc {rc_engine}, extractor rc {rc} (see {rep})")
 
 
 def read_local_table(path: Path, names: list[str]) -> pd.DataFrame:
@@ -131,18 +136,13 @@ def read_positions(path: Path) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True).astype({"id": np.int64})
 
 
-def to_world(xe, ye, ze):
-    """Engine frame (x the drum axis, y up) to pygrind's world frame (y the axis, z up)."""
-    return ze, xe, ye
-
-
 def positions_at(pos: pd.DataFrame, ev: pd.DataFrame, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """World x and z (m) of each event's rock at the first position sample from the event's middle on."""
     psteps = np.unique(pos["step"].to_numpy())
     mid = np.round(0.5 * (ev["t_start_s"] + ev["t_end_s"]).to_numpy() / dt)
     near = psteps[np.clip(np.searchsorted(psteps, mid), 0, len(psteps) - 1)]
     p = pos.set_index(["step", "id"]).loc[list(zip(near, ev["particle_id"]))]
-    xw, _, zw = to_world(p["x"].to_numpy(), p["y"].to_numpy(), p["z"].to_numpy())
+    xw, _, zw = to_world(p[["x", "y", "z"]].to_numpy()).T
     return xw, zw
 
 
@@ -183,7 +183,7 @@ def wall_locations(rep: Path, cols: dict, cfg, ev: pd.DataFrame, radius: np.ndar
     fn = np.sqrt(wl["fnx"] ** 2 + wl["fny"] ** 2 + wl["fnz"] ** 2)
     ft = np.sqrt(wl["ftx"] ** 2 + wl["fty"] ** 2 + wl["ftz"] ** 2)
     wl["slides"] = (ft >= 0.99 * cfg.contact.friction * fn).astype(float)
-    cxw, cyw, czw = to_world(wl["cx"].to_numpy(), wl["cy"].to_numpy(), wl["cz"].to_numpy())
+    cxw, cyw, czw = to_world(wl[["cx", "cy", "cz"]].to_numpy()).T
     wl["phase_deg"] = np.degrees(np.arctan2(cxw, -czw))
     wl["place"] = "cap"
     lif = (wl["mesh"] == MESH_LIFTERS).to_numpy()
